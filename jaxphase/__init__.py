@@ -1,0 +1,34 @@
+"""jaxphase: phase analysis of oscillators in JAX.
+
+Limit cycles, asymptotic phase and isochrons, phase response curves, and the phases of
+non-smooth and noisy oscillators, batched over whole grids of initial conditions and
+differentiable through the solver. Importing jaxphase enables float64 (see ``jaxphase._config``).
+"""
+
+from . import _config  # noqa: F401  (enables float64 before anything is traced)
+from ._custom_types import *  # noqa: F403
+from ._cycle import (
+    AbstractPhaseCondition as AbstractPhaseCondition,
+    LimitCycle as LimitCycle,
+    MaximumOf as MaximumOf,
+    Section as Section,
+    find_limit_cycle as find_limit_cycle,
+)
+from ._integrate import SimulationResult as SimulationResult, simulate as simulate
+from ._models import (
+    AbstractOscillator as AbstractOscillator,
+    FitzHughNagumo as FitzHughNagumo,
+    ODEOscillator as ODEOscillator,
+    StuartLandau as StuartLandau,
+    VanDerPol as VanDerPol,
+    make_model as make_model,
+)
+from ._models.base import param as param
+from ._status import CycleStatus as CycleStatus, PhaseStatus as PhaseStatus
+
+__version__ = "0.1.0"
+from ._phase import (
+    AsymptoticPhase as AsymptoticPhase,
+    asymptotic_phase as asymptotic_phase,
+    phase_estimate as phase_estimate,
+)

@@ -1,0 +1,44 @@
+"""Periodic cubic Hermite interpolation on a uniform phase grid.
+
+The cycle is sampled at ``theta_j = 2 pi j / M`` with the exact slopes ``d gamma / d theta =
+F(gamma) / omega``, so the interpolant is fourth-order accurate: with M = 8192 samples its error
+is ~h^4/384 |gamma''''| ~ 1e-15 for the built-in models, far below solver tolerance.
+"""
+
+import jax.numpy as jnp
+
+TWO_PI = 2 * jnp.pi
+
+
+def hermite(values, slopes, theta, *, derivatives: int = 0):
+    """Evaluate at ``theta`` (any shape) the periodic Hermite interpolant of ``values`` (M, n).
+
+    Returns the value (``*theta.shape, n``) and, if ``derivatives`` is 1 or 2, the first (and
+    second) derivative with respect to theta as a tuple.
+    """
+    m = values.shape[0]
+    h = TWO_PI / m
+    u = jnp.mod(theta, TWO_PI) / h
+    i = jnp.clip(jnp.floor(u).astype(int), 0, m - 1)
+    s = (u - i)[..., None]
+    j = (i + 1) % m
+    p0, p1 = values[i], values[j]
+    m0, m1 = slopes[i] * h, slopes[j] * h
+    s2, s3 = s * s, s * s * s
+    val = (2 * s3 - 3 * s2 + 1) * p0 + (s3 - 2 * s2 + s) * m0 + (-2 * s3 + 3 * s2) * p1 + (s3 - s2) * m1
+    if derivatives == 0:
+        return val
+    d1 = ((6 * s2 - 6 * s) * p0 + (3 * s2 - 4 * s + 1) * m0 + (-6 * s2 + 6 * s) * p1 + (3 * s2 - 2 * s) * m1) / h
+    if derivatives == 1:
+        return val, d1
+    d2 = ((12 * s - 6) * p0 + (6 * s - 4) * m0 + (-12 * s + 6) * p1 + (6 * s - 2) * m1) / h**2
+    return val, d1, d2
+
+
+def linear(values, theta):
+    """Periodic linear interpolation of ``values`` (M, n) at ``theta`` (any shape)."""
+    m = values.shape[0]
+    u = jnp.mod(theta, TWO_PI) / (TWO_PI / m)
+    i = jnp.clip(jnp.floor(u).astype(int), 0, m - 1)
+    s = (u - i)[..., None]
+    return (1 - s) * values[i] + s * values[(i + 1) % m]

@@ -1,0 +1,163 @@
+"""The oscillator interface."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from typing import Any, ClassVar
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, ArrayLike, Float, PyTree
+
+
+def param(x: ArrayLike) -> Array:
+    """Convert a parameter to a float64 JAX array (a traced leaf, so new values do not recompile)."""
+    return jnp.asarray(x, dtype=float)
+
+
+def _is_concrete(x) -> bool:
+    return not isinstance(x, jax.core.Tracer)
+
+
+def check_param(name: str, value, condition: Callable[[np.ndarray], Any], requirement: str) -> None:
+    """Raise ``ValueError`` naming ``name`` if a concrete ``value`` fails ``condition``.
+
+    Traced values (inside ``jit``/``grad``) cannot be checked before tracing and are skipped; the
+    model's runtime checks (``find_limit_cycle``'s status) catch them later.
+    """
+    if not _is_concrete(value):
+        return
+    v = np.asarray(value)
+    if not np.all(np.isfinite(v)):
+        raise ValueError(f"{name} must be finite, got {v.tolist()}")
+    if not np.all(condition(v)):
+        raise ValueError(f"{name} must be {requirement}, got {v.tolist()}")
+
+
+class AbstractOscillator(eqx.Module):
+    """An autonomous ODE ``dy/dt = vector_field(t, y, args)`` with a stable limit cycle.
+
+    Subclasses are final ``eqx.Module`` s whose float parameters are stored as JAX arrays (use
+    [`jaxphase.param`][] as the field converter), so that sweeping or differentiating a
+    parameter never recompiles. They define:
+
+    - ``vector_field(t, y, args)``: the right-hand side, ``y`` of shape ``(n,)`` (diffrax's
+      signature; ``args`` is passed through and is usually ``None``);
+    - ``state_names``: a class variable, one name per state component (its length is ``n``);
+    - ``default_y0``: a state from which the stable cycle is reached;
+    - ``period_hint``: a rough period (it sets transient and window lengths, not results);
+    - ``__check_init__``: parameter validation raising ``ValueError`` with the bad value.
+
+    Example:
+        >>> import jax.numpy as jnp, jaxphase as jp
+        >>> class Hopf(jp.AbstractOscillator):
+        ...     a: jnp.ndarray = eqx.field(converter=jp.param, default=1.0)
+        ...     state_names = ("x", "y")
+        ...     def vector_field(self, t, y, args):
+        ...         x, v = y
+        ...         r2 = x**2 + v**2
+        ...         return jnp.stack([self.a * x - v - x * r2, x + self.a * v - v * r2])
+    """
+
+    state_names: ClassVar[tuple[str, ...]]
+    #: Units of the time variable, used in labels.
+    time_unit: ClassVar[str] = "time units"
+
+    def vector_field(self, t, y: Float[Array, " n"], args: PyTree = None) -> Float[Array, " n"]:
+        raise NotImplementedError
+
+    @property
+    def n(self) -> int:
+        """The state dimension."""
+        return len(self.state_names)
+
+    @property
+    def default_y0(self) -> Float[Array, " n"]:
+        return jnp.ones(self.n) * 0.5
+
+    @property
+    def period_hint(self) -> Float[Array, ""]:
+        return jnp.asarray(2 * jnp.pi)
+
+    def parameters(self) -> dict[str, Any]:
+        """The model's parameters by name (as Python floats where concrete)."""
+        out = {}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, jax.Array) and _is_concrete(v) and v.ndim == 0:
+                v = float(v)
+            out[f.name] = v
+        return out
+
+    def __call__(self, t, y, args=None):
+        return self.vector_field(t, y, args)
+
+
+class ODEOscillator(AbstractOscillator):
+    """Wrap a plain function as an oscillator, without subclassing.
+
+    Arguments:
+        fn: ``fn(t, y, params) -> dy/dt`` with ``y`` of shape ``(n,)`` and ``params`` any pytree
+            (converted leaf by leaf to float arrays, so it can be swept and differentiated).
+        params: the parameters passed to ``fn``.
+        y0: a state in the basin of the stable cycle; its length fixes ``n``.
+        period_hint: a rough period (default 2 pi).
+        names: state names (default ``x0, x1, ...``).
+
+    Example:
+        >>> def hopf(t, y, p):
+        ...     x, v = y; r2 = x**2 + v**2
+        ...     return jnp.stack([x - p["w"] * v - x * r2, p["w"] * x + v - v * r2])
+        >>> model = jp.ODEOscillator(hopf, {"w": 2.0}, y0=[0.5, 0.0], period_hint=3.0)
+        >>> cycle = jp.find_limit_cycle(model)   # period pi
+    """
+
+    fn: Callable = eqx.field(static=True)
+    params: PyTree
+    y0: Float[Array, " n"]
+    hint: Float[Array, ""]
+    names: tuple[str, ...] = eqx.field(static=True)
+
+    def __init__(self, fn, params=None, *, y0, period_hint=2 * np.pi, names=None):
+        if not callable(fn):
+            raise ValueError(f"fn must be callable, got {fn!r}")
+        self.fn = fn
+        self.params = jax.tree_util.tree_map(param, params)
+        y0 = param(y0)
+        if y0.ndim != 1 or y0.shape[0] < 2:
+            raise ValueError(f"y0 must be a 1-D state with at least 2 components, got shape {y0.shape}")
+        check_param("y0", y0, lambda v: True, "finite")
+        self.y0 = y0
+        check_param("period_hint", period_hint, lambda v: v > 0, "> 0")
+        self.hint = param(period_hint)
+        names = tuple(names) if names is not None else tuple(f"x{i}" for i in range(y0.shape[0]))
+        if len(names) != y0.shape[0]:
+            raise ValueError(f"names has {len(names)} entries but y0 has {y0.shape[0]} components")
+        self.names = names
+        out = jax.eval_shape(lambda: fn(0.0, self.y0, self.params))
+        if getattr(out, "shape", None) != self.y0.shape:
+            raise ValueError(
+                f"fn(t, y, params) must return an array of shape {self.y0.shape}, "
+                f"got {getattr(out, 'shape', type(out))}"
+            )
+
+    @property
+    def state_names(self) -> tuple[str, ...]:  # type: ignore[override]
+        return self.names
+
+    def vector_field(self, t, y, args=None):
+        return jnp.asarray(self.fn(t, y, self.params), dtype=y.dtype)
+
+    @property
+    def default_y0(self):
+        return self.y0
+
+    @property
+    def period_hint(self):
+        return self.hint
+
+    def parameters(self):
+        return {"params": self.params}

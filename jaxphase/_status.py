@@ -1,0 +1,60 @@
+"""Status codes of results (integer arrays, so they live inside compiled, vmapped code).
+
+``PhaseStatus`` is the per-point status of an asymptotic phase (see ``docs/conventions.md``):
+
+====  ===============  ==========================================================================
+code  name             meaning
+====  ===============  ==========================================================================
+0     CONVERGED        the phase estimate converged to ``phase_tol``; ``phase`` is valid
+1     MAX_TIME         still converging after ``max_periods`` periods; ``phase`` is NaN
+2     DIVERGED         the trajectory left the ball of radius ``escape_radius``; ``phase`` is NaN
+3     INVALID_INPUT    the initial condition was NaN or inf; ``phase`` is NaN
+4     EQUILIBRIUM      the trajectory sits on an equilibrium (a phaseless point); ``phase`` is NaN
+5     SOLVER_FAILED    the integrator failed (e.g. ``max_steps``); ``phase`` is NaN
+====  ===============  ==========================================================================
+"""
+
+import enum
+
+import numpy as np
+
+
+class PhaseStatus(enum.IntEnum):
+    CONVERGED = 0
+    MAX_TIME = 1
+    DIVERGED = 2
+    INVALID_INPUT = 3
+    EQUILIBRIUM = 4
+    SOLVER_FAILED = 5
+
+    @classmethod
+    def summary(cls, status) -> dict[str, int]:
+        """Count of points per status name, e.g. ``{"CONVERGED": 39998, "EQUILIBRIUM": 2}``."""
+        s = np.asarray(status).ravel()
+        return {m.name: int(np.sum(s == m.value)) for m in cls if np.any(s == m.value)}
+
+
+class CycleStatus(enum.IntEnum):
+    """Status of ``find_limit_cycle``."""
+
+    SUCCESS = 0
+    NEWTON_FAILED = 1
+    NO_OSCILLATION = 2
+    UNSTABLE = 3
+
+
+CYCLE_MESSAGES = {
+    CycleStatus.NEWTON_FAILED: (
+        "find_limit_cycle: Newton shooting did not converge (no periodic orbit near the initial "
+        "guess). Pass a better y0 or period_guess, or check the parameters."
+    ),
+    CycleStatus.NO_OSCILLATION: (
+        "find_limit_cycle: no oscillation found: the trajectory from y0 settled on an equilibrium "
+        "(or its period is far longer than period_guess). The model may have no stable limit "
+        "cycle for these parameters; try another y0 or pass period_guess."
+    ),
+    CycleStatus.UNSTABLE: (
+        "find_limit_cycle: the periodic orbit found is not stable (a non-trivial Floquet "
+        "multiplier has modulus >= 1): asymptotic phase is undefined around it."
+    ),
+}

@@ -1,0 +1,60 @@
+"""The ``jaxphase`` command line.
+
+Each subcommand lives in its own module of this package, exposing ``add_parser(subparsers)``
+(which sets ``func`` on its parser) and is listed in ``COMMANDS``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+#: Subcommand modules, in the order ``--help`` lists them.
+COMMANDS = ["models", "cycle", "isochrons"]
+OPTIONAL_COMMANDS = ["prc", "return_times", "figures"]
+
+
+class CLIError(Exception):
+    """A user error: printed as one line, exit code 2."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="jaxphase",
+        description="Phase analysis of oscillators: limit cycles, isochrons, phase responses.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMANDS + OPTIONAL_COMMANDS:
+        try:
+            mod = importlib.import_module(f".{name}", __name__)
+        except ModuleNotFoundError as e:
+            if name in OPTIONAL_COMMANDS and e.name == f"{__name__}.{name}":
+                continue
+            raise
+        mod.add_parser(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 0
+    try:
+        return int(args.func(args) or 0)
+    except (CLIError, ValueError) as e:
+        print(f"jaxphase {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except RuntimeError as e:  # runtime failures with a message of ours (e.g. no limit cycle)
+        msg = str(e).strip().splitlines()
+        print(f"jaxphase {args.command}: error: {msg[0] if msg else e}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(f"jaxphase {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
