@@ -1,0 +1,4 @@
+"""Plotting helpers (matplotlib). Each function returns the ``Figure`` and saves it if ``path``
+is given. Every axis is labelled with its units; phase colour maps run blue (0) to red (2 pi)."""
+
+from ._style import savefig as savefig

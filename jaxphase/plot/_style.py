@@ -1,0 +1,39 @@
+from __future__ import annotations
+
+import os
+
+import matplotlib
+
+if not os.environ.get("DISPLAY") and "MPLBACKEND" not in os.environ:
+    matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+
+#: Phase colour map: blue at 0 to red at 2 pi (paper Fig. 5). Cyclic maps hide the 0/2 pi cut,
+#: which is a feature of the paper's figures, so we keep its convention.
+PHASE_CMAP = "jet"
+PHASE_TICKS = [0, 1.5707963267948966, 3.141592653589793, 4.71238898038469, 6.283185307179586]
+PHASE_TICKLABELS = ["0", "π/2", "π", "3π/2", "2π"]
+
+
+def savefig(fig, path=None, dpi: int = 150):
+    """Save ``fig`` to ``path`` (creating folders) if given; return ``fig``."""
+    if path is not None:
+        path = os.fspath(path)
+        d = os.path.dirname(path)
+        if d:
+            os.makedirs(d, exist_ok=True)
+        fig.savefig(path, dpi=dpi, bbox_inches="tight")
+    return fig
+
+
+def new_figure(*args, **kwargs):
+    kwargs.setdefault("layout", "constrained")
+    return plt.subplots(*args, **kwargs)
+
+
+def state_label(model, i: int) -> str:
+    names = model.state_names
+    unit = getattr(model, "state_units", None)
+    u = f" [{unit[i]}]" if unit else ""
+    return f"{names[i]}{u}"
