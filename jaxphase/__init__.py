@@ -32,3 +32,8 @@ from ._phase import (
     asymptotic_phase as asymptotic_phase,
     phase_estimate as phase_estimate,
 )
+from ._isochron import (
+    PhaseMap as PhaseMap,
+    backward_isochrons as backward_isochrons,
+    isochron_map as isochron_map,
+)

@@ -103,7 +103,6 @@ def _advance(model, cycle, carry: _Carry, args, solver, rtol, atol, max_steps, p
     has a status or ``max_rounds`` rounds are done (or only ``stop_fraction`` still runs)."""
     T, omega = cycle.period, cycle.omega
     scale = jnp.max(jnp.abs(cycle.states))
-    speed = jnp.max(jnp.linalg.norm(cycle.velocities, axis=1))
     n_total = carry.y.shape[0]
 
     def vf(t, y, active):
@@ -138,8 +137,10 @@ def _advance(model, cycle, carry: _Carry, args, solver, rtol, atol, max_steps, p
         # The error model err_k ~ C d_k^2 is only trusted once successive estimates agree well.
         conv = active & (err < phase_tol) & (diff < 1e-3) & (c.rounds >= 1)
         escaped = active & (~finite | (jnp.sum(y**2, 1) >= escape_radius**2))
-        f = jax.vmap(model.vector_field, in_axes=(None, 0, None))(t, y, args)
-        at_rest = active & (jnp.linalg.norm(f, axis=1) < 1e-9 * speed) & (dist > 1e-3 * scale)
+        # A point that did not move over a whole period, away from the cycle, sits on an
+        # equilibrium (near an unstable one it would have moved by a factor ~exp(lambda T)).
+        moved = jnp.max(jnp.abs(y - c.y), axis=1)
+        at_rest = active & (moved <= 1e-13 * scale) & (dist > 1e-3 * scale) & ~failed
         status = c.status
         status = jnp.where(conv, PhaseStatus.CONVERGED, status)
         status = jnp.where(escaped, PhaseStatus.DIVERGED, status)

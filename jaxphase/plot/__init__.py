@@ -2,3 +2,8 @@
 is given. Every axis is labelled with its units; phase colour maps run blue (0) to red (2 pi)."""
 
 from ._style import savefig as savefig
+from ._phase_maps import (
+    phase_map as phase_map,
+    phase_surface as phase_surface,
+    time_histories as time_histories,
+)

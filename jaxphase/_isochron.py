@@ -1,0 +1,334 @@
+"""Isochron maps on 2-D grids, their level sets, and isochrons by backward integration."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import time
+from collections.abc import Sequence
+
+import diffrax as dfx
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+from jaxtyping import Array, Float, Int, PyTree
+
+from ._cycle import LimitCycle
+from ._interp import TWO_PI
+from ._models.base import AbstractOscillator
+from ._phase import asymptotic_phase, phase_estimate
+from ._status import PhaseStatus
+
+
+class PhaseMap(eqx.Module):
+    """Asymptotic phase on a 2-D grid of initial conditions.
+
+    Attributes:
+        x, y: grid axes, shapes ``(nx,)`` and ``(ny,)``.
+        phase: radians in [0, 2 pi), shape ``(ny, nx)`` (row ``i`` is ``y[i]``); NaN where
+            ``status`` is not ``CONVERGED``.
+        status: `PhaseStatus` codes, shape ``(ny, nx)``.
+        labels: names of the two axes (e.g. ``("x", "v")``).
+        meta: JSON-able settings (model, parameters, period, tolerances, timing).
+    """
+
+    x: Float[Array, " nx"]
+    y: Float[Array, " ny"]
+    phase: Float[Array, "ny nx"]
+    status: Int[Array, "ny nx"]
+    labels: tuple[str, str] = ("x", "y")
+    meta: dict = eqx.field(default_factory=dict)
+
+    def __check_init__(self):
+        ny, nx = np.shape(self.y)[0], np.shape(self.x)[0]
+        if np.shape(self.phase) != (ny, nx) or np.shape(self.status) != (ny, nx):
+            raise ValueError(
+                f"phase and status must have shape (ny, nx) = {(ny, nx)}, got "
+                f"{np.shape(self.phase)} and {np.shape(self.status)}"
+            )
+
+    def isochrons(self, levels: int | Sequence[float] = 10) -> dict[float, list[np.ndarray]]:
+        """Isochron curves as level sets of the phase field.
+
+        Arguments:
+            levels: phases (radians) or a number ``k`` of equally spaced phases ``2 pi j / k``.
+
+        Returns:
+            ``{level: [curve, ...]}``, each curve an array ``(m, 2)`` of (x, y) points. The
+            0/2 pi cut is handled by contouring ``sin(phase - level)`` where
+            ``cos(phase - level) > 0``, so no spurious line appears along the cut.
+        """
+        import contourpy
+
+        if isinstance(levels, int):
+            levels = [TWO_PI * j / levels for j in range(levels)]
+        x, y, ph = np.asarray(self.x), np.asarray(self.y), np.asarray(self.phase)
+        out = {}
+        for c in levels:
+            f = np.sin(ph - c)
+            f = np.ma.masked_where(~np.isfinite(ph) | (np.cos(ph - c) < 0.2), f)
+            gen = contourpy.contour_generator(x, y, f, line_type="Separate")
+            out[float(c)] = [ln for ln in gen.lines(0.0) if len(ln) > 1]
+        return out
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Write to ``path`` (``.npz``: arrays plus JSON metadata)."""
+        path = os.fspath(path)
+        os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
+        np.savez_compressed(
+            path, x=np.asarray(self.x), y=np.asarray(self.y), phase=np.asarray(self.phase),
+            status=np.asarray(self.status), labels=np.asarray(self.labels),
+            meta=np.asarray(json.dumps(self.meta)),
+        )
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> PhaseMap:
+        with np.load(path) as d:
+            return cls(x=jnp.asarray(d["x"]), y=jnp.asarray(d["y"]), phase=jnp.asarray(d["phase"]),
+                       status=jnp.asarray(d["status"]), labels=tuple(str(s) for s in d["labels"]),
+                       meta=json.loads(str(d["meta"])))
+
+    def summary(self) -> dict[str, int]:
+        return PhaseStatus.summary(self.status)
+
+    def plot(self, cycle: LimitCycle | None = None, **kwargs):
+        """Fig. 5-style figure; see [`jaxphase.plot.phase_map`][]."""
+        from .plot import phase_map
+
+        return phase_map(self, cycle, **kwargs)
+
+
+def _grid_states(model, xs, ys, axes, base):
+    X, Y = np.meshgrid(xs, ys)
+    pts = np.broadcast_to(np.asarray(base, dtype=float), X.shape + (model.n,)).copy()
+    pts[..., axes[0]] = X
+    pts[..., axes[1]] = Y
+    return pts.reshape(-1, model.n)
+
+
+def _fingerprint(model, cycle, xs, ys, axes, base, settings) -> str:
+    blob = json.dumps(
+        {"model": repr(model), "period": float(cycle.period), "y0": np.asarray(cycle.y0).tolist(),
+         "x": [float(xs[0]), float(xs[-1]), len(xs)], "y": [float(ys[0]), float(ys[-1]), len(ys)],
+         "axes": list(axes), "base": np.asarray(base).tolist(), "settings": settings},
+        sort_keys=True, default=str,
+    )
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def isochron_map(
+    model: AbstractOscillator,
+    cycle: LimitCycle,
+    xlim: tuple[float, float],
+    ylim: tuple[float, float],
+    shape: int | tuple[int, int] = 200,
+    *,
+    axes: tuple[int, int] = (0, 1),
+    base_state: Float[Array, " n"] | None = None,
+    chunk_size: int = 20_000,
+    checkpoint_dir: str | os.PathLike | None = None,
+    progress: bool = True,
+    **phase_kwargs,
+) -> PhaseMap:
+    """Asymptotic phase over a uniform 2-D grid of initial conditions.
+
+    For models with more than two states the grid is a slice: state components ``axes`` vary
+    over ``xlim`` x ``ylim``, the others are taken from ``base_state`` (default ``cycle.y0``).
+
+    The grid is processed in chunks of ``chunk_size`` points (one compiled call each, the last
+    padded, so one compilation serves them all), with a progress bar. With ``checkpoint_dir``
+    every finished chunk is written to disk at once, and a rerun with the same settings resumes
+    from the finished chunks (an interrupted sweep loses at most the chunk in flight).
+
+    Arguments:
+        model, cycle: the oscillator and its `LimitCycle`.
+        xlim, ylim: ranges of the two axes.
+        shape: grid size, ``N`` for ``N x N`` or ``(nx, ny)``.
+        phase_kwargs: passed to [`jaxphase.asymptotic_phase`][] (``rtol``, ``phase_tol``, ...).
+
+    Returns:
+        A `PhaseMap` (``meta`` holds the settings and timing).
+
+    Example:
+        >>> model = jp.VanDerPol(); cycle = jp.find_limit_cycle(model)
+        >>> pm = jp.isochron_map(model, cycle, (-3, 3), (-3, 3), 200)
+        >>> curves = pm.isochrons(10); pm.save("vdp.npz")
+    """
+    nx, ny = (shape, shape) if isinstance(shape, int) else tuple(shape)
+    if nx < 2 or ny < 2:
+        raise ValueError(f"shape must be at least 2 x 2, got {(nx, ny)}")
+    for name, lim in (("xlim", xlim), ("ylim", ylim)):
+        if len(lim) != 2 or not np.all(np.isfinite(lim)) or not lim[0] < lim[1]:
+            raise ValueError(f"{name} must be (low, high) with low < high, got {tuple(lim)}")
+    if len(axes) != 2 or axes[0] == axes[1] or not all(0 <= a < model.n for a in axes):
+        raise ValueError(f"axes must be two distinct state indices in [0, {model.n}), got {axes}")
+    if chunk_size < 1:
+        raise ValueError(f"chunk_size must be >= 1, got {chunk_size}")
+    base = np.asarray(cycle.y0 if base_state is None else base_state, dtype=float)
+    if base.shape != (model.n,):
+        raise ValueError(f"base_state must have shape ({model.n},), got {base.shape}")
+    xs, ys = np.linspace(*xlim, nx), np.linspace(*ylim, ny)
+    pts = _grid_states(model, xs, ys, axes, base)
+    total = pts.shape[0]
+    size = min(chunk_size, total)
+    n_chunks = -(-total // size)
+    settings = {k: (v if isinstance(v, (int, float, str)) else repr(v)) for k, v in phase_kwargs.items()}
+    key = _fingerprint(model, cycle, xs, ys, axes, base, settings)
+    phase = np.full(total, np.nan)
+    status = np.full(total, int(PhaseStatus.MAX_TIME))
+    done = np.zeros(n_chunks, bool)
+    if checkpoint_dir is not None:
+        checkpoint_dir = os.fspath(checkpoint_dir)
+        os.makedirs(checkpoint_dir, exist_ok=True)
+        manifest = os.path.join(checkpoint_dir, "manifest.json")
+        if os.path.exists(manifest):
+            with open(manifest) as f:
+                old = json.load(f)
+            if old.get("key") != key:
+                raise ValueError(
+                    f"checkpoint_dir {checkpoint_dir!r} holds a different sweep (settings differ); "
+                    "use another folder or delete it"
+                )
+        with open(manifest, "w") as f:
+            json.dump({"key": key, "chunks": n_chunks, "chunk_size": size, "shape": [ny, nx]}, f)
+        for i in range(n_chunks):
+            fn = os.path.join(checkpoint_dir, f"chunk_{i:05d}.npz")
+            if os.path.exists(fn):
+                with np.load(fn) as d:
+                    sl = slice(i * size, min((i + 1) * size, total))
+                    phase[sl], status[sl] = d["phase"], d["status"]
+                done[i] = True
+
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=total, initial=int(sum(min(size, total - i * size) for i in np.nonzero(done)[0])),
+                   unit="pt", desc=f"isochron map {ny}x{nx}", leave=False)
+    t_start = time.perf_counter()
+    for i in range(n_chunks):
+        if done[i]:
+            continue
+        sl = slice(i * size, min((i + 1) * size, total))
+        chunk = pts[sl]
+        m = chunk.shape[0]
+        if m < size:  # pad with the cycle's phase-zero state: converges at once, keeps the shape
+            chunk = np.concatenate([chunk, np.broadcast_to(np.asarray(cycle.y0), (size - m, model.n))])
+        res = asymptotic_phase(model, cycle, chunk, **phase_kwargs)
+        phase[sl] = np.asarray(res.phase)[:m]
+        status[sl] = np.asarray(res.status)[:m]
+        if checkpoint_dir is not None:
+            tmp = os.path.join(checkpoint_dir, f".chunk_{i:05d}.tmp.npz")
+            np.savez(tmp, phase=phase[sl], status=status[sl])
+            os.replace(tmp, os.path.join(checkpoint_dir, f"chunk_{i:05d}.npz"))
+        if bar is not None:
+            bar.update(m)
+    if bar is not None:
+        bar.close()
+    elapsed = time.perf_counter() - t_start
+    names = model.state_names
+    meta = {
+        "model": type(model).__name__,
+        "parameters": {k: v for k, v in model.parameters().items() if isinstance(v, float)},
+        "period": float(cycle.period),
+        "axes": list(axes),
+        "base_state": base.tolist(),
+        "settings": settings,
+        "seconds": elapsed,
+    }
+    return PhaseMap(x=jnp.asarray(xs), y=jnp.asarray(ys), phase=jnp.asarray(phase.reshape(ny, nx)),
+                    status=jnp.asarray(status.reshape(ny, nx)), labels=(names[axes[0]], names[axes[1]]),
+                    meta=meta)
+
+
+@eqx.filter_jit
+def _backward_kernel(model, cycle, thetas, s, periods, lo, hi, args, rtol, atol, max_steps):
+    T = cycle.period
+    p = cycle.state(thetas)  # (P, 2)
+    z = cycle.prc(thetas)
+    v = jnp.stack([-z[:, 1], z[:, 0]], 1) / jnp.linalg.norm(z, axis=1, keepdims=True)
+    # q(s) on the linear isochron, both branches: (P, 2, S, 2)
+    q = p[:, None, None, :] + jnp.array([1.0, -1.0])[None, :, None, None] * s[None, None, :, None] * v[:, None, None, :]
+    shape = q.shape
+    q = q.reshape(-1, 2)
+    target = jnp.broadcast_to(thetas[:, None, None], shape[:3]).reshape(-1)
+    zq = jnp.broadcast_to(z[:, None, None, :], shape).reshape(-1, 2)
+
+    vf = lambda t, y, a: jax.vmap(model.vector_field, in_axes=(None, 0, None))(t, y, args)
+    controller = dfx.PIDController(rtol=rtol, atol=atol, norm=optx.max_norm)
+
+    def phase_of(q):
+        # One period forward shrinks the distance by the Floquet multiplier, so the linear
+        # isochron estimate there is accurate to O((rho s)^2).
+        y = dfx.diffeqsolve(dfx.ODETerm(vf), dfx.Dopri8(), 0.0, T, T / 64, q,
+                            stepsize_controller=controller, max_steps=max_steps).ys[-1]
+        th, _ = phase_estimate(cycle, y)
+        return th
+
+    def correct(q, _):
+        d = jnp.mod(phase_of(q) - target + jnp.pi, TWO_PI) - jnp.pi
+        return q - (d / jnp.sum(zq * zq, 1))[:, None] * zq, None
+
+    q, _ = jax.lax.scan(correct, q, None, length=2)
+
+    def caged(t, y, a):
+        inside = jnp.all((y >= lo) & (y <= hi), axis=1)
+        return jnp.where(inside[:, None], vf(t, y, a), 0.0)
+
+    ts = -T * jnp.arange(periods + 1)
+    sol = dfx.diffeqsolve(dfx.ODETerm(caged), dfx.Dopri8(), 0.0, ts[-1], -T / 64, q,
+                          saveat=dfx.SaveAt(ts=ts), stepsize_controller=controller,
+                          max_steps=max_steps, throw=False)
+    ys = sol.ys  # (K+1, P*2*S, 2)
+    inside = jnp.all((ys > lo) & (ys < hi), axis=2)
+    ys = jnp.where(inside[..., None], ys, jnp.nan)
+    # (K+1, P, 2, S, 2) -> (P, 2, K+1, S, 2): branch curves ordered by distance from the cycle.
+    return jnp.transpose(ys.reshape((periods + 1,) + shape), (1, 2, 0, 3, 4))
+
+
+def backward_isochrons(
+    model: AbstractOscillator,
+    cycle: LimitCycle,
+    phases: Sequence[float] | int = 10,
+    *,
+    xlim: tuple[float, float] = (-3.0, 3.0),
+    ylim: tuple[float, float] = (-3.0, 3.0),
+    periods: int = 8,
+    samples: int = 200,
+    s0: float = 1e-5,
+    args: PyTree = None,
+    rtol: float = 1e-10,
+    atol: float = 1e-10,
+    max_steps: int = 100_000,
+) -> dict[float, list[np.ndarray]]:
+    """Isochrons of a planar cycle by backward integration (Guckenheimer 1975; the paper's [25]).
+
+    Points ``gamma(theta) +/- s v`` on the linear isochron (``v`` perpendicular to the PRC
+    ``Z(theta)``), with ``s`` spanning one fundamental domain ``[s0, s0 / |rho|]`` (``rho`` the
+    non-trivial Floquet multiplier), are first corrected onto the isochron by two Newton steps
+    on their phase, then flowed backward by whole periods: ``phi_{-kT}`` maps the isochron of
+    ``theta`` onto itself, so the images for ``k = 0..periods`` trace both branches. Points
+    leaving the box ``xlim x ylim`` are dropped (NaN).
+
+    Returns:
+        ``{theta: [inner_branch, outer_branch]}``, each an ``(m, 2)`` array of points ordered
+        away from the cycle (NaN rows where the branch left the box).
+    """
+    if model.n != 2:
+        raise ValueError(f"backward_isochrons needs a planar model (n = 2), got n = {model.n}")
+    if isinstance(phases, int):
+        phases = [TWO_PI * j / phases for j in range(phases)]
+    rho = float(np.min(np.abs(np.asarray(cycle.floquet_multipliers[1:]))))
+    if not 0 < rho < 1:
+        raise ValueError(f"the non-trivial Floquet multiplier must be in (0, 1), got {rho}")
+    s = s0 * np.exp(np.linspace(0.0, -np.log(rho), samples, endpoint=False))
+    thetas = jnp.asarray(np.asarray(phases, dtype=float))
+    lo = jnp.array([xlim[0], ylim[0]], dtype=float)
+    hi = jnp.array([xlim[1], ylim[1]], dtype=float)
+    curves = _backward_kernel(model, cycle, thetas, jnp.asarray(s), int(periods), lo, hi, args, rtol,
+                              atol, max_steps)
+    curves = np.asarray(curves)
+    return {float(th): [curves[i, b].reshape(-1, 2) for b in range(2)] for i, th in enumerate(phases)}

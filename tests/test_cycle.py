@@ -1,0 +1,107 @@
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxphase as jp
+
+VDP_PERIOD = 6.66328685932313  # mu = 1, literature value to 15 digits
+
+
+def test_van_der_pol_period_and_floquet(vdp):
+    _, cycle = vdp
+    # Shooting at rtol 1e-12 with Newton tol 1e-10: the period is good to ~1e-11.
+    assert abs(float(cycle.period) - VDP_PERIOD) < 1e-9
+    assert int(cycle.status) == jp.CycleStatus.SUCCESS
+    mults = np.asarray(cycle.floquet_multipliers)
+    assert abs(mults[0] - 1) < 1e-8
+    assert abs(abs(mults[1]) - 8.597e-4) < 1e-6
+    # Liouville: the product of multipliers is exp(int div F dt) = exp(mu int (1 - x^2) dt).
+    x = np.asarray(cycle.states[:, 0])
+    div = np.mean(1 - x**2) * float(cycle.period)
+    assert abs(np.prod(mults).real - np.exp(div)) < 1e-8
+    assert float(cycle.closure_error) < 1e-9
+    # Phase zero is the maximum of x: v = 0 there and x is the largest sample.
+    assert abs(float(cycle.y0[1])) < 1e-9
+    assert float(cycle.y0[0]) >= float(jnp.max(cycle.states[:, 0])) - 1e-12
+    assert cycle.states.shape == (8192, 2) and cycle.theta.shape == (8192,)
+
+
+def test_cycle_interpolant_matches_integration(vdp):
+    model, cycle = vdp
+    theta = jnp.array([0.1, 1.3, 2.9, 5.5])
+    ref = jp.simulate(model, cycle.y0, float(theta[-1] / cycle.omega), num_samples=2).ys[-1]
+    np.testing.assert_allclose(cycle.state(theta[-1]), ref, atol=1e-8)
+    np.testing.assert_allclose(cycle.state(cycle.theta[:5]), cycle.states[:5], atol=1e-14)
+
+
+@pytest.mark.parametrize("omega, c", [(1.0, 0.0), (2.0, 0.7), (1.0, -1.5)])
+def test_stuart_landau_closed_form(omega, c):
+    model = jp.StuartLandau(omega=omega, c=c)
+    cycle = jp.find_limit_cycle(model)
+    th = cycle.theta
+    assert abs(float(cycle.period) - 2 * np.pi / (omega - c)) < 1e-10
+    np.testing.assert_allclose(cycle.states, jnp.stack([jnp.cos(th), jnp.sin(th)], 1), atol=1e-9)
+    # The adjoint PRC against Z = (-sin - c cos, cos - c sin): limited by the 1e-12 solves.
+    np.testing.assert_allclose(cycle.Z, model.exact_prc(th), atol=1e-8)
+    assert abs(abs(complex(cycle.floquet_multipliers[1])) - np.exp(-2 * float(cycle.period))) < 1e-9
+    assert float(cycle.normalisation_error) < 1e-8
+
+
+def test_period_gradient_matches_finite_differences():
+    period = lambda mu: jp.find_limit_cycle(jp.VanDerPol(mu=mu)).period
+    g = float(jax.grad(period)(1.0))
+    h = 1e-4
+    fd = (float(period(1.0 + h)) - float(period(1.0 - h))) / (2 * h)
+    # Central differences have O(h^2) ~ 1e-8 truncation error; shooting noise ~1e-11 / h.
+    assert abs(g - fd) < 1e-6 * abs(fd)
+
+
+def test_user_function_route():
+    def hopf(t, y, p):
+        x, v = y
+        r2 = x**2 + v**2
+        return jnp.stack([x - p["w"] * v - x * r2, p["w"] * x + v - v * r2])
+
+    model = jp.ODEOscillator(hopf, {"w": 2.0}, y0=[0.5, 0.0], period_hint=3.0)
+    cycle = jp.find_limit_cycle(model)
+    assert abs(float(cycle.period) - np.pi) < 1e-10
+
+
+def test_section_phase_condition_and_shift(vdp):
+    model, cycle = vdp
+    # Phase zero at the upward crossing of x = 0 (v > 0 there).
+    c2 = jp.find_limit_cycle(model, phase_condition=jp.Section(normal=[1.0, 0.0], offset=0.0))
+    assert abs(float(c2.y0[0])) < 1e-9 and float(c2.y0[1]) > 0
+    assert abs(float(c2.period) - float(cycle.period)) < 1e-9
+    # The same point is found on the default cycle at some phase; shifting there reproduces c2.
+    th = jnp.asarray(cycle.theta)
+    idx = int(jnp.argmin(jnp.linalg.norm(cycle.states - c2.y0, axis=1)))
+    shifted = cycle.shift(float(th[idx]))
+    assert float(jnp.linalg.norm(shifted.y0 - c2.y0)) < 2 * np.pi / 8192 * 3
+
+
+def test_no_oscillation_is_a_clear_error():
+    # A damped linear oscillator: every trajectory spirals into the origin.
+    damped = jp.ODEOscillator(lambda t, y, p: jnp.stack([y[1], -y[0] - 0.5 * y[1]]), None,
+                              y0=[1.0, 0.0])
+    with pytest.raises(RuntimeError, match="no oscillation found"):
+        jp.find_limit_cycle(damped)
+    cycle = jp.find_limit_cycle(damped, throw=False)
+    assert int(cycle.status) == jp.CycleStatus.NO_OSCILLATION
+
+
+def test_start_on_equilibrium_is_a_clear_error():
+    with pytest.raises(RuntimeError, match="no oscillation found"):
+        jp.find_limit_cycle(jp.VanDerPol(), y0=[0.0, 0.0])
+
+
+def test_bad_arguments():
+    with pytest.raises(ValueError, match=r"y0 must have shape \(2,\)"):
+        jp.find_limit_cycle(jp.VanDerPol(), y0=[1.0, 2.0, 3.0])
+    with pytest.raises(ValueError, match="y0 must be finite"):
+        jp.find_limit_cycle(jp.VanDerPol(), y0=[np.nan, 0.0])
+    with pytest.raises(ValueError, match="period_guess must be a positive"):
+        jp.find_limit_cycle(jp.VanDerPol(), period_guess=-3.0)
+    with pytest.raises(ValueError, match="model must be a jaxphase oscillator"):
+        jp.find_limit_cycle(lambda t, y, a: y)
