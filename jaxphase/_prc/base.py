@@ -1,0 +1,210 @@
+"""The infinitesimal PRC: the result type, the method interface and the entry point."""
+
+from __future__ import annotations
+
+import abc
+import enum
+from typing import ClassVar
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, ArrayLike, Float, Int, PyTree
+
+from .._cycle import LimitCycle
+from .._interp import TWO_PI, hermite
+from .._models.base import AbstractOscillator
+
+
+class PRCStatus(enum.IntEnum):
+    """Per-phase status of a PRC sample (integer codes, so they live inside compiled code).
+
+    ====  ==================  ==================================================================
+    code  name                meaning
+    ====  ==================  ==================================================================
+    0     SUCCESS             ``Z`` at this phase is valid
+    1     SOLVER_FAILED       the integrator failed (e.g. ``max_steps``); ``Z`` is NaN
+    2     NOT_NORMALISED      ``|Z . F - omega| / omega`` exceeded the method's ``norm_tol``
+    3     NO_EVENT            direct method: no peak/section crossing where one was expected
+    ====  ==================  ==================================================================
+    """
+
+    SUCCESS = 0
+    SOLVER_FAILED = 1
+    NOT_NORMALISED = 2
+    NO_EVENT = 3
+
+    @classmethod
+    def summary(cls, status) -> dict[str, int]:
+        s = np.asarray(status).ravel()
+        return {m.name: int(np.sum(s == m.value)) for m in cls if np.any(s == m.value)}
+
+
+class PRC(eqx.Module):
+    """An infinitesimal phase response curve sampled on a uniform phase grid.
+
+    Convention (paper Eq. 2): a weak perturbation ``p(t)`` of the state changes the phase as
+    ``d theta / dt = omega + Z(theta) . p(t)``; a small instantaneous kick ``dy`` at phase
+    ``theta`` advances the asymptotic phase by ``Z(theta) . dy`` (radians, positive = advance).
+    ``Z`` is the gradient of the asymptotic phase on the cycle, so ``Z . F = omega``.
+
+    Attributes:
+        theta: the phases ``2 pi j / M`` (radians, zero at ``cycle.y0``), shape ``(M,)``.
+        Z: the PRC at ``theta``, shape ``(M, n)``, in rad per unit of each state component.
+        dZ: ``dZ / d theta``, the slopes of the Hermite interpolant in `PRC.evaluate`: the adjoint
+            equation ``dZ/dt = -J^T Z`` evaluated on the samples (central differences for
+            `DirectPRC`).
+        omega: the cycle's angular frequency (rad per time unit).
+        status: a `PRCStatus` code per phase.
+        normalisation_error: ``max |Z . F - omega| / omega`` over the valid phases, as the method
+            produced ``Z`` (before any renormalisation).
+        method: the name of the method that produced it.
+    """
+
+    theta: Float[Array, " M"]
+    Z: Float[Array, "M n"]
+    dZ: Float[Array, "M n"]
+    omega: Float[Array, ""]
+    status: Int[Array, " M"]
+    normalisation_error: Float[Array, ""]
+    method: str = eqx.field(static=True)
+
+    @property
+    def num_points(self) -> int:
+        return self.theta.shape[0]
+
+    @property
+    def ok(self) -> Array:
+        return self.status == PRCStatus.SUCCESS
+
+    def evaluate(self, theta: Float[ArrayLike, " *batch"]) -> Float[Array, "*batch n"]:
+        """``Z`` at any phase (radians, taken mod 2 pi): periodic cubic Hermite interpolation
+        with the adjoint-equation slopes, fourth order in the grid spacing."""
+        return hermite(self.Z, self.dZ, jnp.asarray(theta, dtype=float))
+
+    def summary(self) -> dict[str, int]:
+        return PRCStatus.summary(self.status)
+
+
+class AbstractPRCMethod(eqx.Module):
+    """A way to compute the infinitesimal PRC at given cycle phases.
+
+    Subclasses implement ``samples(model, cycle, theta, args) -> (Z, status, residual)`` with
+    ``theta`` of shape ``(M,)``, returning ``Z`` of shape ``(M, n)``, a `PRCStatus` code per phase
+    and ``max |Z . F - omega| / omega`` before any renormalisation. It runs under ``jit``.
+
+    ``exact_slopes``: whether the samples are accurate enough for the interpolant's slopes to
+    come from the adjoint equation (``dZ/dtheta = -J^T Z / omega``); otherwise (the O(amplitude)
+    direct method, whose columns may be partial) periodic central differences are used.
+    """
+
+    exact_slopes: ClassVar[bool] = True
+
+    @abc.abstractmethod
+    def samples(self, model, cycle: LimitCycle, theta, args):
+        raise NotImplementedError
+
+    @property
+    def name(self) -> str:
+        return type(self).__name__
+
+
+def prc_slopes(model, cycle: LimitCycle, theta, Z, args):
+    """``dZ/dtheta = -J(gamma(theta))^T Z / omega``, the adjoint equation at the samples."""
+
+    def one(th, z):
+        y = cycle.state(th)
+        _, vjp = jax.vjp(lambda yy: model.vector_field(0.0, yy, args), y)
+        return -vjp(z)[0] / cycle.omega
+
+    return jax.vmap(one)(theta, Z)
+
+
+def normalisation_residual(model, cycle, theta, Z, ok, args):
+    """``max |Z . F - omega| / omega`` over the phases where ``ok``."""
+    F = jax.vmap(lambda th: model.vector_field(0.0, cycle.state(th), args))(theta)
+    dots = jnp.sum(Z * F, axis=1)
+    return jnp.max(jnp.where(ok, jnp.abs(dots - cycle.omega), 0.0)) / cycle.omega, dots
+
+
+@eqx.filter_jit
+def _phase_response(model, cycle, method, num_points, args):
+    theta = jnp.arange(num_points) * (TWO_PI / num_points)
+    Z, status, residual = method.samples(model, cycle, theta, args)
+    Z = jnp.where((status == PRCStatus.SUCCESS)[:, None], Z, jnp.nan)
+    if method.exact_slopes:
+        dZ = prc_slopes(model, cycle, theta, jnp.nan_to_num(Z), args)
+    else:
+        dZ = (jnp.roll(Z, -1, axis=0) - jnp.roll(Z, 1, axis=0)) / (2 * TWO_PI / num_points)
+    dZ = jnp.where((status == PRCStatus.SUCCESS)[:, None], dZ, jnp.nan)
+    return PRC(
+        theta=theta,
+        Z=Z,
+        dZ=dZ,
+        omega=cycle.omega,
+        status=status,
+        normalisation_error=residual,
+        method=method.name,
+    )
+
+
+def phase_response(
+    model: AbstractOscillator,
+    cycle: LimitCycle,
+    *,
+    method: AbstractPRCMethod | None = None,
+    num_points: int = 256,
+    args: PyTree = None,
+) -> PRC:
+    """The infinitesimal phase response curve of ``model``'s limit cycle.
+
+    ``Z(theta)`` is in radians of phase per unit state perturbation, ``theta`` in [0, 2 pi) with
+    phase zero at ``cycle.y0`` (by default the maximum of the first state component), and
+    ``Z . F = omega`` on the cycle: ``d theta/dt = omega + Z(theta) . p(t)`` (paper Eq. 2).
+
+    Methods (strategy objects):
+
+    - `AdjointPRC` (default): the adjoint (Malkin) equation ``dZ/dt = -J^T Z`` integrated
+      backward along the cycle from the left Floquet vector (Ermentrout 1996; Brown, Moehlis &
+      Holmes 2004).
+    - `AutodiffPRC`: the left Floquet eigenvector of the monodromy matrix started at each phase,
+      by forward-mode autodiff through the solver, or the autodiff gradient of the asymptotic
+      phase after a number of periods.
+    - `DirectPRC`: kicks of finite amplitude and the shift of the following peak times, as
+      XPPAUT's PRC tool does (the paper's Fig. 6b); accurate to O(amplitude).
+
+    The result is differentiable with respect to the model's parameters (``jax.grad`` through
+    `find_limit_cycle` and the adjoint solve).
+
+    Arguments:
+        model: the oscillator.
+        cycle: its `LimitCycle` (from `find_limit_cycle`).
+        method: an `AbstractPRCMethod` (default `AdjointPRC()`).
+        num_points: number of phases ``2 pi j / num_points`` (>= 4).
+        args: passed to ``model.vector_field``.
+
+    Returns:
+        A `PRC` with ``theta``, ``Z`` (num_points, n), an ``evaluate(theta)`` interpolant and a
+        per-phase ``status``.
+
+    Example:
+        >>> model = jp.StuartLandau(omega=1.0, c=0.5); cycle = jp.find_limit_cycle(model)
+        >>> prc = jp.phase_response(model, cycle, num_points=64)
+        >>> prc.Z[0]   # (-c, 1) at phase zero, z = 1
+    """
+    from .adjoint import AdjointPRC
+
+    method = AdjointPRC() if method is None else method
+    if not isinstance(method, AbstractPRCMethod):
+        raise ValueError(f"method must be an AbstractPRCMethod (e.g. AdjointPRC()), got {method!r}")
+    if not isinstance(cycle, LimitCycle):
+        raise ValueError(f"cycle must be a LimitCycle, got {type(cycle).__name__}")
+    if cycle.states.shape[1] != model.n:
+        raise ValueError(f"cycle has {cycle.states.shape[1]} states but the model has {model.n}")
+    if int(num_points) != num_points or num_points < 4:
+        raise ValueError(f"num_points must be an integer >= 4, got {num_points}")
+    status = cycle.status
+    if not isinstance(status, jax.core.Tracer) and int(status) != 0:
+        raise ValueError(f"cycle.status is {int(status)} (not SUCCESS): no stable cycle to respond")
+    return _phase_response(model, cycle, method, int(num_points), args)
