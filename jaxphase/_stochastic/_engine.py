@@ -1,0 +1,180 @@
+"""The streaming SDE engine: a fixed-step scheme inside ``lax.scan`` over a stacked ensemble,
+with section crossings detected, interpolated and accumulated on the fly.
+
+Memory is bounded by the ensemble size, not the number of steps: the carry holds the current
+states, per-(path, section) running sums of return times, and fixed-size buffers of the first
+``max_store`` crossings and ``max_strobe`` stroboscopic points. Noise for path ``p`` and chunk
+``c`` comes from ``fold_in(fold_in(key, p), c)``, so a path's noise does not depend on how many
+paths run beside it (reproducible from the seed, ensemble-size independent).
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import jax.random as jr
+
+
+class EngineOutput(eqx.Module):
+    y: jax.Array  # (P, n_ext) final states
+    alive: jax.Array  # (P,) all states stayed finite
+    count: jax.Array  # (P, S) number of return intervals
+    total: jax.Array  # (P, S) sum of return times
+    total_sq: jax.Array  # (P, S) sum of squared return times
+    ncross: jax.Array  # (P, S) number of counted crossings
+    first: jax.Array  # (P, S) time of the first counted crossing (NaN if none)
+    buffer: jax.Array  # (P, S, K, 1 + dim): [return time (NaN for the first), crossing point]
+    strobe: jax.Array  # (P, Ks, dim) states at t0 + k * strobe_period, k = 1..Ks
+
+
+def path_keys(key, num_paths):
+    return jax.vmap(lambda p: jr.fold_in(key, p))(jnp.arange(num_paths))
+
+
+def chunk_noise(keys, c, chunk_len, m, dt):
+    """(L, P, m) increments dW ~ N(0, dt) and space-time Lévy areas H ~ N(0, dt/12)."""
+    z = jax.vmap(lambda k: jr.normal(jr.fold_in(k, c), (chunk_len, 2, m)))(keys)
+    z = jnp.moveaxis(z, 0, 1)  # (L, P, 2, m)
+    return jnp.sqrt(dt) * z[:, :, 0], jnp.sqrt(dt / 12) * z[:, :, 1]
+
+
+@eqx.filter_jit
+def run_engine(
+    model,
+    sections,
+    scheme,
+    y0,
+    keys,
+    dt,
+    t0,
+    transient,
+    strobe_period,
+    args,
+    num_chunks: int,
+    chunk_len: int,
+    max_store: int,
+    max_strobe: int,
+) -> EngineOutput:
+    P, dim, m, S = y0.shape[0], model.dim, model.noise_dim, len(sections)
+    rearm = jnp.stack([s.rearm for s in sections])
+
+    def gvals(Y):  # Y (P, dim) -> (P, S)
+        return jnp.stack([jax.vmap(s.g)(Y) for s in sections], axis=-1)
+
+    def admissible(Yc):  # Yc (P, S, dim) -> (P, S)
+        return jnp.stack([jax.vmap(s.admissible)(Yc[:, j]) for j, s in enumerate(sections)], -1)
+
+    def is_jump(g0, g1):
+        return jnp.stack([s.is_jump(g0[:, j], g1[:, j]) for j, s in enumerate(sections)], -1)
+
+    pi_, si_ = jnp.arange(P)[:, None], jnp.arange(S)[None, :]
+    zeros = jnp.zeros((P, S))
+    carry0 = dict(
+        y=y0,
+        g=gvals(y0[:, :dim]),
+        armed=jnp.zeros((P, S), bool),
+        alive=jnp.ones(P, bool),
+        last=zeros,
+        count=jnp.zeros((P, S), jnp.int32),
+        total=zeros,
+        total_sq=zeros,
+        ncross=jnp.zeros((P, S), jnp.int32),
+        first=jnp.full((P, S), jnp.nan),
+        buffer=jnp.full((P, S, max_store, 1 + dim), jnp.nan),
+        strobe=jnp.full((P, max(max_strobe, 1), dim), jnp.nan),
+    )
+
+    def step(c, xs):
+        i, dW, H = xs
+        t = t0 + i * dt
+        y = c["y"]
+        y1 = scheme.step(model, t, y, dt, dW, H, args)
+        alive = c["alive"] & jnp.all(jnp.isfinite(y1), axis=1)
+        y1 = jnp.where(alive[:, None], y1, y)  # freeze a diverged path (it is reported, not used)
+        g0, g1 = c["g"], gvals(y1[:, :dim])
+        cross = (g0 < 0) & (g1 >= 0) & ~is_jump(g0, g1) & alive[:, None]
+        s = jnp.where(cross, g0 / jnp.where(cross, g0 - g1, 1.0), 0.0)
+        tc = t + s * dt
+        yc = y[:, None, :dim] + s[..., None] * (y1 - y)[:, None, :dim]  # (P, S, dim)
+        counted = cross & c["armed"] & admissible(yc) & (tc >= transient)
+        has_prev = c["ncross"] > 0
+        rt = tc - c["last"]
+        ok = counted & has_prev
+        idx = jnp.where(counted & (c["ncross"] < max_store), c["ncross"], max_store)
+        rec = jnp.concatenate([jnp.where(has_prev, rt, jnp.nan)[..., None], yc], -1)
+        out = dict(
+            y=y1,
+            g=g1,
+            alive=alive,
+            armed=(c["armed"] & ~counted) | (g1 < -rearm),
+            last=jnp.where(counted, tc, c["last"]),
+            count=c["count"] + ok,
+            total=c["total"] + jnp.where(ok, rt, 0.0),
+            total_sq=c["total_sq"] + jnp.where(ok, rt**2, 0.0),
+            ncross=c["ncross"] + counted,
+            first=jnp.where(counted & ~has_prev, tc, c["first"]),
+            buffer=c["buffer"].at[pi_, si_, idx].set(rec, mode="drop"),
+            strobe=c["strobe"],
+        )
+        if max_strobe > 0:
+            k0 = jnp.floor((t - t0) / strobe_period)
+            k1 = jnp.floor((t + dt - t0) / strobe_period)
+            hit = k1 > k0
+            sk = (k1 * strobe_period - (t - t0)) / dt
+            ys = y[:, :dim] + sk * (y1 - y)[:, :dim]
+            kk = jnp.where(hit & (k1 <= max_strobe), k1 - 1, max_strobe).astype(jnp.int32)
+            out["strobe"] = c["strobe"].at[jnp.arange(P), kk].set(ys, mode="drop")
+        return out, None
+
+    def chunk(c, ci):
+        dW, H = chunk_noise(keys, ci, chunk_len, m, dt)
+        i = ci * chunk_len + jnp.arange(chunk_len)
+        c, _ = jax.lax.scan(step, c, (i, dW, H))
+        return c, None
+
+    c, _ = jax.lax.scan(chunk, carry0, jnp.arange(num_chunks))
+    return EngineOutput(
+        y=c["y"],
+        alive=c["alive"],
+        count=c["count"],
+        total=c["total"],
+        total_sq=c["total_sq"],
+        ncross=c["ncross"],
+        first=c["first"],
+        buffer=c["buffer"],
+        strobe=c["strobe"],
+    )
+
+
+@eqx.filter_jit
+def run_paths(
+    model, scheme, y0, keys, dt, t0, args, num_chunks: int, chunk_len: int, save_every: int
+):
+    """Like ``run_engine`` without sections, saving the ensemble every ``save_every`` steps:
+    returns ``(ts, ys)`` with ``ys`` of shape ``(P, num_saves, n_ext)`` (including ``t0``)."""
+    m = model.noise_dim
+
+    def step(y, xs):
+        i, dW, H = xs
+        return scheme.step(model, t0 + i * dt, y, dt, dW, H, args), None
+
+    def chunk(y, ci):
+        dW, H = chunk_noise(keys, ci, chunk_len, m, dt)
+        i = ci * chunk_len + jnp.arange(chunk_len)
+        ns = chunk_len // save_every
+
+        def block(y, xs):
+            y, _ = jax.lax.scan(step, y, xs)
+            return y, y
+
+        def split(a):
+            return a.reshape(ns, save_every, *a.shape[1:])
+
+        return jax.lax.scan(block, y, (split(i), split(dW), split(H)))
+
+    y, ys = jax.lax.scan(chunk, y0, jnp.arange(num_chunks))
+    ys = ys.reshape(-1, *y0.shape)
+    ys = jnp.concatenate([y0[None], ys], 0)
+    ts = t0 + dt * save_every * jnp.arange(ys.shape[0])
+    return ts, jnp.moveaxis(ys, 0, 1)

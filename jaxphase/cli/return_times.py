@@ -1,0 +1,103 @@
+"""``jaxphase return-times``: mean return times of a noisy oscillator to the paper's sections."""
+
+from __future__ import annotations
+
+
+def add_parser(sub):
+    from .._stochastic.noise import NOISY_MODELS
+
+    p = sub.add_parser(
+        "return-times",
+        help="return-time statistics of a noisy oscillator to the three sections of the paper",
+    )
+    p.add_argument(
+        "--model",
+        default="noisy-van-der-pol",
+        help=f"noisy model ({', '.join(sorted(NOISY_MODELS))}); default noisy-van-der-pol",
+    )
+    p.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="K=V",
+        help="model parameter, e.g. --param n=0.3 --param convention=increment-variance",
+    )
+    p.add_argument(
+        "--cycles",
+        type=float,
+        default=1200.0,
+        help="run length per path, in periods (default 1200)",
+    )
+    p.add_argument("--paths", type=int, default=16, help="independent paths (default 16)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--dt", type=float, default=0.005, help="time step (default 0.005)")
+    p.add_argument(
+        "--scheme",
+        choices=["sra1", "euler"],
+        default="sra1",
+        help="integration scheme (default sra1)",
+    )
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=run)
+
+
+def run(args):
+    import jax
+
+    from .._stochastic.noise import NOISY_MODELS
+    from .._stochastic.return_times import return_times
+    from .._stochastic.schemes import EulerMaruyamaScheme, SRA1Scheme
+    from . import CLIError
+    from ._common import dump_json, parse_params
+
+    if args.model not in NOISY_MODELS:
+        raise CLIError(
+            f"unknown noisy model {args.model!r}; known: {', '.join(sorted(NOISY_MODELS))}"
+        )
+    try:
+        model = NOISY_MODELS[args.model](**parse_params(args.param))
+    except TypeError as e:
+        raise CLIError(f"bad parameters for {args.model!r}: {e}") from None
+    if args.cycles <= 0:
+        raise CLIError(f"--cycles must be > 0, got {args.cycles}")
+    if args.paths < 1:
+        raise CLIError(f"--paths must be >= 1, got {args.paths}")
+    scheme = SRA1Scheme() if args.scheme == "sra1" else EulerMaruyamaScheme()
+    rt = return_times(
+        model,
+        key=jax.random.key(args.seed),
+        num_paths=args.paths,
+        num_cycles=args.cycles,
+        dt=args.dt,
+        scheme=scheme,
+        max_store=2,
+    )
+    summary = rt.summary()
+    bad = [k for k, v in summary.items() if v["status"] in ("NO_RETURNS", "ALL_DIVERGED")]
+    if bad:
+        raise CLIError(
+            f"no return-time statistics for {', '.join(bad)} "
+            f"({summary[bad[0]]['status']}); try a longer run or a smaller dt"
+        )
+    out = {
+        "model": type(model).__name__,
+        "parameters": {
+            k: float(v) for k, v in vars(model).items() if getattr(v, "ndim", None) == 0
+        },
+        "seed": args.seed,
+        "paths": args.paths,
+        "cycles_per_path": args.cycles,
+        "dt": args.dt,
+        "scheme": args.scheme,
+        "diverged_paths": rt.num_diverged,
+        "sections": summary,
+    }
+    if args.json:
+        print(dump_json(out))
+    else:
+        for name, s in summary.items():
+            print(
+                f"{name:32s} mean {s['mean']:.5f} +- {s['stderr']:.5f}  std {s['std']:.4f}  "
+                f"returns {s['num_returns']}  {s['status']}"
+            )
+    return 0
