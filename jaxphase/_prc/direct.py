@@ -64,6 +64,8 @@ class DirectPRC(AbstractPRCMethod):
         direction: ``None`` (every state axis, so ``Z`` is complete), a state index, or a tuple of
             indices; components not measured are NaN.
         cycles: number of events after the kick to wait (>= 1).
+        symmetric: kick by ``+A`` and ``-A`` and take the central difference, which cancels
+            the O(A) error (leaving O(A^2)); the default one-sided kick is what XPPAUT does.
         event: the event whose times are measured, an `AbstractPhaseCondition` (default
             ``MaximumOf(0)``, the maxima of the first state, XPPAUT's threshold/peak method).
         samples_per_period: output density on which events are located (Hermite error ~ h^4).
@@ -77,6 +79,7 @@ class DirectPRC(AbstractPRCMethod):
     )
     direction: int | tuple[int, ...] | None = eqx.field(static=True, default=None)
     cycles: int = eqx.field(static=True, default=1)
+    symmetric: bool = eqx.field(static=True, default=False)
     event: AbstractPhaseCondition = MaximumOf(0)
     samples_per_period: int = eqx.field(static=True, default=512)
     solver: dfx.AbstractSolver = dfx.Dopri8()
@@ -111,8 +114,11 @@ class DirectPRC(AbstractPRCMethod):
         m = theta.shape[0]
         T, omega = cycle.period, cycle.omega
         base = cycle.state(theta)
-        kicks = jnp.stack([base.at[:, i].add(self.amplitude) for i in axes])  # (k, m, n)
-        ys0 = jnp.concatenate([base[None], kicks]).reshape(-1, n)  # unkicked first
+        kicks = [base.at[:, i].add(self.amplitude) for i in axes]
+        # Reference: the unkicked cycle point, or (symmetric) the opposite kick.
+        refs = [base.at[:, i].add(-self.amplitude) for i in axes] if self.symmetric else [base]
+        ys0 = jnp.concatenate([jnp.stack(refs), jnp.stack(kicks)]).reshape(-1, n)
+        nref = len(refs)
 
         def vf(t, y, _):
             return jax.vmap(model.vector_field, in_axes=(None, 0, None))(t, y, args)
@@ -145,7 +151,7 @@ class DirectPRC(AbstractPRCMethod):
         t_exp = (jnp.mod(theta_e - theta, TWO_PI) + TWO_PI * (self.cycles - 1)) / omega
         # An event at the kick itself (theta = theta_e) must not be the first one counted.
         t_exp = jnp.where(t_exp < 0.25 * T, t_exp + T, t_exp)
-        t_exp = jnp.tile(t_exp, len(axes) + 1)  # (B,)
+        t_exp = jnp.tile(t_exp, len(axes) + nref)  # (B,)
         dt = ts[1] - ts[0]
         hit = (g[:-1] < 0) & (g[1:] >= 0) & (jnp.maximum(h[:-1], h[1:]) >= thr)  # (S-1, B)
         dist = jnp.abs(ts[:-1, None] - t_exp[None, :])
@@ -170,14 +176,18 @@ class DirectPRC(AbstractPRCMethod):
         nb = Y.shape[1]
         (lo, hi), _ = jax.lax.scan(bisect, (jnp.zeros(nb), jnp.ones(nb)), None, length=60)
         t_event = ts[j] + 0.5 * (lo + hi) * dt
-        t_event = t_event.reshape(len(axes) + 1, m)
-        found = found.reshape(len(axes) + 1, m)
-        dphi = (t_event[1:] - t_event[0]) / T  # (k, m): the paper's (T1 - T0) / T0
+        t_event = t_event.reshape(len(axes) + nref, m)
+        found = found.reshape(len(axes) + nref, m)
+        # dphi: the paper's (T1 - T0) / T0 for a kick of +A (a difference of event times).
+        if self.symmetric:
+            dphi = (t_event[nref:] - t_event[:nref]) / (2 * T)
+        else:
+            dphi = (t_event[nref:] - t_event[0]) / T
         zk = -TWO_PI * dphi / self.amplitude
         Z = jnp.full((m, n), jnp.nan)
         for r, i in enumerate(axes):
             Z = Z.at[:, i].set(zk[r])
-        ok_pt = found[0] & jnp.all(found[1:], axis=0)
+        ok_pt = jnp.all(found, axis=0)
         status = jnp.where(
             ~solved,
             PRCStatus.SOLVER_FAILED,
