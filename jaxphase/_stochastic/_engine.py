@@ -127,13 +127,14 @@ def run_engine(
             out["strobe"] = c["strobe"].at[jnp.arange(P), kk].set(ys, mode="drop")
         return out, None
 
-    def chunk(c, ci):
+    def chunk(ci, c):
         dW, H = chunk_noise(keys, ci, chunk_len, m, dt)
         i = ci * chunk_len + jnp.arange(chunk_len)
         c, _ = jax.lax.scan(step, c, (i, dW, H))
-        return c, None
+        return c
 
-    c, _ = jax.lax.scan(chunk, carry0, jnp.arange(num_chunks))
+    # A traced number of chunks: runs of any length share one compilation.
+    c = jax.lax.fori_loop(0, num_chunks, chunk, carry0)
     return EngineOutput(
         y=c["y"],
         alive=c["alive"],

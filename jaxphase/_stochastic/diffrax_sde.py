@@ -13,6 +13,8 @@ from jaxtyping import Array, PRNGKeyArray, PyTree
 
 from .noise import AbstractNoisyOscillator
 
+_DEFAULT_SOLVER = dfx.SRA1()
+
 
 def sde_terms(model: AbstractNoisyOscillator, brownian: dfx.AbstractBrownianPath):
     """``MultiTerm(ODETerm(drift), ControlTerm(B, W))``: the model as diffrax terms."""
@@ -53,7 +55,7 @@ def sample_paths_diffrax(
     key: PRNGKeyArray,
     num_paths: int = 16,
     dt: float = 0.005,
-    solver: dfx.AbstractSolver = dfx.SRA1(),
+    solver: dfx.AbstractSolver = _DEFAULT_SOLVER,
     num_saves: int = 101,
     y0=None,
     args: PyTree = None,

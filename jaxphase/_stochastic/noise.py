@@ -75,7 +75,8 @@ class AbstractNoisyOscillator(eqx.Module):
     def initial_state(
         self, key: PRNGKeyArray, y0: Float[ArrayLike, " n"]
     ) -> Float[Array, " n_ext"]:
-        """Extend an oscillator state ``y0`` with auxiliary processes drawn from their stationary law."""
+        """Extend an oscillator state ``y0`` with auxiliary processes drawn from their stationary
+        law."""
         return jnp.asarray(y0, dtype=float)
 
     @property
@@ -112,7 +113,8 @@ class AbstractNoisyOscillator(eqx.Module):
 class WhiteNoise(AbstractNoisyOscillator):
     r"""Additive white noise on the state of any oscillator: $dy = F(y)\,dt + \sqrt{2D}\,dW$.
 
-    Convention: ``D`` is the diffusion coefficient, ``<xi_i(t) xi_j(s)> = 2 D_i delta_ij delta(t-s)``.
+    Convention: ``D`` is the diffusion coefficient,
+    ``<xi_i(t) xi_j(s)> = 2 D_i delta_ij delta(t - s)``.
     If you think of the noise as ``sigma dW`` instead, use ``WhiteNoise.from_amplitude(model,
     sigma)`` (``D = sigma**2 / 2``).
 
@@ -164,7 +166,8 @@ class WhiteNoise(AbstractNoisyOscillator):
 
 class OUNoise(AbstractNoisyOscillator):
     r"""Coloured (Ornstein–Uhlenbeck) forcing ``gain * lam(t)`` added to one state component of
-    any oscillator: $\dot y_k = F_k(y) + g\,\lambda$, $d\lambda = \theta(\alpha - \lambda)dt + s\,dW$.
+    any oscillator: $\dot y_k = F_k(y) + g\,\lambda$,
+    $d\lambda = \theta(\alpha - \lambda)dt + s\,dW$.
 
     The extended state is ``(y, lam)``. ``lam(0)`` is drawn from the stationary law
     ``N(alpha, s**2 / (2 theta))`` by ``initial_state``; the correlation time is ``1 / theta``.

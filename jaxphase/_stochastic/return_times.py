@@ -17,6 +17,8 @@ from .noise import AbstractNoisyOscillator
 from .schemes import AbstractScheme, SRA1Scheme
 from .sections import AbstractSection, paper_sections
 
+_DEFAULT_SCHEME = SRA1Scheme()
+
 
 class ReturnStatus(enum.IntEnum):
     """Per-section status of return-time statistics (``mean`` etc. are NaN unless ``OK``).
@@ -185,10 +187,13 @@ def _initial_states(model, y0, keys):
     return jax.vmap(model.initial_state)(init_keys, y0)
 
 
-def _steps(t_total, dt, chunk_len=1024):
+#: Steps per noise chunk (static; the number of chunks is traced, so run lengths never recompile).
+CHUNK_LEN = 512
+
+
+def _steps(t_total, dt, chunk_len=CHUNK_LEN):
     n = max(int(math.ceil(t_total / dt - 1e-9)), 1)
-    L = min(chunk_len, n)
-    return int(math.ceil(n / L)), L
+    return int(math.ceil(n / chunk_len)), chunk_len
 
 
 def return_times(
@@ -200,7 +205,7 @@ def return_times(
     t1: float | None = None,
     num_cycles: float | None = None,
     dt: float = 0.005,
-    scheme: AbstractScheme = SRA1Scheme(),
+    scheme: AbstractScheme = _DEFAULT_SCHEME,
     y0: Float[ArrayLike, "... dim"] | None = None,
     transient: float | None = None,
     max_store: int = 256,
@@ -223,7 +228,8 @@ def return_times(
         num_cycles: run length in periods (``period_hint``) per path.
         dt: the fixed step (time units); ``ValueError`` if too large for the oscillation
             (``> period / 50``) or for the noise process (``dt * rate > 0.2``).
-        scheme: `SRA1Scheme()` (default; strong order 1.5 for additive noise) or `EulerMaruyamaScheme()`.
+        scheme: `SRA1Scheme()` (default; strong order 1.5 for additive noise) or
+            `EulerMaruyamaScheme()`.
         y0: initial oscillator state(s) (default ``model.default_y0``); auxiliary noise
             processes start in their stationary law.
         transient: crossings before this time are not counted (default 3 periods).
@@ -242,7 +248,8 @@ def return_times(
     """
     if not isinstance(model, AbstractNoisyOscillator):
         raise ValueError(
-            f"model must be a noisy oscillator (AbstractNoisyOscillator, e.g. WhiteNoise(model, D)),"
+            "model must be a noisy oscillator (AbstractNoisyOscillator, e.g. "
+            "WhiteNoise(model, D)),"
             f" got {type(model).__name__}"
         )
     if sections is None:
@@ -280,7 +287,7 @@ def return_times(
         jnp.asarray(transient),
         jnp.asarray(strobe_period or 1.0),
         args,
-        nc,
+        jnp.asarray(nc),
         L,
         int(max_store),
         int(max_strobe),
@@ -316,7 +323,7 @@ def simulate_sde(
     num_paths: int = 1,
     dt: float = 0.005,
     save_every: int = 10,
-    scheme: AbstractScheme = SRA1Scheme(),
+    scheme: AbstractScheme = _DEFAULT_SCHEME,
     y0=None,
     args: PyTree = None,
 ) -> SamplePaths:

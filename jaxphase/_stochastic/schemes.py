@@ -16,7 +16,6 @@ from typing import ClassVar
 
 import equinox as eqx
 import jax
-import jax.numpy as jnp
 
 
 def _drift(model, t, y, args):
