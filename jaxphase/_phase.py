@@ -103,14 +103,20 @@ def _advance(model, cycle, carry: _Carry, args, solver, rtol, atol, max_steps, p
     has a status or ``max_rounds`` rounds are done (or only ``stop_fraction`` still runs)."""
     T, omega = cycle.period, cycle.omega
     scale = jnp.max(jnp.abs(cycle.states))
+    # A trajectory this much faster than anything on the cycle is running away (possibly to a
+    # finite-time blow-up that would stall the shared step size for the whole batch).
+    escape_speed = 1e3 * jnp.max(jnp.linalg.norm(cycle.velocities, axis=1))
     n_total = carry.y.shape[0]
+    fields = lambda t, y: jax.vmap(model.vector_field, in_axes=(None, 0, None))(t, y, args)
+
+    def escaping(y, f):
+        return (jnp.sum(y**2, 1) >= escape_radius**2) | (jnp.sum(f**2, 1) >= escape_speed**2)
 
     def vf(t, y, active):
-        # Frozen points (done, or outside the escape ball) get a zero vector field: they stop
-        # constraining the shared step size and cannot overflow.
-        inside = jnp.sum(y**2, 1) < escape_radius**2
-        f = jax.vmap(model.vector_field, in_axes=(None, 0, None))(t, y, args)
-        return jnp.where((active & inside)[:, None], f, 0.0)
+        # Frozen points (done, or escaping) get a zero vector field: they stop constraining the
+        # shared step size and cannot overflow.
+        f = fields(t, y)
+        return jnp.where((active & ~escaping(y, f))[:, None], f, 0.0)
 
     term = dfx.ODETerm(vf)
     controller = dfx.PIDController(rtol=rtol, atol=atol, norm=optx.max_norm)
@@ -135,8 +141,11 @@ def _advance(model, cycle, carry: _Carry, args, solver, rtol, atol, max_steps, p
         ratio = jnp.clip(ratio, 0.0, 0.99)
         err = diff * ratio / (1 - ratio)
         # The error model err_k ~ C d_k^2 is only trusted once successive estimates agree well.
-        conv = active & (err < phase_tol) & (diff < 1e-3) & (c.rounds >= 1)
-        escaped = active & (~finite | (jnp.sum(y**2, 1) >= escape_radius**2))
+        # On the cycle to solver accuracy (distance no longer shrinks), the linear estimate is
+        # exact to O(d^2) ~ 1e-16 and only integration noise is left.
+        on_cycle = dist < 1e-8 * scale
+        conv = active & ((err < phase_tol) | on_cycle) & (diff < 1e-3) & (c.rounds >= 1)
+        escaped = active & (~finite | escaping(y, fields(t, y)))
         # A point that did not move over a whole period, away from the cycle, sits on an
         # equilibrium (near an unstable one it would have moved by a factor ~exp(lambda T)).
         moved = jnp.max(jnp.abs(y - c.y), axis=1)
@@ -204,7 +213,7 @@ def asymptotic_phase(
         phase_tol: target phase error (rad).
         max_periods: time limit, in periods; later points get ``MAX_TIME``.
         escape_radius: trajectories leaving this ball are ``DIVERGED`` (default 1e3 times the
-            cycle's size).
+            cycle's size), as are those moving 1e3 times faster than the fastest cycle point.
         solver, rtol, atol, max_steps: integration settings (per round of one period).
 
     Returns:
@@ -242,6 +251,11 @@ def asymptotic_phase(
     bad = ~np.all(np.isfinite(flat), axis=1)
     # A NaN row would make the shared step size collapse for everyone: swap in a harmless state.
     flat = np.where(bad[:, None], np.asarray(cycle.y0), flat)
+    # Pad to a bucket size (with on-cycle states, which converge at once) so that batches of
+    # nearby sizes share one compilation.
+    size = n if n > 4096 and n % 1024 == 0 else _next_bucket(n)
+    flat = np.concatenate([flat, np.broadcast_to(np.asarray(cycle.y0), (size - n, model.n))])
+    bad = np.concatenate([bad, np.zeros(size - n, bool)])
     settings = dict(args=args, solver=solver, rtol=rtol, atol=atol, max_steps=max_steps,
                     phase_tol=phase_tol, escape_radius=float(escape_radius))
 
@@ -254,7 +268,7 @@ def asymptotic_phase(
 
     status0 = np.where(bad, int(PhaseStatus.INVALID_INPUT), _RUNNING)
     carry = _advance(model, cycle, start(flat, status0), max_rounds=int(max_periods),
-                     stop_fraction=0.01 if n >= 1024 else 0.0, **settings)
+                     stop_fraction=0.01 if size >= 1024 else 0.0, **settings)
     out = {k: np.array(getattr(carry, k)) for k in ("status", "phase", "error", "tconv", "dist")}
     rounds = int(carry.rounds)
     idx = np.nonzero(out["status"] == _RUNNING)[0]
@@ -270,6 +284,7 @@ def asymptotic_phase(
         sub = _advance(model, cycle, sub, max_rounds=int(max_periods), stop_fraction=0.0, **settings)
         for k in out:
             out[k][idx] = np.asarray(getattr(sub, k))[: idx.size]
+    out = {k: v[:n] for k, v in out.items()}
     still = out["status"] == _RUNNING
     out["status"][still] = int(PhaseStatus.MAX_TIME)
     out["tconv"][still] = max_periods * float(cycle.period)

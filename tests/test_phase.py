@@ -1,0 +1,146 @@
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+import jaxphase as jp
+
+
+def circ(a, b):
+    return np.abs((np.asarray(a) - np.asarray(b) + np.pi) % (2 * np.pi) - np.pi)
+
+
+@pytest.fixture(scope="module")
+def sl_cases():
+    out = []
+    for omega, c in [(1.0, 0.0), (2.0, 0.7), (1.0, -1.5)]:
+        m = jp.StuartLandau(omega=omega, c=c)
+        out.append((m, jp.find_limit_cycle(m)))
+    return out
+
+
+def test_stuart_landau_phases_grid_and_random(sl_cases):
+    rng = np.random.default_rng(1)
+    g = np.linspace(-2.0, 2.0, 21)
+    grid = np.stack(np.meshgrid(g, g), -1)
+    grid = grid[np.hypot(grid[..., 0], grid[..., 1]) > 0.05]  # the origin is phaseless
+    rand = rng.uniform(-3, 3, (300, 2))
+    for model, cycle in sl_cases:
+        for pts in (grid, rand):
+            res = jp.asymptotic_phase(model, cycle, pts)
+            assert np.all(np.asarray(res.status) == jp.PhaseStatus.CONVERGED)
+            err = circ(res.phase, model.exact_phase(jnp.asarray(pts)))
+            # Defaults promise 1e-6; with rtol 1e-9 / phase_tol 1e-9 they reach ~1e-9.
+            assert err.max() < 1e-8, (float(model.c), err.max())
+            assert np.all((np.asarray(res.phase) >= 0) & (np.asarray(res.phase) < 2 * np.pi))
+
+
+def test_batch_shape_is_kept(sl_cases):
+    model, cycle = sl_cases[0]
+    pts = np.random.default_rng(2).uniform(-2, 2, (3, 4, 2))
+    res = jp.asymptotic_phase(model, cycle, pts)
+    assert res.phase.shape == (3, 4) and res.status.shape == (3, 4)
+    one = jp.asymptotic_phase(model, cycle, pts[1, 2])
+    assert one.phase.shape == ()
+    assert circ(one.phase, res.phase[1, 2]) < 1e-9
+
+
+def _scipy_phase(y0, T_ref):
+    """Independent reference: DOP853 at 1e-12 for 30 periods, then the time of a maximum of x."""
+    f = lambda t, y: [y[1], (1 - y[0] ** 2) * y[1] - y[0]]
+    ev = lambda t, y: y[1]
+    ev.direction = -1
+    sol = solve_ivp(f, (0, 32 * T_ref), y0, method="DOP853", rtol=1e-12, atol=1e-12, events=ev)
+    te = sol.t_events[0]
+    te = te[te > 30 * T_ref]
+    period = te[1] - te[0]
+    return (-2 * np.pi * te[0] / period) % (2 * np.pi), period
+
+
+def test_van_der_pol_against_scipy(vdp):
+    model, cycle = vdp
+    rng = np.random.default_rng(3)
+    pts = np.concatenate([rng.uniform(-3, 3, (6, 2)), [[0.0, 0.5], [-1.0, -0.75], [1.0, 0.75]]])
+    res = jp.asymptotic_phase(model, cycle, pts)
+    assert np.all(np.asarray(res.status) == jp.PhaseStatus.CONVERGED)
+    for p, ph in zip(pts, np.asarray(res.phase)):
+        ref, period = _scipy_phase(p, float(cycle.period))
+        assert abs(period - float(cycle.period)) < 1e-9
+        # scipy's own phase error after 30 periods at 1e-12 is ~1e-9; ours ~2e-9.
+        assert circ(ph, ref) < 1e-7, (p, ph, ref)
+
+
+def test_phase_advances_uniformly_along_trajectories(vdp):
+    model, cycle = vdp
+    pts = np.array([[0.3, -2.0], [-2.5, 1.0], [1.0, 0.2]])
+    t = 2.345
+    later = np.asarray(jp.simulate(model, pts, t, num_samples=2).ys[:, -1])
+    a = jp.asymptotic_phase(model, cycle, pts).phase
+    b = jp.asymptotic_phase(model, cycle, later).phase
+    assert circ(b, np.asarray(a) + float(cycle.omega) * t).max() < 1e-8
+
+
+def test_reported_error_and_tolerance_convergence(vdp):
+    model, cycle = vdp
+    pts = np.random.default_rng(4).uniform(-3, 3, (64, 2))
+    ref = jp.asymptotic_phase(model, cycle, pts, rtol=1e-12, atol=1e-12, phase_tol=1e-12)
+    errs = []
+    for tol in (1e-5, 1e-7, 1e-9):
+        res = jp.asymptotic_phase(model, cycle, pts, rtol=tol, atol=tol, phase_tol=tol)
+        errs.append(circ(res.phase, ref.phase).max())
+    # The error falls as the tolerances tighten and stays below the requested tolerance x 10.
+    assert errs[0] > errs[2]
+    for tol, e in zip((1e-5, 1e-7, 1e-9), errs):
+        assert e < 10 * tol, (tol, e)
+
+
+def _escape_model():
+    # Stable cycle r = 1, unstable cycle r = 2, finite-time blow-up beyond (tests/README.md).
+    def fn(t, y, p):
+        x, v = y
+        r2 = x**2 + v**2
+        g = -(r2 - 1) * (4 - r2)
+        return jnp.stack([g * x - v, g * v + x])
+
+    return jp.ODEOscillator(fn, None, y0=[0.5, 0.0], period_hint=2 * np.pi)
+
+
+def test_per_point_status():
+    model = _escape_model()
+    cycle = jp.find_limit_cycle(model)
+    assert abs(float(cycle.period) - 2 * np.pi) < 1e-9
+    pts = np.array([[1.5, 0.0], [np.nan, 0.0], [0.0, np.inf], [3.0, 0.0], [0.0, 0.0], [0.0, 0.7]])
+    res = jp.asymptotic_phase(model, cycle, pts)
+    S = jp.PhaseStatus
+    assert np.asarray(res.status).tolist() == [S.CONVERGED, S.INVALID_INPUT, S.INVALID_INPUT,
+                                               S.DIVERGED, S.EQUILIBRIUM, S.CONVERGED]
+    ph = np.asarray(res.phase)
+    assert np.isnan(ph[1:5]).all() and np.isfinite(ph[[0, 5]]).all()
+    # The angle advances at 1 and the radius does not feed back on it: phase = angle.
+    assert circ(ph[5], np.pi / 2) < 1e-8 and circ(ph[0], 0.0) < 1e-8
+
+
+def test_time_limit_status(vdp):
+    # Van der Pol's origin repels at rate mu / 2: from 1e-7 it takes ~5 periods to reach the
+    # cycle, so a 3-period limit reports MAX_TIME (and a 40-period one converges).
+    model, cycle = vdp
+    pts = np.array([[1e-7, 0.0], [2.0, 2.0]])
+    S = jp.PhaseStatus
+    slow = jp.asymptotic_phase(model, cycle, pts, max_periods=3)
+    assert np.asarray(slow.status).tolist() == [S.MAX_TIME, S.CONVERGED]
+    assert np.isnan(float(slow.phase[0]))
+    ok = jp.asymptotic_phase(model, cycle, pts, max_periods=40)
+    assert np.asarray(ok.status).tolist() == [S.CONVERGED, S.CONVERGED]
+
+
+def test_bad_arguments(vdp):
+    model, cycle = vdp
+    with pytest.raises(ValueError, match=r"y0s must have shape \(\.\.\., 2\)"):
+        jp.asymptotic_phase(model, cycle, np.zeros((4, 3)))
+    with pytest.raises(ValueError, match="phase_tol must be a positive number"):
+        jp.asymptotic_phase(model, cycle, np.zeros((4, 2)), phase_tol=-1.0)
+    with pytest.raises(ValueError, match="max_periods must be an integer >= 2"):
+        jp.asymptotic_phase(model, cycle, np.zeros((4, 2)), max_periods=1.5)
+    with pytest.raises(ValueError, match="cycle has 2 states but the model has 3"):
+        m3 = jp.ODEOscillator(lambda t, y, p: -y, None, y0=[1.0, 0.0, 0.0])
+        jp.asymptotic_phase(m3, cycle, np.zeros((4, 3)))
