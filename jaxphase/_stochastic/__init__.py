@@ -1,9 +1,16 @@
 """Noisy oscillators: additive-noise SDE models, a streaming ensemble integrator, Poincaré
 sections and return-time statistics, mean-return-time isophases, phase diffusion and locking."""
 
+from . import stuart_landau as stuart_landau  # closed forms of the noisy Stuart–Landau test case
 from .diffrax_sde import IncrementPath as IncrementPath
 from .diffrax_sde import sample_paths_diffrax as sample_paths_diffrax
 from .diffrax_sde import sde_terms as sde_terms
+from .isophases import AlmostIsophase as AlmostIsophase
+from .isophases import MRTIsophase as MRTIsophase
+from .isophases import PolarSection as PolarSection
+from .isophases import fit_almost_isophase as fit_almost_isophase
+from .isophases import mean_first_return_times as mean_first_return_times
+from .isophases import mrt_isophase as mrt_isophase
 from .noise import OU_CONVENTIONS as OU_CONVENTIONS
 from .noise import AbstractNoisyOscillator as AbstractNoisyOscillator
 from .noise import NoisyVanDerPol as NoisyVanDerPol

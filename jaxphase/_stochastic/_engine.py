@@ -68,6 +68,7 @@ def run_engine(
     def is_jump(g0, g1):
         return jnp.stack([s.is_jump(g0[:, j], g1[:, j]) for j, s in enumerate(sections)], -1)
 
+    winding = jnp.asarray([bool(s.winding) for s in sections])
     pi_, si_ = jnp.arange(P)[:, None], jnp.arange(S)[None, :]
     zeros = jnp.zeros((P, S))
     carry0 = dict(
@@ -81,6 +82,8 @@ def run_engine(
         total_sq=zeros,
         ncross=jnp.zeros((P, S), jnp.int32),
         first=jnp.full((P, S), jnp.nan),
+        wind=jnp.zeros((P, S), jnp.int32),
+        wmax=jnp.zeros((P, S), jnp.int32),
         buffer=jnp.full((P, S, max_store, 1 + dim), jnp.nan),
         strobe=jnp.full((P, max(max_strobe, 1), dim), jnp.nan),
     )
@@ -93,11 +96,16 @@ def run_engine(
         alive = c["alive"] & jnp.all(jnp.isfinite(y1), axis=1)
         y1 = jnp.where(alive[:, None], y1, y)  # freeze a diverged path (it is reported, not used)
         g0, g1 = c["g"], gvals(y1[:, :dim])
-        cross = (g0 < 0) & (g1 >= 0) & ~is_jump(g0, g1) & alive[:, None]
+        jump = is_jump(g0, g1)
+        cross = (g0 < 0) & (g1 >= 0) & ~jump & alive[:, None]
+        down = (g0 >= 0) & (g1 < 0) & ~jump & alive[:, None]
+        wind = c["wind"] + cross - down
+        record = wind > c["wmax"]
         s = jnp.where(cross, g0 / jnp.where(cross, g0 - g1, 1.0), 0.0)
         tc = t + s * dt
         yc = y[:, None, :dim] + s[..., None] * (y1 - y)[:, None, :dim]  # (P, S, dim)
-        counted = cross & c["armed"] & admissible(yc) & (tc >= transient)
+        gate = jnp.where(winding[None, :], record, c["armed"])
+        counted = cross & gate & admissible(yc) & (tc >= transient)
         has_prev = c["ncross"] > 0
         rt = tc - c["last"]
         ok = counted & has_prev
@@ -116,6 +124,8 @@ def run_engine(
             first=jnp.where(counted & ~has_prev, tc, c["first"]),
             buffer=c["buffer"].at[pi_, si_, idx].set(rec, mode="drop"),
             strobe=c["strobe"],
+            wind=wind,
+            wmax=jnp.maximum(c["wmax"], wind),
         )
         if max_strobe > 0:
             k0 = jnp.floor((t - t0) / strobe_period)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import abc
 from collections.abc import Callable
+from typing import ClassVar
 
 import equinox as eqx
 import jax.numpy as jnp
@@ -22,10 +23,19 @@ from .._models.base import check_param, param
 
 
 class AbstractSection(eqx.Module):
-    """A section: events are upward zero crossings of ``g(y)`` where ``admissible(y)``."""
+    """A section: events are upward zero crossings of ``g(y)`` where ``admissible(y)``.
+
+    Two counting rules (``winding`` class flag): hysteresis (default: after a counted
+    crossing, ``g`` must go below ``-rearm`` before the next one counts), or, for angle-like
+    sections crossed both ways on the same curve, net winding (upward crossings +1, downward
+    -1; an event is counted when the net count reaches a new maximum: the first passage of the
+    unwrapped angle through the next turn, which stays right when noise makes the trajectory
+    loop backwards).
+    """
 
     name: eqx.AbstractVar[str]
     rearm: eqx.AbstractVar[Float[Array, ""]]
+    winding: ClassVar[bool] = False
 
     @abc.abstractmethod
     def g(self, y: Float[Array, " dim"]) -> Float[Array, ""]:
