@@ -44,13 +44,13 @@ def test_mean_period_of_noisy_stuart_landau(c):
 
 
 def test_mrt_isophase_matches_closed_form():
-    # Schwabedal–Pikovsky iteration, c = 1, D = 0.05, 3 nodes, 512 paths per node: node angles
+    # Schwabedal–Pikovsky iteration, c = 1, D = 0.05, 3 nodes, 768 paths per node: node angles
     # relative to the inner node against c (h(r) - h(r0)) within 4 combined standard errors.
     D, c = 0.05, 1.0
     model = jp.noisy_stuart_landau(2.0, c, D)
-    radii = jnp.array([0.85, 1.0, 1.15])
+    radii = jnp.array([0.8, 1.0, 1.2])
     iso = jp.mrt_isophase(
-        model, radii, key=jax.random.key(2), paths_per_point=512, num_iterations=3, dt=0.02
+        model, radii, key=jax.random.key(2), paths_per_point=768, num_iterations=3, dt=0.02
     )
     ang = np.asarray(iso.section.angles)
     h = c * sl.mrt_shape(np.asarray(radii), D)
