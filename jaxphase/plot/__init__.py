@@ -7,3 +7,8 @@ from ._phase_maps import (
     phase_surface as phase_surface,
     time_histories as time_histories,
 )
+from ._prc import (
+    finite_prc_surface as finite_prc_surface,
+    interaction_curve as interaction_curve,
+    prc_curve as prc_curve,
+)

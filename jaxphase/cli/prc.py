@@ -1,0 +1,135 @@
+"""``jaxphase prc``: the infinitesimal PRC of a model, written to disk as a figure and data."""
+
+import os
+
+METHODS = ("adjoint", "autodiff", "direct")
+
+
+def add_parser(sub):
+    from ._common import add_model_args
+
+    p = sub.add_parser(
+        "prc",
+        help="phase response curve (adjoint, autodiff or direct method): PNG + JSON/CSV",
+        description="Compute the infinitesimal phase response curve Z(theta) (rad per unit "
+        "state; phase zero at the maximum of the first state) and write prc.png (Fig. 6b style), "
+        "prc.csv (theta, Z components, status) and prc.json (the same plus the cycle's period, "
+        "omega, the normalisation residual and the settings) to --out.",
+    )
+    add_model_args(p)
+    p.add_argument(
+        "--method",
+        choices=METHODS,
+        default="adjoint",
+        help="adjoint (default), autodiff (left Floquet vector by jacfwd) or direct "
+        "(kick + peak-time shift, as XPPAUT)",
+    )
+    p.add_argument("--num-points", type=int, default=256, help="number of phases (default 256)")
+    p.add_argument(
+        "--amplitude",
+        type=float,
+        default=1e-4,
+        help="direct method: kick size in state units (default 1e-4)",
+    )
+    p.add_argument(
+        "--cycles",
+        type=int,
+        default=3,
+        help="direct method: peaks to wait after the kick (default 3; XPPAUT uses 1)",
+    )
+    p.add_argument(
+        "--compare",
+        action="store_true",
+        help="overlay the other two methods on the figure and report the differences",
+    )
+    p.add_argument("--out", required=True, help="output folder")
+    p.set_defaults(func=run)
+
+
+def _method(name, args):
+    import jaxphase as jp
+
+    if name == "adjoint":
+        return jp.AdjointPRC()
+    if name == "autodiff":
+        return jp.AutodiffPRC()
+    return jp.DirectPRC(amplitude=args.amplitude, cycles=args.cycles)
+
+
+def run(args):
+    import json
+
+    import numpy as np
+
+    import jaxphase as jp
+    from jaxphase import plot
+
+    from . import CLIError
+    from ._common import dump_json, model_from_args
+
+    if not 4 <= args.num_points <= 100_000:
+        raise CLIError(f"--num-points must be in [4, 100000], got {args.num_points}")
+    if not args.amplitude > 0:
+        raise CLIError(f"--amplitude must be > 0, got {args.amplitude}")
+    if args.cycles < 1:
+        raise CLIError(f"--cycles must be >= 1, got {args.cycles}")
+    model = model_from_args(args)
+    cycle = jp.find_limit_cycle(model)
+    prc = jp.phase_response(
+        model, cycle, method=_method(args.method, args), num_points=args.num_points
+    )
+    others, diffs = [], {}
+    if args.compare:
+        for name in METHODS:
+            if name != args.method:
+                o = jp.phase_response(
+                    model, cycle, method=_method(name, args), num_points=args.num_points
+                )
+                others.append(o)
+                diffs[name] = float(np.nanmax(np.abs(np.asarray(o.Z) - np.asarray(prc.Z))))
+    os.makedirs(args.out, exist_ok=True)
+    plot.prc_curve(
+        prc,
+        model,
+        others=others,
+        path=os.path.join(args.out, "prc.png"),
+        title=f"{type(model).__name__}: PRC ({args.method})",
+    )
+    theta, Z, status = np.asarray(prc.theta), np.asarray(prc.Z), np.asarray(prc.status)
+    header = ",".join(["theta_rad"] + [f"Z_{s}" for s in model.state_names] + ["status"])
+    np.savetxt(
+        os.path.join(args.out, "prc.csv"),
+        np.column_stack([theta, Z, status]),
+        delimiter=",",
+        header=header,
+        comments="",
+        fmt="%.15g",
+    )
+    out = {
+        "model": args.model,
+        "parameters": {k: v for k, v in model.parameters().items() if isinstance(v, float)},
+        "method": args.method,
+        "period": float(cycle.period),
+        "omega": float(cycle.omega),
+        "units": "Z in rad of phase per unit state; theta in rad, zero at the max of state 0",
+        "normalisation_error": float(prc.normalisation_error),
+        "status": prc.summary(),
+        "theta": theta,
+        "Z": Z,
+        "max_abs_difference_to": diffs,
+        "files": ["prc.png", "prc.csv", "prc.json"],
+    }
+    with open(os.path.join(args.out, "prc.json"), "w") as f:
+        f.write(dump_json(out))
+    print(
+        json.dumps(
+            {
+                "out": args.out,
+                "method": args.method,
+                "status": prc.summary(),
+                "normalisation_error": float(prc.normalisation_error),
+                "max_abs_difference_to": diffs,
+            }
+        )
+    )
+    return 0

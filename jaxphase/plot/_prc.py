@@ -1,0 +1,179 @@
+"""Figures of phase responses (paper Fig. 6b; finite responses as in Fig. 11b)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._style import PHASE_TICKLABELS, PHASE_TICKS, new_figure, savefig
+
+TWO_PI = 2 * np.pi
+_STYLES = ["-", "--", ":", "-."]
+
+
+def _names(model, n):
+    if model is not None:
+        return list(model.state_names)
+    return [f"y{i}" for i in range(n)]
+
+
+def prc_curve(
+    prc,
+    model=None,
+    *,
+    others=(),
+    labels=None,
+    ax=None,
+    path=None,
+    title=None,
+    zero_label="phase zero (peak of the first state)",
+):
+    """Fig. 6b: the infinitesimal PRC, every state component against the phase.
+
+    Arguments:
+        prc: a `PRC` (from `phase_response`).
+        model: the oscillator (for the state names in the legend).
+        others: more `PRC` s (e.g. other methods) overlaid as markers on the same components.
+        labels: legend labels for ``(prc, *others)`` (default: the method names).
+        zero_label: what phase zero is, shown at the marked line theta = 0.
+        path: save the figure there if given.
+
+    The vertical axis is ``Z_i(theta)`` in rad of phase per unit of state ``i`` (positive =
+    phase advance); the paper's relative period change of a kick ``A e_i`` is
+    ``(T_1 - T_0) / T_0 = -A Z_i / (2 pi)``.
+    """
+    if ax is None:
+        fig, ax = new_figure(figsize=(6.4, 4.0))
+    else:
+        fig = ax.figure
+    n = prc.Z.shape[1]
+    names = _names(model, n)
+    all_prcs = [prc, *others]
+    labels = list(labels) if labels is not None else [p.method for p in all_prcs]
+    theta = np.asarray(prc.theta)
+    Z = np.asarray(prc.Z)
+    lines = []
+    for i in range(n):
+        (ln,) = ax.plot(
+            np.r_[theta, TWO_PI],
+            np.r_[Z[:, i], Z[0, i]],
+            lw=1.8,
+            label=f"$Z_{{{names[i]}}}$ ({labels[0]})",
+        )
+        lines.append(ln)
+    markers = ["o", "s", "^", "v", "x"]
+    for k, other in enumerate(others):
+        th, Zo = np.asarray(other.theta), np.asarray(other.Z)
+        step = max(1, len(th) // 48)
+        for i in range(n):
+            if np.all(np.isnan(Zo[:, i])):
+                continue
+            ax.plot(
+                th[::step],
+                Zo[::step, i],
+                markers[k % len(markers)],
+                ms=4,
+                mfc="none",
+                color=lines[i].get_color(),
+                label=f"$Z_{{{names[i]}}}$ ({labels[k + 1]})",
+            )
+    ax.axhline(0.0, color="0.6", lw=0.8)
+    ax.axvline(0.0, color="red", lw=1.2, ls="--")
+    ax.annotate(
+        zero_label,
+        xy=(0.0, 1.0),
+        xycoords=("data", "axes fraction"),
+        xytext=(4, -12),
+        textcoords="offset points",
+        color="red",
+        fontsize=8,
+    )
+    ax.set_xlim(0.0, TWO_PI)
+    ax.set_xticks(PHASE_TICKS)
+    ax.set_xticklabels(PHASE_TICKLABELS)
+    ax.set_xlabel("phase θ at the perturbation [rad]")
+    ax.set_ylabel("PRC Z(θ) [rad per unit state]")
+    ax.legend(fontsize=8, loc="lower right")
+    if title:
+        ax.set_title(title)
+    return savefig(fig, path)
+
+
+def finite_prc_surface(res, *, ax=None, path=None, title=None, amplitude_label="amplitude"):
+    """The phase shift of finite perturbations over (phase, amplitude) (cf. paper Fig. 11b).
+
+    Arguments:
+        res: a `FinitePRC` (from `finite_phase_response`).
+        amplitude_label: the name (and unit) of the amplitude axis, e.g. "η (x → η x)".
+
+    Colour: the shift ``phase - theta`` in rad, wrapped to [-pi, pi) (a diverging map: red =
+    advance, blue = delay); points without a converged phase are grey.
+    """
+    if ax is None:
+        fig, ax = new_figure(figsize=(6.4, 4.6))
+    else:
+        fig = ax.figure
+    th = np.asarray(res.theta)
+    amp = np.asarray(res.amplitude)
+    shift = np.asarray(res.shift)
+    order = np.argsort(th)
+    mesh = ax.pcolormesh(
+        th[order],
+        amp,
+        np.ma.masked_invalid(shift[order].T),
+        cmap="RdBu_r",
+        vmin=-np.pi,
+        vmax=np.pi,
+        shading="nearest",
+        rasterized=True,
+    )
+    bad = ~np.isfinite(shift[order].T)
+    if bad.any():
+        ax.pcolormesh(
+            th[order],
+            amp,
+            np.ma.masked_where(~bad, np.ones_like(shift[order].T)),
+            cmap="Greys",
+            vmin=0,
+            vmax=2,
+            shading="nearest",
+            rasterized=True,
+        )
+    cb = fig.colorbar(mesh, ax=ax, ticks=[-np.pi, -np.pi / 2, 0, np.pi / 2, np.pi])
+    cb.ax.set_yticklabels(["-π", "-π/2", "0", "π/2", "π"])
+    cb.set_label("phase shift Δθ [rad] (+ = advance)")
+    ax.set_xticks(PHASE_TICKS)
+    ax.set_xticklabels(PHASE_TICKLABELS)
+    ax.set_xlim(0.0, TWO_PI)
+    ax.set_xlabel("phase θ at the perturbation [rad]")
+    ax.set_ylabel(amplitude_label)
+    if title:
+        ax.set_title(title)
+    return savefig(fig, path)
+
+
+def interaction_curve(H, lock=None, *, epsilon=1.0, ax=None, path=None, title=None):
+    """The interaction function ``H(psi)`` and the phase-difference rate ``D(phi) = H(-phi) -
+    H(phi)`` of a weakly coupled pair, with the locked states (filled = stable)."""
+    if ax is None:
+        fig, ax = new_figure(figsize=(6.4, 4.0))
+    else:
+        fig = ax.figure
+    x = np.linspace(0.0, TWO_PI, 721)
+    ax.plot(x, np.asarray(H.evaluate(x)), lw=1.6, label="H(ψ)")
+    ax.plot(x, np.asarray(H.phase_difference_rate(x)), lw=1.6, ls="--", label="D(φ) = H(−φ) − H(φ)")
+    if lock is None:
+        lock = H.locked_states(epsilon=epsilon)
+    for phi, st in zip(np.asarray(lock.phi), np.asarray(lock.stable), strict=True):
+        ax.plot(phi, 0.0, "o", ms=9, mec="k", mfc="k" if st else "w")
+    ax.plot([], [], "o", mec="k", mfc="k", label="stable locked state")
+    ax.plot([], [], "o", mec="k", mfc="w", label="unstable locked state")
+    ax.axhline(0.0, color="0.6", lw=0.8)
+    ax.set_xticks(PHASE_TICKS)
+    ax.set_xticklabels(PHASE_TICKLABELS)
+    ax.set_xlim(0.0, TWO_PI)
+    ax.set_xlabel("phase difference ψ, φ = θ₂ − θ₁ [rad]")
+    ax.set_ylabel("[rad per time unit per unit coupling]")
+    ax.legend(fontsize=8)
+    if title:
+        ax.set_title(title)
+    return savefig(fig, path)
