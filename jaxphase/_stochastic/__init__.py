@@ -5,12 +5,17 @@ from . import stuart_landau as stuart_landau  # closed forms of the noisy Stuart
 from .diffrax_sde import IncrementPath as IncrementPath
 from .diffrax_sde import sample_paths_diffrax as sample_paths_diffrax
 from .diffrax_sde import sde_terms as sde_terms
+from .diffusion import PhaseDiffusion as PhaseDiffusion
+from .diffusion import phase_diffusion as phase_diffusion
 from .isophases import AlmostIsophase as AlmostIsophase
 from .isophases import MRTIsophase as MRTIsophase
 from .isophases import PolarSection as PolarSection
 from .isophases import fit_almost_isophase as fit_almost_isophase
 from .isophases import mean_first_return_times as mean_first_return_times
 from .isophases import mrt_isophase as mrt_isophase
+from .locking import HarmonicForcing as HarmonicForcing
+from .locking import PhaseLocking as PhaseLocking
+from .locking import phase_locking as phase_locking
 from .noise import OU_CONVENTIONS as OU_CONVENTIONS
 from .noise import AbstractNoisyOscillator as AbstractNoisyOscillator
 from .noise import NoisyVanDerPol as NoisyVanDerPol
