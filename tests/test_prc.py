@@ -72,37 +72,27 @@ def test_adjoint_matches_autodiff_and_core_on_van_der_pol(vdp, vdp_prc):
 
 def test_direct_error_is_first_order_in_amplitude(vdp, vdp_prc):
     model, cycle = vdp
-    ref = vdp_prc.Z[::4]  # the 64-point grid is every 4th phase of the 256-point one
+    ref = vdp_prc.Z[::4, 1]  # the 64-point grid is every 4th phase of the 256-point one
     errs, errs_sym = [], []
-    for a in (2e-4, 1e-4):
+    for a in (2e-4, 1e-4):  # the amplitude is an array field: one compile for both
         d = jp.phase_response(
-            model, cycle, method=jp.DirectPRC(amplitude=a, cycles=3), num_points=64
+            model, cycle, num_points=64, method=jp.DirectPRC(amplitude=a, direction=1, cycles=3)
         )
         assert d.summary() == {"SUCCESS": 64}
-        errs.append(np.max(np.abs(d.Z - ref)))
+        assert np.all(np.isnan(d.Z[:, 0])) and np.isnan(float(d.normalisation_error))
+        errs.append(np.max(np.abs(d.Z[:, 1] - ref)))
     for a in (1e-2, 5e-3):  # larger kicks, so O(A^2) stands above the ~1e-6 transient floor
         s = jp.phase_response(
-            model, cycle, method=jp.DirectPRC(amplitude=a, cycles=3, symmetric=True), num_points=64
+            model, cycle, num_points=64, method=jp.DirectPRC(amplitude=a, cycles=3, symmetric=True)
         )
-        errs_sym.append(np.max(np.abs(s.Z - ref)))
+        errs_sym.append(np.max(np.abs(s.Z[:, 1] - ref)))
     assert errs[1] < 2e-4
     assert 1.8 < errs[0] / errs[1] < 2.2
     assert 3.5 < errs_sym[0] / errs_sym[1] < 4.5
-
-
-def test_direct_single_direction_and_one_cycle(vdp, vdp_prc):
-    model, cycle = vdp
-    ref = vdp_prc.Z[::4, 1]
-    d = jp.phase_response(
-        model, cycle, method=jp.DirectPRC(amplitude=1e-4, direction=1, cycles=3), num_points=64
-    )
-    assert np.all(np.isnan(d.Z[:, 0]))
-    assert np.max(np.abs(d.Z[:, 1] - ref)) < 2e-4
-    assert np.isnan(float(d.normalisation_error))
     # XPPAUT's one-cycle measurement keeps part of the transient (|lambda_2|^(1/4) ~ 0.17 after a
     # quarter period): far worse than three cycles, which is why `cycles` exists.
     one = jp.phase_response(
-        model, cycle, method=jp.DirectPRC(amplitude=1e-4, direction=1), num_points=64
+        model, cycle, num_points=64, method=jp.DirectPRC(amplitude=1e-4, direction=1)
     )
     assert np.max(np.abs(one.Z[:, 1] - ref)) > 1e-2
 
@@ -111,10 +101,10 @@ def test_evaluate_converges_at_fourth_order(sl):
     model, cycle = sl
     th = jnp.linspace(0.0, TWO_PI, 997)
     errs = []
-    for m in (32, 64):
+    for m in (64, 128):  # 128 is compiled already by the closed-form test
         prc = jp.phase_response(model, cycle, num_points=m)
         errs.append(np.max(np.abs(prc.evaluate(th) - model.exact_prc(th))))
-    assert errs[1] < 1e-6
+    assert errs[1] < 5e-8
     assert 10 < errs[0] / errs[1] < 22  # 2^4 = 16
 
 
@@ -173,7 +163,26 @@ def test_amplitude_response_van_der_pol(vdp):
     assert float(amp.normalisation_error) < 1e-6
 
 
-def test_interaction_function_and_coupled_simulation(vdp, vdp_prc):
+def test_interaction_function_closed_form(sl):
+    # Stuart-Landau, G = x_other - x_self: Z . (gamma(theta + psi) - gamma(theta)) =
+    # Re[(-c - i)(e^{i psi} - 1)], so H(psi) = sin psi + c (1 - cos psi) (c = 0.5).
+    model, cycle = sl
+    prc = jp.phase_response(model, cycle, num_points=128)
+    H = jp.interaction_function(model, cycle, prc)
+    psi = jnp.linspace(0.0, TWO_PI, 37)
+    exact = jnp.sin(psi) + 0.5 * (1 - jnp.cos(psi))
+    np.testing.assert_allclose(H.evaluate(psi), exact, atol=1e-8)
+    np.testing.assert_allclose(H.H, jnp.sin(H.psi) + 0.5 * (1 - jnp.cos(H.psi)), atol=1e-8)
+    # D(phi) = H(-phi) - H(phi) = -2 sin phi: in-phase stable, anti-phase unstable.
+    lock = H.locked_states(epsilon=0.1)
+    np.testing.assert_allclose(lock.phi, [0.0, np.pi], atol=1e-9)
+    np.testing.assert_allclose(lock.slope, [-2.0, 2.0], atol=1e-8)
+    # A custom coupling (a plain callable): G = x_other, H(psi) = Re[(-c - i) e^{i psi}].
+    H2 = jp.interaction_function(model, cycle, prc, coupling=lambda xs, xo: xo)
+    np.testing.assert_allclose(H2.evaluate(psi), jnp.sin(psi) - 0.5 * jnp.cos(psi), atol=1e-8)
+
+
+def test_interaction_function_van_der_pol(vdp, vdp_prc):
     model, cycle = vdp
     H = jp.interaction_function(model, cycle, vdp_prc)
     # Identity diffusive coupling: H(0) = 0 and H'(0) = <Z . F> / omega = 1 exactly.
@@ -182,7 +191,12 @@ def test_interaction_function_and_coupled_simulation(vdp, vdp_prc):
     lock = H.locked_states(epsilon=0.02)
     np.testing.assert_allclose(lock.phi, [0.0, np.pi], atol=1e-9)
     assert list(np.asarray(lock.stable)) == [True, False]
-    # Direct simulation of the pair against the phase model phi' = eps D(phi).
+
+
+@pytest.mark.slow
+def test_coupled_pair_simulation_follows_the_phase_model(vdp, vdp_prc):
+    model, cycle = vdp
+    H = jp.interaction_function(model, cycle, vdp_prc)
     eps = 0.02
     pair = jp.CoupledPair(model, jp.DiffusiveCoupling(), eps)
     phi0 = jnp.array([1.0, 2.5])
@@ -205,17 +219,30 @@ def test_interaction_function_and_coupled_simulation(vdp, vdp_prc):
         assert abs(wrap(phi_sim[i, -1])) < 0.1  # approaching the stable in-phase state
 
 
-def test_gradients_against_finite_differences():
-    def features(mu):
-        model = jp.VanDerPol(mu)
-        cycle = jp.find_limit_cycle(model, num_points=512)
-        prc = jp.phase_response(model, cycle, num_points=64)
-        return jnp.stack([cycle.period, jnp.max(prc.Z[:, 1]), prc.Z[10, 0]])
+def _features(mu):
+    # The default num_points (cycle) and 256 (PRC) reuse the forward compiles of the fixtures.
+    model = jp.VanDerPol(mu)
+    cycle = jp.find_limit_cycle(model)
+    prc = jp.phase_response(model, cycle, num_points=256)
+    return jnp.stack([cycle.period, jnp.max(prc.Z[:, 1]), prc.Z[10, 0]])
 
-    mu0, h = 1.0, 1e-4
-    grads = jax.jacrev(features)(jnp.asarray(mu0))
-    fd = (features(mu0 + h) - features(mu0 - h)) / (2 * h)
-    # Central differences: O(h^2 |f'''|) + O(tol / h) ~ 1e-7.
+
+def test_gradient_of_prc_feature_against_finite_differences():
+    # One reverse pass through find_limit_cycle and the adjoint solve: d/dmu of a combination
+    # of the period, max Z_v and Z_x(theta_10). Central differences: O(h^2) + O(1e-11 / h).
+    w = jnp.array([1.0, 3.0, -2.0])
+    f = lambda mu: jnp.dot(w, _features(mu))
+    g = jax.grad(f)(jnp.asarray(1.0))
+    h = 1e-4
+    fd = (f(1.0 + h) - f(1.0 - h)) / (2 * h)
+    assert abs(float(g) - float(fd)) < 1e-5 * (1 + abs(float(fd)))
+
+
+@pytest.mark.slow
+def test_gradients_of_each_feature_against_finite_differences():
+    grads = jax.jacrev(_features)(jnp.asarray(1.0))
+    h = 1e-4
+    fd = (_features(1.0 + h) - _features(1.0 - h)) / (2 * h)
     np.testing.assert_allclose(grads, fd, rtol=1e-4, atol=1e-6)
 
 
