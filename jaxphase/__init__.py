@@ -61,3 +61,14 @@ from ._prc import (
     pair_phase_difference as pair_phase_difference,
     phase_response as phase_response,
 )
+from ._forced import (
+    AbstractForcedOscillator as AbstractForcedOscillator,
+    ForcedPeriodicOrbit as ForcedPeriodicOrbit,
+    ResetResponse as ResetResponse,
+    SoftImpactOscillator as SoftImpactOscillator,
+    find_periodic_orbit as find_periodic_orbit,
+    forced_asymptotic_phase as forced_asymptotic_phase,
+    reset_response as reset_response,
+    response_phase as response_phase,
+    stroboscopic_map as stroboscopic_map,
+)

@@ -295,6 +295,25 @@ def find_limit_cycle(
         >>> float(cycle.period), abs(complex(cycle.floquet_multipliers[1]))
         (6.663286859323..., 0.000859...)
     """
+    from ._forced.base import AbstractForcedOscillator  # lazy: _forced imports this module
+
+    if isinstance(model, AbstractForcedOscillator):  # periodic response to the forcing
+        from ._forced.orbit import find_limit_cycle_forced
+
+        return find_limit_cycle_forced(
+            model,
+            y0,
+            period_guess=period_guess,
+            args=args,
+            solver=solver,
+            rtol=rtol,
+            atol=atol,
+            num_points=num_points,
+            max_steps=max_steps,
+            transient_periods=transient_periods,
+            newton_tol=newton_tol,
+            throw=throw,
+        )
     if not isinstance(model, AbstractOscillator):
         raise ValueError(f"model must be a jaxphase oscillator (AbstractOscillator), got {type(model).__name__}")
     y0 = model.default_y0 if y0 is None else jnp.asarray(y0, dtype=float)

@@ -224,6 +224,23 @@ def asymptotic_phase(
         >>> res = jp.asymptotic_phase(model, cycle, jnp.array([[0.0, 0.5], [1.0, 0.75]]))
         >>> res.phase, res.status   # radians, PhaseStatus codes
     """
+    from ._forced.base import AbstractForcedOscillator  # lazy: _forced imports this module
+
+    if isinstance(model, AbstractForcedOscillator):  # phase relative to the forcing
+        from ._forced.phase import forced_asymptotic_phase
+
+        return forced_asymptotic_phase(
+            model,
+            cycle,
+            y0s,
+            args=args,
+            solver=solver,
+            rtol=rtol,
+            atol=atol,
+            max_periods=max_periods,
+            escape_radius=escape_radius,
+            max_steps=max_steps,
+        )
     y0s = np.asarray(y0s, dtype=float)
     if y0s.ndim == 0 or y0s.shape[-1] != model.n:
         raise ValueError(f"y0s must have shape (..., {model.n}) for {type(model).__name__}, got {y0s.shape}")

@@ -1,0 +1,56 @@
+"""The interface of harmonically forced (non-autonomous) oscillators."""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax.numpy as jnp
+from jaxtyping import Array, ArrayLike, Float, Int, PyTree
+
+from .._interp import TWO_PI
+from .._models.base import AbstractOscillator
+
+
+class AbstractForcedOscillator(AbstractOscillator):
+    r"""A forced oscillator ``dy/dt = f(t, y)`` whose right-hand side is ``2 pi / Omega``-periodic in t.
+
+    Conventions (used by every forced-model function of jaxphase):
+
+    - The forcing has angular frequency ``forcing_frequency`` (``Omega``, rad per time unit) and
+      period ``forcing_period = 2 pi / Omega``; its phase at time ``t`` is ``Omega t mod 2 pi``
+      (phase zero at ``t = 0``, and at every ``t = k T_f``).
+    - The stroboscopic (Poincaré) map samples the state at ``t = t0 + k T_f``; a response of period
+      ``m T_f`` (an ``m``-periodic point of that map) is found by Newton's method on ``P^m(y) = y``.
+    - The phase of the response is measured relative to the forcing: ``theta = omega_r (t - t0)
+      mod 2 pi`` along the periodic response of period ``T = m T_f`` (``omega_r = 2 pi / T``).
+
+    Piecewise-smooth models (impact, friction) override ``switching_function`` (a scalar ``h(y)``,
+    positive in region 1, negative in region 0) and ``region_field`` (the smooth vector field of one
+    region, analytic across the boundary). They are then integrated piece by piece, each crossing of
+    ``h = 0`` located by a diffrax event with a Newton root find, and the state's sensitivity is
+    carried across the crossing by the saltation matrix.
+
+    Subclasses are final and store parameters as JAX arrays (``eqx.field(converter=jp.param)``).
+    """
+
+    forcing_frequency: eqx.AbstractVar[Float[Array, ""]]
+
+    @property
+    def forcing_period(self) -> Float[Array, ""]:
+        """``T_f = 2 pi / Omega`` (model time units)."""
+        return TWO_PI / self.forcing_frequency
+
+    def forcing_phase(self, t: Float[ArrayLike, " *batch"]) -> Float[Array, " *batch"]:
+        """The forcing phase ``Omega t mod 2 pi`` (radians in [0, 2 pi)) at time(s) ``t``."""
+        return jnp.mod(self.forcing_frequency * jnp.asarray(t, dtype=float), TWO_PI)
+
+    def switching_function(self, y: Float[Array, " n"]) -> Float[Array, ""] | None:
+        """``h(y)``: positive in region 1, negative in region 0. ``None`` for a smooth model."""
+        return None
+
+    def region_field(self, t, y: Float[Array, " n"], args: PyTree, region: Int[Array, ""]):
+        """The vector field of ``region`` (0 or 1), smooth up to and across ``h = 0``."""
+        return self.vector_field(t, y, args)
+
+    @property
+    def period_hint(self) -> Float[Array, ""]:
+        return self.forcing_period
