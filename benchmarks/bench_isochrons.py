@@ -63,14 +63,20 @@ def main():
     n = grid.shape[0]
     rng = np.random.default_rng(0)
     sub = grid[rng.choice(n, a.subset, replace=False)]
-    ref_sub = np.asarray(jp.asymptotic_phase(model, cycle, sub, rtol=1e-12, atol=1e-12,
-                                             phase_tol=1e-12).phase)
-    results = {"machine": f"{platform.machine()}, {os.cpu_count()} cores, jax {jax.__version__}",
-               "grid": [a.grid, a.grid], "points": n}
+    ref_sub = np.asarray(
+        jp.asymptotic_phase(model, cycle, sub, rtol=1e-12, atol=1e-12, phase_tol=1e-12).phase
+    )
+    results = {
+        "machine": f"{platform.machine()}, {os.cpu_count()} cores, jax {jax.__version__}",
+        "grid": [a.grid, a.grid],
+        "points": n,
+    }
 
     # 1. jaxphase, at settings for 1e-6 rad and at the library defaults (1e-9).
-    for label, kw in [("jaxphase_1e-6", dict(rtol=1e-8, atol=1e-8, phase_tol=1e-7)),
-                      ("jaxphase_default", {})]:
+    for label, kw in [
+        ("jaxphase_1e-6", dict(rtol=1e-8, atol=1e-8, phase_tol=1e-7)),
+        ("jaxphase_default", {}),
+    ]:
         t0 = time.perf_counter()
         pm = jp.isochron_map(model, cycle, (-3, 3), (-3, 3), a.grid, progress=False, **kw)
         first = time.perf_counter() - t0
@@ -81,18 +87,27 @@ def main():
             runs.append(time.perf_counter() - t0)
         run = float(np.median(runs))
         mine = np.asarray(jp.asymptotic_phase(model, cycle, sub, **kw).phase)
-        results[label] = {"settings": kw, "run_s": run, "runs_s": runs,
-                          "compile_s": max(first - run, 0.0), "points_per_s": n / run,
-                          "max_err_rad_subset": float(circ(mine, ref_sub).max()),
-                          "status": pm.summary()}
+        results[label] = {
+            "settings": kw,
+            "run_s": run,
+            "runs_s": runs,
+            "compile_s": max(first - run, 0.0),
+            "points_per_s": n / run,
+            "max_err_rad_subset": float(circ(mine, ref_sub).max()),
+            "status": pm.summary(),
+        }
         print(label, results[label])
 
     # 2. scipy loop at the same accuracy (DOP853 rtol 1e-8 gives ~1e-7 rad after 8 periods).
     t0 = time.perf_counter()
     sp = np.array([scipy_phase(p, omega, 8 * T, 1e-8) for p in sub])
     per_point = (time.perf_counter() - t0) / len(sub)
-    results["scipy_loop"] = {"per_point_s": per_point, "extrapolated_s": per_point * n,
-                             "subset": len(sub), "max_err_rad_subset": float(circ(sp, ref_sub).max())}
+    results["scipy_loop"] = {
+        "per_point_s": per_point,
+        "extrapolated_s": per_point * n,
+        "subset": len(sub),
+        "max_err_rad_subset": float(circ(sp, ref_sub).max()),
+    }
     print("scipy", results["scipy_loop"])
 
     # 3. brute-force vmap(diffeqsolve) to t = 200 on a subset, extrapolated.
@@ -102,9 +117,16 @@ def main():
     @jax.jit
     def brute(y0s):
         def one(y0):
-            return dfx.diffeqsolve(dfx.ODETerm(model.vector_field), dfx.Tsit5(), 0.0, 200.0, 0.01, y0,
-                                   stepsize_controller=dfx.PIDController(rtol=1e-8, atol=1e-8),
-                                   max_steps=100_000).ys[-1]
+            return dfx.diffeqsolve(
+                dfx.ODETerm(model.vector_field),
+                dfx.Tsit5(),
+                0.0,
+                200.0,
+                0.01,
+                y0,
+                stepsize_controller=dfx.PIDController(rtol=1e-8, atol=1e-8),
+                max_steps=100_000,
+            ).ys[-1]
 
         y = jax.vmap(one)(y0s)
         th, _ = jp.phase_estimate(cycle, y)
@@ -117,9 +139,13 @@ def main():
     brute(bsub).block_until_ready()
     run = time.perf_counter() - t0
     bs = np.asarray(brute(jnp.asarray(sub)))
-    results["brute_vmap"] = {"subset": m, "run_s": run, "extrapolated_s": run * n / m,
-                             "compile_s": max(first - run, 0.0),
-                             "max_err_rad_subset": float(circ(bs, ref_sub).max())}
+    results["brute_vmap"] = {
+        "subset": m,
+        "run_s": run,
+        "extrapolated_s": run * n / m,
+        "compile_s": max(first - run, 0.0),
+        "max_err_rad_subset": float(circ(bs, ref_sub).max()),
+    }
     print("brute", results["brute_vmap"])
 
     j = results["jaxphase_1e-6"]["run_s"]
@@ -134,15 +160,15 @@ def main():
     r = results
     md = f"""# Isochron map benchmark (Van der Pol mu = 1, {a.grid} x {a.grid} on [-3, 3]^2)
 
-Machine: {r['machine']}. Times are wall-clock medians of {a.repeats} steady runs; compile separately.
+Machine: {r["machine"]}. Times are wall-clock medians of {a.repeats} steady runs; compile separately.
 Errors are max |phase - reference| on {a.subset} random grid points (reference: rtol 1e-12).
 
 | method | time for the grid | compile | points/s | max error (rad) | speed-up of jaxphase |
 |---|---|---|---|---|---|
-| jaxphase, 1e-6 settings (rtol 1e-8, phase_tol 1e-7) | {r['jaxphase_1e-6']['run_s']:.2f} s | {r['jaxphase_1e-6']['compile_s']:.1f} s | {r['jaxphase_1e-6']['points_per_s']:.0f} | {r['jaxphase_1e-6']['max_err_rad_subset']:.1e} | 1 |
-| jaxphase, defaults (rtol 1e-9, phase_tol 1e-9) | {r['jaxphase_default']['run_s']:.2f} s | {r['jaxphase_default']['compile_s']:.1f} s | {r['jaxphase_default']['points_per_s']:.0f} | {r['jaxphase_default']['max_err_rad_subset']:.1e} | {r['jaxphase_1e-6']['run_s'] / r['jaxphase_default']['run_s']:.2f} |
-| scipy `solve_ivp` DOP853 loop (rtol 1e-8, 8 periods, {a.subset} points, extrapolated) | {r['scipy_loop']['extrapolated_s']:.0f} s | - | {n / r['scipy_loop']['extrapolated_s']:.1f} | {r['scipy_loop']['max_err_rad_subset']:.1e} | {r['ratios']['scipy_loop_over_jaxphase']:.0f}x |
-| brute force `vmap(diffeqsolve)` Tsit5 to t = 200 ({m} points, extrapolated) | {r['brute_vmap']['extrapolated_s']:.1f} s | {r['brute_vmap']['compile_s']:.1f} s | {n / r['brute_vmap']['extrapolated_s']:.0f} | {r['brute_vmap']['max_err_rad_subset']:.1e} | {r['ratios']['brute_vmap_over_jaxphase']:.0f}x |
+| jaxphase, 1e-6 settings (rtol 1e-8, phase_tol 1e-7) | {r["jaxphase_1e-6"]["run_s"]:.2f} s | {r["jaxphase_1e-6"]["compile_s"]:.1f} s | {r["jaxphase_1e-6"]["points_per_s"]:.0f} | {r["jaxphase_1e-6"]["max_err_rad_subset"]:.1e} | 1 |
+| jaxphase, defaults (rtol 1e-9, phase_tol 1e-9) | {r["jaxphase_default"]["run_s"]:.2f} s | {r["jaxphase_default"]["compile_s"]:.1f} s | {r["jaxphase_default"]["points_per_s"]:.0f} | {r["jaxphase_default"]["max_err_rad_subset"]:.1e} | {r["jaxphase_1e-6"]["run_s"] / r["jaxphase_default"]["run_s"]:.2f} |
+| scipy `solve_ivp` DOP853 loop (rtol 1e-8, 8 periods, {a.subset} points, extrapolated) | {r["scipy_loop"]["extrapolated_s"]:.0f} s | - | {n / r["scipy_loop"]["extrapolated_s"]:.1f} | {r["scipy_loop"]["max_err_rad_subset"]:.1e} | {r["ratios"]["scipy_loop_over_jaxphase"]:.0f}x |
+| brute force `vmap(diffeqsolve)` Tsit5 to t = 200 ({m} points, extrapolated) | {r["brute_vmap"]["extrapolated_s"]:.1f} s | {r["brute_vmap"]["compile_s"]:.1f} s | {n / r["brute_vmap"]["extrapolated_s"]:.0f} | {r["brute_vmap"]["max_err_rad_subset"]:.1e} | {r["ratios"]["brute_vmap_over_jaxphase"]:.0f}x |
 """
     with open(os.path.join(a.out, "isochrons.md"), "w") as f:
         f.write(md)

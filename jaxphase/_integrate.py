@@ -85,7 +85,9 @@ def simulate(
     """
     y0 = jnp.asarray(y0, dtype=float)
     if y0.ndim == 0 or y0.shape[-1] != model.n:
-        raise ValueError(f"y0 must have shape (..., {model.n}) for {type(model).__name__}, got {y0.shape}")
+        raise ValueError(
+            f"y0 must have shape (..., {model.n}) for {type(model).__name__}, got {y0.shape}"
+        )
     if not np.isfinite(t1) or t1 == t0:
         raise ValueError(f"t1 must be finite and differ from t0 = {t0}, got {t1}")
     if num_samples < 2:
@@ -96,8 +98,18 @@ def simulate(
     @eqx.filter_jit
     def run(model, flat, ts):
         def one(y):
-            return solve(model, y, ts[0], ts[-1], args=args, solver=solver, rtol=rtol, atol=atol,
-                         saveat=dfx.SaveAt(ts=ts), max_steps=max_steps)
+            return solve(
+                model,
+                y,
+                ts[0],
+                ts[-1],
+                args=args,
+                solver=solver,
+                rtol=rtol,
+                atol=atol,
+                saveat=dfx.SaveAt(ts=ts),
+                max_steps=max_steps,
+            )
 
         sol = jax.vmap(one)(flat)
         return sol.ys, sol.result == dfx.RESULTS.successful

@@ -79,17 +79,26 @@ class PhaseMap(eqx.Module):
         path = os.fspath(path)
         os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
         np.savez_compressed(
-            path, x=np.asarray(self.x), y=np.asarray(self.y), phase=np.asarray(self.phase),
-            status=np.asarray(self.status), labels=np.asarray(self.labels),
+            path,
+            x=np.asarray(self.x),
+            y=np.asarray(self.y),
+            phase=np.asarray(self.phase),
+            status=np.asarray(self.status),
+            labels=np.asarray(self.labels),
             meta=np.asarray(json.dumps(self.meta)),
         )
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> PhaseMap:
         with np.load(path) as d:
-            return cls(x=jnp.asarray(d["x"]), y=jnp.asarray(d["y"]), phase=jnp.asarray(d["phase"]),
-                       status=jnp.asarray(d["status"]), labels=tuple(str(s) for s in d["labels"]),
-                       meta=json.loads(str(d["meta"])))
+            return cls(
+                x=jnp.asarray(d["x"]),
+                y=jnp.asarray(d["y"]),
+                phase=jnp.asarray(d["phase"]),
+                status=jnp.asarray(d["status"]),
+                labels=tuple(str(s) for s in d["labels"]),
+                meta=json.loads(str(d["meta"])),
+            )
 
     def summary(self) -> dict[str, int]:
         return PhaseStatus.summary(self.status)
@@ -111,10 +120,18 @@ def _grid_states(model, xs, ys, axes, base):
 
 def _fingerprint(model, cycle, xs, ys, axes, base, settings) -> str:
     blob = json.dumps(
-        {"model": repr(model), "period": float(cycle.period), "y0": np.asarray(cycle.y0).tolist(),
-         "x": [float(xs[0]), float(xs[-1]), len(xs)], "y": [float(ys[0]), float(ys[-1]), len(ys)],
-         "axes": list(axes), "base": np.asarray(base).tolist(), "settings": settings},
-        sort_keys=True, default=str,
+        {
+            "model": repr(model),
+            "period": float(cycle.period),
+            "y0": np.asarray(cycle.y0).tolist(),
+            "x": [float(xs[0]), float(xs[-1]), len(xs)],
+            "y": [float(ys[0]), float(ys[-1]), len(ys)],
+            "axes": list(axes),
+            "base": np.asarray(base).tolist(),
+            "settings": settings,
+        },
+        sort_keys=True,
+        default=str,
     )
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
@@ -175,7 +192,9 @@ def isochron_map(
     total = pts.shape[0]
     size = min(chunk_size, total)
     n_chunks = -(-total // size)
-    settings = {k: (v if isinstance(v, (int, float, str)) else repr(v)) for k, v in phase_kwargs.items()}
+    settings = {
+        k: (v if isinstance(v, (int, float, str)) else repr(v)) for k, v in phase_kwargs.items()
+    }
     key = _fingerprint(model, cycle, xs, ys, axes, base, settings)
     phase = np.full(total, np.nan)
     status = np.full(total, int(PhaseStatus.MAX_TIME))
@@ -206,8 +225,13 @@ def isochron_map(
     if progress:
         from tqdm.auto import tqdm
 
-        bar = tqdm(total=total, initial=int(sum(min(size, total - i * size) for i in np.nonzero(done)[0])),
-                   unit="pt", desc=f"isochron map {ny}x{nx}", leave=False)
+        bar = tqdm(
+            total=total,
+            initial=int(sum(min(size, total - i * size) for i in np.nonzero(done)[0])),
+            unit="pt",
+            desc=f"isochron map {ny}x{nx}",
+            leave=False,
+        )
     t_start = time.perf_counter()
     for i in range(n_chunks):
         if done[i]:
@@ -216,7 +240,9 @@ def isochron_map(
         chunk = pts[sl]
         m = chunk.shape[0]
         if m < size:  # pad with the cycle's phase-zero state: converges at once, keeps the shape
-            chunk = np.concatenate([chunk, np.broadcast_to(np.asarray(cycle.y0), (size - m, model.n))])
+            chunk = np.concatenate(
+                [chunk, np.broadcast_to(np.asarray(cycle.y0), (size - m, model.n))]
+            )
         res = asymptotic_phase(model, cycle, chunk, **phase_kwargs)
         phase[sl] = np.asarray(res.phase)[:m]
         status[sl] = np.asarray(res.status)[:m]
@@ -239,9 +265,14 @@ def isochron_map(
         "settings": settings,
         "seconds": elapsed,
     }
-    return PhaseMap(x=jnp.asarray(xs), y=jnp.asarray(ys), phase=jnp.asarray(phase.reshape(ny, nx)),
-                    status=jnp.asarray(status.reshape(ny, nx)), labels=(names[axes[0]], names[axes[1]]),
-                    meta=meta)
+    return PhaseMap(
+        x=jnp.asarray(xs),
+        y=jnp.asarray(ys),
+        phase=jnp.asarray(phase.reshape(ny, nx)),
+        status=jnp.asarray(status.reshape(ny, nx)),
+        labels=(names[axes[0]], names[axes[1]]),
+        meta=meta,
+    )
 
 
 @eqx.filter_jit
@@ -251,7 +282,10 @@ def _backward_kernel(model, cycle, thetas, s, periods, lo, hi, args, rtol, atol,
     z = cycle.prc(thetas)
     v = jnp.stack([-z[:, 1], z[:, 0]], 1) / jnp.linalg.norm(z, axis=1, keepdims=True)
     # q(s) on the linear isochron, both branches: (P, 2, S, 2)
-    q = p[:, None, None, :] + jnp.array([1.0, -1.0])[None, :, None, None] * s[None, None, :, None] * v[:, None, None, :]
+    q = (
+        p[:, None, None, :]
+        + jnp.array([1.0, -1.0])[None, :, None, None] * s[None, None, :, None] * v[:, None, None, :]
+    )
     shape = q.shape
     q = q.reshape(-1, 2)
     target = jnp.broadcast_to(thetas[:, None, None], shape[:3]).reshape(-1)
@@ -263,8 +297,16 @@ def _backward_kernel(model, cycle, thetas, s, periods, lo, hi, args, rtol, atol,
     def phase_of(q):
         # One period forward shrinks the distance by the Floquet multiplier, so the linear
         # isochron estimate there is accurate to O((rho s)^2).
-        y = dfx.diffeqsolve(dfx.ODETerm(vf), dfx.Dopri8(), 0.0, T, T / 64, q,
-                            stepsize_controller=controller, max_steps=max_steps).ys[-1]
+        y = dfx.diffeqsolve(
+            dfx.ODETerm(vf),
+            dfx.Dopri8(),
+            0.0,
+            T,
+            T / 64,
+            q,
+            stepsize_controller=controller,
+            max_steps=max_steps,
+        ).ys[-1]
         th, _ = phase_estimate(cycle, y)
         return th
 
@@ -279,9 +321,18 @@ def _backward_kernel(model, cycle, thetas, s, periods, lo, hi, args, rtol, atol,
         return jnp.where(inside[:, None], vf(t, y, a), 0.0)
 
     ts = -T * jnp.arange(periods + 1)
-    sol = dfx.diffeqsolve(dfx.ODETerm(caged), dfx.Dopri8(), 0.0, ts[-1], -T / 64, q,
-                          saveat=dfx.SaveAt(ts=ts), stepsize_controller=controller,
-                          max_steps=max_steps, throw=False)
+    sol = dfx.diffeqsolve(
+        dfx.ODETerm(caged),
+        dfx.Dopri8(),
+        0.0,
+        ts[-1],
+        -T / 64,
+        q,
+        saveat=dfx.SaveAt(ts=ts),
+        stepsize_controller=controller,
+        max_steps=max_steps,
+        throw=False,
+    )
     ys = sol.ys  # (K+1, P*2*S, 2)
     inside = jnp.all((ys > lo) & (ys < hi), axis=2)
     ys = jnp.where(inside[..., None], ys, jnp.nan)
@@ -328,7 +379,10 @@ def backward_isochrons(
     thetas = jnp.asarray(np.asarray(phases, dtype=float))
     lo = jnp.array([xlim[0], ylim[0]], dtype=float)
     hi = jnp.array([xlim[1], ylim[1]], dtype=float)
-    curves = _backward_kernel(model, cycle, thetas, jnp.asarray(s), int(periods), lo, hi, args, rtol,
-                              atol, max_steps)
+    curves = _backward_kernel(
+        model, cycle, thetas, jnp.asarray(s), int(periods), lo, hi, args, rtol, atol, max_steps
+    )
     curves = np.asarray(curves)
-    return {float(th): [curves[i, b].reshape(-1, 2) for b in range(2)] for i, th in enumerate(phases)}
+    return {
+        float(th): [curves[i, b].reshape(-1, 2) for b in range(2)] for i, th in enumerate(phases)
+    }

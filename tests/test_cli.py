@@ -43,9 +43,28 @@ def test_isochrons_end_to_end(tmp_path):
     # A real subprocess, as a user runs it.
     out = tmp_path / "out"
     r = subprocess.run(
-        [sys.executable, "-m", "jaxphase.cli", "isochrons", "--model", "van-der-pol", "--grid", "24",
-         "--xlim", "-3", "3", "--ylim", "-3", "3", "--out", str(out), "--no-progress"],
-        capture_output=True, text=True, timeout=600,
+        [
+            sys.executable,
+            "-m",
+            "jaxphase.cli",
+            "isochrons",
+            "--model",
+            "van-der-pol",
+            "--grid",
+            "24",
+            "--xlim",
+            "-3",
+            "3",
+            "--ylim",
+            "-3",
+            "3",
+            "--out",
+            str(out),
+            "--no-progress",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
     )
     assert r.returncode == 0, r.stderr
     for f in ("isochrons.png", "phase_surface.png", "phase_map.npz", "summary.json"):

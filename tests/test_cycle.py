@@ -83,8 +83,9 @@ def test_section_phase_condition_and_shift(vdp):
 
 def test_no_oscillation_is_a_clear_error():
     # A damped linear oscillator: every trajectory spirals into the origin.
-    damped = jp.ODEOscillator(lambda t, y, p: jnp.stack([y[1], -y[0] - 0.5 * y[1]]), None,
-                              y0=[1.0, 0.0])
+    damped = jp.ODEOscillator(
+        lambda t, y, p: jnp.stack([y[1], -y[0] - 0.5 * y[1]]), None, y0=[1.0, 0.0]
+    )
     with pytest.raises(RuntimeError, match="no oscillation found"):
         jp.find_limit_cycle(damped)
     cycle = jp.find_limit_cycle(damped, throw=False)

@@ -46,8 +46,9 @@ def test_backward_isochron_points_have_their_phase(vdp, vdp_backward):
     assert len(pts) > 100
     res = jp.asymptotic_phase(model, cycle, pts)
     assert np.all(np.asarray(res.status) == jp.PhaseStatus.CONVERGED)
-    # Two Newton corrections leave O(1e-10) on the seed points; backward flow keeps the phase.
-    assert circ(res.phase, want).max() < 1e-6
+    # Two Newton corrections leave O(1e-10) on the seed points; backward flow keeps the phase
+    # (measured: median 6e-11, max 5e-9 rad).
+    assert circ(res.phase, want).max() < 1e-7
 
 
 def _distance_to_polylines(pts, curves):
@@ -55,7 +56,9 @@ def _distance_to_polylines(pts, curves):
     for c in curves:
         a, b = c[:-1], c[1:]
         ab = b - a
-        t = np.clip(np.einsum("pkd,kd->pk", pts[:, None, :] - a[None], ab) / np.sum(ab * ab, 1), 0, 1)
+        t = np.clip(
+            np.einsum("pkd,kd->pk", pts[:, None, :] - a[None], ab) / np.sum(ab * ab, 1), 0, 1
+        )
         proj = a[None] + t[..., None] * ab[None]
         best = np.minimum(best, np.min(np.linalg.norm(pts[:, None, :] - proj, axis=2), axis=1))
     return best
@@ -73,16 +76,23 @@ def test_level_sets_match_backward_isochrons(vdp_map, vdp_backward):
         assert iso[th] and len(ref) > 20, th
         d = _distance_to_polylines(ref, iso[th])
         # Linear contouring of a smooth field on a 60 x 60 grid: within a small fraction of a
-        # cell (measured: median ~0.005 h, max ~0.1 h).
-        assert np.median(d) < 0.05 * h and d.max() < 0.5 * h, (th, np.median(d) / h, d.max() / h)
+        # cell (measured: median 0.002-0.03 h, max 0.02-0.04 h).
+        assert np.median(d) < 0.1 * h and d.max() < 0.15 * h, (th, np.median(d) / h, d.max() / h)
 
 
 def test_isochrons_have_no_spurious_cut(vdp_map):
-    # Level 0 must not produce the 0/2pi cut as an extra line: every vertex has phase ~0.
-    iso = vdp_map.isochrons([0.0, np.pi])
-    for lev, curves in iso.items():
-        for c in curves:
-            assert len(c) >= 2
+    # The 0/2pi cut is a jump of the phase field, not an isochron: every vertex of the level-0
+    # and level-pi curves must sit where the (nearest-cell) phase is close to the level.
+    pm = vdp_map
+    x, y, ph = np.asarray(pm.x), np.asarray(pm.y), np.asarray(pm.phase)
+    h = x[1] - x[0]
+    for lev, curves in pm.isochrons([0.0, np.pi]).items():
+        assert curves
+        v = np.concatenate(curves)
+        v = v[np.linalg.norm(v, axis=1) > 0.3]  # all isochrons meet at the phaseless origin
+        j = np.clip(np.round((v[:, 0] - x[0]) / h).astype(int), 0, len(x) - 1)
+        i = np.clip(np.round((v[:, 1] - y[0]) / h).astype(int), 0, len(y) - 1)
+        assert circ(ph[i, j], lev).max() < 0.5, lev
 
 
 def test_save_load_roundtrip(vdp_map, tmp_path):
@@ -113,7 +123,9 @@ def test_interrupted_sweep_resumes(vdp, tmp_path, monkeypatch):
     calls.clear()
     monkeypatch.setattr(_isochron, "asymptotic_phase", real)
     counted = []
-    monkeypatch.setattr(_isochron, "asymptotic_phase", lambda *a, **k: counted.append(1) or real(*a, **k))
+    monkeypatch.setattr(
+        _isochron, "asymptotic_phase", lambda *a, **k: counted.append(1) or real(*a, **k)
+    )
     pm = jp.isochron_map(model, cycle, (-3, 3), (-3, 3), 30, **kw)
     assert len(counted) == 1  # only the unfinished chunk is recomputed
     full = jp.isochron_map(model, cycle, (-3, 3), (-3, 3), 30, chunk_size=300, progress=False)
@@ -134,8 +146,16 @@ def test_slice_of_a_three_state_model():
 
     model = jp.ODEOscillator(fn, None, y0=[0.5, 0.0, 0.3])
     cycle = jp.find_limit_cycle(model)
-    pm = jp.isochron_map(model, cycle, (-1.5, 1.5), (-0.9, 1.1), (9, 8), axes=(0, 2),
-                         base_state=np.array([0.0, 0.8, 0.0]), progress=False)
+    pm = jp.isochron_map(
+        model,
+        cycle,
+        (-1.5, 1.5),
+        (-0.9, 1.1),
+        (9, 8),
+        axes=(0, 2),
+        base_state=np.array([0.0, 0.8, 0.0]),
+        progress=False,
+    )
     X, W = np.meshgrid(np.asarray(pm.x), np.asarray(pm.y))
     exact = np.arctan2(0.8, X) % (2 * np.pi)
     assert pm.phase.shape == (8, 9) and pm.labels == ("x0", "x2")

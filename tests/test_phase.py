@@ -112,8 +112,14 @@ def test_per_point_status():
     pts = np.array([[1.5, 0.0], [np.nan, 0.0], [0.0, np.inf], [3.0, 0.0], [0.0, 0.0], [0.0, 0.7]])
     res = jp.asymptotic_phase(model, cycle, pts)
     S = jp.PhaseStatus
-    assert np.asarray(res.status).tolist() == [S.CONVERGED, S.INVALID_INPUT, S.INVALID_INPUT,
-                                               S.DIVERGED, S.EQUILIBRIUM, S.CONVERGED]
+    assert np.asarray(res.status).tolist() == [
+        S.CONVERGED,
+        S.INVALID_INPUT,
+        S.INVALID_INPUT,
+        S.DIVERGED,
+        S.EQUILIBRIUM,
+        S.CONVERGED,
+    ]
     ph = np.asarray(res.phase)
     assert np.isnan(ph[1:5]).all() and np.isfinite(ph[[0, 5]]).all()
     # The angle advances at 1 and the radius does not feed back on it: phase = angle.

@@ -1,5 +1,7 @@
-from .base import AbstractOscillator as AbstractOscillator, ODEOscillator as ODEOscillator
+from .base import AbstractOscillator as AbstractOscillator
+from .base import ODEOscillator as ODEOscillator
 from .fitzhugh_nagumo import FitzHughNagumo as FitzHughNagumo
-from .registry import MODELS as MODELS, make_model as make_model
+from .registry import MODELS as MODELS
+from .registry import make_model as make_model
 from .stuart_landau import StuartLandau as StuartLandau
 from .van_der_pol import VanDerPol as VanDerPol

@@ -128,7 +128,9 @@ class ODEOscillator(AbstractOscillator):
         self.params = jax.tree_util.tree_map(param, params)
         y0 = param(y0)
         if y0.ndim != 1 or y0.shape[0] < 2:
-            raise ValueError(f"y0 must be a 1-D state with at least 2 components, got shape {y0.shape}")
+            raise ValueError(
+                f"y0 must be a 1-D state with at least 2 components, got shape {y0.shape}"
+            )
         check_param("y0", y0, lambda v: True, "finite")
         self.y0 = y0
         check_param("period_hint", period_hint, lambda v: v > 0, "> 0")

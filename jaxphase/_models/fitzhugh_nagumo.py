@@ -13,7 +13,7 @@ class FitzHughNagumo(AbstractOscillator):
     $$\dot v = v - v^3/3 - w + I, \qquad \dot w = \varepsilon (v + a - b w).$$
 
     State ``y = (v, w)``. With the defaults (``a = 0.7, b = 0.8, eps = 0.08, I = 0.5``) the
-    equilibrium is unstable and a relaxation cycle of period about 36.5 exists. Small ``eps``
+    equilibrium is unstable and a relaxation cycle of period 39.4744 exists (measured). Small ``eps``
     makes the isochrons fold tightly near the slow manifolds: a stress test for isochron maps.
     """
 

@@ -10,10 +10,19 @@ from .._models.registry import MODELS, make_model
 
 
 def add_model_args(parser, default: str | None = "van-der-pol") -> None:
-    parser.add_argument("--model", default=default, required=default is None,
-                        help=f"model name ({', '.join(sorted(MODELS))}); default {default}")
-    parser.add_argument("--param", action="append", default=[], metavar="K=V",
-                        help="model parameter, e.g. --param mu=2.0 (repeatable)")
+    parser.add_argument(
+        "--model",
+        default=default,
+        required=default is None,
+        help=f"model name ({', '.join(sorted(MODELS))}); default {default}",
+    )
+    parser.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="K=V",
+        help="model parameter, e.g. --param mu=2.0 (repeatable)",
+    )
 
 
 def parse_params(pairs: list[str]) -> dict:

@@ -15,16 +15,31 @@ def add_parser(sub):
     )
     add_model_args(p)
     p.add_argument("--grid", type=int, default=200, help="grid points per axis (default 200)")
-    p.add_argument("--xlim", type=float, nargs=2, default=None, metavar=("LO", "HI"),
-                   help="first-axis range (default: the cycle's extent, enlarged)")
+    p.add_argument(
+        "--xlim",
+        type=float,
+        nargs=2,
+        default=None,
+        metavar=("LO", "HI"),
+        help="first-axis range (default: the cycle's extent, enlarged)",
+    )
     p.add_argument("--ylim", type=float, nargs=2, default=None, metavar=("LO", "HI"))
-    p.add_argument("--axes", type=int, nargs=2, default=(0, 1), metavar=("I", "J"),
-                   help="state components on the axes (models with > 2 states)")
+    p.add_argument(
+        "--axes",
+        type=int,
+        nargs=2,
+        default=(0, 1),
+        metavar=("I", "J"),
+        help="state components on the axes (models with > 2 states)",
+    )
     p.add_argument("--levels", type=int, default=10, help="number of isochron lines (default 10)")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--chunk-size", type=int, default=20000)
-    p.add_argument("--resume", action="store_true",
-                   help="keep per-chunk checkpoints in OUT/chunks and resume from them")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="keep per-chunk checkpoints in OUT/chunks and resume from them",
+    )
     p.add_argument("--phase-tol", type=float, default=1e-9, help="target phase error in rad")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=run)
@@ -59,17 +74,35 @@ def run(args):
     ylim = tuple(args.ylim) if args.ylim else default(j)
     os.makedirs(args.out, exist_ok=True)
     pm = jp.isochron_map(
-        model, cycle, xlim, ylim, args.grid, axes=(i, j), chunk_size=args.chunk_size,
+        model,
+        cycle,
+        xlim,
+        ylim,
+        args.grid,
+        axes=(i, j),
+        chunk_size=args.chunk_size,
         checkpoint_dir=os.path.join(args.out, "chunks") if args.resume else None,
-        progress=not args.no_progress, phase_tol=args.phase_tol,
+        progress=not args.no_progress,
+        phase_tol=args.phase_tol,
     )
     pm.save(os.path.join(args.out, "phase_map.npz"))
     plot.phase_map(pm, cycle, levels=args.levels, path=os.path.join(args.out, "isochrons.png"))
     plot.phase_surface(pm, path=os.path.join(args.out, "phase_surface.png"))
-    summary = {"model": args.model, "grid": [args.grid, args.grid], "xlim": xlim, "ylim": ylim,
-               "period": float(cycle.period), "status": pm.summary(), "seconds": pm.meta["seconds"],
-               "files": ["isochrons.png", "phase_surface.png", "phase_map.npz"]}
+    summary = {
+        "model": args.model,
+        "grid": [args.grid, args.grid],
+        "xlim": xlim,
+        "ylim": ylim,
+        "period": float(cycle.period),
+        "status": pm.summary(),
+        "seconds": pm.meta["seconds"],
+        "files": ["isochrons.png", "phase_surface.png", "phase_map.npz"],
+    }
     with open(os.path.join(args.out, "summary.json"), "w") as f:
         f.write(dump_json(summary))
-    print(json.dumps({"out": args.out, "status": pm.summary(), "seconds": round(pm.meta["seconds"], 3)}))
+    print(
+        json.dumps(
+            {"out": args.out, "status": pm.summary(), "seconds": round(pm.meta["seconds"], 3)}
+        )
+    )
     return 0

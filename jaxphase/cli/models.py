@@ -16,11 +16,17 @@ def run(args):
     rows = {}
     for name, cls in sorted(MODELS.items()):
         model = cls()
-        params = {f.name: v for f, v in ((f, getattr(model, f.name)) for f in dataclasses.fields(model))
-                  if getattr(v, "ndim", None) == 0}
-        rows[name] = {"class": cls.__name__, "states": list(model.state_names),
-                      "parameters": {k: float(v) for k, v in params.items()},
-                      "summary": (cls.__doc__ or "").strip().splitlines()[0]}
+        params = {
+            f.name: v
+            for f, v in ((f, getattr(model, f.name)) for f in dataclasses.fields(model))
+            if getattr(v, "ndim", None) == 0
+        }
+        rows[name] = {
+            "class": cls.__name__,
+            "states": list(model.state_names),
+            "parameters": {k: float(v) for k, v in params.items()},
+            "summary": (cls.__doc__ or "").strip().splitlines()[0],
+        }
     if args.json:
         print(dump_json(rows))
         return 0

@@ -16,8 +16,9 @@ def _colorbar(fig, mappable, ax):
     return cb
 
 
-def phase_map(pm, cycle=None, *, levels=10, backward=None, ax=None, path=None, title=None,
-              show_zero=True):
+def phase_map(
+    pm, cycle=None, *, levels=10, backward=None, ax=None, path=None, title=None, show_zero=True
+):
     """Fig. 5: the phase field coloured blue (0) to red (2 pi), isochrons as black lines.
 
     Arguments:
@@ -32,12 +33,28 @@ def phase_map(pm, cycle=None, *, levels=10, backward=None, ax=None, path=None, t
     else:
         fig = ax.figure
     x, y, ph = np.asarray(pm.x), np.asarray(pm.y), np.asarray(pm.phase)
-    mesh = ax.pcolormesh(x, y, np.ma.masked_invalid(ph), cmap=PHASE_CMAP, vmin=0, vmax=TWO_PI,
-                         shading="nearest", rasterized=True)
+    mesh = ax.pcolormesh(
+        x,
+        y,
+        np.ma.masked_invalid(ph),
+        cmap=PHASE_CMAP,
+        vmin=0,
+        vmax=TWO_PI,
+        shading="nearest",
+        rasterized=True,
+    )
     bad = ~np.isfinite(ph)
     if bad.any():
-        ax.pcolormesh(x, y, np.ma.masked_where(~bad, np.ones_like(ph)), cmap="Greys", vmin=0,
-                      vmax=2, shading="nearest", rasterized=True)
+        ax.pcolormesh(
+            x,
+            y,
+            np.ma.masked_where(~bad, np.ones_like(ph)),
+            cmap="Greys",
+            vmin=0,
+            vmax=2,
+            shading="nearest",
+            rasterized=True,
+        )
     first = True
     for curves in pm.isochrons(levels).values():
         for c in curves:
@@ -47,14 +64,25 @@ def phase_map(pm, cycle=None, *, levels=10, backward=None, ax=None, path=None, t
         first = True
         for curves in backward.values():
             for c in curves:
-                ax.plot(c[:, 0], c[:, 1], color="w", lw=0.8, ls="--",
-                        label="backward-integrated" if first else None)
+                ax.plot(
+                    c[:, 0],
+                    c[:, 1],
+                    color="w",
+                    lw=0.8,
+                    ls="--",
+                    label="backward-integrated" if first else None,
+                )
                 first = False
     if cycle is not None:
         ax0, ax1 = pm.meta.get("axes", [0, 1])
         st = np.asarray(cycle.states)
-        ax.plot(np.r_[st[:, ax0], st[0, ax0]], np.r_[st[:, ax1], st[0, ax1]], color="w", lw=2.0,
-                label="limit cycle Γ")
+        ax.plot(
+            np.r_[st[:, ax0], st[0, ax0]],
+            np.r_[st[:, ax1], st[0, ax1]],
+            color="w",
+            lw=2.0,
+            label="limit cycle Γ",
+        )
         if show_zero:
             y0 = np.asarray(cycle.y0)
             ax.plot(y0[ax0], y0[ax1], "o", ms=8, mfc="red", mec="k", label="phase zero")
@@ -75,8 +103,16 @@ def phase_surface(pm, *, path=None, title=None, elev=35, azim=-125):
     X, Y = np.meshgrid(np.asarray(pm.x), np.asarray(pm.y))
     ph = np.asarray(pm.phase)
     stride = max(1, ph.shape[0] // 120)
-    surf = ax.plot_surface(X[::stride, ::stride], Y[::stride, ::stride], ph[::stride, ::stride],
-                           cmap=PHASE_CMAP, vmin=0, vmax=TWO_PI, linewidth=0, antialiased=False)
+    surf = ax.plot_surface(
+        X[::stride, ::stride],
+        Y[::stride, ::stride],
+        ph[::stride, ::stride],
+        cmap=PHASE_CMAP,
+        vmin=0,
+        vmax=TWO_PI,
+        linewidth=0,
+        antialiased=False,
+    )
     ax.set_xlabel(f"{pm.labels[0]} [state units]")
     ax.set_ylabel(f"{pm.labels[1]} [state units]")
     ax.set_zlabel("θ [rad]")
@@ -91,17 +127,18 @@ def phase_surface(pm, *, path=None, title=None, elev=35, azim=-125):
     return savefig(fig, path)
 
 
-def time_histories(model, cycle, y0s, *, t1=30.0, path=None, colors=("tab:blue", "tab:red", "k"),
-                   tol=1e-2):
+def time_histories(
+    model, cycle, y0s, *, t1=30.0, path=None, colors=("tab:blue", "tab:red", "k"), tol=1e-2
+):
     """Fig. 4: (a) time histories of a few initial conditions, (b) their phase portrait.
 
     Open circles are the initial states; filled dots mark where each trajectory first comes
     within ``tol`` of the cycle (its entry onto the attractor).
     """
+    import jax.numpy as jnp
+
     from .._integrate import simulate
     from .._phase import project_to_cycle
-
-    import jax.numpy as jnp
 
     y0s = np.atleast_2d(np.asarray(y0s, dtype=float))
     sim = simulate(model, y0s, t1, num_samples=3001)
@@ -109,7 +146,13 @@ def time_histories(model, cycle, y0s, *, t1=30.0, path=None, colors=("tab:blue",
     fig, (a, b) = new_figure(1, 2, figsize=(11, 4.3))
     names = model.state_names
     st = np.asarray(cycle.states)
-    b.plot(np.r_[st[:, 0], st[0, 0]], np.r_[st[:, 1], st[0, 1]], color="0.6", lw=3, label="limit cycle Γ")
+    b.plot(
+        np.r_[st[:, 0], st[0, 0]],
+        np.r_[st[:, 1], st[0, 1]],
+        color="0.6",
+        lw=3,
+        label="limit cycle Γ",
+    )
     for k, y in enumerate(ys):
         col = colors[k % len(colors)]
         _, d = project_to_cycle(cycle, jnp.asarray(y))
