@@ -72,3 +72,16 @@ from ._forced import (
     response_phase as response_phase,
     stroboscopic_map as stroboscopic_map,
 )
+from ._nonsmooth import (
+    BeltFriction as BeltFriction,
+    HybridCycle as HybridCycle,
+    HybridPhase as HybridPhase,
+    HybridRun as HybridRun,
+    HybridStatus as HybridStatus,
+    PaperReference as PaperReference,
+    find_hybrid_cycle as find_hybrid_cycle,
+    hybrid_period as hybrid_period,
+    hybrid_phase as hybrid_phase,
+    hybrid_simulate as hybrid_simulate,
+    saltation_matrix as saltation_matrix,
+)

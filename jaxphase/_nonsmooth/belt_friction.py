@@ -1,0 +1,166 @@
+"""The stick-slip belt-friction oscillator (paper Sec. 4.1, Eqs. 5-9)."""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import equinox as eqx
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from .._models.base import AbstractOscillator, check_param, param
+from .smoothing import STATIC_WIDTH, smooth_abs, smooth_sign, static_friction
+
+MODES = ("event", "smooth")
+
+
+class BeltFriction(AbstractOscillator):
+    r"""A block on a moving belt, held by a spring, with dry friction (paper Eq. 9).
+
+    State ``y = (x, xd)``: displacement and velocity of the block (``xd = dx/dt``); the
+    relative (slip) velocity is ``u = xd - v``. In slip (``u != 0``)
+
+    $$m \ddot x = k (1 - x) + \gamma\, \mathrm{sgn}(u)\, e^{-2|u|} + \beta\, \mathrm{sgn}(u)
+      - \alpha u,$$
+
+    (Stribeck, Coulomb and viscous friction, Eqs. 5-8). The block sticks (``xd = v``) while the
+    spring force is below the static limit, ``[k (1 - x)]^2 < mu^2``, and slips again when it
+    reaches it (at ``x = 1 + mu / k``, since the belt drags it in +x). Arriving at ``u = 0`` with
+    ``|k (1 - x)| >= mu`` it crosses through. (The paper's second line of Eq. 9, "m x'' = v",
+    is read as the stick constraint ``x' = v``, ``x'' = 0``.)
+
+    Two modes:
+
+    - ``mode="event"`` (default): the Filippov/event-driven model above, integrated by
+      [`jaxphase.find_hybrid_cycle`][] and friends with exact switching times (diffrax events
+      located by Newton's method to solver tolerance). ``vector_field`` is then the Filippov
+      field (``(v, 0)`` on the stick set), for evaluation only: integrating it with a plain ODE
+      solver is wrong at the switching surface.
+    - ``mode="smooth"``: ``sgn(u) -> tanh(u / eps)``, ``|u| -> sqrt(u^2 + eps^2) - eps``, plus a
+      static bump that restores the static limit ``mu`` (see ``jaxphase/_nonsmooth/smoothing.py``),
+      so the model is one smooth ODE that the core (`jaxphase.find_limit_cycle`,
+      `jaxphase.asymptotic_phase`) handles directly. Stiff: the slip-velocity relaxation rate
+      is ~``38 / eps``.
+
+    Defaults are the paper's (m = 1, k = 1000, v = 0.1, mu = 100, alpha = -0.3, beta = -25,
+    gamma = -0.3); time and length units are those of the paper (dimensionless).
+
+    Arguments:
+        m, k: mass and spring stiffness (> 0); the spring is relaxed at ``x = 1``.
+        v: belt speed (> 0).
+        mu: static friction limit (> the kinetic friction at zero slip, ``-(beta + gamma)``).
+        alpha: viscous coefficient (Eq. 5, ``F_v = -alpha u``; the paper's -0.3 is anti-damping).
+        beta, gamma: Coulomb and Stribeck coefficients (<= 0: friction opposes slip).
+        mode: ``"event"`` or ``"smooth"``.
+        eps: smoothing width in slip velocity (> 0; used in smooth mode only).
+
+    Example:
+        >>> model = jp.BeltFriction()                         # event mode
+        >>> cyc = jp.find_hybrid_cycle(model)
+        >>> float(cyc.period), float(cyc.stick_fraction)     # 1.6136..., 0.9368...
+        >>> smooth = jp.BeltFriction(mode="smooth", eps=1e-3)
+        >>> jp.find_limit_cycle(smooth).period               # -> 1.61... as eps -> 0
+    """
+
+    m: Float[Array, ""] = eqx.field(converter=param, default=1.0)
+    k: Float[Array, ""] = eqx.field(converter=param, default=1000.0)
+    v: Float[Array, ""] = eqx.field(converter=param, default=0.1)
+    mu: Float[Array, ""] = eqx.field(converter=param, default=100.0)
+    alpha: Float[Array, ""] = eqx.field(converter=param, default=-0.3)
+    beta: Float[Array, ""] = eqx.field(converter=param, default=-25.0)
+    gamma: Float[Array, ""] = eqx.field(converter=param, default=-0.3)
+    mode: str = eqx.field(static=True, default="event")
+    eps: Float[Array, ""] = eqx.field(converter=param, default=1e-3)
+
+    state_names: ClassVar[tuple[str, ...]] = ("x", "xd")
+
+    def __check_init__(self):
+        if self.mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
+        check_param("m", self.m, lambda a: a > 0, "> 0")
+        check_param("k", self.k, lambda a: a > 0, "> 0")
+        check_param("v", self.v, lambda a: a > 0, "> 0 (mirror x to model a belt moving in -x)")
+        check_param("alpha", self.alpha, lambda a: True, "finite")
+        check_param("beta", self.beta, lambda a: a <= 0, "<= 0 (Coulomb friction opposes slip)")
+        check_param("gamma", self.gamma, lambda a: a <= 0, "<= 0 (Stribeck friction opposes slip)")
+        check_param("eps", self.eps, lambda a: a > 0, "> 0 (the smoothing width)")
+        check_param("mu", self.mu, lambda a: a > 0, "> 0")
+        kin = -(np.asarray(self.beta) + np.asarray(self.gamma)) if _concrete(self) else None
+        if kin is not None and not np.asarray(self.mu) > kin:
+            raise ValueError(
+                f"mu must exceed the kinetic friction at zero slip -(beta + gamma) = {float(kin)} "
+                f"(otherwise the stick set is not attracting), got {float(self.mu)}"
+            )
+
+    # -- friction laws ------------------------------------------------------------------------
+
+    @property
+    def kinetic_limit(self) -> Float[Array, ""]:
+        """Kinetic friction magnitude at zero slip, ``-(beta + gamma)`` (25.3 by default)."""
+        return -(self.beta + self.gamma)
+
+    @property
+    def x_release(self) -> Float[Array, ""]:
+        """Where sticking ends: the spring force reaches ``-mu`` at ``x = 1 + mu / k``."""
+        return 1.0 + self.mu / self.k
+
+    def spring(self, x):
+        return self.k * (1.0 - x)
+
+    def slip_field(self, y: Float[Array, " 2"], side) -> Float[Array, " 2"]:
+        """The slip vector field on the side ``sgn(u) = side`` (+1 or -1) of the switching
+        surface, continued smoothly across it (what event location needs)."""
+        x, xd = y[0], y[1]
+        u = xd - self.v
+        fric = side * (self.gamma * jnp.exp(-2.0 * side * u) + self.beta) - self.alpha * u
+        return jnp.stack([xd, (self.spring(x) + fric) / self.m])
+
+    def smooth_field(self, y: Float[Array, " 2"]) -> Float[Array, " 2"]:
+        x, xd = y[0], y[1]
+        u = xd - self.v
+        eps = self.eps
+        sg = smooth_sign(u, eps)
+        kinetic = sg * (self.gamma * jnp.exp(-2.0 * smooth_abs(u, eps)) + self.beta)
+        gap = self.mu - self.kinetic_limit * jnp.tanh(STATIC_WIDTH)
+        fric = kinetic - static_friction(u, eps, gap) - self.alpha * u
+        return jnp.stack([xd, (self.spring(x) + fric) / self.m])
+
+    def filippov_field(self, y: Float[Array, " 2"]) -> Float[Array, " 2"]:
+        """Eq. 9 with the stick rule: ``(v, 0)`` where ``u = 0`` and ``|k(1-x)| < mu``."""
+        u = y[1] - self.v
+        f = self.spring(y[0])
+        side = jnp.where(u != 0, jnp.sign(u), jnp.where(f >= 0, 1.0, -1.0))
+        stick = (u == 0) & (jnp.abs(f) < self.mu)
+        return jnp.where(stick, jnp.stack([self.v, jnp.zeros_like(u)]), self.slip_field(y, side))
+
+    def vector_field(self, t, y, args=None):
+        if self.mode == "smooth":
+            return self.smooth_field(y)
+        return self.filippov_field(y)
+
+    # -- oscillator interface -----------------------------------------------------------------
+
+    @property
+    def default_y0(self):
+        # The paper's reference initial condition (Sec. 4.1.1).
+        return jnp.array([1.0, 1.0])
+
+    @property
+    def period_hint(self):
+        # One slip half-oscillation plus the stick from landing to release (linear estimate).
+        return jnp.pi * jnp.sqrt(self.m / self.k) + 2 * (self.mu - self.kinetic_limit) / (
+            self.k * self.v
+        )
+
+    def cycle_report(self, **kwargs) -> dict:
+        """Period, omega, Floquet multipliers and stick fraction (for ``jaxphase cycle``)."""
+        from .report import cycle_report
+
+        return cycle_report(self, **kwargs)
+
+
+def _concrete(model) -> bool:
+    import jax
+
+    return not any(isinstance(a, jax.core.Tracer) for a in (model.beta, model.gamma, model.mu))

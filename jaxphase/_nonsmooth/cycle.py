@@ -1,0 +1,403 @@
+"""The hybrid stick-slip limit cycle: period, stick fraction, Floquet multipliers, iPRC."""
+
+from __future__ import annotations
+
+import diffrax as dfx
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+from jaxtyping import Array, ArrayLike, Float, Int
+
+from .._cycle import AbstractPhaseCondition, LimitCycle, MaximumOf
+from .._interp import TWO_PI, hermite, linear
+from .belt_friction import BeltFriction
+from .events import HybridStatus, hybrid_simulate, slip_segment
+from .saltation import ift_event_correction, saltation_matrix
+
+_MAX_ARCS = 8
+
+
+class PaperReference(AbstractPhaseCondition):
+    """The paper's phase convention (Sec. 4.1.1): phase zero is the state reached at time
+    ``t_ref`` (200) by the trajectory from ``y0`` = (1, 1).
+
+    Only for hybrid cycles (`find_hybrid_cycle`) and `hybrid_phase`; transients of the
+    stick-slip oscillator end at the first landing on the belt, long before ``t_ref``.
+    """
+
+    y0: Float[Array, " 2"] = eqx.field(converter=lambda a: jnp.asarray(a, float),
+                                       default=(1.0, 1.0))
+    t_ref: float = eqx.field(static=True, default=200.0)
+
+    def g(self, model, y, args):  # pragma: no cover - not a crossing condition
+        raise NotImplementedError("PaperReference is a reference state, not a crossing")
+
+
+class HybridCycle(eqx.Module):
+    """The stick-slip limit cycle of a `BeltFriction` model in event mode.
+
+    Phase ``theta = omega t`` in radians in [0, 2 pi), zero at ``y0`` (by default the maximum
+    of ``x``, reached in slip just after release, as the core's `MaximumOf(0)`; or the paper's
+    reference state, see `PaperReference`).
+
+    Attributes:
+        period: ``T`` (time units): slip arcs (event times) plus the exact stick time.
+        y0: the state at phase zero.
+        states, velocities: the cycle at the uniform phases ``theta`` (``num_points``, default
+            5000 as the paper's T/5000) and the Filippov field there.
+        Z: the hybrid infinitesimal PRC at ``theta`` (rad per unit state), from the adjoint
+            equation on slip arcs with saltation matrices at the events; ``(omega / v, 0)`` on the
+            stick segment (the phase advances by ``omega dx / v``; a velocity kick relaxes back
+            onto the belt at no phase cost when it re-sticks, see docs/stick-slip.md).
+        floquet_multipliers: ``(1, 0)``: the stick segment contracts the velocity exactly.
+        monodromy: from the event-time (IFT) derivatives, ``-F(y*) grad t_release(y*)^T`` at the
+            max-x point ``y*``; ``monodromy_saltation``: the product of slip-flow Jacobians and
+            saltation matrices at the same point (an independent computation).
+        stick_fraction: the fraction of the period spent stuck on the belt (exact).
+        t_land, t_release: cycle times (from phase zero) of the landing on and release from the
+            belt; ``x_land``, ``x_release`` the positions.
+        status: 0 on success (`HybridStatus`).
+    """
+
+    period: Float[Array, ""]
+    y0: Float[Array, " 2"]
+    states: Float[Array, "M 2"]
+    velocities: Float[Array, "M 2"]
+    Z: Float[Array, "M 2"]
+    floquet_multipliers: Array
+    monodromy: Float[Array, "2 2"]
+    monodromy_saltation: Float[Array, "2 2"]
+    stick_fraction: Float[Array, ""]
+    t_land: Float[Array, ""]
+    x_land: Float[Array, ""]
+    t_release: Float[Array, ""]
+    x_release: Float[Array, ""]
+    num_arcs: Int[Array, ""]
+    closure_error: Float[Array, ""]
+    status: Int[Array, ""]
+
+    @property
+    def omega(self):
+        return TWO_PI / self.period
+
+    @property
+    def num_points(self) -> int:
+        return self.states.shape[0]
+
+    @property
+    def theta(self):
+        return jnp.arange(self.num_points) * (TWO_PI / self.num_points)
+
+    @property
+    def theta_land(self):
+        """Phase of the landing point on the belt."""
+        return jnp.mod(self.omega * self.t_land, TWO_PI)
+
+    def state(self, theta):
+        """Cycle state at ``theta`` (Hermite interpolation with exact slopes)."""
+        return hermite(self.states, self.velocities / self.omega, jnp.asarray(theta, float))
+
+    def prc(self, theta):
+        """The hybrid iPRC ``Z(theta)`` (linear interpolation of the samples)."""
+        return linear(self.Z, jnp.asarray(theta, float))
+
+    def as_limit_cycle(self) -> LimitCycle:
+        """The same cycle as a core `LimitCycle` (for the core's plotting and projection)."""
+        return LimitCycle(period=self.period, y0=self.y0, states=self.states,
+                          velocities=self.velocities, Z=self.Z,
+                          floquet_multipliers=self.floquet_multipliers, monodromy=self.monodromy,
+                          status=self.status, closure_error=self.closure_error,
+                          normalisation_error=jnp.zeros(()))
+
+
+# -- arc discovery (values only) and differentiable recomposition --------------------------
+
+
+def _discover(model, y_start, side0, dt_first, rtol, atol, max_steps):
+    """Follow slip arcs from ``y_start`` until the block lands on the belt.
+
+    Returns the arc sides and durations (``_MAX_ARCS`` slots), the number of arcs, and whether it
+    landed. Values only: the differentiable chain is `_chain`.
+    """
+    model = jax.lax.stop_gradient(model)
+    big = 10.0 * model.period_hint
+
+    def cond(c):
+        y, side, i, landed, ok, sides, durs = c
+        return ~landed & ok & (i < _MAX_ARCS)
+
+    def body(c):
+        y, side, i, landed, ok, sides, durs = c
+        te, ye, hit, ok_i, _ = slip_segment(model, y, 0.0, big, side, ts=None, rtol=rtol,
+                                            atol=atol, max_steps=max_steps)
+        lands = hit & (jnp.abs(model.spring(ye[0])) < model.mu)
+        sides = sides.at[i].set(side)
+        durs = durs.at[i].set(te)
+        y = ye.at[1].set(model.v)
+        return (y, -side, i + 1, lands, ok_i & hit, sides, durs)
+
+    c0 = (y_start, side0, jnp.zeros((), int), jnp.zeros((), bool), jnp.ones((), bool),
+          jnp.ones(_MAX_ARCS), jnp.zeros(_MAX_ARCS))
+    y, side, n, landed, ok, sides, durs = jax.lax.while_loop(cond, body, c0)
+    del dt_first
+    return sides, durs, n, landed & ok
+
+
+def _arc_flow(model, y, side, dur, max_steps, adjoint=None):
+    """Slip flow over a fixed duration (differentiable: fixed interval, no event). Reverse mode
+    by default; pass ``adjoint=dfx.ForwardMode()`` under ``jacfwd``."""
+    sol = dfx.diffeqsolve(
+        dfx.ODETerm(lambda t, yy, s: model.slip_field(yy, s)), dfx.Dopri8(), 0.0, dur, None, y,
+        args=side, stepsize_controller=dfx.PIDController(rtol=1e-12, atol=1e-12),
+        adjoint=dfx.RecursiveCheckpointAdjoint() if adjoint is None else adjoint,
+        max_steps=max_steps, throw=False,
+    )
+    return sol.ys[-1]
+
+
+def _chain(model, y_start, sides, durs, n_arcs, max_steps, adjoint=None):
+    """Total slip time and landing position from ``y_start``, differentiable in the model's
+    parameters and in ``y_start``: each arc end is corrected to first order by the implicit
+    function theorem (`ift_event_correction`)."""
+    durs = jax.lax.stop_gradient(durs)
+
+    def step(carry, inp):
+        y, t_acc = carry
+        side, dur, i = inp
+        active = i < n_arcs
+        ye = _arc_flow(model, y, side, jnp.where(active, dur, 0.0), max_steps, adjoint)
+        f = model.slip_field(ye, side)
+        g = jnp.where(active, side * (ye[1] - model.v), 0.0)
+        dg = jnp.where(active, side * f[1], 1.0)
+        dt = ift_event_correction(g, dg)
+        yc = (ye + f * dt).at[1].set(model.v)
+        return (jnp.where(active, yc, y), jnp.where(active, t_acc + dur + dt, t_acc)), None
+
+    (y_land, t_slip), _ = jax.lax.scan(step, (y_start, jnp.zeros(())),
+                                       (sides, durs, jnp.arange(_MAX_ARCS)))
+    return t_slip, y_land[0]
+
+
+@eqx.filter_jit
+def hybrid_period(model: BeltFriction, *, rtol: float = 1e-12, atol: float = 1e-12,
+                  max_steps: int = 4096) -> Float[Array, ""]:
+    """The period of the stick-slip cycle (release to release), differentiable in the model's
+    parameters by the implicit function theorem at each event (not autodiff through events).
+
+    Example:
+        >>> jax.grad(lambda k: jp.hybrid_period(jp.BeltFriction(k=k)))(1000.0)
+    """
+    y_rel = jnp.stack([model.x_release, model.v])
+    sides, durs, n, _ = _discover(model, y_rel, -1.0, 0.0, rtol, atol, max_steps)
+    t_slip, x_land = _chain(model, y_rel, sides, durs, n, max_steps)
+    return t_slip + (model.x_release - x_land) / model.v
+
+
+def _time_to_release(model, y, sides, durs, n, max_steps, adjoint=None):
+    t_slip, x_land = _chain(model, y, sides, durs, n, max_steps, adjoint)
+    return t_slip + (model.x_release - x_land) / model.v
+
+
+def _first_zero_of_velocity(model, y_rel, rtol, atol, max_steps):
+    """Cycle time after release where ``xd`` falls through 0 (the maximum of ``x``)."""
+
+    def cond(t, y, args, *, t0, **kwargs):
+        return jnp.where(t == t0, 1.0, y[1])
+
+    sol = dfx.diffeqsolve(
+        dfx.ODETerm(lambda t, y, s: model.slip_field(y, s)), dfx.Dopri8(), 0.0,
+        10 * model.period_hint, None, y_rel, args=-1.0,
+        stepsize_controller=dfx.PIDController(rtol=rtol, atol=atol),
+        event=dfx.Event(cond, root_finder=optx.Newton(rtol=rtol, atol=atol), direction=False),
+        max_steps=max_steps, throw=False,
+    )
+    return sol.ts[-1], sol.ys[-1]
+
+
+# -- adjoint iPRC ----------------------------------------------------------------------------
+
+
+def _adjoint_arc(model, y_end, z_end, side, dur, t_query, rtol, atol, max_steps):
+    """Integrate state and adjoint ``dZ/dt = -J^T Z`` backward over a slip arc ending at
+    ``y_end``, ``Z = z_end``; return Z at arc-local times ``t_query`` (clipped to [0, dur])."""
+
+    def vf(t, yz, s):
+        y, z = yz[:2], yz[2:]
+        f, vjp = jax.vjp(lambda yy: model.slip_field(yy, s), y)
+        return jnp.concatenate([f, -vjp(z)[0]])
+
+    tq = jnp.clip(t_query, 0.0, dur)[::-1]
+    sol = dfx.diffeqsolve(
+        dfx.ODETerm(vf), dfx.Dopri8(), dur, 0.0, None, jnp.concatenate([y_end, z_end]),
+        args=side, stepsize_controller=dfx.PIDController(rtol=rtol, atol=atol),
+        saveat=dfx.SaveAt(ts=jnp.concatenate([tq, jnp.zeros(1)])), max_steps=max_steps,
+        throw=False,
+    )
+    return sol.ys[:-1, 2:][::-1], sol.ys[-1, 2:]
+
+
+@eqx.filter_jit
+def _build(model, phase_shift, num_points, rtol, atol, max_steps):
+    v = model.v
+    y_rel = jnp.stack([model.x_release, v])
+    sides, durs, n, landed = _discover(model, y_rel, -1.0, 0.0, rtol, atol, max_steps)
+    t_slip, x_land = _chain(model, y_rel, sides, durs, n, max_steps)
+    t_stick = (model.x_release - x_land) / v
+    T = t_slip + t_stick
+    omega = TWO_PI / T
+
+    # Phase zero (default): the maximum of x, in the first arc after release.
+    t_max, y_max = _first_zero_of_velocity(model, y_rel, rtol, atol, max_steps)
+    t_max = jnp.where(t_max < durs[0], t_max, 0.0)
+    y_max = jnp.where(t_max > 0, y_max, y_rel)
+    s0 = t_max + phase_shift / omega  # cycle time (from release) of phase zero
+
+    # Samples at uniform phase, from an event-driven run started at the release point.
+    ts = jnp.mod(s0 + jnp.arange(num_points) * (T / num_points), T)
+    order = jnp.argsort(ts)
+    run = hybrid_simulate(model, y_rel[None], 1.0001 * T + 1.0, ts=ts[order], rtol=rtol,
+                          atol=atol)
+    states = jnp.zeros((num_points, 2)).at[order].set(run.ys[0])
+    velocities = jax.vmap(model.filippov_field)(states)
+    y0 = states[0]
+
+    # Monodromy at the max-x point: (a) IFT event-time derivatives, (b) saltation product.
+    durs_m = durs.at[0].add(-t_max)
+    grad_tr = jax.jacfwd(
+        lambda y: _time_to_release(model, y, sides, durs_m, n, max_steps, dfx.ForwardMode())
+    )(y_max)
+    f_max = model.slip_field(y_max, -1.0)
+    mono = -jnp.outer(f_max, grad_tr)
+
+    def arc_jac(y, side, dur):
+        fwd = dfx.ForwardMode()
+        return jax.jacfwd(lambda yy: _arc_flow(model, yy, side, dur, max_steps, fwd))(y)
+
+    e_u = jnp.array([0.0, 1.0])
+    idx = jnp.arange(_MAX_ARCS)
+
+    def event_saltation(ye, side, i):
+        # Landing (last arc): slip -> stick field (v, 0); otherwise a crossing to the other side.
+        f_minus = model.slip_field(ye, side)
+        f_plus = jnp.where(i == n - 1, jnp.stack([v, 0.0]), model.slip_field(ye, -side))
+        return saltation_matrix(f_minus, f_plus, e_u)
+
+    # (b): walk the arcs from y_max, composing flow Jacobians and saltation matrices.
+    def salt_step(carry, inp):
+        m_b, y = carry
+        side, dur, i = inp
+        active = i < n
+        dur = jnp.where(active, dur, 0.0)
+        jac = arc_jac(y, side, dur)
+        ye = _arc_flow(model, y, side, dur, max_steps).at[1].set(v)
+        m_new = event_saltation(ye, side, i) @ jac @ m_b
+        return (jnp.where(active, m_new, m_b), jnp.where(active, ye, y)), None
+
+    (m_b, _), _ = jax.lax.scan(salt_step, (jnp.eye(2), y_max), (sides, durs_m, idx))
+    # Release: stick field (v, 0) -> slip, on h = x - x_release.
+    f_slip_rel = model.slip_field(y_rel, -1.0)
+    salt_rel = saltation_matrix(jnp.stack([v, 0.0]), f_slip_rel, jnp.array([1.0, 0.0]))
+    m_b = arc_jac(y_rel, -1.0, t_max) @ salt_rel @ m_b
+
+    mults = jnp.linalg.eigvals(jax.lax.stop_gradient(mono))
+    mults = mults[jnp.argsort(-jnp.abs(mults))]
+
+    # Hybrid iPRC by the adjoint, at the sorted sample times (cycle time from release).
+    tc = ts[order]
+    z_stick = jnp.stack([omega / v, 0.0])
+    starts = jnp.concatenate([jnp.zeros(1), jnp.cumsum(durs)[:-1]])
+
+    def end_step(y, inp):
+        side, dur, i = inp
+        active = i < n
+        ye = _arc_flow(model, y, side, jnp.where(active, dur, 0.0), max_steps).at[1].set(v)
+        return jnp.where(active, ye, y), ye
+
+    _, y_ends = jax.lax.scan(end_step, y_rel, (sides, durs, idx))
+
+    # Backward from the landing, Z(land-) = S_land^T Z_stick; at a crossing Z- = S^T Z+.
+    def adj_step(carry, inp):
+        z_plus, Z = carry
+        side, dur, start, ye, i = inp
+        active = i < n
+        z_minus = event_saltation(ye, side, i).T @ z_plus
+        dur = jnp.where(active, dur, 0.0)
+        z_q, z_start = _adjoint_arc(model, ye, z_minus, side, dur, tc - start, rtol, atol,
+                                    max_steps)
+        inside = active & (tc >= start) & (tc <= start + dur)
+        Z = jnp.where(inside[:, None], z_q, Z)
+        return (jnp.where(active, z_start, z_plus), Z), None
+
+    Z0 = jnp.broadcast_to(z_stick, (num_points, 2))
+    (_, Z), _ = jax.lax.scan(adj_step, (z_stick, Z0), (sides, durs, starts, y_ends, idx),
+                             reverse=True)
+    Z = jnp.zeros((num_points, 2)).at[order].set(Z)
+    closure = jnp.abs(T - (t_slip + t_stick))
+    status = jnp.where(landed & jnp.isfinite(T), HybridStatus.OK, HybridStatus.SOLVER_FAILED)
+    t_land = jnp.mod(t_slip - s0, T)
+    t_release = jnp.mod(T - s0, T)
+    return HybridCycle(
+        period=T, y0=y0, states=states, velocities=velocities, Z=Z, floquet_multipliers=mults,
+        monodromy=mono, monodromy_saltation=m_b, stick_fraction=t_stick / T, t_land=t_land,
+        x_land=x_land, t_release=t_release, x_release=model.x_release, num_arcs=n,
+        closure_error=closure, status=status,
+    )
+
+
+def find_hybrid_cycle(
+    model: BeltFriction,
+    *,
+    phase_condition: AbstractPhaseCondition = MaximumOf(0),
+    num_points: int = 5000,
+    rtol: float = 1e-12,
+    atol: float = 1e-12,
+    max_steps: int = 16_384,
+    throw: bool = True,
+) -> HybridCycle:
+    """The stick-slip limit cycle of a `BeltFriction` model (event mode), by its return map.
+
+    Every stick ends at the release point ``(x_release, v)``, so the stick segment is a
+    section on which the return map is constant: the cycle is the event-driven trajectory from
+    the release point to the next release (slip arcs ending at events located by Newton's
+    method, exact stick). No shooting is needed and the cycle is exact to the solver tolerance.
+    Its period is differentiable (see `hybrid_period`).
+
+    Arguments:
+        model: a `BeltFriction` (its mode is ignored).
+        phase_condition: `MaximumOf(0)` (default, the core's convention: maximum of ``x``) or
+            `PaperReference()` (the paper's: state at t = 200 from (1, 1)).
+        num_points: phase samples (default 5000: the paper's T/5000).
+        rtol, atol, max_steps: slip-arc integration settings.
+        throw: raise ``RuntimeError`` if the trajectory from the release point never lands.
+
+    Example:
+        >>> cyc = jp.find_hybrid_cycle(jp.BeltFriction())
+        >>> float(cyc.period), float(cyc.stick_fraction)   # 1.613632820..., 0.936793...
+    """
+    if not isinstance(model, BeltFriction):
+        raise ValueError(f"model must be a BeltFriction, got {type(model).__name__}")
+    if num_points < 16:
+        raise ValueError(f"num_points must be >= 16, got {num_points}")
+    if isinstance(phase_condition, PaperReference):
+        base = _build(model, jnp.zeros(()), num_points, rtol, atol, max_steps)
+        from .phase import hybrid_phase
+
+        run = hybrid_simulate(model, phase_condition.y0[None], phase_condition.t_ref, rtol=rtol,
+                              atol=atol)
+        shift = hybrid_phase(model, base, run.y, rtol=rtol, atol=atol).phase[0]
+    elif isinstance(phase_condition, MaximumOf) and phase_condition.index == 0:
+        shift = jnp.zeros(())
+    else:
+        raise ValueError(
+            "phase_condition must be MaximumOf(0) or PaperReference() for a hybrid cycle, got "
+            f"{phase_condition!r}"
+        )
+    cyc = _build(model, shift, num_points, rtol, atol, max_steps)
+    if throw and int(cyc.status) != 0:
+        raise RuntimeError(
+            "find_hybrid_cycle: the trajectory from the release point did not land on the belt "
+            f"within {_MAX_ARCS} slip arcs (model: {model})"
+        )
+    return cyc

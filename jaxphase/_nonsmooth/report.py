@@ -1,0 +1,51 @@
+"""``cycle_report`` of `BeltFriction` (what ``jaxphase cycle --model belt-friction`` prints)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def smooth_stick_fraction(model, cycle) -> float:
+    """Fraction of a smoothed-mode cycle on the rising branch of the friction law,
+    ``|xd - v| < STATIC_WIDTH * eps`` (the smooth image of sticking; see smoothing.py)."""
+    from .smoothing import STATIC_WIDTH
+
+    u = np.asarray(cycle.states[:, 1]) - float(model.v)
+    return float(np.mean(np.abs(u) < STATIC_WIDTH * float(model.eps)))
+
+
+def cycle_report(model, **kwargs) -> dict:
+    import jaxphase as jp
+
+    from .cycle import find_hybrid_cycle
+
+    params = {k: v for k, v in model.parameters().items() if isinstance(v, float)}
+    if model.mode == "event":
+        cyc = find_hybrid_cycle(model, **kwargs)
+        return {
+            "model": "BeltFriction",
+            "mode": "event",
+            "parameters": params,
+            "period": float(cyc.period),
+            "omega": float(cyc.omega),
+            "stick_fraction": float(cyc.stick_fraction),
+            "floquet_multipliers": [complex(z) for z in np.asarray(cyc.floquet_multipliers)],
+            "y0": [float(a) for a in cyc.y0],
+            "x_land": float(cyc.x_land),
+            "x_release": float(cyc.x_release),
+            "t_land": float(cyc.t_land),
+            "t_release": float(cyc.t_release),
+            "num_slip_arcs": int(cyc.num_arcs),
+        }
+    cyc = jp.find_limit_cycle(model, **kwargs)
+    return {
+        "model": "BeltFriction",
+        "mode": "smooth",
+        "parameters": params,
+        "period": float(cyc.period),
+        "omega": float(cyc.omega),
+        "stick_fraction": smooth_stick_fraction(model, cyc),
+        "floquet_multipliers": [complex(z) for z in np.asarray(cyc.floquet_multipliers)],
+        "y0": [float(a) for a in cyc.y0],
+        "closure_error": float(cyc.closure_error),
+    }
