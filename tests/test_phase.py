@@ -45,10 +45,14 @@ def test_batch_shape_is_kept(sl_cases):
     assert circ(one.phase, res.phase[1, 2]) < 1e-9
 
 
-def _scipy_phase(y0, T_ref):
-    """Independent reference: DOP853 at 1e-12 for 30 periods, then the time of a maximum of x."""
-    f = lambda t, y: [y[1], (1 - y[0] ** 2) * y[1] - y[0]]
-    ev = lambda t, y: y[1]
+def _vdp(t, y):
+    return [y[1], (1 - y[0] ** 2) * y[1] - y[0]]
+
+
+def _scipy_phase(y0, T_ref, f=_vdp):
+    """Independent reference: DOP853 at 1e-12 for 30 periods, then the time of a maximum of the
+    first component (an event on its derivative, decreasing through zero)."""
+    ev = lambda t, y: f(t, y)[0]
     ev.direction = -1
     sol = solve_ivp(f, (0, 32 * T_ref), y0, method="DOP853", rtol=1e-12, atol=1e-12, events=ev)
     te = sol.t_events[0]
@@ -68,6 +72,42 @@ def test_van_der_pol_against_scipy(vdp):
         assert abs(period - float(cycle.period)) < 1e-9
         # scipy's own phase error after 30 periods at 1e-12 is ~1e-9; ours ~2e-9.
         assert circ(ph, ref) < 1e-7, (p, ph, ref)
+
+
+def test_fitzhugh_nagumo_stress_case():
+    # Slow-fast relaxation cycle: isochrons crowd near the slow manifolds, and the phase of a
+    # point near the fast jump is very sensitive. Checked against the same scipy reference.
+    model = jp.FitzHughNagumo()
+    cycle = jp.find_limit_cycle(model)
+    a, b, eps, current = 0.7, 0.8, 0.08, 0.5
+    f = lambda t, y: [y[0] - y[0] ** 3 / 3 - y[1] + current, eps * (y[0] + a - b * y[1])]
+    pts = np.array([[-2.0, 0.0], [1.5, 1.5], [0.0, 0.5], [-1.0, 1.8], [2.2, -0.4]])
+    res = jp.asymptotic_phase(model, cycle, pts)
+    assert np.all(np.asarray(res.status) == jp.PhaseStatus.CONVERGED)
+    for p, ph in zip(pts, np.asarray(res.phase)):
+        ref, period = _scipy_phase(p, float(cycle.period), f)
+        assert abs(period - float(cycle.period)) < 1e-8
+        assert circ(ph, ref) < 1e-6, (p, ph, ref)
+
+
+def test_no_recompilation_for_new_parameter_values():
+    traces = []
+
+    def fn(t, y, p):
+        traces.append(1)  # runs only while JAX traces
+        x, v = y
+        return jnp.stack([v, p["mu"] * (1 - x**2) * v - x])
+
+    pts = np.random.default_rng(5).uniform(-2, 2, (50, 2))
+    out = []
+    for mu in (1.0, 1.3):
+        model = jp.ODEOscillator(fn, {"mu": mu}, y0=[2.0, 0.0])
+        cycle = jp.find_limit_cycle(model)
+        before = len(traces)
+        out.append(jp.asymptotic_phase(model, cycle, pts))
+        if mu == 1.3:
+            assert len(traces) == before  # the second model reused the compiled kernels
+    assert np.all(np.asarray(out[1].status) == 0)
 
 
 def test_phase_advances_uniformly_along_trajectories(vdp):
