@@ -55,7 +55,9 @@ class Section(AbstractPhaseCondition):
     """Phase zero where the cycle crosses the plane ``normal . y = offset`` with ``normal . F > 0``."""
 
     normal: Float[Array, " n"] = eqx.field(converter=lambda x: jnp.asarray(x, dtype=float))
-    offset: Float[Array, ""] = eqx.field(converter=lambda x: jnp.asarray(x, dtype=float), default=0.0)
+    offset: Float[Array, ""] = eqx.field(
+        converter=lambda x: jnp.asarray(x, dtype=float), default=0.0
+    )
 
     def g(self, model, y, args):
         return jnp.dot(self.normal, y) - self.offset
@@ -143,8 +145,18 @@ class LimitCycle(eqx.Module):
 
 
 def _flow(model, y0, T, args, solver, rtol, atol, max_steps, adjoint):
-    return solve(model, y0, 0.0, T, args=args, solver=solver, rtol=rtol, atol=atol,
-                 adjoint=adjoint, max_steps=max_steps).ys[-1]
+    return solve(
+        model,
+        y0,
+        0.0,
+        T,
+        args=args,
+        solver=solver,
+        rtol=rtol,
+        atol=atol,
+        adjoint=adjoint,
+        max_steps=max_steps,
+    ).ys[-1]
 
 
 def _upward_crossings(ts, gs):
@@ -158,12 +170,31 @@ def _upward_crossings(ts, gs):
 def _initial_guess(model, y0, T_hint, phase_condition, args, solver, max_steps, transient_periods):
     """Run off the transient, then estimate period and phase-zero state from crossings of g."""
     model = jax.lax.stop_gradient(model)
-    y = solve(model, y0, 0.0, transient_periods * T_hint, args=args, solver=solver, rtol=1e-8,
-              atol=1e-8, max_steps=max_steps).ys[-1]
+    y = solve(
+        model,
+        y0,
+        0.0,
+        transient_periods * T_hint,
+        args=args,
+        solver=solver,
+        rtol=1e-8,
+        atol=1e-8,
+        max_steps=max_steps,
+    ).ys[-1]
     k = 4096
     ts = jnp.linspace(0.0, 4 * T_hint, k)
-    ys = solve(model, y, 0.0, 4 * T_hint, args=args, solver=solver, rtol=1e-9, atol=1e-9,
-               saveat=dfx.SaveAt(ts=ts), max_steps=max_steps).ys
+    ys = solve(
+        model,
+        y,
+        0.0,
+        4 * T_hint,
+        args=args,
+        solver=solver,
+        rtol=1e-9,
+        atol=1e-9,
+        saveat=dfx.SaveAt(ts=ts),
+        max_steps=max_steps,
+    ).ys
     gs = jax.vmap(lambda yy: phase_condition.g(model, yy, args))(ys)
     hit, frac = _upward_crossings(ts, gs)
     tc = ts[:-1] + frac * (ts[1] - ts[0])
@@ -172,7 +203,9 @@ def _initial_guess(model, y0, T_hint, phase_condition, args, solver, max_steps, 
     scale = jnp.max(jnp.ptp(ys, axis=0))
     # Period: from the last crossing back to the latest earlier crossing closest in state.
     last = jnp.max(jnp.where(hit, jnp.arange(k - 1), -1))
-    dist = jnp.where(hit & (jnp.arange(k - 1) < last), jnp.linalg.norm(yc - yc[last], axis=1), jnp.inf)
+    dist = jnp.where(
+        hit & (jnp.arange(k - 1) < last), jnp.linalg.norm(yc - yc[last], axis=1), jnp.inf
+    )
     dmin = jnp.min(dist)
     prev = jnp.max(jnp.where(dist <= dmin + 1e-3 * scale, jnp.arange(k - 1), -1))
     period = tc[last] - tc[prev]
@@ -184,8 +217,20 @@ def _initial_guess(model, y0, T_hint, phase_condition, args, solver, max_steps, 
 
 
 @eqx.filter_jit
-def _find(model, y0, T_hint, phase_condition, args, solver, rtol, atol, num_points, max_steps,
-          transient_periods, newton_tol):
+def _find(
+    model,
+    y0,
+    T_hint,
+    phase_condition,
+    args,
+    solver,
+    rtol,
+    atol,
+    num_points,
+    max_steps,
+    transient_periods,
+    newton_tol,
+):
     n = model.n
     y_guess, T_guess, oscillating = _initial_guess(
         model, y0, T_hint, phase_condition, args, solver, max_steps, transient_periods
@@ -216,31 +261,63 @@ def _find(model, y0, T_hint, phase_condition, args, solver, rtol, atol, num_poin
     trivial = jnp.argmin(jnp.abs(mults - 1.0))
     others = jnp.where(jnp.arange(n) == trivial, 0.0, jnp.abs(mults))
     stable = jnp.max(others) < 1.0 - 1e-10
-    mults = jnp.concatenate([mults[trivial][None], jnp.delete(mults, trivial, assume_unique_indices=True)])
+    mults = jnp.concatenate(
+        [mults[trivial][None], jnp.delete(mults, trivial, assume_unique_indices=True)]
+    )
     f0 = model.vector_field(0.0, y_star, args)
     moving = jnp.linalg.norm(f0) > 1e-8 * (1 + jnp.linalg.norm(y_star))
 
     omega = TWO_PI / T
     theta = jnp.arange(num_points) * (TWO_PI / num_points)
-    states = solve(model, y_star, 0.0, T, args=args, solver=solver, rtol=rtol, atol=atol,
-                   saveat=dfx.SaveAt(ts=theta / omega), max_steps=max_steps).ys
+    states = solve(
+        model,
+        y_star,
+        0.0,
+        T,
+        args=args,
+        solver=solver,
+        rtol=rtol,
+        atol=atol,
+        saveat=dfx.SaveAt(ts=theta / omega),
+        max_steps=max_steps,
+    ).ys
     velocities = jax.vmap(lambda y: model.vector_field(0.0, y, args))(states)
 
     from ._prc.adjoint import adjoint_prc_samples
 
-    Z, norm_err = adjoint_prc_samples(model, monodromy, T, states, velocities, args=args,
-                                      solver=solver, rtol=rtol, atol=atol, max_steps=max_steps)
+    Z, norm_err = adjoint_prc_samples(
+        model,
+        monodromy,
+        T,
+        states,
+        velocities,
+        args=args,
+        solver=solver,
+        rtol=rtol,
+        atol=atol,
+        max_steps=max_steps,
+    )
 
     status = jnp.where(
         ~(oscillating & moving),
         CycleStatus.NO_OSCILLATION,
-        jnp.where(~newton_ok | ~jnp.isfinite(T) | (T <= 0), CycleStatus.NEWTON_FAILED,
-                  jnp.where(stable, CycleStatus.SUCCESS, CycleStatus.UNSTABLE)),
+        jnp.where(
+            ~newton_ok | ~jnp.isfinite(T) | (T <= 0),
+            CycleStatus.NEWTON_FAILED,
+            jnp.where(stable, CycleStatus.SUCCESS, CycleStatus.UNSTABLE),
+        ),
     )
     return LimitCycle(
-        period=T, y0=y_star, states=states, velocities=velocities, Z=Z,
-        floquet_multipliers=mults, monodromy=monodromy, status=status,
-        closure_error=closure, normalisation_error=norm_err,
+        period=T,
+        y0=y_star,
+        states=states,
+        velocities=velocities,
+        Z=Z,
+        floquet_multipliers=mults,
+        monodromy=monodromy,
+        status=status,
+        closure_error=closure,
+        normalisation_error=norm_err,
     )
 
 
@@ -315,10 +392,14 @@ def find_limit_cycle(
             throw=throw,
         )
     if not isinstance(model, AbstractOscillator):
-        raise ValueError(f"model must be a jaxphase oscillator (AbstractOscillator), got {type(model).__name__}")
+        raise ValueError(
+            f"model must be a jaxphase oscillator (AbstractOscillator), got {type(model).__name__}"
+        )
     y0 = model.default_y0 if y0 is None else jnp.asarray(y0, dtype=float)
     if y0.shape != (model.n,):
-        raise ValueError(f"y0 must have shape ({model.n},) for {type(model).__name__}, got {y0.shape}")
+        raise ValueError(
+            f"y0 must have shape ({model.n},) for {type(model).__name__}, got {y0.shape}"
+        )
     if not isinstance(y0, jax.core.Tracer) and not np.all(np.isfinite(np.asarray(y0))):
         raise ValueError(f"y0 must be finite, got {np.asarray(y0).tolist()}")
     if period_guess is not None and not isinstance(period_guess, jax.core.Tracer):
@@ -329,8 +410,20 @@ def find_limit_cycle(
     if transient_periods < 0:
         raise ValueError(f"transient_periods must be >= 0, got {transient_periods}")
     T_hint = jnp.asarray(model.period_hint if period_guess is None else period_guess, dtype=float)
-    cycle = _find(model, y0, T_hint, phase_condition, args, solver, rtol, atol, num_points, max_steps,
-                  transient_periods, newton_tol)
+    cycle = _find(
+        model,
+        y0,
+        T_hint,
+        phase_condition,
+        args,
+        solver,
+        rtol,
+        atol,
+        num_points,
+        max_steps,
+        transient_periods,
+        newton_tol,
+    )
     if throw:
         status = cycle.status
         if not isinstance(status, jax.core.Tracer):

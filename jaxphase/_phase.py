@@ -47,7 +47,9 @@ class AsymptoticPhase(eqx.Module):
         return PhaseStatus.summary(self.status)
 
 
-def project_to_cycle(cycle: LimitCycle, y: Float[Array, "N n"], coarse: int = 512, newton_steps: int = 4):
+def project_to_cycle(
+    cycle: LimitCycle, y: Float[Array, "N n"], coarse: int = 512, newton_steps: int = 4
+):
     """Nearest cycle phase of each ``y`` (brute force on ``coarse`` samples, then Newton on the
     Hermite interpolant). Returns ``(theta, distance)``."""
     m = cycle.num_points
@@ -97,8 +99,20 @@ def _wrap(x):
 
 
 @eqx.filter_jit
-def _advance(model, cycle, carry: _Carry, args, solver, rtol, atol, max_steps, phase_tol,
-             max_rounds, escape_radius, stop_fraction):
+def _advance(
+    model,
+    cycle,
+    carry: _Carry,
+    args,
+    solver,
+    rtol,
+    atol,
+    max_steps,
+    phase_tol,
+    max_rounds,
+    escape_radius,
+    stop_fraction,
+):
     """Integrate the whole batch as one stacked state, one period per round, until every point
     has a status or ``max_rounds`` rounds are done (or only ``stop_fraction`` still runs)."""
     T, omega = cycle.period, cycle.omega
@@ -127,8 +141,18 @@ def _advance(model, cycle, carry: _Carry, args, solver, rtol, atol, max_steps, p
 
     def body(c: _Carry):
         active = c.status == _RUNNING
-        sol = dfx.diffeqsolve(term, solver, c.t, c.t + T, T / 64, c.y, args=active,
-                              stepsize_controller=controller, max_steps=max_steps, throw=False)
+        sol = dfx.diffeqsolve(
+            term,
+            solver,
+            c.t,
+            c.t + T,
+            T / 64,
+            c.y,
+            args=active,
+            stepsize_controller=controller,
+            max_steps=max_steps,
+            throw=False,
+        )
         failed = sol.result != dfx.RESULTS.successful
         y = jnp.where(failed, c.y, sol.ys[-1])
         t = c.t + T
@@ -157,7 +181,8 @@ def _advance(model, cycle, carry: _Carry, args, solver, rtol, atol, max_steps, p
         status = jnp.where(failed & (status == _RUNNING), PhaseStatus.SOLVER_FAILED, status)
         done_now = active & (status != _RUNNING)
         return _Carry(
-            y=y, t=t,
+            y=y,
+            t=t,
             est=jnp.where(active, est, c.est),
             dist=jnp.where(active, dist, c.dist),
             status=status,
@@ -243,11 +268,15 @@ def asymptotic_phase(
         )
     y0s = np.asarray(y0s, dtype=float)
     if y0s.ndim == 0 or y0s.shape[-1] != model.n:
-        raise ValueError(f"y0s must have shape (..., {model.n}) for {type(model).__name__}, got {y0s.shape}")
+        raise ValueError(
+            f"y0s must have shape (..., {model.n}) for {type(model).__name__}, got {y0s.shape}"
+        )
     if cycle.states.shape[1] != model.n:
         raise ValueError(f"cycle has {cycle.states.shape[1]} states but the model has {model.n}")
     if int(cycle.status) != 0:
-        raise ValueError(f"cycle.status is {int(cycle.status)} (not SUCCESS): no stable cycle to phase against")
+        raise ValueError(
+            f"cycle.status is {int(cycle.status)} (not SUCCESS): no stable cycle to phase against"
+        )
     for name, v in (("rtol", rtol), ("atol", atol), ("phase_tol", phase_tol)):
         if not (np.isfinite(v) and v > 0):
             raise ValueError(f"{name} must be a positive number, got {v}")
@@ -263,8 +292,13 @@ def asymptotic_phase(
         raise ValueError(f"escape_radius must be > 0, got {escape_radius}")
     if n == 0:
         z = np.zeros(batch)
-        return AsymptoticPhase(jnp.asarray(z), jnp.asarray(z, dtype=int), jnp.asarray(z),
-                               jnp.asarray(z), jnp.asarray(z))
+        return AsymptoticPhase(
+            jnp.asarray(z),
+            jnp.asarray(z, dtype=int),
+            jnp.asarray(z),
+            jnp.asarray(z),
+            jnp.asarray(z),
+        )
     bad = ~np.all(np.isfinite(flat), axis=1)
     # A NaN row would make the shared step size collapse for everyone: swap in a harmless state.
     flat = np.where(bad[:, None], np.asarray(cycle.y0), flat)
@@ -273,19 +307,41 @@ def asymptotic_phase(
     size = n if n > 4096 and n % 1024 == 0 else _next_bucket(n)
     flat = np.concatenate([flat, np.broadcast_to(np.asarray(cycle.y0), (size - n, model.n))])
     bad = np.concatenate([bad, np.zeros(size - n, bool)])
-    settings = dict(args=args, solver=solver, rtol=rtol, atol=atol, max_steps=max_steps,
-                    phase_tol=phase_tol, escape_radius=float(escape_radius))
+    settings = dict(
+        args=args,
+        solver=solver,
+        rtol=rtol,
+        atol=atol,
+        max_steps=max_steps,
+        # Traced, not static: a new radius (it depends on the cycle) must not recompile.
+        phase_tol=jnp.asarray(phase_tol, dtype=float),
+        escape_radius=jnp.asarray(escape_radius, dtype=float),
+    )
 
     def start(y, status):
         m = y.shape[0]
         nan = jnp.full(m, jnp.nan)
-        return _Carry(y=jnp.asarray(y), t=jnp.zeros(()), est=nan, dist=nan,
-                      status=jnp.asarray(status), phase=nan, error=nan, tconv=jnp.zeros(m),
-                      rounds=jnp.zeros((), dtype=int))
+        return _Carry(
+            y=jnp.asarray(y),
+            t=jnp.zeros(()),
+            est=nan,
+            dist=nan,
+            status=jnp.asarray(status),
+            phase=nan,
+            error=nan,
+            tconv=jnp.zeros(m),
+            rounds=jnp.zeros((), dtype=int),
+        )
 
     status0 = np.where(bad, int(PhaseStatus.INVALID_INPUT), _RUNNING)
-    carry = _advance(model, cycle, start(flat, status0), max_rounds=int(max_periods),
-                     stop_fraction=0.01 if size >= 1024 else 0.0, **settings)
+    carry = _advance(
+        model,
+        cycle,
+        start(flat, status0),
+        max_rounds=int(max_periods),
+        stop_fraction=0.01 if size >= 1024 else 0.0,
+        **settings,
+    )
     out = {k: np.array(getattr(carry, k)) for k in ("status", "phase", "error", "tconv", "dist")}
     rounds = int(carry.rounds)
     idx = np.nonzero(out["status"] == _RUNNING)[0]
@@ -295,10 +351,20 @@ def asymptotic_phase(
         sub = jax.tree_util.tree_map(lambda x: x, carry)
         pad = np.concatenate([idx, np.full(m - idx.size, idx[0])])
         st = np.where(np.arange(m) < idx.size, _RUNNING, int(PhaseStatus.CONVERGED))
-        sub = _Carry(y=carry.y[pad], t=carry.t, est=carry.est[pad], dist=carry.dist[pad],
-                     status=jnp.asarray(st), phase=carry.phase[pad], error=carry.error[pad],
-                     tconv=carry.tconv[pad], rounds=carry.rounds)
-        sub = _advance(model, cycle, sub, max_rounds=int(max_periods), stop_fraction=0.0, **settings)
+        sub = _Carry(
+            y=carry.y[pad],
+            t=carry.t,
+            est=carry.est[pad],
+            dist=carry.dist[pad],
+            status=jnp.asarray(st),
+            phase=carry.phase[pad],
+            error=carry.error[pad],
+            tconv=carry.tconv[pad],
+            rounds=carry.rounds,
+        )
+        sub = _advance(
+            model, cycle, sub, max_rounds=int(max_periods), stop_fraction=0.0, **settings
+        )
         for k in out:
             out[k][idx] = np.asarray(getattr(sub, k))[: idx.size]
     out = {k: v[:n] for k, v in out.items()}
