@@ -77,3 +77,31 @@ def test_almost_isophase_fit_reduces_spread():
     shape = np.asarray(f2.angles(r)) - float(f2.angles(r)[0])
     h = sl.mrt_shape(r, 0.05)
     np.testing.assert_allclose(shape, h - h[0], atol=0.12)
+
+
+def test_section_phase_is_the_angle_for_isotropic_stuart_landau():
+    # c = 0: E[first passage to the ray angle 0 from angle phi] = (2 pi - phi) / omega exactly
+    # (optional stopping of phi - omega t), so the MRT phase is the polar angle itself, at any
+    # radius. 4 standard errors.
+    model = jp.noisy_stuart_landau(2.0, 0.0, 0.1)
+    sec = jp.PolarSection([1.0], [0.0], name="ray")
+    phis = np.array([1.0, 2.5, 4.0])
+    r = np.array([0.8, 1.0, 1.2])
+    y0s = np.stack([r * np.cos(phis), r * np.sin(phis)], -1)
+    ph, se = jp.section_phase(
+        model, sec, y0s, np.pi, key=jax.random.key(4), paths_per_point=512, dt=0.02
+    )
+    assert np.all(np.abs(np.asarray(ph) - phis) < 4 * np.asarray(se) + 0.01), (ph, se)
+
+
+def test_protophase_zero_noise_is_linear(vdp):
+    # Without noise the protophase from Sigma2 crossings is omega (t - t0) to the precision of
+    # the crossing interpolation and the discrete period (1e-4 rad over 10 periods).
+    _, cycle = vdp
+    rt = jp.return_times(
+        jp.NoisyVanDerPol(n=0.0), key=jax.random.key(0), num_paths=8, num_cycles=15, max_store=64
+    )
+    tc = rt.crossing_times(1, 0)
+    t = np.linspace(tc[0], tc[-1], 50)
+    ph = np.asarray(jp.protophase(tc, t))
+    np.testing.assert_allclose(ph, float(cycle.omega) * (t - tc[0]), atol=1e-3)

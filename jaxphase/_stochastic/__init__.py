@@ -13,6 +13,8 @@ from .isophases import PolarSection as PolarSection
 from .isophases import fit_almost_isophase as fit_almost_isophase
 from .isophases import mean_first_return_times as mean_first_return_times
 from .isophases import mrt_isophase as mrt_isophase
+from .isophases import protophase as protophase
+from .isophases import section_phase as section_phase
 from .locking import HarmonicForcing as HarmonicForcing
 from .locking import PhaseLocking as PhaseLocking
 from .locking import phase_locking as phase_locking

@@ -408,3 +408,48 @@ def fit_almost_isophase(
         jnp.mean(Tj),
         jnp.asarray(history),
     )
+
+
+def protophase(crossing_times: Float[ArrayLike, " K"], t: Float[ArrayLike, " *T"]) -> Array:
+    """The protophase of a trajectory from the times of its successive crossings of a section:
+    ``2 pi (k + (t - t_k) / (t_{k+1} - t_k))`` for ``t_k <= t < t_{k+1}`` (radians, unwrapped,
+    zero at the first crossing; NaN outside ``[t_0, t_K]``). Pass the absolute crossing times,
+    e.g. ``ReturnTimes.crossing_times(section, path)``."""
+    tc = jnp.asarray(crossing_times, dtype=float)
+    tc = tc[jnp.isfinite(tc)] if not isinstance(tc, jax.core.Tracer) else tc
+    t = jnp.asarray(t, dtype=float)
+    k = jnp.clip(jnp.searchsorted(tc, t, side="right") - 1, 0, tc.shape[0] - 2)
+    frac = (t - tc[k]) / (tc[k + 1] - tc[k])
+    inside = (t >= tc[0]) & (t <= tc[-1])
+    return jnp.where(inside, _TWO_PI * (k + frac), jnp.nan)
+
+
+def section_phase(
+    model: AbstractNoisyOscillator,
+    section: AbstractSection,
+    y0s: Float[ArrayLike, "J dim"],
+    mean_period: float,
+    *,
+    key,
+    paths_per_point: int = 256,
+    dt: float = 0.01,
+    t_max: float | None = None,
+) -> tuple[Array, Array]:
+    """The phase of initial conditions relative to an (MRT) isophase ``section``:
+    ``Theta(y0) = -2 pi E[tau_1(y0)] / T_bar  (mod 2 pi)``, with ``tau_1`` the first counted
+    passage through the section and ``T_bar = mean_period``; phase zero on the section, growing
+    with the rotation. This is the paper's "phase from the isophase reached after an elapsed
+    time" in expectation: for an MRT isophase, the isophase a trajectory is on advances by
+    ``2 pi / T_bar`` per unit time on average. Returns ``(phase, stderr)`` in radians.
+
+    For the isotropic noisy Stuart–Landau oscillator with ``c = 0`` and a radial section this
+    is exactly the polar angle (optional stopping of the martingale ``phi - omega t``); the tests
+    check that.
+    """
+    if not (mean_period > 0 and math.isfinite(mean_period)):
+        raise ValueError(f"mean_period must be > 0, got {mean_period}")
+    mrt = mean_first_return_times(
+        model, section, y0s, key=key, paths_per_point=paths_per_point, dt=dt, t_max=t_max
+    )
+    w = _TWO_PI / mean_period
+    return jnp.mod(-w * mrt.mean, _TWO_PI), w * mrt.stderr

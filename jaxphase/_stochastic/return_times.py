@@ -135,6 +135,14 @@ class ReturnTimes(eqx.Module):
     def status(self) -> np.ndarray:
         return self._stats()[3]
 
+    def crossing_times(self, section: int, path: int = 0) -> np.ndarray:
+        """Absolute times of the stored counted crossings of one section by one path."""
+        rt = np.asarray(self.times)[path, section]
+        n = min(int(self.ncross[path, section]), rt.shape[0])
+        if n == 0:
+            return np.zeros(0)
+        return float(self.first[path, section]) + np.concatenate([[0.0], np.cumsum(rt[1:n])])
+
     def histogram(self, section: int, bins=40, range=None):
         """Histogram ``(counts, edges)`` of the stored return times of one section."""
         rt = np.asarray(self.times)[np.asarray(self.alive), section].ravel()

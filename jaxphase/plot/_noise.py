@@ -1,0 +1,126 @@
+"""Plots for noisy oscillators: the paper's Fig. 7 (trajectory with strobe points and sections;
+return times with mean, standard deviation and histogram), isophases and phase diffusion."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._style import new_figure, savefig
+
+
+def _section_line(ax, sec, xlim, ylim, **kw):
+    """Draw a LinearSection (restricted to its half-plane) or a PolarSection as a curve."""
+    if hasattr(sec, "normal"):
+        a, b = np.asarray(sec.normal, dtype=float)[:2]
+        c = float(sec.offset)
+        if abs(b) > abs(a):
+            xs = np.linspace(*xlim, 400)
+            ys = (c - a * xs) / b
+        else:
+            ys = np.linspace(*ylim, 400)
+            xs = (c - b * ys) / a
+        if sec.where_normal is not None:
+            wn, wo = np.asarray(sec.where_normal)[:2], float(sec.where_offset)
+            keep = wn[0] * xs + wn[1] * ys > wo
+            xs, ys = xs[keep], ys[keep]
+        return ax.plot(xs, ys, **kw)
+    r = np.linspace(float(sec.radii[0]), float(sec.radii[-1]), 200)
+    ang = sec.orientation * np.interp(r, np.asarray(sec.radii), np.asarray(sec.angles))
+    cx, cy = np.asarray(sec.centre)
+    return ax.plot(cx + r * np.cos(ang), cy + r * np.sin(ang), **kw)
+
+
+def noisy_trajectory(
+    paths, *, cycle=None, sections=(), strobe=None, path_index=0, ax=None, path=None
+):
+    """Fig. 7a: a noisy trajectory in the oscillator plane (blue), the deterministic cycle
+    (black), points strobed at the deterministic period (red) and sections (yellow).
+
+    Arguments:
+        paths: a `SamplePaths` from `jaxphase.simulate_sde`.
+        cycle: the deterministic `LimitCycle` (optional).
+        sections: sections to draw.
+        strobe: ``(K, 2)`` strobe points (e.g. ``ReturnTimes.strobe[0]``).
+    """
+    fig, ax = (ax.figure, ax) if ax is not None else new_figure(figsize=(5, 4.5))
+    ys = np.asarray(paths.ys)[path_index]
+    ax.plot(ys[:, 0], ys[:, 1], lw=0.4, color="tab:blue", label="noisy trajectory")
+    if cycle is not None:
+        s = np.asarray(cycle.states)
+        ax.plot(s[:, 0], s[:, 1], color="k", lw=1, label="deterministic cycle")
+    xlim, ylim = ax.get_xlim(), ax.get_ylim()
+    for k, sec in enumerate(sections):
+        _section_line(ax, sec, xlim, ylim, color="gold", lw=2, label="sections" if k == 0 else None)
+    if strobe is not None:
+        st = np.asarray(strobe)
+        st = st[np.isfinite(st[:, 0])]
+        ax.plot(st[:, 0], st[:, 1], ".", color="red", ms=4, label="strobed at T")
+    ax.set_xlim(xlim)
+    ax.set_ylim(ylim)
+    ax.set_xlabel("x [state units]")
+    ax.set_ylabel("x' [state units / time unit]")
+    ax.legend(fontsize=7, loc="upper left")
+    return savefig(fig, path)
+
+
+def return_time_panels(rt, *, path_index=0, bins=40, path=None):
+    """Fig. 7b: return time against cycle number for each section (one path), the pooled mean
+    (blue dashed) and mean +- std (grey dashed), with the histogram of all stored returns as
+    an inset. ``rt`` is a `ReturnTimes`."""
+    S = len(rt.section_names)
+    fig, axes = new_figure(S, 1, figsize=(6, 2.2 * S), sharex=True, squeeze=False)
+    mean, std = rt.mean, rt.std
+    times = np.asarray(rt.times)
+    for j, ax in enumerate(axes[:, 0]):
+        t = times[path_index, j]
+        t = t[np.isfinite(t)]
+        ax.plot(np.arange(1, t.size + 1), t, ".", ms=2, color="tab:red")
+        ax.axhline(mean[j], ls="--", color="tab:blue", label=f"mean {mean[j]:.3f}")
+        for sgn in (-1, 1):
+            ax.axhline(mean[j] + sgn * std[j], ls="--", color="grey", lw=0.8)
+        ax.set_ylabel("return time\n[time units]")
+        ax.set_title(rt.section_names[j], fontsize=8)
+        ax.legend(fontsize=7, loc="upper right")
+        ins = ax.inset_axes([0.72, 0.55, 0.25, 0.4])
+        allt = times[:, j].ravel()
+        ins.hist(allt[np.isfinite(allt)], bins=bins, color="tab:gray")
+        ins.tick_params(labelsize=5)
+    axes[-1, 0].set_xlabel("n (cycle number)")
+    return savefig(fig, path)
+
+
+def isophase_curves(curves, *, cycle=None, labels=None, ax=None, path=None):
+    """Isophases (`PolarSection` s, e.g. ``MRTIsophase.section`` or ``AlmostIsophase.section``)
+    over the deterministic cycle."""
+    fig, ax = (ax.figure, ax) if ax is not None else new_figure(figsize=(4.5, 4.5))
+    if cycle is not None:
+        s = np.asarray(cycle.states)
+        ax.plot(s[:, 0], s[:, 1], color="k", lw=1)
+    for k, c in enumerate(curves):
+        _section_line(ax, c, None, None, lw=2, label=None if labels is None else labels[k])
+    ax.set_aspect("equal")
+    ax.set_xlabel("state 0")
+    ax.set_ylabel("state 1")
+    if labels is not None:
+        ax.legend(fontsize=7)
+    return savefig(fig, path)
+
+
+def phase_diffusion_curves(results, labels, *, path=None):
+    """Phase variance (rad^2) and amplitude variance against time for several `PhaseDiffusion`
+    results (log scale: the paper's 'orders of magnitude')."""
+    fig, ax = new_figure(figsize=(5, 3.5))
+    for r, lab in zip(results, labels, strict=True):
+        ts = np.asarray(r.ts)
+        (ln,) = ax.semilogy(ts[1:], np.asarray(r.phase_variance)[1:], label=f"phase, {lab}")
+        ax.semilogy(
+            ts[1:],
+            np.asarray(r.amplitude_variance)[1:],
+            "--",
+            color=ln.get_color(),
+            label=f"amplitude, {lab}",
+        )
+    ax.set_xlabel("t [time units]")
+    ax.set_ylabel("variance [rad² | state units²]")
+    ax.legend(fontsize=7)
+    return savefig(fig, path)
