@@ -12,3 +12,9 @@ from ._prc import (
     interaction_curve as interaction_curve,
     prc_curve as prc_curve,
 )
+from ._noise import (
+    isophase_curves as isophase_curves,
+    noisy_trajectory as noisy_trajectory,
+    phase_diffusion_curves as phase_diffusion_curves,
+    return_time_panels as return_time_panels,
+)
