@@ -171,6 +171,7 @@ def find_periodic_orbit(
     transient_periods: int = 200,
     args: PyTree = None,
     solver: dfx.AbstractSolver = dfx.Dopri8(),
+    transient_solver: dfx.AbstractSolver = dfx.Tsit5(),
     rtol: float = 1e-12,
     atol: float = 1e-12,
     num_points: int = 8192,
@@ -206,7 +207,10 @@ def find_periodic_orbit(
         multiple: impose the period multiple ``m`` instead of detecting it.
         max_multiple: the largest ``m`` detected or tried.
         transient_periods: forcing periods run before the detection (lightly damped impact
-            oscillators settle slowly: ``zeta = 0.01`` loses ~6 % per forcing period).
+            oscillators settle slowly: ``zeta = 0.01`` loses ~7.5 % per forcing period).
+        transient_solver: the solver of the transient (default Tsit5 at ``max(rtol, 1e-9)``:
+            Newton polishes its end point, so it needs no 8th-order accuracy, and it compiles
+            faster than Dopri8).
         solver, rtol, atol, max_steps: integration (diffrax names), per smooth piece.
         max_crossings: switchings allowed per forcing period (more is reported as a failure).
         num_points: samples of the response (>= 16).
@@ -246,7 +250,7 @@ def find_periodic_orbit(
             raise ValueError(f"{name} must be a positive number, got {v}")
     settings = _settings(args, solver, rtol, atol, max_steps, int(max_crossings))
     # The transient needs no Jacobian and no 1e-12 accuracy: Newton polishes the end point.
-    loose = dict(settings, rtol=max(rtol, 1e-9), atol=max(atol, 1e-9))
+    loose = dict(settings, rtol=max(rtol, 1e-9), atol=max(atol, 1e-9), solver=transient_solver)
     t0a = jnp.asarray(float(t0))
     keep = 2 * int(max_multiple) + 1
     y, status, buf = _transient(model, y0, t0a, int(transient_periods), keep, loose)

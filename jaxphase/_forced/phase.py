@@ -181,6 +181,12 @@ def forced_asymptotic_phase(
     # A NaN row would make its solve run to max_steps: swap in a harmless state, mask after.
     flat = np.where(bad[:, None], np.asarray(cycle.y0), flat)
     status0 = np.where(bad, int(PhaseStatus.INVALID_INPUT), _RUNNING)
+    # Pad the batch to a power of two (>= 16) so that batches of similar size share one compile;
+    # padding rows start on the response and are marked done.
+    n_pts = flat.shape[0]
+    size = max(16, 1 << (n_pts - 1).bit_length())
+    flat = np.concatenate([flat, np.broadcast_to(np.asarray(cycle.y0), (size - n_pts, model.n))])
+    status0 = np.concatenate([status0, np.full(size - n_pts, int(PhaseStatus.CONVERGED))])
     settings = dict(
         args=args,
         solver=solver,
@@ -201,6 +207,7 @@ def forced_asymptotic_phase(
         jnp.asarray(escape_radius),
         settings,
     )
+    c = {k: np.asarray(v)[:n_pts] if np.ndim(v) else v for k, v in c.items()}
     status = np.array(c["status"])
     status[status == _RUNNING] = int(PhaseStatus.MAX_TIME)
     ok = status == PhaseStatus.CONVERGED

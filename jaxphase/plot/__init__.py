@@ -18,3 +18,4 @@ from ._noise import (
     phase_diffusion_curves as phase_diffusion_curves,
     return_time_panels as return_time_panels,
 )
+from ._forced import plot_forced_response as plot_forced_response, plot_reset_response as plot_reset_response
