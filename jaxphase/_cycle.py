@@ -216,11 +216,10 @@ def _initial_guess(model, y0, T_hint, phase_condition, args, solver, max_steps, 
     return yc[best], jnp.where(oscillating, period, T_hint), oscillating
 
 
-@eqx.filter_jit
-def _find(
+def _shoot(
     model,
-    y0,
-    T_hint,
+    z0,
+    oscillating,
     phase_condition,
     args,
     solver,
@@ -228,20 +227,16 @@ def _find(
     atol,
     num_points,
     max_steps,
-    transient_periods,
     newton_tol,
 ):
+    """Newton shooting from ``z0 = (y, T)``, then sampling, Floquet multipliers and the iPRC."""
     n = model.n
-    y_guess, T_guess, oscillating = _initial_guess(
-        model, y0, T_hint, phase_condition, args, solver, max_steps, transient_periods
-    )
 
     def residual(z, model):
         y, T = z[:n], z[n]
         yT = _flow(model, y, T, args, solver, rtol, atol, max_steps, dfx.DirectAdjoint())
         return jnp.concatenate([yT - y, phase_condition.g(model, y, args)[None]])
 
-    z0 = jnp.concatenate([y_guess, T_guess[None]])
     sol = optx.root_find(
         residual,
         optx.Newton(rtol=newton_tol, atol=newton_tol, linear_solver=lx.LU()),
@@ -318,6 +313,40 @@ def _find(
         status=status,
         closure_error=closure,
         normalisation_error=norm_err,
+    )
+
+
+@eqx.filter_jit
+def _find(
+    model,
+    y0,
+    T_hint,
+    phase_condition,
+    args,
+    solver,
+    rtol,
+    atol,
+    num_points,
+    max_steps,
+    transient_periods,
+    newton_tol,
+):
+    y_guess, T_guess, oscillating = _initial_guess(
+        model, y0, T_hint, phase_condition, args, solver, max_steps, transient_periods
+    )
+    z0 = jnp.concatenate([y_guess, T_guess[None]])
+    return _shoot(
+        model,
+        z0,
+        oscillating,
+        phase_condition,
+        args,
+        solver,
+        rtol,
+        atol,
+        num_points,
+        max_steps,
+        newton_tol,
     )
 
 
