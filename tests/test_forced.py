@@ -264,6 +264,7 @@ def test_cli_cycle(soft, capsys):
     out = json.loads(capsys.readouterr().out)
     np.testing.assert_allclose(out["period"], float(model.forcing_period), rtol=1e-14)
     assert len(out["floquet_multipliers"]) == 3
+    assert out["period_multiple"] == 1 and out["switchings_per_period"] == 2
     assert main(["cycle", "--model", "soft-impact", "--param", "zeta=-1"]) == 2
     assert "zeta" in capsys.readouterr().err
 

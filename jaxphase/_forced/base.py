@@ -54,3 +54,27 @@ class AbstractForcedOscillator(AbstractOscillator):
     @property
     def period_hint(self) -> Float[Array, ""]:
         return self.forcing_period
+
+    def cycle_report(self) -> dict:
+        """What ``jaxphase cycle --model ...`` prints for a forced model: the autonomous keys
+        (``period``, ``omega``, ``y0``, ``floquet_multipliers`` with the trivial 1 first,
+        ``closure_error``) plus ``forcing_period``, ``period_multiple``, ``map_multipliers`` and
+        ``switchings_per_period``."""
+        from .orbit import find_periodic_orbit
+
+        orbit = find_periodic_orbit(self)
+        cycle = orbit.cycle
+        params = {k: v for k, v in self.parameters().items() if isinstance(v, float)}
+        return {
+            "model": type(self).__name__,
+            "parameters": params,
+            "period": float(cycle.period),
+            "omega": float(cycle.omega),
+            "y0": [float(v) for v in cycle.y0],
+            "floquet_multipliers": [complex(v) for v in cycle.floquet_multipliers],
+            "closure_error": float(cycle.closure_error),
+            "forcing_period": float(orbit.forcing_period),
+            "period_multiple": orbit.multiple,
+            "map_multipliers": [complex(v) for v in orbit.map_multipliers],
+            "switchings_per_period": int(orbit.num_crossings),
+        }

@@ -204,7 +204,8 @@ def find_periodic_orbit(
         model: a forced oscillator.
         y0: start of the transient (default ``model.default_y0``), at time ``t0``.
         t0: the stroboscopic reference time (phase zero), default 0 (forcing phase zero).
-        multiple: impose the period multiple ``m`` instead of detecting it.
+        multiple: impose the period multiple ``m`` instead of detecting it (the orbit found is
+            reported by its minimal period, a divisor of ``m``).
         max_multiple: the largest ``m`` detected or tried.
         transient_periods: forcing periods run before the detection (lightly damped impact
             oscillators settle slowly: ``zeta = 0.01`` loses ~7.5 % per forcing period).
@@ -285,6 +286,20 @@ def find_periodic_orbit(
         if code == CycleStatus.SUCCESS:
             break
     m, y_star, sol, it, code = result
+    if code == CycleStatus.SUCCESS and m > 1:
+        # A fixed point of P^m may have a smaller minimal period d | m (Newton on P^8 can land on
+        # a period-1 orbit): report the response by its minimal period.
+        for d in range(1, m):
+            if m % d:
+                continue
+            y_d, sol_d, it_d, conv_d = _newton(
+                model, y_star, t0a, jnp.asarray(d), newton_tol, 40, settings
+            )
+            yd = np.asarray(y_d)
+            same = np.linalg.norm(yd - np.asarray(y_star)) < 1e-8 * (1 + np.linalg.norm(yd))
+            if bool(conv_d) and same:
+                m, y_star, sol, it = d, y_d, sol_d, it_d
+                break
     T = m * model.forcing_period
     ys, vel, sample_status = _sample(model, y_star, t0a, T, int(num_points), settings)
     if int(sample_status) != OK and code == CycleStatus.SUCCESS:
