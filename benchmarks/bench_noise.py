@@ -15,6 +15,7 @@ import json
 import math
 import os
 import platform
+import sys
 import time
 
 import jax
@@ -91,120 +92,198 @@ def main():
     T = float(model.period_hint)
     key = jax.random.key(0)
 
-    # ---- 1. benchmark -------------------------------------------------------------------
-    bench = {}
-    for name, scheme in [
-        ("jaxphase EM", jp.EulerMaruyamaScheme()),
-        ("jaxphase SRA1", jp.SRA1Scheme()),
-    ]:
-        run = lambda s=scheme: (
-            jp.return_times(
-                model, key=key, num_paths=P, num_cycles=cyc, dt=dt, scheme=s, max_store=64
-            ).total
+    only_iso = "--isophases-only" in sys.argv
+    if only_iso:  # recompute section 3 only, keep the other sections of the last full run
+        with open(os.path.join(OUT, "noise.json")) as fh:
+            prev = json.load(fh)
+        res.update({k: prev[k] for k in ("benchmark", "paper_check", "phase_diffusion", "locking")})
+        cycle = jp.find_limit_cycle(jp.VanDerPol())
+        check = res["paper_check"]
+        runs = check["runs"]
+        m = jp.NoisyVanDerPol()
+    if not only_iso:
+        # ---- 1. benchmark -------------------------------------------------------------------
+        bench = {}
+        for name, scheme in [
+            ("jaxphase EM", jp.EulerMaruyamaScheme()),
+            ("jaxphase SRA1", jp.SRA1Scheme()),
+        ]:
+            run = lambda s=scheme: (
+                jp.return_times(
+                    model, key=key, num_paths=P, num_cycles=cyc, dt=dt, scheme=s, max_store=64
+                ).total
+            )
+            _, first = timed(run)
+            _, second = timed(run)
+            rt = jp.return_times(
+                model, key=key, num_paths=P, num_cycles=cyc, dt=dt, scheme=scheme, max_store=64
+            )
+            bench[name] = {
+                "run_s": second,
+                "compile_s": max(first - second, 0.0),
+                "means": [float(m) for m in rt.mean],
+            }
+        transient = 3 * T
+        (means, cnt), t_np = timed(
+            lambda: numpy_em_return_times(P, cyc * T + transient, dt, 0, transient)
         )
-        _, first = timed(run)
-        _, second = timed(run)
-        rt = jp.return_times(
-            model, key=key, num_paths=P, num_cycles=cyc, dt=dt, scheme=scheme, max_store=64
-        )
-        bench[name] = {
-            "run_s": second,
-            "compile_s": max(first - second, 0.0),
-            "means": [float(m) for m in rt.mean],
+        bench["numpy EM"] = {"run_s": t_np, "compile_s": 0.0, "means": [float(m) for m in means]}
+        for k in ("jaxphase EM", "jaxphase SRA1"):
+            bench[k]["speedup_vs_numpy"] = t_np / bench[k]["run_s"]
+        res["benchmark"] = {
+            "paths": P,
+            "cycles_per_path": cyc,
+            "dt": dt,
+            "total_cycles": P * cyc,
+            "steps_per_path": int(math.ceil((cyc * T + transient) / dt)),
+            **bench,
         }
-    transient = 3 * T
-    (means, cnt), t_np = timed(
-        lambda: numpy_em_return_times(P, cyc * T + transient, dt, 0, transient)
-    )
-    bench["numpy EM"] = {"run_s": t_np, "compile_s": 0.0, "means": [float(m) for m in means]}
-    for k in ("jaxphase EM", "jaxphase SRA1"):
-        bench[k]["speedup_vs_numpy"] = t_np / bench[k]["run_s"]
-    res["benchmark"] = {
-        "paths": P,
-        "cycles_per_path": cyc,
-        "dt": dt,
-        "total_cycles": P * cyc,
-        "steps_per_path": int(math.ceil((cyc * T + transient) / dt)),
-        **bench,
-    }
-    print(json.dumps(res["benchmark"], indent=1))
+        print(json.dumps(res["benchmark"], indent=1))
 
-    # ---- 2. paper check -----------------------------------------------------------------
-    cycle = jp.find_limit_cycle(jp.VanDerPol())
-    check = {"deterministic_period": float(cycle.period), "paper_T": 6.6632}
-    runs = []
-    for conv, ddt in [
-        ("amplitude", 0.005),
-        ("amplitude", 0.0025),
-        ("increment-variance", 0.005),
-        ("stationary-variance", 0.005),
-    ]:
-        m = jp.NoisyVanDerPol(convention=conv)
+        # ---- 2. paper check -----------------------------------------------------------------
+        cycle = jp.find_limit_cycle(jp.VanDerPol())
+        check = {"deterministic_period": float(cycle.period), "paper_T": 6.6632}
+        runs = []
+        for conv, ddt in [
+            ("amplitude", 0.005),
+            ("amplitude", 0.0025),
+            ("increment-variance", 0.005),
+            ("stationary-variance", 0.005),
+        ]:
+            m = jp.NoisyVanDerPol(convention=conv)
+            rt, secs = timed(
+                lambda m=m, ddt=ddt: jp.return_times(
+                    m, key=jax.random.key(1), num_paths=32, num_cycles=1200, dt=ddt, max_store=2
+                )
+            )
+            s = rt.summary()
+            runs.append(
+                {
+                    "convention": conv,
+                    "lambda_std": float(m.stationary_std),
+                    "dt": ddt,
+                    "paths": 32,
+                    "cycles_per_path": 1200,
+                    "seconds": secs,
+                    "sections": s,
+                }
+            )
+            print(
+                conv, ddt, {k: (round(v["mean"], 4), round(v["stderr"], 4)) for k, v in s.items()}
+            )
+        m = jp.NoisyVanDerPol()
         rt, secs = timed(
-            lambda m=m, ddt=ddt: jp.return_times(
-                m, key=jax.random.key(1), num_paths=32, num_cycles=1200, dt=ddt, max_store=2
+            lambda: jp.return_times(
+                m, key=jax.random.key(2), num_paths=1, num_cycles=1200, max_store=1300
             )
         )
-        s = rt.summary()
         runs.append(
             {
-                "convention": conv,
-                "lambda_std": float(m.stationary_std),
-                "dt": ddt,
-                "paths": 32,
+                "convention": "amplitude",
+                "dt": 0.005,
+                "paths": 1,
                 "cycles_per_path": 1200,
                 "seconds": secs,
-                "sections": s,
+                "sections": rt.summary(),
+                "note": "single trajectory as in the paper; standard error from 20 batch means",
             }
         )
-        print(conv, ddt, {k: (round(v["mean"], 4), round(v["stderr"], 4)) for k, v in s.items()})
-    m = jp.NoisyVanDerPol()
-    rt, secs = timed(
-        lambda: jp.return_times(
-            m, key=jax.random.key(2), num_paths=1, num_cycles=1200, max_store=1300
-        )
-    )
-    runs.append(
-        {
-            "convention": "amplitude",
-            "dt": 0.005,
-            "paths": 1,
-            "cycles_per_path": 1200,
-            "seconds": secs,
-            "sections": rt.summary(),
-            "note": "single trajectory as in the paper; standard error from 20 batch means",
+        print("single", rt.summary())
+        check["runs"] = runs
+
+        # quasi-static: frozen forcing F = n lambda, lambda ~ N(0, s^2 / (2 theta))
+        def vdp_F(t, y, p):
+            x, v = y[0], y[1]
+            return jax.numpy.stack([v, (1 - x**2) * v - x + p["F"]])
+
+        Fs = np.linspace(-0.9, 0.9, 19)
+        periods = []
+        for F in Fs:
+            c = jp.find_limit_cycle(
+                jp.ODEOscillator(vdp_F, {"F": F}, y0=[2.0 + F, 0.0]), period_guess=7.0
+            )
+            periods.append(float(c.period))
+        sF = 0.3 * float(m.stationary_std)
+        w = np.exp(-(Fs**2) / (2 * sF**2))
+        check["quasi_static"] = {
+            "F": Fs.tolist(),
+            "period": periods,
+            "F_std": sF,
+            "mean_period_|F|<0.9": float(np.sum(w * periods) / np.sum(w)),
+            "P(|F|>1)": float(math.erfc(1 / (sF * math.sqrt(2)))),
         }
-    )
-    print("single", rt.summary())
-    check["runs"] = runs
-
-    # quasi-static: frozen forcing F = n lambda, lambda ~ N(0, s^2 / (2 theta))
-    def vdp_F(t, y, p):
-        x, v = y[0], y[1]
-        return jax.numpy.stack([v, (1 - x**2) * v - x + p["F"]])
-
-    Fs = np.linspace(-0.9, 0.9, 19)
-    periods = []
-    for F in Fs:
-        c = jp.find_limit_cycle(
-            jp.ODEOscillator(vdp_F, {"F": F}, y0=[2.0 + F, 0.0]), period_guess=7.0
+        print(
+            "quasi-static",
+            check["quasi_static"]["mean_period_|F|<0.9"],
+            check["quasi_static"]["P(|F|>1)"],
         )
-        periods.append(float(c.period))
-    sF = 0.3 * float(m.stationary_std)
-    w = np.exp(-(Fs**2) / (2 * sF**2))
-    check["quasi_static"] = {
-        "F": Fs.tolist(),
-        "period": periods,
-        "F_std": sF,
-        "mean_period_|F|<0.9": float(np.sum(w * periods) / np.sum(w)),
-        "P(|F|>1)": float(math.erfc(1 / (sF * math.sqrt(2)))),
-    }
-    print(
-        "quasi-static",
-        check["quasi_static"]["mean_period_|F|<0.9"],
-        check["quasi_static"]["P(|F|>1)"],
-    )
-    res["paper_check"] = check
+        res["paper_check"] = check
+
+    # ---- 3. almost-isophases: residual spread against curve order (noisy Van der Pol) -------
+    orders = []
+    for order in (0, 1, 2, 3):
+        f, secs = timed(
+            lambda order=order: jp.fit_almost_isophase(
+                model,
+                1.5,
+                2.5,
+                order=order,
+                key=jax.random.key(3),
+                orientation=-1.0,
+                num_points=10,
+                paths_per_point=64,
+                num_steps=40,
+                learning_rate=0.03,
+                dt=0.01,
+            )
+        )
+        orders.append(
+            {
+                "order": order,
+                "coef": np.asarray(f.coef).tolist(),
+                "residual_std": float(f.residual_std),
+                "mc_floor": float(f.residual_se),
+                "mean_return_time": float(f.mean_period),
+                "seconds": secs,
+                "early_fraction": float(f.early_fraction),
+            }
+        )
+        print("order", orders[-1])
+    res["almost_isophases"] = orders
+
+    if not only_iso:
+        # ---- 4. phase diffusion and locking against noise intensity n ---------------------------
+        diff, lock = [], []
+        for n in (0.05, 0.1, 0.2, 0.3):
+            pd = jp.phase_diffusion(
+                jp.NoisyVanDerPol(n=n), cycle, 400.0, key=jax.random.key(4), num_paths=64
+            )
+            diff.append(
+                {
+                    "n": n,
+                    "D_phi": pd.diffusion,
+                    "phase_var_t400": float(pd.phase_variance[-1]),
+                    "amplitude_var_t400": float(pd.amplitude_variance[-1]),
+                    "amplitude_diffusion": pd.amplitude_diffusion,
+                    "frequency": pd.frequency,
+                }
+            )
+            f = jp.HarmonicForcing(
+                jp.NoisyVanDerPol(n=n), amplitude=0.5, frequency=float(cycle.omega)
+            )
+            pl = jp.phase_locking(f, cycle, 500.0, key=jax.random.key(5), num_paths=32)
+            lock.append(
+                {
+                    "n": n,
+                    "bound95": pl.bound,
+                    "max": pl.max_deviation,
+                    "slips": pl.slips,
+                    "paths": 32,
+                }
+            )
+            print(diff[-1], lock[-1])
+        res["phase_diffusion"] = diff
+        res["locking"] = lock
 
     os.makedirs(OUT, exist_ok=True)
     with open(os.path.join(OUT, "noise.json"), "w") as f:
@@ -251,6 +330,40 @@ def main():
         f"{q['P(|F|>1)']:.4f}.",
         "",
     ]
+    lines += [
+        "## Almost-isophases of the noisy Van der Pol oscillator (optax fit)",
+        "",
+        "10 nodes on r in [1.5, 2.5] around the origin through the x > 0 axis, 64 paths per "
+        "node, 40 Adam steps; residual = std of node mean return times with fresh noise "
+        "(256 paths per node), floor = its Monte-Carlo error.",
+        "",
+        "| order | residual std | MC floor | mean return time | coefficients |",
+        "|---|---|---|---|---|",
+    ]
+    for o in res["almost_isophases"]:
+        lines.append(
+            f"| {o['order']} | {o['residual_std']:.3f} | {o['mc_floor']:.3f} | "
+            f"{o['mean_return_time']:.3f} | {np.round(o['coef'], 3).tolist()} |"
+        )
+    lines += [
+        "",
+        "## Phase diffusion and noisy locking against intensity n",
+        "",
+        "64 paths from the cycle, t = 400 (diffusion); forcing 0.5 cos(omega t) on x', "
+        "32 paths, t = 500 (locking; deviation from the noise-free forced trajectory).",
+        "",
+        "| n | D_phi (rad²/t) | Var phase (t=400) | Var amplitude (t=400) | ratio | "
+        "locking bound 95 % (rad) | max | slips |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for d, lk in zip(res["phase_diffusion"], res["locking"], strict=True):
+        lines.append(
+            f"| {d['n']} | {d['D_phi']:.2e} | {d['phase_var_t400']:.3g} | "
+            f"{d['amplitude_var_t400']:.3g} | "
+            f"{d['phase_var_t400'] / d['amplitude_var_t400']:.0f} | {lk['bound95']:.3f} | "
+            f"{lk['max']:.3f} | {lk['slips']}/{lk['paths']} |"
+        )
+    lines.append("")
     with open(os.path.join(OUT, "noise.md"), "w") as f:
         f.write("\n".join(lines))
     print("\n".join(lines))

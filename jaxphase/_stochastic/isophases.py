@@ -256,6 +256,10 @@ class AlmostIsophase(eqx.Module):
     residual_se: Array  # its Monte-Carlo floor: rms standard error of the node means
     mean_period: Array
     loss_history: Array
+    #: fraction of fresh-noise first returns shorter than half the mean period: large where
+    #: the curve runs nearly along the flow (trajectories re-cross it early); the loss has a
+    #: cliff there, so check this before trusting a fit.
+    early_fraction: Array | float = math.nan
 
     def angles(self, r):
         u = (2 * jnp.asarray(r) - self.r_min - self.r_max) / (self.r_max - self.r_min)
@@ -305,7 +309,7 @@ def fit_almost_isophase(
     num_points: int = 12,
     paths_per_point: int = 48,
     num_steps: int = 60,
-    learning_rate: float = 0.05,
+    learning_rate: float = 0.03,
     smoothness: float = 1e-4,
     dt: float = 0.01,
     t_max: float | None = None,
@@ -362,14 +366,15 @@ def fit_almost_isophase(
         n = jnp.maximum(found.sum(1), 1)
         Tj = jnp.sum(jnp.where(found, tf, 0.0), 1) / n
         var = jnp.sum(jnp.where(found, (tf - Tj[:, None]) ** 2, 0.0), 1) / jnp.maximum(n - 1, 1)
-        return Tj, jnp.sqrt(var / n), found.mean()
+        early = jnp.sum(found & (tf < 0.5 * jnp.mean(Tj))) / jnp.maximum(found.sum(), 1)
+        return Tj, jnp.sqrt(var / n), found.mean(), early
 
     kk = jnp.arange(1, order + 1, dtype=float)
     penalty_w = (kk * (kk + 1)) ** 2
 
     @eqx.filter_jit
     def loss_fn(coef, dW, H, lam_keys):
-        Tj, _, _ = node_times(coef, dW, H, lam_keys, K)
+        Tj, _, _, _ = node_times(coef, dW, H, lam_keys, K)
         Tbar = Tj.mean()
         # the spread as a phase lag (rad^2), so that ``smoothness`` is in rad^2 too
         return jnp.var(Tj) * (_TWO_PI / Tbar) ** 2 + smoothness * jnp.sum(penalty_w * coef**2)
@@ -390,7 +395,7 @@ def fit_almost_isophase(
         coef, state, loss = update(coef, state)
         history.append(float(loss))
     dW2, H2, lam2 = setup(k_eval, 4 * K)
-    Tj, se, frac = eqx.filter_jit(node_times)(coef, dW2, H2, lam2, 4 * K)
+    Tj, se, frac, early = eqx.filter_jit(node_times)(coef, dW2, H2, lam2, 4 * K)
     if float(frac) < 0.99:
         raise RuntimeError(
             f"fit_almost_isophase: only {float(frac):.1%} of paths returned within t_max; use a "
@@ -407,6 +412,7 @@ def fit_almost_isophase(
         jnp.sqrt(jnp.mean(se**2)),
         jnp.mean(Tj),
         jnp.asarray(history),
+        early,
     )
 
 
