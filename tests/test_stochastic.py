@@ -97,10 +97,10 @@ def test_strong_order_in_dt(scheme, lo, hi):
 
 def test_coarsened_noise_is_brownian():
     # The aggregation above must give N(0, dt) increments and N(0, dt/12) Lévy areas.
-    W, H = chunk_noise(path_keys(jax.random.key(1), 2000), 0, 64, 1, 0.01)
-    Wc, Hc = _coarsen(W, H, 0.01, 64)
-    assert abs(float(jnp.var(Wc)) / 0.64 - 1) < 0.1  # 2000 samples: 3 sigma ~ 0.095
-    assert abs(float(jnp.var(Hc)) / (0.64 / 12) - 1) < 0.1
+    W, H = chunk_noise(path_keys(jax.random.key(1), 4000), 0, 16, 1, 0.01)
+    Wc, Hc = _coarsen(W, H, 0.01, 16)
+    assert abs(float(jnp.var(Wc)) / 0.16 - 1) < 0.1  # 4000 samples: 4 sigma ~ 0.09
+    assert abs(float(jnp.var(Hc)) / (0.16 / 12) - 1) < 0.1
 
 
 @pytest.fixture(scope="module")

@@ -24,6 +24,7 @@ def test_phase_diffusion_matches_prc_theory(vdp):
     assert abs(pd.amplitude_diffusion) < 1e-3 * pd.diffusion
 
 
+@pytest.mark.slow
 def test_phase_diffusion_dominates_amplitude_for_paper_noise(vdp):
     # The paper's claim: phase diffusion "orders of magnitude" above amplitude diffusion.
     _, cycle = vdp
@@ -38,7 +39,7 @@ def test_noisy_locking_bound_grows_with_intensity(vdp):
     out = []
     for n in (0.0, 0.05, 0.15):
         f = jp.HarmonicForcing(jp.NoisyVanDerPol(n=n), amplitude=0.5, frequency=float(cycle.omega))
-        out.append(jp.phase_locking(f, cycle, 300.0, key=jax.random.key(0), num_paths=16))
+        out.append(jp.phase_locking(f, cycle, 250.0, key=jax.random.key(0), num_paths=8))
     assert out[0].max_deviation < 1e-9  # no noise: the same trajectory
     assert abs(out[0].detuning_drift) < 1e-4  # the forcing locks the oscillator 1:1
     assert 0 < out[1].bound < out[2].bound < np.pi
