@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import diffrax as dfx
 import equinox as eqx
@@ -195,6 +196,35 @@ def _advance(
     return jax.lax.while_loop(cond, body, carry)
 
 
+def _placement(devices):
+    if devices is None:
+        return None
+    devs = jax.devices() if isinstance(devices, str) and devices == "all" else list(devices)
+    if isinstance(devices, str) and devices != "all":
+        raise ValueError(f"devices must be 'all', a list of jax devices or None, got {devices!r}")
+    if len(devs) < 2:
+        return None
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+    mesh = Mesh(np.array(devs), ("batch",))
+    return _Place(
+        NamedSharding(mesh, PartitionSpec("batch")), NamedSharding(mesh, PartitionSpec()), len(devs)
+    )
+
+
+class _Place:
+    def __init__(self, batch, replicated, num_devices):
+        self.batch, self.replicated, self.num_devices = batch, replicated, num_devices
+
+
+def _shard(carry, place):
+    if place is None:
+        return carry
+    return jax.tree_util.tree_map(
+        lambda x: jax.device_put(x, place.batch if x.ndim >= 1 else place.replicated), carry
+    )
+
+
 def _next_bucket(k: int) -> int:
     return max(64, 1 << math.ceil(math.log2(max(k, 1))))
 
@@ -212,6 +242,7 @@ def asymptotic_phase(
     max_periods: int = 60,
     escape_radius: float | None = None,
     max_steps: int = 100_000,
+    devices: Sequence[jax.Device] | str | None = None,
 ) -> AsymptoticPhase:
     """The asymptotic phase of every initial condition in ``y0s``.
 
@@ -240,6 +271,10 @@ def asymptotic_phase(
         escape_radius: trajectories leaving this ball are ``DIVERGED`` (default 1e3 times the
             cycle's size), as are those moving 1e3 times faster than the fastest cycle point.
         solver, rtol, atol, max_steps: integration settings (per round of one period).
+        devices: ``"all"`` (every JAX device) or a list of devices to shard the batch across
+            (``jax.sharding``: each device integrates its slice; the shared step size and the
+            stopping test are reduced across devices, so results equal the one-device run to
+            solver tolerance). ``None`` (default): one device. See ``docs/scaling.md``.
 
     Returns:
         An `AsymptoticPhase` with the batch shape of ``y0s``.
@@ -305,6 +340,9 @@ def asymptotic_phase(
     # Pad to a bucket size (with on-cycle states, which converge at once) so that batches of
     # nearby sizes share one compilation.
     size = n if n > 4096 and n % 1024 == 0 else _next_bucket(n)
+    place = _placement(devices)
+    if place is not None:
+        size = -(-size // place.num_devices) * place.num_devices
     flat = np.concatenate([flat, np.broadcast_to(np.asarray(cycle.y0), (size - n, model.n))])
     bad = np.concatenate([bad, np.zeros(size - n, bool)])
     settings = dict(
@@ -321,16 +359,19 @@ def asymptotic_phase(
     def start(y, status):
         m = y.shape[0]
         nan = jnp.full(m, jnp.nan)
-        return _Carry(
-            y=jnp.asarray(y),
-            t=jnp.zeros(()),
-            est=nan,
-            dist=nan,
-            status=jnp.asarray(status),
-            phase=nan,
-            error=nan,
-            tconv=jnp.zeros(m),
-            rounds=jnp.zeros((), dtype=int),
+        return _shard(
+            _Carry(
+                y=jnp.asarray(y),
+                t=jnp.zeros(()),
+                est=nan,
+                dist=nan,
+                status=jnp.asarray(status),
+                phase=nan,
+                error=nan,
+                tconv=jnp.zeros(m),
+                rounds=jnp.zeros((), dtype=int),
+            ),
+            place,
         )
 
     status0 = np.where(bad, int(PhaseStatus.INVALID_INPUT), _RUNNING)
@@ -348,7 +389,8 @@ def asymptotic_phase(
     if idx.size and rounds < max_periods:
         # Stragglers: continue from where they are, in a batch padded to a power of two.
         m = _next_bucket(idx.size)
-        sub = jax.tree_util.tree_map(lambda x: x, carry)
+        if place is not None:
+            m = -(-m // place.num_devices) * place.num_devices
         pad = np.concatenate([idx, np.full(m - idx.size, idx[0])])
         st = np.where(np.arange(m) < idx.size, _RUNNING, int(PhaseStatus.CONVERGED))
         sub = _Carry(
@@ -362,6 +404,7 @@ def asymptotic_phase(
             tconv=carry.tconv[pad],
             rounds=carry.rounds,
         )
+        sub = _shard(sub, place)
         sub = _advance(
             model, cycle, sub, max_rounds=int(max_periods), stop_fraction=0.0, **settings
         )

@@ -170,3 +170,31 @@ def test_bad_grid_arguments(vdp):
         jp.isochron_map(model, cycle, (-3, 3), (-3, 3), 1)
     with pytest.raises(ValueError, match="axes must be two distinct"):
         jp.isochron_map(model, cycle, (-3, 3), (-3, 3), 10, axes=(0, 0))
+
+
+def test_sharded_map_equals_single_device(tmp_path):
+    # Two host devices in a fresh process (the device count is fixed when JAX starts).
+    import os
+    import subprocess
+    import sys
+    import textwrap
+
+    script = textwrap.dedent(
+        """
+        import numpy as np, jax, jaxphase as jp
+        assert len(jax.devices()) == 2
+        m = jp.VanDerPol(); c = jp.find_limit_cycle(m)
+        a = jp.isochron_map(m, c, (-3, 3), (-3, 3), 40, progress=False)
+        b = jp.isochron_map(m, c, (-3, 3), (-3, 3), 40, progress=False, devices="all")
+        assert np.array_equal(np.asarray(a.status), np.asarray(b.status))
+        d = np.nanmax(np.abs(np.asarray(a.phase) - np.asarray(b.phase)))
+        print("maxdiff", d)
+        assert d <= 1e-12, d
+        """
+    )
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2")
+    r = subprocess.run(
+        [sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=600
+    )
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "maxdiff" in r.stdout

@@ -36,7 +36,20 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _use_all_cores() -> None:
+    """On CPU, expose every core as a JAX device so sweeps can shard across them (set before
+    the backend starts; an explicit XLA_FLAGS device count or JAXPHASE_CLI_DEVICES wins)."""
+    import os
+
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_force_host_platform_device_count" in flags:
+        return
+    n = os.environ.get("JAXPHASE_CLI_DEVICES") or str(os.cpu_count() or 1)
+    os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
+
+
 def main(argv: list[str] | None = None) -> int:
+    _use_all_cores()
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):

@@ -42,6 +42,12 @@ def add_parser(sub):
     )
     p.add_argument("--phase-tol", type=float, default=1e-9, help="target phase error in rad")
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument(
+        "--single-device",
+        action="store_true",
+        help="do not shard the grid across devices (by default every JAX device is used;"
+        " on CPU the CLI exposes each core as a device)",
+    )
     p.set_defaults(func=run)
 
 
@@ -84,6 +90,7 @@ def run(args):
         checkpoint_dir=os.path.join(args.out, "chunks") if args.resume else None,
         progress=not args.no_progress,
         phase_tol=args.phase_tol,
+        devices=None if args.single_device else "all",
     )
     pm.save(os.path.join(args.out, "phase_map.npz"))
     plot.phase_map(pm, cycle, levels=args.levels, path=os.path.join(args.out, "isochrons.png"))
