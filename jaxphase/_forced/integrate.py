@@ -81,12 +81,15 @@ def piecewise_solve(
     max_crossings: int = 64,
     jacobian: bool = False,
     saveat_ts: Float[Array, " K"] | None = None,
+    max_dt=None,
 ):
     """Integrate ``model`` from ``(t0, y0)`` to ``t1 > t0``, piece by piece.
 
     Jittable and vmappable. ``jacobian=True`` also returns the flow's Jacobian (variational
     equation plus saltation matrices). ``saveat_ts`` (sorted times in ``[t0, t1]``) additionally
-    returns the states there, as ``(solution, ys)``.
+    returns the states there, as ``(solution, ys)``. ``max_dt`` caps the step (default: a 64th
+    of the forcing period for piecewise models, so that short contacts are not stepped over;
+    shorter contacts can still be missed, as by any event-detecting integrator).
     """
     n = y0.shape[0]
     smooth = model.switching_function(y0) is None
@@ -103,7 +106,13 @@ def piecewise_solve(
         return (f, jf @ z[1])
 
     term = dfx.ODETerm(field)
-    controller = dfx.PIDController(rtol=rtol, atol=atol)
+    # A contact shorter than one step changes no sign at the step ends and would be missed: cap
+    # the step at T_f / 64 (measured: at rtol 1e-9 Dopri8 otherwise steps over a 0.34-long
+    # shallow contact and the trajectory is off by 0.5 ten periods later).
+    if max_dt is None and not smooth:
+        max_dt = getattr(model, "forcing_period", None)
+        max_dt = None if max_dt is None else max_dt / 64
+    controller = dfx.PIDController(rtol=rtol, atol=atol, dtmax=max_dt)
 
     def cond_fn(t, y, args, **kwargs):  # diffrax passes these by name
         region = args[1]
