@@ -262,3 +262,37 @@ def test_bad_input_raises(sl):
         jp.AutodiffPRC(periods=0)
     with pytest.raises(ValueError, match="theta or times"):
         jp.finite_phase_response(model, cycle, jp.Kick(0), [0.1], theta=[0.0], times=[0.0])
+
+
+def test_cli_prc_writes_figure_and_data(tmp_path, sl):
+    import json
+
+    from jaxphase.cli import main
+
+    out = tmp_path / "prc"
+    rc = main(
+        [
+            "prc",
+            "--model",
+            "stuart-landau",
+            "--param",
+            "c=0.5",
+            "--method",
+            "adjoint",
+            "--num-points",
+            "128",
+            "--out",
+            str(out),
+        ]
+    )
+    assert rc == 0
+    assert (out / "prc.png").stat().st_size > 0
+    data = json.loads((out / "prc.json").read_text())
+    model, _ = sl
+    np.testing.assert_allclose(
+        np.array(data["Z"]), model.exact_prc(jnp.array(data["theta"])), atol=1e-7
+    )
+    assert data["status"] == {"SUCCESS": 128}
+    csv = np.loadtxt(out / "prc.csv", delimiter=",", skiprows=1)
+    assert csv.shape == (128, 4)
+    assert main(["prc", "--model", "stuart-landau", "--num-points", "2", "--out", str(out)]) == 2

@@ -81,6 +81,9 @@ def amplitude_response(
 
     Reference: Wilson & Moehlis, Phys. Rev. E 94, 052213 (2016), isostable reduction.
 
+    A host-level function (the eigen-decomposition runs in numpy, outside ``jit``); the
+    eigenfunction integration is compiled.
+
     Example:
         >>> amp = jp.amplitude_response(model, cycle)
         >>> float(amp.exponent), float(amp.periods_to_decay(1e-3))
