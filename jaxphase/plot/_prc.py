@@ -106,7 +106,7 @@ def finite_prc_surface(res, *, ax=None, path=None, title=None, amplitude_label="
         amplitude_label: the name (and unit) of the amplitude axis, e.g. "η (x → η x)".
 
     Colour: the shift ``phase - theta`` in rad, wrapped to [-pi, pi) (a diverging map: red =
-    advance, blue = delay); points without a converged phase are grey.
+    advance, blue = delay; range symmetric about 0); points without a converged phase are grey.
     """
     if ax is None:
         fig, ax = new_figure(figsize=(6.4, 4.6))
@@ -116,13 +116,16 @@ def finite_prc_surface(res, *, ax=None, path=None, title=None, amplitude_label="
     amp = np.asarray(res.amplitude)
     shift = np.asarray(res.shift)
     order = np.argsort(th)
+    # Symmetric colour range: the data's own (small shifts stay visible), at most +-pi.
+    finite = np.abs(shift[np.isfinite(shift)])
+    vlim = float(min(np.pi, finite.max())) if finite.size and finite.max() > 0 else np.pi
     mesh = ax.pcolormesh(
         th[order],
         amp,
         np.ma.masked_invalid(shift[order].T),
         cmap="RdBu_r",
-        vmin=-np.pi,
-        vmax=np.pi,
+        vmin=-vlim,
+        vmax=vlim,
         shading="nearest",
         rasterized=True,
     )
@@ -138,8 +141,10 @@ def finite_prc_surface(res, *, ax=None, path=None, title=None, amplitude_label="
             shading="nearest",
             rasterized=True,
         )
-    cb = fig.colorbar(mesh, ax=ax, ticks=[-np.pi, -np.pi / 2, 0, np.pi / 2, np.pi])
-    cb.ax.set_yticklabels(["-π", "-π/2", "0", "π/2", "π"])
+    cb = fig.colorbar(mesh, ax=ax)
+    if vlim == np.pi:
+        cb.set_ticks([-np.pi, -np.pi / 2, 0, np.pi / 2, np.pi])
+        cb.ax.set_yticklabels(["-π", "-π/2", "0", "π/2", "π"])
     cb.set_label("phase shift Δθ [rad] (+ = advance)")
     ax.set_xticks(PHASE_TICKS)
     ax.set_xticklabels(PHASE_TICKLABELS)
