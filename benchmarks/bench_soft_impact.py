@@ -80,9 +80,9 @@ def main():
         f"|difference| median {out['batch_median_diff_vs_scipy']:.1e}, "
         f"max {out['batch_max_diff_vs_scipy']:.1e}",
         "",
-        "The max comes from one near-grazing start (-1.887, -1.503): a contact shallower than a",
-        "step is seen or missed depending on the step sizes, so both methods change by ~1e-3",
-        "between rtol 1e-12 and 1e-13 there (measured); elsewhere they agree to ~1e-6 at 1e-9.",
+        "Steps are capped at T_f / 64 in event mode: without the cap Dopri8 at rtol 1e-9 stepped",
+        "over a 0.34-long shallow contact of the start (-1.887, -1.503) (max difference 8.4e-4",
+        "here, 0.5 after 10 periods); the batch took 3.7-4.8 s without it (earlier runs).",
         "",
         "2-core shared CPU; times are ratios within one run.",
     ]
