@@ -247,3 +247,16 @@ def test_cli_return_times(capsys):
         assert 6.0 < s["mean"] < 8.0
     assert main(["return-times", "--cycles", "10", "--param", "n=-1"]) == 2
     assert "n must be >= 0" in capsys.readouterr().err
+
+
+def test_diffrax_driver_vmapped_keys():
+    # The diffrax reference driver: several keys in one compiled call; SRA1 and ShARK (both
+    # strong order 1.5 for additive noise) on the same Brownian path agree pathwise to O(dt^1.5)
+    # (measured 2.6e-5 at dt = 0.005 over t = 5; bound 1e-3), and different keys differ.
+    model = jp.NoisyVanDerPol(n=1.0)
+    kw = dict(key=jax.random.key(5), num_paths=4, dt=0.005, num_saves=11)
+    ts, a = jp.sample_paths_diffrax(model, 5.0, solver=dfx.SRA1(), **kw)
+    _, b = jp.sample_paths_diffrax(model, 5.0, solver=dfx.ShARK(), **kw)
+    assert a.shape == (4, 11, 3) and ts.shape == (11,)
+    assert float(jnp.max(jnp.abs(a - b))) < 1e-3
+    assert float(jnp.max(jnp.abs(a[0] - a[1]))) > 1e-2
