@@ -191,10 +191,13 @@ def test_find_limit_cycle_dispatch(soft):
 def test_asymptotic_phase_relative_to_forcing(soft, period2):
     model, orbit = soft
     cycle = orbit.cycle
-    y0s = jnp.array([[0.0, 0.0], [0.5, -1.0], [np.nan, 0.0], [-1.0, 1.0]])
+    y0s = jnp.array([[0.0, 0.0], [0.5, -1.0], [np.nan, 0.0], [-1.0, 1.0], [1e4, 0.0]])
     res = jp.asymptotic_phase(model, cycle, y0s)
     status = np.asarray(res.status)
-    assert status.tolist() == [0, 0, int(jp.PhaseStatus.INVALID_INPUT), 0]
+    # Per-point statuses in one batch: a NaN row and a start beyond the escape radius
+    # (1e3 times the response's size) do not disturb the others.
+    bad, far = int(jp.PhaseStatus.INVALID_INPUT), int(jp.PhaseStatus.DIVERGED)
+    assert status.tolist() == [0, 0, bad, 0, far]
     # Period-1 response: every state of the basin ends in phase with the forcing.
     np.testing.assert_array_equal(np.asarray(res.phase)[[0, 1, 3]], 0.0)
     # Period 2: the response shifted by one forcing period has phase pi.
