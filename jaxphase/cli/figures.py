@@ -1,0 +1,53 @@
+"""``jaxphase figures``: regenerate the paper's figures (PNG) and an index of their numbers."""
+
+from __future__ import annotations
+
+
+def add_parser(sub):
+    from .._gallery import FIGURES
+
+    p = sub.add_parser(
+        "figures",
+        help="regenerate the paper's figures as PNGs, with figures.json listing their numbers",
+        description=(
+            "Regenerate the figures of the paper that jaxphase reproduces "
+            f"({', '.join(FIGURES)}) as DIR/<name>.png, and DIR/figures.json with the numbers "
+            "each figure shows and its wall time. A figure that fails is reported in one line "
+            "and the others still run; the exit code is 1 if any failed."
+        ),
+    )
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder (created)")
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help="small grids and ensembles (about 2 minutes on 2 cores; for CI)",
+    )
+    p.add_argument(
+        "--only",
+        default=None,
+        metavar="NAMES",
+        help="comma-separated figure names, e.g. --only fig5,fig7a (default: all)",
+    )
+    p.set_defaults(func=run)
+
+
+def run(args):
+    from .._gallery import FIGURES, make_gallery
+    from . import CLIError
+
+    only = None
+    if args.only is not None:
+        only = [s.strip() for s in args.only.split(",") if s.strip()]
+        if not only:
+            raise CLIError("--only needs at least one figure name")
+        bad = [n for n in only if n not in FIGURES]
+        if bad:
+            raise CLIError(f"unknown figure(s) {', '.join(bad)}; choose from {', '.join(FIGURES)}")
+    index = make_gallery(args.out, quick=args.quick, only=only)
+    failed = [n for n, e in index["figures"].items() if e["status"] != "ok"]
+    n = len(index["figures"])
+    print(
+        f"{n - len(failed)} of {n} figures written to {args.out} in {index['seconds']:.1f} s"
+        + (f"; failed: {', '.join(failed)}" if failed else "")
+    )
+    return 1 if failed else 0
