@@ -84,6 +84,10 @@ from ._nonsmooth import (
     hybrid_phase as hybrid_phase,
     hybrid_simulate as hybrid_simulate,
     saltation_matrix as saltation_matrix,
+    EtaResponse as EtaResponse,
+    eta_response as eta_response,
+    hybrid_phase_map as hybrid_phase_map,
+    smooth_phase_map as smooth_phase_map,
 )
 from ._stochastic import (
     AbstractNoisyOscillator as AbstractNoisyOscillator,

@@ -28,8 +28,9 @@ def _scipy_cycle(k=1000.0, m=1.0, v=0.1, mu=100.0, a=-0.3, b=-25.0, g=-0.3):
     ev = lambda t, y: y[1] - v
     ev.terminal, ev.direction = True, 1
     x_rel = 1 + mu / k
-    sol = solve_ivp(f, (0, 10), [x_rel, v], events=ev, rtol=1e-12, atol=1e-14, method="DOP853",
-                    first_step=1e-6)
+    sol = solve_ivp(
+        f, (0, 10), [x_rel, v], events=ev, rtol=1e-12, atol=1e-14, method="DOP853", first_step=1e-6
+    )
     t_slip, x_land = sol.t_events[0][0], sol.y_events[0][0][0]
     return t_slip + (x_rel - x_land) / v, x_land, t_slip
 
@@ -108,8 +109,12 @@ def test_iprc_normalisation_and_stick_value(belt):
     model, cyc = belt
     np.testing.assert_allclose(np.sum(cyc.Z * cyc.velocities, 1), cyc.omega, rtol=1e-7)
     stuck = np.asarray(cyc.states[:, 1]) == 0.1
-    np.testing.assert_allclose(np.asarray(cyc.Z)[stuck], [[float(cyc.omega) / 0.1, 0.0]] * int(
-        stuck.sum()), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(
+        np.asarray(cyc.Z)[stuck],
+        [[float(cyc.omega) / 0.1, 0.0]] * int(stuck.sum()),
+        rtol=1e-12,
+        atol=1e-12,
+    )
 
 
 def _wrap(a):
@@ -199,6 +204,7 @@ def test_cli_reports_stick_fraction(capsys):
     assert out["period"] == pytest.approx(_scipy_cycle()[0], abs=1e-9)
 
 
+@pytest.mark.slow
 def test_arc_flow_forward_and_reverse_agree():
     """The fixed-interval arc flow (the only thing autodiff sees) agrees in both modes."""
     model = jp.BeltFriction()

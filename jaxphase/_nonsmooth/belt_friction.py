@@ -113,7 +113,17 @@ class BeltFriction(AbstractOscillator):
         surface, continued smoothly across it (what event location needs)."""
         x, xd = y[0], y[1]
         u = xd - self.v
-        fric = side * (self.gamma * jnp.exp(-2.0 * side * u) + self.beta) - self.alpha * u
+        w = side * u
+        # Beyond the surface (w < 0; only trial stages of the step that straddles the event go
+        # there) exp(-2 w) would overflow for large trial steps and stall the step-size
+        # controller; continue it by the bounded 2 - exp(2 w) instead (C1 at w = 0; the
+        # controller's error estimate handles the kink in higher derivatives).
+        # (where, not maximum/minimum: their derivative at the tie w = 0 is 1/2, and the cycle's
+        # Jacobians are taken exactly on the surface.)
+        pos = w >= 0
+        wp, wn = jnp.where(pos, w, 0.0), jnp.where(pos, 0.0, w)
+        stribeck = jnp.where(pos, jnp.exp(-2.0 * wp), 2.0 - jnp.exp(2.0 * wn))
+        fric = side * (self.gamma * stribeck + self.beta) - self.alpha * u
         return jnp.stack([xd, (self.spring(x) + fric) / self.m])
 
     def smooth_field(self, y: Float[Array, " 2"]) -> Float[Array, " 2"]:

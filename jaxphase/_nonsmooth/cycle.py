@@ -6,9 +6,8 @@ import diffrax as dfx
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import numpy as np
 import optimistix as optx
-from jaxtyping import Array, ArrayLike, Float, Int
+from jaxtyping import Array, Float, Int
 
 from .._cycle import AbstractPhaseCondition, LimitCycle, MaximumOf
 from .._interp import TWO_PI, hermite, linear
@@ -27,8 +26,9 @@ class PaperReference(AbstractPhaseCondition):
     stick-slip oscillator end at the first landing on the belt, long before ``t_ref``.
     """
 
-    y0: Float[Array, " 2"] = eqx.field(converter=lambda a: jnp.asarray(a, float),
-                                       default=(1.0, 1.0))
+    y0: Float[Array, " 2"] = eqx.field(
+        converter=lambda a: jnp.asarray(a, float), default=(1.0, 1.0)
+    )
     t_ref: float = eqx.field(static=True, default=200.0)
 
     def g(self, model, y, args):  # pragma: no cover - not a crossing condition
@@ -105,11 +105,18 @@ class HybridCycle(eqx.Module):
 
     def as_limit_cycle(self) -> LimitCycle:
         """The same cycle as a core `LimitCycle` (for the core's plotting and projection)."""
-        return LimitCycle(period=self.period, y0=self.y0, states=self.states,
-                          velocities=self.velocities, Z=self.Z,
-                          floquet_multipliers=self.floquet_multipliers, monodromy=self.monodromy,
-                          status=self.status, closure_error=self.closure_error,
-                          normalisation_error=jnp.zeros(()))
+        return LimitCycle(
+            period=self.period,
+            y0=self.y0,
+            states=self.states,
+            velocities=self.velocities,
+            Z=self.Z,
+            floquet_multipliers=self.floquet_multipliers,
+            monodromy=self.monodromy,
+            status=self.status,
+            closure_error=self.closure_error,
+            normalisation_error=jnp.zeros(()),
+        )
 
 
 # -- arc discovery (values only) and differentiable recomposition --------------------------
@@ -130,16 +137,24 @@ def _discover(model, y_start, side0, dt_first, rtol, atol, max_steps):
 
     def body(c):
         y, side, i, landed, ok, sides, durs = c
-        te, ye, hit, ok_i, _ = slip_segment(model, y, 0.0, big, side, ts=None, rtol=rtol,
-                                            atol=atol, max_steps=max_steps)
+        te, ye, hit, ok_i, _ = slip_segment(
+            model, y, 0.0, big, side, ts=None, rtol=rtol, atol=atol, max_steps=max_steps
+        )
         lands = hit & (jnp.abs(model.spring(ye[0])) < model.mu)
         sides = sides.at[i].set(side)
         durs = durs.at[i].set(te)
         y = ye.at[1].set(model.v)
         return (y, -side, i + 1, lands, ok_i & hit, sides, durs)
 
-    c0 = (y_start, side0, jnp.zeros((), int), jnp.zeros((), bool), jnp.ones((), bool),
-          jnp.ones(_MAX_ARCS), jnp.zeros(_MAX_ARCS))
+    c0 = (
+        y_start,
+        side0,
+        jnp.zeros((), int),
+        jnp.zeros((), bool),
+        jnp.ones((), bool),
+        jnp.ones(_MAX_ARCS),
+        jnp.zeros(_MAX_ARCS),
+    )
     y, side, n, landed, ok, sides, durs = jax.lax.while_loop(cond, body, c0)
     del dt_first
     return sides, durs, n, landed & ok
@@ -149,10 +164,17 @@ def _arc_flow(model, y, side, dur, max_steps, adjoint=None):
     """Slip flow over a fixed duration (differentiable: fixed interval, no event). Reverse mode
     by default; pass ``adjoint=dfx.ForwardMode()`` under ``jacfwd``."""
     sol = dfx.diffeqsolve(
-        dfx.ODETerm(lambda t, yy, s: model.slip_field(yy, s)), dfx.Dopri8(), 0.0, dur, None, y,
-        args=side, stepsize_controller=dfx.PIDController(rtol=1e-12, atol=1e-12),
+        dfx.ODETerm(lambda t, yy, s: model.slip_field(yy, s)),
+        dfx.Dopri8(),
+        0.0,
+        dur,
+        None,
+        y,
+        args=side,
+        stepsize_controller=dfx.PIDController(rtol=1e-12, atol=1e-12),
         adjoint=dfx.RecursiveCheckpointAdjoint() if adjoint is None else adjoint,
-        max_steps=max_steps, throw=False,
+        max_steps=max_steps,
+        throw=False,
     )
     return sol.ys[-1]
 
@@ -175,14 +197,16 @@ def _chain(model, y_start, sides, durs, n_arcs, max_steps, adjoint=None):
         yc = (ye + f * dt).at[1].set(model.v)
         return (jnp.where(active, yc, y), jnp.where(active, t_acc + dur + dt, t_acc)), None
 
-    (y_land, t_slip), _ = jax.lax.scan(step, (y_start, jnp.zeros(())),
-                                       (sides, durs, jnp.arange(_MAX_ARCS)))
+    (y_land, t_slip), _ = jax.lax.scan(
+        step, (y_start, jnp.zeros(())), (sides, durs, jnp.arange(_MAX_ARCS))
+    )
     return t_slip, y_land[0]
 
 
 @eqx.filter_jit
-def hybrid_period(model: BeltFriction, *, rtol: float = 1e-12, atol: float = 1e-12,
-                  max_steps: int = 4096) -> Float[Array, ""]:
+def hybrid_period(
+    model: BeltFriction, *, rtol: float = 1e-12, atol: float = 1e-12, max_steps: int = 4096
+) -> Float[Array, ""]:
     """The period of the stick-slip cycle (release to release), differentiable in the model's
     parameters by the implicit function theorem at each event (not autodiff through events).
 
@@ -207,11 +231,17 @@ def _first_zero_of_velocity(model, y_rel, rtol, atol, max_steps):
         return jnp.where(t == t0, 1.0, y[1])
 
     sol = dfx.diffeqsolve(
-        dfx.ODETerm(lambda t, y, s: model.slip_field(y, s)), dfx.Dopri8(), 0.0,
-        10 * model.period_hint, None, y_rel, args=-1.0,
+        dfx.ODETerm(lambda t, y, s: model.slip_field(y, s)),
+        dfx.Dopri8(),
+        0.0,
+        10 * model.period_hint,
+        None,
+        y_rel,
+        args=-1.0,
         stepsize_controller=dfx.PIDController(rtol=rtol, atol=atol),
         event=dfx.Event(cond, root_finder=optx.Newton(rtol=rtol, atol=atol), direction=False),
-        max_steps=max_steps, throw=False,
+        max_steps=max_steps,
+        throw=False,
     )
     return sol.ts[-1], sol.ys[-1]
 
@@ -230,9 +260,16 @@ def _adjoint_arc(model, y_end, z_end, side, dur, t_query, rtol, atol, max_steps)
 
     tq = jnp.clip(t_query, 0.0, dur)[::-1]
     sol = dfx.diffeqsolve(
-        dfx.ODETerm(vf), dfx.Dopri8(), dur, 0.0, None, jnp.concatenate([y_end, z_end]),
-        args=side, stepsize_controller=dfx.PIDController(rtol=rtol, atol=atol),
-        saveat=dfx.SaveAt(ts=jnp.concatenate([tq, jnp.zeros(1)])), max_steps=max_steps,
+        dfx.ODETerm(vf),
+        dfx.Dopri8(),
+        dur,
+        0.0,
+        None,
+        jnp.concatenate([y_end, z_end]),
+        args=side,
+        stepsize_controller=dfx.PIDController(rtol=rtol, atol=atol),
+        saveat=dfx.SaveAt(ts=jnp.concatenate([tq, jnp.zeros(1)])),
+        max_steps=max_steps,
         throw=False,
     )
     return sol.ys[:-1, 2:][::-1], sol.ys[-1, 2:]
@@ -257,8 +294,7 @@ def _build(model, phase_shift, num_points, rtol, atol, max_steps):
     # Samples at uniform phase, from an event-driven run started at the release point.
     ts = jnp.mod(s0 + jnp.arange(num_points) * (T / num_points), T)
     order = jnp.argsort(ts)
-    run = hybrid_simulate(model, y_rel[None], 1.0001 * T + 1.0, ts=ts[order], rtol=rtol,
-                          atol=atol)
+    run = hybrid_simulate(model, y_rel[None], 1.0001 * T + 1.0, ts=ts[order], rtol=rtol, atol=atol)
     states = jnp.zeros((num_points, 2)).at[order].set(run.ys[0])
     velocities = jax.vmap(model.filippov_field)(states)
     y0 = states[0]
@@ -324,25 +360,39 @@ def _build(model, phase_shift, num_points, rtol, atol, max_steps):
         active = i < n
         z_minus = event_saltation(ye, side, i).T @ z_plus
         dur = jnp.where(active, dur, 0.0)
-        z_q, z_start = _adjoint_arc(model, ye, z_minus, side, dur, tc - start, rtol, atol,
-                                    max_steps)
+        z_q, z_start = _adjoint_arc(
+            model, ye, z_minus, side, dur, tc - start, rtol, atol, max_steps
+        )
         inside = active & (tc >= start) & (tc <= start + dur)
         Z = jnp.where(inside[:, None], z_q, Z)
         return (jnp.where(active, z_start, z_plus), Z), None
 
     Z0 = jnp.broadcast_to(z_stick, (num_points, 2))
-    (_, Z), _ = jax.lax.scan(adj_step, (z_stick, Z0), (sides, durs, starts, y_ends, idx),
-                             reverse=True)
+    (_, Z), _ = jax.lax.scan(
+        adj_step, (z_stick, Z0), (sides, durs, starts, y_ends, idx), reverse=True
+    )
     Z = jnp.zeros((num_points, 2)).at[order].set(Z)
     closure = jnp.abs(T - (t_slip + t_stick))
     status = jnp.where(landed & jnp.isfinite(T), HybridStatus.OK, HybridStatus.SOLVER_FAILED)
     t_land = jnp.mod(t_slip - s0, T)
     t_release = jnp.mod(T - s0, T)
     return HybridCycle(
-        period=T, y0=y0, states=states, velocities=velocities, Z=Z, floquet_multipliers=mults,
-        monodromy=mono, monodromy_saltation=m_b, stick_fraction=t_stick / T, t_land=t_land,
-        x_land=x_land, t_release=t_release, x_release=model.x_release, num_arcs=n,
-        closure_error=closure, status=status,
+        period=T,
+        y0=y0,
+        states=states,
+        velocities=velocities,
+        Z=Z,
+        floquet_multipliers=mults,
+        monodromy=mono,
+        monodromy_saltation=m_b,
+        stick_fraction=t_stick / T,
+        t_land=t_land,
+        x_land=x_land,
+        t_release=t_release,
+        x_release=model.x_release,
+        num_arcs=n,
+        closure_error=closure,
+        status=status,
     )
 
 
@@ -384,8 +434,9 @@ def find_hybrid_cycle(
         base = _build(model, jnp.zeros(()), num_points, rtol, atol, max_steps)
         from .phase import hybrid_phase
 
-        run = hybrid_simulate(model, phase_condition.y0[None], phase_condition.t_ref, rtol=rtol,
-                              atol=atol)
+        run = hybrid_simulate(
+            model, phase_condition.y0[None], phase_condition.t_ref, rtol=rtol, atol=atol
+        )
         shift = hybrid_phase(model, base, run.y, rtol=rtol, atol=atol).phase[0]
     elif isinstance(phase_condition, MaximumOf) and phase_condition.index == 0:
         shift = jnp.zeros(())

@@ -91,8 +91,10 @@ def slip_segment(model, y0, t0, t1, side, *, ts, rtol, atol, max_steps, adjoint=
     """
 
     def cond(t, y, args, *, t0, **kwargs):
-        # The guard: at the segment's start the state is on the surface.
-        return jnp.where(t == t0, 1.0, args * (y[1] - model.v))
+        # The guard: a restart sits on the surface (u = 0) and must not re-trigger. Only then:
+        # elsewhere the true value is kept, so Newton sees a continuous function.
+        u = args * (y[1] - model.v)
+        return jnp.where((t == t0) & (jnp.abs(u) < 1e-12), 1.0, u)
 
     event = dfx.Event(cond, root_finder=optx.Newton(rtol=rtol, atol=atol), direction=False)
     term = dfx.ODETerm(lambda t, y, s: model.slip_field(y, s))
@@ -103,9 +105,18 @@ def slip_segment(model, y0, t0, t1, side, *, ts, rtol, atol, max_steps, adjoint=
     if ts is not None:
         subs.append(dfx.SubSaveAt(ts=jnp.clip(ts - t0, 0.0, span)))
     sol = dfx.diffeqsolve(
-        term, dfx.Dopri8(), 0.0, span, None, y0, args=side,
+        term,
+        dfx.Dopri8(),
+        0.0,
+        span,
+        None,
+        y0,
+        args=side,
         stepsize_controller=dfx.PIDController(rtol=rtol, atol=atol),
-        saveat=dfx.SaveAt(subs=subs), event=event, max_steps=max_steps, throw=False,
+        saveat=dfx.SaveAt(subs=subs),
+        event=event,
+        max_steps=max_steps,
+        throw=False,
         adjoint=dfx.RecursiveCheckpointAdjoint() if adjoint is None else adjoint,
     )
     hit = sol.event_mask if sol.event_mask is not None else jnp.zeros((), bool)
@@ -127,8 +138,9 @@ class _Carry(eqx.Module):
     ys: Array
 
 
-def _run_one(model, y0, t0, t1, ts, *, stop_at_land, rtol, atol, max_steps, max_segments,
-             escape_amplitude):
+def _run_one(
+    model, y0, t0, t1, ts, *, stop_at_land, rtol, atol, max_steps, max_segments, escape_amplitude
+):
     finite = jnp.all(jnp.isfinite(y0))
     y0 = jnp.where(finite, y0, jnp.array([1.0, 0.0]))
     stuck, side = initial_mode(model, y0)
@@ -138,12 +150,20 @@ def _run_one(model, y0, t0, t1, ts, *, stop_at_land, rtol, atol, max_steps, max_
     if stop_at_land:
         status0 = jnp.where(finite & stuck, HybridStatus.OK, status0)
     c0 = _Carry(
-        t=jnp.asarray(t0, float), y=y0, stuck=stuck, side=side, status=jnp.asarray(status0),
-        t_land=jnp.where(stuck, t0, jnp.nan), x_land=jnp.where(stuck, y0[0], jnp.nan),
-        nev=jnp.zeros((), int), nseg=jnp.zeros((), int), ys=ys0,
+        t=jnp.asarray(t0, float),
+        y=y0,
+        stuck=stuck,
+        side=side,
+        status=jnp.asarray(status0),
+        t_land=jnp.where(stuck, t0, jnp.nan),
+        x_land=jnp.where(stuck, y0[0], jnp.nan),
+        nev=jnp.zeros((), int),
+        nseg=jnp.zeros((), int),
+        ys=ys0,
     )
     v, x_rel = model.v, model.x_release
     scale = jnp.sqrt(model.m / model.k)
+    chunk = model.period_hint
 
     def cond(c):
         return c.status == _RUNNING
@@ -155,10 +175,13 @@ def _run_one(model, y0, t0, t1, ts, *, stop_at_land, rtol, atol, max_steps, max_
         released = t_rel < t1
         y_stick_end = jnp.stack([c.y[0] + v * (t_stick_end - c.t), v])
         y_stick_end = jnp.where(released, jnp.stack([x_rel, v]), y_stick_end)
-        # Slip: a trivial interval for stuck members (vmap runs both branches).
-        t_slip1 = jnp.where(c.stuck, c.t, t1)
-        te, ye, hit, ok, yss = slip_segment(model, c.y, c.t, t_slip1, c.side, ts=ts, rtol=rtol,
-                                            atol=atol, max_steps=max_steps)
+        # Slip: a trivial interval for stuck members (vmap runs both branches), and at most
+        # `chunk` otherwise: under vmap every solve runs as long as its slowest member, so one
+        # slow slip arc (near the unstable equilibrium) must not hold the batch for max_steps.
+        t_slip1 = jnp.where(c.stuck, c.t, jnp.minimum(t1, c.t + chunk))
+        te, ye, hit, ok, yss = slip_segment(
+            model, c.y, c.t, t_slip1, c.side, ts=ts, rtol=rtol, atol=atol, max_steps=max_steps
+        )
         f_e = model.spring(ye[0])
         lands = hit & (jnp.abs(f_e) < model.mu)
         ye = jnp.where(hit, ye.at[1].set(v), ye)  # put the event state exactly on the surface
@@ -185,33 +208,57 @@ def _run_one(model, y0, t0, t1, ts, *, stop_at_land, rtol, atol, max_steps, max_
         amp = jnp.sqrt((y_new[0] - 1.0) ** 2 + (scale * y_new[1]) ** 2)
         status = c.status
         status = jnp.where(~c.stuck & ~ok, HybridStatus.SOLVER_FAILED, status)
-        status = jnp.where((status == _RUNNING) & (amp > escape_amplitude), HybridStatus.DIVERGED,
-                           status)
+        status = jnp.where(
+            (status == _RUNNING) & (amp > escape_amplitude), HybridStatus.DIVERGED, status
+        )
         if stop_at_land:
             status = jnp.where((status == _RUNNING) & first_land, HybridStatus.OK, status)
             reached = HybridStatus.MAX_TIME
         else:
             reached = HybridStatus.OK
         status = jnp.where((status == _RUNNING) & (t_new >= t1), reached, status)
-        status = jnp.where((status == _RUNNING) & (c.nseg + 1 >= max_segments),
-                           HybridStatus.MAX_SEGMENTS, status)
-        return _Carry(t=t_new, y=y_new, stuck=stuck_new, side=side_new, status=status,
-                      t_land=t_land, x_land=x_land, nev=c.nev + ev.astype(int), nseg=c.nseg + 1,
-                      ys=ys)
+        nev = c.nev + ev.astype(int)
+        status = jnp.where(
+            (status == _RUNNING) & (nev >= max_segments), HybridStatus.MAX_SEGMENTS, status
+        )
+        return _Carry(
+            t=t_new,
+            y=y_new,
+            stuck=stuck_new,
+            side=side_new,
+            status=status,
+            t_land=t_land,
+            x_land=x_land,
+            nev=nev,
+            nseg=c.nseg + 1,
+            ys=ys,
+        )
 
     c = jax.lax.while_loop(cond, body, c0)
     failed = (c.status == HybridStatus.SOLVER_FAILED) | (c.status == HybridStatus.INVALID_INPUT)
     ys = jnp.where(failed, jnp.nan, c.ys)
-    return HybridRun(t=c.t, y=c.y, status=c.status, t_land=c.t_land, x_land=c.x_land,
-                     num_events=c.nev, ys=ys)
+    return HybridRun(
+        t=c.t, y=c.y, status=c.status, t_land=c.t_land, x_land=c.x_land, num_events=c.nev, ys=ys
+    )
 
 
 @eqx.filter_jit
-def _run_batch(model, y0s, t0, t1, ts, stop_at_land, rtol, atol, max_steps, max_segments,
-               escape_amplitude):
-    fn = lambda y: _run_one(model, y, t0, t1, ts, stop_at_land=stop_at_land, rtol=rtol,
-                            atol=atol, max_steps=max_steps, max_segments=max_segments,
-                            escape_amplitude=escape_amplitude)
+def _run_batch(
+    model, y0s, t0, t1, ts, stop_at_land, rtol, atol, max_steps, max_segments, escape_amplitude
+):
+    fn = lambda y: _run_one(
+        model,
+        y,
+        t0,
+        t1,
+        ts,
+        stop_at_land=stop_at_land,
+        rtol=rtol,
+        atol=atol,
+        max_steps=max_steps,
+        max_segments=max_segments,
+        escape_amplitude=escape_amplitude,
+    )
     return jax.vmap(fn)(y0s)
 
 
@@ -243,7 +290,7 @@ def hybrid_simulate(
         stop_at_land: stop each trajectory at its first landing on the stick set (status OK),
             ``MAX_TIME`` if it has not landed by ``t1``.
         rtol, atol, max_steps: diffrax settings of each slip segment (Dopri8, PID).
-        max_segments: cap on the number of segments per trajectory (``MAX_SEGMENTS``).
+        max_segments: cap on the number of switching events per trajectory (``MAX_SEGMENTS``).
         escape_amplitude: ``DIVERGED`` once ``sqrt((x - 1)^2 + (m / k) xd^2)`` exceeds it (the
             default model has an unstable large oscillation of amplitude ~3.4 beyond which the
             anti-damping wins).
@@ -271,14 +318,26 @@ def hybrid_simulate(
         # Pad to a bucket size so that batches of similar sizes share one compilation.
         m = _bucket(n)
         flat = jnp.concatenate([flat, jnp.broadcast_to(jnp.array([1.0, 0.1]), (m - n, 2))])
-    out = _run_batch(model, flat, jnp.asarray(t0, float), jnp.asarray(t1, float), ts,
-                     stop_at_land, rtol, atol, max_steps, max_segments, escape_amplitude)
+    # Tolerances and caps as arrays: new values do not recompile.
+    out = _run_batch(
+        model,
+        flat,
+        jnp.asarray(t0, float),
+        jnp.asarray(t1, float),
+        ts,
+        stop_at_land,
+        jnp.asarray(rtol, float),
+        jnp.asarray(atol, float),
+        max_steps,
+        jnp.asarray(max_segments),
+        jnp.asarray(escape_amplitude, float),
+    )
     return jax.tree_util.tree_map(lambda a: a[:n].reshape(*batch, *a.shape[1:]), out)
 
 
 def _bucket(n: int) -> int:
     if n <= 4096:
-        return max(16, 1 << (max(n, 1) - 1).bit_length())
+        return max(64, 1 << (max(n, 1) - 1).bit_length())
     return -(-n // 4096) * 4096
 
 

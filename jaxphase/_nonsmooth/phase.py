@@ -70,10 +70,19 @@ def hybrid_phase(
     y0s = jnp.asarray(y0s, dtype=float)
     if t_max is None:
         t_max = 60.0 * float(cycle.period)
-    run = hybrid_simulate(model, y0s, t_max, stop_at_land=True, rtol=rtol, atol=atol,
-                          max_steps=max_steps, max_segments=max_segments,
-                          escape_amplitude=escape_amplitude)
+    run = hybrid_simulate(
+        model,
+        y0s,
+        t_max,
+        stop_at_land=True,
+        rtol=rtol,
+        atol=atol,
+        max_steps=max_steps,
+        max_segments=max_segments,
+        escape_amplitude=escape_amplitude,
+    )
     th = phase_of_landing(model, cycle, run.t_land, run.x_land)
     ok = run.status == HybridStatus.OK
-    return HybridPhase(phase=jnp.where(ok, th, jnp.nan), status=run.status, t_land=run.t_land,
-                       x_land=run.x_land)
+    return HybridPhase(
+        phase=jnp.where(ok, th, jnp.nan), status=run.status, t_land=run.t_land, x_land=run.x_land
+    )

@@ -19,3 +19,4 @@ from ._noise import (
     return_time_panels as return_time_panels,
 )
 from ._forced import plot_forced_response as plot_forced_response, plot_reset_response as plot_reset_response
+from ._nonsmooth import eta_response_plot as eta_response_plot, smoothing_convergence_plot as smoothing_convergence_plot, stick_slip_trajectories as stick_slip_trajectories  # noqa: E501
