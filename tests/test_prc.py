@@ -227,6 +227,7 @@ def _features(mu):
     return jnp.stack([cycle.period, jnp.max(prc.Z[:, 1]), prc.Z[10, 0]])
 
 
+@pytest.mark.slow  # the default suite checks a PRC gradient in notebooks/02 (same compile)
 def test_gradient_of_prc_feature_against_finite_differences():
     # One reverse pass through find_limit_cycle and the adjoint solve: d/dmu of a combination
     # of the period, max Z_v and Z_x(theta_10). Central differences: O(h^2) + O(1e-11 / h).
