@@ -128,8 +128,9 @@ def forced_asymptotic_phase(
             `ForcedPeriodicOrbit`.
         y0s: states at time ``t0``, shape ``(..., n)``; NaN/inf rows get ``INVALID_INPUT``.
         t0: the initial time (default 0, the phase zero of ``jp.find_limit_cycle``'s cycle).
-        max_periods: time limit in response periods (``m max_periods`` forcing periods); points
-            not captured by then get ``MAX_TIME`` (e.g. those on another attractor).
+        max_periods: time limit in response periods (``m max_periods`` forcing periods, but at
+            least the time in which the slowest Floquet mode shrinks 1000-fold); points not
+            captured by then get ``MAX_TIME`` (e.g. those on another attractor).
         escape_radius: ``DIVERGED`` beyond this radius (default 1e3 times the response's size).
         solver, rtol, atol, max_steps, max_crossings: integration per forcing period; a solve
             that fails (e.g. more than ``max_crossings`` switchings) gives ``SOLVER_FAILED``.
@@ -195,6 +196,12 @@ def forced_asymptotic_phase(
         max_steps=max_steps,
         max_crossings=int(max_crossings),
     )
+    # Lightly damped responses need long captures (zeta = 0.01 loses 7.5 % per forcing period):
+    # allow at least the time in which the slowest Floquet mode shrinks 1000-fold.
+    rho = float(np.max(np.abs(np.asarray(cycle.floquet_multipliers)[1:]))) ** (1.0 / m)
+    rounds = int(max_periods) * m
+    if 0 < rho < 1:
+        rounds = max(rounds, int(np.ceil(np.log(1e-3) / np.log(rho))) + _CAPTURE_ROUNDS)
     c = _rounds(
         model,
         cycle,
@@ -202,7 +209,7 @@ def forced_asymptotic_phase(
         jnp.asarray(status0),
         jnp.asarray(float(t0)),
         jnp.asarray(m),
-        jnp.asarray(int(max_periods) * m),
+        jnp.asarray(rounds),
         jnp.asarray(capture),
         jnp.asarray(escape_radius),
         settings,
@@ -214,7 +221,7 @@ def forced_asymptotic_phase(
     phase = np.where(ok, np.asarray(c["j"]) * (2 * np.pi / m), np.nan)
     tconv = np.where(
         status == PhaseStatus.MAX_TIME,
-        int(max_periods) * float(cycle.period),
+        rounds * float(model.forcing_period),
         np.asarray(c["tconv"]),
     )
     return AsymptoticPhase(
