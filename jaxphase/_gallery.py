@@ -124,8 +124,10 @@ def fig3(out, *, quick: bool = False) -> dict:
     resp = jp.reset_response(model, orbit, t_reset=5.0, factor=0.9, num_cycles=cycles)
     fig = jpp.plot_reset_response(resp, model)
     ax = fig.axes[0]
+    # Show the first 25 forcing cycles, where the two histories visibly differ.
+    ax.set_xlim(0.0, 5.0 + 25 * _float(model.forcing_period))
     lo, hi = ax.get_ylim()
-    ax.set_ylim(lo, hi + 0.45 * (hi - lo))  # room for the legend above the peaks
+    ax.set_ylim(lo, hi + 0.3 * (hi - lo))  # room for the legend above the peaks
     ax.set_ylabel("x [length units]")
     ax.legend(fontsize=8, loc="upper right", ncols=2)
     fig.suptitle("Soft impact oscillator: recovery from x(5) → 0.9 x(5) (cf. paper Fig. 3)")
@@ -181,6 +183,20 @@ def fig5(out, *, quick: bool = False) -> dict:
     if not quick:
         # Backward-integrated isochrons as an independent overlay (dashed white).
         back = jp.backward_isochrons(model, cycle, levels, periods=6, samples=150)
+    back_err = None
+    if back is not None:
+        # Independent check: the asymptotic phase of points on the backward-integrated curves
+        # (every 20th point, away from the repelling origin) against their level.
+        pts, want = [], []
+        for th, curves in back.items():
+            for c in curves:
+                c = c[np.all(np.isfinite(c), 1)][::20]
+                c = c[np.linalg.norm(c, axis=1) > 0.05]
+                pts.append(c)
+                want.append(np.full(len(c), th))
+        pts, want = np.concatenate(pts), np.concatenate(want)
+        got = np.asarray(jp.asymptotic_phase(model, cycle, pts).phase)
+        back_err = float(np.max(np.abs((got - want + np.pi) % TWO_PI - np.pi)))
     fig = jpp.phase_map(
         pm,
         cycle,
@@ -198,6 +214,7 @@ def fig5(out, *, quick: bool = False) -> dict:
         "fraction_converged": float(np.mean(status == 0)),
         "isochron_levels_rad": levels,
         "backward_isochrons": back is not None,
+        "backward_isochron_max_phase_error_rad": back_err,
         "map_seconds": sec,
     }
 
@@ -293,7 +310,17 @@ def fig7b(out, *, quick: bool = False) -> dict:
 
     model, cycle = _noisy()
     rt, paths, cycles = _return_times(quick)
-    fig = jpp.return_time_panels(rt, path=_path(out, "fig7b"))
+    fig = jpp.return_time_panels(rt)
+    for ax in fig.axes:
+        if ax.get_legend() is not None:  # main panels: keep the legend clear of the inset
+            ax.legend(fontsize=7, loc="upper left")
+    fig.suptitle(
+        f"Noisy Van der Pol: return times to the paper's sections, T = {_float(cycle.period):.4f}",
+        fontsize=9,
+    )
+    from .plot import savefig
+
+    savefig(fig, _path(out, "fig7b"))
     _close(fig)
     summ = rt.summary()
     T = _float(cycle.period)
@@ -348,17 +375,22 @@ def fig10(out, *, quick: bool = False) -> dict:
     t0 = time.perf_counter()
     pm = jp.hybrid_phase_map(model, cyc, x, y)
     sec = time.perf_counter() - t0
-    fig = jpp.phase_surface(
-        pm, path=_path(out, "fig10"), title="Stick-slip oscillator: asymptotic phase (cf. Fig. 10)"
-    )
+    from .plot import savefig
+
+    fig = jpp.phase_surface(pm, title="Stick-slip oscillator: asymptotic phase (cf. Fig. 10)")
+    fig.axes[0].set_xlabel("x [length units]")
+    fig.axes[0].set_ylabel("ẋ [length / time]")
+    savefig(fig, _path(out, "fig10"))
     _close(fig)
     fig = jpp.phase_map(
         pm,
         cyc.as_limit_cycle(),
         levels=8,
-        path=_path(out, "fig10_map"),
-        title="Stick-slip oscillator: phase map and isochrons",
+        title="Stick-slip oscillator: phase map and isochrons (θ = 2πk/8)",
     )
+    fig.axes[0].set_xlabel("x [length units]")
+    fig.axes[0].set_ylabel("ẋ [length units / time unit]")
+    savefig(fig, _path(out, "fig10_map"))
     _close(fig)
     status = np.asarray(pm.status)
     return {
@@ -387,6 +419,7 @@ def fig11a(out, *, quick: bool = False) -> dict:
     import jax.numpy as jnp
 
     import jaxphase as jp
+
     from .plot._style import new_figure, savefig
 
     model, cyc = _belt()
@@ -457,7 +490,47 @@ def fig11b(out, *, quick: bool = False) -> dict:
     }
 
 
-#: Every figure, in the paper's order.
+def diffusion(out, *, quick: bool = False) -> dict:
+    """The abstract's claim (no figure in the paper): with noise, the phase of noisy Van der Pol
+    diffuses (variance growing linearly in time) while the amplitude variance saturates."""
+    import jax
+
+    import jaxphase as jp
+    import jaxphase.plot as jpp
+
+    _, cycle = _noisy()
+    t1, paths = (100.0, 16) if quick else (400.0, 64)
+    levels = (0.1, 0.3)
+    results = [
+        jp.phase_diffusion(
+            jp.NoisyVanDerPol(n=n), cycle, t1, key=jax.random.key(4), num_paths=paths
+        )
+        for n in levels
+    ]
+    fig = jpp.phase_diffusion_curves(results, [f"n = {n:g}" for n in levels])
+    ax = fig.axes[0]
+    ax.set_xlabel("t [time units]")
+    ax.set_ylabel("variance [rad² (phase), state units² (amplitude)]")
+    ax.set_title(f"Noisy Van der Pol: phase vs amplitude variance, {paths} paths", fontsize=9)
+    from .plot import savefig
+
+    savefig(fig, _path(out, "diffusion"))
+    _close(fig)
+    return {
+        "t1": t1,
+        "num_paths": paths,
+        "noise_n": list(levels),
+        "D_phi_rad2_per_time": [float(r.diffusion) for r in results],
+        "phase_variance_at_t1": [float(np.asarray(r.phase_variance)[-1]) for r in results],
+        "amplitude_variance_at_t1": [float(np.asarray(r.amplitude_variance)[-1]) for r in results],
+        "variance_ratio_at_t1": [
+            float(np.asarray(r.phase_variance)[-1] / np.asarray(r.amplitude_variance)[-1])
+            for r in results
+        ],
+    }
+
+
+#: Every figure, in the paper's order (then the phase-diffusion claim of the abstract).
 FIGURES: dict[str, Callable[..., dict]] = {
     "fig3": fig3,
     "fig4": fig4,
@@ -470,6 +543,7 @@ FIGURES: dict[str, Callable[..., dict]] = {
     "fig10": fig10,
     "fig11a": fig11a,
     "fig11b": fig11b,
+    "diffusion": diffusion,
 }
 
 
