@@ -81,6 +81,7 @@ from ._nonsmooth import (
     PaperReference as PaperReference,
     find_hybrid_cycle as find_hybrid_cycle,
     hybrid_period as hybrid_period,
+    period_from_crossings as period_from_crossings,
     hybrid_phase as hybrid_phase,
     hybrid_simulate as hybrid_simulate,
     saltation_matrix as saltation_matrix,

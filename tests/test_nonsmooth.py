@@ -212,3 +212,32 @@ def test_arc_flow_forward_and_reverse_agree():
     jf = jax.jacfwd(lambda yy: _arc_flow(model, yy, -1.0, 0.05, 4096, dfx.ForwardMode()))(y)
     jr = jax.jacrev(lambda yy: _arc_flow(model, yy, -1.0, 0.05, 4096))(y)
     np.testing.assert_allclose(jf, jr, rtol=1e-9, atol=1e-12)
+
+
+def test_period_from_crossings_agrees_with_return_map(belt):
+    """The paper's method (crossings of (1.04, 0.1) over 100 cycles) vs the return map."""
+    model, cyc = belt
+    T = float(jp.period_from_crossings(model, num_cycles=100))
+    # Each crossing time is exact to the event tolerance (~1e-11); the mean of 100 intervals too.
+    assert abs(T - float(cyc.period)) < 1e-9
+
+
+def test_smoothing_keeps_the_static_limit():
+    """The smoothed friction law peaks at mu (static friction survives); the naive smoothing of
+    Eqs. 6 and 8 peaks at the kinetic 25.3, so it could never hold the block."""
+    from jaxphase._nonsmooth.smoothing import STATIC_WIDTH
+
+    def friction(model, u):
+        # Friction force alone: xd'' at x = 1 (spring relaxed), m = 1.
+        return model.smooth_field(jnp.array([1.0, 0.1 + u]))[1]
+
+    for eps in (1e-2, 1e-4):
+        model = jp.BeltFriction(mode="smooth", eps=eps)
+        u = jnp.linspace(-20 * eps, 20 * eps, 40001)
+        fr = jax.vmap(friction, in_axes=(None, 0))(model, u)
+        # Grid spacing 1e-3 eps resolves the peak to ~1e-6 relative; the construction is exact
+        # to ~1e-4 N (the tanh(4) < 1 tail, see smoothing.py).
+        assert abs(float(jnp.max(-fr)) - 100.0) < 2e-3
+        assert float(u[jnp.argmax(-fr)]) == pytest.approx(STATIC_WIDTH * eps, rel=0.02)
+        naive = jnp.tanh(u / eps) * (25.0 + 0.3 * jnp.exp(-2 * jnp.abs(u)))
+        assert float(jnp.max(naive)) < 25.31

@@ -7,6 +7,7 @@ from .cycle import HybridCycle as HybridCycle
 from .cycle import PaperReference as PaperReference
 from .cycle import find_hybrid_cycle as find_hybrid_cycle
 from .cycle import hybrid_period as hybrid_period
+from .cycle import period_from_crossings as period_from_crossings
 from .events import HybridRun as HybridRun
 from .events import HybridStatus as HybridStatus
 from .events import hybrid_simulate as hybrid_simulate

@@ -6,6 +6,7 @@ import diffrax as dfx
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optimistix as optx
 from jaxtyping import Array, Float, Int
 
@@ -452,3 +453,41 @@ def find_hybrid_cycle(
             f"within {_MAX_ARCS} slip arcs (model: {model})"
         )
     return cyc
+
+
+def period_from_crossings(
+    model: BeltFriction,
+    y0=(1.0, 1.0),
+    *,
+    x_section: float = 1.04,
+    num_cycles: int = 100,
+    num_transient: int = 10,
+    rtol: float = 1e-11,
+    atol: float = 1e-11,
+) -> Float[Array, ""]:
+    """The paper's period estimate: mean interval between the crossings of the point
+    ``(x_section, v)`` (on the stick segment) over ``num_cycles`` cycles of the event-driven
+    trajectory from ``y0``, after dropping the first ``num_transient`` crossings.
+
+    Each crossing time is exact to the event tolerance: the trajectory is followed from landing
+    to landing (event-driven), and on the stick segment ``x`` is linear in time.
+
+    Example:
+        >>> jp.period_from_crossings(jp.BeltFriction())   # 1.6136328...
+    """
+    v, x_rel = float(model.v), float(model.x_release)
+    y = jnp.asarray(y0, float)[None]
+    t, crossings = 0.0, []
+    big = 100.0 * float(model.period_hint)
+    while len(crossings) < num_transient + num_cycles + 1:
+        run = hybrid_simulate(model, y, big, stop_at_land=True, rtol=rtol, atol=atol)
+        if int(run.status[0]) != 0:
+            raise RuntimeError("period_from_crossings: the trajectory did not land on the belt")
+        t_land, x_land = t + float(run.t_land[0]), float(run.x_land[0])
+        if x_land <= x_section:
+            crossings.append(t_land + (x_section - x_land) / v)
+        # Continue from the release point (the stick is exact).
+        t = t_land + (x_rel - x_land) / v
+        y = jnp.array([[x_rel, v]])
+    tc = np.asarray(crossings[num_transient:])
+    return jnp.asarray(np.mean(np.diff(tc)))

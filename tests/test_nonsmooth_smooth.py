@@ -1,0 +1,63 @@
+"""Smoothed mode of the belt-friction oscillator converging to the event mode as eps -> 0.
+
+Slow (stiff solves, ~1-3 min): run with ``pytest -m slow tests/test_nonsmooth_smooth.py``.
+"""
+
+import diffrax as dfx
+import numpy as np
+import optimistix as optx
+import pytest
+
+import jaxphase as jp
+from jaxphase._nonsmooth.report import smooth_stick_fraction
+
+pytestmark = pytest.mark.slow
+
+SOLVER = dfx.Kvaerno5(root_finder=dfx.with_stepsize_controller_tols(optx.Newton)())
+
+
+@pytest.fixture(scope="module")
+def event_cycle():
+    return jp.find_hybrid_cycle(jp.BeltFriction())
+
+
+def _smooth(eps):
+    model = jp.BeltFriction(mode="smooth", eps=eps)
+    cyc = jp.find_limit_cycle(
+        model,
+        np.array([1.05, 0.1]),
+        transient_periods=2.0,
+        solver=SOLVER,
+        rtol=1e-10,
+        atol=1e-10,
+        num_points=4096,
+    )
+    return model, cyc
+
+
+def test_period_and_stick_fraction_converge(event_cycle):
+    T0, s0 = float(event_cycle.period), float(event_cycle.stick_fraction)
+    errs, serrs = [], []
+    for eps in (3e-3, 1e-3, 3e-4):
+        model, cyc = _smooth(eps)
+        errs.append(abs(float(cyc.period) - T0))
+        serrs.append(abs(smooth_stick_fraction(model, cyc) - s0))
+    # Error falls at least like eps^0.7 (measured ~eps^0.85-1: creep during stick).
+    assert errs[1] < errs[0] * (1 / 3) ** 0.7 and errs[2] < errs[1] * (1 / 3) ** 0.7
+    assert errs[2] < 0.01
+    assert max(serrs) < 2e-3
+
+
+def test_smooth_prc_approaches_hybrid_prc(event_cycle):
+    """On the stick segment (most of the cycle) the smoothed adjoint PRC tends to (omega/v, 0)."""
+    diffs = []
+    for eps in (3e-3, 1e-3):
+        model, cyc = _smooth(eps)
+        th = np.asarray(event_cycle.theta)
+        stuck = np.asarray(event_cycle.states[:, 1]) == 0.1
+        # Stay away from the switches (the smoothed transitions have width ~eps).
+        core = stuck & (np.abs(np.asarray(event_cycle.states[:, 0]) - 1.02) < 0.05)
+        z_s = np.asarray(cyc.prc(th[core]))
+        z_h = np.asarray(event_cycle.Z)[core]
+        diffs.append(np.median(np.abs(z_s[:, 0] - z_h[:, 0])) / abs(z_h[0, 0]))
+    assert diffs[1] < diffs[0] and diffs[1] < 0.05
