@@ -37,7 +37,21 @@ def cycle_report(model, **kwargs) -> dict:
             "t_release": float(cyc.t_release),
             "num_slip_arcs": int(cyc.num_arcs),
         }
-    cyc = jp.find_limit_cycle(model, **kwargs)
+    import diffrax as dfx
+    import optimistix as optx
+
+    # The smoothed model is stiff (relaxation ~38 / eps): the core's default Dopri8 fails for
+    # eps <= 1e-3. These settings converged for eps = 1e-2 ... 1e-4 (benchmarks/bench_nonsmooth.py).
+    settings = dict(
+        y0=np.array([1.05, 0.1]),
+        transient_periods=2.0,
+        solver=dfx.Kvaerno5(root_finder=dfx.with_stepsize_controller_tols(optx.Newton)()),
+        rtol=1e-10,
+        atol=1e-10,
+        num_points=4096,
+    )
+    settings.update(kwargs)
+    cyc = jp.find_limit_cycle(model, **settings)
     return {
         "model": "BeltFriction",
         "mode": "smooth",
