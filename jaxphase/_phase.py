@@ -339,7 +339,8 @@ def asymptotic_phase(
     flat = np.where(bad[:, None], np.asarray(cycle.y0), flat)
     # Pad to a bucket size (with on-cycle states, which converge at once) so that batches of
     # nearby sizes share one compilation.
-    size = n if n > 4096 and n % 1024 == 0 else _next_bucket(n)
+    # (powers of two up to 4096, then multiples of 1024: at most 2.5 % padding for big batches).
+    size = -(-n // 1024) * 1024 if n > 4096 else _next_bucket(n)
     place = _placement(devices)
     if place is not None:
         size = -(-size // place.num_devices) * place.num_devices
