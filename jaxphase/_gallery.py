@@ -512,6 +512,9 @@ def diffusion(out, *, quick: bool = False) -> dict:
     ax.set_xlabel("t [time units]")
     ax.set_ylabel("variance [rad² (phase), state units² (amplitude)]")
     ax.set_title(f"Noisy Van der Pol: phase vs amplitude variance, {paths} paths", fontsize=9)
+    lo, hi = ax.get_ylim()
+    ax.set_ylim(lo, hi * 1e2)  # room for the legend above the curves
+    ax.legend(fontsize=7, loc="upper left", ncols=2)
     from .plot import savefig
 
     savefig(fig, _path(out, "diffusion"))
@@ -559,7 +562,9 @@ def make_gallery(
     Writes ``out/<name>.png`` for each figure and ``out/figures.json``, the index: for each
     figure its PNG, wall time (seconds, including JAX compilation on first use), status
     (``"ok"`` or ``"failed"``, with the error's first line) and the numbers it shows. A failing
-    figure does not stop the others. Returns the index.
+    figure does not stop the others. With ``only``, the entries of the other figures in an
+    existing index of the same mode are kept (``seconds`` is then this run's). Returns the
+    index.
 
     Raises ``ValueError`` for an unknown figure name (before anything runs).
     """
@@ -569,6 +574,18 @@ def make_gallery(
         raise ValueError(f"unknown figure(s) {', '.join(bad)}; choose from {', '.join(FIGURES)}")
     os.makedirs(out, exist_ok=True)
     index = {"quick": bool(quick), "figures": {}}
+    path = os.path.join(out, "figures.json")
+    if only is not None and os.path.exists(path):
+        # A partial rerun updates the index of a previous run in the same mode.
+        try:
+            with open(path) as f:
+                old = json.load(f)
+            if old.get("quick") == bool(quick):
+                index["figures"] = {
+                    k: v for k, v in old.get("figures", {}).items() if k not in names
+                }
+        except (OSError, ValueError):
+            pass
     total = time.perf_counter()
     for name in names:
         t0 = time.perf_counter()
@@ -591,7 +608,7 @@ def make_gallery(
                 log(f"{name}: FAILED ({entry['seconds']:.1f} s): {entry['error']}")
         # Write the index after each figure, so an interrupted run keeps what it finished.
         index["seconds"] = time.perf_counter() - total
-        with open(os.path.join(out, "figures.json"), "w") as f:
+        with open(path, "w") as f:
             json.dump(index, f, indent=2, default=_json_default)
     return index
 

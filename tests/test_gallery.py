@@ -117,6 +117,14 @@ def test_failure_reported_and_others_run(tmp_path, monkeypatch, capsys):
         "numbers": {"value": 1.5},
     }
     assert (tmp_path / "tiny.png").exists()
+    # A partial rerun keeps the other figures' entries of the same mode.
+    assert main(["figures", "--out", str(tmp_path), "--only", "tiny"]) == 0
+    index = json.loads((tmp_path / "figures.json").read_text())
+    assert index["figures"]["broken"]["status"] == "failed"
+    assert index["figures"]["tiny"]["status"] == "ok"
+    # ... but not those of a run in the other mode.
+    assert main(["figures", "--out", str(tmp_path), "--only", "tiny", "--quick"]) == 0
+    assert list(json.loads((tmp_path / "figures.json").read_text())["figures"]) == ["tiny"]
 
 
 def test_unknown_figure_is_a_one_line_error(tmp_path, capsys):

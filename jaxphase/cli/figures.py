@@ -44,8 +44,9 @@ def run(args):
         if bad:
             raise CLIError(f"unknown figure(s) {', '.join(bad)}; choose from {', '.join(FIGURES)}")
     index = make_gallery(args.out, quick=args.quick, only=only)
-    failed = [n for n, e in index["figures"].items() if e["status"] != "ok"]
-    n = len(index["figures"])
+    ran = only if only is not None else list(FIGURES)  # the index may keep older entries
+    failed = [n for n in ran if index["figures"][n]["status"] != "ok"]
+    n = len(ran)
     print(
         f"{n - len(failed)} of {n} figures written to {args.out} in {index['seconds']:.1f} s"
         + (f"; failed: {', '.join(failed)}" if failed else "")
