@@ -3,8 +3,8 @@
 Each ``figN(out, *, quick=False)`` computes its figure with public jaxphase APIs and
 `jaxphase.plot` helpers only, writes ``out/<name>.png`` and returns the numbers the figure shows
 (JSON-serialisable floats, lists and strings). ``quick=True`` shrinks grids, ensembles and
-sample counts so that the whole gallery runs in about two minutes on two CPU cores (for CI);
-the full mode takes a few minutes. `make_gallery` runs a selection, records each figure's wall
+sample counts (for CI: measured 168 s on two shared CPU cores, almost all of it compilation);
+the full mode took 290 s (docs/reproduction.md). `make_gallery` runs a selection, records each figure's wall
 time, and reports a failing figure in one line while the others still run.
 
 Conventions are the library's (docs/conventions.md): phase in radians in [0, 2 pi), zero at the

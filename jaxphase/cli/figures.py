@@ -11,7 +11,9 @@ def add_parser(sub):
         help="regenerate the paper's figures as PNGs, with figures.json listing their numbers",
         description=(
             "Regenerate the figures of the paper that jaxphase reproduces "
-            f"({', '.join(FIGURES)}) as DIR/<name>.png, and DIR/figures.json with the numbers "
+            f"({', '.join(n for n in FIGURES if n.startswith('fig'))}, and 'diffusion' for the "
+            "abstract's phase-diffusion claim) as DIR/<name>.png, and DIR/figures.json with the "
+            "numbers "
             "each figure shows and its wall time. A figure that fails is reported in one line "
             "and the others still run; the exit code is 1 if any failed."
         ),
@@ -20,7 +22,7 @@ def add_parser(sub):
     p.add_argument(
         "--quick",
         action="store_true",
-        help="small grids and ensembles (about 2 minutes on 2 cores; for CI)",
+        help="small grids and ensembles, for CI (about 3 minutes on 2 cores, mostly compilation)",
     )
     p.add_argument(
         "--only",
