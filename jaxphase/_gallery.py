@@ -475,17 +475,24 @@ def fig11b(out, *, quick: bool = False) -> dict:
     ax.set_xlabel("η (kick x → ηx at t = t_ref + 5)")
     ax.set_ylabel("asymptotic phase after the kick [rad]")
     ax.set_title("Stick-slip oscillator: response to x → ηx (cf. paper Fig. 11b)")
+    ok = np.asarray(resp.status) == 0
+    period = _eta_period(resp.eta, resp.phase, ok)
+    if period is not None:
+        ax.set_title(
+            "Stick-slip oscillator: response to x → ηx (cf. paper Fig. 11b)\n"
+            f"η-period of the rising branches {period:.4f} (paper: ≃ 0.105)",
+            fontsize=10,
+        )
     from .plot import savefig
 
     savefig(fig, _path(out, "fig11b"))
     _close(fig)
-    ok = np.asarray(resp.status) == 0
     return {
         "eta_range": [0.6, 1.07],
         "num_eta": k,
         "fraction_ok": float(np.mean(ok)),
         "eta_period_linear": _float(resp.eta_period_linear),
-        "eta_period_from_slope": _eta_period(resp.eta, resp.phase, ok),
+        "eta_period_from_slope": period,
         "x_at_kick": _float(resp.y_perturbed[0]),
     }
 
