@@ -615,6 +615,10 @@ def make_gallery(
                 log(f"{name}: FAILED ({entry['seconds']:.1f} s): {entry['error']}")
         # Write the index after each figure, so an interrupted run keeps what it finished.
         index["seconds"] = time.perf_counter() - total
+        order = {k: i for i, k in enumerate(FIGURES)}
+        index["figures"] = dict(
+            sorted(index["figures"].items(), key=lambda kv: order.get(kv[0], len(order)))
+        )
         with open(path, "w") as f:
             json.dump(index, f, indent=2, default=_json_default)
     return index
