@@ -52,8 +52,12 @@ def main():
         if env.get("JAX_PLATFORMS", "cpu") == "cpu" or a.tag == "cpu":
             env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={d}"
         t0 = time.perf_counter()
-        r = subprocess.run([sys.executable, "-c", WORKER, json.dumps(a.sides)], env=env,
-                           capture_output=True, text=True)
+        r = subprocess.run(
+            [sys.executable, "-c", WORKER, json.dumps(a.sides)],
+            env=env,
+            capture_output=True,
+            text=True,
+        )
         if r.returncode != 0:
             sys.exit(r.stderr[-3000:])
         runs.append(json.loads(r.stdout.strip().splitlines()[-1]))
@@ -62,9 +66,14 @@ def main():
     with open(os.path.join(a.out, f"scaling-{a.tag}.json"), "w") as f:
         json.dump(runs, f, indent=2)
     head = "| grid | points | " + " | ".join(f"{r['devices']} dev: time, points/s" for r in runs)
-    lines = [f"# Isochron-map scaling ({a.tag}: {runs[0]['platform']})", "",
-             "Van der Pol mu = 1 on [-3, 3]^2, 1e-6 rad settings, steady runs (compile excluded).",
-             "", head + " |", "|---|---|" + "---|" * len(runs)]
+    lines = [
+        f"# Isochron-map scaling ({a.tag}: {runs[0]['platform']})",
+        "",
+        "Van der Pol mu = 1 on [-3, 3]^2, 1e-6 rad settings, steady runs (compile excluded).",
+        "",
+        head + " |",
+        "|---|---|" + "---|" * len(runs),
+    ]
     for i, s in enumerate(a.sides):
         cells = [f"{r['rows'][i]['run_s']:.2f} s, {r['rows'][i]['points_per_s']:.0f}" for r in runs]
         lines.append(f"| {s} x {s} | {s * s} | " + " | ".join(cells) + " |")

@@ -109,15 +109,18 @@ def test_interrupted_sweep_resumes(vdp, tmp_path, monkeypatch):
     calls = []
     real = _isochron.asymptotic_phase
 
+    class Killed(Exception):
+        pass
+
     def flaky(*a, **k):
         calls.append(1)
         if len(calls) == 3:
-            raise KeyboardInterrupt  # the sweep is killed while the third chunk runs
+            raise Killed  # the sweep dies while the third chunk runs
         return real(*a, **k)
 
     monkeypatch.setattr(_isochron, "asymptotic_phase", flaky)
     kw = dict(chunk_size=300, checkpoint_dir=tmp_path / "ck", progress=False)
-    with pytest.raises(KeyboardInterrupt):
+    with pytest.raises(Killed):
         jp.isochron_map(model, cycle, (-3, 3), (-3, 3), 30, **kw)
     assert len(list((tmp_path / "ck").glob("chunk_*.npz"))) == 2
     calls.clear()
@@ -198,3 +201,52 @@ def test_sharded_map_equals_single_device(tmp_path):
     )
     assert r.returncode == 0, r.stderr[-2000:]
     assert "maxdiff" in r.stdout
+
+
+@pytest.mark.slow
+def test_killed_cli_sweep_resumes(tmp_path):
+    # A real kill (SIGKILL) of `jaxphase isochrons --resume` part way, then a rerun.
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "out"
+    cmd = [
+        sys.executable,
+        "-m",
+        "jaxphase",
+        "isochrons",
+        "--grid",
+        "60",
+        "--chunk-size",
+        "300",
+        "--resume",
+        "--out",
+        str(out),
+        "--no-progress",
+        "--single-device",
+        "--xlim",
+        "-3",
+        "3",
+        "--ylim",
+        "-3",
+        "3",
+    ]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 600
+    while time.time() < deadline and len(list((out / "chunks").glob("chunk_*.npz"))) < 3:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    done_before = len(list((out / "chunks").glob("chunk_*.npz")))
+    assert 3 <= done_before < 12  # 3600 points in 12 chunks: killed part way
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert len(list((out / "chunks").glob("chunk_*.npz"))) == 12
+    with np.load(out / "phase_map.npz") as d:
+        phase = d["phase"]
+    model = jp.VanDerPol()
+    cycle = jp.find_limit_cycle(model)
+    ref = jp.isochron_map(model, cycle, (-3, 3), (-3, 3), 60, chunk_size=300, progress=False)
+    np.testing.assert_allclose(phase, np.asarray(ref.phase), atol=1e-9)
