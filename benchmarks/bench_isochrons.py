@@ -74,12 +74,12 @@ def main():
 
     # 1. jaxphase, at settings for 1e-6 rad and at the library defaults (1e-9).
     variants = [
-        ("jaxphase_1e-6", dict(rtol=1e-8, atol=1e-8, phase_tol=1e-7)),
+        ("jaxphase_1e-6", dict(rtol=1e-7, atol=1e-7, phase_tol=1e-6)),
         ("jaxphase_default", {}),
     ]
     if len(jax.devices()) > 1:  # e.g. XLA_FLAGS=--xla_force_host_platform_device_count=2
         variants.append(
-            ("jaxphase_1e-6_all_devices", dict(rtol=1e-8, atol=1e-8, phase_tol=1e-7, devices="all"))
+            ("jaxphase_1e-6_all_devices", dict(rtol=1e-7, atol=1e-7, phase_tol=1e-6, devices="all"))
         )
     for label, kw in variants:
         t0 = time.perf_counter()
@@ -188,7 +188,7 @@ Errors are max |phase - reference| on {a.subset} random grid points (reference: 
 
 | method | time for the grid | compile | points/s | max error (rad) | speed-up of jaxphase (1 device) |
 |---|---|---|---|---|---|
-| jaxphase, 1e-6 settings (rtol 1e-8, phase_tol 1e-7) | {r["jaxphase_1e-6"]["run_s"]:.2f} s | {r["jaxphase_1e-6"]["compile_s"]:.1f} s | {r["jaxphase_1e-6"]["points_per_s"]:.0f} | {r["jaxphase_1e-6"]["max_err_rad_subset"]:.1e} | 1 |
+| jaxphase, 1e-6 settings (rtol 1e-7, phase_tol 1e-6) | {r["jaxphase_1e-6"]["run_s"]:.2f} s | {r["jaxphase_1e-6"]["compile_s"]:.1f} s | {r["jaxphase_1e-6"]["points_per_s"]:.0f} | {r["jaxphase_1e-6"]["max_err_rad_subset"]:.1e} | 1 |
 | jaxphase, defaults (rtol 1e-9, phase_tol 1e-9) | {r["jaxphase_default"]["run_s"]:.2f} s | {r["jaxphase_default"]["compile_s"]:.1f} s | {r["jaxphase_default"]["points_per_s"]:.0f} | {r["jaxphase_default"]["max_err_rad_subset"]:.1e} | {r["jaxphase_1e-6"]["run_s"] / r["jaxphase_default"]["run_s"]:.2f} |
 {alldev}| scipy `solve_ivp` DOP853 loop (rtol 1e-8, 8 periods, {a.subset} points, extrapolated) | {r["scipy_loop"]["extrapolated_s"]:.0f} s | - | {n / r["scipy_loop"]["extrapolated_s"]:.1f} | {r["scipy_loop"]["max_err_rad_subset"]:.1e} | {r["ratios"]["scipy_loop_over_jaxphase"]:.0f}x |
 | brute force `vmap(diffeqsolve)` Tsit5 to t = 200 ({m} points, extrapolated) | {r["brute_vmap"]["extrapolated_s"]:.1f} s | {r["brute_vmap"]["compile_s"]:.1f} s | {n / r["brute_vmap"]["extrapolated_s"]:.0f} | {r["brute_vmap"]["max_err_rad_subset"]:.1e} | {r["ratios"]["brute_vmap_over_jaxphase"]:.0f}x |
