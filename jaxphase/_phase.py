@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 
 import diffrax as dfx
 import equinox as eqx
@@ -16,6 +15,7 @@ from jaxtyping import Array, ArrayLike, Float, Int, PyTree
 from ._cycle import LimitCycle
 from ._interp import TWO_PI, hermite, linear
 from ._models.base import AbstractOscillator
+from ._sharding import DevicesLike, put_batch, resolve_devices
 from ._status import PhaseStatus
 
 _RUNNING = -1
@@ -196,35 +196,6 @@ def _advance(
     return jax.lax.while_loop(cond, body, carry)
 
 
-def _placement(devices):
-    if devices is None:
-        return None
-    devs = jax.devices() if isinstance(devices, str) and devices == "all" else list(devices)
-    if isinstance(devices, str) and devices != "all":
-        raise ValueError(f"devices must be 'all', a list of jax devices or None, got {devices!r}")
-    if len(devs) < 2:
-        return None
-    from jax.sharding import Mesh, NamedSharding, PartitionSpec
-
-    mesh = Mesh(np.array(devs), ("batch",))
-    return _Place(
-        NamedSharding(mesh, PartitionSpec("batch")), NamedSharding(mesh, PartitionSpec()), len(devs)
-    )
-
-
-class _Place:
-    def __init__(self, batch, replicated, num_devices):
-        self.batch, self.replicated, self.num_devices = batch, replicated, num_devices
-
-
-def _shard(carry, place):
-    if place is None:
-        return carry
-    return jax.tree_util.tree_map(
-        lambda x: jax.device_put(x, place.batch if x.ndim >= 1 else place.replicated), carry
-    )
-
-
 def _next_bucket(k: int) -> int:
     return max(64, 1 << math.ceil(math.log2(max(k, 1))))
 
@@ -242,7 +213,7 @@ def asymptotic_phase(
     max_periods: int = 60,
     escape_radius: float | None = None,
     max_steps: int = 100_000,
-    devices: Sequence[jax.Device] | str | None = None,
+    devices: DevicesLike = None,
 ) -> AsymptoticPhase:
     """The asymptotic phase of every initial condition in ``y0s``.
 
@@ -300,6 +271,7 @@ def asymptotic_phase(
             max_periods=max_periods,
             escape_radius=escape_radius,
             max_steps=max_steps,
+            devices=devices,
         )
     y0s = np.asarray(y0s, dtype=float)
     if y0s.ndim == 0 or y0s.shape[-1] != model.n:
@@ -341,9 +313,9 @@ def asymptotic_phase(
     # nearby sizes share one compilation.
     # (powers of two up to 4096, then multiples of 1024: at most 2.5 % padding for big batches).
     size = -(-n // 1024) * 1024 if n > 4096 else _next_bucket(n)
-    place = _placement(devices)
+    place = resolve_devices(devices)
     if place is not None:
-        size = -(-size // place.num_devices) * place.num_devices
+        size = place.round_up(size)
     flat = np.concatenate([flat, np.broadcast_to(np.asarray(cycle.y0), (size - n, model.n))])
     bad = np.concatenate([bad, np.zeros(size - n, bool)])
     settings = dict(
@@ -360,7 +332,7 @@ def asymptotic_phase(
     def start(y, status):
         m = y.shape[0]
         nan = jnp.full(m, jnp.nan)
-        return _shard(
+        return put_batch(
             _Carry(
                 y=jnp.asarray(y),
                 t=jnp.zeros(()),
@@ -391,7 +363,7 @@ def asymptotic_phase(
         # Stragglers: continue from where they are, in a batch padded to a power of two.
         m = _next_bucket(idx.size)
         if place is not None:
-            m = -(-m // place.num_devices) * place.num_devices
+            m = place.round_up(m)
         pad = np.concatenate([idx, np.full(m - idx.size, idx[0])])
         st = np.where(np.arange(m) < idx.size, _RUNNING, int(PhaseStatus.CONVERGED))
         sub = _Carry(
@@ -405,7 +377,7 @@ def asymptotic_phase(
             tconv=carry.tconv[pad],
             rounds=carry.rounds,
         )
-        sub = _shard(sub, place)
+        sub = put_batch(sub, place)
         sub = _advance(
             model, cycle, sub, max_rounds=int(max_periods), stop_fraction=0.0, **settings
         )

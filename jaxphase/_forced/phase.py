@@ -12,6 +12,7 @@ from jaxtyping import Array, ArrayLike, Float, Int, PyTree
 from .._cycle import LimitCycle
 from .._interp import TWO_PI, hermite
 from .._phase import AsymptoticPhase
+from .._sharding import DevicesLike, put_batch, resolve_devices
 from .._status import PhaseStatus
 from .base import AbstractForcedOscillator
 from .integrate import OK, piecewise_solve
@@ -107,6 +108,7 @@ def forced_asymptotic_phase(
     capture_radius: float | None = None,
     max_steps: int = 100_000,
     max_crossings: int = 64,
+    devices: DevicesLike = None,
 ) -> AsymptoticPhase:
     """Asymptotic phase, relative to the forcing, of states given at time ``t0``.
 
@@ -134,6 +136,8 @@ def forced_asymptotic_phase(
         escape_radius: ``DIVERGED`` beyond this radius (default 1e3 times the response's size).
         solver, rtol, atol, max_steps, max_crossings: integration per forcing period; a solve
             that fails (e.g. more than ``max_crossings`` switchings) gives ``SOLVER_FAILED``.
+        devices: ``"all"`` or a list of devices to shard the batch across; every point is
+            integrated on its own, so results are bit-for-bit those of one device.
 
     Returns:
         An `AsymptoticPhase`: ``phase``, ``status`` (`PhaseStatus`), ``error`` (0), ``time`` (time
@@ -186,6 +190,9 @@ def forced_asymptotic_phase(
     # padding rows start on the response and are marked done.
     n_pts = flat.shape[0]
     size = max(16, 1 << (n_pts - 1).bit_length())
+    place = resolve_devices(devices)
+    if place is not None:
+        size = place.round_up(size)
     flat = np.concatenate([flat, np.broadcast_to(np.asarray(cycle.y0), (size - n_pts, model.n))])
     status0 = np.concatenate([status0, np.full(size - n_pts, int(PhaseStatus.CONVERGED))])
     settings = dict(
@@ -205,8 +212,7 @@ def forced_asymptotic_phase(
     c = _rounds(
         model,
         cycle,
-        jnp.asarray(flat),
-        jnp.asarray(status0),
+        *put_batch((jnp.asarray(flat), jnp.asarray(status0)), place),
         jnp.asarray(float(t0)),
         jnp.asarray(m),
         jnp.asarray(rounds),

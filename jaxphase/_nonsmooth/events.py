@@ -26,6 +26,8 @@ import jax.numpy as jnp
 import optimistix as optx
 from jaxtyping import Array, Float, Int
 
+from .._sharding import DevicesLike, put_batch, resolve_devices
+
 
 class HybridStatus(enum.IntEnum):
     """Per-trajectory status of an event-driven run (codes 0-5 agree with `PhaseStatus`).
@@ -275,6 +277,7 @@ def hybrid_simulate(
     max_steps: int = 16_384,
     max_segments: int = 4096,
     escape_amplitude: float = 10.0,
+    devices: DevicesLike = None,
 ) -> HybridRun:
     """Event-driven trajectories of a `BeltFriction` model from a batch of initial states.
 
@@ -294,6 +297,9 @@ def hybrid_simulate(
         escape_amplitude: ``DIVERGED`` once ``sqrt((x - 1)^2 + (m / k) xd^2)`` exceeds it (the
             default model has an unstable large oscillation of amplitude ~3.4 beyond which the
             anti-damping wins).
+        devices: ``"all"`` or a list of devices to shard the batch across (``None``: one
+            device); each device runs its slice with no communication, and the results are
+            bit-for-bit those of one device.
 
     Example:
         >>> run = jp.hybrid_simulate(jp.BeltFriction(), jnp.array([[1.0, 1.0]]), 20.0,
@@ -314,14 +320,18 @@ def hybrid_simulate(
     batch = y0s.shape[:-1]
     flat = y0s.reshape(-1, 2)
     n = flat.shape[0]
+    place = resolve_devices(devices)
     if not isinstance(flat, jax.core.Tracer):
         # Pad to a bucket size so that batches of similar sizes share one compilation.
-        m = _bucket(n)
+        m = _bucket(n) if place is None else place.round_up(_bucket(n))
         flat = jnp.concatenate([flat, jnp.broadcast_to(jnp.array([1.0, 0.1]), (m - n, 2))])
     # Tolerances and caps as arrays: new values do not recompile.
+    # Sharded by layout (GSPMD), not shard_map: diffrax's event root-find closure-converts its
+    # function, which rejects shard_map's manual-axis avals. Every trajectory is integrated on
+    # its own, so sharded results are bit-for-bit the same.
     out = _run_batch(
         model,
-        flat,
+        put_batch(flat, place),
         jnp.asarray(t0, float),
         jnp.asarray(t1, float),
         ts,

@@ -49,6 +49,7 @@ def hybrid_phase(
     max_steps: int = 16_384,
     max_segments: int = 4096,
     escape_amplitude: float = 10.0,
+    devices=None,
 ) -> HybridPhase:
     """Exact asymptotic phase of every state in ``y0s`` (event mode).
 
@@ -61,7 +62,8 @@ def hybrid_phase(
         model: a `BeltFriction`; cycle: its `HybridCycle`.
         y0s: states ``(x, xd)``, shape ``(..., 2)``.
         t_max: give up (``MAX_TIME``) after this time (default 60 periods).
-        rtol, atol, max_steps, max_segments, escape_amplitude: see `hybrid_simulate`.
+        rtol, atol, max_steps, max_segments, escape_amplitude, devices: see
+            `hybrid_simulate` (``devices="all"`` shards the batch; bit-for-bit results).
 
     Example:
         >>> model = jp.BeltFriction(); cyc = jp.find_hybrid_cycle(model)
@@ -80,6 +82,7 @@ def hybrid_phase(
         max_steps=max_steps,
         max_segments=max_segments,
         escape_amplitude=escape_amplitude,
+        devices=devices,
     )
     th = phase_of_landing(model, cycle, run.t_land, run.x_land)
     ok = run.status == HybridStatus.OK

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import diffrax as dfx
 import equinox as eqx
 import jax
@@ -84,6 +86,7 @@ class AdjointPRC(AbstractPRCMethod):
     max_steps: int = eqx.field(static=True, default=100_000)
     norm_tol: float = eqx.field(static=True, default=1e-6)
     renormalise: bool = eqx.field(static=True, default=True)
+    phase_parallel: ClassVar[bool] = False
 
     def samples(self, model, cycle, theta, args):
         omega, period = cycle.omega, cycle.period

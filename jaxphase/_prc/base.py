@@ -15,6 +15,7 @@ from jaxtyping import Array, ArrayLike, Float, Int, PyTree
 from .._cycle import LimitCycle
 from .._interp import TWO_PI, hermite
 from .._models.base import AbstractOscillator
+from .._sharding import DevicesLike, resolve_devices, shard_batch
 
 
 class PRCStatus(enum.IntEnum):
@@ -100,6 +101,8 @@ class AbstractPRCMethod(eqx.Module):
     """
 
     exact_slopes: ClassVar[bool] = True
+    #: Whether each phase is computed independently (so ``devices=`` can shard the phases).
+    phase_parallel: ClassVar[bool] = True
 
     @abc.abstractmethod
     def samples(self, model, cycle: LimitCycle, theta, args):
@@ -129,9 +132,19 @@ def normalisation_residual(model, cycle, theta, Z, ok, args):
 
 
 @eqx.filter_jit
-def _phase_response(model, cycle, method, num_points, args):
+def _phase_response(model, cycle, method, num_points, args, place=None):
     theta = jnp.arange(num_points) * (TWO_PI / num_points)
-    Z, status, residual = method.samples(model, cycle, theta, args)
+    if place is None:
+        Z, status, residual = method.samples(model, cycle, theta, args)
+    else:
+
+        def local(th, r):
+            Z, status, residual = r[2].samples(r[0], r[1], th, r[3])
+            # The residual is a max over phases: spread each slice's over its rows, max below.
+            return Z, status, jnp.broadcast_to(residual, th.shape)
+
+        Z, status, residual = shard_batch(local, theta, (model, cycle, method, args), place=place)
+        residual = jnp.max(residual)
     Z = jnp.where((status == PRCStatus.SUCCESS)[:, None], Z, jnp.nan)
     if method.exact_slopes:
         dZ = prc_slopes(model, cycle, theta, jnp.nan_to_num(Z), args)
@@ -156,6 +169,7 @@ def phase_response(
     method: AbstractPRCMethod | None = None,
     num_points: int = 256,
     args: PyTree = None,
+    devices: DevicesLike = None,
 ) -> PRC:
     """The infinitesimal phase response curve of ``model``'s limit cycle.
 
@@ -183,6 +197,11 @@ def phase_response(
         method: an `AbstractPRCMethod` (default `AdjointPRC()`).
         num_points: number of phases ``2 pi j / num_points`` (>= 4).
         args: passed to ``model.vector_field``.
+        devices: ``"all"`` or a list of devices to shard the phases across, for the methods
+            that treat each phase on its own (`AutodiffPRC`: bit-for-bit the one-device result;
+            `DirectPRC`: each device's phases share one adaptive step, so results agree with
+            one device to the solver tolerance). `AdjointPRC` is one backward integration along
+            the cycle, with nothing to shard: ``ValueError``.
 
     Returns:
         A `PRC` with ``theta``, ``Z`` (num_points, n), an ``evaluate(theta)`` interpolant and a
@@ -207,4 +226,10 @@ def phase_response(
     status = cycle.status
     if not isinstance(status, jax.core.Tracer) and int(status) != 0:
         raise ValueError(f"cycle.status is {int(status)} (not SUCCESS): no stable cycle to respond")
-    return _phase_response(model, cycle, method, int(num_points), args)
+    place = resolve_devices(devices)
+    if place is not None and not method.phase_parallel:
+        raise ValueError(
+            f"{method.name} computes all phases in one integration along the cycle; devices= "
+            "shards methods that treat phases independently (AutodiffPRC, DirectPRC)"
+        )
+    return _phase_response(model, cycle, method, int(num_points), args, place)

@@ -124,7 +124,8 @@ def finite_phase_response(
         theta: the phases (radians) at which to perturb; or
         times: the times after a phase-zero crossing (theta = omega t mod 2 pi); default: a
             uniform grid of ``num_points`` phases.
-        phase_kwargs: passed to `asymptotic_phase` (``phase_tol``, ``max_periods``, ``rtol``, ...).
+        phase_kwargs: passed to `asymptotic_phase` (``phase_tol``, ``max_periods``, ``rtol``,
+            ``devices="all"`` to shard the ``P x A`` batch: bit-for-bit the one-device result).
 
     Returns:
         A `FinitePRC` with arrays of shape ``(P, A)``.

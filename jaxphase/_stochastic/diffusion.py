@@ -49,12 +49,14 @@ def phase_diffusion(
     num_paths: int = 64,
     dt: float = 0.005,
     save_every: int = 100,
+    devices=None,
 ) -> PhaseDiffusion:
     """Phase diffusion coefficient and amplitude fluctuation of ``model`` around ``cycle`` (the
     limit cycle of ``model.oscillator``). Paths start at the cycle's phase zero; the phase of a
     state is the cycle phase of its nearest point plus the linear isochron correction
     (`jaxphase.phase_estimate`), unwrapped in time (samples every ``save_every * dt``, which
-    must be well below half a period).
+    must be well below half a period). ``devices="all"`` shards the paths across devices
+    (bit-for-bit the one-device result; see `simulate_sde`).
 
     Example:
         >>> pd = jp.phase_diffusion(jp.NoisyVanDerPol(), cycle, 500.0, key=jax.random.key(0))
@@ -66,7 +68,14 @@ def phase_diffusion(
             f"{float(cycle.period) / 8:.4g} to unwrap the phase"
         )
     paths = simulate_sde(
-        model, t1, key=key, num_paths=num_paths, dt=dt, save_every=save_every, y0=cycle.y0
+        model,
+        t1,
+        key=key,
+        num_paths=num_paths,
+        dt=dt,
+        save_every=save_every,
+        y0=cycle.y0,
+        devices=devices,
     )
     ys = paths.ys[..., : model.dim]
     P, T, n = ys.shape

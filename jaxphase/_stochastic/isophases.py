@@ -29,7 +29,8 @@ import optax
 from jaxtyping import Array, ArrayLike, Float
 
 from .._models.base import check_param, param
-from ._engine import chunk_noise, path_keys, run_engine
+from .._sharding import DevicesLike, resolve_devices
+from ._engine import chunk_noise, path_keys, run_engine_on
 from .noise import AbstractNoisyOscillator
 from .return_times import _check_dt, _steps
 from .schemes import AbstractScheme, SRA1Scheme
@@ -125,20 +126,27 @@ def mean_first_return_times(
     dt: float = 0.01,
     t_max: float | None = None,
     scheme: AbstractScheme = _DEFAULT_SCHEME,
+    devices: DevicesLike = None,
 ) -> MeanReturnTimes:
     """Mean time from each start point until the first counted crossing of ``section`` (one
     global loop), over ``paths_per_point`` noisy paths each; paths not back by ``t_max``
-    (default 3 periods) are left out and counted in ``returned``; a point with none is NaN."""
+    (default 3 periods) are left out and counted in ``returned``; a point with none is NaN.
+    ``devices="all"`` shards the paths (bit-for-bit the one-device result)."""
     _check_dt(model, dt)
     starts = jnp.asarray(starts, dtype=float)
     J, K = starts.shape[0], int(paths_per_point)
     t_max = 3 * float(model.period_hint) if t_max is None else float(t_max)
-    keys = path_keys(key, J * K)
+    place = resolve_devices(devices)
+    total = J * K if place is None else place.round_up(J * K)
+    keys = path_keys(key, total)
     y0 = jnp.repeat(starts, K, axis=0)
+    # Padding paths (dropped below) restart from the last point.
+    y0 = jnp.concatenate([y0, jnp.broadcast_to(y0[-1], (total - J * K, y0.shape[1]))])
     init_keys = jax.vmap(lambda k: jax.random.fold_in(k, 2**31 - 1))(keys)
     y = jax.vmap(model.initial_state)(init_keys, y0)
     nc, L = _steps(t_max, dt)
-    out = run_engine(
+    out = run_engine_on(
+        place,
         model,
         (section,),
         scheme,
@@ -154,8 +162,8 @@ def mean_first_return_times(
         1,
         0,
     )
-    first = np.asarray(out.first[:, 0]).reshape(J, K)
-    ok = np.isfinite(first) & np.asarray(out.alive).reshape(J, K)
+    first = np.asarray(out.first[: J * K, 0]).reshape(J, K)
+    ok = np.isfinite(first) & np.asarray(out.alive[: J * K]).reshape(J, K)
     n = ok.sum(1)
     with np.errstate(invalid="ignore", divide="ignore"):
         mean = np.where(n > 0, np.nansum(np.where(ok, first, 0.0), 1) / n, np.nan)
@@ -191,11 +199,13 @@ def mrt_isophase(
     paths_per_point: int = 128,
     dt: float = 0.01,
     t_max: float | None = None,
+    devices: DevicesLike = None,
 ) -> MRTIsophase:
     """The Schwabedal–Pikovsky iteration for the MRT isophase through ``angle0`` (radians) at
     the innermost node, starting from the radial line. Common random numbers across iterations
     (the same key), so that the iteration converges instead of chasing Monte-Carlo noise; the
     remaining error per node is the node's standard error times ``omega_bar``.
+    ``devices="all"`` shards each iteration's paths across devices (bit-for-bit results).
 
     Example:
         >>> iso = jp.mrt_isophase(jp.noisy_stuart_landau(2.0, 1.0, 0.15), jnp.linspace(0.7, 1.3, 7),
@@ -211,7 +221,14 @@ def mrt_isophase(
     for _ in range(num_iterations):
         sec = PolarSection(radii, angles, centre=centre, orientation=orientation)
         mrt = mean_first_return_times(
-            model, sec, sec.nodes(), key=key, paths_per_point=paths_per_point, dt=dt, t_max=t_max
+            model,
+            sec,
+            sec.nodes(),
+            key=key,
+            paths_per_point=paths_per_point,
+            dt=dt,
+            t_max=t_max,
+            devices=devices,
         )
         Tj = np.asarray(mrt.mean)
         if not np.all(np.isfinite(Tj)):

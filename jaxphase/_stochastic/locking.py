@@ -93,13 +93,22 @@ def phase_locking(
     dt: float = 0.005,
     transient: float = 100.0,
     save_every: int = 100,
+    devices=None,
 ) -> PhaseLocking:
     """Phase deviation of a forced noisy oscillator from its noise-free twin (phase from the
     autonomous ``cycle`` via `jaxphase.phase_estimate`, a good proxy for weak forcing). Both
-    start at ``cycle.y0`` at ``t = 0``; statistics use ``t >= transient``."""
+    start at ``cycle.y0`` at ``t = 0``; statistics use ``t >= transient``. ``devices="all"``
+    shards the noisy paths across devices (bit-for-bit the one-device result)."""
     clean = eqx.tree_at(lambda m: m.model, model, _silent(model.model))
     noisy = simulate_sde(
-        model, t1, key=key, num_paths=num_paths, dt=dt, save_every=save_every, y0=cycle.y0
+        model,
+        t1,
+        key=key,
+        num_paths=num_paths,
+        dt=dt,
+        save_every=save_every,
+        y0=cycle.y0,
+        devices=devices,
     )
     ref = simulate_sde(clean, t1, key=key, num_paths=1, dt=dt, save_every=save_every, y0=cycle.y0)
     ts = np.asarray(noisy.ts)

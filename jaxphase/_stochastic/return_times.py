@@ -12,7 +12,8 @@ import jax.random as jr
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float, PRNGKeyArray, PyTree
 
-from ._engine import path_keys, run_engine, run_paths
+from .._sharding import DevicesLike, put_batch, resolve_devices
+from ._engine import path_keys, run_engine_on, run_paths
 from .noise import AbstractNoisyOscillator
 from .schemes import AbstractScheme, SRA1Scheme
 from .sections import AbstractSection, paper_sections
@@ -190,6 +191,10 @@ def _initial_states(model, y0, keys):
         )
     if not bool(jnp.all(jnp.isfinite(y0))):
         raise ValueError("y0 must be finite")
+    if y0.ndim == 2 and 1 < y0.shape[0] < keys.shape[0]:  # per-path starts, padded ensemble
+        y0 = jnp.concatenate(
+            [y0, jnp.broadcast_to(y0[-1], (keys.shape[0] - y0.shape[0], model.dim))]
+        )
     y0 = jnp.broadcast_to(y0, (keys.shape[0], model.dim))
     init_keys = jax.vmap(lambda k: jr.fold_in(k, 2**31 - 1))(keys)
     return jax.vmap(model.initial_state)(init_keys, y0)
@@ -220,6 +225,7 @@ def return_times(
     strobe_period: float | None = None,
     max_strobe: int = 0,
     args: PyTree = None,
+    devices: DevicesLike = None,
 ) -> ReturnTimes:
     """Simulate ``num_paths`` independent noisy trajectories and stream their return times.
 
@@ -245,6 +251,9 @@ def return_times(
             protophases); the running mean and variance use all of them.
         strobe_period: store the states at multiples of this time (Fig. 7a's strobe points).
         max_strobe: how many strobe points per path to keep (0: none).
+        devices: ``"all"`` or a list of devices to shard the paths across (``None``: one
+            device). Paths are independent and each draws its noise from its own key
+            (``fold_in(key, path)``), so the result is bit-for-bit the one-device result.
 
     Returns:
         `ReturnTimes`; see its ``summary()``.
@@ -281,10 +290,14 @@ def return_times(
         raise ValueError(f"the run length must be positive and finite, got {t_run}")
     if max_strobe > 0 and not (strobe_period is not None and strobe_period > 0):
         raise ValueError(f"strobe_period must be > 0 when max_strobe > 0, got {strobe_period}")
-    keys = path_keys(key, num_paths)
+    place = resolve_devices(devices)
+    # Extra paths pad the ensemble to a multiple of the device count; they are dropped below.
+    padded = num_paths if place is None else place.round_up(num_paths)
+    keys = path_keys(key, padded)
     y = _initial_states(model, y0, keys)
     nc, L = _steps(t_run + transient, dt)
-    out = run_engine(
+    out = run_engine_on(
+        place,
         model,
         sections,
         scheme,
@@ -300,6 +313,7 @@ def return_times(
         int(max_store),
         int(max_strobe),
     )
+    out = jax.tree_util.tree_map(lambda a: a[:num_paths], out)
     return ReturnTimes(
         section_names=tuple(s.name for s in sections),
         count=out.count,
@@ -334,9 +348,11 @@ def simulate_sde(
     scheme: AbstractScheme = _DEFAULT_SCHEME,
     y0=None,
     args: PyTree = None,
+    devices: DevicesLike = None,
 ) -> SamplePaths:
     """Noisy trajectories saved every ``save_every`` steps (for plots; use `return_times` for
     statistics of long runs). Same noise as `return_times` for the same key and path.
+    ``devices="all"`` shards the paths across devices (bit-for-bit the one-device result).
 
     Example:
         >>> paths = jp.simulate_sde(jp.NoisyVanDerPol(), 100.0, key=jax.random.key(0))
@@ -347,13 +363,17 @@ def simulate_sde(
     _check_dt(model, dt)
     if not isinstance(save_every, int) or save_every < 1:
         raise ValueError(f"save_every must be a positive int, got {save_every!r}")
-    keys = path_keys(key, num_paths)
+    place = resolve_devices(devices)
+    padded = num_paths if place is None else place.round_up(num_paths)
+    keys = path_keys(key, padded)
     y = _initial_states(model, y0, keys)
     n = max(int(math.ceil(t1 / dt - 1e-9)), 1)
     n = int(math.ceil(n / save_every)) * save_every
     L = save_every * max(1, min(1024 // save_every, n // save_every))
     nc = int(math.ceil(n / L))
+    # Laid out by path (GSPMD): each path's arithmetic is unchanged, so results are identical.
+    y, keys = put_batch((y, keys), place)
     ts, ys = run_paths(
         model, scheme, y, keys, jnp.asarray(dt), jnp.asarray(0.0), args, nc, L, save_every
     )
-    return SamplePaths(ts=ts, ys=ys)
+    return SamplePaths(ts=ts, ys=ys[:num_paths])
