@@ -32,6 +32,7 @@ from ._phase import (
     asymptotic_phase as asymptotic_phase,
     phase_estimate as phase_estimate,
 )
+from ._distributed import initialize as distributed_initialize
 from ._isochron import (
     PhaseMap as PhaseMap,
     backward_isochrons as backward_isochrons,

@@ -17,6 +17,7 @@ import optimistix as optx
 from jaxtyping import Array, Float, Int, PyTree
 
 from ._cycle import LimitCycle
+from ._distributed import gather_owned, process_split
 from ._interp import TWO_PI
 from ._models.base import AbstractOscillator
 from ._phase import asymptotic_phase, phase_estimate
@@ -148,6 +149,7 @@ def isochron_map(
     chunk_size: int = 20_000,
     checkpoint_dir: str | os.PathLike | None = None,
     progress: bool = True,
+    processes: bool | None = None,
     **phase_kwargs,
 ) -> PhaseMap:
     """Asymptotic phase over a uniform 2-D grid of initial conditions.
@@ -164,7 +166,17 @@ def isochron_map(
         model, cycle: the oscillator and its `LimitCycle`.
         xlim, ylim: ranges of the two axes.
         shape: grid size, ``N`` for ``N x N`` or ``(nx, ny)``.
-        phase_kwargs: passed to [`jaxphase.asymptotic_phase`][] (``rtol``, ``phase_tol``, ...).
+        chunk_size: points per compiled call (bounds memory: tens of bytes per point).
+        checkpoint_dir: folder for per-chunk checkpoints (resume after an interruption).
+        progress: show a progress bar (on process 0 only, when several processes run).
+        processes: split the chunks between the processes of a `jax.distributed` run
+            (process ``p`` of ``P`` computes chunks ``p, p + P, ...`` on its own devices; the
+            finished chunks are then all-gathered, so every process returns the whole map).
+            ``None`` (default): split when ``jax.process_count() > 1``; ``False``: every
+            process computes the whole map. With a shared ``checkpoint_dir`` every process
+            also resumes from the chunks any process finished. See ``docs/scaling.md``.
+        phase_kwargs: passed to [`jaxphase.asymptotic_phase`][] (``rtol``, ``phase_tol``,
+            ``devices="all"`` to shard each chunk over this process's devices, ...).
 
     Returns:
         A `PhaseMap` (``meta`` holds the settings and timing).
@@ -199,6 +211,8 @@ def isochron_map(
     phase = np.full(total, np.nan)
     status = np.full(total, int(PhaseStatus.MAX_TIME))
     done = np.zeros(n_chunks, bool)
+    rank, nproc = process_split(processes)
+    mine = np.arange(n_chunks) % nproc == rank
     if checkpoint_dir is not None:
         checkpoint_dir = os.fspath(checkpoint_dir)
         os.makedirs(checkpoint_dir, exist_ok=True)
@@ -211,8 +225,11 @@ def isochron_map(
                     f"checkpoint_dir {checkpoint_dir!r} holds a different sweep (settings differ); "
                     "use another folder or delete it"
                 )
-        with open(manifest, "w") as f:
+        # Atomic (several processes may write the same manifest at once).
+        tmp = os.path.join(checkpoint_dir, f".manifest.{rank}.tmp")
+        with open(tmp, "w") as f:
             json.dump({"key": key, "chunks": n_chunks, "chunk_size": size, "shape": [ny, nx]}, f)
+        os.replace(tmp, manifest)
         for i in range(n_chunks):
             fn = os.path.join(checkpoint_dir, f"chunk_{i:05d}.npz")
             if os.path.exists(fn):
@@ -222,19 +239,20 @@ def isochron_map(
                 done[i] = True
 
     bar = None
-    if progress:
+    if progress and rank == 0:
         from tqdm.auto import tqdm
 
+        chunk_pts = np.array([min(size, total - i * size) for i in range(n_chunks)])
         bar = tqdm(
-            total=total,
-            initial=int(sum(min(size, total - i * size) for i in np.nonzero(done)[0])),
+            total=int(chunk_pts[mine].sum()),
+            initial=int(chunk_pts[mine & done].sum()),
             unit="pt",
-            desc=f"isochron map {ny}x{nx}",
+            desc=f"isochron map {ny}x{nx}" + (f" (process 0 of {nproc})" if nproc > 1 else ""),
             leave=False,
         )
     t_start = time.perf_counter()
     for i in range(n_chunks):
-        if done[i]:
+        if done[i] or not mine[i]:
             continue
         sl = slice(i * size, min((i + 1) * size, total))
         chunk = pts[sl]
@@ -254,6 +272,10 @@ def isochron_map(
             bar.update(m)
     if bar is not None:
         bar.close()
+    if nproc > 1:
+        owned = np.repeat(mine, size)[:total]
+        merged = gather_owned({"phase": phase, "status": status}, owned, nproc)
+        phase, status = merged["phase"], merged["status"]
     elapsed = time.perf_counter() - t_start
     names = model.state_names
     meta = {
@@ -264,6 +286,7 @@ def isochron_map(
         "base_state": base.tolist(),
         "settings": settings,
         "seconds": elapsed,
+        "processes": nproc,
     }
     return PhaseMap(
         x=jnp.asarray(xs),

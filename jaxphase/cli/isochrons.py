@@ -48,6 +48,26 @@ def add_parser(sub):
         help="do not shard the grid across devices (by default every JAX device is used;"
         " on CPU the CLI exposes each core as a device)",
     )
+    g = p.add_argument_group(
+        "several processes / hosts (jax.distributed)",
+        "Run the same command on every host (or every rank of srun/mpirun); the grid's chunks are "
+        "split between the processes and only process 0 writes the figures and data. With "
+        "--resume put --out on a shared file system: every process then resumes from the chunks "
+        "any process finished. See docs/scaling.md.",
+    )
+    g.add_argument(
+        "--coordinator",
+        metavar="HOST:PORT",
+        default=None,
+        help="address of process 0 (jax.distributed coordinator)",
+    )
+    g.add_argument("--num-processes", type=int, default=None, metavar="P")
+    g.add_argument("--process-id", type=int, default=None, metavar="I", help="this process, 0..P-1")
+    g.add_argument(
+        "--distributed",
+        action="store_true",
+        help="initialise jax.distributed from the cluster environment (SLURM, Open MPI) instead",
+    )
     p.set_defaults(func=run)
 
 
@@ -64,6 +84,7 @@ def run(args):
 
     if args.grid < 2 or args.grid > 20000:
         raise CLIError(f"--grid must be in [2, 20000], got {args.grid}")
+    rank = _start_processes(args, jp, CLIError)
     model = model_from_args(args)
     cycle = jp.find_limit_cycle(model)
     st = np.asarray(cycle.states)
@@ -92,6 +113,9 @@ def run(args):
         phase_tol=args.phase_tol,
         devices=None if args.single_device else "all",
     )
+    if rank != 0:  # process 0 writes the results
+        print(json.dumps({"process": rank, "status": "done"}))
+        return 0
     pm.save(os.path.join(args.out, "phase_map.npz"))
     plot.phase_map(pm, cycle, levels=args.levels, path=os.path.join(args.out, "isochrons.png"))
     plot.phase_surface(pm, path=os.path.join(args.out, "phase_surface.png"))
@@ -103,6 +127,7 @@ def run(args):
         "period": float(cycle.period),
         "status": pm.summary(),
         "seconds": pm.meta["seconds"],
+        "processes": pm.meta["processes"],
         "files": ["isochrons.png", "phase_surface.png", "phase_map.npz"],
     }
     with open(os.path.join(args.out, "summary.json"), "w") as f:
@@ -113,3 +138,20 @@ def run(args):
         )
     )
     return 0
+
+
+def _start_processes(args, jp, CLIError) -> int:
+    """Initialise jax.distributed when asked (before any JAX work); return this process's rank."""
+    explicit = [args.coordinator, args.num_processes, args.process_id]
+    if not args.distributed and all(v is None for v in explicit):
+        return 0
+    if not args.distributed and any(v is None for v in explicit):
+        raise CLIError(
+            "--coordinator, --num-processes and --process-id go together (or use --distributed)"
+        )
+    if args.num_processes is not None and args.num_processes < 1:
+        raise CLIError(f"--num-processes must be >= 1, got {args.num_processes}")
+    if args.process_id is not None and not 0 <= args.process_id < args.num_processes:
+        raise CLIError(f"--process-id must be in [0, {args.num_processes}), got {args.process_id}")
+    rank, _ = jp.distributed_initialize(args.coordinator, args.num_processes, args.process_id)
+    return rank

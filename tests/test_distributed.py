@@ -1,0 +1,128 @@
+"""Several processes on one isochron map (`jax.distributed`, two processes on this host).
+
+The CPU stands in for a cluster: two `jaxphase isochrons` processes talk through a local
+coordinator (gloo collectives), split the chunks, and all-gather them. The merged map must be
+bit-for-bit the single-process map (each point is computed by exactly one process, with the
+same kernel), and a killed-then-restarted distributed run resumes from the shared chunks.
+"""
+
+import json
+import os
+import socket
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from jaxphase._distributed import gather_owned, process_split
+
+GRID = ["--grid", "24", "--xlim", "-3", "3", "--ylim", "-3", "3", "--chunk-size", "100"]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _cli(*args, env=None):
+    return [sys.executable, "-m", "jaxphase", "isochrons", *GRID, "--no-progress", *args]
+
+
+def _env():
+    # One device per process keeps the two processes from competing for the two cores.
+    return dict(os.environ, JAXPHASE_CLI_DEVICES="1")
+
+
+def _run_pair(out, extra=()):
+    port = _free_port()
+    common = ["--out", str(out), "--coordinator", f"127.0.0.1:{port}", "--num-processes", "2"]
+    procs = [
+        subprocess.Popen(
+            _cli(*common, "--process-id", str(i), *extra),
+            env=_env(),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for i in (1, 0)
+    ]
+    outs = [p.communicate(timeout=600) for p in procs]
+    for p, (_o, e) in zip(procs, outs):
+        assert p.returncode == 0, e[-3000:]
+    return outs
+
+
+def test_two_processes_equal_one(tmp_path):
+    import jaxphase as jp
+
+    model = jp.VanDerPol()
+    ref = jp.isochron_map(
+        model, jp.find_limit_cycle(model), (-3, 3), (-3, 3), 24, chunk_size=100, progress=False
+    )
+    a = {"phase": np.asarray(ref.phase), "status": np.asarray(ref.status)}
+    two = tmp_path / "two"
+    (o1, _), (o0, _) = _run_pair(two, ["--resume"])
+    assert '"process": 1' in o1
+    summary = json.loads((two / "summary.json").read_text())
+    assert summary["processes"] == 2
+    b = np.load(two / "phase_map.npz")
+    assert np.array_equal(a["status"], b["status"])
+    assert np.array_equal(a["phase"], b["phase"], equal_nan=True)
+    # Each process wrote its own chunks (0, 2, 4 and 1, 3, 5) into the shared folder.
+    chunks = sorted(p.name for p in (two / "chunks").glob("chunk_*.npz"))
+    assert len(chunks) == 6
+
+    # Resume: drop two chunks (one of each process) and rerun; only they are recomputed.
+    for i in (1, 4):
+        (two / "chunks" / f"chunk_{i:05d}.npz").unlink()
+    stamp = {p.name: p.stat().st_mtime_ns for p in (two / "chunks").glob("chunk_*.npz")}
+    _run_pair(two, ["--resume"])
+    again = np.load(two / "phase_map.npz")
+    assert np.array_equal(a["phase"], again["phase"], equal_nan=True)
+    for name, t in stamp.items():
+        assert (two / "chunks" / name).stat().st_mtime_ns == t, f"{name} was recomputed"
+
+
+def test_cli_distributed_flags_must_go_together(tmp_path):
+    r = subprocess.run(
+        _cli("--out", str(tmp_path), "--num-processes", "2"),
+        env=_env(),
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 2
+    assert "go together" in r.stderr
+    r = subprocess.run(
+        _cli(
+            "--out",
+            str(tmp_path),
+            "--coordinator",
+            "127.0.0.1:1",
+            "--num-processes",
+            "2",
+            "--process-id",
+            "5",
+        ),
+        env=_env(),
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 2
+    assert "--process-id must be in [0, 2)" in r.stderr
+
+
+def test_single_process_split_is_trivial():
+    assert process_split(None) == (0, 1)
+    assert process_split(False) == (0, 1)
+    arrays = {"phase": np.arange(4.0)}
+    assert gather_owned(arrays, np.ones(4, bool), 1) is arrays
+
+
+@pytest.mark.parametrize("bad", [0, -1])
+def test_initialize_rejects_bad_counts(bad):
+    import jaxphase as jp
+
+    with pytest.raises(ValueError, match="num_processes"):
+        jp.distributed_initialize("127.0.0.1:1", bad, 0)
