@@ -104,6 +104,19 @@ def main():
         "status": jp.PhaseStatus.summary(pm.status),
     }
     print(f"event map {n}x{n}: run {run:.2f} s, compile ~{first - run:.1f} s")
+    sharded = None
+    if len(jax.devices()) > 1:  # e.g. XLA_FLAGS=--xla_force_host_platform_device_count=2
+        t0 = time.perf_counter()
+        jp.hybrid_phase_map(model, cyc, xs, ys, devices="all")
+        first_d = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        pm_d = jp.hybrid_phase_map(model, cyc, xs, ys, devices="all")
+        run_d = time.perf_counter() - t0
+        same = bool(np.array_equal(np.asarray(pm_d.phase), np.asarray(pm.phase), equal_nan=True))
+        sharded = {"devices": len(jax.devices()), "first_call_s": first_d, "run_s": run_d}
+        sharded["bitwise_equal_to_one_device"] = same
+        out["event_map_sharded"] = sharded
+        print(f"sharded over {len(jax.devices())} devices: run {run_d:.2f} s, equal: {same}")
 
     # ---- scipy event loop on a random subset, same rtol ----------------------------------
     rng = np.random.default_rng(0)
@@ -126,6 +139,8 @@ def main():
         "median_phase_diff_rad": float(np.median(err[ok])),
     }
     out["speedup_event_vs_scipy"] = per_point * n * n / run
+    if sharded is not None:
+        sharded["speedup_vs_scipy"] = per_point * n * n / sharded["run_s"]
     print(
         f"scipy: {per_point * 1e3:.1f} ms/point -> {per_point * n * n:.0f} s for the grid "
         f"(extrapolated); speed-up {out['speedup_event_vs_scipy']:.0f}x; "
@@ -219,6 +234,15 @@ def main():
         f"| {n}x{n} | {run:.2f} | {first - run:.1f} | {per_point * 1e3:.1f} | "
         f"{per_point * n * n:.0f} | {out['speedup_event_vs_scipy']:.0f}x | "
         f"{out['scipy']['max_phase_diff_rad']:.1e} / {out['scipy']['median_phase_diff_rad']:.1e} |",
+    ]
+    if sharded is not None:
+        lines.append(
+            f"| {n}x{n}, sharded over {sharded['devices']} devices | {sharded['run_s']:.2f} | "
+            f"{sharded['first_call_s'] - sharded['run_s']:.1f} | | | "
+            f"{sharded['speedup_vs_scipy']:.0f}x | bit-for-bit the one-device map: "
+            f"{sharded['bitwise_equal_to_one_device']} |"
+        )
+    lines += [
         "",
         f"scipy timed on {K} random grid points and extrapolated.",
         "",

@@ -120,3 +120,12 @@ from ._forced import (
     stroboscopic_map as stroboscopic_map,
 )
 from ._sweep import CycleSweep as CycleSweep, cycle_sweep as cycle_sweep
+
+
+def __getattr__(name):
+    # `jp.plot` without importing matplotlib at `import jaxphase` time.
+    if name == "plot":
+        import importlib
+
+        return importlib.import_module(".plot", __name__)
+    raise AttributeError(f"module 'jaxphase' has no attribute {name!r}")

@@ -242,10 +242,12 @@ def asymptotic_phase(
         escape_radius: trajectories leaving this ball are ``DIVERGED`` (default 1e3 times the
             cycle's size), as are those moving 1e3 times faster than the fastest cycle point.
         solver, rtol, atol, max_steps: integration settings (per round of one period).
-        devices: ``"all"`` (every JAX device) or a list of devices to shard the batch across
-            (``jax.sharding``: each device integrates its slice; the shared step size and the
-            stopping test are reduced across devices, so results equal the one-device run to
-            solver tolerance). ``None`` (default): one device. See ``docs/scaling.md``.
+        devices: ``"all"`` (every device of this process, `jax.local_devices()`) or a list of
+            devices to shard the batch across (``jax.sharding``: each device integrates its
+            slice; the shared step size and the stopping test are reduced across devices, so
+            the step sequence is that of one device and results agree to round-off, ~1e-15).
+            ``None`` (default): one device. Across hosts, see `isochron_map`'s ``processes``
+            and ``docs/scaling.md``.
 
     Returns:
         An `AsymptoticPhase` with the batch shape of ``y0s``.

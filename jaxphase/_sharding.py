@@ -4,13 +4,14 @@ Two ways are used, depending on whether the batch members interact:
 
 - `put_batch` lays a stacked state out as ``NamedSharding(mesh, P("batch"))`` and lets XLA
   partition the compiled kernel (GSPMD). Used where the batch shares one adaptive step
-  (`asymptotic_phase`): the step-size sequence is then the same as on one device, so results
-  are bit-for-bit identical.
+  (`asymptotic_phase`): the step-size sequence is then the same as on one device, and results
+  agree to round-off (XLA may block reductions such as a matmul differently; ~1e-15).
 - `shard_batch` runs a per-member function on each device's slice with ``jax.shard_map``, no
   communication at all. Used where the members are independent (vmapped event-driven
   trajectories, noisy ensembles, kicked-cycle PRC batches): results equal the one-device run
   bit for bit when each member is integrated on its own, and to solver tolerance where a
-  device's slice shares one adaptive step.
+  device's slice shares one adaptive step. (diffrax's event root-find rejects shard_map's
+  manual-axis avals, so event-driven batches use `put_batch`.)
 
 ``devices="all"`` means every device *this process* can address (`jax.local_devices()`; on one
 host that is `jax.devices()`). Across hosts (`jax.distributed`), work is split between processes

@@ -4,11 +4,14 @@ The device count is fixed when JAX starts, so the two-device checks run in one f
 with ``XLA_FLAGS=--xla_force_host_platform_device_count=2``. What "equal" means depends on how
 the batch is coupled:
 
-- members integrated on their own (vmapped event-driven trajectories, forced responses,
-  noisy paths drawn from per-path keys, per-phase autodiff monodromies, perturbed cycle
-  points in `asymptotic_phase`, which shards by layout with the same shared step): bit for bit;
+- `jax.shard_map` over independent members (noisy paths drawn from per-path keys, per-phase
+  autodiff monodromies): each device runs the same per-member arithmetic, bit for bit;
+- batches partitioned by layout (GSPMD: `asymptotic_phase` with its shared step, vmapped
+  event-driven belt and forced trajectories, sample paths): the same step sequence, but XLA may
+  block reductions such as the nearest-cycle-point matmul differently, so equal to round-off
+  (bound 1e-12 rad; measured 0 to 2e-15);
 - `DirectPRC`, whose kicked trajectories share one adaptive step per device: to the solver
-  tolerance, amplified by 1 / amplitude (rtol 1e-11 / A 1e-4 -> ~1e-7 in Z; bound 1e-6).
+  tolerance, amplified by 1 / amplitude (rtol 1e-11 / A 1e-4 -> ~1e-8 in Z; bound 1e-6).
 """
 
 import os
@@ -32,6 +35,13 @@ SCRIPT = textwrap.dedent(
         assert a.shape == b.shape, (a.shape, b.shape)
         assert np.array_equal(a, b, equal_nan=True), np.nanmax(np.abs(a - b))
 
+    def close(a, b, tol=1e-12):
+        a, b = np.asarray(a), np.asarray(b)
+        assert a.shape == b.shape, (a.shape, b.shape)
+        assert np.array_equal(np.isnan(a), np.isnan(b))
+        d = np.nanmax(np.abs(a - b)) if a.size else 0.0
+        assert d <= tol, d
+
     m = jp.VanDerPol(); c = jp.find_limit_cycle(m)
     # Odd batch sizes: the padding to a multiple of the device count must be dropped.
     meth = jp.AutodiffPRC()
@@ -53,20 +63,20 @@ SCRIPT = textwrap.dedent(
 
     a = jp.finite_phase_response(m, c, jp.Scale(0), [0.5, 0.9, 1.2], num_points=7)
     b = jp.finite_phase_response(m, c, jp.Scale(0), [0.5, 0.9, 1.2], num_points=7, devices="all")
-    same(a.phase, b.phase); same(a.status, b.status)
+    close(a.phase, b.phase); same(a.status, b.status)
 
     bm = jp.BeltFriction(); cyc = jp.find_hybrid_cycle(bm)
     pts = np.random.default_rng(0).uniform([0.0, -2.0], [2.0, 2.0], (33, 2))
     a = jp.hybrid_phase(bm, cyc, pts); b = jp.hybrid_phase(bm, cyc, pts, devices="all")
-    same(a.phase, b.phase); same(a.status, b.status)
+    close(a.phase, b.phase); same(a.status, b.status)
     a = jp.eta_response(bm, cyc, np.linspace(0.8, 1.05, 9))
     b = jp.eta_response(bm, cyc, np.linspace(0.8, 1.05, 9), devices="all")
-    same(a.phase, b.phase)
+    close(a.phase, b.phase)
 
     sm = jp.SoftImpactOscillator(); sc = jp.find_limit_cycle(sm)
     p = np.random.default_rng(1).uniform(-1.0, 1.0, (19, 2))
     a = jp.asymptotic_phase(sm, sc, p); b = jp.asymptotic_phase(sm, sc, p, devices="all")
-    same(a.phase, b.phase); same(a.status, b.status)
+    close(a.phase, b.phase); same(a.status, b.status)
 
     nm = jp.NoisyVanDerPol(); key = jax.random.key(3)
     a = jp.return_times(nm, key=key, num_paths=7, num_cycles=12)
@@ -75,7 +85,7 @@ SCRIPT = textwrap.dedent(
         same(getattr(a, k), getattr(b, k))
     a = jp.simulate_sde(nm, 20.0, key=key, num_paths=3)
     b = jp.simulate_sde(nm, 20.0, key=key, num_paths=3, devices="all")
-    same(a.ys, b.ys); same(a.ts, b.ts)
+    close(a.ys, b.ys); same(a.ts, b.ts)
     sl = jp.noisy_stuart_landau(2.0, 1.0, 0.15)
     sec = jp.PolarSection(jnp.array([0.8, 1.0, 1.2]), jnp.zeros(3))
     a = jp.mean_first_return_times(sl, sec, sec.nodes(), key=key, paths_per_point=5)

@@ -137,7 +137,7 @@ def forced_asymptotic_phase(
         solver, rtol, atol, max_steps, max_crossings: integration per forcing period; a solve
             that fails (e.g. more than ``max_crossings`` switchings) gives ``SOLVER_FAILED``.
         devices: ``"all"`` or a list of devices to shard the batch across; every point is
-            integrated on its own, so results are bit-for-bit those of one device.
+            integrated on its own, so results equal those of one device to round-off.
 
     Returns:
         An `AsymptoticPhase`: ``phase``, ``status`` (`PhaseStatus`), ``error`` (0), ``time`` (time

@@ -298,8 +298,8 @@ def hybrid_simulate(
             default model has an unstable large oscillation of amplitude ~3.4 beyond which the
             anti-damping wins).
         devices: ``"all"`` or a list of devices to shard the batch across (``None``: one
-            device); each device runs its slice with no communication, and the results are
-            bit-for-bit those of one device.
+            device); every trajectory is integrated on its own, so the results equal those of
+            one device to round-off (XLA may block a reduction differently).
 
     Example:
         >>> run = jp.hybrid_simulate(jp.BeltFriction(), jnp.array([[1.0, 1.0]]), 20.0,
@@ -328,7 +328,7 @@ def hybrid_simulate(
     # Tolerances and caps as arrays: new values do not recompile.
     # Sharded by layout (GSPMD), not shard_map: diffrax's event root-find closure-converts its
     # function, which rejects shard_map's manual-axis avals. Every trajectory is integrated on
-    # its own, so sharded results are bit-for-bit the same.
+    # its own, so sharded results equal the one-device ones to round-off.
     out = _run_batch(
         model,
         put_batch(flat, place),

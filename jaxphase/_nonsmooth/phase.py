@@ -63,7 +63,7 @@ def hybrid_phase(
         y0s: states ``(x, xd)``, shape ``(..., 2)``.
         t_max: give up (``MAX_TIME``) after this time (default 60 periods).
         rtol, atol, max_steps, max_segments, escape_amplitude, devices: see
-            `hybrid_simulate` (``devices="all"`` shards the batch; bit-for-bit results).
+            `hybrid_simulate` (``devices="all"`` shards the batch; results equal to round-off).
 
     Example:
         >>> model = jp.BeltFriction(); cyc = jp.find_hybrid_cycle(model)

@@ -128,7 +128,9 @@ def normalisation_residual(model, cycle, theta, Z, ok, args):
     """``max |Z . F - omega| / omega`` over the phases where ``ok``."""
     F = jax.vmap(lambda th: model.vector_field(0.0, cycle.state(th), args))(theta)
     dots = jnp.sum(Z * F, axis=1)
-    return jnp.max(jnp.where(ok, jnp.abs(dots - cycle.omega), 0.0)) / cycle.omega, dots
+    worst = jnp.max(jnp.where(ok, jnp.abs(dots - cycle.omega), 0.0)) / cycle.omega
+    # No valid phase: nothing was checked, which is not a residual of 0.
+    return jnp.where(jnp.any(ok), worst, jnp.nan), dots
 
 
 @eqx.filter_jit

@@ -125,7 +125,7 @@ def finite_phase_response(
         times: the times after a phase-zero crossing (theta = omega t mod 2 pi); default: a
             uniform grid of ``num_points`` phases.
         phase_kwargs: passed to `asymptotic_phase` (``phase_tol``, ``max_periods``, ``rtol``,
-            ``devices="all"`` to shard the ``P x A`` batch: bit-for-bit the one-device result).
+            ``devices="all"`` to shard the ``P x A`` batch: equal to round-off).
 
     Returns:
         A `FinitePRC` with arrays of shape ``(P, A)``.

@@ -56,7 +56,7 @@ def phase_diffusion(
     state is the cycle phase of its nearest point plus the linear isochron correction
     (`jaxphase.phase_estimate`), unwrapped in time (samples every ``save_every * dt``, which
     must be well below half a period). ``devices="all"`` shards the paths across devices
-    (bit-for-bit the one-device result; see `simulate_sde`).
+    (equal to the one-device result to round-off; see `simulate_sde`).
 
     Example:
         >>> pd = jp.phase_diffusion(jp.NoisyVanDerPol(), cycle, 500.0, key=jax.random.key(0))

@@ -98,7 +98,7 @@ def phase_locking(
     """Phase deviation of a forced noisy oscillator from its noise-free twin (phase from the
     autonomous ``cycle`` via `jaxphase.phase_estimate`, a good proxy for weak forcing). Both
     start at ``cycle.y0`` at ``t = 0``; statistics use ``t >= transient``. ``devices="all"``
-    shards the noisy paths across devices (bit-for-bit the one-device result)."""
+    shards the noisy paths across devices (equal to the one-device result to round-off)."""
     clean = eqx.tree_at(lambda m: m.model, model, _silent(model.model))
     noisy = simulate_sde(
         model,

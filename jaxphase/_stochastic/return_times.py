@@ -352,7 +352,8 @@ def simulate_sde(
 ) -> SamplePaths:
     """Noisy trajectories saved every ``save_every`` steps (for plots; use `return_times` for
     statistics of long runs). Same noise as `return_times` for the same key and path.
-    ``devices="all"`` shards the paths across devices (bit-for-bit the one-device result).
+    ``devices="all"`` shards the paths across devices (equal to the one-device result to
+    round-off).
 
     Example:
         >>> paths = jp.simulate_sde(jp.NoisyVanDerPol(), 100.0, key=jax.random.key(0))

@@ -25,7 +25,9 @@ def add_model_args(parser, default: str | None = "van-der-pol") -> None:
     )
 
 
-def parse_params(pairs: list[str]) -> dict:
+def parse_params(pairs: list[str], numeric: set[str] | None = None) -> dict:
+    """``K=V`` pairs to a dict; V is a float where it parses, else a string (e.g.
+    ``mode=event``). Names in ``numeric`` must be numbers: a clear error names the bad one."""
     from . import CLIError
 
     out = {}
@@ -37,8 +39,21 @@ def parse_params(pairs: list[str]) -> dict:
         try:
             out[k] = float(v)
         except ValueError:
+            if numeric is not None and k in numeric:
+                raise CLIError(f"--param {k} must be a number, got {v.strip()!r}") from None
             out[k] = v.strip()
     return out
+
+
+def numeric_fields(model) -> set[str]:
+    """The names of a model's numeric (array) parameters."""
+    import dataclasses
+
+    return {
+        f.name
+        for f in dataclasses.fields(model)
+        if getattr(getattr(model, f.name), "ndim", None) == 0
+    }
 
 
 def model_from_args(args):
@@ -46,7 +61,14 @@ def model_from_args(args):
 
     if args.model not in MODELS:
         raise CLIError(f"unknown model {args.model!r}; run 'jaxphase models' for the list")
-    return make_model(args.model, **parse_params(args.param))
+    numeric = numeric_fields(MODELS[args.model]())
+    return make_model(args.model, **parse_params(args.param, numeric))
+
+
+def model_label(model) -> str:
+    """``VanDerPol(mu=2)``: the class and its numeric parameters, for titles."""
+    ps = {k: v for k, v in model.parameters().items() if isinstance(v, float)}
+    return f"{type(model).__name__}(" + ", ".join(f"{k}={v:g}" for k, v in ps.items()) + ")"
 
 
 def to_jsonable(x):
@@ -61,7 +83,12 @@ def to_jsonable(x):
         return [to_jsonable(v) for v in a]
     if a.ndim == 0:
         v = a.item()
-        return float(v) if isinstance(v, float) else v
+        if isinstance(v, float):
+            # Strict JSON has no NaN/inf: null, as the status fields say why.
+            return v if np.isfinite(v) else None
+        return v
+    if np.issubdtype(a.dtype, np.floating):
+        return [to_jsonable(v) for v in a]
     return a.tolist()
 
 

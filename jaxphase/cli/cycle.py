@@ -4,7 +4,16 @@
 def add_parser(sub):
     from ._common import add_model_args
 
-    p = sub.add_parser("cycle", help="find the limit cycle: period, omega, Floquet multipliers")
+    p = sub.add_parser(
+        "cycle",
+        help="find the limit cycle: period, omega, Floquet multipliers",
+        description="Find the model's stable limit cycle (transient, then Newton shooting) and "
+        "print: period (model time units), omega = 2 pi / period (rad per time unit), y0 (the "
+        "phase-zero state: the maximum of the first state), the Floquet multipliers (the trivial "
+        "one is 1; the cycle is stable when the others have modulus < 1) and closure_error "
+        "(|phi_T(y0) - y0|, the shooting residual). belt-friction also prints the stick fraction "
+        "and the landing/release points; soft-impact (forced) the response's period multiple.",
+    )
     add_model_args(p)
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=run)
@@ -37,5 +46,16 @@ def run(args):
         print(dump_json(out))
     else:
         for k, v in out.items():
-            print(f"{k:20s} {v}")
+            print(f"{k:20s} {_text(v)}")
     return 0
+
+
+def _text(v) -> str:
+    """Human-readable values: complex numbers as a + bi, real ones without the + 0j."""
+    if isinstance(v, complex):
+        return f"{v.real:.10g}" if v.imag == 0 else f"{v.real:.10g}{v.imag:+.10g}i"
+    if isinstance(v, list):
+        return "[" + ", ".join(_text(x) for x in v) + "]"
+    if isinstance(v, float):
+        return f"{v:.15g}"
+    return str(v)

@@ -1,6 +1,9 @@
 """``jaxphase isochrons``: an isochron map written to disk as figures and data."""
 
 import os
+import sys
+
+import numpy as np
 
 
 def add_parser(sub):
@@ -11,7 +14,11 @@ def add_parser(sub):
         help="asymptotic-phase map on a grid: PNG figures + .npz data",
         description="Compute the asymptotic phase of every point of an N x N grid of initial "
         "conditions and write isochrons.png (phase field and isochrons), phase_surface.png, "
-        "phase_map.npz (grid, phase in rad, status codes) and summary.json to --out.",
+        "phase_map.npz (grid, phase in rad in [0, 2 pi) with zero at the cycle's maximum of the "
+        "first state, PhaseStatus codes: 0 CONVERGED, see docs/conventions.md) and summary.json "
+        "(model and parameters, settings, status counts, wall seconds of the map including "
+        "compilation) to --out. belt-friction (event mode) uses the exact event-driven map; "
+        "for forced models (soft-impact) the phase is relative to the forcing.",
     )
     add_model_args(p)
     p.add_argument("--grid", type=int, default=200, help="grid points per axis (default 200)")
@@ -21,31 +28,52 @@ def add_parser(sub):
         nargs=2,
         default=None,
         metavar=("LO", "HI"),
-        help="first-axis range (default: the cycle's extent, enlarged)",
+        help="first-axis range (default: the cycle's extent plus half of it on each side)",
     )
-    p.add_argument("--ylim", type=float, nargs=2, default=None, metavar=("LO", "HI"))
+    p.add_argument(
+        "--ylim",
+        type=float,
+        nargs=2,
+        default=None,
+        metavar=("LO", "HI"),
+        help="second-axis range (default as --xlim)",
+    )
     p.add_argument(
         "--axes",
         type=int,
         nargs=2,
         default=(0, 1),
         metavar=("I", "J"),
-        help="state components on the axes (models with > 2 states)",
+        help="state components on the axes (models with > 2 states; default 0 1)",
     )
     p.add_argument("--levels", type=int, default=10, help="number of isochron lines (default 10)")
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--chunk-size", type=int, default=20000)
+    p.add_argument(
+        "--chunk-size",
+        type=int,
+        default=20000,
+        help="points per compiled call; bounds memory (default 20000)",
+    )
     p.add_argument(
         "--resume",
         action="store_true",
         help="keep per-chunk checkpoints in OUT/chunks and resume from them",
     )
-    p.add_argument("--phase-tol", type=float, default=1e-9, help="target phase error in rad")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument(
+        "--phase-tol", type=float, default=1e-9, help="target phase error in rad (default 1e-9)"
+    )
+    p.add_argument(
+        "--rtol",
+        type=float,
+        default=1e-9,
+        help="solver relative and absolute tolerance (default 1e-9; the README benchmark uses "
+        "--rtol 1e-7 --phase-tol 1e-6, error ~3e-9 rad)",
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument(
         "--single-device",
         action="store_true",
-        help="do not shard the grid across devices (by default every JAX device is used;"
+        help="do not shard the grid across devices (by default every device of this process is used;"
         " on CPU the CLI exposes each core as a device)",
     )
     g = p.add_argument_group(
@@ -80,17 +108,26 @@ def run(args):
     from jaxphase import plot
 
     from . import CLIError
-    from ._common import dump_json, model_from_args
+    from ._common import dump_json, model_from_args, model_label
 
-    if args.grid < 2 or args.grid > 20000:
-        raise CLIError(f"--grid must be in [2, 20000], got {args.grid}")
+    _check_args(args, CLIError)
     rank = _start_processes(args, jp, CLIError)
     model = model_from_args(args)
-    cycle = jp.find_limit_cycle(model)
-    st = np.asarray(cycle.states)
     i, j = args.axes
     if not (0 <= i < model.n and 0 <= j < model.n and i != j):
         raise CLIError(f"--axes must be two distinct indices in [0, {model.n}), got {i} {j}")
+    belt = isinstance(model, jp.BeltFriction)
+    if belt and model.mode != "event":
+        raise CLIError(
+            "belt-friction: the CLI map uses the exact event model (--param mode=event); the "
+            "smoothed mode is stiff, see jp.smooth_phase_map and docs/stick-slip.md"
+        )
+    if belt:
+        hybrid = jp.find_hybrid_cycle(model)
+        cycle = hybrid.as_limit_cycle()
+    else:
+        cycle = jp.find_limit_cycle(model)
+    st = np.asarray(cycle.states)
 
     def default(k):
         lo, hi = st[:, k].min(), st[:, k].max()
@@ -99,37 +136,72 @@ def run(args):
 
     xlim = tuple(args.xlim) if args.xlim else default(i)
     ylim = tuple(args.ylim) if args.ylim else default(j)
-    os.makedirs(args.out, exist_ok=True)
-    pm = jp.isochron_map(
-        model,
-        cycle,
-        xlim,
-        ylim,
-        args.grid,
-        axes=(i, j),
-        chunk_size=args.chunk_size,
-        checkpoint_dir=os.path.join(args.out, "chunks") if args.resume else None,
-        progress=not args.no_progress,
-        phase_tol=args.phase_tol,
-        devices=None if args.single_device else "all",
-    )
+    if rank == 0:
+        os.makedirs(args.out, exist_ok=True)
+    devices = None if args.single_device else "all"
+    settings = {"rtol": args.rtol, "atol": args.rtol, "phase_tol": args.phase_tol}
+    if belt:
+        # Exact phases from the landing on the belt: phase_tol does not apply.
+        settings = {"rtol": args.rtol, "atol": args.rtol}
+        xs, ys = np.linspace(*xlim, args.grid), np.linspace(*ylim, args.grid)
+        pm = jp.hybrid_phase_map(model, hybrid, xs, ys, devices=devices, **settings)
+        pm.meta["seconds"] = pm.meta.pop("wall_s")
+        pm.meta["processes"] = 1
+    else:
+        pm = jp.isochron_map(
+            model,
+            cycle,
+            xlim,
+            ylim,
+            args.grid,
+            axes=(i, j),
+            chunk_size=args.chunk_size,
+            checkpoint_dir=os.path.join(args.out, "chunks") if args.resume else None,
+            progress=not args.no_progress,
+            devices=devices,
+            **settings,
+        )
     if rank != 0:  # process 0 writes the results
         print(json.dumps({"process": rank, "status": "done"}))
         return 0
     pm.save(os.path.join(args.out, "phase_map.npz"))
-    plot.phase_map(pm, cycle, levels=args.levels, path=os.path.join(args.out, "isochrons.png"))
+    label = model_label(model)
+    plot.phase_map(
+        pm,
+        cycle,
+        levels=args.levels,
+        path=os.path.join(args.out, "isochrons.png"),
+        title=f"Isochrons of {label}",
+    )
     plot.phase_surface(pm, path=os.path.join(args.out, "phase_surface.png"))
     summary = {
         "model": args.model,
+        "label": label,
+        "parameters": {k: v for k, v in model.parameters().items() if isinstance(v, float)},
         "grid": [args.grid, args.grid],
         "xlim": xlim,
         "ylim": ylim,
+        "axes": [i, j],
+        "settings": settings,
         "period": float(cycle.period),
         "status": pm.summary(),
-        "seconds": pm.meta["seconds"],
+        "seconds_including_compilation": pm.meta["seconds"],
         "processes": pm.meta["processes"],
         "files": ["isochrons.png", "phase_surface.png", "phase_map.npz"],
     }
+    notes = []
+    if isinstance(model, jp.AbstractForcedOscillator):
+        notes.append(
+            "forced model: the phase is relative to the forcing (2 pi j / m for a period-m "
+            "response); a period-1 response has phase 0 on its whole basin, and points attracted "
+            "elsewhere are MAX_TIME"
+        )
+    if belt:
+        notes.append("event model: exact phases from the first landing on the belt")
+    if notes:
+        summary["notes"] = notes
+        for n in notes:
+            print(f"jaxphase isochrons: note: {n}", file=sys.stderr)
     with open(os.path.join(args.out, "summary.json"), "w") as f:
         f.write(dump_json(summary))
     print(
@@ -137,7 +209,33 @@ def run(args):
             {"out": args.out, "status": pm.summary(), "seconds": round(pm.meta["seconds"], 3)}
         )
     )
+    converged = pm.summary().get("CONVERGED", 0)
+    if converged == 0:
+        raise RuntimeError(
+            f"no point converged ({pm.summary()}); the files were written. Check --xlim/--ylim "
+            "(the grid should surround the cycle) and docs/conventions.md for the status codes"
+        )
     return 0
+
+
+def _check_args(args, CLIError) -> None:
+    """Everything knowable from the arguments alone, before any computation."""
+    if args.grid < 2 or args.grid > 20000:
+        raise CLIError(f"--grid must be in [2, 20000], got {args.grid}")
+    for name in ("xlim", "ylim"):
+        lim = getattr(args, name)
+        if lim is not None and not (np.isfinite(lim).all() and lim[0] < lim[1]):
+            raise CLIError(f"--{name} must be LO HI with LO < HI, got {lim[0]:g} {lim[1]:g}")
+    if args.levels < 1:
+        raise CLIError(f"--levels must be >= 1, got {args.levels}")
+    if args.chunk_size < 1:
+        raise CLIError(f"--chunk-size must be >= 1, got {args.chunk_size}")
+    for name in ("phase_tol", "rtol"):
+        v = getattr(args, name)
+        if not (np.isfinite(v) and 0 < v < 1):
+            raise CLIError(f"--{name.replace('_', '-')} must be in (0, 1), got {v:g}")
+    if os.path.exists(args.out) and not os.path.isdir(args.out):
+        raise CLIError(f"--out {args.out!r} exists and is not a folder")
 
 
 def _start_processes(args, jp, CLIError) -> int:

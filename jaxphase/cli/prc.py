@@ -1,6 +1,7 @@
 """``jaxphase prc``: the infinitesimal PRC of a model, written to disk as a figure and data."""
 
 import os
+import sys
 
 METHODS = ("adjoint", "autodiff", "direct")
 
@@ -65,7 +66,7 @@ def run(args):
     from jaxphase import plot
 
     from . import CLIError
-    from ._common import dump_json, model_from_args
+    from ._common import dump_json, model_from_args, model_label, to_jsonable
 
     if not 4 <= args.num_points <= 100_000:
         raise CLIError(f"--num-points must be in [4, 100000], got {args.num_points}")
@@ -74,10 +75,24 @@ def run(args):
     if args.cycles < 1:
         raise CLIError(f"--cycles must be >= 1, got {args.cycles}")
     model = model_from_args(args)
-    cycle = jp.find_limit_cycle(model)
-    prc = jp.phase_response(
-        model, cycle, method=_method(args.method, args), num_points=args.num_points
-    )
+    if isinstance(model, jp.AbstractForcedOscillator):
+        raise CLIError(
+            f"{args.model} is a forced oscillator: its response is locked to the forcing, so it "
+            "has no autonomous phase response curve; see jp.reset_response (docs/soft-impact.md)"
+        )
+    if isinstance(model, jp.BeltFriction):
+        if model.mode != "event" or args.method != "adjoint" or args.compare:
+            raise CLIError(
+                "belt-friction: the PRC is the hybrid adjoint with saltation of the event model; "
+                "use --param mode=event --method adjoint (without --compare). The smoothed mode is "
+                "stiff and its PRC is compared with the hybrid one in docs/stick-slip.md"
+            )
+        cycle, prc = _hybrid_prc(model, args.num_points)
+    else:
+        cycle = jp.find_limit_cycle(model)
+        prc = jp.phase_response(
+            model, cycle, method=_method(args.method, args), num_points=args.num_points
+        )
     others, diffs = [], {}
     if args.compare:
         for name in METHODS:
@@ -93,7 +108,7 @@ def run(args):
         model,
         others=others,
         path=os.path.join(args.out, "prc.png"),
-        title=f"{type(model).__name__}: PRC ({args.method})",
+        title=f"{model_label(model)}: PRC ({args.method})",
     )
     theta, Z, status = np.asarray(prc.theta), np.asarray(prc.Z), np.asarray(prc.status)
     header = ",".join(["theta_rad"] + [f"Z_{s}" for s in model.state_names] + ["status"])
@@ -109,6 +124,14 @@ def run(args):
         "model": args.model,
         "parameters": {k: v for k, v in model.parameters().items() if isinstance(v, float)},
         "method": args.method,
+        "settings": {
+            "num_points": args.num_points,
+            **(
+                {"amplitude": args.amplitude, "cycles": args.cycles}
+                if args.method == "direct"
+                else {}
+            ),
+        },
         "period": float(cycle.period),
         "omega": float(cycle.omega),
         "units": "Z in rad of phase per unit state; theta in rad, zero at the max of state 0",
@@ -123,13 +146,60 @@ def run(args):
         f.write(dump_json(out))
     print(
         json.dumps(
-            {
-                "out": args.out,
-                "method": args.method,
-                "status": prc.summary(),
-                "normalisation_error": float(prc.normalisation_error),
-                "max_abs_difference_to": diffs,
-            }
+            to_jsonable(
+                {
+                    "out": args.out,
+                    "method": args.method,
+                    "status": prc.summary(),
+                    "normalisation_error": float(prc.normalisation_error),
+                    "max_abs_difference_to": diffs,
+                }
+            )
         )
     )
+    ok = status == 0
+    if not ok.any():
+        raise RuntimeError(
+            f"no phase succeeded ({prc.summary()}); the files were written, with NaN Z. "
+            + _hint(args)
+        )
+    if not ok.all():
+        print(
+            f"jaxphase prc: warning: {int((~ok).sum())} of {ok.size} phases failed "
+            f"({prc.summary()}); their Z is NaN. " + _hint(args),
+            file=sys.stderr,
+        )
     return 0
+
+
+def _hint(args) -> str:
+    if args.method == "direct":
+        return "For the direct method try a smaller --amplitude or more --cycles."
+    return "See docs/prc.md for the status codes."
+
+
+def _hybrid_prc(model, num_points):
+    """The event model's hybrid iPRC (adjoint + saltation) on a uniform phase grid."""
+    import jax.numpy as jnp
+
+    import jaxphase as jp
+    from jaxphase._interp import TWO_PI
+    from jaxphase._prc.base import PRC
+
+    cyc = jp.find_hybrid_cycle(model)
+    theta = jnp.arange(num_points) * (TWO_PI / num_points)
+    Z = cyc.prc(theta)
+    # Z . F = omega on the cycle's own samples (F: the cycle's velocity, exact on the stick).
+    dots = jnp.sum(cyc.Z * cyc.velocities, 1)
+    resid = jnp.max(jnp.abs(dots - cyc.omega)) / cyc.omega
+    dZ = (jnp.roll(Z, -1, axis=0) - jnp.roll(Z, 1, axis=0)) / (2 * TWO_PI / num_points)
+    prc = PRC(
+        theta=theta,
+        Z=Z,
+        dZ=dZ,
+        omega=cyc.omega,
+        status=jnp.zeros(num_points, dtype=int),
+        normalisation_error=resid,
+        method="hybrid adjoint + saltation",
+    )
+    return cyc.as_limit_cycle(), prc

@@ -9,6 +9,11 @@ def add_parser(sub):
     p = sub.add_parser(
         "return-times",
         help="return-time statistics of a noisy oscillator to the three sections of the paper",
+        description="Simulate --paths independent noisy paths of --cycles periods each (after a "
+        "3-period transient) and print, for each of the paper's three sections (Sigma1: x = 0, "
+        "Sigma2: x' = 0, Sigma3: x + x' = 0.1 with x' > 0), the mean, standard deviation and "
+        "standard error of the return times in model time units, the number of returns and a "
+        "status. Reproducible from --seed. Models and parameters: `jaxphase models`.",
     )
     p.add_argument(
         "--model",
@@ -30,7 +35,9 @@ def add_parser(sub):
     )
     p.add_argument("--paths", type=int, default=16, help="independent paths (default 16)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    p.add_argument("--dt", type=float, default=0.005, help="time step (default 0.005)")
+    p.add_argument(
+        "--dt", type=float, default=0.005, help="fixed time step, model time units (default 0.005)"
+    )
     p.add_argument(
         "--scheme",
         choices=["sra1", "euler"],
