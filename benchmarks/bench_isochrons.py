@@ -1,4 +1,5 @@
-"""Benchmark: a 200 x 200 Van der Pol (mu = 1) isochron map on [-3, 3]^2 at 1e-6 rad.
+"""Benchmark: a 200 x 200 Van der Pol (mu = 1) isochron map on [-3, 3]^2 at the benchmark
+settings (rtol = atol = 1e-7, phase_tol 1e-6; target error 1e-6 rad, measured 2.5e-9).
 
 Times, in the same run:
 1. jaxphase (`isochron_map`), compile reported separately (first call minus steady call);
@@ -72,7 +73,7 @@ def main():
         "points": n,
     }
 
-    # 1. jaxphase, at settings for 1e-6 rad and at the library defaults (1e-9).
+    # 1. jaxphase, at the benchmark settings (target 1e-6 rad) and at the library defaults.
     variants = [
         ("jaxphase_1e-6", dict(rtol=1e-7, atol=1e-7, phase_tol=1e-6)),
         ("jaxphase_default", {}),

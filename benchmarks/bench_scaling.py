@@ -2,7 +2,8 @@
 
 Each device count runs in its own process (JAX fixes the device count at start-up; on CPU,
 `--xla_force_host_platform_device_count=N` exposes N host devices). Van der Pol mu = 1 on
-[-3, 3]^2 at the 1e-6 rad settings (rtol 1e-8, phase_tol 1e-7). Compile time is excluded: each
+[-3, 3]^2 at the benchmark settings (rtol = atol = 1e-7, phase_tol 1e-6, as bench_isochrons.py;
+max error 2.5e-9 rad). Compile time is excluded: each
 size is run once to compile, then timed.
 
 Usage: python benchmarks/bench_scaling.py [--sides 50 100 200 400 800] [--devices 1 2]
@@ -25,7 +26,7 @@ import json, sys, time
 import numpy as np, jax, jaxphase as jp
 sides = json.loads(sys.argv[1])
 m = jp.VanDerPol(); c = jp.find_limit_cycle(m)
-kw = dict(rtol=1e-8, atol=1e-8, phase_tol=1e-7, progress=False, chunk_size=40000)
+kw = dict(rtol=1e-7, atol=1e-7, phase_tol=1e-6, progress=False, chunk_size=40000)
 if len(jax.devices()) > 1:
     kw["devices"] = "all"
 out = []
@@ -69,7 +70,8 @@ def main():
     lines = [
         f"# Isochron-map scaling ({a.tag}: {runs[0]['platform']})",
         "",
-        "Van der Pol mu = 1 on [-3, 3]^2, 1e-6 rad settings, steady runs (compile excluded).",
+        "Van der Pol mu = 1 on [-3, 3]^2, benchmark settings (rtol = atol = 1e-7, phase_tol 1e-6),"
+        " steady runs (compile excluded).",
         "",
         head + " |",
         "|---|---|" + "---|" * len(runs),

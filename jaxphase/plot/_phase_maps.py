@@ -100,13 +100,20 @@ def phase_surface(pm, *, path=None, title=None, elev=35, azim=-125):
     """Fig. 6a: the asymptotic phase as a surface over the initial-condition plane."""
     fig = __import__("matplotlib.pyplot").pyplot.figure(figsize=(7, 5.5))
     ax = fig.add_subplot(projection="3d")
-    X, Y = np.meshgrid(np.asarray(pm.x), np.asarray(pm.y))
-    ph = np.asarray(pm.phase)
-    stride = max(1, ph.shape[0] // 120)
+    stride = max(1, np.asarray(pm.phase).shape[0] // 120)
+    X, Y = np.meshgrid(np.asarray(pm.x)[::stride], np.asarray(pm.y)[::stride])
+    ph = np.array(pm.phase, dtype=float)[::stride, ::stride]
+    # The 0/2 pi cut is a jump of the phase, not a wall: leave the cells across it out.
+    cut = np.zeros(ph.shape, bool)
+    jx = np.abs(np.diff(ph, axis=1)) > np.pi
+    jy = np.abs(np.diff(ph, axis=0)) > np.pi
+    cut[:, 1:] |= jx
+    cut[1:, :] |= jy
+    ph[cut] = np.nan
     surf = ax.plot_surface(
-        X[::stride, ::stride],
-        Y[::stride, ::stride],
-        ph[::stride, ::stride],
+        X,
+        Y,
+        ph,
         cmap=PHASE_CMAP,
         vmin=0,
         vmax=TWO_PI,

@@ -64,12 +64,14 @@ def prc_curve(
     for k, other in enumerate(others):
         th, Zo = np.asarray(other.theta), np.asarray(other.Z)
         step = max(1, len(th) // 48)
+        # Stagger each method's samples, so that methods that agree do not hide each other.
+        start = (k * step) // max(1, len(others))
         for i in range(n):
             if np.all(np.isnan(Zo[:, i])):
                 continue
             ax.plot(
-                th[::step],
-                Zo[::step, i],
+                th[start::step],
+                Zo[start::step, i],
                 markers[k % len(markers)],
                 ms=4,
                 mfc="none",
