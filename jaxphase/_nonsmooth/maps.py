@@ -66,7 +66,7 @@ def hybrid_phase_map(
         "mode": "event",
         "period": float(cycle.period),
         "method": "event-driven until landing on the belt (exact phase)",
-        "wall_s": wall,
+        "seconds": wall,
         "hybrid_status": {s.name: int(np.sum(hs == s)) for s in HybridStatus if np.any(hs == s)},
         **{k: float(v) for k, v in kwargs.items() if isinstance(v, (int, float))},
     }
@@ -98,7 +98,7 @@ def smooth_phase_map(model, cycle, x, y, **kwargs):
         "mode": "smooth",
         "eps": float(model.eps),
         "period": float(cycle.period),
-        "wall_s": wall,
+        "seconds": wall,
         "method": "jaxphase.asymptotic_phase",
     }
     return PhaseMap(

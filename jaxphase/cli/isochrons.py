@@ -145,7 +145,6 @@ def run(args):
         settings = {"rtol": args.rtol, "atol": args.rtol}
         xs, ys = np.linspace(*xlim, args.grid), np.linspace(*ylim, args.grid)
         pm = jp.hybrid_phase_map(model, hybrid, xs, ys, devices=devices, **settings)
-        pm.meta["seconds"] = pm.meta.pop("wall_s")
         pm.meta["processes"] = 1
     else:
         pm = jp.isochron_map(
