@@ -23,6 +23,7 @@ import diffrax as dfx
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optimistix as optx
 from jaxtyping import Array, Float, Int
 
@@ -140,9 +141,7 @@ class _Carry(eqx.Module):
     ys: Array
 
 
-def _run_one(
-    model, y0, t0, t1, ts, *, stop_at_land, rtol, atol, max_steps, max_segments, escape_amplitude
-):
+def _init_one(model, y0, t0, ts, stop_at_land):
     finite = jnp.all(jnp.isfinite(y0))
     y0 = jnp.where(finite, y0, jnp.array([1.0, 0.0]))
     stuck, side = initial_mode(model, y0)
@@ -163,12 +162,32 @@ def _run_one(
         nseg=jnp.zeros((), int),
         ys=ys0,
     )
+    return c0
+
+
+def _loop_one(
+    model,
+    c0,
+    t1,
+    ts,
+    rounds,
+    *,
+    stop_at_land,
+    rtol,
+    atol,
+    max_steps,
+    max_segments,
+    escape_amplitude,
+):
+    """Advance one trajectory by at most ``rounds`` segments (stick or slip arcs)."""
     v, x_rel = model.v, model.x_release
     scale = jnp.sqrt(model.m / model.k)
-    chunk = model.period_hint
+    chunk = model.period_hint * _SLIP_CHUNK
+
+    limit = c0.nseg + rounds
 
     def cond(c):
-        return c.status == _RUNNING
+        return (c.status == _RUNNING) & (c.nseg < limit)
 
     def body(c):
         # Stick: exact, ends at the release point or at t1.
@@ -236,7 +255,10 @@ def _run_one(
             ys=ys,
         )
 
-    c = jax.lax.while_loop(cond, body, c0)
+    return jax.lax.while_loop(cond, body, c0)
+
+
+def _finish_one(c):
     failed = (c.status == HybridStatus.SOLVER_FAILED) | (c.status == HybridStatus.INVALID_INPUT)
     ys = jnp.where(failed, jnp.nan, c.ys)
     return HybridRun(
@@ -245,15 +267,30 @@ def _run_one(
 
 
 @eqx.filter_jit
-def _run_batch(
-    model, y0s, t0, t1, ts, stop_at_land, rtol, atol, max_steps, max_segments, escape_amplitude
+def _init_batch(model, y0s, t0, ts, stop_at_land):
+    return jax.vmap(lambda y: _init_one(model, y, t0, ts, stop_at_land))(y0s)
+
+
+@eqx.filter_jit
+def _loop_batch(
+    model,
+    carry,
+    t1,
+    ts,
+    rounds,
+    stop_at_land,
+    rtol,
+    atol,
+    max_steps,
+    max_segments,
+    escape_amplitude,
 ):
-    fn = lambda y: _run_one(
+    fn = lambda c: _loop_one(
         model,
-        y,
-        t0,
+        c,
         t1,
         ts,
+        rounds,
         stop_at_land=stop_at_land,
         rtol=rtol,
         atol=atol,
@@ -261,7 +298,57 @@ def _run_batch(
         max_segments=max_segments,
         escape_amplitude=escape_amplitude,
     )
-    return jax.vmap(fn)(y0s)
+    return jax.vmap(fn)(carry)
+
+
+@eqx.filter_jit
+def _finish_batch(carry):
+    return jax.vmap(_finish_one)(carry)
+
+
+def _drive(model, flat, t0, t1, ts, stop_at_land, place, **settings):
+    """The whole batch for a few segments, then only the trajectories still running, moved to
+    smaller (power-of-two) batches: under vmap every lane of a while loop runs until the slowest
+    ends, so without compaction each point would pay for the most eventful trajectory."""
+    run = lambda carry, rounds: _loop_batch(
+        model, carry, t1, ts, jnp.asarray(rounds), stop_at_land, **settings
+    )
+    carry = _init_batch(model, put_batch(flat, place), t0, ts, stop_at_land)
+    n = flat.shape[0]
+    if isinstance(flat, jax.core.Tracer) or n <= _COMPACT_MIN:
+        return _finish_batch(run(carry, _NO_LIMIT))
+    carry = run(carry, _FIRST_ROUNDS)
+    status = np.array(carry.status)
+    while True:
+        idx = np.nonzero(status == _RUNNING)[0]
+        if idx.size == 0:
+            break
+        m = max(_COMPACT_MIN, 1 << (int(idx.size) - 1).bit_length())
+        if place is not None:
+            m = place.round_up(m)
+        if m >= n:  # not worth a new compile: keep going on the same batch
+            carry = run(carry, _NO_LIMIT)
+            status = np.array(carry.status)
+            continue
+        # Pad with a finished trajectory (its loop exits at once).
+        done_row = int(np.nonzero(status != _RUNNING)[0][0])
+        pad = np.concatenate([idx, np.full(m - idx.size, done_row)])
+        sub = jax.tree_util.tree_map(lambda x, p=pad: x[p], carry)
+        last = m <= _COMPACT_MIN
+        sub = run(put_batch(sub, place), _NO_LIMIT if last else _NEXT_ROUNDS)
+        carry = jax.tree_util.tree_map(lambda x, y, i=idx: x.at[i].set(y[: i.size]), carry, sub)
+        status = np.array(carry.status)
+    return _finish_batch(carry)
+
+
+#: Longest slip arc integrated in one segment, in periods: under vmap every lane steps until
+#: the longest arc in the batch ends, so long arcs (far from the cycle) are cut into pieces
+#: that the compaction below moves to small batches.
+_SLIP_CHUNK = 0.125
+
+#: Compaction schedule: segments for the whole batch, then for each smaller batch; batches of
+#: at most _COMPACT_MIN trajectories run to the end.
+_FIRST_ROUNDS, _NEXT_ROUNDS, _COMPACT_MIN, _NO_LIMIT = 5, 4, 512, 2**30
 
 
 def hybrid_simulate(
@@ -329,18 +416,19 @@ def hybrid_simulate(
     # Sharded by layout (GSPMD), not shard_map: diffrax's event root-find closure-converts its
     # function, which rejects shard_map's manual-axis avals. Every trajectory is integrated on
     # its own, so sharded results equal the one-device ones to round-off.
-    out = _run_batch(
+    out = _drive(
         model,
-        put_batch(flat, place),
+        flat,
         jnp.asarray(t0, float),
         jnp.asarray(t1, float),
         ts,
         stop_at_land,
-        jnp.asarray(rtol, float),
-        jnp.asarray(atol, float),
-        max_steps,
-        jnp.asarray(max_segments),
-        jnp.asarray(escape_amplitude, float),
+        place,
+        rtol=jnp.asarray(rtol, float),
+        atol=jnp.asarray(atol, float),
+        max_steps=max_steps,
+        max_segments=jnp.asarray(max_segments),
+        escape_amplitude=jnp.asarray(escape_amplitude, float),
     )
     return jax.tree_util.tree_map(lambda a: a[:n].reshape(*batch, *a.shape[1:]), out)
 
