@@ -112,11 +112,13 @@ def main():
         t0 = time.perf_counter()
         pm_d = jp.hybrid_phase_map(model, cyc, xs, ys, devices="all")
         run_d = time.perf_counter() - t0
-        same = bool(np.array_equal(np.asarray(pm_d.phase), np.asarray(pm.phase), equal_nan=True))
+        diff = float(np.nanmax(np.abs(wrap(np.asarray(pm_d.phase) - np.asarray(pm.phase)))))
+        same_status = bool(np.array_equal(np.asarray(pm_d.status), np.asarray(pm.status)))
         sharded = {"devices": len(jax.devices()), "first_call_s": first_d, "run_s": run_d}
-        sharded["bitwise_equal_to_one_device"] = same
+        sharded["max_abs_diff_vs_one_device_rad"] = diff
+        sharded["same_status"] = same_status
         out["event_map_sharded"] = sharded
-        print(f"sharded over {len(jax.devices())} devices: run {run_d:.2f} s, equal: {same}")
+        print(f"sharded over {len(jax.devices())} devices: run {run_d:.2f} s, max diff {diff:.1e}")
 
     # ---- scipy event loop on a random subset, same rtol ----------------------------------
     rng = np.random.default_rng(0)
@@ -239,8 +241,9 @@ def main():
         lines.append(
             f"| {n}x{n}, sharded over {sharded['devices']} devices | {sharded['run_s']:.2f} | "
             f"{sharded['first_call_s'] - sharded['run_s']:.1f} | | | "
-            f"{sharded['speedup_vs_scipy']:.0f}x | bit-for-bit the one-device map: "
-            f"{sharded['bitwise_equal_to_one_device']} |"
+            f"{sharded['speedup_vs_scipy']:.0f}x | vs the one-device map: "
+            f"{sharded['max_abs_diff_vs_one_device_rad']:.1e} rad, same statuses: "
+            f"{sharded['same_status']} |"
         )
     lines += [
         "",

@@ -160,46 +160,26 @@ def run_engine(
     )
 
 
-def run_engine_on(
-    place,
-    model,
-    sections,
-    scheme,
-    y0,
-    keys,
-    dt,
-    t0,
-    transient,
-    strobe_period,
-    args,
-    num_chunks,
-    chunk_len: int,
-    max_store: int,
-    max_strobe: int,
-) -> EngineOutput:
-    """`run_engine` with the paths sharded across ``place``'s devices (``None``: one device).
+def run_engine_on(place, *engine_args) -> EngineOutput:
+    """`run_engine(*engine_args)` with the paths sharded across ``place``'s devices (``None``:
+    one device).
 
     Paths are independent and each one's noise comes from its own key, so every device runs
     the engine on its slice with no communication and the result is bit-for-bit the
     one-device result.
     """
     if place is None:
-        return run_engine(
-            model, sections, scheme, y0, keys, dt, t0, transient, strobe_period, args,
-            num_chunks, chunk_len, max_store, max_strobe,
-        )  # fmt: skip
-    rep = (model, sections, scheme, dt, t0, transient, strobe_period, args, num_chunks)
+        return run_engine(*engine_args)
+    model, sections, scheme, y0, keys, *traced, chunk_len, max_store, max_strobe = engine_args
+    rep = (model, sections, scheme, *traced)
     return _sharded_engine(place, (y0, keys), rep, chunk_len, max_store, max_strobe)
 
 
 @eqx.filter_jit
 def _sharded_engine(place, batched, rep, chunk_len, max_store, max_strobe):
     def fn(b, r):
-        model, sections, scheme, dt, t0, transient, strobe_period, args, num_chunks = r
-        return run_engine(
-            model, sections, scheme, b[0], b[1], dt, t0, transient, strobe_period, args,
-            num_chunks, chunk_len, max_store, max_strobe,
-        )  # fmt: skip
+        model, sections, scheme, *traced = r
+        return run_engine(model, sections, scheme, *b, *traced, chunk_len, max_store, max_strobe)
 
     return shard_batch(fn, batched, rep, place=place)
 
