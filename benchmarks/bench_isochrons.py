@@ -74,14 +74,17 @@ def main():
     }
 
     # 1. jaxphase, at the benchmark settings (target 1e-6 rad) and at the library defaults.
+    bench = dict(rtol=1e-7, atol=1e-7, phase_tol=1e-6)
+    # Looser settings whose error is still below the scipy loop's (checked below, reported).
+    matched = dict(rtol=1e-6, atol=1e-6, phase_tol=1e-5)
     variants = [
-        ("jaxphase_1e-6", dict(rtol=1e-7, atol=1e-7, phase_tol=1e-6)),
+        ("jaxphase_1e-6", bench),
         ("jaxphase_default", {}),
+        ("jaxphase_scipy_accuracy", matched),
     ]
     if len(jax.devices()) > 1:  # e.g. XLA_FLAGS=--xla_force_host_platform_device_count=2
-        variants.append(
-            ("jaxphase_1e-6_all_devices", dict(rtol=1e-7, atol=1e-7, phase_tol=1e-6, devices="all"))
-        )
+        variants.append(("jaxphase_1e-6_all_devices", dict(bench, devices="all")))
+        variants.append(("jaxphase_scipy_accuracy_all_devices", dict(matched, devices="all")))
     for label, kw in variants:
         t0 = time.perf_counter()
         pm = jp.isochron_map(model, cycle, (-3, 3), (-3, 3), a.grid, progress=False, **kw)
@@ -154,46 +157,59 @@ def main():
     }
     print("brute", results["brute_vmap"])
 
+    sp_s, br_s = results["scipy_loop"]["extrapolated_s"], results["brute_vmap"]["extrapolated_s"]
+    sp_err = results["scipy_loop"]["max_err_rad_subset"]
+    for label, _ in variants:
+        v = results[label]
+        v["scipy_over_this"] = sp_s / v["run_s"]
+        v["brute_over_this"] = br_s / v["run_s"]
+        v["at_least_as_accurate_as_scipy"] = v["max_err_rad_subset"] <= sp_err
     j = results["jaxphase_1e-6"]["run_s"]
     results["ratios"] = {
-        "scipy_loop_over_jaxphase": results["scipy_loop"]["extrapolated_s"] / j,
-        "brute_vmap_over_jaxphase": results["brute_vmap"]["extrapolated_s"] / j,
+        "scipy_loop_over_jaxphase": sp_s / j,
+        "brute_vmap_over_jaxphase": br_s / j,
     }
     if "jaxphase_1e-6_all_devices" in results:
         jd = results["jaxphase_1e-6_all_devices"]["run_s"]
-        results["ratios"]["scipy_loop_over_jaxphase_all_devices"] = (
-            results["scipy_loop"]["extrapolated_s"] / jd
-        )
-        results["ratios"]["brute_vmap_over_jaxphase_all_devices"] = (
-            results["brute_vmap"]["extrapolated_s"] / jd
-        )
+        results["ratios"]["scipy_loop_over_jaxphase_all_devices"] = sp_s / jd
+        results["ratios"]["brute_vmap_over_jaxphase_all_devices"] = br_s / jd
     print(results["ratios"])
     os.makedirs(a.out, exist_ok=True)
     with open(os.path.join(a.out, "isochrons.json"), "w") as f:
         json.dump(results, f, indent=2)
     r = results
-    alldev = ""
-    if "jaxphase_1e-6_all_devices" in r:
-        d = r["jaxphase_1e-6_all_devices"]
-        alldev = (
-            f"| jaxphase, 1e-6 settings, sharded over {len(jax.devices())} devices | "
-            f"{d['run_s']:.2f} s | {d['compile_s']:.1f} s | {d['points_per_s']:.0f} | "
-            f"{d['max_err_rad_subset']:.1e} | {r['jaxphase_1e-6']['run_s'] / d['run_s']:.2f} "
-            f"(vs scipy {r['ratios']['scipy_loop_over_jaxphase_all_devices']:.0f}x, vs brute "
-            f"{r['ratios']['brute_vmap_over_jaxphase_all_devices']:.0f}x) |\n"
+    names = {
+        "jaxphase_1e-6": "jaxphase, benchmark settings (rtol 1e-7, phase_tol 1e-6), 1 device",
+        "jaxphase_1e-6_all_devices": f"jaxphase, benchmark settings, {len(jax.devices())} devices",
+        "jaxphase_default": "jaxphase, library defaults (rtol 1e-9, phase_tol 1e-9), 1 device",
+        "jaxphase_scipy_accuracy": "jaxphase, scipy's accuracy (rtol 1e-6, phase_tol 1e-5), 1 device",
+        "jaxphase_scipy_accuracy_all_devices": f"jaxphase, scipy's accuracy, {len(jax.devices())} devices",
+    }
+    rows = []
+    for label, _ in variants:
+        v = r[label]
+        rows.append(
+            f"| {names[label]} | {v['run_s']:.2f} s | {v['compile_s']:.1f} s | "
+            f"{v['points_per_s']:.0f} | {v['max_err_rad_subset']:.1e} | "
+            f"{v['scipy_over_this']:.0f}x | {v['brute_over_this']:.0f}x |"
         )
-    md = f"""# Isochron map benchmark (Van der Pol mu = 1, {a.grid} x {a.grid} on [-3, 3]^2)
+    md = (
+        f"""# Isochron map benchmark (Van der Pol mu = 1, {a.grid} x {a.grid} on [-3, 3]^2)
 
 Machine: {r["machine"]}. Times are wall-clock medians of {a.repeats} steady runs; compile separately.
 Errors are max |phase - reference| on {a.subset} random grid points (reference: rtol 1e-12).
+The peers run in the same process. "scipy's accuracy" rows use settings whose measured error is
+at most the scipy loop's ({sp_err:.1e} rad).
 
-| method | time for the grid | compile | points/s | max error (rad) | speed-up of jaxphase (1 device) |
-|---|---|---|---|---|---|
-| jaxphase, 1e-6 settings (rtol 1e-7, phase_tol 1e-6) | {r["jaxphase_1e-6"]["run_s"]:.2f} s | {r["jaxphase_1e-6"]["compile_s"]:.1f} s | {r["jaxphase_1e-6"]["points_per_s"]:.0f} | {r["jaxphase_1e-6"]["max_err_rad_subset"]:.1e} | 1 |
-| jaxphase, defaults (rtol 1e-9, phase_tol 1e-9) | {r["jaxphase_default"]["run_s"]:.2f} s | {r["jaxphase_default"]["compile_s"]:.1f} s | {r["jaxphase_default"]["points_per_s"]:.0f} | {r["jaxphase_default"]["max_err_rad_subset"]:.1e} | {r["jaxphase_1e-6"]["run_s"] / r["jaxphase_default"]["run_s"]:.2f} |
-{alldev}| scipy `solve_ivp` DOP853 loop (rtol 1e-8, 8 periods, {a.subset} points, extrapolated) | {r["scipy_loop"]["extrapolated_s"]:.0f} s | - | {n / r["scipy_loop"]["extrapolated_s"]:.1f} | {r["scipy_loop"]["max_err_rad_subset"]:.1e} | {r["ratios"]["scipy_loop_over_jaxphase"]:.0f}x |
-| brute force `vmap(diffeqsolve)` Tsit5 to t = 200 ({m} points, extrapolated) | {r["brute_vmap"]["extrapolated_s"]:.1f} s | {r["brute_vmap"]["compile_s"]:.1f} s | {n / r["brute_vmap"]["extrapolated_s"]:.0f} | {r["brute_vmap"]["max_err_rad_subset"]:.1e} | {r["ratios"]["brute_vmap_over_jaxphase"]:.0f}x |
+| method | time for the grid | compile | points/s | max error (rad) | scipy loop / this | brute force / this |
+|---|---|---|---|---|---|---|
 """
+        + "\n".join(rows)
+        + f"""
+| scipy `solve_ivp` DOP853 loop (rtol 1e-8, 8 periods, {a.subset} points, extrapolated) | {sp_s:.0f} s | - | {n / sp_s:.1f} | {sp_err:.1e} | 1 | |
+| brute force `vmap(diffeqsolve)` Tsit5 to t = 200 ({m} points, extrapolated) | {br_s:.1f} s | {r["brute_vmap"]["compile_s"]:.1f} s | {n / br_s:.0f} | {r["brute_vmap"]["max_err_rad_subset"]:.1e} | | 1 |
+"""
+    )
     with open(os.path.join(a.out, "isochrons.md"), "w") as f:
         f.write(md)
     print(md)

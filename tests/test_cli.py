@@ -37,6 +37,10 @@ def test_cycle_json(capsys):
         (["isochrons", "--chunk-size", "0", "--out", "x"], "--chunk-size must be >= 1"),
         (["isochrons", "--phase-tol", "0", "--out", "x"], "--phase-tol must be in (0, 1)"),
         (["cycle", "--param", "mu=abc"], "--param mu must be a number, got 'abc'"),
+        (
+            ["prc", "--method", "direct", "--amplitude", "-1e-4", "--out", "x"],
+            "--amplitude must be > 0",
+        ),
         (["prc", "--model", "soft-impact", "--out", "x"], "soft-impact is a forced oscillator"),
         (
             ["isochrons", "--model", "belt-friction", "--param", "mode=smooth", "--out", "x"],

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import re
 import sys
 
 #: Subcommand modules, in the order ``--help`` lists them.
@@ -33,7 +34,15 @@ def build_parser() -> argparse.ArgumentParser:
                 continue
             raise
         mod.add_parser(sub)
+    for p in (parser, *sub.choices.values()):
+        # argparse takes "-1e-4" for an option, not a value ("expected one argument"): let it
+        # read numbers in exponent notation as numbers, so the flag's own check can name them.
+        if hasattr(p, "_negative_number_matcher"):
+            p._negative_number_matcher = _NEGATIVE_NUMBER
     return parser
+
+
+_NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
 
 
 def _use_all_cores() -> None:
