@@ -14,7 +14,7 @@ import optimistix as optx
 from jaxtyping import Array, ArrayLike, Float, Int, PyTree
 
 from ._integrate import solve
-from ._interp import TWO_PI, hermite, linear
+from ._interp import TWO_PI, hermite, periodic_slopes
 from ._models.base import AbstractOscillator
 from ._status import CYCLE_MESSAGES, CycleStatus
 
@@ -126,8 +126,10 @@ class LimitCycle(eqx.Module):
         return hermite(self.states, self.velocities / self.omega, theta)
 
     def prc(self, theta: Float[ArrayLike, " *batch"]) -> Float[Array, "*batch n"]:
-        """The infinitesimal PRC ``Z(theta)`` (linear interpolation of the adjoint samples)."""
-        return linear(self.Z, jnp.asarray(theta, dtype=float))
+        """The infinitesimal PRC ``Z(theta)`` (rad per unit state), by periodic cubic Hermite
+        interpolation of the adjoint samples with fourth-order difference slopes (error
+        O(h^4), h = 2 pi / num_points: ~1e-13 relative on 8192 smooth samples)."""
+        return hermite(self.Z, periodic_slopes(self.Z), jnp.asarray(theta, dtype=float))
 
     def shift(self, dtheta: float) -> LimitCycle:
         """The same cycle with phase zero moved to the current phase ``dtheta``."""
@@ -136,7 +138,7 @@ class LimitCycle(eqx.Module):
         return eqx.tree_at(
             lambda c: (c.y0, c.states, c.velocities, c.Z),
             self,
-            (states[0], states, vel * self.omega, linear(self.Z, theta)),
+            (states[0], states, vel * self.omega, self.prc(theta)),
         )
 
     def __check_init__(self):

@@ -45,6 +45,14 @@ def hermite(values, slopes, theta, *, derivatives: int = 0):
     return val, d1, d2
 
 
+def periodic_slopes(values):
+    """d values / d theta at the samples of a periodic function sampled uniformly on [0, 2 pi):
+    fourth-order central differences, so `hermite` with these slopes is fourth order too."""
+    h = TWO_PI / values.shape[0]
+    r = lambda k: jnp.roll(values, k, axis=0)
+    return (r(2) - 8 * r(1) + 8 * r(-1) - r(-2)) / (12 * h)
+
+
 def linear(values, theta):
     """Periodic linear interpolation of ``values`` (M, n) at ``theta`` (any shape)."""
     m = values.shape[0]

@@ -13,7 +13,7 @@ import optimistix as optx
 from jaxtyping import Array, ArrayLike, Float, Int, PyTree
 
 from ._cycle import LimitCycle
-from ._interp import TWO_PI, hermite, linear
+from ._interp import TWO_PI, hermite
 from ._models.base import AbstractOscillator
 from ._sharding import DevicesLike, put_batch, resolve_devices
 from ._status import PhaseStatus
@@ -79,7 +79,7 @@ def phase_estimate(cycle: LimitCycle, y: Float[Array, "N n"]):
     gamma(theta*))`` at the nearest cycle point ``theta*``. Error O(distance^2)."""
     theta, dist = project_to_cycle(cycle, y)
     g = hermite(cycle.states, cycle.velocities / cycle.omega, theta)
-    z = linear(cycle.Z, theta)
+    z = cycle.prc(theta)
     return theta + jnp.sum(z * (y - g), 1), dist
 
 

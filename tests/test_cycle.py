@@ -1,3 +1,4 @@
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -106,3 +107,22 @@ def test_bad_arguments():
         jp.find_limit_cycle(jp.VanDerPol(), period_guess=-3.0)
     with pytest.raises(ValueError, match="model must be a jaxphase oscillator"):
         jp.find_limit_cycle(lambda t, y, a: y)
+
+
+def test_prc_interpolation_is_fourth_order():
+    """``LimitCycle.prc`` between the samples: Hermite with fourth-order difference slopes.
+
+    Off-grid phases of the Stuart-Landau cycle (c = 1) against the closed form. The samples are
+    accurate to ~1e-9 (the solves); the interpolant must add nothing visible on top. Linear
+    interpolation would add h^2 |Z''| / 8 ~ 1e-7 at 8192 samples and, at 256 samples, the
+    Hermite error must drop 16x when the sample count doubles (O(h^4))."""
+    model = jp.StuartLandau(omega=2.0, c=1.0)
+    cycle = jp.find_limit_cycle(model)
+    th = np.random.default_rng(3).uniform(0, 2 * np.pi, 500)
+    exact = np.asarray(model.exact_prc(th))
+    assert np.max(np.abs(np.asarray(cycle.prc(th)) - exact)) < 2e-9
+    errs = []
+    for m in (128, 256):
+        coarse = eqx.tree_at(lambda c: c.Z, cycle, cycle.Z[:: cycle.num_points // m])
+        errs.append(np.max(np.abs(np.asarray(coarse.prc(th)) - exact)))
+    assert 12 < errs[0] / errs[1] < 20, errs
