@@ -119,7 +119,7 @@ from ._forced import (
     response_phase as response_phase,
     stroboscopic_map as stroboscopic_map,
 )
-from ._sweep import CycleSweep as CycleSweep, cycle_sweep as cycle_sweep
+from ._sweep import CycleSweep as CycleSweep, cycle_grid as cycle_grid, cycle_sweep as cycle_sweep
 
 
 def __getattr__(name):

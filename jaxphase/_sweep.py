@@ -17,20 +17,23 @@ from ._status import CycleStatus
 
 
 class CycleSweep(eqx.Module):
-    """Limit cycles over a 1-D grid of one parameter (from [`jaxphase.cycle_sweep`][]).
+    """Limit cycles over a 1-D grid of one parameter (from [`jaxphase.cycle_sweep`][]) or a
+    2-D grid of two (from [`jaxphase.cycle_grid`][]).
 
     Attributes:
-        name: the swept parameter.
-        values: its values, shape ``(K,)``.
-        cycles: a `LimitCycle` whose every array has a leading axis ``K`` (``cycles.period`` is
-            ``(K,)``, ``cycles.Z`` is ``(K, M, n)``...); index one with ``sweep.cycle(k)``.
+        name: the swept parameter, or the pair of them for a grid.
+        values: its values, shape ``(K,)``; for a grid ``(A, B, 2)`` (both parameters at each
+            grid point).
+        cycles: a `LimitCycle` whose every array has the leading axes ``(K,)`` or ``(A, B)``
+            (``cycles.period`` is ``(K,)``, ``cycles.Z`` is ``(K, M, n)``...); index one with
+            ``sweep.cycle(k)`` or ``sweep.cycle((i, j))``.
         status: `CycleStatus` per value.
     """
 
-    name: str = eqx.field(static=True)
-    values: Float[Array, " K"]
+    name: str | tuple[str, ...] = eqx.field(static=True)
+    values: Float[Array, "*grid"]
     cycles: LimitCycle
-    status: Int[Array, " K"]
+    status: Int[Array, " *grid"]
 
     @property
     def period(self) -> Float[Array, " K"]:
@@ -44,26 +47,33 @@ class CycleSweep(eqx.Module):
         return jax.tree_util.tree_map(lambda x: x[k], self.cycles)
 
     def prc_extrema(self) -> dict[str, Array]:
-        """Per value and state component: max and min of the iPRC and the phases where they occur."""
-        Z = self.cycles.Z  # (K, M, n)
-        m = Z.shape[1]
+        """Per value and state component: max and min of the iPRC (rad per unit state) and the
+        phases (rad) where they occur."""
+        Z = self.cycles.Z  # (*grid, M, n)
+        m = Z.shape[-2]
         th = jnp.arange(m) * (2 * jnp.pi / m)
         return {
-            "max": Z.max(1),
-            "argmax_phase": th[Z.argmax(1)],
-            "min": Z.min(1),
-            "argmin_phase": th[Z.argmin(1)],
+            "max": Z.max(-2),
+            "argmax_phase": th[Z.argmax(-2)],
+            "min": Z.min(-2),
+            "argmin_phase": th[Z.argmin(-2)],
         }
 
 
-def _with(model, name, value):
-    return eqx.tree_at(lambda m: getattr(m, name), model, jnp.asarray(value, dtype=float))
+def _with(model, names, value):
+    """``model`` with parameters ``names`` set to ``value`` (one entry per name)."""
+    value = jnp.asarray(value, dtype=float)
+    return eqx.tree_at(
+        lambda m: tuple(getattr(m, k) for k in names),
+        model,
+        tuple(value[i] for i in range(len(names))),
+    )
 
 
 @eqx.filter_jit
 def _sweep(
     model,
-    name,
+    names,
     values,
     y0,
     T_hint,
@@ -83,7 +93,7 @@ def _sweep(
     def step(carry, inputs):
         z, first = carry
         value = inputs
-        m = _with(model, name, value)
+        m = _with(model, names, value)
         # Warm start: a short transient from the neighbour's cycle with its period as the hint
         # re-detects period and phase zero robustly; Newton straight from the neighbour's
         # (y0, T) diverges for relaxation cycles, whose shape moves fast with mu.
@@ -147,26 +157,111 @@ def cycle_sweep(
         >>> sw = jp.cycle_sweep(jp.VanDerPol(), "mu", np.geomspace(0.1, 10, 40))
         >>> sw.period, sw.floquet_multipliers[:, 1], sw.prc_extrema()["max"][:, 1]
     """
-    field_names = {f.name for f in dataclasses.fields(model)}
-    if name not in field_names or getattr(getattr(model, name), "ndim", None) != 0:
-        scal = sorted(f for f in field_names if getattr(getattr(model, f), "ndim", None) == 0)
-        raise ValueError(f"{type(model).__name__} has no scalar parameter {name!r}; it has {scal}")
     values = np.asarray(values, dtype=float)
     if values.ndim != 1 or values.size == 0 or not np.all(np.isfinite(values)):
         raise ValueError(
             f"values must be a non-empty 1-D array of finite numbers, got shape {values.shape}"
         )
+    cycles = _continuation(
+        model,
+        (name,),
+        values[:, None],
+        y0=y0,
+        period_guess=period_guess,
+        phase_condition=phase_condition,
+        args=args,
+        solver=solver,
+        rtol=rtol,
+        atol=atol,
+        num_points=num_points,
+        max_steps=max_steps,
+        transient_periods=transient_periods,
+        warm_periods=warm_periods,
+        newton_tol=newton_tol,
+    )
+    return CycleSweep(name=name, values=jnp.asarray(values), cycles=cycles, status=cycles.status)
+
+
+def cycle_grid(
+    model: AbstractOscillator,
+    names: tuple[str, str],
+    values: tuple[Float[ArrayLike, " A"], Float[ArrayLike, " B"]],
+    **kwargs,
+) -> CycleSweep:
+    """Limit cycles over the 2-D grid ``values[0] x values[1]`` of parameters ``names``, in one
+    compiled call.
+
+    The grid is walked as a boustrophedon (row ``i`` of ``values[0]`` left to right, the next
+    right to left), so that every cycle is warm-started from a grid neighbour's, exactly as in
+    [`jaxphase.cycle_sweep`][] (whose keyword arguments this takes). The results come back on
+    the grid: ``sweep.period`` is ``(A, B)``, ``sweep.values[i, j] = (values[0][i],
+    values[1][j])``.
+
+    Example:
+        >>> sw = jp.cycle_grid(jp.FitzHughNagumo(), ("a", "eps"),
+        ...                    (np.linspace(0.5, 0.9, 5), np.geomspace(0.05, 0.2, 6)))
+        >>> sw.period.shape, sw.floquet_multipliers.shape     # (5, 6), (5, 6, 2)
+    """
+    if not (isinstance(names, (tuple, list)) and len(names) == 2 and names[0] != names[1]):
+        raise ValueError(f"names must be two distinct parameter names, got {names!r}")
+    if not (isinstance(values, (tuple, list)) and len(values) == 2):
+        raise ValueError("values must be a pair of 1-D arrays, one per parameter")
+    va, vb = (np.asarray(v, dtype=float) for v in values)
+    for nm, v in zip(names, (va, vb)):
+        if v.ndim != 1 or v.size == 0 or not np.all(np.isfinite(v)):
+            raise ValueError(f"values for {nm!r} must be a non-empty 1-D array of finite numbers")
+    A, B = va.size, vb.size
+    order = [(i, j if i % 2 == 0 else B - 1 - j) for i in range(A) for j in range(B)]
+    path = np.array([[va[i], vb[j]] for i, j in order])
+    cycles = _continuation(model, tuple(names), path, **kwargs)
+    flat = np.array([i * B + j for i, j in order])  # path position -> grid position
+    inverse = np.argsort(flat)
+    cycles = jax.tree_util.tree_map(lambda x: x[inverse].reshape(A, B, *x.shape[1:]), cycles)
+    grid = np.stack(np.meshgrid(va, vb, indexing="ij"), -1)
+    return CycleSweep(
+        name=tuple(names), values=jnp.asarray(grid), cycles=cycles, status=cycles.status
+    )
+
+
+def _continuation(
+    model,
+    names,
+    values,
+    *,
+    y0=None,
+    period_guess=None,
+    phase_condition=MaximumOf(0),
+    args=None,
+    solver=dfx.Dopri8(),
+    rtol=1e-10,
+    atol=1e-10,
+    num_points=1024,
+    max_steps=200_000,
+    transient_periods=20.0,
+    warm_periods=2.0,
+    newton_tol=1e-9,
+):
+    """Cycles along the path ``values`` (K, len(names)) in parameter space."""
+    field_names = {f.name for f in dataclasses.fields(model)}
+    scal = sorted(f for f in field_names if getattr(getattr(model, f), "ndim", None) == 0)
+    for name in names:
+        if name not in field_names or getattr(getattr(model, name), "ndim", None) != 0:
+            raise ValueError(
+                f"{type(model).__name__} has no scalar parameter {name!r}; it has {scal}"
+            )
     # Validate every value before tracing (each model's __check_init__ names a bad one).
     for v in values:
-        type(model)(**{**{f: getattr(model, f) for f in field_names}, name: float(v)})
+        type(model)(
+            **{**{f: getattr(model, f) for f in field_names}, **dict(zip(names, map(float, v)))}
+        )
     y0 = model.default_y0 if y0 is None else jnp.asarray(y0, dtype=float)
     T_hint = jnp.asarray(
-        _with(model, name, values[0]).period_hint if period_guess is None else period_guess,
+        _with(model, names, values[0]).period_hint if period_guess is None else period_guess,
         dtype=float,
     )
-    cycles = _sweep(
+    return _sweep(
         model,
-        name,
+        names,
         jnp.asarray(values),
         y0,
         T_hint,
@@ -181,4 +276,3 @@ def cycle_sweep(
         jnp.asarray(warm_periods, dtype=float),
         newton_tol,
     )
-    return CycleSweep(name=name, values=jnp.asarray(values), cycles=cycles, status=cycles.status)

@@ -36,3 +36,31 @@ def test_sweep_bad_input():
         jp.cycle_sweep(jp.VanDerPol(), "mu", [1.0, -2.0])
     with pytest.raises(ValueError, match="non-empty 1-D array"):
         jp.cycle_sweep(jp.VanDerPol(), "mu", [])
+
+
+def test_stuart_landau_grid_matches_closed_form():
+    """A 2-D (omega, c) grid walked as a boustrophedon: period 2 pi / (omega - c), Floquet
+    multiplier exp(-2 T) and Z = (-c, 1) at phase zero, every point, back on the grid."""
+    omegas, cs = np.array([1.5, 2.0, 2.5]), np.array([0.0, 0.4, 0.8, 1.2])
+    sw = jp.cycle_grid(jp.StuartLandau(), ("omega", "c"), (omegas, cs))
+    assert sw.period.shape == (3, 4) and sw.values.shape == (3, 4, 2)
+    assert np.all(np.asarray(sw.status) == jp.CycleStatus.SUCCESS)
+    W, C = np.meshgrid(omegas, cs, indexing="ij")
+    np.testing.assert_allclose(np.asarray(sw.values), np.stack([W, C], -1))
+    T = 2 * np.pi / (W - C)
+    np.testing.assert_allclose(np.asarray(sw.period), T, rtol=1e-9)
+    mult = np.abs(np.asarray(sw.floquet_multipliers)[..., 1])
+    np.testing.assert_allclose(mult, np.exp(-2 * T), rtol=1e-6, atol=1e-12)
+    z0 = np.asarray(sw.cycles.Z)[:, :, 0, :]
+    np.testing.assert_allclose(z0, np.stack([-C, np.ones_like(C)], -1), atol=1e-7)
+    assert sw.prc_extrema()["max"].shape == (3, 4, 2)
+    assert float(sw.cycle((2, 1)).period) == float(sw.period[2, 1])
+
+
+def test_grid_bad_input():
+    with pytest.raises(ValueError, match="two distinct parameter names"):
+        jp.cycle_grid(jp.StuartLandau(), ("c", "c"), ([1.0], [2.0]))
+    with pytest.raises(ValueError, match="no scalar parameter 'w'"):
+        jp.cycle_grid(jp.StuartLandau(), ("w", "c"), ([1.0], [0.0]))
+    with pytest.raises(ValueError, match="values for 'c'"):
+        jp.cycle_grid(jp.StuartLandau(), ("omega", "c"), ([1.0], []))
