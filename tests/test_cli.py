@@ -166,3 +166,24 @@ def test_belt_friction_prc_and_map_by_the_event_model(tmp_path, capsys):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"].get("CONVERGED", 0) >= 0.9 * 144
     assert summary["parameters"]["mu"] == 100.0
+
+
+def test_sweep_writes_figure_and_table(tmp_path, capsys):
+    out = tmp_path / "sw"
+    argv = ["sweep", "--name", "mu", "--range", "0.5", "2", "--num", "4", "--out", str(out)]
+    assert main(argv) == 0
+    data = json.loads((out / "sweep.json").read_text())
+    assert data["status"] == {"SUCCESS": 4}
+    rows = np.loadtxt(out / "sweep.csv", delimiter=",", skiprows=1)
+    assert rows.shape == (4, 6)
+    assert abs(rows[1, 1] - float(jp_period(1.0))) < 1e-8  # mu = 1 is the second value
+    assert (out / "sweep.png").stat().st_size > 1000
+    assert main(["sweep", "--name", "nu", "--range", "1", "2", "--out", str(out)]) == 2
+    assert "not a numeric parameter" in capsys.readouterr().err
+    assert main(["sweep", "--name", "mu", "--range", "0", "2", "--geometric", "--out", "x"]) == 2
+
+
+def jp_period(mu):
+    import jaxphase as jp
+
+    return jp.find_limit_cycle(jp.VanDerPol(mu=mu)).period

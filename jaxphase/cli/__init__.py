@@ -13,7 +13,7 @@ import sys
 
 #: Subcommand modules, in the order ``--help`` lists them.
 COMMANDS = ["models", "cycle", "isochrons"]
-OPTIONAL_COMMANDS = ["prc", "return_times", "figures"]
+OPTIONAL_COMMANDS = ["prc", "sweep", "return_times", "figures"]
 
 
 class CLIError(Exception):

@@ -17,3 +17,4 @@ from ._prc import finite_prc_surface as finite_prc_surface
 from ._prc import interaction_curve as interaction_curve
 from ._prc import prc_curve as prc_curve
 from ._style import savefig as savefig
+from ._sweep import cycle_sweep_plot as cycle_sweep_plot

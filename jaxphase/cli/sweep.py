@@ -1,0 +1,123 @@
+"""``jaxphase sweep``: limit cycles over a range of one parameter (continuation)."""
+
+import os
+import sys
+
+
+def add_parser(sub):
+    from ._common import add_model_args
+
+    p = sub.add_parser(
+        "sweep",
+        help="period, Floquet multipliers and PRC extremes over a parameter range: PNG + CSV/JSON",
+        description="Continuation over one model parameter: the limit cycle at every value, each "
+        "Newton shooting warm-started from its neighbour's cycle, in one compiled call. Writes "
+        "sweep.png (period in model time units, |slowest non-trivial Floquet multiplier|, max "
+        "and min of the iPRC in rad per unit state), sweep.csv (one row per value) and "
+        "sweep.json (the same plus the model and settings) to --out.",
+    )
+    add_model_args(p)
+    p.add_argument("--name", required=True, help="the parameter to sweep, e.g. mu")
+    p.add_argument(
+        "--range",
+        type=float,
+        nargs=2,
+        required=True,
+        metavar=("LO", "HI"),
+        help="the parameter range",
+    )
+    p.add_argument("--num", type=int, default=30, help="number of values (default 30)")
+    p.add_argument(
+        "--geometric",
+        action="store_true",
+        help="geometric spacing (for ranges over decades, e.g. mu in [0.1, 10])",
+    )
+    p.add_argument("--component", type=int, default=0, help="iPRC component to report (default 0)")
+    p.add_argument("--out", required=True, help="output folder")
+    p.set_defaults(func=run)
+
+
+def run(args):
+    import json
+
+    import numpy as np
+
+    import jaxphase as jp
+    from jaxphase import plot
+
+    from . import CLIError
+    from ._common import dump_json, model_from_args, model_label, numeric_fields, to_jsonable
+
+    lo, hi = args.range
+    if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
+        raise CLIError(f"--range must be LO HI with LO < HI, got {lo:g} {hi:g}")
+    if not 2 <= args.num <= 10_000:
+        raise CLIError(f"--num must be in [2, 10000], got {args.num}")
+    if args.geometric and lo <= 0:
+        raise CLIError(f"--geometric needs LO > 0, got {lo:g}")
+    if os.path.exists(args.out) and not os.path.isdir(args.out):
+        raise CLIError(f"--out {args.out!r} exists and is not a folder")
+    model = model_from_args(args)
+    if isinstance(model, (jp.AbstractForcedOscillator, jp.BeltFriction)):
+        raise CLIError(
+            f"{args.model}: sweeps use the smooth autonomous shooting of find_limit_cycle; "
+            "use van-der-pol, stuart-landau, fitzhugh-nagumo or your own model in Python"
+        )
+    if args.name not in numeric_fields(model):
+        raise CLIError(
+            f"--name {args.name!r} is not a numeric parameter of {args.model}; it has "
+            f"{sorted(numeric_fields(model))}"
+        )
+    if not 0 <= args.component < model.n:
+        raise CLIError(f"--component must be in [0, {model.n}), got {args.component}")
+    values = np.geomspace(lo, hi, args.num) if args.geometric else np.linspace(lo, hi, args.num)
+    sw = jp.cycle_sweep(model, args.name, values)
+    os.makedirs(args.out, exist_ok=True)
+    plot.cycle_sweep_plot(
+        sw, component=args.component, log=args.geometric, path=os.path.join(args.out, "sweep.png")
+    )
+    status = np.asarray(sw.status)
+    mult = np.asarray(sw.floquet_multipliers)
+    slow = np.sort(np.abs(mult), axis=1)[:, -2]
+    ext = sw.prc_extrema()
+    ok = status == 0
+    period = np.where(ok, np.asarray(sw.period), np.nan)
+    cols = {
+        args.name: values,
+        "period": period,
+        "slowest_multiplier_modulus": np.where(ok, slow, np.nan),
+        f"Z{args.component}_max": np.where(ok, np.asarray(ext["max"])[:, args.component], np.nan),
+        f"Z{args.component}_min": np.where(ok, np.asarray(ext["min"])[:, args.component], np.nan),
+        "status": status,
+    }
+    np.savetxt(
+        os.path.join(args.out, "sweep.csv"),
+        np.column_stack(list(cols.values())),
+        delimiter=",",
+        header=",".join(cols),
+        comments="",
+        fmt="%.15g",
+    )
+    summary = {
+        "model": args.model,
+        "label": model_label(model),
+        "parameter": args.name,
+        "values": values,
+        "spacing": "geometric" if args.geometric else "linear",
+        "status": {c.name: int(np.sum(status == c)) for c in jp.CycleStatus if np.any(status == c)},
+        "columns": {k: v for k, v in cols.items() if k != args.name},
+        "units": "period in model time units; Z in rad of phase per unit state",
+        "files": ["sweep.png", "sweep.csv", "sweep.json"],
+    }
+    with open(os.path.join(args.out, "sweep.json"), "w") as f:
+        f.write(dump_json(summary))
+    print(json.dumps(to_jsonable({"out": args.out, "status": summary["status"]})))
+    if not ok.any():
+        raise RuntimeError(f"no value converged ({summary['status']}); the files were written")
+    if not ok.all():
+        print(
+            f"jaxphase sweep: warning: {int((~ok).sum())} of {ok.size} values failed "
+            f"({summary['status']}); their rows are NaN",
+            file=sys.stderr,
+        )
+    return 0
