@@ -9,7 +9,8 @@ the batch is coupled:
 - batches partitioned by layout (GSPMD: `asymptotic_phase` with its shared step, vmapped
   event-driven belt and forced trajectories, sample paths): the same step sequence, but XLA may
   block reductions such as the nearest-cycle-point matmul differently, so equal to round-off
-  (bound 1e-12 rad; measured 0 to 2e-15);
+  (bound 1e-12 rad; measured 0 to 2e-15), and for event-driven trajectories to the event
+  tolerance (bound 1e-9: round-off can move an event time within its 1e-11 tolerance);
 - `DirectPRC`, whose kicked trajectories share one adaptive step per device: to the solver
   tolerance, amplified by 1 / amplitude (rtol 1e-11 / A 1e-4 -> ~1e-8 in Z; bound 1e-6).
 """
@@ -67,11 +68,12 @@ SCRIPT = textwrap.dedent(
 
     bm = jp.BeltFriction(); cyc = jp.find_hybrid_cycle(bm)
     pts = np.random.default_rng(0).uniform([0.0, -2.0], [2.0, 2.0], (33, 2))
+    # Event-driven: round-off can move an event time by up to the event tolerance (1e-11).
     a = jp.hybrid_phase(bm, cyc, pts); b = jp.hybrid_phase(bm, cyc, pts, devices="all")
-    close(a.phase, b.phase); same(a.status, b.status)
+    close(a.phase, b.phase, 1e-9); same(a.status, b.status)
     a = jp.eta_response(bm, cyc, np.linspace(0.8, 1.05, 9))
     b = jp.eta_response(bm, cyc, np.linspace(0.8, 1.05, 9), devices="all")
-    close(a.phase, b.phase)
+    close(a.phase, b.phase, 1e-9)
 
     sm = jp.SoftImpactOscillator(); sc = jp.find_limit_cycle(sm)
     p = np.random.default_rng(1).uniform(-1.0, 1.0, (19, 2))
