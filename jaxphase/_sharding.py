@@ -131,12 +131,7 @@ def shard_batch(fn: Callable, batched, replicated=None, *, place: Placement | No
     def local(b, d):
         return fn(b, eqx.combine(d, static))
 
-    out = _sharded_call(local, place, spec)(batched, dyn)
-    return jax.tree_util.tree_map(lambda x: x[:n], out)
-
-
-def _sharded_call(local, place, spec):
-    return jax.shard_map(
+    out = jax.shard_map(
         local,
         mesh=place.mesh,
         in_specs=(spec, PartitionSpec()),
@@ -144,4 +139,5 @@ def _sharded_call(local, place, spec):
         # The per-member kernels (diffrax while loops) are not annotated for varying-manual-axes
         # checks; nothing in them communicates across the mesh.
         check_vma=False,
-    )
+    )(batched, dyn)
+    return jax.tree_util.tree_map(lambda x: x[:n], out)

@@ -19,13 +19,8 @@ import enum
 import numpy as np
 
 
-class PhaseStatus(enum.IntEnum):
-    CONVERGED = 0
-    MAX_TIME = 1
-    DIVERGED = 2
-    INVALID_INPUT = 3
-    EQUILIBRIUM = 4
-    SOLVER_FAILED = 5
+class StatusEnum(enum.IntEnum):
+    """An integer status enum with a ``summary`` of status arrays."""
 
     @classmethod
     def summary(cls, status) -> dict[str, int]:
@@ -34,7 +29,16 @@ class PhaseStatus(enum.IntEnum):
         return {m.name: int(np.sum(s == m.value)) for m in cls if np.any(s == m.value)}
 
 
-class CycleStatus(enum.IntEnum):
+class PhaseStatus(StatusEnum):
+    CONVERGED = 0
+    MAX_TIME = 1
+    DIVERGED = 2
+    INVALID_INPUT = 3
+    EQUILIBRIUM = 4
+    SOLVER_FAILED = 5
+
+
+class CycleStatus(StatusEnum):
     """Status of ``find_limit_cycle``."""
 
     SUCCESS = 0

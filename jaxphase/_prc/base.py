@@ -3,22 +3,21 @@
 from __future__ import annotations
 
 import abc
-import enum
 from typing import ClassVar
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Int, PyTree
 
 from .._cycle import LimitCycle
 from .._interp import TWO_PI, hermite
 from .._models.base import AbstractOscillator
 from .._sharding import DevicesLike, resolve_devices, shard_batch
+from .._status import StatusEnum
 
 
-class PRCStatus(enum.IntEnum):
+class PRCStatus(StatusEnum):
     """Per-phase status of a PRC sample (integer codes, so they live inside compiled code).
 
     ====  ==================  ==================================================================
@@ -35,11 +34,6 @@ class PRCStatus(enum.IntEnum):
     SOLVER_FAILED = 1
     NOT_NORMALISED = 2
     NO_EVENT = 3
-
-    @classmethod
-    def summary(cls, status) -> dict[str, int]:
-        s = np.asarray(status).ravel()
-        return {m.name: int(np.sum(s == m.value)) for m in cls if np.any(s == m.value)}
 
 
 class PRC(eqx.Module):

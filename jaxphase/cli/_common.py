@@ -25,7 +25,7 @@ def add_model_args(parser, default: str | None = "van-der-pol") -> None:
     )
 
 
-def parse_params(pairs: list[str], numeric: set[str] | None = None) -> dict:
+def parse_params(pairs: list[str], numeric: list[str] | None = None) -> dict:
     """``K=V`` pairs to a dict; V is a float where it parses, else a string (e.g.
     ``mode=event``). Names in ``numeric`` must be numbers: a clear error names the bad one."""
     from . import CLIError
@@ -45,15 +45,15 @@ def parse_params(pairs: list[str], numeric: set[str] | None = None) -> dict:
     return out
 
 
-def numeric_fields(model) -> set[str]:
-    """The names of a model's numeric (array) parameters."""
+def numeric_fields(model) -> list[str]:
+    """The names of a model's numeric (array) parameters, in field order."""
     import dataclasses
 
-    return {
+    return [
         f.name
         for f in dataclasses.fields(model)
         if getattr(getattr(model, f.name), "ndim", None) == 0
-    }
+    ]
 
 
 def model_from_args(args):
@@ -63,6 +63,24 @@ def model_from_args(args):
         raise CLIError(f"unknown model {args.model!r}; run 'jaxphase models' for the list")
     numeric = numeric_fields(MODELS[args.model]())
     return make_model(args.model, **parse_params(args.param, numeric))
+
+
+def check_range(flag: str, lim) -> None:
+    """A ``LO HI`` pair of finite numbers with ``LO < HI``, or a one-line error naming ``flag``."""
+    from . import CLIError
+
+    if not (np.isfinite(lim).all() and lim[0] < lim[1]):
+        raise CLIError(f"{flag} must be LO HI with LO < HI, got {lim[0]:g} {lim[1]:g}")
+
+
+def check_out_folder(out: str) -> None:
+    """``--out`` must be a folder (or not exist yet): said before any computation."""
+    import os
+
+    from . import CLIError
+
+    if os.path.exists(out) and not os.path.isdir(out):
+        raise CLIError(f"--out {out!r} exists and is not a folder")
 
 
 def model_label(model) -> str:

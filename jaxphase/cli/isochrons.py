@@ -219,12 +219,13 @@ def run(args):
 
 def _check_args(args, CLIError) -> None:
     """Everything knowable from the arguments alone, before any computation."""
+    from ._common import check_out_folder, check_range
+
     if args.grid < 2 or args.grid > 20000:
         raise CLIError(f"--grid must be in [2, 20000], got {args.grid}")
     for name in ("xlim", "ylim"):
-        lim = getattr(args, name)
-        if lim is not None and not (np.isfinite(lim).all() and lim[0] < lim[1]):
-            raise CLIError(f"--{name} must be LO HI with LO < HI, got {lim[0]:g} {lim[1]:g}")
+        if getattr(args, name) is not None:
+            check_range(f"--{name}", getattr(args, name))
     if args.levels < 1:
         raise CLIError(f"--levels must be >= 1, got {args.levels}")
     if args.chunk_size < 1:
@@ -233,8 +234,7 @@ def _check_args(args, CLIError) -> None:
         v = getattr(args, name)
         if not (np.isfinite(v) and 0 < v < 1):
             raise CLIError(f"--{name.replace('_', '-')} must be in (0, 1), got {v:g}")
-    if os.path.exists(args.out) and not os.path.isdir(args.out):
-        raise CLIError(f"--out {args.out!r} exists and is not a folder")
+    check_out_folder(args.out)
 
 
 def _start_processes(args, jp, CLIError) -> int:

@@ -1,7 +1,5 @@
 """``jaxphase models``: the built-in models and their parameters."""
 
-import dataclasses
-
 
 def add_parser(sub):
     p = sub.add_parser(
@@ -17,16 +15,12 @@ def add_parser(sub):
 
 def run(args):
     from .._models.registry import MODELS
-    from ._common import dump_json
+    from ._common import dump_json, numeric_fields
 
     rows = {}
     for name, cls in sorted(MODELS.items()):
         model = cls()
-        params = {
-            f.name: v
-            for f, v in ((f, getattr(model, f.name)) for f in dataclasses.fields(model))
-            if getattr(v, "ndim", None) == 0
-        }
+        params = {k: getattr(model, k) for k in numeric_fields(model)}
         rows[name] = {
             "class": cls.__name__,
             "states": list(model.state_names),
@@ -66,6 +60,8 @@ def run(args):
 def _noisy_parameters(make, m) -> dict:
     import inspect
 
+    from ._common import numeric_fields
+
     if not isinstance(make, type):  # a factory function: its keyword defaults
         sig = inspect.signature(make)
         return {
@@ -73,8 +69,4 @@ def _noisy_parameters(make, m) -> dict:
             for k, p in sig.parameters.items()
             if isinstance(p.default, (int, float)) and not isinstance(p.default, bool)
         }
-    return {
-        f.name: float(getattr(m, f.name))
-        for f in dataclasses.fields(m)
-        if getattr(getattr(m, f.name), "ndim", None) == 0
-    }
+    return {k: float(getattr(m, k)) for k in numeric_fields(m)}

@@ -46,17 +46,23 @@ def run(args):
     from jaxphase import plot
 
     from . import CLIError
-    from ._common import dump_json, model_from_args, model_label, numeric_fields, to_jsonable
+    from ._common import (
+        check_out_folder,
+        check_range,
+        dump_json,
+        model_from_args,
+        model_label,
+        numeric_fields,
+        to_jsonable,
+    )
 
+    check_range("--range", args.range)
     lo, hi = args.range
-    if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
-        raise CLIError(f"--range must be LO HI with LO < HI, got {lo:g} {hi:g}")
     if not 2 <= args.num <= 10_000:
         raise CLIError(f"--num must be in [2, 10000], got {args.num}")
     if args.geometric and lo <= 0:
         raise CLIError(f"--geometric needs LO > 0, got {lo:g}")
-    if os.path.exists(args.out) and not os.path.isdir(args.out):
-        raise CLIError(f"--out {args.out!r} exists and is not a folder")
+    check_out_folder(args.out)
     model = model_from_args(args)
     if isinstance(model, (jp.AbstractForcedOscillator, jp.BeltFriction)):
         raise CLIError(
@@ -104,7 +110,7 @@ def run(args):
         "parameter": args.name,
         "values": values,
         "spacing": "geometric" if args.geometric else "linear",
-        "status": {c.name: int(np.sum(status == c)) for c in jp.CycleStatus if np.any(status == c)},
+        "status": jp.CycleStatus.summary(status),
         "columns": {k: v for k, v in cols.items() if k != args.name},
         "units": "period in model time units; Z in rad of phase per unit state",
         "files": ["sweep.png", "sweep.csv", "sweep.json"],
