@@ -18,6 +18,8 @@ from ._integrate import SimulationResult as SimulationResult, simulate as simula
 from ._models import (
     AbstractOscillator as AbstractOscillator,
     FitzHughNagumo as FitzHughNagumo,
+    HodgkinHuxley as HodgkinHuxley,
+    MorrisLecar as MorrisLecar,
     ODEOscillator as ODEOscillator,
     StuartLandau as StuartLandau,
     VanDerPol as VanDerPol,
@@ -30,6 +32,7 @@ __version__ = "0.1.0"
 from ._phase import (
     AsymptoticPhase as AsymptoticPhase,
     asymptotic_phase as asymptotic_phase,
+    cycle_scales as cycle_scales,
     phase_estimate as phase_estimate,
 )
 from ._distributed import initialize as distributed_initialize

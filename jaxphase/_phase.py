@@ -9,13 +9,12 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optimistix as optx
 from jaxtyping import Array, ArrayLike, Float, Int, PyTree
 
 from ._cycle import LimitCycle
 from ._interp import TWO_PI, hermite
 from ._models.base import AbstractOscillator
-from ._sharding import DevicesLike, put_batch, resolve_devices
+from ._sharding import DevicesLike, put_batch, resolve_devices, shard_batch
 from ._status import PhaseStatus
 
 _RUNNING = -1
@@ -48,156 +47,328 @@ class AsymptoticPhase(eqx.Module):
         return PhaseStatus.summary(self.status)
 
 
-def project_to_cycle(
-    cycle: LimitCycle, y: Float[Array, "N n"], coarse: int = 512, newton_steps: int = 4
-):
-    """Nearest cycle phase of each ``y`` (brute force on ``coarse`` samples, then Newton on the
-    Hermite interpolant). Returns ``(theta, distance)``."""
+def cycle_scales(cycle: LimitCycle) -> tuple[Float[Array, " n"], Float[Array, " n"]]:
+    """Centre and per-component extent of the cycle: the units in which jaxphase measures
+    distances, so that phases and statuses do not depend on the model's units.
+
+    ``scale[i]`` is the range (max - min) of component ``i`` on the cycle. A component that is
+    constant on the cycle has no natural unit; it is measured in the largest range of the others.
+    """
+    st = cycle.states
+    lo, hi = jnp.min(st, axis=0), jnp.max(st, axis=0)
+    ptp = hi - lo
+    big = jnp.max(ptp)
+    return 0.5 * (lo + hi), jnp.where(ptp > 1e-9 * big, ptp, big)
+
+
+def _project(cycle, center, scale, y, coarse=512, newton_steps=4):
+    """Nearest cycle phase of each ``y`` in scaled coordinates ``(y - center) / scale``: brute
+    force on ``coarse`` samples, then on every sample within one coarse spacing of the best (fast
+    segments, such as spikes and relaxation jumps, fall between coarse samples), then Newton on the
+    Hermite interpolant. Returns ``(theta, gamma(theta), scaled distance)``."""
     m = cycle.num_points
     stride = max(1, m // coarse)
-    sub = cycle.states[::stride]
-    d2 = jnp.sum(y**2, 1)[:, None] - 2 * y @ sub.T + jnp.sum(sub**2, 1)[None, :]
-    theta = jnp.argmin(d2, axis=1) * (stride * TWO_PI / m)
+    states = (cycle.states - center) / scale
+    u = (y - center) / scale
+    sub = states[::stride]
+    d2 = jnp.sum(u**2, 1)[:, None] - 2 * u @ sub.T + jnp.sum(sub**2, 1)[None, :]
+    j = jnp.argmin(d2, axis=1) * stride
+    if stride > 1:
+        near = jnp.mod(j[:, None] + jnp.arange(-stride, stride + 1)[None, :], m)
+        d2 = jnp.sum((states[near] - u[:, None, :]) ** 2, axis=2)
+        j = jnp.take_along_axis(near, jnp.argmin(d2, axis=1)[:, None], axis=1)[:, 0]
+    h = TWO_PI / m
+    theta = j * h
     slopes = cycle.velocities / cycle.omega
-    h = stride * TWO_PI / m
+    w = 1.0 / scale**2
 
     def newton(theta, _):
         g, g1, g2 = hermite(cycle.states, slopes, theta, derivatives=2)
         r = g - y
-        f = jnp.sum(r * g1, 1)
-        fp = jnp.sum(g1 * g1, 1) + jnp.sum(r * g2, 1)
+        f = jnp.sum(w * r * g1, 1)
+        fp = jnp.sum(w * g1 * g1, 1) + jnp.sum(w * r * g2, 1)
+        # Where the full Newton derivative is not positive (strong curvature), Gauss-Newton.
+        fp = jnp.where(fp > 0, fp, jnp.sum(w * g1 * g1, 1))
         step = jnp.where(fp > 0, f / jnp.where(fp > 0, fp, 1.0), 0.0)
         return theta - jnp.clip(step, -h, h), None
 
     theta, _ = jax.lax.scan(newton, theta, None, length=newton_steps)
+    theta = jnp.mod(theta, TWO_PI)
     g = hermite(cycle.states, slopes, theta)
-    return jnp.mod(theta, TWO_PI), jnp.linalg.norm(y - g, axis=1)
+    return theta, g, jnp.sqrt(jnp.sum(((y - g) / scale) ** 2, 1))
+
+
+def project_to_cycle(cycle: LimitCycle, y: Float[Array, "N n"]):
+    """Nearest cycle phase of each ``y``, nearest in units of the cycle's extent per component
+    (`cycle_scales`), so the choice does not depend on the model's units. Returns ``(theta,
+    distance)``, the distance Euclidean in the model's units."""
+    center, scale = cycle_scales(cycle)
+    theta, g, _ = _project(cycle, center, scale, y)
+    return theta, jnp.linalg.norm(y - g, axis=1)
 
 
 def phase_estimate(cycle: LimitCycle, y: Float[Array, "N n"]):
     """Phase of states near the cycle by the linear isochron: ``theta* + Z(theta*) . (y -
-    gamma(theta*))`` at the nearest cycle point ``theta*``. Error O(distance^2)."""
-    theta, dist = project_to_cycle(cycle, y)
-    g = hermite(cycle.states, cycle.velocities / cycle.omega, theta)
+    gamma(theta*))`` at the nearest cycle point ``theta*`` (`project_to_cycle`), in radians in
+    [0, 2 pi). Error O(distance^2); far from the cycle it is only a guess. Returns ``(phase,
+    distance)``."""
+    center, scale = cycle_scales(cycle)
+    theta, g, _ = _project(cycle, center, scale, y)
     z = cycle.prc(theta)
-    return theta + jnp.sum(z * (y - g), 1), dist
+    phase = jnp.mod(theta + jnp.sum(z * (y - g), 1), TWO_PI)
+    # mod can round 2 pi - tiny up to exactly 2 pi.
+    return jnp.where(phase >= TWO_PI, 0.0, phase), jnp.linalg.norm(y - g, axis=1)
+
+
+# Internal status of points whose state stopped moving (or converges geometrically) away from the
+# cycle; the driver classifies them as EQUILIBRIUM or OTHER_ATTRACTOR.
+_AT_REST = -2
+# Scaled distance to the cycle below which the reported cycle point is certainly the right one
+# (the linear isochron is then valid; see docs/isochrons.md).
+_D_VALID = 1e-3
+# Calibration lanes per batch.
+_CALIB = 16
 
 
 class _Carry(eqx.Module):
-    y: Array
-    t: Array
-    est: Array
-    dist: Array
+    y: Array  # (N, n) state
+    f: Array  # (N, n) vector field at y (first stage of the next step)
+    t: Array  # (N,) time
+    dt: Array  # (N,) proposed step size
+    k: Array  # (N,) checkpoints passed (one per period)
+    steps: Array  # (N,) steps taken in the current period
+    y_prev: Array  # (N, n) state at the last checkpoint
+    est: Array  # (N,) last phase estimate
+    dist: Array  # (N,) scaled distance to the cycle at the last checkpoint
+    moved: Array  # (N,) scaled motion over the last period
+    q: Array  # (N,) ratio of the last two motions
     status: Array
     phase: Array
     error: Array
+    eint: Array  # (N,) integration-error bound, rad
     tconv: Array
-    rounds: Array
+    limit: Array  # (N,) period limit
+    calib: Array  # (N,) bool: an on-cycle lane that measures the integration error
 
 
 def _wrap(x):
     return jnp.mod(x + jnp.pi, TWO_PI) - jnp.pi
 
 
-@eqx.filter_jit
-def _advance(
-    model,
-    cycle,
-    carry: _Carry,
-    args,
-    solver,
-    rtol,
-    atol,
-    max_steps,
-    phase_tol,
-    max_rounds,
-    escape_radius,
-    stop_fraction,
-):
-    """Integrate the whole batch as one stacked state, one period per round, until every point
-    has a status or ``max_rounds`` rounds are done (or only ``stop_fraction`` still runs)."""
-    T, omega = cycle.period, cycle.omega
-    scale = jnp.max(jnp.abs(cycle.states))
-    # A trajectory this much faster than anything on the cycle is running away (possibly to a
-    # finite-time blow-up that would stall the shared step size for the whole batch).
-    escape_speed = 1e3 * jnp.max(jnp.linalg.norm(cycle.velocities, axis=1))
-    n_total = carry.y.shape[0]
-    fields = lambda t, y: jax.vmap(model.vector_field, in_axes=(None, 0, None))(t, y, args)
-
-    def escaping(y, f):
-        return (jnp.sum(y**2, 1) >= escape_radius**2) | (jnp.sum(f**2, 1) >= escape_speed**2)
-
-    def vf(t, y, active):
-        # Frozen points (done, or escaping) get a zero vector field: they stop constraining the
-        # shared step size and cannot overflow.
-        f = fields(t, y)
-        return jnp.where((active & ~escaping(y, f))[:, None], f, 0.0)
-
-    term = dfx.ODETerm(vf)
-    controller = dfx.PIDController(rtol=rtol, atol=atol, norm=optx.max_norm)
-
-    def cond(c: _Carry):
-        running = jnp.sum(c.status == _RUNNING)
-        return (running > stop_fraction * n_total) & (running > 0) & (c.rounds < max_rounds)
-
-    def body(c: _Carry):
-        active = c.status == _RUNNING
-        sol = dfx.diffeqsolve(
-            term,
-            solver,
-            c.t,
-            c.t + T,
-            T / 64,
-            c.y,
-            args=active,
-            stepsize_controller=controller,
-            max_steps=max_steps,
-            throw=False,
+def _tableau(solver):
+    tab = getattr(solver, "tableau", None)
+    if tab is None or not isinstance(solver, dfx.AbstractERK) or tab.b_error is None:
+        raise ValueError(
+            "asymptotic_phase integrates every point with its own adaptive step and takes an "
+            "explicit Runge-Kutta solver with an error estimate (diffrax.Dopri8, Dopri5, Tsit5, "
+            f"Bosh3), got {type(solver).__name__}"
         )
-        failed = sol.result != dfx.RESULTS.successful
-        y = jnp.where(failed, c.y, sol.ys[-1])
-        t = c.t + T
-        finite = jnp.all(jnp.isfinite(y), axis=1)
-        y = jnp.where(finite[:, None], y, c.y)
-        theta, dist = phase_estimate(cycle, y)
-        est = jnp.mod(theta - omega * t, TWO_PI)
+    return tab
+
+
+def _kernel(model, cycle, c: _Carry, args, solver, tol, max_steps, stop_fraction):
+    """Advance the batch period by period until all but ``stop_fraction`` of it has a status.
+
+    Every point has its own step size, time and period count: its arithmetic does not depend on
+    the other points of the batch, so a point's result is the same alone or in any batch.
+    Periods end at exact multiples of the cycle's period, where all points that reached theirs
+    are projected onto the cycle together (one projection per period for the whole batch).
+    """
+    rtol, atol, phase_tol, escape_radius = tol
+    tab = _tableau(solver)
+    order = float(solver.error_order(None))
+    T, omega = cycle.period, cycle.omega
+    center, scale = cycle_scales(cycle)
+    speed_cycle = jnp.max(jnp.abs(cycle.velocities) / scale, axis=1)
+    # Speeds beyond this are a run-away (possibly a finite-time blow-up).
+    escape_speed = 1e3 * jnp.max(speed_cycle)
+    # rad per unit of scaled displacement: bounds the phase error of a local integration error.
+    zs_cycle = jnp.sum(jnp.abs(cycle.Z) * scale, axis=1)
+    zs = jnp.max(zs_cycle)
+    # Off the cycle the phase gradient is at least omega / speed along the flow (Z . F = omega);
+    # kappa >= 1 is how much larger than that bound it gets on the cycle.
+    kappa = jnp.max(zs_cycle * speed_cycle) / omega
+    mults = jnp.abs(cycle.floquet_multipliers[1:])
+    rho2 = jnp.max(mults) ** 2 if mults.size else jnp.zeros(())
+    d_floor = jnp.maximum(1e-2 * jnp.sqrt(phase_tol), 10 * jnp.maximum(rtol, atol))
+    n_local = c.y.shape[0]
+    stop_count = jnp.floor(stop_fraction * n_local)
+    fields = lambda t, y: jax.vmap(model.vector_field, in_axes=(0, 0, None))(t, y, args)
+    a_rows = [np.asarray(a, dtype=float) for a in tab.a_lower]
+    cs = np.asarray(tab.c, dtype=float)
+    b_sol, b_err = np.asarray(tab.b_sol, dtype=float), np.asarray(tab.b_error, dtype=float)
+    fsal = bool(tab.fsal) and float(cs[-1]) == 1.0 and np.allclose(a_rows[-1], b_sol[:-1])
+
+    def combo(coefs, ks):
+        terms = [float(a) * k for a, k in zip(coefs, ks) if a != 0.0]
+        return sum(terms[1:], terms[0])
+
+    def step(c: _Carry) -> _Carry:
+        running = c.status == _RUNNING
+        t_end = (c.k + 1) * T
+        short = running & (c.t < t_end)
+        h = jnp.where(short, jnp.minimum(c.dt, t_end - c.t), 0.0)
+        clipped = h < c.dt
+        ks = [c.f]
+        for j, a in enumerate(a_rows):
+            ks.append(fields(c.t + cs[j] * h, c.y + h[:, None] * combo(a, ks)))
+        y1 = c.y + h[:, None] * combo(b_sol, ks)
+        err = h[:, None] * combo(b_err, ks)
+        f1 = ks[-1] if fsal else fields(c.t + h, y1)
+        w = atol * scale + rtol * jnp.maximum(jnp.abs(c.y), jnp.abs(y1))
+        errn = jnp.max(jnp.abs(err) / w, axis=1)
+        finite = jnp.all(jnp.isfinite(y1) & jnp.isfinite(f1), axis=1) & jnp.isfinite(errn)
+        errn = jnp.where(finite, errn, jnp.inf)
+        accept = short & (errn <= 1.0)
+        factor = 0.9 * jnp.where(errn > 0, errn, 1e-300) ** (-1.0 / order)
+        factor = jnp.where(errn <= 1.0, jnp.clip(factor, 1.0, 10.0), jnp.clip(factor, 0.2, 0.9))
+        dt = jnp.where(accept & clipped, c.dt, h * factor)
+        dt = jnp.where(short, dt, c.dt)
+        t = jnp.where(accept, jnp.where(clipped, t_end, c.t + h), c.t)
+        y = jnp.where(accept[:, None], y1, c.y)
+        f = jnp.where(accept[:, None], f1, c.f)
+        # Phase error bound of this step: its local error (scaled) times the phase's sensitivity,
+        # at least that of the cycle, more where the flow is slower than anywhere on the cycle
+        # (near an equilibrium, where the phase is ill-conditioned).
+        local = jnp.max(jnp.abs(err) / scale, axis=1)
+        speed = jnp.max(jnp.abs(c.f) / scale, axis=1)
+        sens = jnp.maximum(zs, kappa * omega / jnp.maximum(speed, 1e-300))
+        eint = c.eint + jnp.where(accept, local * sens, 0.0)
+        steps = c.steps + short
+        away = jnp.max(jnp.abs(y - center) / scale, axis=1) > escape_radius
+        fast = jnp.max(jnp.abs(f) / scale, axis=1) > escape_speed
+        status = jnp.where(accept & (away | fast), PhaseStatus.DIVERGED, c.status)
+        stuck = short & ((steps >= max_steps) | (dt < 1e-12 * T)) & (status == _RUNNING)
+        status = jnp.where(stuck, PhaseStatus.SOLVER_FAILED, status)
+        done = running & (status != _RUNNING)
+        return eqx.tree_at(
+            lambda c: (c.y, c.f, c.t, c.dt, c.steps, c.eint, c.status, c.tconv),
+            c,
+            (y, f, t, dt, steps, eint, status, jnp.where(done, t, c.tconv)),
+        )
+
+    def checkpoint(c: _Carry) -> _Carry:
+        landed = (c.status == _RUNNING) & (c.t >= (c.k + 1) * T)
+        theta, g, d = _project(cycle, center, scale, c.y)
+        est = jnp.mod(theta + jnp.sum(cycle.prc(theta) * (c.y - g), 1) - omega * c.t, TWO_PI)
         diff = jnp.abs(_wrap(est - c.est))
-        ratio = jnp.where(c.dist > 0, (dist / jnp.where(c.dist > 0, c.dist, 1.0)) ** 2, 0.0)
-        ratio = jnp.clip(ratio, 0.0, 0.99)
-        err = diff * ratio / (1 - ratio)
-        # The error model err_k ~ C d_k^2 is only trusted once successive estimates agree well.
-        # On the cycle to solver accuracy (distance no longer shrinks), the linear estimate is
-        # exact to O(d^2) ~ 1e-16 and only integration noise is left.
-        on_cycle = dist < 1e-8 * scale
-        conv = active & ((err < phase_tol) | on_cycle) & (diff < 1e-3) & (c.rounds >= 1)
-        escaped = active & (~finite | escaping(y, fields(t, y)))
-        # A point that did not move over a whole period, away from the cycle, sits on an
-        # equilibrium (near an unstable one it would have moved by a factor ~exp(lambda T)).
-        moved = jnp.max(jnp.abs(y - c.y), axis=1)
-        at_rest = active & (moved <= 1e-13 * scale) & (dist > 1e-3 * scale) & ~failed
+        obs = (d / jnp.where(c.dist > 0, c.dist, 1.0)) ** 2
+        # The linear isochron's error falls like distance^2, i.e. by the squared slowest Floquet
+        # multiplier per period (or slower, while far away); at the integration noise floor only
+        # the multiplier is meaningful.
+        r = jnp.where(d <= d_floor, rho2, jnp.maximum(rho2, obs))
+        tail = jnp.where(r < 0.999, diff * r / (1.0 - r), jnp.inf)
+        conv = landed & (c.k >= 1) & (d <= _D_VALID) & (diff < 1e-3) & (tail <= phase_tol)
+        conv = conv & ~c.calib
+        moved = jnp.max(jnp.abs(c.y - c.y_prev) / scale, axis=1)
+        q = moved / jnp.where(c.moved > 0, c.moved, jnp.inf)
+        geometric = (c.k >= 2) & (q < 0.9) & (c.q < 0.9)
+        remaining = moved * q / (1.0 - jnp.minimum(q, 0.9))
+        # Standing still, or converging geometrically to a point far from the cycle: an
+        # equilibrium (classified on the host), never a phase.
+        at_rest = (
+            landed
+            & ~conv
+            & (d > 10 * _D_VALID)
+            & ((moved <= 1e-10) | (geometric & (remaining <= 1e-3 * d)))
+        )
         status = c.status
         status = jnp.where(conv, PhaseStatus.CONVERGED, status)
-        status = jnp.where(escaped, PhaseStatus.DIVERGED, status)
-        status = jnp.where(at_rest & (status == _RUNNING), PhaseStatus.EQUILIBRIUM, status)
-        status = jnp.where(failed & (status == _RUNNING), PhaseStatus.SOLVER_FAILED, status)
-        done_now = active & (status != _RUNNING)
-        return _Carry(
-            y=y,
-            t=t,
-            est=jnp.where(active, est, c.est),
-            dist=jnp.where(active, dist, c.dist),
-            status=status,
-            phase=jnp.where(conv, est, c.phase),
-            error=jnp.where(conv, err, c.error),
-            tconv=jnp.where(done_now, t, c.tconv),
-            rounds=c.rounds + 1,
+        status = jnp.where(at_rest, _AT_REST, status)
+        out_of_time = landed & (status == _RUNNING) & (c.k + 1 >= c.limit)
+        status = jnp.where(out_of_time, PhaseStatus.MAX_TIME, status)
+        done = landed & (status != _RUNNING)
+        y_limit = c.y + (c.y - c.y_prev) * (q / (1.0 - jnp.minimum(q, 0.9)))[:, None]
+        return eqx.tree_at(
+            lambda c: (
+                (c.y, c.k, c.steps, c.y_prev, c.est, c.dist, c.moved, c.q)
+                + (c.status, c.phase, c.error, c.tconv)
+            ),
+            c,
+            (
+                jnp.where((at_rest & geometric)[:, None], y_limit, c.y),
+                c.k + landed,
+                jnp.where(landed, 0, c.steps),
+                jnp.where(landed[:, None], c.y, c.y_prev),
+                jnp.where(landed, est, c.est),
+                jnp.where(landed, d, c.dist),
+                jnp.where(landed, moved, c.moved),
+                jnp.where(landed, q, c.q),
+                status,
+                jnp.where(conv, est, c.phase),
+                jnp.where(conv, tail, c.error),
+                jnp.where(done, c.t, c.tconv),
+            ),
         )
 
-    return jax.lax.while_loop(cond, body, carry)
+    def n_short(c):
+        return jnp.sum((c.status == _RUNNING) & (c.t < (c.k + 1) * T))
+
+    def period(c):
+        c = jax.lax.while_loop(lambda c: n_short(c) > stop_count, step, c)
+        return checkpoint(c)
+
+    # The first stage of the next step (recomputed here rather than carried in from outside
+    # the compiled call; a non-finite field is rejected by the first step).
+    f0 = fields(c.t, c.y)
+    c = eqx.tree_at(lambda c: c.f, c, jnp.where(jnp.isfinite(f0), f0, 0.0))
+    return jax.lax.while_loop(lambda c: jnp.sum(c.status == _RUNNING) > stop_count, period, c)
+
+
+@eqx.filter_jit
+def _advance(model, cycle, carry, args, solver, tol, max_steps, stop_fraction, place):
+    kernel = lambda c, rep: _kernel(*rep[:2], c, rep[2], solver, *rep[3:])
+    rep = (model, cycle, args, tol, max_steps, stop_fraction)
+    return shard_batch(kernel, carry, rep, place=place)
+
+
+def _start(y, status, dt0, limit, calib):
+    m = y.shape[0]
+    nan = jnp.full(m, jnp.nan)
+    y = jnp.asarray(y)
+    return _Carry(
+        y=y,
+        f=jnp.zeros_like(y),
+        t=jnp.zeros(m),
+        dt=jnp.full(m, dt0),
+        k=jnp.zeros(m, dtype=int),
+        steps=jnp.zeros(m, dtype=int),
+        y_prev=y,
+        est=nan,
+        dist=nan,
+        moved=nan,
+        q=nan,
+        status=jnp.asarray(status),
+        phase=nan,
+        error=nan,
+        eint=jnp.zeros(m),
+        tconv=jnp.zeros(m),
+        limit=jnp.broadcast_to(jnp.asarray(limit, dtype=int), (m,)),
+        calib=jnp.broadcast_to(jnp.asarray(calib, dtype=bool), (m,)),
+    )
 
 
 def _next_bucket(k: int) -> int:
     return max(64, 1 << math.ceil(math.log2(max(k, 1))))
+
+
+@eqx.filter_jit
+def _classify_rest(model, y, args):
+    """For states where a trajectory came to rest: refine the equilibrium (Newton on F = 0) and
+    tell a stable one (another attractor) from an unstable one (a phaseless set)."""
+    f = lambda y: model.vector_field(0.0, y, args)
+
+    def one(y):
+        def newton(y, _):
+            J = jax.jacfwd(f)(y)
+            dy = jnp.linalg.solve(J, f(y))
+            return jnp.where(jnp.all(jnp.isfinite(dy)), y - dy, y), None
+
+        y, _ = jax.lax.scan(newton, y, None, length=8)
+        lam = jnp.linalg.eigvals(jax.jacfwd(f)(y))
+        return jnp.max(lam.real)
+
+    return jax.vmap(one)(y)
 
 
 def asymptotic_phase(
@@ -286,109 +457,101 @@ def asymptotic_phase(
         raise ValueError(
             f"cycle.status is {int(cycle.status)} (not SUCCESS): no stable cycle to phase against"
         )
+    _tableau(solver)
     for name, v in (("rtol", rtol), ("atol", atol), ("phase_tol", phase_tol)):
         if not (np.isfinite(v) and v > 0):
             raise ValueError(f"{name} must be a positive number, got {v}")
     if not (int(max_periods) == max_periods and max_periods >= 2):
         raise ValueError(f"max_periods must be an integer >= 2, got {max_periods}")
+    if not (int(max_steps) == max_steps and max_steps >= 1):
+        raise ValueError(f"max_steps must be an integer >= 1, got {max_steps}")
+    if escape_radius is None:
+        escape_radius = 1e3
+    elif not (np.isfinite(escape_radius) and escape_radius > 0):
+        raise ValueError(f"escape_radius must be a positive number, got {escape_radius}")
     batch = y0s.shape[:-1]
     flat = y0s.reshape(-1, model.n)
     n = flat.shape[0]
-    scale = float(np.max(np.abs(np.asarray(cycle.states))))
-    if escape_radius is None:
-        escape_radius = 1e3 * (1.0 + scale)
-    elif not (escape_radius > 0):
-        raise ValueError(f"escape_radius must be > 0, got {escape_radius}")
     if n == 0:
         z = np.zeros(batch)
-        return AsymptoticPhase(
-            jnp.asarray(z),
-            jnp.asarray(z, dtype=int),
-            jnp.asarray(z),
-            jnp.asarray(z),
-            jnp.asarray(z),
-        )
+        return AsymptoticPhase(*(jnp.asarray(z) for z in (z, z.astype(int), z, z, z)))
     bad = ~np.all(np.isfinite(flat), axis=1)
-    # A NaN row would make the shared step size collapse for everyone: swap in a harmless state.
+    # A NaN row is replaced by a harmless state and reported INVALID_INPUT.
     flat = np.where(bad[:, None], np.asarray(cycle.y0), flat)
-    # Pad to a bucket size (with on-cycle states, which converge at once) so that batches of
-    # nearby sizes share one compilation.
-    # (powers of two up to 4096, then multiples of 1024: at most 2.5 % padding for big batches).
-    size = -(-n // 1024) * 1024 if n > 4096 else _next_bucket(n)
+    # The batch is padded to a bucket size (so batches of nearby sizes share one compilation:
+    # powers of two up to 4096, then multiples of 1024) with on-cycle lanes at evenly spaced
+    # phases, run for two periods: their phase drift is the integration error of a trajectory on
+    # the cycle at these settings, which calibrates every point's error bound.
+    size = -(-(n + _CALIB) // 1024) * 1024 if n + _CALIB > 4096 else _next_bucket(n + _CALIB)
     place = resolve_devices(devices)
     if place is not None:
         size = place.round_up(size)
-    flat = np.concatenate([flat, np.broadcast_to(np.asarray(cycle.y0), (size - n, model.n))])
-    bad = np.concatenate([bad, np.zeros(size - n, bool)])
+    theta_pad = TWO_PI * (np.arange(size - n) % _CALIB) / _CALIB
+    flat = np.concatenate([flat, np.asarray(cycle.state(theta_pad))])
+    calib = np.arange(size) >= n
+    status0 = np.where(
+        np.concatenate([bad, np.zeros(size - n, bool)]), int(PhaseStatus.INVALID_INPUT), _RUNNING
+    )
+    limit = np.where(calib, 2, int(max_periods))
+    dt0 = float(cycle.period) / 64
     settings = dict(
         args=args,
         solver=solver,
-        rtol=rtol,
-        atol=atol,
-        max_steps=max_steps,
-        # Traced, not static: a new radius (it depends on the cycle) must not recompile.
-        phase_tol=jnp.asarray(phase_tol, dtype=float),
-        escape_radius=jnp.asarray(escape_radius, dtype=float),
+        # Traced, not static: new tolerances or limits do not recompile.
+        tol=tuple(jnp.asarray(v, dtype=float) for v in (rtol, atol, phase_tol, escape_radius)),
+        max_steps=jnp.asarray(int(max_steps)),
+        place=place,
     )
-
-    def start(y, status):
-        m = y.shape[0]
-        nan = jnp.full(m, jnp.nan)
-        return put_batch(
-            _Carry(
-                y=jnp.asarray(y),
-                t=jnp.zeros(()),
-                est=nan,
-                dist=nan,
-                status=jnp.asarray(status),
-                phase=nan,
-                error=nan,
-                tconv=jnp.zeros(m),
-                rounds=jnp.zeros((), dtype=int),
-            ),
-            place,
-        )
-
-    status0 = np.where(bad, int(PhaseStatus.INVALID_INPUT), _RUNNING)
+    carry = _start(flat, status0, dt0, limit, calib)
     carry = _advance(
         model,
         cycle,
-        start(flat, status0),
-        max_rounds=int(max_periods),
-        stop_fraction=0.01 if size >= 1024 else 0.0,
+        put_batch(carry, place),
+        stop_fraction=jnp.asarray(0.01 if size >= 1024 else 0.0),
         **settings,
     )
-    out = {k: np.array(getattr(carry, k)) for k in ("status", "phase", "error", "tconv", "dist")}
-    rounds = int(carry.rounds)
+    keys = ("status", "phase", "error", "tconv", "dist", "est", "eint", "k", "y")
+    out = {k: np.array(getattr(carry, k)) for k in keys}
     idx = np.nonzero(out["status"] == _RUNNING)[0]
-    if idx.size and rounds < max_periods:
-        # Stragglers: continue from where they are, in a batch padded to a power of two.
+    if idx.size:
+        # Stragglers: continue each from where it is (its own time, step size and period
+        # count), in a small batch padded with on-cycle lanes that stop after one period.
         m = _next_bucket(idx.size)
         if place is not None:
             m = place.round_up(m)
-        pad = np.concatenate([idx, np.full(m - idx.size, idx[0])])
-        st = np.where(np.arange(m) < idx.size, _RUNNING, int(PhaseStatus.CONVERGED))
-        sub = _Carry(
-            y=carry.y[pad],
-            t=carry.t,
-            est=carry.est[pad],
-            dist=carry.dist[pad],
-            status=jnp.asarray(st),
-            phase=carry.phase[pad],
-            error=carry.error[pad],
-            tconv=carry.tconv[pad],
-            rounds=carry.rounds,
-        )
-        sub = put_batch(sub, place)
+        y_fill = np.broadcast_to(np.asarray(cycle.y0), (m - idx.size, model.n))
+        fill = _start(y_fill, np.full(m - idx.size, _RUNNING), dt0, 1, True)
+        sub = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[idx], b]), carry, fill)
         sub = _advance(
-            model, cycle, sub, max_rounds=int(max_periods), stop_fraction=0.0, **settings
+            model, cycle, put_batch(sub, place), stop_fraction=jnp.asarray(0.0), **settings
         )
         for k in out:
             out[k][idx] = np.asarray(getattr(sub, k))[: idx.size]
+    # Integration error: each point's accumulated bound (local error estimates times the phase's
+    # sensitivity) scaled by how pessimistic that bound is on the cycle lanes, times 10 for safety (measured:
+    # 2-20x above the actual error on Van der Pol, 1.2x near its unstable focus).
+    drift = np.max(np.abs(np.angle(np.exp(1j * (out["est"][calib] - theta_pad)))))
+    bound_cycle = np.max(out["eint"][calib])
+    factor = drift / bound_cycle if bound_cycle > 0 else 1.0
     out = {k: v[:n] for k, v in out.items()}
-    still = out["status"] == _RUNNING
-    out["status"][still] = int(PhaseStatus.MAX_TIME)
-    out["tconv"][still] = max_periods * float(cycle.period)
+    integration = 10.0 * factor * out["eint"] + 1e-14 * out["k"]
+    # Where a point's bound is 1e3 times that of a cycle trajectory over the same time, it passed
+    # so near an equilibrium that its phase is ill-conditioned at these tolerances.
+    per_period = bound_cycle / 2
+    amplified = out["eint"] > 1e3 * per_period * np.maximum(out["k"], 1)
+    conv = out["status"] == PhaseStatus.CONVERGED
+    out["status"][conv & amplified] = int(PhaseStatus.ILL_CONDITIONED)
+    out["error"] = out["error"] + integration
+    rest = np.nonzero(out["status"] == _AT_REST)[0]
+    if rest.size:
+        m = _next_bucket(rest.size)
+        pts = np.concatenate(
+            [out["y"][rest], np.broadcast_to(out["y"][rest[:1]], (m - rest.size, model.n))]
+        )
+        growth = np.asarray(_classify_rest(model, jnp.asarray(pts), args))[: rest.size]
+        out["status"][rest] = np.where(
+            growth < 0, int(PhaseStatus.OTHER_ATTRACTOR), int(PhaseStatus.EQUILIBRIUM)
+        )
     ok = out["status"] == PhaseStatus.CONVERGED
     phase = np.where(ok, out["phase"], np.nan)
     # mod can round 2 pi - tiny up to exactly 2 pi.

@@ -11,6 +11,9 @@ code  name             meaning
 3     INVALID_INPUT    the initial condition was NaN or inf; ``phase`` is NaN
 4     EQUILIBRIUM      the trajectory sits on an equilibrium (a phaseless point); ``phase`` is NaN
 5     SOLVER_FAILED    the integrator failed (e.g. ``max_steps``); ``phase`` is NaN
+6     OTHER_ATTRACTOR  the trajectory settles on another attractor (a stable equilibrium); NaN
+7     ILL_CONDITIONED  the estimate converged but its integration-error bound exceeds the cap
+                       (the trajectory passed near an equilibrium); ``phase`` is NaN
 ====  ===============  ==========================================================================
 """
 
@@ -36,6 +39,8 @@ class PhaseStatus(StatusEnum):
     INVALID_INPUT = 3
     EQUILIBRIUM = 4
     SOLVER_FAILED = 5
+    OTHER_ATTRACTOR = 6
+    ILL_CONDITIONED = 7
 
 
 class CycleStatus(StatusEnum):

@@ -1,6 +1,8 @@
 from .base import AbstractOscillator as AbstractOscillator
 from .base import ODEOscillator as ODEOscillator
 from .fitzhugh_nagumo import FitzHughNagumo as FitzHughNagumo
+from .hodgkin_huxley import HodgkinHuxley as HodgkinHuxley
+from .morris_lecar import MorrisLecar as MorrisLecar
 from .registry import MODELS as MODELS
 from .registry import make_model as make_model
 from .stuart_landau import StuartLandau as StuartLandau

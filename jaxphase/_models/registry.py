@@ -4,6 +4,8 @@ from collections.abc import Callable
 
 from .base import AbstractOscillator
 from .fitzhugh_nagumo import FitzHughNagumo
+from .hodgkin_huxley import HodgkinHuxley
+from .morris_lecar import MorrisLecar
 from .stuart_landau import StuartLandau
 from .van_der_pol import VanDerPol
 
@@ -12,6 +14,9 @@ MODELS: dict[str, Callable[..., AbstractOscillator]] = {
     "van-der-pol": VanDerPol,
     "stuart-landau": StuartLandau,
     "fitzhugh-nagumo": FitzHughNagumo,
+    "hodgkin-huxley": HodgkinHuxley,
+    "morris-lecar": MorrisLecar,
+    "morris-lecar-type-i": MorrisLecar.type_I,
 }
 
 
