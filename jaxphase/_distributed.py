@@ -5,12 +5,27 @@ Inside a process, batches are sharded over its own devices (``devices="all"``, s
 ``P`` computes chunks ``p, p + P, ...`` on its local devices, then the finished chunks are
 all-gathered so that every process returns the whole result. No cross-host collective runs
 inside the integration, so slow hosts or uneven chunks never stall a solver step.
+
+The all-gather itself runs only once every process has finished its chunks: each first waits
+at a key-value-store barrier of the coordination service (`GATHER_TIMEOUT`, 24 h by default,
+``gather_timeout=`` or the ``JAXPHASE_GATHER_TIMEOUT`` environment variable, in seconds). The
+gloo collectives set up their context on first use with a fixed 30 s deadline, so without the
+barrier an idle process (no chunks of its own) waiting for a slow one failed with
+``Gloo context initialization failed: DEADLINE_EXCEEDED``.
 """
 
 from __future__ import annotations
 
+import itertools
+import os
+
 import jax
 import numpy as np
+
+#: Seconds a process waits at the barrier before the final all-gather (see the module notes).
+GATHER_TIMEOUT = 24 * 3600.0
+
+_barriers = itertools.count()
 
 
 def initialize(
@@ -54,12 +69,52 @@ def process_split(enabled: bool | None) -> tuple[int, int]:
     return jax.process_index(), count
 
 
-def gather_owned(arrays: dict[str, np.ndarray], owned: np.ndarray, count: int) -> dict:
+def gather_timeout(timeout: float | None = None) -> float:
+    """The barrier timeout in seconds: ``timeout``, else ``$JAXPHASE_GATHER_TIMEOUT``, else
+    `GATHER_TIMEOUT`."""
+    if timeout is None:
+        env = os.environ.get("JAXPHASE_GATHER_TIMEOUT")
+        try:
+            timeout = float(env) if env else GATHER_TIMEOUT
+        except ValueError:
+            raise ValueError(f"JAXPHASE_GATHER_TIMEOUT must be seconds, got {env!r}") from None
+    if not (np.isfinite(timeout) and timeout > 0):
+        raise ValueError(f"gather_timeout must be > 0 seconds, got {timeout}")
+    # The coordination service takes an int of milliseconds (int32 on some builds: ~24 days).
+    return min(float(timeout), 2**31 / 1000 - 1)
+
+
+def wait_for_all(tag: str, timeout: float | None = None) -> None:
+    """Block until every `jax.distributed` process reaches this call (a key-value-store
+    barrier: no collective, so its wait is only bounded by ``timeout`` seconds)."""
+    from jax._src import distributed
+
+    client = distributed.global_state.client
+    if client is None or jax.process_count() == 1:
+        return
+    client.wait_at_barrier(
+        f"jaxphase-gather-{tag}-{next(_barriers)}", int(gather_timeout(timeout) * 1000)
+    )
+
+
+def gather_owned(
+    arrays: dict[str, np.ndarray],
+    owned: np.ndarray,
+    count: int,
+    *,
+    timeout: float | None = None,
+    tag: str = "",
+) -> dict:
     """Merge per-process results: row ``r`` of the output comes from the process that has
-    ``owned[r]`` true. Every process passes arrays of the same shapes; all get the merge."""
+    ``owned[r]`` true. Every process passes arrays of the same shapes; all get the merge.
+
+    Every process first waits (up to ``timeout`` seconds, see `gather_timeout`) until all have
+    arrived, so idle and slow processes both finish."""
     if count == 1:
         return arrays
     from jax.experimental import multihost_utils
+
+    wait_for_all(tag[:32], timeout)
 
     stacked = multihost_utils.process_allgather(
         {"owned": owned, **arrays}, tiled=False

@@ -28,6 +28,8 @@ from collections.abc import Callable, Iterable
 
 import numpy as np
 
+from ._files import write_json
+
 TWO_PI = 2 * np.pi
 
 #: The paper's initial conditions of Fig. 4 (Van der Pol, mu = 1).
@@ -619,8 +621,7 @@ def make_gallery(
         index["figures"] = dict(
             sorted(index["figures"].items(), key=lambda kv: order.get(kv[0], len(order)))
         )
-        with open(path, "w") as f:
-            json.dump(index, f, indent=2, default=_json_default)
+        write_json(path, index, indent=2, default=_json_default)  # atomic: never half-written
     return index
 
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import time
@@ -16,8 +15,10 @@ import numpy as np
 import optimistix as optx
 from jaxtyping import Array, Float, Int, PyTree
 
+from ._checkpoint import check_phase_status, fingerprint, run_chunks
 from ._cycle import LimitCycle
-from ._distributed import gather_owned, process_split
+from ._distributed import process_split
+from ._files import save_npz
 from ._interp import TWO_PI
 from ._models.base import AbstractOscillator
 from ._phase import asymptotic_phase, phase_estimate
@@ -76,11 +77,12 @@ class PhaseMap(eqx.Module):
         return out
 
     def save(self, path: str | os.PathLike) -> None:
-        """Write to ``path`` (``.npz``: arrays plus JSON metadata)."""
-        path = os.fspath(path)
-        os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
-        np.savez_compressed(
+        """Write to ``path`` (``.npz``: arrays plus JSON metadata), atomically: a crash or a
+        full disk leaves the old file (or none), never a truncated one; an `OSError` names
+        ``path`` and the cause."""
+        save_npz(
             path,
+            compressed=True,
             x=np.asarray(self.x),
             y=np.asarray(self.y),
             phase=np.asarray(self.phase),
@@ -91,15 +93,82 @@ class PhaseMap(eqx.Module):
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> PhaseMap:
-        with np.load(path) as d:
-            return cls(
-                x=jnp.asarray(d["x"]),
-                y=jnp.asarray(d["y"]),
-                phase=jnp.asarray(d["phase"]),
-                status=jnp.asarray(d["status"]),
-                labels=tuple(str(s) for s in d["labels"]),
-                meta=json.loads(str(d["meta"])),
+        """Read a map written by `save`, checking it: the arrays ``x, y, phase, status, labels,
+        meta``, shapes ``(nx,), (ny,), (ny, nx)``, increasing finite axes, phases in
+        [0, 2 pi) or NaN, known `PhaseStatus` codes. Anything else is a one-line `ValueError`
+        naming the file (an unreadable file too)."""
+        path = os.fspath(path)
+        need = {"x", "y", "phase", "status", "labels", "meta"}
+
+        def bad(why):
+            return ValueError(f"{path} is not a valid phase map: {why}")
+
+        try:
+            with np.load(path, allow_pickle=False) as d:
+                missing = need - set(d.files)
+                if missing:
+                    raise bad(f"missing array(s) {', '.join(sorted(missing))}")
+                a = {k: d[k] for k in need}
+        except ValueError as e:
+            if str(e).startswith(path):
+                raise
+            raise bad(f"unreadable ({type(e).__name__}: {_first_line(e)})") from None
+        except OSError:
+            raise  # a missing or unreadable file: the OSError names it
+        except Exception as e:  # BadZipFile, EOFError, ...
+            raise bad(f"unreadable ({type(e).__name__}: {_first_line(e)})") from None
+        x, y, phase, status = a["x"], a["y"], a["phase"], a["status"]
+        if x.ndim != 1 or y.ndim != 1 or x.size < 2 or y.size < 2:
+            raise bad(f"x and y must be 1-D with >= 2 points, got shapes {x.shape}, {y.shape}")
+        for name, v in (("x", x), ("y", y)):
+            if not (np.issubdtype(v.dtype, np.floating) or np.issubdtype(v.dtype, np.integer)):
+                raise bad(f"{name} has dtype {v.dtype}")
+            if not (np.all(np.isfinite(v)) and np.all(np.diff(v) > 0)):
+                raise bad(f"{name} must be finite and increasing")
+        if phase.shape != (y.size, x.size) or status.shape != (y.size, x.size):
+            raise bad(
+                f"phase and status must have shape (ny, nx) = {(y.size, x.size)}, got "
+                f"{phase.shape} and {status.shape}"
             )
+        why = check_phase_status(phase, status)
+        if why:
+            raise bad(why)
+        labels = a["labels"]
+        if labels.shape != (2,):
+            raise bad(f"labels must be two names, got shape {labels.shape}")
+        try:
+            meta = json.loads(str(a["meta"]))
+        except ValueError:
+            raise bad("meta is not JSON") from None
+        if not isinstance(meta, dict):
+            raise bad("meta is not a JSON object")
+        return cls(
+            x=jnp.asarray(x),
+            y=jnp.asarray(y),
+            phase=jnp.asarray(phase),
+            status=jnp.asarray(status),
+            labels=tuple(str(s) for s in labels),
+            meta=meta,
+        )
+
+    def check_cycle(self, cycle) -> None:
+        """Refuse (``ValueError``) a cycle that is not the one this map was computed for: its
+        period and phase-zero state must match ``meta`` (to 1e-9 relative), when recorded."""
+        T = self.meta.get("period")
+        if T is not None and not np.isclose(float(cycle.period), T, rtol=1e-9, atol=0):
+            raise ValueError(
+                f"this map was computed for a cycle of period {T:.12g} "
+                f"({self.meta.get('model', '?')}), not {float(cycle.period):.12g}: plot it "
+                "with the cycle it was made for"
+            )
+        y0 = self.meta.get("cycle_y0")
+        if y0 is not None:
+            c0 = np.asarray(cycle.y0, dtype=float)
+            if c0.shape != np.shape(y0) or not np.allclose(c0, y0, rtol=1e-9, atol=1e-12):
+                raise ValueError(
+                    f"this map was computed for a cycle with phase zero at {y0}, not "
+                    f"{c0.tolist()}: plot it with the cycle it was made for"
+                )
 
     def summary(self) -> dict[str, int]:
         return PhaseStatus.summary(self.status)
@@ -111,6 +180,11 @@ class PhaseMap(eqx.Module):
         return phase_map(self, cycle, **kwargs)
 
 
+def _first_line(e) -> str:
+    lines = str(e).strip().splitlines()
+    return lines[0] if lines else ""
+
+
 def _grid_states(model, xs, ys, axes, base):
     X, Y = np.meshgrid(xs, ys)
     pts = np.broadcast_to(np.asarray(base, dtype=float), X.shape + (model.n,)).copy()
@@ -119,22 +193,21 @@ def _grid_states(model, xs, ys, axes, base):
     return pts.reshape(-1, model.n)
 
 
-def _fingerprint(model, cycle, xs, ys, axes, base, settings) -> str:
-    blob = json.dumps(
-        {
-            "model": repr(model),
-            "period": float(cycle.period),
-            "y0": np.asarray(cycle.y0).tolist(),
-            "x": [float(xs[0]), float(xs[-1]), len(xs)],
-            "y": [float(ys[0]), float(ys[-1]), len(ys)],
-            "axes": list(axes),
-            "base": np.asarray(base).tolist(),
-            "settings": settings,
-        },
-        sort_keys=True,
-        default=str,
-    )
-    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+def _settings_json(phase_kwargs: dict) -> dict:
+    # Human-readable settings for meta (the fingerprint uses the values themselves).
+    return {
+        k: (v if isinstance(v, (int, float, str)) else repr(v)) for k, v in phase_kwargs.items()
+    }
+
+
+def cycle_meta(model, cycle) -> dict:
+    """What identifies the oscillator a map was made for (compared by `check_cycle`)."""
+    return {
+        "model": type(model).__name__,
+        "parameters": {k: v for k, v in model.parameters().items() if isinstance(v, float)},
+        "period": float(cycle.period),
+        "cycle_y0": np.asarray(cycle.y0, dtype=float).tolist(),
+    }
 
 
 def isochron_map(
@@ -150,6 +223,7 @@ def isochron_map(
     checkpoint_dir: str | os.PathLike | None = None,
     progress: bool = True,
     processes: bool | None = None,
+    gather_timeout: float | None = None,
     **phase_kwargs,
 ) -> PhaseMap:
     """Asymptotic phase over a uniform 2-D grid of initial conditions.
@@ -159,8 +233,13 @@ def isochron_map(
 
     The grid is processed in chunks of ``chunk_size`` points (one compiled call each, the last
     padded, so one compilation serves them all), with a progress bar. With ``checkpoint_dir``
-    every finished chunk is written to disk at once, and a rerun with the same settings resumes
-    from the finished chunks (an interrupted sweep loses at most the chunk in flight).
+    every finished chunk is written to disk at once (atomically), and a rerun with the same
+    settings resumes from the finished chunks (an interrupted sweep loses at most the chunk in
+    flight). Each chunk file carries the sweep's fingerprint (model type and parameter values,
+    the cycle, grid, settings), its index, size and a checksum: a damaged or foreign chunk is
+    named in a `CheckpointWarning` and recomputed, and a folder of another sweep or of another
+    ``chunk_size`` is refused (`ValueError`) before anything is rewritten. See
+    ``docs/scaling.md``.
 
     Arguments:
         model, cycle: the oscillator and its `LimitCycle`.
@@ -175,11 +254,14 @@ def isochron_map(
             ``None`` (default): split when ``jax.process_count() > 1``; ``False``: every
             process computes the whole map. With a shared ``checkpoint_dir`` every process
             also resumes from the chunks any process finished. See ``docs/scaling.md``.
+        gather_timeout: seconds a process that finished its chunks waits for the others
+            before the all-gather (default 24 h, or ``$JAXPHASE_GATHER_TIMEOUT``).
         phase_kwargs: passed to [`jaxphase.asymptotic_phase`][] (``rtol``, ``phase_tol``,
             ``devices="all"`` to shard each chunk over this process's devices, ...).
 
     Returns:
-        A `PhaseMap` (``meta`` holds the settings and timing).
+        A `PhaseMap` (``meta`` holds the settings, the cycle's period and phase-zero state,
+        timing and chunk counts).
 
     Example:
         >>> model = jp.VanDerPol(); cycle = jp.find_limit_cycle(model)
@@ -194,8 +276,9 @@ def isochron_map(
             raise ValueError(f"{name} must be (low, high) with low < high, got {tuple(lim)}")
     if len(axes) != 2 or axes[0] == axes[1] or not all(0 <= a < model.n for a in axes):
         raise ValueError(f"axes must be two distinct state indices in [0, {model.n}), got {axes}")
-    if chunk_size < 1:
-        raise ValueError(f"chunk_size must be >= 1, got {chunk_size}")
+    if not (isinstance(chunk_size, (int, np.integer)) and chunk_size >= 1):
+        raise ValueError(f"chunk_size must be an integer >= 1, got {chunk_size!r}")
+    _check_max_steps(phase_kwargs)
     base = np.asarray(cycle.y0 if base_state is None else base_state, dtype=float)
     if base.shape != (model.n,):
         raise ValueError(f"base_state must have shape ({model.n},), got {base.shape}")
@@ -203,90 +286,51 @@ def isochron_map(
     pts = _grid_states(model, xs, ys, axes, base)
     total = pts.shape[0]
     size = min(chunk_size, total)
-    n_chunks = -(-total // size)
-    settings = {
-        k: (v if isinstance(v, (int, float, str)) else repr(v)) for k, v in phase_kwargs.items()
-    }
-    key = _fingerprint(model, cycle, xs, ys, axes, base, settings)
-    phase = np.full(total, np.nan)
-    status = np.full(total, int(PhaseStatus.MAX_TIME))
-    done = np.zeros(n_chunks, bool)
-    rank, nproc = process_split(processes)
-    mine = np.arange(n_chunks) % nproc == rank
-    if checkpoint_dir is not None:
-        checkpoint_dir = os.fspath(checkpoint_dir)
-        os.makedirs(checkpoint_dir, exist_ok=True)
-        manifest = os.path.join(checkpoint_dir, "manifest.json")
-        if os.path.exists(manifest):
-            with open(manifest) as f:
-                old = json.load(f)
-            if old.get("key") != key:
-                raise ValueError(
-                    f"checkpoint_dir {checkpoint_dir!r} holds a different sweep (settings differ); "
-                    "use another folder or delete it"
-                )
-        # Atomic (several processes may write the same manifest at once).
-        tmp = os.path.join(checkpoint_dir, f".manifest.{rank}.tmp")
-        with open(tmp, "w") as f:
-            json.dump({"key": key, "chunks": n_chunks, "chunk_size": size, "shape": [ny, nx]}, f)
-        os.replace(tmp, manifest)
-        for i in range(n_chunks):
-            fn = os.path.join(checkpoint_dir, f"chunk_{i:05d}.npz")
-            if os.path.exists(fn):
-                with np.load(fn) as d:
-                    sl = slice(i * size, min((i + 1) * size, total))
-                    phase[sl], status[sl] = d["phase"], d["status"]
-                done[i] = True
+    settings = _settings_json(phase_kwargs)
+    key = fingerprint("isochron_map", type(model), model, cycle, xs, ys, axes, base, phase_kwargs)
+    pad = np.asarray(cycle.y0)
 
-    bar = None
-    if progress and rank == 0:
-        from tqdm.auto import tqdm
-
-        chunk_pts = np.array([min(size, total - i * size) for i in range(n_chunks)])
-        bar = tqdm(
-            total=int(chunk_pts[mine].sum()),
-            initial=int(chunk_pts[mine & done].sum()),
-            unit="pt",
-            desc=f"isochron map {ny}x{nx}" + (f" (process 0 of {nproc})" if nproc > 1 else ""),
-            leave=False,
-        )
-    t_start = time.perf_counter()
-    for i in range(n_chunks):
-        if done[i] or not mine[i]:
-            continue
-        sl = slice(i * size, min((i + 1) * size, total))
-        chunk = pts[sl]
+    def compute(a, b):
+        chunk = pts[a:b]
         m = chunk.shape[0]
         if m < size:  # pad with the cycle's phase-zero state: converges at once, keeps the shape
-            chunk = np.concatenate(
-                [chunk, np.broadcast_to(np.asarray(cycle.y0), (size - m, model.n))]
-            )
+            chunk = np.concatenate([chunk, np.broadcast_to(pad, (size - m, model.n))])
         res = asymptotic_phase(model, cycle, chunk, **phase_kwargs)
-        phase[sl] = np.asarray(res.phase)[:m]
-        status[sl] = np.asarray(res.status)[:m]
-        if checkpoint_dir is not None:
-            tmp = os.path.join(checkpoint_dir, f".chunk_{i:05d}.tmp.npz")
-            np.savez(tmp, phase=phase[sl], status=status[sl])
-            os.replace(tmp, os.path.join(checkpoint_dir, f"chunk_{i:05d}.npz"))
-        if bar is not None:
-            bar.update(m)
-    if bar is not None:
-        bar.close()
-    if nproc > 1:
-        owned = np.repeat(mine, size)[:total]
-        merged = gather_owned({"phase": phase, "status": status}, owned, nproc)
-        phase, status = merged["phase"], merged["status"]
+        return np.asarray(res.phase)[:m], np.asarray(res.status)[:m]
+
+    describe = {
+        **cycle_meta(model, cycle),
+        "grid": [ny, nx],
+        "xlim": [float(xs[0]), float(xs[-1])],
+        "ylim": [float(ys[0]), float(ys[-1])],
+        "axes": list(axes),
+        "settings": settings,
+    }
+    t_start = time.perf_counter()
+    phase, status, info = run_chunks(
+        compute,
+        total,
+        size,
+        key=key,
+        describe=describe,
+        checkpoint_dir=checkpoint_dir,
+        processes=processes,
+        progress=progress,
+        desc=f"isochron map {ny}x{nx}",
+        gather_timeout=gather_timeout,
+    )
     elapsed = time.perf_counter() - t_start
     names = model.state_names
     meta = {
-        "model": type(model).__name__,
-        "parameters": {k: v for k, v in model.parameters().items() if isinstance(v, float)},
-        "period": float(cycle.period),
+        **cycle_meta(model, cycle),
         "axes": list(axes),
         "base_state": base.tolist(),
         "settings": settings,
+        "chunk_size": size,
         "seconds": elapsed,
-        "processes": nproc,
+        "processes": process_split(processes)[1],
+        "chunks": info,
+        "fingerprint": key,
     }
     return PhaseMap(
         x=jnp.asarray(xs),
@@ -296,6 +340,13 @@ def isochron_map(
         labels=(names[axes[0]], names[axes[1]]),
         meta=meta,
     )
+
+
+def _check_max_steps(kwargs: dict) -> None:
+    # diffrax fails deep inside with "Must have at least one checkpoint" for max_steps < 1.
+    v = kwargs.get("max_steps")
+    if v is not None and not (isinstance(v, (int, np.integer)) and v >= 1):
+        raise ValueError(f"max_steps must be an integer >= 1 (or None), got {v!r}")
 
 
 @eqx.filter_jit

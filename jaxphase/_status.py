@@ -24,9 +24,14 @@ class StatusEnum(enum.IntEnum):
 
     @classmethod
     def summary(cls, status) -> dict[str, int]:
-        """Count of points per status name, e.g. ``{"CONVERGED": 39998, "EQUILIBRIUM": 2}``."""
+        """Count of points per status name, e.g. ``{"CONVERGED": 39998, "EQUILIBRIUM": 2}``.
+        Codes that are no member are counted too, as ``"UNKNOWN(77)"``, never dropped."""
         s = np.asarray(status).ravel()
-        return {m.name: int(np.sum(s == m.value)) for m in cls if np.any(s == m.value)}
+        out = {m.name: int(np.sum(s == m.value)) for m in cls if np.any(s == m.value)}
+        other = s[~np.isin(s, [m.value for m in cls])]
+        for v in np.unique(other):
+            out[f"UNKNOWN({int(v)})"] = int(np.sum(other == v))
+        return out
 
 
 class PhaseStatus(StatusEnum):

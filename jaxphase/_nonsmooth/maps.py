@@ -33,17 +33,108 @@ def to_phase_status(status) -> np.ndarray:
     return out
 
 
+def _chunked_map(
+    model,
+    cycle,
+    xs,
+    ys,
+    phase_fn,
+    *,
+    tag,
+    settings,
+    chunk_size,
+    checkpoint_dir,
+    progress,
+    processes,
+    gather_timeout,
+    status_enum=PhaseStatus,
+):
+    """(phase, status, info) on the grid ``xs`` by ``ys`` from ``phase_fn(points) ->
+    (phase, status)``, through the shared chunk/checkpoint loop."""
+    from .._checkpoint import fingerprint, run_chunks
+
+    if xs.ndim != 1 or ys.ndim != 1 or xs.size < 1 or ys.size < 1:
+        raise ValueError(f"x and y must be 1-D and non-empty, got shapes {xs.shape}, {ys.shape}")
+    X, Y = np.meshgrid(xs, ys)
+    pts = np.stack([X, Y], -1).reshape(-1, 2)
+    total = pts.shape[0]
+    if chunk_size is None:
+        chunk_size = total
+    if not (isinstance(chunk_size, (int, np.integer)) and chunk_size >= 1):
+        raise ValueError(f"chunk_size must be an integer >= 1 or None, got {chunk_size!r}")
+    size = min(int(chunk_size), total)
+    pad = np.asarray(cycle.y0, dtype=float)
+
+    def compute(a, b):
+        chunk = pts[a:b]
+        m = chunk.shape[0]
+        if m < size:  # a state on the cycle: converges at once, keeps the compiled shape
+            chunk = np.concatenate([chunk, np.broadcast_to(pad, (size - m, 2))])
+        ph, st = phase_fn(chunk)
+        return np.asarray(ph)[:m], np.asarray(st)[:m]
+
+    key = fingerprint(tag, type(model), model, cycle, xs, ys, settings)
+    describe = {
+        "model": type(model).__name__,
+        "mode": tag,
+        "period": float(cycle.period),
+        "grid": [int(ys.size), int(xs.size)],
+        "xlim": [float(xs[0]), float(xs[-1])],
+        "ylim": [float(ys[0]), float(ys[-1])],
+        "settings": {
+            k: v if isinstance(v, (int, float, str)) else repr(v) for k, v in settings.items()
+        },
+    }
+    phase, status, info = run_chunks(
+        compute,
+        total,
+        size,
+        key=key,
+        describe=describe,
+        checkpoint_dir=checkpoint_dir,
+        processes=processes,
+        progress=progress,
+        desc=f"{tag} phase map {ys.size}x{xs.size}",
+        gather_timeout=gather_timeout,
+        status_enum=status_enum,
+    )
+    shape = (ys.size, xs.size)
+    return phase.reshape(shape), status.reshape(shape), info, key, size
+
+
+def _cycle_meta(cycle) -> dict:
+    return {"period": float(cycle.period), "cycle_y0": np.asarray(cycle.y0, float).tolist()}
+
+
 def hybrid_phase_map(
-    model, cycle, x: Float[ArrayLike, " nx"], y: Float[ArrayLike, " ny"], **kwargs
+    model,
+    cycle,
+    x: Float[ArrayLike, " nx"],
+    y: Float[ArrayLike, " ny"],
+    *,
+    chunk_size: int | None = None,
+    checkpoint_dir=None,
+    progress: bool = False,
+    processes: bool | None = None,
+    gather_timeout: float | None = None,
+    **kwargs,
 ):
     """Exact asymptotic phase of the event-mode oscillator on the grid ``x`` by ``y`` (= xd).
 
-    One compiled, vmapped event-driven call for the whole grid (`hybrid_phase`): each point is
+    A compiled, vmapped event-driven call per chunk (`hybrid_phase`): each point is
     integrated until it lands on the belt, and its phase follows exactly from the landing. The
     abrupt transitions of the map (paper Fig. 10) are therefore located to solver tolerance
     between grid points, not smeared. Returns a `jaxphase.PhaseMap` (phase in radians in
     [0, 2 pi), zero at ``cycle.y0``; ``PhaseStatus`` codes, with chattering (``MAX_SEGMENTS``)
     reported as ``SOLVER_FAILED``; ``meta["hybrid_status"]`` counts the original codes).
+    Each trajectory is integrated on its own, so the chunking does not change the phases.
+    Chunking and resume, as `jaxphase.isochron_map`: the grid is computed in chunks of
+    ``chunk_size`` points (default: the whole grid in one compiled call; the last chunk is
+    padded with ``cycle.y0`` so one compilation serves all), and with ``checkpoint_dir`` every
+    finished chunk is written at once, with its fingerprint and checksum, so an interrupted map
+    resumes from the finished chunks (damaged or foreign chunk files are recomputed, another
+    sweep's folder is refused). ``processes`` and ``gather_timeout`` split the chunks between
+    `jax.distributed` processes (see ``docs/scaling.md``).
 
     Example:
         >>> pm = jp.hybrid_phase_map(model, cyc, np.linspace(0, 2, 200), np.linspace(-3, 3, 200))
@@ -52,21 +143,40 @@ def hybrid_phase_map(
     from .._isochron import PhaseMap
 
     xs, ys = np.asarray(x, float), np.asarray(y, float)
-    if xs.ndim != 1 or ys.ndim != 1:
-        raise ValueError(f"x and y must be 1-D, got shapes {xs.shape} and {ys.shape}")
-    X, Y = np.meshgrid(xs, ys)
-    pts = np.stack([X, Y], -1)
+
+    def phase_fn(pts):
+        res = hybrid_phase(model, cycle, pts, **kwargs)
+        return np.asarray(res.phase), np.asarray(res.status)
+
     t0 = time.perf_counter()
-    res = hybrid_phase(model, cycle, pts, **kwargs)
-    phase = np.asarray(res.phase)
+    # The chunks keep the original HybridStatus codes, so MAX_SEGMENTS is still counted after
+    # a resume; they are checked against HybridStatus.
+    phase, hs, info, key, size = _chunked_map(
+        model,
+        cycle,
+        xs,
+        ys,
+        phase_fn,
+        tag="event",
+        settings=kwargs,
+        status_enum=HybridStatus,
+        chunk_size=chunk_size,
+        checkpoint_dir=checkpoint_dir,
+        progress=progress,
+        processes=processes,
+        gather_timeout=gather_timeout,
+    )
     wall = time.perf_counter() - t0
-    hs = np.asarray(res.status)
     meta = {
         "model": "BeltFriction",
+        "parameters": {k: v for k, v in model.parameters().items() if isinstance(v, float)},
         "mode": "event",
-        "period": float(cycle.period),
+        **_cycle_meta(cycle),
         "method": "event-driven until landing on the belt (exact phase)",
         "seconds": wall,
+        "chunk_size": size,
+        "chunks": info,
+        "fingerprint": key,
         "hybrid_status": {s.name: int(np.sum(hs == s)) for s in HybridStatus if np.any(hs == s)},
         **{k: float(v) for k, v in kwargs.items() if isinstance(v, (int, float))},
     }
@@ -80,32 +190,72 @@ def hybrid_phase_map(
     )
 
 
-def smooth_phase_map(model, cycle, x, y, **kwargs):
+def smooth_phase_map(
+    model,
+    cycle,
+    x,
+    y,
+    *,
+    chunk_size: int | None = None,
+    checkpoint_dir=None,
+    progress: bool = False,
+    processes: bool | None = None,
+    gather_timeout: float | None = None,
+    **kwargs,
+):
     """The same map for the smoothed mode, by the core's `jaxphase.asymptotic_phase` (the
     smoothed model is an ordinary ODE). ``kwargs`` go to `asymptotic_phase` (e.g. a stiff
-    ``solver``)."""
+    ``solver``).
+    Chunking and resume, as `jaxphase.isochron_map`: the grid is computed in chunks of
+    ``chunk_size`` points (default: the whole grid in one compiled call; the last chunk is
+    padded with ``cycle.y0`` so one compilation serves all), and with ``checkpoint_dir`` every
+    finished chunk is written at once, with its fingerprint and checksum, so an interrupted map
+    resumes from the finished chunks (damaged or foreign chunk files are recomputed, another
+    sweep's folder is refused). ``processes`` and ``gather_timeout`` split the chunks between
+    `jax.distributed` processes (see ``docs/scaling.md``)."""
     import jaxphase as jp
 
     from .._isochron import PhaseMap
 
     xs, ys = np.asarray(x, float), np.asarray(y, float)
-    X, Y = np.meshgrid(xs, ys)
+
+    def phase_fn(pts):
+        res = jp.asymptotic_phase(model, cycle, pts, **kwargs)
+        return np.asarray(res.phase), np.asarray(res.status)
+
     t0 = time.perf_counter()
-    res = jp.asymptotic_phase(model, cycle, np.stack([X, Y], -1), **kwargs)
+    phase, status, info, key, size = _chunked_map(
+        model,
+        cycle,
+        xs,
+        ys,
+        phase_fn,
+        tag="smooth",
+        settings=kwargs,
+        chunk_size=chunk_size,
+        checkpoint_dir=checkpoint_dir,
+        progress=progress,
+        processes=processes,
+        gather_timeout=gather_timeout,
+    )
     wall = time.perf_counter() - t0
     meta = {
         "model": "BeltFriction",
+        "parameters": {k: v for k, v in model.parameters().items() if isinstance(v, float)},
         "mode": "smooth",
         "eps": float(model.eps),
-        "period": float(cycle.period),
+        **_cycle_meta(cycle),
         "seconds": wall,
+        "chunk_size": size,
+        "chunks": info,
+        "fingerprint": key,
         "method": "jaxphase.asymptotic_phase",
     }
     return PhaseMap(
         x=jnp.asarray(xs),
         y=jnp.asarray(ys),
-        phase=jnp.asarray(res.phase),
-        status=jnp.asarray(res.status),
+        phase=jnp.asarray(phase),
+        status=jnp.asarray(status),
         labels=("x", "xd"),
         meta=meta,
     )

@@ -27,7 +27,12 @@ def phase_map(
         levels: isochron phases (radians) or their number (equally spaced).
         backward: optional ``{theta: [curves]}`` from `backward_isochrons`, drawn dashed.
         path: save the figure there (PNG) if given.
+
+    A ``cycle`` other than the one the map was computed for (its period and phase-zero state
+    are in ``pm.meta``) is refused with a ``ValueError``.
     """
+    if cycle is not None and hasattr(pm, "check_cycle"):
+        pm.check_cycle(cycle)
     if ax is None:
         fig, ax = new_figure(figsize=(6.4, 5.2))
     else:

@@ -17,13 +17,12 @@ PHASE_TICKLABELS = ["0", "π/2", "π", "3π/2", "2π"]
 
 
 def savefig(fig, path=None, dpi: int = 150):
-    """Save ``fig`` to ``path`` (creating folders) if given; return ``fig``."""
+    """Save ``fig`` to ``path`` (creating folders) if given, atomically (a temp file renamed
+    into place: an interrupted or failed save leaves the old figure); return ``fig``."""
     if path is not None:
-        path = os.fspath(path)
-        d = os.path.dirname(path)
-        if d:
-            os.makedirs(d, exist_ok=True)
-        fig.savefig(path, dpi=dpi, bbox_inches="tight")
+        from .._files import save_figure
+
+        save_figure(fig, path, dpi=dpi, bbox_inches="tight")
     return fig
 
 

@@ -1,0 +1,386 @@
+"""Chunked, resumable sweeps over many points, with checkpoints that cannot lie.
+
+`run_chunks` splits ``total`` points into chunks of ``chunk_size``, computes each with a caller's
+function ``compute(start, stop) -> (phase, status)`` and, with a ``checkpoint_dir``, writes every
+finished chunk at once (atomically, `jaxphase._files`). Each chunk file carries its own
+fingerprint: the sweep's key (a hash of the model's and cycle's actual parameter *values*, the
+grid and the settings, `fingerprint`), the chunk index, start, stop, chunk size and total, and a
+SHA-256 of its arrays. On resume a chunk file is loaded only if all of that matches and its
+phases are in [0, 2 pi) (or NaN) with known `PhaseStatus` codes; any other file is named in a
+one-line `CheckpointWarning` and recomputed. A folder holding another sweep, or this sweep in
+chunks of another size, is refused with a `ValueError` before anything in it is rewritten.
+
+Used by `isochron_map`, `hybrid_phase_map` and `smooth_phase_map`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import hashlib
+import json
+import os
+import types
+import warnings
+from collections.abc import Callable
+
+import numpy as np
+
+from ._files import save_npz, write_json
+from ._status import PhaseStatus
+
+TWO_PI = 2 * np.pi
+FORMAT = 2  # version of the chunk/manifest layout (1: the unchecked chunks before issue 12)
+
+
+class CheckpointWarning(UserWarning):
+    """A checkpoint file was damaged or belongs to another sweep: it is recomputed."""
+
+
+# ---------------------------------------------------------------------------------------------
+# Fingerprints of values (not reprs: an equinox module prints its parameters as ``f64[]``).
+
+
+def _feed(h, x, depth: int = 0) -> None:
+    if depth > 60:  # self-referencing objects: stop rather than recurse forever
+        h.update(b"<deep>")
+        return
+    d = depth + 1
+    if x is None or isinstance(x, (bool, int, float, complex, str, bytes)):
+        h.update(f"{type(x).__name__}:{x!r};".encode())
+    elif isinstance(x, (np.ndarray, np.generic)) or hasattr(x, "__array__"):
+        try:
+            a = np.asarray(x)
+        except Exception:  # e.g. a tracer: fall back to its type
+            h.update(f"<{type(x).__name__}>".encode())
+            return
+        if a.dtype == object:
+            h.update(b"objarray:")
+            for v in a.ravel():
+                _feed(h, v, d)
+            return
+        h.update(f"array:{a.dtype.str}:{a.shape};".encode())
+        h.update(np.ascontiguousarray(a).tobytes())
+    elif isinstance(x, (list, tuple)):
+        h.update(f"{type(x).__name__}[{len(x)}]:".encode())
+        for v in x:
+            _feed(h, v, d)
+    elif isinstance(x, dict):
+        h.update(f"dict[{len(x)}]:".encode())
+        for k in sorted(x, key=str):
+            _feed(h, str(k), d)
+            _feed(h, x[k], d)
+    elif dataclasses.is_dataclass(x) and not isinstance(x, type):  # equinox modules too
+        h.update(f"{type(x).__module__}.{type(x).__qualname__}(".encode())
+        for f in dataclasses.fields(x):
+            h.update(f"{f.name}=".encode())
+            _feed(h, getattr(x, f.name, None), d)
+        h.update(b")")
+    elif isinstance(x, functools.partial):
+        h.update(b"partial:")
+        _feed(h, (x.func, x.args, x.keywords), d)
+    elif isinstance(x, types.MethodType):
+        h.update(b"method:")
+        _feed(h, x.__func__, d)
+        _feed(h, x.__self__, d)
+    elif isinstance(x, types.FunctionType):
+        h.update(f"function:{x.__module__}.{x.__qualname__};".encode())
+        _feed_code(h, x.__code__, d)
+        _feed(h, x.__defaults__, d)
+        _feed(h, [c.cell_contents for c in (x.__closure__ or ()) if _has_contents(c)], d)
+    elif isinstance(x, type):
+        h.update(f"type:{x.__module__}.{x.__qualname__};".encode())
+    else:
+        r = repr(x)
+        # Default reprs carry a memory address, different in every process: use the type only.
+        h.update(f"{type(x).__module__}.{type(x).__qualname__}:".encode())
+        if " at 0x" not in r:
+            h.update(r.encode())
+
+
+def _has_contents(cell) -> bool:
+    try:
+        _ = cell.cell_contents
+    except ValueError:  # an empty cell (a name not bound yet)
+        return False
+    return True
+
+
+def _feed_code(h, code, depth) -> None:
+    h.update(code.co_code)
+    h.update(repr(code.co_names).encode())
+    for c in code.co_consts:
+        if isinstance(c, types.CodeType):
+            _feed_code(h, c, depth + 1)
+        else:
+            _feed(h, c, depth + 1)
+
+
+def fingerprint(*objs) -> str:
+    """A hex SHA-256 of the *values* in ``objs``: arrays by dtype, shape and bytes, equinox
+    modules and dataclasses by type and fields, functions by name, byte code, constants and
+    closure. Equal values give equal fingerprints in every process.
+
+    Example:
+        >>> fingerprint(jp.StuartLandau(2.0, 1.0)) != fingerprint(jp.StuartLandau(1.0, 0.0))
+        True
+    """
+    h = hashlib.sha256()
+    for o in objs:
+        _feed(h, o)
+    return h.hexdigest()
+
+
+# ---------------------------------------------------------------------------------------------
+# Validation of phase/status arrays (shared with PhaseMap.load).
+
+
+def known_status_codes(enum=PhaseStatus) -> np.ndarray:
+    """The values of ``enum``'s members, read now (new codes are accepted as they appear)."""
+    return np.array(sorted(int(m) for m in enum))
+
+
+def check_phase_status(phase, status, enum=PhaseStatus) -> str | None:
+    """Why ``(phase, status)`` cannot be a result, or ``None`` if it can: phases in [0, 2 pi)
+    or NaN, codes of ``enum`` (default `PhaseStatus`), and a finite phase wherever the status
+    is 0 (CONVERGED / OK)."""
+    phase, status = np.asarray(phase), np.asarray(status)
+    if not np.issubdtype(phase.dtype, np.floating):
+        return f"phase has dtype {phase.dtype}, expected floating point"
+    if not np.issubdtype(status.dtype, np.integer):
+        return f"status has dtype {status.dtype}, expected integers"
+    fin = np.isfinite(phase)
+    bad = fin & ~((phase >= 0) & (phase < TWO_PI))
+    if np.isinf(phase).any() or bad.any():
+        v = phase[np.isinf(phase) | bad][0]
+        return f"{int(np.sum(np.isinf(phase) | bad))} phase(s) outside [0, 2 pi), e.g. {v:g}"
+    known = known_status_codes(enum)
+    unknown = ~np.isin(status, known)
+    if unknown.any():
+        codes = sorted(set(status[unknown].tolist()))[:5]
+        return f"unknown status code(s) {codes} ({enum.__name__} has {known.tolist()})"
+    if np.any((status == 0) & ~fin):
+        return "a point of status 0 (converged) has a NaN phase"
+    return None
+
+
+def _checksum(phase: np.ndarray, status: np.ndarray) -> str:
+    h = hashlib.sha256()
+    h.update(np.ascontiguousarray(phase, dtype="<f8").tobytes())
+    h.update(np.ascontiguousarray(status, dtype="<i8").tobytes())
+    return h.hexdigest()
+
+
+class _Bad(Exception):
+    pass
+
+
+def _load_chunk(path: str, expect: dict, enum) -> tuple[np.ndarray, np.ndarray]:
+    """The chunk at ``path`` if it is exactly the chunk ``expect`` describes, else `_Bad`."""
+    try:
+        with np.load(path, allow_pickle=False) as d:
+            keys = set(d.files)
+            if keys != {"phase", "status", "meta"}:
+                raise _Bad(f"has arrays {sorted(keys)}, expected meta, phase, status")
+            phase, status, meta = d["phase"], d["status"], str(d["meta"])
+    except _Bad:
+        raise
+    except Exception as e:  # BadZipFile, EOFError, ValueError (object arrays), OSError, ...
+        first = (str(e).strip().splitlines() or [""])[0]
+        raise _Bad(f"unreadable ({type(e).__name__}: {first})") from None
+    try:
+        meta = json.loads(meta)
+    except ValueError:
+        raise _Bad("its metadata is not JSON") from None
+    if not isinstance(meta, dict):
+        raise _Bad("its metadata is not a JSON object")
+    for k, v in expect.items():
+        if meta.get(k) != v:
+            what = "another sweep" if k == "key" else f"{k} {meta.get(k)!r}, expected {v!r}"
+            raise _Bad(f"belongs to {what}" if k == "key" else f"has {what}")
+    m = expect["stop"] - expect["start"]
+    if phase.shape != (m,) or status.shape != (m,):
+        raise _Bad(f"has shapes {phase.shape} and {status.shape}, expected ({m},)")
+    why = check_phase_status(phase, status, enum)
+    if why:
+        raise _Bad(why)
+    if meta.get("sha256") != _checksum(phase, status):
+        raise _Bad("its checksum does not match its arrays (damaged)")
+    return phase.astype(float), status.astype(np.int64)
+
+
+def chunk_path(checkpoint_dir: str, i: int) -> str:
+    return os.path.join(checkpoint_dir, f"chunk_{i:05d}.npz")
+
+
+# ---------------------------------------------------------------------------------------------
+# The chunk loop.
+
+
+def run_chunks(
+    compute: Callable[[int, int], tuple[np.ndarray, np.ndarray]],
+    total: int,
+    chunk_size: int,
+    *,
+    key: str,
+    describe: dict | None = None,
+    checkpoint_dir: str | os.PathLike | None = None,
+    processes: bool | None = None,
+    progress: bool = True,
+    desc: str = "sweep",
+    gather_timeout: float | None = None,
+    status_enum=PhaseStatus,
+) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Compute ``total`` points in chunks, resuming from valid checkpoints.
+
+    Arguments:
+        compute: ``compute(start, stop)`` returns ``(phase, status)`` for points
+            ``start:stop`` (NumPy arrays of length ``stop - start``; the caller pads to a fixed
+            shape if it wants one compilation for all chunks).
+        key: the sweep's fingerprint (see `fingerprint`): everything the results depend on
+            except the chunking.
+        describe: JSON-able summary of the sweep for the manifest (shown when a folder holds
+            another sweep).
+        checkpoint_dir: folder of the chunk files and ``manifest.json``.
+        processes: split the chunks between `jax.distributed` processes (see
+            `jaxphase._distributed.process_split`).
+        gather_timeout: seconds a process that finished its chunks waits for the others before
+            the final all-gather (default: `jaxphase._distributed.GATHER_TIMEOUT`).
+        status_enum: the status codes a loaded chunk may hold (default `PhaseStatus`).
+
+    Returns:
+        ``(phase, status, info)``; ``info`` counts chunks ``computed``, ``loaded`` and
+        ``rejected`` (damaged or foreign files that were recomputed) by this process.
+    """
+    from ._distributed import gather_owned, process_split
+
+    size = max(1, min(int(chunk_size), total))
+    n_chunks = -(-total // size)
+    bounds = [(i * size, min((i + 1) * size, total)) for i in range(n_chunks)]
+    phase = np.full(total, np.nan)
+    status = np.full(total, int(PhaseStatus.MAX_TIME), dtype=np.int64)
+    done = np.zeros(n_chunks, bool)
+    rank, nproc = process_split(processes)
+    mine = np.arange(n_chunks) % nproc == rank
+    info = {"chunks": n_chunks, "computed": 0, "loaded": 0, "rejected": 0}
+    manifest = {
+        "format": FORMAT,
+        "key": key,
+        "total": total,
+        "chunk_size": size,
+        "chunks": n_chunks,
+        "describe": describe or {},
+    }
+    if checkpoint_dir is not None:
+        checkpoint_dir = os.fspath(checkpoint_dir)
+        _check_manifest(checkpoint_dir, manifest)
+        write_json(os.path.join(checkpoint_dir, "manifest.json"), manifest, indent=1)
+        for i, (a, b) in enumerate(bounds):
+            fn = chunk_path(checkpoint_dir, i)
+            if not os.path.exists(fn):
+                continue
+            try:
+                phase[a:b], status[a:b] = _load_chunk(
+                    fn, _expect(key, i, a, b, size, total), status_enum
+                )
+            except _Bad as e:
+                warnings.warn(
+                    f"checkpoint {fn} {e}; recomputing it", CheckpointWarning, stacklevel=3
+                )
+                info["rejected"] += 1
+                continue
+            done[i] = True
+            info["loaded"] += 1
+
+    bar = None
+    if progress and rank == 0:
+        from tqdm.auto import tqdm
+
+        pts = np.array([b - a for a, b in bounds])
+        bar = tqdm(
+            total=int(pts[mine].sum()),
+            initial=int(pts[mine & done].sum()),
+            unit="pt",
+            desc=desc + (f" (process 0 of {nproc})" if nproc > 1 else ""),
+            leave=False,
+        )
+    try:
+        for i, (a, b) in enumerate(bounds):
+            if done[i] or not mine[i]:
+                continue
+            ph, st = compute(a, b)
+            ph = np.asarray(ph, dtype=float).reshape(-1)
+            st = np.asarray(st).astype(np.int64).reshape(-1)
+            if ph.shape != (b - a,) or st.shape != (b - a,):
+                raise RuntimeError(f"chunk {i}: compute returned {ph.shape}, expected ({b - a},)")
+            phase[a:b], status[a:b] = ph, st
+            info["computed"] += 1
+            if checkpoint_dir is not None:
+                meta = {**_expect(key, i, a, b, size, total), "sha256": _checksum(ph, st)}
+                save_npz(
+                    chunk_path(checkpoint_dir, i),
+                    phase=ph,
+                    status=st,
+                    meta=np.asarray(json.dumps(meta)),
+                )
+            if bar is not None:
+                bar.update(b - a)
+    finally:
+        if bar is not None:
+            bar.close()
+    if nproc > 1:
+        owned = np.zeros(total, bool)
+        for i, (a, b) in enumerate(bounds):
+            owned[a:b] = mine[i]
+        merged = gather_owned(
+            {"phase": phase, "status": status}, owned, nproc, timeout=gather_timeout, tag=key
+        )
+        phase, status = merged["phase"], merged["status"]
+    return phase, status, info
+
+
+def _expect(key, i, a, b, size, total) -> dict:
+    return {
+        "format": FORMAT,
+        "key": key,
+        "index": i,
+        "start": a,
+        "stop": b,
+        "chunk_size": size,
+        "total": total,
+    }
+
+
+def _check_manifest(folder: str, new: dict) -> None:
+    """Refuse a folder that holds another sweep, or this sweep in other chunks (before any
+    file in it is rewritten). A damaged manifest is replaced: each chunk proves itself."""
+    path = os.path.join(folder, "manifest.json")
+    if not os.path.exists(path):
+        return
+    try:
+        with open(path, encoding="utf-8") as f:
+            old = json.load(f)
+        if not isinstance(old, dict):
+            raise ValueError("not a JSON object")
+    except (OSError, ValueError) as e:
+        warnings.warn(
+            f"checkpoint manifest {path} is unreadable ({e}); rewriting it (each chunk file is "
+            "checked on its own)",
+            CheckpointWarning,
+            stacklevel=4,
+        )
+        return
+    if old.get("key") != new["key"]:
+        a, b = old.get("describe") or {}, new["describe"]
+        diff = [k for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
+        what = f" ({', '.join(diff)} differ)" if diff else " (model, cycle or settings differ)"
+        raise ValueError(
+            f"checkpoint_dir {folder!r} holds a different sweep{what}; use another folder or "
+            "delete it"
+        )
+    if old.get("chunk_size") != new["chunk_size"]:
+        raise ValueError(
+            f"checkpoint_dir {folder!r} holds this sweep in chunks of {old.get('chunk_size')} "
+            f"points, not {new['chunk_size']}: resume with chunk_size {old.get('chunk_size')} "
+            "(--chunk-size), or use another folder (results depend on the chunking at round-off)"
+        )
