@@ -20,6 +20,7 @@ import functools
 import hashlib
 import json
 import os
+import time
 import types
 import warnings
 from collections.abc import Callable
@@ -206,7 +207,59 @@ def _load_chunk(path: str, expect: dict, enum) -> tuple[np.ndarray, np.ndarray]:
         raise _Bad(why)
     if meta.get("sha256") != _checksum(phase, status):
         raise _Bad("its checksum does not match its arrays (damaged)")
-    return phase.astype(float), status.astype(np.int64)
+    secs = meta.get("seconds")
+    secs = float(secs) if isinstance(secs, (int, float)) and np.isfinite(secs) else 0.0
+    return phase.astype(float), status.astype(np.int64), secs
+
+
+def save_cached(path: str, module, key: str) -> None:
+    """Write an equinox module whose fields are all arrays (e.g. a `LimitCycle`) with ``key``
+    (the fingerprint of what it was computed from) and a checksum, atomically."""
+    arrays = {f.name: np.asarray(getattr(module, f.name)) for f in dataclasses.fields(module)}
+    h = hashlib.sha256()
+    for k in sorted(arrays):
+        _feed(h, arrays[k])
+    meta = {"key": key, "type": type(module).__qualname__, "sha256": h.hexdigest()}
+    save_npz(
+        path, **{f"field_{k}": v for k, v in arrays.items()}, meta=np.asarray(json.dumps(meta))
+    )
+
+
+def load_cached(path: str, cls, key: str):
+    """The module `save_cached` wrote at ``path`` for ``key``, or ``None`` if there is none, it
+    was computed from something else, or it is damaged (then with a `CheckpointWarning`)."""
+    import jax.numpy as jnp
+
+    if not os.path.exists(path):
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as d:
+            meta = json.loads(str(d["meta"]))
+            arrays = {k[6:]: d[k] for k in d.files if k.startswith("field_")}
+        if meta.get("key") != key or meta.get("type") != cls.__qualname__:
+            return None
+        h = hashlib.sha256()
+        for k in sorted(arrays):
+            _feed(h, arrays[k])
+        if meta.get("sha256") != h.hexdigest():
+            raise ValueError("checksum mismatch")
+        return cls(**{k: jnp.asarray(v) for k, v in arrays.items()})
+    except Exception as e:
+        first = (str(e).strip().splitlines() or [type(e).__name__])[0]
+        warnings.warn(
+            f"cached {cls.__name__} {path} is damaged ({first}); recomputing it",
+            CheckpointWarning,
+            stacklevel=2,
+        )
+        return None
+
+
+def check_max_steps(kwargs: dict) -> None:
+    """``max_steps`` in a sweep's solver options must be an integer >= 1 (or None): diffrax
+    fails deep inside with "Must have at least one checkpoint" for 0."""
+    v = kwargs.get("max_steps")
+    if v is not None and not (isinstance(v, (int, np.integer)) and v >= 1):
+        raise ValueError(f"max_steps must be an integer >= 1 (or None), got {v!r}")
 
 
 def chunk_path(checkpoint_dir: str, i: int) -> str:
@@ -250,7 +303,9 @@ def run_chunks(
 
     Returns:
         ``(phase, status, info)``; ``info`` counts chunks ``computed``, ``loaded`` and
-        ``rejected`` (damaged or foreign files that were recomputed) by this process.
+        ``rejected`` (damaged or foreign files that were recomputed) by this process, and
+        ``chunk_seconds``, the compute seconds of this process's chunks (as recorded when each
+        was computed, so a resumed sweep still reports its whole cost).
     """
     from ._distributed import gather_owned, process_split
 
@@ -262,7 +317,7 @@ def run_chunks(
     done = np.zeros(n_chunks, bool)
     rank, nproc = process_split(processes)
     mine = np.arange(n_chunks) % nproc == rank
-    info = {"chunks": n_chunks, "computed": 0, "loaded": 0, "rejected": 0}
+    info = {"chunks": n_chunks, "computed": 0, "loaded": 0, "rejected": 0, "chunk_seconds": 0.0}
     manifest = {
         "format": FORMAT,
         "key": key,
@@ -280,7 +335,7 @@ def run_chunks(
             if not os.path.exists(fn):
                 continue
             try:
-                phase[a:b], status[a:b] = _load_chunk(
+                phase[a:b], status[a:b], secs = _load_chunk(
                     fn, _expect(key, i, a, b, size, total), status_enum
                 )
             except _Bad as e:
@@ -291,6 +346,7 @@ def run_chunks(
                 continue
             done[i] = True
             info["loaded"] += 1
+            info["chunk_seconds"] += secs
 
     bar = None
     if progress and rank == 0:
@@ -308,15 +364,22 @@ def run_chunks(
         for i, (a, b) in enumerate(bounds):
             if done[i] or not mine[i]:
                 continue
+            t0 = time.perf_counter()
             ph, st = compute(a, b)
+            dt = time.perf_counter() - t0
             ph = np.asarray(ph, dtype=float).reshape(-1)
             st = np.asarray(st).astype(np.int64).reshape(-1)
             if ph.shape != (b - a,) or st.shape != (b - a,):
                 raise RuntimeError(f"chunk {i}: compute returned {ph.shape}, expected ({b - a},)")
             phase[a:b], status[a:b] = ph, st
             info["computed"] += 1
+            info["chunk_seconds"] += dt
             if checkpoint_dir is not None:
-                meta = {**_expect(key, i, a, b, size, total), "sha256": _checksum(ph, st)}
+                meta = {
+                    **_expect(key, i, a, b, size, total),
+                    "sha256": _checksum(ph, st),
+                    "seconds": dt,
+                }
                 save_npz(
                     chunk_path(checkpoint_dir, i),
                     phase=ph,

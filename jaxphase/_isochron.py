@@ -15,7 +15,7 @@ import numpy as np
 import optimistix as optx
 from jaxtyping import Array, Float, Int, PyTree
 
-from ._checkpoint import check_phase_status, fingerprint, run_chunks
+from ._checkpoint import check_max_steps, check_phase_status, fingerprint, run_chunks
 from ._cycle import LimitCycle
 from ._distributed import process_split
 from ._files import save_npz
@@ -278,7 +278,7 @@ def isochron_map(
         raise ValueError(f"axes must be two distinct state indices in [0, {model.n}), got {axes}")
     if not (isinstance(chunk_size, (int, np.integer)) and chunk_size >= 1):
         raise ValueError(f"chunk_size must be an integer >= 1, got {chunk_size!r}")
-    _check_max_steps(phase_kwargs)
+    check_max_steps(phase_kwargs)
     base = np.asarray(cycle.y0 if base_state is None else base_state, dtype=float)
     if base.shape != (model.n,):
         raise ValueError(f"base_state must have shape ({model.n},), got {base.shape}")
@@ -340,13 +340,6 @@ def isochron_map(
         labels=(names[axes[0]], names[axes[1]]),
         meta=meta,
     )
-
-
-def _check_max_steps(kwargs: dict) -> None:
-    # diffrax fails deep inside with "Must have at least one checkpoint" for max_steps < 1.
-    v = kwargs.get("max_steps")
-    if v is not None and not (isinstance(v, (int, np.integer)) and v >= 1):
-        raise ValueError(f"max_steps must be an integer >= 1 (or None), got {v!r}")
 
 
 @eqx.filter_jit

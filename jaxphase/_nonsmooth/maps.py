@@ -51,7 +51,9 @@ def _chunked_map(
 ):
     """(phase, status, info) on the grid ``xs`` by ``ys`` from ``phase_fn(points) ->
     (phase, status)``, through the shared chunk/checkpoint loop."""
-    from .._checkpoint import fingerprint, run_chunks
+    from .._checkpoint import check_max_steps, fingerprint, run_chunks
+
+    check_max_steps(settings)
 
     if xs.ndim != 1 or ys.ndim != 1 or xs.size < 1 or ys.size < 1:
         raise ValueError(f"x and y must be 1-D and non-empty, got shapes {xs.shape}, {ys.shape}")

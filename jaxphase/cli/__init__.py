@@ -42,7 +42,8 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-_NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
+# ... and "-inf", "-nan" too: `--xlim -inf inf` is then refused by --xlim's own check.
+_NEGATIVE_NUMBER = re.compile(r"^-((\d+\.?\d*|\.\d+)([eE][-+]?\d+)?|inf|infinity|nan)$", re.I)
 
 
 def _use_all_cores() -> None:
@@ -57,8 +58,27 @@ def _use_all_cores() -> None:
     os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
 
 
+def _one_line_checkpoint_warnings() -> None:
+    """A rejected checkpoint is reported as one line (``jaxphase: warning: ...``), not the
+    two-line default format of `warnings`."""
+    import warnings
+
+    from .._checkpoint import CheckpointWarning
+
+    default = warnings.showwarning
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if issubclass(category, CheckpointWarning):
+            print(f"jaxphase: warning: {message}", file=file or sys.stderr)
+        else:
+            default(message, category, filename, lineno, file, line)
+
+    warnings.showwarning = show
+
+
 def main(argv: list[str] | None = None) -> int:
     _use_all_cores()
+    _one_line_checkpoint_warnings()
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):

@@ -27,7 +27,8 @@ def add_model_args(parser, default: str | None = "van-der-pol") -> None:
 
 def parse_params(pairs: list[str], numeric: list[str] | None = None) -> dict:
     """``K=V`` pairs to a dict; V is a float where it parses, else a string (e.g.
-    ``mode=event``). Names in ``numeric`` must be numbers: a clear error names the bad one."""
+    ``mode=event``). Names in ``numeric`` must be finite numbers: a clear error names the bad
+    one and its value."""
     from . import CLIError
 
     out = {}
@@ -42,6 +43,9 @@ def parse_params(pairs: list[str], numeric: list[str] | None = None) -> dict:
             if numeric is not None and k in numeric:
                 raise CLIError(f"--param {k} must be a number, got {v.strip()!r}") from None
             out[k] = v.strip()
+        else:
+            if numeric is not None and k in numeric and not np.isfinite(out[k]):
+                raise CLIError(f"--param {k} must be a finite number, got {v.strip()!r}")
     return out
 
 
@@ -73,14 +77,28 @@ def check_range(flag: str, lim) -> None:
         raise CLIError(f"{flag} must be LO HI with LO < HI, got {lim[0]:g} {lim[1]:g}")
 
 
-def check_out_folder(out: str) -> None:
-    """``--out`` must be a folder (or not exist yet): said before any computation."""
+def check_out_folder(out: str, files=()) -> None:
+    """``--out`` must be a writable folder (created here if missing), and none of ``files`` in
+    it may be a folder (``chunks``, which must be one, excepted): said before any computation,
+    naming the flag and the path."""
     import os
 
+    from .._files import check_writable_folder
     from . import CLIError
 
     if os.path.exists(out) and not os.path.isdir(out):
         raise CLIError(f"--out {out!r} exists and is not a folder")
+    try:
+        check_writable_folder(out)
+    except OSError as e:
+        raise CLIError(f"--out {out!r}: {e.strerror}") from None
+    for name in files:
+        p = os.path.join(out, name)
+        if name == "chunks":
+            if os.path.exists(p) and not os.path.isdir(p):
+                raise CLIError(f"--out {out!r}: {p} exists and is not a folder")
+        elif os.path.isdir(p):
+            raise CLIError(f"--out {out!r}: {p} is a folder, where the file {name} goes")
 
 
 def model_label(model) -> str:

@@ -36,6 +36,7 @@ def add_parser(sub):
 def run(args):
     from .._gallery import FIGURES, make_gallery
     from . import CLIError
+    from ._common import check_out_folder
 
     only = None
     if args.only is not None:
@@ -45,6 +46,8 @@ def run(args):
         bad = [n for n in only if n not in FIGURES]
         if bad:
             raise CLIError(f"unknown figure(s) {', '.join(bad)}; choose from {', '.join(FIGURES)}")
+    names = only if only is not None else list(FIGURES)
+    check_out_folder(args.out, [f"{n}.png" for n in names] + ["figures.json"])
     index = make_gallery(args.out, quick=args.quick, only=only)
     ran = only if only is not None else list(FIGURES)  # the index may keep older entries
     failed = [n for n in ran if index["figures"][n]["status"] != "ok"]

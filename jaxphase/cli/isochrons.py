@@ -1,5 +1,6 @@
 """``jaxphase isochrons``: an isochron map written to disk as figures and data."""
 
+import json
 import os
 import sys
 
@@ -107,6 +108,8 @@ def run(args):
     import jaxphase as jp
     from jaxphase import plot
 
+    from .._distributed import process_split
+    from .._files import write_text
     from . import CLIError
     from ._common import dump_json, model_from_args, model_label
 
@@ -122,11 +125,8 @@ def run(args):
             "belt-friction: the CLI map uses the exact event model (--param mode=event); the "
             "smoothed mode is stiff, see jp.smooth_phase_map and docs/stick-slip.md"
         )
-    if belt:
-        hybrid = jp.find_hybrid_cycle(model)
-        cycle = hybrid.as_limit_cycle()
-    else:
-        cycle = jp.find_limit_cycle(model)
+    ck = os.path.join(args.out, "chunks") if args.resume else None
+    hybrid, cycle = _find_cycle(model, belt, ck, rank)
     st = np.asarray(cycle.states)
 
     def default(k):
@@ -136,16 +136,15 @@ def run(args):
 
     xlim = tuple(args.xlim) if args.xlim else default(i)
     ylim = tuple(args.ylim) if args.ylim else default(j)
-    if rank == 0:
-        os.makedirs(args.out, exist_ok=True)
     devices = None if args.single_device else "all"
     settings = {"rtol": args.rtol, "atol": args.rtol, "phase_tol": args.phase_tol}
+    common = dict(chunk_size=args.chunk_size, checkpoint_dir=ck, progress=not args.no_progress)
     if belt:
         # Exact phases from the landing on the belt: phase_tol does not apply.
         settings = {"rtol": args.rtol, "atol": args.rtol}
         xs, ys = np.linspace(*xlim, args.grid), np.linspace(*ylim, args.grid)
-        pm = jp.hybrid_phase_map(model, hybrid, xs, ys, devices=devices, **settings)
-        pm.meta["processes"] = 1
+        pm = jp.hybrid_phase_map(model, hybrid, xs, ys, devices=devices, **common, **settings)
+        pm.meta["processes"] = process_split(None)[1]
     else:
         pm = jp.isochron_map(
             model,
@@ -154,10 +153,8 @@ def run(args):
             ylim,
             args.grid,
             axes=(i, j),
-            chunk_size=args.chunk_size,
-            checkpoint_dir=os.path.join(args.out, "chunks") if args.resume else None,
-            progress=not args.no_progress,
             devices=devices,
+            **common,
             **settings,
         )
     if rank != 0:  # process 0 writes the results
@@ -184,8 +181,10 @@ def run(args):
         "settings": settings,
         "period": float(cycle.period),
         "status": pm.summary(),
-        "seconds_including_compilation": pm.meta["seconds"],
+        **_timing(pm, os.path.join(args.out, "summary.json")),
         "processes": pm.meta["processes"],
+        "chunk_size": pm.meta["chunk_size"],
+        "fingerprint": pm.meta["fingerprint"],
         "files": ["isochrons.png", "phase_surface.png", "phase_map.npz"],
     }
     notes = []
@@ -201,8 +200,7 @@ def run(args):
         summary["notes"] = notes
         for n in notes:
             print(f"jaxphase isochrons: note: {n}", file=sys.stderr)
-    with open(os.path.join(args.out, "summary.json"), "w") as f:
-        f.write(dump_json(summary))
+    write_text(os.path.join(args.out, "summary.json"), dump_json(summary))
     print(
         json.dumps(
             {"out": args.out, "status": pm.summary(), "seconds": round(pm.meta["seconds"], 3)}
@@ -234,7 +232,59 @@ def _check_args(args, CLIError) -> None:
         v = getattr(args, name)
         if not (np.isfinite(v) and 0 < v < 1):
             raise CLIError(f"--{name.replace('_', '-')} must be in (0, 1), got {v:g}")
-    check_out_folder(args.out)
+    check_out_folder(args.out, OUTPUTS)
+
+
+OUTPUTS = ("phase_map.npz", "isochrons.png", "phase_surface.png", "summary.json", "chunks")
+
+
+def _find_cycle(model, belt, ck, rank):
+    """``(hybrid_or_None, LimitCycle)``; with --resume the cycle is cached in ``ck`` (keyed by
+    the model's parameter values), so a resume does not spend the shooting again."""
+    import jaxphase as jp
+
+    from .._checkpoint import fingerprint, load_cached, save_cached
+    from .._cycle import LimitCycle
+    from .._nonsmooth.cycle import HybridCycle
+
+    cls = HybridCycle if belt else LimitCycle
+    path = os.path.join(ck, "cycle.npz") if ck else None
+    key = fingerprint("cli-cycle", cls.__qualname__, type(model), model)
+    cyc = load_cached(path, cls, key) if path else None
+    if cyc is None:
+        cyc = jp.find_hybrid_cycle(model) if belt else jp.find_limit_cycle(model)
+        if path and rank == 0:
+            save_cached(path, cyc, key)
+    return (cyc, cyc.as_limit_cycle()) if belt else (None, cyc)
+
+
+def _timing(pm, summary_path) -> dict:
+    """``seconds_including_compilation`` of the whole map: this run's when it computed every
+    chunk; after a resume the first run's figure (from the old summary.json of the same sweep)
+    or else the sum of the chunks' recorded compute times, with this run's under ``resume``."""
+    info = pm.meta.get("chunks", {})
+    if not info.get("loaded"):
+        return {"seconds_including_compilation": pm.meta["seconds"]}
+    total, source = info.get("chunk_seconds"), "sum of the chunks' recorded compute times"
+    try:
+        with open(summary_path, encoding="utf-8") as f:
+            old = json.load(f)
+        if old.get("fingerprint") == pm.meta.get("fingerprint") and isinstance(
+            old.get("seconds_including_compilation"), (int, float)
+        ):
+            total, source = old["seconds_including_compilation"], "the first run's summary"
+    except (OSError, ValueError, AttributeError):
+        pass
+    return {
+        "seconds_including_compilation": total,
+        "resume": {
+            "seconds": pm.meta["seconds"],
+            "chunks_loaded": info.get("loaded"),
+            "chunks_computed": info.get("computed"),
+            "chunks_rejected": info.get("rejected"),
+            "seconds_including_compilation_from": source,
+        },
+    }
 
 
 def _start_processes(args, jp, CLIError) -> int:

@@ -65,8 +65,9 @@ def run(args):
     import jaxphase as jp
     from jaxphase import plot
 
+    from .._files import save_csv, write_text
     from . import CLIError
-    from ._common import dump_json, model_from_args, model_label, to_jsonable
+    from ._common import check_out_folder, dump_json, model_from_args, model_label, to_jsonable
 
     if not 4 <= args.num_points <= 100_000:
         raise CLIError(f"--num-points must be in [4, 100000], got {args.num_points}")
@@ -74,6 +75,7 @@ def run(args):
         raise CLIError(f"--amplitude must be > 0, got {args.amplitude}")
     if args.cycles < 1:
         raise CLIError(f"--cycles must be >= 1, got {args.cycles}")
+    check_out_folder(args.out, ("prc.png", "prc.csv", "prc.json"))
     model = model_from_args(args)
     if isinstance(model, jp.AbstractForcedOscillator):
         raise CLIError(
@@ -102,7 +104,6 @@ def run(args):
                 )
                 others.append(o)
                 diffs[name] = float(np.nanmax(np.abs(np.asarray(o.Z) - np.asarray(prc.Z))))
-    os.makedirs(args.out, exist_ok=True)
     plot.prc_curve(
         prc,
         model,
@@ -112,7 +113,7 @@ def run(args):
     )
     theta, Z, status = np.asarray(prc.theta), np.asarray(prc.Z), np.asarray(prc.status)
     header = ",".join(["theta_rad"] + [f"Z_{s}" for s in model.state_names] + ["status"])
-    np.savetxt(
+    save_csv(
         os.path.join(args.out, "prc.csv"),
         np.column_stack([theta, Z, status]),
         delimiter=",",
@@ -142,8 +143,7 @@ def run(args):
         "max_abs_difference_to": diffs,
         "files": ["prc.png", "prc.csv", "prc.json"],
     }
-    with open(os.path.join(args.out, "prc.json"), "w") as f:
-        f.write(dump_json(out))
+    write_text(os.path.join(args.out, "prc.json"), dump_json(out))
     print(
         json.dumps(
             to_jsonable(

@@ -31,10 +31,13 @@ def add_parser(sub):
         "--cycles",
         type=float,
         default=1200.0,
-        help="run length per path, in periods (default 1200)",
+        help="run length per path, in periods of the oscillator (the deterministic limit cycle's "
+        "period, computed first; default 1200)",
     )
     p.add_argument("--paths", type=int, default=16, help="independent paths (default 16)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument(
+        "--seed", type=int, default=0, help="random seed, an integer in [-2**63, 2**63) (default 0)"
+    )
     p.add_argument(
         "--dt", type=float, default=0.005, help="fixed time step, model time units (default 0.005)"
     )
@@ -49,7 +52,11 @@ def add_parser(sub):
 
 
 def run(args):
+    import math
+
     import jax
+
+    import jaxphase as jp
 
     from .._stochastic.noise import NOISY_MODELS
     from .._stochastic.return_times import return_times
@@ -61,24 +68,38 @@ def run(args):
         raise CLIError(
             f"unknown noisy model {args.model!r}; known: {', '.join(sorted(NOISY_MODELS))}"
         )
-    try:
-        model = NOISY_MODELS[args.model](**parse_params(args.param))
-    except TypeError as e:
-        raise CLIError(f"bad parameters for {args.model!r}: {e}") from None
-    if args.cycles <= 0:
-        raise CLIError(f"--cycles must be > 0, got {args.cycles}")
+    if not -(2**63) <= args.seed < 2**63:
+        raise CLIError(f"--seed must be an integer in [-2**63, 2**63), got {args.seed}")
+    if not (math.isfinite(args.cycles) and args.cycles > 0):
+        raise CLIError(f"--cycles must be a finite number > 0, got {args.cycles:g}")
     if args.paths < 1:
         raise CLIError(f"--paths must be >= 1, got {args.paths}")
+    if not (math.isfinite(args.dt) and args.dt > 0):
+        raise CLIError(f"--dt must be a finite number > 0, got {args.dt:g}")
+    factory = NOISY_MODELS[args.model]
+    try:
+        model = factory(**parse_params(args.param, _numeric_params(factory)))
+    except TypeError as e:
+        raise CLIError(f"bad parameters for {args.model!r}: {e}") from None
+    # --cycles counts periods of the oscillator itself (period_hint is only a rough guess:
+    # 2 pi for Van der Pol, whose period is 6.66 at mu = 1).
+    period = float(jp.find_limit_cycle(model.oscillator).period)
     scheme = SRA1Scheme() if args.scheme == "sra1" else EulerMaruyamaScheme()
-    rt = return_times(
-        model,
-        key=jax.random.key(args.seed),
-        num_paths=args.paths,
-        num_cycles=args.cycles,
-        dt=args.dt,
-        scheme=scheme,
-        max_store=2,
-    )
+    try:
+        rt = return_times(
+            model,
+            key=jax.random.key(args.seed),
+            num_paths=args.paths,
+            t1=args.cycles * period,
+            transient=3 * period,
+            dt=args.dt,
+            scheme=scheme,
+            max_store=2,
+        )
+    except ValueError as e:
+        if str(e).startswith("dt"):
+            raise CLIError(f"--dt {args.dt:g}: {e}") from None
+        raise
     summary = rt.summary()
     bad = [k for k, v in summary.items() if v["status"] in ("NO_RETURNS", "ALL_DIVERGED")]
     if bad:
@@ -94,6 +115,8 @@ def run(args):
         "seed": args.seed,
         "paths": args.paths,
         "cycles_per_path": args.cycles,
+        "period": period,
+        "run_time_per_path": args.cycles * period,
         "dt": args.dt,
         "scheme": args.scheme,
         "diverged_paths": rt.num_diverged,
@@ -108,3 +131,15 @@ def run(args):
                 f"returns {s['num_returns']}  {s['status']}"
             )
     return 0
+
+
+def _numeric_params(factory) -> list[str]:
+    """Parameters of a noisy model (class or factory) with a numeric default: ``--param`` must
+    give them numbers."""
+    import inspect
+
+    return [
+        name
+        for name, p in inspect.signature(factory).parameters.items()
+        if isinstance(p.default, (int, float)) and not isinstance(p.default, bool)
+    ]

@@ -45,6 +45,7 @@ def run(args):
     import jaxphase as jp
     from jaxphase import plot
 
+    from .._files import save_csv, write_text
     from . import CLIError
     from ._common import (
         check_out_folder,
@@ -62,7 +63,7 @@ def run(args):
         raise CLIError(f"--num must be in [2, 10000], got {args.num}")
     if args.geometric and lo <= 0:
         raise CLIError(f"--geometric needs LO > 0, got {lo:g}")
-    check_out_folder(args.out)
+    check_out_folder(args.out, ("sweep.png", "sweep.csv", "sweep.json"))
     model = model_from_args(args)
     if isinstance(model, (jp.AbstractForcedOscillator, jp.BeltFriction)):
         raise CLIError(
@@ -78,7 +79,6 @@ def run(args):
         raise CLIError(f"--component must be in [0, {model.n}), got {args.component}")
     values = np.geomspace(lo, hi, args.num) if args.geometric else np.linspace(lo, hi, args.num)
     sw = jp.cycle_sweep(model, args.name, values)
-    os.makedirs(args.out, exist_ok=True)
     plot.cycle_sweep_plot(
         sw, component=args.component, log=args.geometric, path=os.path.join(args.out, "sweep.png")
     )
@@ -96,7 +96,7 @@ def run(args):
         f"Z{args.component}_min": np.where(ok, np.asarray(ext["min"])[:, args.component], np.nan),
         "status": status,
     }
-    np.savetxt(
+    save_csv(
         os.path.join(args.out, "sweep.csv"),
         np.column_stack(list(cols.values())),
         delimiter=",",
@@ -115,8 +115,7 @@ def run(args):
         "units": "period in model time units; Z in rad of phase per unit state",
         "files": ["sweep.png", "sweep.csv", "sweep.json"],
     }
-    with open(os.path.join(args.out, "sweep.json"), "w") as f:
-        f.write(dump_json(summary))
+    write_text(os.path.join(args.out, "sweep.json"), dump_json(summary))
     print(json.dumps(to_jsonable({"out": args.out, "status": summary["status"]})))
     if not ok.any():
         raise RuntimeError(f"no value converged ({summary['status']}); the files were written")
