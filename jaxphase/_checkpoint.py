@@ -165,6 +165,21 @@ def check_phase_status(phase, status, enum=PhaseStatus) -> str | None:
     return None
 
 
+def unreadable_reason(e: BaseException) -> str:
+    """A short, one-line reason for a failed ``np.load``."""
+    import zipfile
+
+    text = str(e)
+    if isinstance(e, zipfile.BadZipFile):
+        return "truncated or damaged .npz"
+    if isinstance(e, EOFError):
+        return "empty or truncated file"
+    if isinstance(e, ValueError) and "pickle" in text:
+        return "not an .npz of plain arrays: garbage or pickled objects"
+    first = (text.strip().splitlines() or [""])[0]
+    return f"{type(e).__name__}: {first[:120]}"
+
+
 def _checksum(phase: np.ndarray, status: np.ndarray) -> str:
     h = hashlib.sha256()
     h.update(np.ascontiguousarray(phase, dtype="<f8").tobytes())
@@ -187,8 +202,7 @@ def _load_chunk(path: str, expect: dict, enum) -> tuple[np.ndarray, np.ndarray]:
     except _Bad:
         raise
     except Exception as e:  # BadZipFile, EOFError, ValueError (object arrays), OSError, ...
-        first = (str(e).strip().splitlines() or [""])[0]
-        raise _Bad(f"unreadable ({type(e).__name__}: {first})") from None
+        raise _Bad(f"unreadable ({unreadable_reason(e)})") from None
     try:
         meta = json.loads(meta)
     except ValueError:

@@ -15,7 +15,13 @@ import numpy as np
 import optimistix as optx
 from jaxtyping import Array, Float, Int, PyTree
 
-from ._checkpoint import check_max_steps, check_phase_status, fingerprint, run_chunks
+from ._checkpoint import (
+    check_max_steps,
+    check_phase_status,
+    fingerprint,
+    run_chunks,
+    unreadable_reason,
+)
 from ._cycle import LimitCycle
 from ._distributed import process_split
 from ._files import save_npz
@@ -112,11 +118,11 @@ class PhaseMap(eqx.Module):
         except ValueError as e:
             if str(e).startswith(path):
                 raise
-            raise bad(f"unreadable ({type(e).__name__}: {_first_line(e)})") from None
-        except OSError:
-            raise  # a missing or unreadable file: the OSError names it
+            raise bad(f"unreadable ({unreadable_reason(e)})") from None
+        except (FileNotFoundError, PermissionError, IsADirectoryError):
+            raise  # no such file / not allowed: the OSError names it
         except Exception as e:  # BadZipFile, EOFError, ...
-            raise bad(f"unreadable ({type(e).__name__}: {_first_line(e)})") from None
+            raise bad(f"unreadable ({unreadable_reason(e)})") from None
         x, y, phase, status = a["x"], a["y"], a["phase"], a["status"]
         if x.ndim != 1 or y.ndim != 1 or x.size < 2 or y.size < 2:
             raise bad(f"x and y must be 1-D with >= 2 points, got shapes {x.shape}, {y.shape}")
@@ -178,11 +184,6 @@ class PhaseMap(eqx.Module):
         from .plot import phase_map
 
         return phase_map(self, cycle, **kwargs)
-
-
-def _first_line(e) -> str:
-    lines = str(e).strip().splitlines()
-    return lines[0] if lines else ""
 
 
 def _grid_states(model, xs, ys, axes, base):
