@@ -11,6 +11,7 @@ target and the cause.
 from __future__ import annotations
 
 import contextlib
+import errno
 import io
 import json
 import os
@@ -131,15 +132,17 @@ def save_figure(fig, path: str | os.PathLike, **kwargs) -> None:
 
 
 def check_writable_folder(folder: str | os.PathLike) -> None:
-    """Create ``folder`` if needed and prove it writable (a temp file, removed), or raise an
-    `OSError` naming it: lets a command refuse a bad output folder before any computation."""
-    folder = os.fspath(folder)
-    try:
-        os.makedirs(folder, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=".jaxphase-write-test.", dir=folder)
-        os.close(fd)
-        os.remove(tmp)
-    except OSError as e:
-        raise OSError(
-            getattr(e, "errno", None), f"output folder is not writable ({e.strerror or e})", folder
-        ) from e
+    """Raise an `OSError` naming ``folder`` unless it is (or can be created as) a writable
+    folder. Nothing is created: a command can refuse a bad output folder before any
+    computation without leaving anything behind."""
+    folder = os.path.abspath(os.fspath(folder))
+    probe = folder
+    while not os.path.exists(probe):
+        parent = os.path.dirname(probe)
+        if parent == probe:
+            break
+        probe = parent
+    if not os.path.isdir(probe):
+        raise OSError(errno.ENOTDIR, f"{probe} is not a folder", os.fspath(folder))
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise OSError(errno.EACCES, f"{probe} is not writable", os.fspath(folder))

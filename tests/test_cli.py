@@ -37,6 +37,22 @@ def test_cycle_json(capsys):
         (["isochrons", "--chunk-size", "0", "--out", "x"], "--chunk-size must be >= 1"),
         (["isochrons", "--phase-tol", "0", "--out", "x"], "--phase-tol must be in (0, 1)"),
         (["cycle", "--param", "mu=abc"], "--param mu must be a number, got 'abc'"),
+        # issue 12: every argument error names the flag and the value.
+        (
+            ["isochrons", "--xlim", "-inf", "inf", "--out", "x"],
+            "--xlim must be LO HI with LO < HI, got -inf inf",
+        ),
+        (
+            ["isochrons", "--ylim", "-nan", "1", "--out", "x"],
+            "--ylim must be LO HI with LO < HI, got nan 1",
+        ),
+        (
+            ["return-times", "--seed", "99999999999999999999999"],
+            "--seed must be an integer in [-2**63, 2**63), got 99999999999999999999999",
+        ),
+        (["return-times", "--param", "n=abc"], "--param n must be a number, got 'abc'"),
+        (["return-times", "--dt", "-0.1"], "--dt must be a finite number > 0, got -0.1"),
+        (["return-times", "--cycles", "inf"], "--cycles must be a finite number > 0, got inf"),
         (
             ["prc", "--method", "direct", "--amplitude", "-1e-4", "--out", "x"],
             "--amplitude must be > 0",
@@ -162,10 +178,24 @@ def test_belt_friction_prc_and_map_by_the_event_model(tmp_path, capsys):
     assert data["normalisation_error"] < 1e-6
     out = tmp_path / "map"
     argv = ["isochrons", "--model", "belt-friction", "--grid", "12", "--no-progress"]
-    assert main([*argv, "--xlim", "0", "2", "--ylim", "-2", "2", "--out", str(out)]) == 0
+    argv += ["--resume", "--chunk-size", "72"]  # issue 12: event-mode maps resume too
+    argv += ["--xlim", "0", "2", "--ylim", "-2", "2", "--out", str(out)]
+    assert main(argv) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"].get("CONVERGED", 0) >= 0.9 * 144
     assert summary["parameters"]["mu"] == 100.0
+    chunks = sorted((out / "chunks").glob("chunk_*.npz"))
+    assert len(chunks) == 2 and (out / "chunks" / "cycle.npz").exists()
+    with np.load(out / "phase_map.npz") as d:
+        ref = {k: d[k] for k in ("phase", "status")}
+    chunks[1].unlink()  # as if killed during the second chunk
+    assert main(argv) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["resume"]["chunks_loaded"] == 1
+    assert summary["resume"]["chunks_computed"] == 1
+    with np.load(out / "phase_map.npz") as d:  # each trajectory on its own: bit for bit
+        np.testing.assert_array_equal(d["status"], ref["status"])
+        np.testing.assert_array_equal(d["phase"], ref["phase"])
 
 
 def test_sweep_writes_figure_and_table(tmp_path, capsys):
@@ -187,3 +217,67 @@ def jp_period(mu):
     import jaxphase as jp
 
     return jp.find_limit_cycle(jp.VanDerPol(mu=mu)).period
+
+
+def test_bad_out_is_refused_before_any_computation(tmp_path, capsys, monkeypatch):
+    import jaxphase as jp
+
+    def no(*a, **k):
+        raise AssertionError("computed before checking --out")
+
+    monkeypatch.setattr(jp, "find_limit_cycle", no)
+    f = tmp_path / "afile"
+    f.write_text("")
+    (tmp_path / "o").mkdir()
+    (tmp_path / "o" / "summary.json").mkdir()  # a folder where an output file goes
+    for argv in (
+        ["isochrons", "--out", str(f / "sub")],
+        ["prc", "--out", str(f)],
+        ["sweep", "--name", "mu", "--range", "1", "2", "--out", str(f)],
+        ["figures", "--only", "fig3", "--out", str(f / "sub")],
+        ["isochrons", "--out", str(tmp_path / "o")],
+    ):
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err.strip()
+        assert "--out" in err and len(err.splitlines()) == 1, (argv, err)
+    assert not (f.parent / "x").exists()
+
+
+def test_resume_with_nothing_left_keeps_cycle_and_timing(tmp_path, capsys, monkeypatch):
+    import jaxphase as jp
+
+    out = tmp_path / "r"
+    argv = ["isochrons", "--grid", "10", "--chunk-size", "40", "--resume", "--no-progress"]
+    argv += ["--xlim", "-3", "3", "--ylim", "-3", "3", "--single-device", "--out", str(out)]
+    assert main(argv) == 0
+    first = json.loads((out / "summary.json").read_text())
+    assert first["chunk_size"] == 40 and "resume" not in first
+    with np.load(out / "phase_map.npz") as d:
+        phase = d["phase"]
+
+    def no(*a, **k):
+        raise AssertionError("the cycle was recomputed on a resume")
+
+    monkeypatch.setattr(jp, "find_limit_cycle", no)
+    assert main(argv) == 0
+    again = json.loads((out / "summary.json").read_text())
+    assert again["seconds_including_compilation"] == first["seconds_including_compilation"]
+    assert again["resume"]["chunks_loaded"] == 3 and again["resume"]["chunks_computed"] == 0
+    with np.load(out / "phase_map.npz") as d:
+        np.testing.assert_array_equal(d["phase"], phase)
+    # A changed chunk size is refused, naming the size to resume with.
+    assert main([*argv, "--chunk-size", "30"]) == 2
+    assert "in chunks of 40 points, not 30" in capsys.readouterr().err
+
+
+def test_return_times_counts_oscillator_periods(capsys):
+    # Van der Pol (mu = 1) has period 6.663, not period_hint = 2 pi: with the noise nearly off
+    # (n = 1e-6), 40 cycles per path give 40 returns to Sigma1 (x = 0, once per cycle) up to
+    # the first one's position, not 40 * 2 pi / 6.663 = 37.7 (as before issue 12).
+    argv = ["return-times", "--cycles", "40", "--paths", "2", "--param", "n=1e-6", "--json"]
+    assert main(argv) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert abs(out["period"] - 6.66328685932313) < 1e-8
+    assert out["run_time_per_path"] == 40 * out["period"]
+    n = next(iter(out["sections"].values()))["num_returns"]
+    assert 2 * 39 <= n <= 2 * 40, n

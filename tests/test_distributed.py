@@ -85,6 +85,78 @@ def test_two_processes_equal_one(tmp_path):
         assert (two / "chunks" / name).stat().st_mtime_ns == t, f"{name} was recomputed"
 
 
+_IDLE_SCRIPT = """
+import sys, time
+import numpy as np
+import jaxphase as jp
+from jaxphase import _isochron
+
+rank, size = jp.distributed_initialize(sys.argv[1], 2, int(sys.argv[2]))
+delay = float(sys.argv[3])
+real = _isochron.asymptotic_phase
+
+def slow(*a, **k):  # process 0's one chunk takes longer than gloo's fixed 30 s deadline
+    time.sleep(delay)
+    return real(*a, **k)
+
+_isochron.asymptotic_phase = slow
+model = jp.VanDerPol()
+cycle = jp.find_limit_cycle(model)
+# 10 x 10 grid in one chunk of 100 points: process 1 has no chunk and waits for process 0.
+pm = jp.isochron_map(model, cycle, (-3, 3), (-3, 3), 10, chunk_size=100, progress=False)
+np.savez(sys.argv[4], phase=np.asarray(pm.phase), status=np.asarray(pm.status))
+print("ok", rank, pm.meta["chunks"])
+"""
+
+
+@pytest.mark.slow
+def test_idle_process_waits_for_a_slow_one(tmp_path):
+    # issue 12: before the barrier, process 1 (idle) reached the all-gather 30+ s before
+    # process 0 and failed in gloo's context setup (DEADLINE_EXCEEDED), then both aborted.
+    port = _free_port()
+    script = tmp_path / "idle.py"
+    script.write_text(_IDLE_SCRIPT)
+    procs = [
+        subprocess.Popen(
+            [
+                sys.executable,
+                str(script),
+                f"127.0.0.1:{port}",
+                str(i),
+                "40" if i == 0 else "0",
+                str(tmp_path / f"map{i}.npz"),
+            ],
+            env=dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=1"),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )  # fmt: skip
+        for i in (1, 0)
+    ]
+    outs = [p.communicate(timeout=600) for p in procs]
+    for p, (o, e) in zip(procs, outs):
+        assert p.returncode == 0, e[-3000:]
+        assert o.startswith("ok"), o
+    a, b = (np.load(tmp_path / f"map{i}.npz") for i in (0, 1))
+    assert np.array_equal(a["status"], b["status"])
+    assert np.array_equal(a["phase"], b["phase"], equal_nan=True)
+    assert np.all(a["status"] == 0)
+
+
+def test_gather_timeout_setting(monkeypatch):
+    from jaxphase._distributed import GATHER_TIMEOUT, gather_timeout
+
+    assert gather_timeout() == GATHER_TIMEOUT
+    monkeypatch.setenv("JAXPHASE_GATHER_TIMEOUT", "120")
+    assert gather_timeout() == 120.0
+    assert gather_timeout(5) == 5.0
+    monkeypatch.setenv("JAXPHASE_GATHER_TIMEOUT", "soon")
+    with pytest.raises(ValueError, match="JAXPHASE_GATHER_TIMEOUT must be seconds, got 'soon'"):
+        gather_timeout()
+    with pytest.raises(ValueError, match="gather_timeout must be > 0"):
+        gather_timeout(-1.0)
+
+
 def test_cli_distributed_flags_must_go_together(tmp_path):
     r = subprocess.run(
         _cli("--out", str(tmp_path), "--num-processes", "2"),

@@ -375,3 +375,58 @@ def test_plot_refuses_a_cycle_of_another_model(vdp, reference):
 
 def test_summary_counts_unknown_codes():
     assert jp.PhaseStatus.summary(np.array([0, 0, 77])) == {"CONVERGED": 2, "UNKNOWN(77)": 1}
+
+
+@pytest.mark.slow
+def test_killed_cli_sweep_resumes_bitwise(tmp_path):
+    # A real `jaxphase isochrons --resume`, SIGKILLed three times at random moments (during
+    # compilation, a chunk or a write), then run to the end: bit for bit the uninterrupted map.
+    import random
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    def cmd(out):
+        return [sys.executable, "-m", "jaxphase", "isochrons", "--grid", "20", "--chunk-size",
+                "25", "--xlim", "-3", "3", "--ylim", "-3", "3", "--single-device",
+                "--no-progress", "--resume", "--out", str(out)]  # fmt: skip
+
+    ref_out, out = tmp_path / "ref", tmp_path / "killed"
+    r = subprocess.run(cmd(ref_out), capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    rng = random.Random(12)
+    kills = 0
+    for _ in range(3):
+        before = len(list((out / "chunks").glob("chunk_*.npz")))
+        proc = subprocess.Popen(cmd(out), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        target = before + rng.randint(1, 4)
+        deadline = time.time() + 600
+        while time.time() < deadline and proc.poll() is None:
+            if len(list((out / "chunks").glob("chunk_*.npz"))) >= target:
+                time.sleep(rng.uniform(0.0, 0.3))  # somewhere inside the next chunk or write
+                break
+            time.sleep(0.01)
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGKILL)
+            kills += 1
+        proc.wait()
+    assert kills == 3
+    done = len(list((out / "chunks").glob("chunk_*.npz")))
+    assert 3 <= done < 16  # killed part way (16 chunks in all)
+    r = subprocess.run(cmd(out), capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert "warning" not in r.stderr  # no damaged chunk: a kill never leaves a partial file
+    # A SIGKILL during a write can leave its temp file (nothing can remove it); it is never
+    # read, and the chunk it was becoming was recomputed.
+    for p in (out / "chunks").iterdir():
+        assert (
+            p.name.startswith("chunk_")
+            or p.name in ("manifest.json", "cycle.npz")
+            or (p.name.startswith(".") and p.name.endswith(".tmp"))
+        ), p.name
+    with np.load(ref_out / "phase_map.npz") as a, np.load(out / "phase_map.npz") as b:
+        np.testing.assert_array_equal(a["status"], b["status"])
+        np.testing.assert_array_equal(a["phase"], b["phase"])
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["resume"]["chunks_loaded"] == done

@@ -31,8 +31,9 @@ def add_parser(sub):
         "--cycles",
         type=float,
         default=1200.0,
-        help="run length per path, in periods of the oscillator (the deterministic limit cycle's "
-        "period, computed first; default 1200)",
+        help="run length per path, in periods of the oscillator (the noise-free limit cycle's "
+        "period, computed first; default 1200). Noise changes the mean period, so the number "
+        "of returns is about cycles * period / mean",
     )
     p.add_argument("--paths", type=int, default=16, help="independent paths (default 16)")
     p.add_argument(
