@@ -91,12 +91,18 @@ def _feed(h, x, depth: int = 0) -> None:
         _feed(h, [c.cell_contents for c in (x.__closure__ or ()) if _has_contents(c)], d)
     elif isinstance(x, type):
         h.update(f"type:{x.__module__}.{x.__qualname__};".encode())
+    elif callable(x) and hasattr(x, "__wrapped__"):  # jax.jit, functools.wraps, ...
+        h.update(f"wrapped:{type(x).__qualname__}:".encode())
+        _feed(h, x.__wrapped__, d)
     else:
         r = repr(x)
         # Default reprs carry a memory address, different in every process: use the type only.
         h.update(f"{type(x).__module__}.{type(x).__qualname__}:".encode())
         if " at 0x" not in r:
             h.update(r.encode())
+        else:  # at least the name of a callable
+            name = f"{getattr(x, '__module__', '')}.{getattr(x, '__qualname__', '')}"
+            h.update(name.encode())
 
 
 def _has_contents(cell) -> bool:

@@ -319,6 +319,10 @@ def test_fingerprint_sees_parameter_values():
     def g(t, u, p):
         return -2 * u
 
+    import jax
+    import jax.numpy as jnp
+
+    assert fp(jax.jit(jnp.sin)) != fp(jax.jit(jnp.cos))
     a = jp.ODEOscillator(f, None, y0=[1.0, 0.0])
     assert fp(a) == fp(jp.ODEOscillator(f, None, y0=[1.0, 0.0]))
     assert fp(a) != fp(jp.ODEOscillator(g, None, y0=[1.0, 0.0]))
