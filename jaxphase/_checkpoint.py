@@ -236,6 +236,9 @@ def save_cached(path: str, module, key: str) -> None:
     """Write an equinox module whose fields are all arrays (e.g. a `LimitCycle`) with ``key``
     (the fingerprint of what it was computed from) and a checksum, atomically."""
     arrays = {f.name: np.asarray(getattr(module, f.name)) for f in dataclasses.fields(module)}
+    bad = [k for k, v in arrays.items() if v.dtype == object]
+    if bad:
+        raise TypeError(f"save_cached: fields {bad} of {type(module).__name__} are not arrays")
     h = hashlib.sha256()
     for k in sorted(arrays):
         _feed(h, arrays[k])

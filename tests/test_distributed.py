@@ -17,6 +17,7 @@ import pytest
 
 from jaxphase._distributed import gather_owned, process_split
 
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 GRID = ["--grid", "24", "--xlim", "-3", "3", "--ylim", "-3", "3", "--chunk-size", "100"]
 
 
@@ -126,7 +127,11 @@ def test_idle_process_waits_for_a_slow_one(tmp_path):
                 "40" if i == 0 else "0",
                 str(tmp_path / f"map{i}.npz"),
             ],
-            env=dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=1"),
+            env=dict(
+                os.environ,
+                XLA_FLAGS="--xla_force_host_platform_device_count=1",
+                PYTHONPATH=ROOT,  # this checkout's jaxphase, not an installed one
+            ),
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,

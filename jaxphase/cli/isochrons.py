@@ -253,7 +253,7 @@ def _find_cycle(model, belt, ck, rank):
     cyc = load_cached(path, cls, key) if path else None
     if cyc is None:
         cyc = jp.find_hybrid_cycle(model) if belt else jp.find_limit_cycle(model)
-        if path and rank == 0:
+        if path and rank == 0 and type(cyc) is cls:  # (forced models: another type, not cached)
             save_cached(path, cyc, key)
     return (cyc, cyc.as_limit_cycle()) if belt else (None, cyc)
 
