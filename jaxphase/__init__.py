@@ -25,6 +25,7 @@ from ._models import (
 )
 from ._models.base import param as param
 from ._status import CycleStatus as CycleStatus, PhaseStatus as PhaseStatus
+from ._checkpoint import CheckpointWarning as CheckpointWarning
 
 __version__ = "0.1.0"
 from ._phase import (

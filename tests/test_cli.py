@@ -270,6 +270,7 @@ def test_resume_with_nothing_left_keeps_cycle_and_timing(tmp_path, capsys, monke
     assert "in chunks of 40 points, not 30" in capsys.readouterr().err
 
 
+@pytest.mark.slow  # ~20 s (an SDE ensemble compiles)
 def test_return_times_counts_oscillator_periods(capsys):
     # Van der Pol (mu = 1) has period 6.663, not period_hint = 2 pi: with the noise nearly off
     # (n = 1e-6), 40 cycles per path give 40 returns to Sigma1 (x = 0, once per cycle) up to

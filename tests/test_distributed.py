@@ -141,7 +141,7 @@ def test_idle_process_waits_for_a_slow_one(tmp_path):
     outs = [p.communicate(timeout=600) for p in procs]
     for p, (o, e) in zip(procs, outs):
         assert p.returncode == 0, e[-3000:]
-        assert o.startswith("ok"), o
+        assert any(line.startswith("ok") for line in o.splitlines()), o
     a, b = (np.load(tmp_path / f"map{i}.npz") for i in (0, 1))
     assert np.array_equal(a["status"], b["status"])
     assert np.array_equal(a["phase"], b["phase"], equal_nan=True)

@@ -392,8 +392,8 @@ def test_killed_cli_sweep_resumes_bitwise(tmp_path):
     import time
 
     def cmd(out):
-        return [sys.executable, "-m", "jaxphase", "isochrons", "--grid", "20", "--chunk-size",
-                "25", "--xlim", "-3", "3", "--ylim", "-3", "3", "--single-device",
+        return [sys.executable, "-m", "jaxphase", "isochrons", "--grid", "24", "--chunk-size",
+                "16", "--xlim", "-3", "3", "--ylim", "-3", "3", "--single-device",
                 "--no-progress", "--resume", "--out", str(out)]  # fmt: skip
 
     ref_out, out = tmp_path / "ref", tmp_path / "killed"
@@ -404,11 +404,11 @@ def test_killed_cli_sweep_resumes_bitwise(tmp_path):
     for _ in range(3):
         before = len(list((out / "chunks").glob("chunk_*.npz")))
         proc = subprocess.Popen(cmd(out), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        target = before + rng.randint(1, 4)
+        target = min(before + rng.randint(1, 3), 28)  # 36 chunks: room for three kills
         deadline = time.time() + 600
         while time.time() < deadline and proc.poll() is None:
             if len(list((out / "chunks").glob("chunk_*.npz"))) >= target:
-                time.sleep(rng.uniform(0.0, 0.3))  # somewhere inside the next chunk or write
+                time.sleep(rng.uniform(0.0, 0.1))  # somewhere inside the next chunk or write
                 break
             time.sleep(0.01)
         if proc.poll() is None:
@@ -417,7 +417,7 @@ def test_killed_cli_sweep_resumes_bitwise(tmp_path):
         proc.wait()
     assert kills == 3
     done = len(list((out / "chunks").glob("chunk_*.npz")))
-    assert 3 <= done < 16  # killed part way (16 chunks in all)
+    assert 3 <= done < 36  # killed part way
     r = subprocess.run(cmd(out), capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
     assert "warning" not in r.stderr  # no damaged chunk: a kill never leaves a partial file
