@@ -24,6 +24,11 @@ from ._models import (
     make_model as make_model,
 )
 from ._models.base import param as param
+from ._ode import (
+    ODEFileError as ODEFileError,
+    ODEFileOscillator as ODEFileOscillator,
+    load_ode as load_ode,
+)
 from ._status import CycleStatus as CycleStatus, PhaseStatus as PhaseStatus
 
 __version__ = "0.1.0"

@@ -1,0 +1,6 @@
+"""XPPAUT .ode files as jaxphase oscillators: a parser (parser.py, expr.py), a translator to
+JAX (translate.py) and the loader (model.py)."""
+
+from .errors import ODEFileError as ODEFileError
+from .model import ODEFileOscillator as ODEFileOscillator
+from .model import load_ode as load_ode

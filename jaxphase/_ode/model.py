@@ -1,0 +1,214 @@
+"""`ODEFileOscillator` and `load_ode`: an XPPAUT .ode file as a jaxphase oscillator."""
+
+from __future__ import annotations
+
+import os
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .._models.base import ODEOscillator
+from .errors import ODEFileError
+from .parser import parse_ode
+from .translate import aux_fn, check, vector_field_fn
+
+#: XPPAUT's default integration time (TOTAL), the period hint of a file without ``@ total``.
+XPP_DEFAULT_TOTAL = 20.0
+
+
+class ODEFileOscillator(ODEOscillator):
+    """An oscillator read from an XPPAUT .ode file by [`jaxphase.load_ode`][] (final).
+
+    It is an [`jaxphase.ODEOscillator`][] whose ``params`` is a dict of scalar float arrays
+    named as in the file (lower-cased: XPPAUT names ignore case), so a sweep or gradient over a
+    parameter never recompiles; ``state_names`` are the file's variables in file order and
+    ``default_y0`` its ``init`` values (0 where none is given, as XPPAUT).
+
+    Attributes:
+        source: the file it came from (``"<string>"`` for text).
+        aux_names: the file's ``aux`` outputs, evaluated by ``aux(t, y)``.
+        options: the ``@`` options read (``total``, ``dt``, ``trans``, ``meth``, ``t0``), as text.
+        sets: the names of the file's ``set`` blocks.
+        notes: what was ignored while reading (plot options, ``bdry`` lines...).
+
+    Example:
+        >>> model = jp.load_ode("lecar.ode", iapp=0.1)
+        >>> model.params["iapp"], model.state_names
+        (Array(0.1, dtype=float64), ('v', 'w'))
+        >>> model.aux(0.0, model.default_y0)["ica"]
+    """
+
+    source: str = eqx.field(static=True)
+    aux_names: tuple[str, ...] = eqx.field(static=True)
+    aux_function: object = eqx.field(static=True)
+    options: tuple[tuple[str, str], ...] = eqx.field(static=True)
+    sets: tuple[str, ...] = eqx.field(static=True)
+    notes: tuple[str, ...] = eqx.field(static=True)
+
+    def __init__(
+        self,
+        fn,
+        params,
+        *,
+        y0,
+        period_hint,
+        names,
+        source,
+        aux_names=(),
+        aux_function=None,
+        options=(),
+        sets=(),
+        notes=(),
+    ):
+        super().__init__(fn, params, y0=y0, period_hint=period_hint, names=names)
+        self.source = source
+        self.aux_names = tuple(aux_names)
+        self.aux_function = aux_function
+        self.options = tuple(options)
+        self.sets = tuple(sets)
+        self.notes = tuple(notes)
+
+    def aux(self, t, y) -> dict:
+        """The file's ``aux`` outputs at time ``t`` and state ``y`` (shape ``(..., n)``; batch
+        axes allowed), as ``{name: array}``."""
+        if self.aux_function is None:
+            return {}
+        return self.aux_function(t, jnp.asarray(y, dtype=float), self.params)
+
+    def parameters(self) -> dict:
+        """The file's parameters by name, as floats where concrete."""
+        return {
+            k: float(v) if not isinstance(v, jax.core.Tracer) else v for k, v in self.params.items()
+        }
+
+
+def _read(source) -> tuple[str, str]:
+    """(text, name for errors): a path to a file, or the text of one."""
+    if isinstance(source, os.PathLike) or (
+        isinstance(source, str) and "\n" not in source and "=" not in source
+    ):
+        path = os.fspath(source)
+        if not os.path.isfile(path):
+            raise ValueError(f"no such .ode file: {path!r}")
+        with open(path, encoding="utf-8", errors="replace") as f:
+            return f.read(), path
+    if not isinstance(source, str):
+        raise ValueError(f"load_ode expects a path or the text of an .ode file, got {source!r}")
+    return source, "<string>"
+
+
+def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides) -> ODEFileOscillator:  # noqa: A002
+    """Load an XPPAUT .ode file (a path, or the file's text) as a jaxphase oscillator.
+
+    Reads the ODE subset of XPPAUT's format: ``x' = ...`` and ``dx/dt = ...``; ``par``/``param``/
+    ``p`` (several per line, comma or space separated); ``init`` and ``x(0)=``; ``number``;
+    fixed quantities ``name = expr``; user functions ``f(x, y) = ...``; ``aux`` outputs;
+    ``!name = expr`` derived parameters; ``#`` comments and ``"`` notes; ``@`` options
+    (``total`` sets the period hint); ``set name {...}``; ``done``. Built-ins: ``exp ln log
+    log10 sqrt sin cos tan asin acos atan atan2 sinh cosh tanh abs sign heav min max mod flr
+    not erf erfc``, ``if(c)then(a)else(b)``, ``^``/``**``, ``pi``, ``t``. Operator precedence
+    is XPPAUT's, which is not C's: see docs/coming-from-xppaut.md. Names ignore case.
+
+    Refused, with ``file:line: construct`` in a one-line `ODEFileError` (a ``ValueError``):
+    maps ``x(t+1)``, delays, ``wiener``, ``table``, ``markov``, ``global`` events, ``special``,
+    arrays ``x[1..n]``, DAEs, Volterra equations, random functions, ``#include``. Unknown
+    names and syntax errors name the file, line and token the same way.
+
+    Arguments:
+        source: a path to an .ode file, or the file's text.
+        set: the name of one of the file's ``set`` blocks to apply (parameters and initial
+            values in it; its plot options are ignored).
+        y0: initial state overriding the file's ``init`` (default: the file's, 0 elsewhere).
+        period_hint: a rough period (default the file's ``@ total``, else XPPAUT's default
+            total of 20): it only sets transient and search-window lengths.
+        **overrides: parameter values (or a state's initial value) by name, applied last.
+
+    Returns:
+        An `ODEFileOscillator` (an `ODEOscillator`).
+
+    Example:
+        >>> model = jp.load_ode("lecar.ode", set="hopf", iapp=0.1)
+        >>> cycle = jp.find_limit_cycle(model)
+    """
+    text, file = _read(source)
+    spec = parse_ode(text, file)
+    check(spec)
+    params = dict(spec.params)
+    init = {k: v for k, (v, _) in spec.init.items()}
+    options = dict(spec.options)
+    states = [n for n, _, _ in spec.states]
+    if set is not None:
+        key = str(set).lower()
+        if key not in spec.sets:
+            known = ", ".join(sorted(spec.sets)) or "none"
+            raise ValueError(f"{file}: no set {set!r} (sets: {known})")
+        body, line = spec.sets[key]
+        from .parser import _assignments
+
+        def where(msg, construct=None):
+            return ODEFileError(file, line, msg, construct)
+
+        ignored = []
+        for k, v in _assignments(body, where, values="number", spec=spec):
+            if k in params:
+                params[k] = v
+            elif k in states:
+                init[k] = v
+            elif k == "total":
+                options["total"] = repr(v)
+            else:
+                ignored.append(k)
+        if ignored:
+            spec.notes.append(f"set {key}: ignored {', '.join(ignored)}")
+    for k, v in overrides.items():
+        name = k.lower()
+        try:
+            v = float(v)
+        except (TypeError, ValueError):
+            raise ValueError(f"{name} must be a number, got {v!r}") from None
+        if name in params:
+            params[name] = v
+        elif name in states:
+            init[name] = v
+        elif name in spec.numbers:
+            raise ValueError(
+                f"{name!r} is a 'number' (a constant) in {file}; only parameters can be set: "
+                f"{sorted(params)}"
+            )
+        else:
+            raise ValueError(
+                f"{file} has no parameter {k!r}; parameters: {sorted(params) or 'none'}"
+            )
+    bad = [k for k, v in params.items() if not np.isfinite(v)]
+    if bad:
+        raise ValueError(f"parameter {bad[0]} must be finite, got {params[bad[0]]}")
+    if y0 is None:
+        y0 = [init.get(n, 0.0) for n in states]
+    if period_hint is None:
+        try:
+            period_hint = float(options.get("total", XPP_DEFAULT_TOTAL))
+        except ValueError:
+            raise ODEFileError(
+                file, None, f"@ total must be a number, got {options['total']!r}"
+            ) from None
+        if not period_hint > 0:
+            period_hint = XPP_DEFAULT_TOTAL
+    if len(states) < 2:
+        raise ODEFileError(
+            file, spec.states[0][2], "one state variable: a limit cycle needs at least two"
+        )
+    return ODEFileOscillator(
+        vector_field_fn(spec),
+        params,
+        y0=y0,
+        period_hint=period_hint,
+        names=states,
+        source=file,
+        aux_names=tuple(spec.aux),
+        aux_function=aux_fn(spec) if spec.aux else None,
+        options=tuple(sorted(options.items())),
+        sets=tuple(spec.sets),
+        notes=tuple(spec.notes),
+    )
