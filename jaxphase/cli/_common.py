@@ -14,7 +14,7 @@ def add_model_args(parser, default: str | None = "van-der-pol") -> None:
         "--model",
         default=default,
         required=default is None,
-        help=f"model name ({', '.join(sorted(MODELS))}); default {default}",
+        help=f"model name ({', '.join(sorted(MODELS))}) or an XPPAUT .ode file; default {default}",
     )
     parser.add_argument(
         "--param",
@@ -56,9 +56,25 @@ def numeric_fields(model) -> list[str]:
     ]
 
 
+def is_ode_file(name: str) -> bool:
+    """``--model`` names an XPPAUT .ode file (a path ending in .ode, or an existing file)."""
+    import os
+
+    return name.lower().endswith(".ode") or (name not in MODELS and os.path.isfile(name))
+
+
 def model_from_args(args):
     from . import CLIError
 
+    if is_ode_file(args.model):
+        from .._ode import load_ode
+
+        # Every --param is a number except set=NAME (a `set` block of the file).
+        params = parse_params(args.param)
+        for k, v in params.items():
+            if isinstance(v, str) and k != "set":
+                raise CLIError(f"--param {k} must be a number, got {v!r}")
+        return load_ode(args.model, **params)
     if args.model not in MODELS:
         raise CLIError(f"unknown model {args.model!r}; run 'jaxphase models' for the list")
     numeric = numeric_fields(MODELS[args.model]())

@@ -10,10 +10,62 @@ def add_parser(sub):
         "parameters with --param K=V; belt-friction also takes mode=event|smooth.",
     )
     p.add_argument("--json", action="store_true", help="print JSON")
+    p.add_argument(
+        "--model",
+        default=None,
+        metavar="FILE.ode",
+        help="describe an XPPAUT .ode file instead: its variables, parameters, aux outputs, "
+        "sets and options (with --param K=V / set=NAME applied)",
+    )
+    p.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="K=V",
+        help="with --model FILE.ode: a parameter value or set=NAME (repeatable)",
+    )
     p.set_defaults(func=run)
 
 
+def describe_ode(model) -> dict:
+    """What `jaxphase models --model FILE.ode` prints: the loaded file's contents."""
+    return {
+        "file": model.source,
+        "states": list(model.state_names),
+        "initial": {k: float(v) for k, v in zip(model.state_names, model.default_y0)},
+        "parameters": model.parameters(),
+        "aux": list(model.aux_names),
+        "sets": list(model.sets),
+        "options": dict(model.options),
+        "period_hint": float(model.period_hint),
+        "notes": list(model.notes),
+    }
+
+
 def run(args):
+    if args.model is not None:
+        from . import CLIError
+        from ._common import dump_json, is_ode_file, model_from_args
+
+        if not is_ode_file(args.model):
+            raise CLIError(
+                f"--model takes an .ode file here, got {args.model!r}; "
+                "'jaxphase models' lists the built-in models"
+            )
+
+        out = describe_ode(model_from_args(args))
+        if args.json:
+            print(dump_json(out))
+        else:
+            for k, v in out.items():
+                if isinstance(v, dict):
+                    v = ", ".join(
+                        f"{a}={b:g}" if isinstance(b, float) else f"{a}={b}" for a, b in v.items()
+                    )
+                elif isinstance(v, list):
+                    v = ", ".join(map(str, v))
+                print(f"{k:12s} {v}")
+        return 0
     from .._models.registry import MODELS
     from ._common import dump_json, numeric_fields
 
