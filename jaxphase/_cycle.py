@@ -79,8 +79,20 @@ class LimitCycle(eqx.Module):
         velocities: the vector field ``F`` at ``states`` (``d state / dt``), shape ``(M, n)``.
         Z: the infinitesimal PRC (gradient of the asymptotic phase) at ``theta``, shape ``(M, n)``,
             in rad per unit state, from the adjoint equation, normalised so ``Z . F = omega``.
-        floquet_multipliers: all ``n`` multipliers, sorted by decreasing modulus (the first is the
-            trivial one, ~1); not differentiable.
+        floquet_multipliers: all ``n`` multipliers, the trivial one (~1) first, the others by
+            decreasing modulus; not differentiable. Multipliers below round-off of the monodromy
+            (``|m| < 10 rtol |M|``) are not eigenvalues of it: in the plane the non-trivial one is
+            always ``exp(divergence_integral)`` (Liouville, exact); in higher dimension a single
+            unresolved one is recovered the same way (the product of all is
+            ``exp(divergence_integral)``); where two or more are unresolved each holds the bound
+            ``10 rtol |M|`` and ``floquet_resolved`` is False. Van der Pol at mu = 10:
+            ``exp(-311.84)``, where the monodromy's eigenvalue is round-off (~1e-14).
+        floquet_resolved: per multiplier, whether its value is resolved (False: an upper bound).
+        floquet_log_multipliers: ``log`` of each multiplier (complex), exact where recovered from
+            the trace (it does not underflow: Van der Pol mu = 1000 has log ~ -1.2e3... below
+            the smallest double), an upper bound of the real part where unresolved.
+        divergence_integral: ``int_0^T div F dt`` along the cycle, integrated with the samples
+            (``= log det monodromy``).
         monodromy: the monodromy matrix ``d phi_T / d y0``.
         status: a `CycleStatus` code (0 = success).
         closure_error: ``|phi_T(y0) - y0|`` after shooting.
@@ -98,6 +110,11 @@ class LimitCycle(eqx.Module):
     status: Int[Array, ""]
     closure_error: Float[Array, ""]
     normalisation_error: Float[Array, ""]
+    # None for cycles built elsewhere (forced and non-smooth cycles): then the multipliers are
+    # the monodromy's eigenvalues as they are.
+    floquet_log_multipliers: Array | None = None
+    floquet_resolved: Array | None = None
+    divergence_integral: Array | None = None
 
     @property
     def omega(self) -> Float[Array, ""]:
@@ -113,7 +130,12 @@ class LimitCycle(eqx.Module):
 
     @property
     def floquet_exponents(self) -> Array:
-        """``log(multiplier) / T`` (per time unit); the first is ~0."""
+        """``log(multiplier) / T`` (per time unit); the first is ~0. From
+        ``floquet_log_multipliers`` where present (exact where recovered from the trace, an upper
+        bound of the real part where ``floquet_resolved`` is False): Van der Pol at mu = 10 gives
+        -16.35 (the log of the monodromy's round-off eigenvalue would say -1.70)."""
+        if self.floquet_log_multipliers is not None:
+            return self.floquet_log_multipliers / self.period
         return jnp.log(self.floquet_multipliers.astype(complex)) / self.period
 
     def state(self, theta: Float[ArrayLike, " *batch"]) -> Float[Array, "*batch n"]:
@@ -146,8 +168,17 @@ class LimitCycle(eqx.Module):
             raise ValueError(f"states must be (M, n), got shape {self.states.shape}")
 
 
+def stiff_solver() -> dfx.AbstractSolver:
+    """The stiff solver of ``solver=None``: Kvaerno5 with a full Newton root finder.
+
+    Measured on Van der Pol (one period at rtol 1e-12): mu = 1000 takes 3.4e3 steps against
+    7.3e5 for Dopri8; with Kvaerno5's default chord root finder ~3e4 steps, half rejected.
+    """
+    return dfx.Kvaerno5(root_finder=dfx.with_stepsize_controller_tols(optx.Newton)())
+
+
 def _flow(model, y0, T, args, solver, rtol, atol, max_steps, adjoint):
-    return solve(
+    sol = solve(
         model,
         y0,
         0.0,
@@ -158,7 +189,29 @@ def _flow(model, y0, T, args, solver, rtol, atol, max_steps, adjoint):
         atol=atol,
         adjoint=adjoint,
         max_steps=max_steps,
-    ).ys[-1]
+    )
+    return sol.ys[-1], sol.result
+
+
+def _solve_code(result) -> Int[Array, ""]:
+    """A diffrax result as a `CycleStatus`: SUCCESS, MAX_STEPS or SOLVER_FAILED."""
+    return jnp.where(
+        result == dfx.RESULTS.successful,
+        CycleStatus.SUCCESS,
+        jnp.where(
+            result == dfx.RESULTS.max_steps_reached,
+            CycleStatus.MAX_STEPS,
+            CycleStatus.SOLVER_FAILED,
+        ),
+    )
+
+
+def _first_failure(*codes):
+    """The first code that is not SUCCESS (codes in order of precedence)."""
+    out = jnp.asarray(CycleStatus.SUCCESS)
+    for c in reversed(codes):
+        out = jnp.where(c != CycleStatus.SUCCESS, c, out)
+    return out
 
 
 def _upward_crossings(ts, gs):
@@ -169,10 +222,76 @@ def _upward_crossings(ts, gs):
     return hit, frac
 
 
+#: Samples per window of the crossing scan, and how often the window may double.
+_SAMPLES = 4096
+_DOUBLINGS = 8
+
+
+def _analyse_window(model, ys, W, phase_condition, args):
+    """Upward crossings of ``g`` on the samples of one window ``[0, W]``: the last one, the
+    latest earlier one closest to it in state (one period before), and whether they are a
+    usable pair (two crossings, comparable states, the trajectory still moving)."""
+    k = ys.shape[0]
+    dt = W / (k - 1)
+    idx = jnp.arange(k - 1)
+    gs = jax.vmap(lambda yy: phase_condition.g(model, yy, args))(ys)
+    hit, frac = _upward_crossings(None, gs)
+    yc = ys[:-1] + frac[:, None] * (ys[1:] - ys[:-1])
+    scale = jnp.max(jnp.ptp(ys, axis=0))
+    moving = jnp.isfinite(scale) & (scale > 1e-6 * (1 + jnp.max(jnp.abs(ys))))
+    last = jnp.max(jnp.where(hit, idx, -1))
+    dist = jnp.where(hit & (idx < last), jnp.linalg.norm(yc - yc[last], axis=1), jnp.inf)
+    dmin = jnp.min(dist)
+    prev = jnp.max(jnp.where(dist <= dmin + 1e-3 * scale, idx, -1))
+    # "Comparable": within 5 % of the orbit's size. A slowly converging transient (a weakly
+    # attracting cycle) fails this at first; the next, longer window runs on from where this one
+    # ended, so the transient goes on too.
+    ok = (last >= 0) & (prev >= 0) & (dmin <= 0.05 * scale) & moving
+    return dict(hit=hit, frac=frac, yc=yc, dt=dt, last=last, prev=prev, ok=ok, moving=moving)
+
+
+def _refine_crossing(model, y_start, span, phase_condition, args, solver, max_steps):
+    """The exact crossing of ``g`` after the sample ``y_start`` (within ``span``): an event
+    located by Newton on the solver's dense output. Sampled crossings are only good to the
+    sample spacing, which for relaxation cycles is longer than the fast jumps (Van der Pol
+    mu = 30: period guess off by 0.02, outside Newton shooting's basin of ~1 / mu)."""
+
+    def cond(t, y, args, **kwargs):  # diffrax passes the solve's args (ours) by keyword
+        return phase_condition.g(model, y, args)
+
+    sol = dfx.diffeqsolve(
+        dfx.ODETerm(model.vector_field),
+        solver,
+        0.0,
+        span,
+        None,
+        y_start,
+        args=args,
+        saveat=dfx.SaveAt(t1=True),
+        stepsize_controller=dfx.PIDController(rtol=1e-11, atol=1e-11),
+        event=dfx.Event(cond, root_finder=optx.Newton(rtol=1e-13, atol=1e-13)),
+        max_steps=max_steps,
+        throw=False,
+    )
+    found = (sol.result == dfx.RESULTS.event_occurred) & jnp.all(jnp.isfinite(sol.ys[-1]))
+    return sol.ts[-1], sol.ys[-1], found
+
+
 def _initial_guess(model, y0, T_hint, phase_condition, args, solver, max_steps, transient_periods):
-    """Run off the transient, then estimate period and phase-zero state from crossings of g."""
-    model = jax.lax.stop_gradient(model)
-    y = solve(
+    """Run off the transient, then estimate period and phase-zero state from crossings of g.
+
+    The crossings are scanned on a window of ``4 T_hint`` after the transient; while it holds no
+    usable pair of crossings (the period is longer than the hint thought, or the transient is
+    still converging) the integration runs on over a window twice as long, up to ``2^8`` times.
+    The chosen crossings are then located exactly (`_refine_crossing`).
+
+    Returns ``(y_guess, T_guess, oscillating, code)`` with ``code`` a `CycleStatus` of the
+    integrations (SUCCESS, MAX_STEPS or SOLVER_FAILED).
+    """
+    # A guess only: nothing here is differentiated (the period's gradient comes from the
+    # implicit function theorem at the Newton solution), and the window loop cannot be.
+    model, y0, T_hint = jax.lax.stop_gradient((model, y0, T_hint))
+    sol = solve(
         model,
         y0,
         0.0,
@@ -182,40 +301,110 @@ def _initial_guess(model, y0, T_hint, phase_condition, args, solver, max_steps, 
         rtol=1e-8,
         atol=1e-8,
         max_steps=max_steps,
-    ).ys[-1]
-    k = 4096
-    ts = jnp.linspace(0.0, 4 * T_hint, k)
-    ys = solve(
-        model,
-        y,
-        0.0,
-        4 * T_hint,
-        args=args,
-        solver=solver,
-        rtol=1e-9,
-        atol=1e-9,
-        saveat=dfx.SaveAt(ts=ts),
-        max_steps=max_steps,
-    ).ys
-    gs = jax.vmap(lambda yy: phase_condition.g(model, yy, args))(ys)
-    hit, frac = _upward_crossings(ts, gs)
-    tc = ts[:-1] + frac * (ts[1] - ts[0])
-    yc = ys[:-1] + frac[:, None] * (ys[1:] - ys[:-1])
-    hc = jax.vmap(lambda yy: phase_condition.height(model, yy, args))(yc)
-    scale = jnp.max(jnp.ptp(ys, axis=0))
-    # Period: from the last crossing back to the latest earlier crossing closest in state.
-    last = jnp.max(jnp.where(hit, jnp.arange(k - 1), -1))
-    dist = jnp.where(
-        hit & (jnp.arange(k - 1) < last), jnp.linalg.norm(yc - yc[last], axis=1), jnp.inf
     )
-    dmin = jnp.min(dist)
-    prev = jnp.max(jnp.where(dist <= dmin + 1e-3 * scale, jnp.arange(k - 1), -1))
-    period = tc[last] - tc[prev]
+    code0 = _solve_code(sol.result)
+    k = _SAMPLES
+
+    def window(y, W):
+        s = solve(
+            model,
+            y,
+            0.0,
+            W,
+            args=args,
+            solver=solver,
+            rtol=1e-9,
+            atol=1e-9,
+            saveat=dfx.SaveAt(ts=jnp.linspace(0.0, W, k)),
+            max_steps=max_steps,
+        )
+        return s.ys, _solve_code(s.result)
+
+    def body(c):
+        it, y, W, _, _, code, _, _ = c
+        ys, code = window(y, W)
+        info = _analyse_window(model, ys, W, phase_condition, args)
+        return it + 1, ys[-1], 2 * W, ys, W, code, info["ok"], info["moving"]
+
+    def cond(c):
+        it, _, _, _, _, code, ok, moving = c
+        again = ~ok & moving & (it <= _DOUBLINGS)
+        return (code == CycleStatus.SUCCESS) & ((it == 0) | again)
+
+    W0 = 4 * T_hint
+    false = jnp.asarray(False)
+    init = (jnp.asarray(0), sol.ys[-1], W0, jnp.zeros((k, model.n)), W0, code0, false, false)
+    _, _, _, ys, W, code, _, _ = jax.lax.while_loop(cond, body, init)
+    code = _first_failure(code0, code)
+    info = _analyse_window(model, ys, W, phase_condition, args)
+    hit, frac, yc, dt = info["hit"], info["frac"], info["yc"], info["dt"]
+    last, prev = info["last"], info["prev"]
+    tc = (jnp.arange(k - 1) + frac) * dt
+    hc = jax.vmap(lambda yy: phase_condition.height(model, yy, args))(yc)
+    period_s = tc[last] - tc[prev]
     # Phase zero: the highest crossing within the last period.
-    in_last = hit & (tc > tc[last] - period + 1e-9 * period)
+    in_last = hit & (tc > tc[last] - period_s + 1e-9 * period_s)
     best = jnp.argmax(jnp.where(in_last, hc, -jnp.inf))
-    oscillating = (prev >= 0) & (last >= 0) & jnp.isfinite(dmin) & (scale > 1e-6) & (period > 0)
-    return yc[best], jnp.where(oscillating, period, T_hint), oscillating
+    # Exact crossings from the samples just before them (last, prev: the period; best: y).
+    js = jnp.stack([jnp.maximum(last, 0), jnp.maximum(prev, 0), best])
+    t_ev, y_ev, found = jax.vmap(
+        lambda y: _refine_crossing(model, y, 2 * dt, phase_condition, args, solver, max_steps)
+    )(ys[js])
+    t_c = js * dt + jnp.where(found, t_ev, frac[js] * dt)
+    period = jnp.where(found[0] & found[1], t_c[0] - t_c[1], period_s)
+    y_best = jnp.where(found[2], y_ev[2], yc[best])
+    oscillating = info["ok"] & (period > 0) & jnp.isfinite(period)
+    safe = oscillating & jnp.all(jnp.isfinite(y_best))
+    return (
+        jnp.where(safe, y_best, jnp.nan_to_num(ys[-1])),
+        jnp.where(safe, period, T_hint),
+        oscillating,
+        code,
+    )
+
+
+def _floquet(monodromy, div_integral, rtol):
+    """Floquet multipliers, their logs and whether each is resolved.
+
+    The monodromy's eigenvalues carry an absolute error of about ``rtol |M|`` (the accuracy of
+    its columns), so a multiplier below ``10 rtol |M|`` is round-off, not a number. Liouville's
+    formula gives the product of all multipliers exactly: ``det M = exp(int_0^T div F dt)``.
+    When one non-trivial multiplier is unresolved (always the case that matters in the plane,
+    where there is one), it is that product divided by the resolved ones (the trivial one is
+    exactly 1), exact to the quadrature's accuracy; its sign is the one that makes ``det M > 0``.
+    In the plane the non-trivial multiplier is always taken from the trace (it is exact at any
+    size). Two or more unresolved multipliers get the bound ``10 rtol |M|`` as value,
+    ``resolved = False`` and a log that is an upper bound of the true log-modulus.
+    """
+    n = monodromy.shape[0]
+    mults = jnp.linalg.eigvals(monodromy)
+    mults = mults[jnp.argsort(-jnp.abs(mults))]
+    trivial = jnp.argmin(jnp.abs(mults - 1.0))
+    mults = jnp.concatenate(
+        [mults[trivial][None], jnp.delete(mults, trivial, assume_unique_indices=True)]
+    )
+    bound = 10 * rtol * jnp.linalg.norm(monodromy, 2)
+    nontrivial = jnp.arange(n) > 0
+    small = nontrivial & (jnp.abs(mults) < bound)
+    if n == 2:
+        small = nontrivial
+    k = jnp.sum(small)
+    safe = jnp.where(small | ~nontrivial, 1.0, mults)
+    log_res = jnp.sum(jnp.log(jnp.abs(safe)))
+    sign = jnp.sign(jnp.real(jnp.prod(safe)))
+    sign = jnp.where(sign == 0, 1.0, sign)
+    log_one = div_integral - log_res
+    logs = jnp.log(mults.astype(complex))
+    # The trivial multiplier is 1; the computed one is kept (its distance from 1 is a check).
+    one = (k == 1) & small
+    mults = jnp.where(one, sign * jnp.exp(log_one), jnp.where(small, bound, mults))
+    logs = jnp.where(
+        one,
+        log_one + jnp.where(sign < 0, 1j * jnp.pi, 0.0),
+        jnp.where(small, jnp.log(bound) + 0j, logs),
+    )
+    resolved = ~small | one
+    return mults, logs, resolved
 
 
 def _shoot(
@@ -230,55 +419,91 @@ def _shoot(
     num_points,
     max_steps,
     newton_tol,
+    guess_code=CycleStatus.SUCCESS,
 ):
     """Newton shooting from ``z0 = (y, T)``, then sampling, Floquet multipliers and the iPRC."""
     n = model.n
+    y_g, T_g = z0[:n], z0[n]
 
     def residual(z, model):
         y, T = z[:n], z[n]
-        yT = _flow(model, y, T, args, solver, rtol, atol, max_steps, dfx.DirectAdjoint())
-        return jnp.concatenate([yT - y, phase_condition.g(model, y, args)[None]])
+        # Non-finite or non-positive iterates are not integrated (a NaN state inside an
+        # implicit solver's linear solve raises; a negative T integrates a contracting cycle
+        # backward, where it blows up): the residual is NaN and Newton reports failure.
+        bad = ~(jnp.all(jnp.isfinite(z)) & (T > 0))
+        yT, res = _flow(
+            model,
+            jnp.where(bad, y_g, y),
+            jnp.where(bad, T_g, T),
+            args,
+            solver,
+            rtol,
+            atol,
+            max_steps,
+            dfx.DirectAdjoint(),
+        )
+        r = jnp.concatenate([yT - y, phase_condition.g(model, y, args)[None]])
+        return jnp.where(bad, jnp.nan, r), res
 
     sol = optx.root_find(
         residual,
         optx.Newton(rtol=newton_tol, atol=newton_tol, linear_solver=lx.LU()),
         z0,
         args=model,
+        has_aux=True,
         max_steps=40,
         throw=False,
     )
     newton_ok = sol.result == optx.RESULTS.successful
-    y_star, T = sol.value[:n], sol.value[n]
+    newton_code = _solve_code(sol.aux)
+    y_n, T_n = sol.value[:n], sol.value[n]
+    finite = jnp.all(jnp.isfinite(sol.value)) & (T_n > 0)
+    # Every later solve starts from finite values (the guess where Newton failed), so that a
+    # failure is a status, never a NaN inside a solver.
+    y_star = jnp.where(finite, y_n, y_g)
+    T = jnp.where(finite, T_n, T_g)
 
-    flow_y = lambda y: _flow(model, y, T, args, solver, rtol, atol, max_steps, dfx.DirectAdjoint())
+    flow_y = lambda y: _flow(model, y, T, args, solver, rtol, atol, max_steps, dfx.DirectAdjoint())[
+        0
+    ]
     monodromy = jax.jacfwd(flow_y)(y_star)
-    closure = jnp.linalg.norm(flow_y(y_star) - y_star)
-    mults = jnp.linalg.eigvals(jax.lax.stop_gradient(monodromy))
-    mults = mults[jnp.argsort(-jnp.abs(mults))]
-    trivial = jnp.argmin(jnp.abs(mults - 1.0))
-    others = jnp.where(jnp.arange(n) == trivial, 0.0, jnp.abs(mults))
-    stable = jnp.max(others) < 1.0 - 1e-10
-    mults = jnp.concatenate(
-        [mults[trivial][None], jnp.delete(mults, trivial, assume_unique_indices=True)]
-    )
+    yT, _ = _flow(model, y_star, T, args, solver, rtol, atol, max_steps, dfx.DirectAdjoint())
+    closure = jnp.linalg.norm(yT - y_star)
+
     f0 = model.vector_field(0.0, y_star, args)
     moving = jnp.linalg.norm(f0) > 1e-8 * (1 + jnp.linalg.norm(y_star))
 
     omega = TWO_PI / T
     theta = jnp.arange(num_points) * (TWO_PI / num_points)
-    states = solve(
-        model,
-        y_star,
+
+    def augmented(t, u, args_):
+        # The state and int div F dt along it (Liouville: the log of det of the monodromy).
+        y = u[:n]
+        jac = jax.jacfwd(lambda yy: model.vector_field(t, yy, args))(y)
+        return jnp.concatenate([model.vector_field(t, y, args), jnp.trace(jac)[None]])
+
+    samp = dfx.diffeqsolve(
+        dfx.ODETerm(augmented),
+        solver,
         0.0,
         T,
+        None,
+        jnp.concatenate([y_star, jnp.zeros(1)]),
         args=args,
-        solver=solver,
-        rtol=rtol,
-        atol=atol,
-        saveat=dfx.SaveAt(ts=theta / omega),
+        saveat=dfx.SaveAt(ts=theta / omega, t1=True),
+        stepsize_controller=dfx.PIDController(rtol=rtol, atol=atol),
         max_steps=max_steps,
-    ).ys
+        throw=False,
+    )
+    states = samp.ys[:-1, :n]
+    div_integral = samp.ys[-1, n]
+    sample_code = _solve_code(samp.result)
     velocities = jax.vmap(lambda y: model.vector_field(0.0, y, args))(states)
+    mon = jax.lax.stop_gradient(monodromy)
+    mults, logs, resolved = _floquet(
+        jnp.where(jnp.isfinite(mon), mon, 0.0), jax.lax.stop_gradient(div_integral), rtol
+    )
+    stable = jnp.max(jnp.where(jnp.arange(n) == 0, 0.0, jnp.abs(mults))) < 1.0 - 1e-10
 
     from ._prc.adjoint import adjoint_prc_samples
 
@@ -295,15 +520,18 @@ def _shoot(
         max_steps=max_steps,
     )
 
-    status = jnp.where(
-        ~(oscillating & moving),
-        CycleStatus.NO_OSCILLATION,
-        jnp.where(
-            ~newton_ok | ~jnp.isfinite(T) | (T <= 0),
-            CycleStatus.NEWTON_FAILED,
-            jnp.where(stable, CycleStatus.SUCCESS, CycleStatus.UNSTABLE),
-        ),
+    # A converged Newton iterate must also close the orbit: a tiny step can stall far from a
+    # periodic orbit. The bound is loose (shooting closes to ~rtol x the orbit's size).
+    size = jnp.max(jnp.ptp(states, axis=0))
+    closed = jnp.isfinite(closure) & (closure <= 1e-6 * (1 + size))
+    newton_fail = jnp.where(
+        newton_ok & finite & closed & jnp.all(jnp.isfinite(monodromy)),
+        CycleStatus.SUCCESS,
+        jnp.where(newton_code != CycleStatus.SUCCESS, newton_code, CycleStatus.NEWTON_FAILED),
     )
+    no_osc = jnp.where(oscillating & moving, CycleStatus.SUCCESS, CycleStatus.NO_OSCILLATION)
+    unstable = jnp.where(stable, CycleStatus.SUCCESS, CycleStatus.UNSTABLE)
+    status = _first_failure(jnp.asarray(guess_code), no_osc, newton_fail, sample_code, unstable)
     return LimitCycle(
         period=T,
         y0=y_star,
@@ -315,6 +543,9 @@ def _shoot(
         status=status,
         closure_error=closure,
         normalisation_error=norm_err,
+        floquet_log_multipliers=logs,
+        floquet_resolved=resolved,
+        divergence_integral=div_integral,
     )
 
 
@@ -333,7 +564,7 @@ def _find(
     transient_periods,
     newton_tol,
 ):
-    y_guess, T_guess, oscillating = _initial_guess(
+    y_guess, T_guess, oscillating, code = _initial_guess(
         model, y0, T_hint, phase_condition, args, solver, max_steps, transient_periods
     )
     z0 = jnp.concatenate([y_guess, T_guess[None]])
@@ -349,6 +580,7 @@ def _find(
         num_points,
         max_steps,
         newton_tol,
+        code,
     )
 
 
@@ -359,7 +591,7 @@ def find_limit_cycle(
     period_guess: float | None = None,
     phase_condition: AbstractPhaseCondition = MaximumOf(0),
     args: PyTree = None,
-    solver: dfx.AbstractSolver = dfx.Dopri8(),
+    solver: dfx.AbstractSolver | None = None,
     rtol: float = 1e-12,
     atol: float = 1e-12,
     num_points: int = 8192,
@@ -388,12 +620,17 @@ def find_limit_cycle(
         period_guess: a rough period (default ``model.period_hint``).
         phase_condition: where phase zero is (default `MaximumOf(0)`: the maximum of the first
             state component). `Section` gives a crossing of a plane.
-        solver, rtol, atol, max_steps: integration settings (diffrax names) for shooting and
-            sampling.
+        solver: the integrator. ``None`` (default, "auto"): ``diffrax.Dopri8()``, and if it hits
+            ``max_steps`` or fails, again with the stiff `stiff_solver` (Kvaerno5 with a Newton
+            root finder), as relaxation cycles need (Van der Pol mu = 1000: 7.3e5 Dopri8 steps
+            per period against 3.4e3). The fallback needs a concrete status: under ``jit`` or
+            ``grad`` of the whole call only Dopri8 is tried (pass a solver to choose).
+        rtol, atol, max_steps: integration settings (diffrax names) for shooting and sampling.
         num_points: number of phase samples of the cycle (>= 16; default 8192).
         newton_tol: Newton's rtol/atol on ``(y, T)``.
         throw: raise on failure (an error naming the cause). With ``throw=False`` inspect
-            ``cycle.status`` (a `CycleStatus`).
+            ``cycle.status`` (a `CycleStatus`: NEWTON_FAILED, NO_OSCILLATION, UNSTABLE,
+            MAX_STEPS, SOLVER_FAILED); the other fields are then not a cycle.
 
     Returns:
         A `LimitCycle`.
@@ -413,7 +650,7 @@ def find_limit_cycle(
             y0,
             period_guess=period_guess,
             args=args,
-            solver=solver,
+            solver=dfx.Dopri8() if solver is None else solver,
             rtol=rtol,
             atol=atol,
             num_points=num_points,
@@ -440,14 +677,16 @@ def find_limit_cycle(
         raise ValueError(f"num_points must be >= 16, got {num_points}")
     if transient_periods < 0:
         raise ValueError(f"transient_periods must be >= 0, got {transient_periods}")
+    if solver is not None and not isinstance(solver, dfx.AbstractSolver):
+        raise ValueError(f"solver must be a diffrax solver or None (auto), got {solver!r}")
     T_hint = jnp.asarray(model.period_hint if period_guess is None else period_guess, dtype=float)
-    cycle = _find(
+    run = lambda s: _find(
         model,
         y0,
         T_hint,
         phase_condition,
         args,
-        solver,
+        s,
         rtol,
         atol,
         num_points,
@@ -455,6 +694,10 @@ def find_limit_cycle(
         transient_periods,
         newton_tol,
     )
+    cycle = run(dfx.Dopri8() if solver is None else solver)
+    if solver is None and not isinstance(cycle.status, jax.core.Tracer):
+        if int(cycle.status) in (CycleStatus.MAX_STEPS, CycleStatus.SOLVER_FAILED):
+            cycle = run(stiff_solver())
     if throw:
         status = cycle.status
         if not isinstance(status, jax.core.Tracer):
@@ -462,7 +705,7 @@ def find_limit_cycle(
             if code != CycleStatus.SUCCESS:
                 raise RuntimeError(CYCLE_MESSAGES[CycleStatus(code)] + f" (model: {model})")
         else:
-            msgs = [""] + [CYCLE_MESSAGES[CycleStatus(i)] for i in (1, 2, 3)]
+            msgs = [""] + [CYCLE_MESSAGES[CycleStatus(i)] for i in range(1, len(CycleStatus))]
             cycle = eqx.tree_at(
                 lambda c: c.period,
                 cycle,

@@ -45,6 +45,8 @@ class CycleStatus(StatusEnum):
     NEWTON_FAILED = 1
     NO_OSCILLATION = 2
     UNSTABLE = 3
+    MAX_STEPS = 4
+    SOLVER_FAILED = 5
 
 
 CYCLE_MESSAGES = {
@@ -60,5 +62,14 @@ CYCLE_MESSAGES = {
     CycleStatus.UNSTABLE: (
         "find_limit_cycle: the periodic orbit found is not stable (a non-trivial Floquet "
         "multiplier has modulus >= 1): asymptotic phase is undefined around it."
+    ),
+    CycleStatus.MAX_STEPS: (
+        "find_limit_cycle: the integrator hit max_steps (a stiff cycle for an explicit solver, or "
+        "a very long transient). Use solver=None (automatic stiff fallback), a stiff solver such "
+        "as diffrax.Kvaerno5(), or raise max_steps."
+    ),
+    CycleStatus.SOLVER_FAILED: (
+        "find_limit_cycle: the integrator failed (non-finite state or step size underflow): the "
+        "trajectory may blow up from y0, or the vector field returns NaN there."
     ),
 }

@@ -11,7 +11,14 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Int, PyTree
 
-from ._cycle import AbstractPhaseCondition, LimitCycle, MaximumOf, _initial_guess, _shoot
+from ._cycle import (
+    AbstractPhaseCondition,
+    LimitCycle,
+    MaximumOf,
+    _initial_guess,
+    _shoot,
+    stiff_solver,
+)
 from ._models.base import AbstractOscillator
 from ._status import CycleStatus
 
@@ -98,7 +105,7 @@ def _sweep(
         # re-detects period and phase zero robustly; Newton straight from the neighbour's
         # (y0, T) diverges for relaxation cycles, whose shape moves fast with mu.
         periods = jnp.where(first, transient_periods, warm_periods)
-        y_g, T_g, osc = _initial_guess(
+        y_g, T_g, osc, code = _initial_guess(
             m, z[:n], z[n], phase_condition, args, solver, max_steps, periods
         )
         cyc = _shoot(
@@ -113,6 +120,7 @@ def _sweep(
             num_points,
             max_steps,
             newton_tol,
+            code,
         )
         good = cyc.status == CycleStatus.SUCCESS
         z_next = jnp.where(good, jnp.concatenate([cyc.y0, cyc.period[None]]), z)
@@ -132,7 +140,7 @@ def cycle_sweep(
     period_guess: float | None = None,
     phase_condition: AbstractPhaseCondition = MaximumOf(0),
     args: PyTree = None,
-    solver: dfx.AbstractSolver = dfx.Dopri8(),
+    solver: dfx.AbstractSolver | None = None,
     rtol: float = 1e-10,
     atol: float = 1e-10,
     num_points: int = 1024,
@@ -149,6 +157,11 @@ def cycle_sweep(
     period as the hint, then Newton, all inside one ``lax.scan``. Order ``values`` so that neighbours are close
     (e.g. a geometric grid for Van der Pol's mu in [0.1, 10]). A value where Newton fails gets
     its status and the next one restarts from the last good cycle.
+
+    ``solver=None`` (default) is automatic, as in `find_limit_cycle`: the sweep runs with
+    ``diffrax.Dopri8()``; from the first value where it hits ``max_steps`` (or fails), the rest
+    is run again with `stiff_solver` (Kvaerno5), continuing from the last good cycle. Van der
+    Pol over ``np.geomspace(0.1, 1000, 30)`` finds every cycle this way.
 
     Returns:
         A `CycleSweep` (periods, Floquet multipliers, iPRCs with a leading axis per value).
@@ -232,7 +245,7 @@ def _continuation(
     period_guess=None,
     phase_condition=MaximumOf(0),
     args=None,
-    solver=dfx.Dopri8(),
+    solver=None,
     rtol=1e-10,
     atol=1e-10,
     num_points=1024,
@@ -259,20 +272,40 @@ def _continuation(
         _with(model, names, values[0]).period_hint if period_guess is None else period_guess,
         dtype=float,
     )
-    return _sweep(
-        model,
-        names,
-        jnp.asarray(values),
-        y0,
-        T_hint,
-        phase_condition,
-        args,
-        solver,
-        rtol,
-        atol,
-        num_points,
-        max_steps,
-        jnp.asarray(transient_periods, dtype=float),
-        jnp.asarray(warm_periods, dtype=float),
-        newton_tol,
-    )
+
+    def run(vals, y0, T_hint, transient, solver):
+        return _sweep(
+            model,
+            names,
+            jnp.asarray(vals),
+            y0,
+            T_hint,
+            phase_condition,
+            args,
+            solver,
+            rtol,
+            atol,
+            num_points,
+            max_steps,
+            jnp.asarray(transient, dtype=float),
+            jnp.asarray(warm_periods, dtype=float),
+            newton_tol,
+        )
+
+    cycles = run(values, y0, T_hint, transient_periods, dfx.Dopri8() if solver is None else solver)
+    if solver is None:
+        status = np.asarray(cycles.status)
+        stiff = np.isin(status, [CycleStatus.MAX_STEPS, CycleStatus.SOLVER_FAILED])
+        if stiff.any():
+            k = int(np.argmax(stiff))
+            good = np.flatnonzero(status[:k] == CycleStatus.SUCCESS)
+            if good.size:  # continue from the last good explicit cycle
+                j = int(good[-1])
+                start = (cycles.y0[j], cycles.period[j], warm_periods)
+            else:
+                start = (y0, T_hint, transient_periods)
+            rest = run(values[k:], *start, stiff_solver())
+            cycles = jax.tree_util.tree_map(
+                lambda a, b: None if a is None else jnp.concatenate([a[:k], b]), cycles, rest
+            )
+    return cycles

@@ -27,6 +27,8 @@ class PRCStatus(StatusEnum):
     1     SOLVER_FAILED       the integrator failed (e.g. ``max_steps``); ``Z`` is NaN
     2     NOT_NORMALISED      ``|Z . F - omega| / omega`` exceeded the method's ``norm_tol``
     3     NO_EVENT            direct method: no peak/section crossing where one was expected
+    4     INACCURATE          direct method: the estimated error (``PRC.error_estimate``)
+                              exceeds ``prc_rtol`` x max |Z|; ``Z`` is kept (the measured value)
     ====  ==================  ==================================================================
     """
 
@@ -34,6 +36,7 @@ class PRCStatus(StatusEnum):
     SOLVER_FAILED = 1
     NOT_NORMALISED = 2
     NO_EVENT = 3
+    INACCURATE = 4
 
 
 class PRC(eqx.Module):
@@ -55,6 +58,8 @@ class PRC(eqx.Module):
         normalisation_error: ``max |Z . F - omega| / omega`` over the valid phases, as the method
             produced ``Z`` (before any renormalisation).
         method: the name of the method that produced it.
+        error_estimate: per phase, the method's own estimate of ``max_i |Z_i - Z_i^true|`` (rad
+            per unit state), where it makes one (`DirectPRC`); None otherwise.
     """
 
     theta: Float[Array, " M"]
@@ -64,6 +69,7 @@ class PRC(eqx.Module):
     status: Int[Array, " M"]
     normalisation_error: Float[Array, ""]
     method: str = eqx.field(static=True)
+    error_estimate: Float[Array, " M"] | None = None
 
     @property
     def num_points(self) -> int:
@@ -102,6 +108,11 @@ class AbstractPRCMethod(eqx.Module):
     def samples(self, model, cycle: LimitCycle, theta, args):
         raise NotImplementedError
 
+    def resolve(self, model, cycle: LimitCycle) -> AbstractPRCMethod:
+        """The method with any setting that depends on the concrete cycle fixed (before
+        ``jit``; e.g. `DirectPRC`'s ``cycles="auto"``). Default: itself."""
+        return self
+
     @property
     def name(self) -> str:
         return type(self).__name__
@@ -130,23 +141,29 @@ def normalisation_residual(model, cycle, theta, Z, ok, args):
 @eqx.filter_jit
 def _phase_response(model, cycle, method, num_points, args, place=None):
     theta = jnp.arange(num_points) * (TWO_PI / num_points)
+    # Methods return (Z, status, residual) or, with their own error estimate, a fourth entry.
     if place is None:
-        Z, status, residual = method.samples(model, cycle, theta, args)
+        Z, status, residual, *err = method.samples(model, cycle, theta, args)
     else:
 
         def local(th, r):
-            Z, status, residual = r[2].samples(r[0], r[1], th, r[3])
+            Z, status, residual, *err = r[2].samples(r[0], r[1], th, r[3])
             # The residual is a max over phases: spread each slice's over its rows, max below.
-            return Z, status, jnp.broadcast_to(residual, th.shape)
+            return Z, status, jnp.broadcast_to(residual, th.shape), *err
 
-        Z, status, residual = shard_batch(local, theta, (model, cycle, method, args), place=place)
+        Z, status, residual, *err = shard_batch(
+            local, theta, (model, cycle, method, args), place=place
+        )
         residual = jnp.max(residual)
-    Z = jnp.where((status == PRCStatus.SUCCESS)[:, None], Z, jnp.nan)
+    err = err[0] if err else None
+    # INACCURATE keeps its value: it is the measurement, flagged as less accurate than asked.
+    keep = (status == PRCStatus.SUCCESS) | (status == PRCStatus.INACCURATE)
+    Z = jnp.where(keep[:, None], Z, jnp.nan)
     if method.exact_slopes:
         dZ = prc_slopes(model, cycle, theta, jnp.nan_to_num(Z), args)
     else:
         dZ = (jnp.roll(Z, -1, axis=0) - jnp.roll(Z, 1, axis=0)) / (2 * TWO_PI / num_points)
-    dZ = jnp.where((status == PRCStatus.SUCCESS)[:, None], dZ, jnp.nan)
+    dZ = jnp.where(keep[:, None], dZ, jnp.nan)
     return PRC(
         theta=theta,
         Z=Z,
@@ -155,6 +172,7 @@ def _phase_response(model, cycle, method, num_points, args, place=None):
         status=status,
         normalisation_error=residual,
         method=method.name,
+        error_estimate=err,
     )
 
 
@@ -222,6 +240,7 @@ def phase_response(
     status = cycle.status
     if not isinstance(status, jax.core.Tracer) and int(status) != 0:
         raise ValueError(f"cycle.status is {int(status)} (not SUCCESS): no stable cycle to respond")
+    method = method.resolve(model, cycle)
     place = resolve_devices(devices)
     if place is not None and not method.phase_parallel:
         raise ValueError(

@@ -25,6 +25,55 @@ def add_model_args(parser, default: str | None = "van-der-pol") -> None:
     )
 
 
+#: ``--solver`` choices: ``auto`` is find_limit_cycle's default (Dopri8, stiff fallback).
+SOLVERS = ("auto", "dopri8", "tsit5", "kvaerno5")
+
+
+def add_cycle_args(parser) -> None:
+    """``--period-guess`` and ``--solver``: how the limit cycle is searched for."""
+    parser.add_argument(
+        "--period-guess",
+        type=float,
+        default=None,
+        metavar="T",
+        help="a rough period of the cycle (model time units; default: the model's hint). The "
+        "scan for the period grows its window when the guess is too short",
+    )
+    parser.add_argument(
+        "--solver",
+        choices=SOLVERS,
+        default="auto",
+        help="integrator for the cycle: auto (Dopri8, falling back to stiff Kvaerno5 when it hits "
+        "its step limit; default), dopri8, tsit5 or kvaerno5 (stiff, e.g. Van der Pol mu > 100)",
+    )
+
+
+def cycle_settings(args) -> dict:
+    """``period_guess`` and ``solver`` keywords for find_limit_cycle / cycle_sweep, checked."""
+    from . import CLIError
+
+    guess = getattr(args, "period_guess", None)
+    if guess is not None and not (np.isfinite(guess) and guess > 0):
+        raise CLIError(f"--period-guess must be a positive number, got {guess:g}")
+    name = getattr(args, "solver", "auto")
+    if name == "auto":
+        solver = None
+    else:
+        import diffrax as dfx
+
+        from .._cycle import stiff_solver
+
+        solver = {"dopri8": dfx.Dopri8, "tsit5": dfx.Tsit5, "kvaerno5": stiff_solver}[name]()
+    return {"period_guess": guess, "solver": solver}
+
+
+def find_cycle(model, args):
+    """The model's limit cycle with the command line's ``--period-guess`` / ``--solver``."""
+    import jaxphase as jp
+
+    return jp.find_limit_cycle(model, **cycle_settings(args))
+
+
 def parse_params(pairs: list[str], numeric: list[str] | None = None) -> dict:
     """``K=V`` pairs to a dict; V is a float where it parses, else a string (e.g.
     ``mode=event``). Names in ``numeric`` must be numbers: a clear error names the bad one."""

@@ -2,7 +2,7 @@
 
 
 def add_parser(sub):
-    from ._common import add_model_args
+    from ._common import add_cycle_args, add_model_args
 
     p = sub.add_parser(
         "cycle",
@@ -15,6 +15,7 @@ def add_parser(sub):
         "and the landing/release points; soft-impact (forced) the response's period multiple.",
     )
     add_model_args(p)
+    add_cycle_args(p)
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=run)
 
@@ -32,16 +33,15 @@ def cycle_report(model, cycle) -> dict:
 
 
 def run(args):
-    import jaxphase as jp
 
-    from ._common import dump_json, model_from_args
+    from ._common import dump_json, find_cycle, model_from_args
 
     model = model_from_args(args)
     report = getattr(model, "cycle_report", None)
     if report is not None:  # models with extra cycle quantities (e.g. stick fraction)
         out = report()
     else:
-        out = cycle_report(model, jp.find_limit_cycle(model))
+        out = cycle_report(model, find_cycle(model, args))
     if args.json:
         print(dump_json(out))
     else:

@@ -7,7 +7,7 @@ import numpy as np
 
 
 def add_parser(sub):
-    from ._common import add_model_args
+    from ._common import add_cycle_args, add_model_args
 
     p = sub.add_parser(
         "isochrons",
@@ -21,6 +21,7 @@ def add_parser(sub):
         "for forced models (soft-impact) the phase is relative to the forcing.",
     )
     add_model_args(p)
+    add_cycle_args(p)
     p.add_argument("--grid", type=int, default=200, help="grid points per axis (default 200)")
     p.add_argument(
         "--xlim",
@@ -108,7 +109,7 @@ def run(args):
     from jaxphase import plot
 
     from . import CLIError
-    from ._common import dump_json, model_from_args, model_label
+    from ._common import dump_json, find_cycle, model_from_args, model_label
 
     _check_args(args, CLIError)
     rank = _start_processes(args, jp, CLIError)
@@ -126,7 +127,7 @@ def run(args):
         hybrid = jp.find_hybrid_cycle(model)
         cycle = hybrid.as_limit_cycle()
     else:
-        cycle = jp.find_limit_cycle(model)
+        cycle = find_cycle(model, args)
     st = np.asarray(cycle.states)
 
     def default(k):

@@ -7,7 +7,7 @@ METHODS = ("adjoint", "autodiff", "direct")
 
 
 def add_parser(sub):
-    from ._common import add_model_args
+    from ._common import add_cycle_args, add_model_args
 
     p = sub.add_parser(
         "prc",
@@ -18,6 +18,7 @@ def add_parser(sub):
         "omega, the normalisation residual and the settings) to --out.",
     )
     add_model_args(p)
+    add_cycle_args(p)
     p.add_argument(
         "--method",
         choices=METHODS,
@@ -66,7 +67,7 @@ def run(args):
     from jaxphase import plot
 
     from . import CLIError
-    from ._common import dump_json, model_from_args, model_label, to_jsonable
+    from ._common import dump_json, find_cycle, model_from_args, model_label, to_jsonable
 
     if not 4 <= args.num_points <= 100_000:
         raise CLIError(f"--num-points must be in [4, 100000], got {args.num_points}")
@@ -89,7 +90,7 @@ def run(args):
             )
         cycle, prc = _hybrid_prc(model, args.num_points)
     else:
-        cycle = jp.find_limit_cycle(model)
+        cycle = find_cycle(model, args)
         prc = jp.phase_response(
             model, cycle, method=_method(args.method, args), num_points=args.num_points
         )

@@ -5,7 +5,7 @@ import sys
 
 
 def add_parser(sub):
-    from ._common import add_model_args
+    from ._common import add_cycle_args, add_model_args
 
     p = sub.add_parser(
         "sweep",
@@ -17,6 +17,7 @@ def add_parser(sub):
         "sweep.json (the same plus the model and settings) to --out.",
     )
     add_model_args(p)
+    add_cycle_args(p)
     p.add_argument("--name", required=True, help="the parameter to sweep, e.g. mu")
     p.add_argument(
         "--range",
@@ -49,6 +50,7 @@ def run(args):
     from ._common import (
         check_out_folder,
         check_range,
+        cycle_settings,
         dump_json,
         model_from_args,
         model_label,
@@ -77,7 +79,7 @@ def run(args):
     if not 0 <= args.component < model.n:
         raise CLIError(f"--component must be in [0, {model.n}), got {args.component}")
     values = np.geomspace(lo, hi, args.num) if args.geometric else np.linspace(lo, hi, args.num)
-    sw = jp.cycle_sweep(model, args.name, values)
+    sw = jp.cycle_sweep(model, args.name, values, **cycle_settings(args))
     os.makedirs(args.out, exist_ok=True)
     plot.cycle_sweep_plot(
         sw, component=args.component, log=args.geometric, path=os.path.join(args.out, "sweep.png")
