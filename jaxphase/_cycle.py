@@ -89,8 +89,8 @@ class LimitCycle(eqx.Module):
             ``exp(-311.84)``, where the monodromy's eigenvalue is round-off (~1e-14).
         floquet_resolved: per multiplier, whether its value is resolved (False: an upper bound).
         floquet_log_multipliers: ``log`` of each multiplier (complex), exact where recovered from
-            the trace (it does not underflow: Van der Pol mu = 1000 has log ~ -1.2e3... below
-            the smallest double), an upper bound of the real part where unresolved.
+            the trace, an upper bound of the real part where unresolved. It does not underflow
+            where the multiplier does: Van der Pol at mu = 1000 has ``log m_2 = -2.887e6``.
         divergence_integral: ``int_0^T div F dt`` along the cycle, integrated with the samples
             (``= log det monodromy``).
         monodromy: the monodromy matrix ``d phi_T / d y0``.

@@ -14,16 +14,17 @@ import pytest
 
 import jaxphase as jp
 
-# Van der Pol periods, scipy Radau at rtol 1e-12 (event-based, from the maxima of x).
+# Van der Pol periods, scipy Radau at rtol 1e-12 (event-based, from the maxima of x); mu = 0.01
+# from the Poincare-Lindstedt series 2 pi (1 + mu^2/16 - 5 mu^4/3072), next term ~1e-13.
 VDP_REF = {
-    0.01: 6.283224576983,
+    0.01: 2 * np.pi * (1 + 0.01**2 / 16 - 5 * 0.01**4 / 3072),
     30.0: 50.54368648274368,
     100.0: 162.83707109240981,
     1000.0: 1614.401125815266,
 }
 # int_0^T div F dt on Van der Pol's cycle (Liouville), scipy Radau with the integral as a state.
 VDP_DIV = {1.0: -7.058932808799298, 10.0: -311.8442192862}
-FHN_REF = {0.01: 226.6479870918}  # FitzHugh-Nagumo a = 0.7, b = 0.8, I = 0.5
+FHN_REF = {0.01: 226.6479870918679}  # FitzHugh-Nagumo a = 0.7, b = 0.8, I = 0.5, scipy Radau
 
 
 def _asymptotic(mu):
@@ -75,7 +76,9 @@ def test_slow_stuart_landau_from_the_issue():
     def sl(t, y, p):
         x, v = y
         r2 = x * x + v * v
-        return jnp.stack([lam * x - omega * v - (x - c * v) * r2, omega * x + lam * v - (v + c * x) * r2])
+        return jnp.stack(
+            [lam * x - omega * v - (x - c * v) * r2, omega * x + lam * v - (v + c * x) * r2]
+        )
 
     cycle = jp.find_limit_cycle(jp.ODEOscillator(sl, None, y0=[0.5, 0.1]))
     T = 2 * np.pi / (omega - c * lam)
@@ -101,7 +104,9 @@ def test_floquet_below_round_off_from_the_trace():
     m2 = complex(cycle.floquet_multipliers[1])
     assert m2.imag == 0 and abs(np.log(m2.real) - VDP_DIV[10.0]) < 1e-7
     kappa = complex(cycle.floquet_exponents[1])
-    assert abs(kappa - VDP_DIV[10.0] / float(cycle.period)) < 1e-9 and round(kappa.real, 2) == -16.35
+    assert (
+        abs(kappa - VDP_DIV[10.0] / float(cycle.period)) < 1e-9 and round(kappa.real, 2) == -16.35
+    )
     assert bool(np.all(np.asarray(cycle.floquet_resolved)))
 
 
@@ -189,7 +194,9 @@ def test_van_der_pol_every_mu_and_cli_sweep(tmp_path):
         ev = lambda t, y: y[1] if y[0] > 0 else 1.0
         ev.direction = -1
         T0 = max(2 * np.pi, 1.614 * mu + 2)
-        s = solve_ivp(f, (0, 8 * T0), [2.0, 0.0], "Radau", jac=jac, rtol=1e-12, atol=1e-12, events=ev)
+        s = solve_ivp(
+            f, (0, 8 * T0), [2.0, 0.0], "Radau", jac=jac, rtol=1e-12, atol=1e-12, events=ev
+        )
         return s.t_events[0][-1] - s.t_events[0][-2]
 
     for mu in np.geomspace(0.01, 1000, 9):
@@ -221,6 +228,8 @@ def test_references_against_scipy():
         return te[-1] - te[-2], ye[-1][-1] - ye[-2][-1]
 
     for mu, T in VDP_REF.items():
+        if mu < 0.1:  # the series value; Radau at 1e-12 over its slow transient is too slow
+            continue
         f = lambda y, mu=mu: np.array([y[1], mu * (1 - y[0] ** 2) * y[1] - y[0]])
         jac = lambda y, mu=mu: np.array([[0, 1], [-2 * mu * y[0] * y[1] - 1, mu * (1 - y[0] ** 2)]])
         div = lambda y, mu=mu: mu * (1 - y[0] ** 2)
@@ -229,7 +238,7 @@ def test_references_against_scipy():
         assert abs(Tr - T) < 1e-9 * T
         if mu in VDP_DIV:
             assert abs(D - VDP_DIV[mu]) < 1e-8 * abs(D)
-    a, b, I = 0.7, 0.8, 0.5
+    a, b, I = 0.7, 0.8, 0.5  # noqa: E741
     for eps, T in FHN_REF.items():
         f = lambda y, e=eps: np.array([y[0] - y[0] ** 3 / 3 - y[1] + I, e * (y[0] + a - b * y[1])])
         jac = lambda y, e=eps: np.array([[1 - y[0] ** 2, -1], [e, -e * b]])
