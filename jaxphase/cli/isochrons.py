@@ -8,7 +8,7 @@ import numpy as np
 
 
 def add_parser(sub):
-    from ._common import add_model_args
+    from ._common import add_cycle_args, add_model_args
 
     p = sub.add_parser(
         "isochrons",
@@ -22,6 +22,7 @@ def add_parser(sub):
         "for forced models (soft-impact) the phase is relative to the forcing.",
     )
     add_model_args(p)
+    add_cycle_args(p)
     p.add_argument("--grid", type=int, default=200, help="grid points per axis (default 200)")
     p.add_argument(
         "--xlim",
@@ -126,7 +127,7 @@ def run(args):
             "smoothed mode is stiff, see jp.smooth_phase_map and docs/stick-slip.md"
         )
     ck = os.path.join(args.out, "chunks") if args.resume else None
-    hybrid, cycle = _find_cycle(model, belt, ck, rank)
+    hybrid, cycle = _find_cycle(model, belt, ck, rank, args)
     st = np.asarray(cycle.states)
 
     def default(k):
@@ -238,7 +239,7 @@ def _check_args(args, CLIError) -> None:
 OUTPUTS = ("phase_map.npz", "isochrons.png", "phase_surface.png", "summary.json", "chunks")
 
 
-def _find_cycle(model, belt, ck, rank):
+def _find_cycle(model, belt, ck, rank, args):
     """``(hybrid_or_None, LimitCycle)``; with --resume the cycle is cached in ``ck`` (keyed by
     the model's parameter values), so a resume does not spend the shooting again."""
     import jaxphase as jp
@@ -249,10 +250,18 @@ def _find_cycle(model, belt, ck, rank):
 
     cls = HybridCycle if belt else LimitCycle
     path = os.path.join(ck, "cycle.npz") if ck else None
-    key = fingerprint("cli-cycle", cls.__qualname__, type(model), model)
+    from ._common import cycle_settings, find_cycle
+
+    key = fingerprint(
+        "cli-cycle",
+        cls.__qualname__,
+        type(model),
+        model,
+        repr(sorted(cycle_settings(args).items())),
+    )
     cyc = load_cached(path, cls, key) if path else None
     if cyc is None:
-        cyc = jp.find_hybrid_cycle(model) if belt else jp.find_limit_cycle(model)
+        cyc = jp.find_hybrid_cycle(model) if belt else find_cycle(model, args)
         if path and rank == 0 and type(cyc) is cls:  # (forced models: another type, not cached)
             save_cached(path, cyc, key)
     return (cyc, cyc.as_limit_cycle()) if belt else (None, cyc)
