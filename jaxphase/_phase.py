@@ -28,9 +28,11 @@ class AsymptoticPhase(eqx.Module):
             point reached at time ``t`` from phase zero is ``omega t``); NaN where ``status`` is
             not ``CONVERGED``.
         status: a `PhaseStatus` code per point.
-        error: the estimated phase error (rad) of converged points.
+        error: the estimated phase error (rad) of converged points: the convergence tail plus
+            the (calibrated) integration error.
         time: integration time each point needed (model time units).
-        distance: distance to the cycle at that time.
+        distance: distance to the cycle at that time, in units of the cycle's extent per
+            component (`cycle_scales`).
     """
 
     phase: Float[Array, " *batch"]
@@ -392,31 +394,39 @@ def asymptotic_phase(
     approaches: ``|phi_t(y0) - gamma((theta(y0) + omega t) / omega)| -> 0``. Phase is in radians
     in [0, 2 pi), zero at ``cycle.y0``.
 
-    Method: the whole batch is integrated as one stacked state with a shared adaptive step
-    (diffrax, max-norm error control), one period per round. After each round the state is
-    projected onto the cycle (nearest point, refined by Newton on the cycle interpolant) and its
-    phase is corrected along the linear isochron, ``theta* + Z(theta*) . (y - gamma(theta*))``,
-    whose error is O(distance^2) and so falls by the squared Floquet multiplier every period.
-    A point converges when successive estimates agree and the geometric tail of their
-    differences is below ``phase_tol``. Stragglers (e.g. near the phaseless equilibrium) are
-    moved to a smaller batch so they do not hold up the rest.
+    Method (docs/isochrons.md): every point is integrated with its own adaptive step (an
+    explicit Runge-Kutta tableau, Dopri8 by default, vectorised over the batch), so its result
+    does not depend on the other points of the batch. After each period the state is projected
+    onto the cycle (nearest point in units of the cycle's extent per component, `cycle_scales`,
+    refined by Newton on the cycle interpolant) and its phase is corrected along the linear
+    isochron, ``theta* + Z(theta*) . (y - gamma(theta*))``, whose error is O(distance^2). A point
+    is ``CONVERGED`` only when the final state is within 1e-3 (scaled) of the reported cycle point
+    and the geometric tail of successive estimates is below ``phase_tol``; ``error`` adds the
+    integration error, from local error estimates calibrated against on-cycle lanes run beside the
+    batch. Stragglers continue from where they are in a smaller batch.
 
     Accuracy: with the defaults (Dopri8, rtol = atol = 1e-9, phase_tol = 1e-9) phases agree
-    with the Stuart–Landau closed form to ~2e-10 rad and with a 1e-12 reference to ~2e-9 rad
-    on Van der Pol (tests/test_phase.py states the test tolerances).
+    with the Stuart–Landau closed form to ~2e-10 rad, with a 1e-12 scipy reference to ~1e-9 rad
+    on Van der Pol, and on the model zoo (Hodgkin-Huxley, Morris-Lecar, relaxation Van der Pol,
+    FitzHugh-Nagumo, a 3-D repressilator) on-cycle states return their phase to < 1e-8 (4e-8 on
+    type I Morris-Lecar); tests/test_phase.py and tests/test_zoo.py state the tolerances.
 
     Arguments:
         model, cycle: the oscillator and its `LimitCycle`.
         y0s: initial conditions, shape ``(..., n)``; NaN/inf rows get status ``INVALID_INPUT``.
         phase_tol: target phase error (rad).
         max_periods: time limit, in periods; later points get ``MAX_TIME``.
-        escape_radius: trajectories leaving this ball are ``DIVERGED`` (default 1e3 times the
-            cycle's size), as are those moving 1e3 times faster than the fastest cycle point.
-        solver, rtol, atol, max_steps: integration settings (per round of one period).
+        escape_radius: trajectories farther than this many cycle extents from the cycle's
+            centre (in every component's own units, `cycle_scales`; default 1e3) are
+            ``DIVERGED``, as are those moving 1e3 times faster than the fastest cycle point.
+        solver: an explicit Runge-Kutta solver with an error estimate (``diffrax.Dopri8()``,
+            ``Dopri5()``, ``Tsit5()``, ``Bosh3()``); its tableau is used, one step size per point.
+        rtol, atol: the step-size controller's tolerances; ``atol`` is relative to each
+            component's range on the cycle, so the control does not depend on units.
+        max_steps: steps per point per period before ``SOLVER_FAILED``.
         devices: ``"all"`` (every device of this process, `jax.local_devices()`) or a list of
-            devices to shard the batch across (``jax.sharding``: each device integrates its
-            slice; the shared step size and the stopping test are reduced across devices, so
-            the step sequence is that of one device and results agree to round-off, ~1e-15).
+            devices to shard the batch across (each device integrates its slice on its own;
+            since every point has its own step size, results equal one device's).
             ``None`` (default): one device. Across hosts, see `isochron_map`'s ``processes``
             and ``docs/scaling.md``.
 

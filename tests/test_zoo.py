@@ -65,15 +65,57 @@ def rescaled(model, d):
     )
 
 
+# Independent numpy transcriptions of each model (the scipy reference does not call jaxphase).
+def _np_hh(t, y, I=10.0):  # noqa: E741
+    V, m, h, n = y
+    am = 0.1 * (V + 40) / (1 - np.exp(-(V + 40) / 10))
+    bm = 4 * np.exp(-(V + 65) / 18)
+    ah = 0.07 * np.exp(-(V + 65) / 20)
+    bh = 1 / (1 + np.exp(-(V + 35) / 10))
+    an = 0.01 * (V + 55) / (1 - np.exp(-(V + 55) / 10))
+    bn = 0.125 * np.exp(-(V + 65) / 80)
+    dV = I - 120 * m**3 * h * (V - 50) - 36 * n**4 * (V + 77) - 0.3 * (V + 54.387)
+    return [dV, am * (1 - m) - bm * m, ah * (1 - h) - bh * h, an * (1 - n) - bn * n]
+
+
+def _np_ml(I, gCa, V3, V4, phi):  # noqa: E741
+    def f(t, y):
+        V, w = y
+        m_inf = 0.5 * (1 + np.tanh((V + 1.2) / 18))
+        w_inf = 0.5 * (1 + np.tanh((V - V3) / V4))
+        dV = I - 2 * (V + 60) - gCa * m_inf * (V - 120) - 8 * w * (V + 84)
+        return [dV / 20, phi * np.cosh((V - V3) / (2 * V4)) * (w_inf - w)]
+
+    return f
+
+
+def _np_vdp(mu):
+    return lambda t, y: [y[1], mu * (1 - y[0] ** 2) * y[1] - y[0]]
+
+
+def _np_fhn(t, y):
+    return [y[0] - y[0] ** 3 / 3 - y[1] + 0.5, 0.08 * (y[0] + 0.7 - 0.8 * y[1])]
+
+
+def _np_sl(t, y, lam=0.1, omega=1.0, c=-1.0):
+    x, v = y
+    r2 = x * x + v * v
+    return [lam * x - omega * v - (x - c * v) * r2, omega * x + lam * v - (v + c * x) * r2]
+
+
+def _np_rep(t, y, a=10.0, k=4.0):
+    return [a / (1 + y[2] ** k) - y[0], a / (1 + y[0] ** k) - y[1], a / (1 + y[1] ** k) - y[2]]
+
+
 ZOO = {
-    "hodgkin-huxley": (jp.HodgkinHuxley, 14.6362),
-    "morris-lecar-I": (jp.MorrisLecar.type_I, 99.31),
-    "morris-lecar-II": (jp.MorrisLecar.type_II, 85.29),
-    "van-der-pol-1": (lambda: jp.VanDerPol(1.0), 6.66),
-    "van-der-pol-10": (lambda: jp.VanDerPol(10.0), 19.08),
-    "fitzhugh-nagumo": (jp.FitzHughNagumo, 39.47),
-    "slow-stuart-landau": (slow_stuart_landau, 5.71),
-    "repressilator": (repressilator, 5.91),
+    "hodgkin-huxley": (jp.HodgkinHuxley, 14.6362, _np_hh),
+    "morris-lecar-I": (jp.MorrisLecar.type_I, 99.31, _np_ml(45.0, 4.0, 12.0, 17.4, 1 / 15)),
+    "morris-lecar-II": (jp.MorrisLecar.type_II, 85.29, _np_ml(100.0, 4.4, 2.0, 30.0, 0.04)),
+    "van-der-pol-1": (lambda: jp.VanDerPol(1.0), 6.66, _np_vdp(1.0)),
+    "van-der-pol-10": (lambda: jp.VanDerPol(10.0), 19.08, _np_vdp(10.0)),
+    "fitzhugh-nagumo": (jp.FitzHughNagumo, 39.47, _np_fhn),
+    "slow-stuart-landau": (slow_stuart_landau, 5.71, _np_sl),
+    "repressilator": (repressilator, 5.91, _np_rep),
 }
 # The default suite runs the hardest three; the whole zoo runs with `pytest -m slow`.
 FAST = {"hodgkin-huxley", "morris-lecar-II", "van-der-pol-10"}
@@ -84,29 +126,28 @@ _cache = {}
 
 def zoo(name):
     if name not in _cache:
-        make, T = ZOO[name]
+        make, T, rhs = ZOO[name]
         model = make()
-        _cache[name] = (model, jp.find_limit_cycle(model, period_guess=T))
+        _cache[name] = (model, jp.find_limit_cycle(model, period_guess=T), rhs)
     return _cache[name]
 
 
-def _rhs(model):
-    f = lambda t, y: np.asarray(model.vector_field(t, jnp.asarray(y)))
-    return f
-
-
-def _scipy_maxima(model, y0, t1):
+def _scipy_maxima(f, y0, t1):
     """Times and heights of the maxima of the first component, DOP853 at 1e-12."""
-    f = _rhs(model)
     ev = lambda t, y: f(t, y)[0]
     ev.direction = -1
     sol = solve_ivp(f, (0, t1), y0, method="DOP853", rtol=1e-12, atol=1e-12, events=ev)
     return sol.t_events[0], sol.y_events[0][:, 0]
 
 
-def _scipy_phase(model, cycle, y0, periods=30):
+def _scipy_phase(f, cycle, y0, periods=None):
     T = float(cycle.period)
-    te, he = _scipy_maxima(model, y0, (periods + 2) * T)
+    if periods is None:
+        # Enough periods for the transient (which shrinks by the slowest multiplier per period)
+        # to fall below 1e-11.
+        rho = float(np.max(np.abs(np.asarray(cycle.floquet_multipliers)[1:])))
+        periods = int(np.clip(np.ceil(np.log(1e-11) / np.log(max(rho, 1e-300))) + 2, 3, 40))
+    te, he = _scipy_maxima(f, y0, (periods + 2) * T)
     # Phase zero is the cycle's largest maximum: skip smaller local maxima of the first component.
     top = float(np.max(np.asarray(cycle.states)[:, 0]))
     span = float(np.ptp(np.asarray(cycle.states)[:, 0]))
@@ -116,10 +157,14 @@ def _scipy_phase(model, cycle, y0, periods=30):
 
 @pytest.mark.parametrize("name", CASES)
 def test_period_on_cycle_and_off_cycle_phases(name):
-    model, cycle = zoo(name)
+    model, cycle, rhs = zoo(name)
     T = float(cycle.period)
-    # Period: scipy's maxima after 40 periods, against shooting at 1e-12 (both ~1e-10 relative).
-    _, period = _scipy_phase(model, cycle, np.asarray(cycle.y0), periods=5)
+    # The built-in model is the textbook one: its field equals an independent transcription.
+    y = np.asarray(cycle.states)[::97]
+    F = np.array([rhs(0.0, yy) for yy in y])
+    assert np.allclose(F, np.asarray(cycle.velocities)[::97], rtol=1e-12, atol=1e-12)
+    # Period: scipy's maxima, against shooting at 1e-12 (both ~1e-10 relative).
+    _, period = _scipy_phase(rhs, cycle, np.asarray(cycle.y0), periods=5)
     assert abs(period - T) < 1e-8 * T, (period, T)
 
     # On the cycle, including the fast segments of spikes and relaxation jumps.
@@ -149,14 +194,14 @@ def test_period_on_cycle_and_off_cycle_phases(name):
     for p, ph, e in zip(
         pts[st == S.CONVERGED], np.asarray(res.phase)[st == 0], np.asarray(res.error)[st == 0]
     ):
-        ref, _ = _scipy_phase(model, cycle, p)
+        ref, _ = _scipy_phase(rhs, cycle, p)
         # scipy's own error is ~1e-9 here; ours is bounded by its reported error.
         assert circ(ph, ref) < max(e, 0) + 2e-9, (p, ph, ref, e)
 
 
 @pytest.mark.parametrize("name", CASES)
 def test_unit_invariance(name):
-    model, cycle = zoo(name)
+    model, cycle, _ = zoo(name)
     rng = np.random.default_rng(11)
     center, scale = (np.asarray(a) for a in jp.cycle_scales(cycle))
     pts = center + scale * rng.uniform(-0.5, 0.5, (40, model.n))
@@ -188,7 +233,7 @@ def test_other_attractor_bistable_morris_lecar():
     assert np.asarray(res.status).tolist() == [S.OTHER_ATTRACTOR, S.OTHER_ATTRACTOR, 0, 0]
     assert np.isnan(np.asarray(res.phase)[:2]).all()
     for p, ph in zip(pts[2:], np.asarray(res.phase)[2:]):
-        ref, _ = _scipy_phase(model, cycle, p)
+        ref, _ = _scipy_phase(_np_ml(90.0, 4.4, 2.0, 30.0, 0.04), cycle, p)
         assert circ(ph, ref) < 1e-7
 
 
