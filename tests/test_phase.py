@@ -168,15 +168,21 @@ def test_per_point_status():
 
 def test_time_limit_status(vdp):
     # Van der Pol's origin repels at rate mu / 2: from 1e-7 it takes ~5 periods to reach the
-    # cycle, so a 3-period limit reports MAX_TIME (and a 40-period one converges).
+    # cycle, so a 3-period limit reports MAX_TIME. With time enough it gets there, but at atol
+    # 1e-9 a start 1e-7 from the equilibrium is not resolved (its phase from scipy at atol 1e-16
+    # is 5.0598; at these tolerances the result is not determined): ILL_CONDITIONED, no phase.
+    # From 1e-4 the phase is resolved, and its reported error covers the actual one (scipy
+    # DOP853 at rtol 1e-13, atol 1e-16: 6.122549643).
     model, cycle = vdp
-    pts = np.array([[1e-7, 0.0], [2.0, 2.0]])
+    pts = np.array([[1e-7, 0.0], [2.0, 2.0], [1e-4, 0.0]])
     S = jp.PhaseStatus
     slow = jp.asymptotic_phase(model, cycle, pts, max_periods=3)
-    assert np.asarray(slow.status).tolist() == [S.MAX_TIME, S.CONVERGED]
+    assert np.asarray(slow.status).tolist()[:2] == [S.MAX_TIME, S.CONVERGED]
     assert np.isnan(float(slow.phase[0]))
     ok = jp.asymptotic_phase(model, cycle, pts, max_periods=40)
-    assert np.asarray(ok.status).tolist() == [S.CONVERGED, S.CONVERGED]
+    assert np.asarray(ok.status).tolist() == [S.ILL_CONDITIONED, S.CONVERGED, S.CONVERGED]
+    assert np.isnan(float(ok.phase[0]))
+    assert circ(ok.phase[2], 6.122549643) <= float(ok.error[2]) < 1e-5
 
 
 def test_bad_arguments(vdp):
