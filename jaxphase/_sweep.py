@@ -19,7 +19,7 @@ from ._cycle import (
     _shoot,
     stiff_solver,
 )
-from ._models.base import AbstractOscillator
+from ._models.base import AbstractOscillator, ODEOscillator
 from ._status import CycleStatus
 
 
@@ -67,14 +67,54 @@ class CycleSweep(eqx.Module):
         }
 
 
+def _dict_params(model) -> dict | None:
+    """The ``params`` dict of an `ODEOscillator` (and so of a loaded .ode file), else None."""
+    if isinstance(model, ODEOscillator) and isinstance(model.params, dict):
+        return model.params
+    return None
+
+
+def _get(m, key):
+    # ("params", k): a key of an ODEOscillator's params dict; otherwise a dataclass field.
+    return m.params[key[1]] if isinstance(key, tuple) else getattr(m, key)
+
+
 def _with(model, names, value):
-    """``model`` with parameters ``names`` set to ``value`` (one entry per name)."""
+    """``model`` with parameters ``names`` (from `_parameter_keys`) set to ``value``."""
     value = jnp.asarray(value, dtype=float)
     return eqx.tree_at(
-        lambda m: tuple(getattr(m, k) for k in names),
+        lambda m: tuple(_get(m, k) for k in names),
         model,
         tuple(value[i] for i in range(len(names))),
     )
+
+
+def _parameter_keys(model, names):
+    """Resolve swept names: scalar dataclass fields of a model class, or for an `ODEOscillator`
+    scalar entries of its ``params`` dict (for a loaded .ode file case-insensitively, as XPPAUT).
+    ``ValueError`` naming the model's parameters otherwise."""
+    params = _dict_params(model)
+    if params is not None:
+        scal = sorted(k for k, v in params.items() if getattr(v, "ndim", None) == 0)
+        fold = type(model).__name__ == "ODEFileOscillator"  # XPPAUT names ignore case
+        keys = []
+        for name in names:
+            key = name.lower() if fold and isinstance(name, str) else name
+            if key not in scal:
+                raise ValueError(
+                    f"{type(model).__name__} has no scalar parameter {name!r} in its params; "
+                    f"it has {scal}"
+                )
+            keys.append(("params", key))
+        return tuple(keys)
+    field_names = {f.name for f in dataclasses.fields(model)}
+    scal = sorted(f for f in field_names if getattr(getattr(model, f), "ndim", None) == 0)
+    for name in names:
+        if name not in field_names or getattr(getattr(model, name), "ndim", None) != 0:
+            raise ValueError(
+                f"{type(model).__name__} has no scalar parameter {name!r}; it has {scal}"
+            )
+    return tuple(names)
 
 
 @eqx.filter_jit
@@ -255,18 +295,15 @@ def _continuation(
     newton_tol=1e-9,
 ):
     """Cycles along the path ``values`` (K, len(names)) in parameter space."""
-    field_names = {f.name for f in dataclasses.fields(model)}
-    scal = sorted(f for f in field_names if getattr(getattr(model, f), "ndim", None) == 0)
-    for name in names:
-        if name not in field_names or getattr(getattr(model, name), "ndim", None) != 0:
-            raise ValueError(
-                f"{type(model).__name__} has no scalar parameter {name!r}; it has {scal}"
+    names = _parameter_keys(model, names)
+    if _dict_params(model) is None:
+        # Validate every value before tracing (each model's __check_init__ names a bad one);
+        # an ODEOscillator's params have no declared domain (values are checked finite).
+        field_names = {f.name for f in dataclasses.fields(model)}
+        for v in values:
+            type(model)(
+                **{**{f: getattr(model, f) for f in field_names}, **dict(zip(names, map(float, v)))}
             )
-    # Validate every value before tracing (each model's __check_init__ names a bad one).
-    for v in values:
-        type(model)(
-            **{**{f: getattr(model, f) for f in field_names}, **dict(zip(names, map(float, v)))}
-        )
     y0 = model.default_y0 if y0 is None else jnp.asarray(y0, dtype=float)
     T_hint = jnp.asarray(
         _with(model, names, values[0]).period_hint if period_guess is None else period_guess,

@@ -1,3 +1,6 @@
+import os
+
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -64,3 +67,42 @@ def test_grid_bad_input():
         jp.cycle_grid(jp.StuartLandau(), ("w", "c"), ([1.0], [0.0]))
     with pytest.raises(ValueError, match="values for 'c'"):
         jp.cycle_grid(jp.StuartLandau(), ("omega", "c"), ([1.0], []))
+
+
+# -- sweeps of ODEOscillator / loaded .ode files: parameters are keys of the params dict ------
+
+LAMOMEG = os.path.join(os.path.dirname(__file__), "data", "lamomeg.ode")
+
+
+def test_ode_file_parameter_names_resolve_without_compiling():
+    """Fast check of the name resolution a sweep of a loaded file uses: the params-dict key
+    (case-insensitive, as XPPAUT), set in the model exactly as load_ode(..., omega=v) would."""
+    from jaxphase._sweep import _parameter_keys, _with
+
+    model = jp.load_ode(LAMOMEG)
+    keys = _parameter_keys(model, ("OMEGA", "c"))
+    assert keys == (("params", "omega"), ("params", "c"))
+    moved = _with(model, keys, [2.5, 0.25])
+    want = jp.load_ode(LAMOMEG, omega=2.5, c=0.25)
+    y = np.array([0.3, -0.7])
+    np.testing.assert_array_equal(moved.vector_field(0.0, y), want.vector_field(0.0, y))
+    with pytest.raises(ValueError, match=r"no scalar parameter 'iapp' in its params.*'c', 'omega'"):
+        jp.cycle_sweep(model, "iapp", [1.0, 2.0])
+    # A plain ODEOscillator: exact keys (no case folding), never its private 'hint' field.
+    plain = jp.ODEOscillator(
+        lambda t, y, p: p["w"] * jnp.stack([-y[1], y[0]]), {"w": 1.0}, y0=[1.0, 0.0]
+    )
+    assert _parameter_keys(plain, ("w",)) == (("params", "w"),)
+    for bad in ("W", "hint"):
+        with pytest.raises(ValueError, match=f"no scalar parameter '{bad}'"):
+            jp.cycle_sweep(plain, bad, [1.0])
+
+
+@pytest.mark.slow
+def test_ode_file_sweep_matches_closed_form():
+    """cycle_sweep over a loaded file's parameter: lamomeg's period is 2 pi / (omega - c)."""
+    model = jp.load_ode(LAMOMEG)
+    omegas = np.array([2.0, 2.3, 2.6])
+    sw = jp.cycle_sweep(model, "OMEGA", omegas, period_guess=4.2, num_points=64)
+    assert np.all(np.asarray(sw.status) == jp.CycleStatus.SUCCESS)
+    np.testing.assert_allclose(np.asarray(sw.period), 2 * np.pi / (omegas - 0.5), rtol=1e-9)
