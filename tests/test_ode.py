@@ -512,3 +512,26 @@ def test_cli_cycle_from_ode_file(capsys):
     out = json.loads(capsys.readouterr().out)
     assert abs(out["period"] - 6.66328685932313) < 1e-9  # tests/test_cli.py's VanDerPol(1)
     assert out["parameters"] == {"mu": 1.0}
+
+
+def test_cli_sweep_names_file_parameters(tmp_path, capsys):
+    """jaxphase sweep --model f.ode: a name that is not one of the file's parameters is a
+    one-line error listing them (before anything is compiled)."""
+    from jaxphase.cli import main
+
+    argv = ["sweep", "--model", path("lamomeg.ode"), "--range", "2", "2.6", "--out"]
+    assert main([*argv[:3], "--name", "hint", *argv[3:], str(tmp_path / "a")]) == 2
+    assert "has ['c', 'omega']" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_cli_sweep_of_ode_file(tmp_path, capsys):
+    """jaxphase sweep over a loaded file's parameter (case-insensitive): lamomeg's period is
+    2 pi / (omega - c) with c = 0.5."""
+    from jaxphase.cli import main
+
+    out = tmp_path / "sw"
+    argv = ["sweep", "--model", path("lamomeg.ode"), "--name", "OMEGA", "--range", "2", "2.6"]
+    assert main([*argv, "--num", "3", "--period-guess", "4.2", "--out", str(out)]) == 0
+    rows = np.loadtxt(out / "sweep.csv", delimiter=",", skiprows=1)
+    np.testing.assert_allclose(rows[:, 1], 2 * np.pi / (rows[:, 0] - 0.5), rtol=1e-8)

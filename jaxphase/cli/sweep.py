@@ -72,11 +72,17 @@ def run(args):
             f"{args.model}: sweeps use the smooth autonomous shooting of find_limit_cycle; "
             "use van-der-pol, stuart-landau, fitzhugh-nagumo or your own model in Python"
         )
-    if args.name not in numeric_fields(model):
+    from .._sweep import _dict_params, _parameter_keys
+
+    try:  # a model class's scalar fields; a loaded .ode file's parameters (any case)
+        _parameter_keys(model, (args.name,))
+    except ValueError:
+        params = _dict_params(model)
+        known = numeric_fields(model) if params is None else list(params)
         raise CLIError(
             f"--name {args.name!r} is not a numeric parameter of {args.model}; it has "
-            f"{sorted(numeric_fields(model))}"
-        )
+            f"{sorted(known)}"
+        ) from None
     if not 0 <= args.component < model.n:
         raise CLIError(f"--component must be in [0, {model.n}), got {args.component}")
     values = np.geomspace(lo, hi, args.num) if args.geometric else np.linspace(lo, hi, args.num)
