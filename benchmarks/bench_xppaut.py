@@ -11,8 +11,9 @@ For each XPPAUT test file in tests/data, one run computes, side by side:
 - an independent tight reference with scipy (DOP853 at rtol = atol = 1e-12) on a numpy
   transcription of each file (not the loader): the period from successive maxima of the first
   variable located by events, and Z at 8 phases from symmetric kicks of +-1e-5 x each state's
-  range and the shift of the K-th following maximum (K = 4; K = 3 is reported as the
-  reference's own convergence check, "FD K3 vs K4"). All kicked copies are integrated as one
+  range and the shift of the K-th following maximum (K = 4, Hodgkin-Huxley 10; the value
+  from maximum K - 1 is reported as the reference's own convergence check, "FD K-1 vs K").
+  All kicked copies are integrated as one
   stacked system, so they share one step sequence and the integration error cancels in the
   central difference.
 
@@ -68,7 +69,11 @@ MODELS = {
 }
 TIMEOUT_S = 400  # per model
 N_PHASES = 8  # phases of the finite-difference reference (on jaxphase's 256-point grid)
-K_REF = 4  # the reference's Z from the K-th maximum after the kick
+#: the reference's Z from the K-th maximum after the kick (K - 1 is its convergence check):
+#: enough periods for the kick's transient to decay below 1e-9 (HH's slowest multiplier is
+#: ~0.1 per period: K = 4 left 6e-5, K = 10 vs 12 agree to 2e-9).
+K_REF = {"hodgkin_huxley.ode": 10}
+K_DEFAULT = 4
 KICK = 1e-5  # x the state's range
 
 
@@ -203,7 +208,7 @@ def jaxphase_side(jax, jp, model, guess):
 # -- the independent reference ------------------------------------------------------------------
 
 
-def scipy_reference(field, p, y0, guess, n_phases=N_PHASES, ks=(3, K_REF), kick=KICK):
+def scipy_reference(field, p, y0, guess, ks, n_phases=N_PHASES, kick=KICK):
     """Period from maxima (events) and Z(2 pi j / n_phases) by central finite-difference kicks,
     in jaxphase's convention (rad per unit state, phase zero at a maximum of y[0])."""
     from scipy.integrate import solve_ivp
@@ -348,6 +353,20 @@ def run_one(name):
         err_h_tables_jp = float(np.max(np.abs(Hjp[:nh] - omega * H_tab)) / hscale)
     else:  # pragma: no cover - a grid we do not recognise
         err_h_tables = err_h_tables_jp = float("nan")
+    # XPPAUT's own algorithm (adj2.c make_h, read from its source) replayed on its tables: the
+    # sum runs over all nt = N + 1 stored rows, the repeated end point included, and is divided
+    # by nt (an O(1/N) quadrature error), accumulated in float32. Where this reproduces its H,
+    # the H discrepancy is explained.
+    nt = len(xpp["Z"])
+    Z32, x32 = xpp["Z"][:, 0].astype(np.float32), xpp["orbit"][:, 0].astype(np.float32)
+    k = np.arange(nt)
+    sel = np.arange(0, nt, max(1, nt // 40))
+    replay = []
+    for jj in sel:
+        k2 = np.where(k + jj >= nt, k + jj - nt + 1, k + jj)
+        terms = (x32[k2].astype(float) - x32[k].astype(float)).astype(np.float32) * Z32
+        replay.append(np.cumsum(terms, dtype=np.float32)[-1] / nt)  # sequential float32 sum
+    err_h_replay = float(np.max(np.abs(np.array(replay) - xpp["H"][sel])) / np.abs(xpp["H"]).max())
     if name == "lamomeg.ode":  # closed form: H(psi) = (sin psi - c (cos psi - 1)) / 2
         c = model.parameters()["c"]
         psi = omega * xpp["h_phi"]
@@ -357,12 +376,13 @@ def run_one(name):
     else:
         err_h_exact_jp = err_h_exact_x = None
     t0 = time.perf_counter()
+    K = K_REF.get(name, K_DEFAULT)
     T_ref, phases, Zs = scipy_reference(
-        NUMPY_FIELDS[name], model.parameters(), np.asarray(model.default_y0), guess
+        NUMPY_FIELDS[name], model.parameters(), np.asarray(model.default_y0), guess, (K - 1, K)
     )
     t_ref = time.perf_counter() - t0
     log(f"scipy T = {T_ref:.12g} ({t_ref:.1f} s)")
-    Z_ref = Zs[K_REF]
+    Z_ref = Zs[K]
     idx = np.round(phases / (2 * np.pi) * len(grid)).astype(int)
     Zjp_ref = Zjp[idx]
     Zx_ref = Zx_on_grid[idx]
@@ -378,10 +398,12 @@ def run_one(name):
         "prc_max_rel_diff_per_component": err_prc.max(axis=0).tolist(),
         "prc_max_rel_err_vs_fd_jaxphase": float(np.max(np.abs(Zjp_ref - Z_ref) / zscale)),
         "prc_max_rel_err_vs_fd_xppaut": float(np.max(np.abs(Zx_ref - Z_ref) / zscale)),
-        "fd_reference_K3_vs_K4": float(np.max(np.abs(Zs[3] - Z_ref) / zscale)),
+        "fd_K": K,
+        "fd_reference_Kminus1_vs_K": float(np.max(np.abs(Zs[K - 1] - Z_ref) / zscale)),
         "H_max_rel_diff": err_h,
         "H_xppaut_vs_its_tables": err_h_tables,
         "H_jaxphase_vs_xppaut_tables": err_h_tables_jp,
+        "H_xppaut_vs_replay_of_its_algorithm": err_h_replay,
         "H_closed_form_err_jaxphase": err_h_exact_jp,
         "H_closed_form_err_xppaut": err_h_exact_x,
         "time_xppaut_prc_cold_s": xpp["time_prc_cold"],
@@ -413,14 +435,14 @@ def _table(rows, meta):
         "components of |Z - Z_other| / max|Z_jaxphase| per component, after converting XPPAUT "
         "to jaxphase's convention (Z_jp = omega Z_xpp, phase zero at the maximum of the first "
         "variable); 'vs jaxphase' on jaxphase's 256-point grid, 'vs FD' at the reference's 8 "
-        "phases. 'FD K3 vs K4': the reference's own convergence (maxima 3 and 4 periods after "
-        "the kick). H: max |H_xpp - H_jp| / max |H_jp| (diffusive coupling through the first "
+        "phases. 'FD K-1 vs K': the reference's own convergence (its Z from the "
+        "maxima K - 1 and K periods after the kick, K in brackets). H: max |H_xpp - H_jp| / max |H_jp| (diffusive coupling through the first "
         "variable). Times in seconds: PRC = limit cycle + PRC; cold = first query in a fresh "
         "process (jaxphase: compilation included; XPPAUT: loading the file included), warm = "
         "the same query again.",
         "",
         "| model | n | period (scipy) | period err XPPAUT | period err jaxphase | PRC XPPAUT vs "
-        "jaxphase | PRC vs FD: XPPAUT | PRC vs FD: jaxphase | FD K3 vs K4 | H XPPAUT vs jaxphase "
+        "jaxphase | PRC vs FD: XPPAUT | PRC vs FD: jaxphase | FD K-1 vs K | H XPPAUT vs jaxphase "
         "| XPPAUT PRC cold / warm | jaxphase PRC cold / warm | XPPAUT H | jaxphase H warm |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
@@ -430,10 +452,31 @@ def _table(rows, meta):
             f"{r['period_rel_err_xppaut']:.1e} | {r['period_rel_err_jaxphase']:.1e} | "
             f"{r['prc_max_rel_diff_xppaut_vs_jaxphase']:.1e} | "
             f"{r['prc_max_rel_err_vs_fd_xppaut']:.1e} | {r['prc_max_rel_err_vs_fd_jaxphase']:.1e} | "
-            f"{r['fd_reference_K3_vs_K4']:.0e} | {r['H_max_rel_diff']:.1e} | "
+            f"{r['fd_reference_Kminus1_vs_K']:.0e} ({r['fd_K']}) | {r['H_max_rel_diff']:.1e} | "
             f"{r['time_xppaut_prc_cold_s']:.2f} / {r['time_xppaut_prc_warm_s']:.2f} | "
             f"{r['time_jaxphase_prc_cold_s']:.1f} / {r['time_jaxphase_prc_warm_s']:.3f} | "
             f"{r['time_xppaut_h_s']:.2f} | {r['time_jaxphase_h_warm_s']:.4f} |"
+        )
+    lines += [
+        "",
+        "H in detail (max differences / max |H_jp|): XPPAUT's H against a double-precision "
+        "periodic mean over its own adjoint and orbit tables (N = 4000 distinct rows), "
+        "jaxphase's H against that same quadrature, and XPPAUT's H against a replay of its "
+        "algorithm (adj2.c make_h: the sum runs over all N + 1 stored rows, the repeated end "
+        "point included, divided by N + 1, accumulated in float32) on its tables; lamomeg: "
+        "both against the closed form H(psi) = (sin psi - c (cos psi - 1)) / 2.",
+        "",
+        "| model | H XPPAUT vs its tables | H jaxphase vs XPPAUT's tables | H XPPAUT vs replay "
+        "of its algorithm | closed form: XPPAUT | closed form: jaxphase |",
+        "|---|---|---|---|---|---|",
+    ]
+    fmt = lambda v: "-" if v is None else f"{v:.1e}"
+    for r in rows:
+        lines.append(
+            f"| {r['model']} | {fmt(r['H_xppaut_vs_its_tables'])} | "
+            f"{fmt(r['H_jaxphase_vs_xppaut_tables'])} | "
+            f"{fmt(r.get('H_xppaut_vs_replay_of_its_algorithm'))} | "
+            f"{fmt(r['H_closed_form_err_xppaut'])} | {fmt(r['H_closed_form_err_jaxphase'])} |"
         )
     return lines
 
@@ -483,7 +526,7 @@ def main(names):
         "phase_response(num_points=256) (AdjointPRC)",
         "reference": f"scipy DOP853 rtol=atol=1e-12 on numpy transcriptions: period from maxima; "
         f"Z at {N_PHASES} phases from central kicks of {KICK:g} x the state's range, shift of the "
-        f"{K_REF}th following maximum",
+        f"K-th following maximum (K = {K_DEFAULT}; {K_REF})",
     }
     os.makedirs(RESULTS, exist_ok=True)
     with open(json_path, "w") as f:
