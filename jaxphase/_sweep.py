@@ -198,6 +198,11 @@ def cycle_sweep(
     (e.g. a geometric grid for Van der Pol's mu in [0.1, 10]). A value where Newton fails gets
     its status and the next one restarts from the last good cycle.
 
+    ``name`` is a scalar field of a model class (``"mu"`` of `VanDerPol`), or for an
+    `ODEOscillator` a key of its ``params`` dict; for a file from [`jaxphase.load_ode`][] one of
+    the file's parameters, in any case (XPPAUT names ignore case). Anything else is a
+    ``ValueError`` listing the model's parameters.
+
     ``solver=None`` (default) is automatic, as in `find_limit_cycle`: the sweep runs with
     ``diffrax.Dopri8()``; from the first value where it hits ``max_steps`` (or fails), the rest
     is run again with `stiff_solver` (Kvaerno5), continuing from the last good cycle. Van der
@@ -209,6 +214,7 @@ def cycle_sweep(
     Example:
         >>> sw = jp.cycle_sweep(jp.VanDerPol(), "mu", np.geomspace(0.1, 10, 40))
         >>> sw.period, sw.floquet_multipliers[:, 1], sw.prc_extrema()["max"][:, 1]
+        >>> jp.cycle_sweep(jp.load_ode("lecar.ode"), "iapp", np.linspace(0.08, 0.12, 9))
     """
     values = np.asarray(values, dtype=float)
     if values.ndim != 1 or values.size == 0 or not np.all(np.isfinite(values)):
