@@ -34,7 +34,8 @@ limit cycle plus the PRC; H is timed separately. Warm = the same query again.
 
 xpplab is GPL and not a jaxphase dependency: ``pip install xpplab`` (or the ``bench`` extra).
 Run: python benchmarks/bench_xppaut.py [model.ode ...]
-(writes benchmarks/results/xppaut.md and xppaut.json; named models replace their rows).
+(writes benchmarks/results/xppaut.md and xppaut.json; named models replace their rows; about
+5 minutes for all five on 2 cores). ``--table`` rewrites the .md from the .json.
 """
 
 from __future__ import annotations
@@ -478,6 +479,33 @@ def _table(rows, meta):
             f"{fmt(r.get('H_xppaut_vs_replay_of_its_algorithm'))} | "
             f"{fmt(r['H_closed_form_err_xppaut'])} | {fmt(r['H_closed_form_err_jaxphase'])} |"
         )
+    lines += [
+        "",
+        "## Reading the tables",
+        "",
+        "- Periods and PRCs: where XPPAUT and jaxphase differ, the independent finite-difference "
+        "reference sides with jaxphase (compare the two 'vs FD' columns; the reference's own "
+        "convergence column bounds its error). XPPAUT's adjoint is an implicit-trapezoid "
+        "backward sweep with a finite-difference Jacobian on its float32-stored orbit, and its "
+        "period comes from linearly interpolated crossings of a fixed-step run: both limit it to "
+        "~1e-5 (PRC) and ~1e-7 (period) at dt = T/4000.",
+        "- H: XPPAUT's Make H differs from a correct quadrature of its own adjoint and orbit by "
+        "a few 1e-4 of max |H|, while jaxphase agrees with that quadrature to the tables' "
+        "precision and with the closed form (lamomeg) to ~1e-11. Replaying XPPAUT's make_h on "
+        "its tables reproduces its H exactly: the sum counts the repeated end point of the "
+        "one-period run (N + 1 rows, divided by N + 1), an O(1/N) error, and is accumulated in "
+        "float32. The discrepancy is XPPAUT's and first order in dt (lamomeg against the closed "
+        "form, measured separately: 6.8e-4, 3.4e-4, 1.7e-4 at N = 2000, 4000, 8000 steps per "
+        "period).",
+        "- XPPAUT settings that matter: `bound` (default 100) also bounds `aux` columns, and "
+        "stopped Morris-Lecar (ica ~ -100) and Hodgkin-Huxley after 2 ms with 'out of bounds' "
+        "(the first version of this benchmark then found no oscillation); `maxstor` (default "
+        "5000 rows) caps the stored transient. Both are raised here.",
+        "- Times: on a shared 2-core machine (load ~7 during the run, so cold times vary by "
+        "tens of percent between runs). jaxphase's cold time is dominated by compiling the "
+        "file's vector field into the shooting, Floquet and adjoint kernels (once per model and "
+        "process); a parameter change reuses them (parameters are traced arrays).",
+    ]
     return lines
 
 
@@ -526,7 +554,9 @@ def main(names):
         "phase_response(num_points=256) (AdjointPRC)",
         "reference": f"scipy DOP853 rtol=atol=1e-12 on numpy transcriptions: period from maxima; "
         f"Z at {N_PHASES} phases from central kicks of {KICK:g} x the state's range, shift of the "
-        f"K-th following maximum (K = {K_DEFAULT}; {K_REF})",
+        f"K-th following maximum (K = {K_DEFAULT}; "
+        + ", ".join(f"{k.removesuffix('.ode')} {v}" for k, v in K_REF.items())
+        + ")",
     }
     os.makedirs(RESULTS, exist_ok=True)
     with open(json_path, "w") as f:
@@ -539,8 +569,18 @@ def main(names):
         raise SystemExit(f"bench_xppaut: failed: {failed}")
 
 
+def rewrite_table():
+    """Rewrite xppaut.md from xppaut.json (after editing the table layout; no new runs)."""
+    with open(os.path.join(RESULTS, "xppaut.json")) as f:
+        data = json.load(f)
+    with open(os.path.join(RESULTS, "xppaut.md"), "w") as f:
+        f.write("\n".join(_table(data["rows"], data["meta"])) + "\n")
+
+
 if __name__ == "__main__":
     if len(sys.argv) == 3 and sys.argv[1] == "--one":
         run_one(sys.argv[2])
+    elif sys.argv[1:] == ["--table"]:
+        rewrite_table()
     else:
         main(sys.argv[1:] or list(MODELS))
