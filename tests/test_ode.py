@@ -251,6 +251,9 @@ def test_builtin_models_agree(models):
         ("fitzhugh_nagumo.ode", jp.FitzHughNagumo()),
         ("van_der_pol.ode", jp.VanDerPol(mu=1.0)),
         ("lamomeg.ode", jp.StuartLandau(omega=2.0, c=0.5)),
+        ("morris_lecar.ode", jp.MorrisLecar()),
+        # The file rounds the leak reversal to -54.4 mV (the class: -54.387).
+        ("hodgkin_huxley.ode", jp.HodgkinHuxley(EL=-54.4)),
     ]
     for name, ref in pairs:
         ys = jnp.asarray(_random_states(models[name], 10, seed=3))
