@@ -443,6 +443,41 @@ def test_precedence_table_matches_xppaut_engine():
         assert v == XPP_VALUES[e], e
 
 
+def test_xppaut_prc_and_h_in_jaxphase_convention():
+    """The conversion docs/coming-from-xppaut.md states, checked on XPPAUT's own numbers for
+    lamomeg (Stuart-Landau, omega = 2, c = 0.5, so omega_cycle = 1.5 and r = 1), whose
+    jaxphase-convention PRC and H are closed forms: with theta = omega_cycle (t - t_max),
+    Z_jp(theta) = omega_cycle Z_xpp(t) = (-sin theta - c cos theta, cos theta - c sin theta) and
+    H_jp(psi) = omega_cycle H_xpp(psi / omega_cycle) = (sin psi - c (cos psi - 1)) / 2.
+    Tolerances: XPPAUT at dt = T/4000 with float32 storage gives Z to ~7e-6 and H to ~3.4e-4
+    (its O(dt) Make H; see benchmarks/results/xppaut.md), so 1e-4 and 1e-3 of the maxima."""
+    xpplab = pytest.importorskip("xpplab", reason="xpplab (XPPAUT's engine) is not installed")
+    x = xpplab.load(path("lamomeg.ode"))
+    try:
+        x.set(meth="rungekutta", dt=4.2 / 4000)
+        per, _ = x.limit_cycle(transient=84.0)
+        x.set(dt=per / 4000)
+        tab = x.phase_response(transient=84.0, period=per)
+        orbit = x.last_run()
+        h = x.h_function({"X": "X'-X"})
+    finally:
+        x.close()
+    omega, c = 2 * np.pi / per, 0.5
+    t = np.asarray(tab["T"]) - tab["T"][0]
+    # Phase zero: the maximum of x on XPPAUT's orbit. x = cos(theta) on the unit circle, so the
+    # phase of each sample is atan2(y, x): no peak interpolation needed.
+    theta = np.arctan2(np.asarray(orbit["Y"]), np.asarray(orbit["X"]))
+    # ... and it advances as omega t (the run starts anywhere on the cycle).
+    drift = np.mod(theta - theta[0] - omega * t + np.pi, 2 * np.pi) - np.pi
+    assert np.max(np.abs(drift)) < 1e-5
+    z = omega * np.stack([np.asarray(tab["X"]), np.asarray(tab["Y"])], 1)
+    want = np.stack([-np.sin(theta) - c * np.cos(theta), np.cos(theta) - c * np.sin(theta)], 1)
+    assert np.max(np.abs(z - want)) < 1e-4 * np.abs(want).max()
+    psi = omega * np.asarray(h["phi"])
+    H_want = 0.5 * (np.sin(psi) - c * (np.cos(psi) - 1))
+    assert np.max(np.abs(omega * np.asarray(h["H"]) - H_want)) < 1e-3 * np.abs(H_want).max()
+
+
 # -- limit cycles ----------------------------------------------------------------------------
 
 
