@@ -152,6 +152,43 @@ def test_models_lists_noisy_models(capsys):
     assert out["belt-friction"]["options"] == {"mode": ["event", "smooth"]}
 
 
+def test_models_table_is_plain_aligned_text(capsys):
+    # issue 16: a plain-text table (no LaTeX/RST), columns aligned, units where declared.
+    assert main(["models"]) == 0
+    out = capsys.readouterr().out
+    for markup in ("$", "``", "\\", ":math:"):
+        assert markup not in out, markup
+    lines = out.splitlines()
+    heads = [ln for ln in lines if ln.startswith("model ")]
+    assert len(heads) == 2 and heads[0] == heads[1]
+    col = heads[0].index("python")
+    rows = [ln for ln in lines if ln[:1].isalpha() and " jp." in ln]
+    assert len(rows) >= 10
+    assert all(ln.index(" jp.") + 1 == col for ln in rows), rows
+    row = next(ln for ln in rows if ln.startswith("hodgkin-huxley "))
+    assert "V [mV], m, h, n" in row
+    i = lines.index(row)
+    params = " ".join(lines[i + 1 : i + 3])
+    assert "I=10 µA/cm²" in params and "gNa=120 mS/cm²" in params
+    assert "jp.noisy_stuart_landau" in out and "WhiteNoise" not in out
+    assert "jp.MorrisLecar.type_I" in out
+
+
+@pytest.mark.parametrize(
+    "argv, msg",
+    [
+        (["cycle", "--param", "nu=2"], "no parameter 'nu'; its parameters are mu (default 1)"),
+        (
+            ["return-times", "--param", "D=1"],
+            "no parameter 'D'; its parameters are mu (default 1), n (default 0.3)",
+        ),
+    ],
+)
+def test_unknown_parameter_lists_valid_ones(argv, msg, capsys):
+    assert main(argv) == 2
+    assert msg in capsys.readouterr().err
+
+
 def test_broken_pipe_is_quiet():
     cmd = f"{sys.executable} -m jaxphase models | head -n 1"
     r = subprocess.run(cmd, shell=True, capture_output=True, text=True, timeout=120)

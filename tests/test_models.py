@@ -55,3 +55,8 @@ def test_make_model_errors():
         jp.make_model("nope")
     with pytest.raises(ValueError, match="bad parameters for model 'van-der-pol'"):
         jp.make_model("van-der-pol", alpha=1.0)
+    with pytest.raises(
+        ValueError, match=r"no parameter 'hnt'; its parameters are I \(default 45\)"
+    ):
+        jp.make_model("morris-lecar-type-i", hnt=1.0)
+    assert float(jp.make_model("morris-lecar-type-i", hint=90.0).hint) == 90.0

@@ -12,4 +12,8 @@ from .phase import reset_response as reset_response
 from .phase import response_phase as response_phase
 from .soft_impact import SoftImpactOscillator as SoftImpactOscillator
 
-register_model("soft-impact", SoftImpactOscillator)
+register_model(
+    "soft-impact",
+    SoftImpactOscillator,
+    "Harmonically forced oscillator meeting a stiff spring beyond a gap",
+)

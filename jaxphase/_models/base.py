@@ -49,7 +49,10 @@ class AbstractOscillator(eqx.Module):
     - ``state_names``: a class variable, one name per state component (its length is ``n``);
     - ``default_y0``: a state from which the stable cycle is reached;
     - ``period_hint``: a rough period (it sets transient and window lengths, not results);
-    - ``__check_init__``: parameter validation raising ``ValueError`` with the bad value.
+    - ``__check_init__``: parameter validation raising ``ValueError`` with the bad value;
+    - optionally ``state_units`` (one unit per state, ``"1"`` for dimensionless) and
+      ``parameter_units`` (``{name: unit}``), class variables used in axis labels and in
+      ``jaxphase models``.
 
     Example:
         >>> import jax.numpy as jnp, jaxphase as jp

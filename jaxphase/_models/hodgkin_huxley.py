@@ -47,6 +47,12 @@ class HodgkinHuxley(AbstractOscillator):
     EL: Float[Array, ""] = eqx.field(converter=param, default=-54.387)
     state_names: ClassVar[tuple[str, ...]] = ("V", "m", "h", "n")
     state_units: ClassVar[tuple[str, ...]] = ("mV", "1", "1", "1")
+    parameter_units: ClassVar[dict[str, str]] = {
+        "I": "µA/cm²",
+        "C": "µF/cm²",
+        **dict.fromkeys(("gNa", "gK", "gL"), "mS/cm²"),
+        **dict.fromkeys(("ENa", "EK", "EL"), "mV"),
+    }
     time_unit: ClassVar[str] = "ms"
 
     def __check_init__(self):

@@ -44,6 +44,14 @@ class MorrisLecar(AbstractOscillator):
     hint: Float[Array, ""] = eqx.field(converter=param, default=85.0)
     state_names: ClassVar[tuple[str, ...]] = ("V", "w")
     state_units: ClassVar[tuple[str, ...]] = ("mV", "1")
+    parameter_units: ClassVar[dict[str, str]] = {
+        "I": "µA/cm²",
+        "C": "µF/cm²",
+        **dict.fromkeys(("gL", "gCa", "gK"), "mS/cm²"),
+        **dict.fromkeys(("VL", "VCa", "VK", "V1", "V2", "V3", "V4"), "mV"),
+        "phi": "1/ms",
+        "hint": "ms",
+    }
     time_unit: ClassVar[str] = "ms"
 
     @classmethod

@@ -19,4 +19,8 @@ from .phase import HybridPhase as HybridPhase
 from .phase import hybrid_phase as hybrid_phase
 from .saltation import saltation_matrix as saltation_matrix
 
-register_model("belt-friction", BeltFriction)
+register_model(
+    "belt-friction",
+    BeltFriction,
+    "Stick-slip block on a moving belt, with dry friction (paper Eq. 9)",
+)

@@ -66,7 +66,8 @@ def run(args):
                     v = ", ".join(map(str, v))
                 print(f"{k:12s} {v}")
         return 0
-    from .._models.registry import MODELS
+    from .._models.registry import DESCRIPTIONS, MODELS, model_parameters
+    from .._stochastic.noise import NOISY_MODELS
     from ._common import dump_json, numeric_fields
 
     rows = {}
@@ -74,39 +75,120 @@ def run(args):
         model = cls()
         params = {k: getattr(model, k) for k in numeric_fields(model)}
         rows[name] = {
-            "class": cls.__name__,
+            "class": type(model).__name__,
+            "python": _python_name(cls),
             "states": list(model.state_names),
+            "state_units": _state_units(model),
             "parameters": {k: float(v) for k, v in params.items()},
-            "summary": (cls.__doc__ or "").strip().splitlines()[0],
+            "parameter_units": dict(getattr(model, "parameter_units", {})),
+            "summary": DESCRIPTIONS.get(name) or _first_sentence(cls.__doc__),
         }
-        if hasattr(model, "mode"):
+        options = {k: v for k, v in model_parameters(model).items() if isinstance(v, str)}
+        if "mode" in options:
             rows[name]["options"] = {"mode": ["event", "smooth"]}
     noisy = {}
-    from .._stochastic.noise import NOISY_MODELS
-
     for name, make in sorted(NOISY_MODELS.items()):
         m = make()
         noisy[name] = {
             "class": type(m).__name__,
+            "python": _python_name(make),
+            "states": list(m.state_names),
             "parameters": _noisy_parameters(make, m),
-            "summary": ((make.__doc__ or type(m).__doc__ or "").strip().splitlines() or [""])[0],
+            "summary": _NOISY_DESCRIPTIONS.get(name)
+            or _first_sentence(make.__doc__ or type(m).__doc__),
             "command": f"jaxphase return-times --model {name}",
         }
     if args.json:
         print(dump_json({**rows, **noisy}))
         return 0
-    for name, r in rows.items():
-        ps = ", ".join(f"{k}={v:g}" for k, v in r["parameters"].items())
-        if "options" in r:
-            ps += ", mode=event|smooth"
-        print(f"{name:18s} {r['class']:16s} states ({', '.join(r['states'])})  {ps}")
-        print(f"{'':18s} {r['summary']}")
-    print("\nnoisy models (jaxphase return-times --model):")
-    for name, r in noisy.items():
-        ps = ", ".join(f"{k}={v:g}" for k, v in r["parameters"].items())
-        print(f"{name:18s} {r['class']:16s} {ps}")
-        print(f"{'':18s} {r['summary']}")
+    print(
+        "Models for --model NAME (cycle, isochrons, prc, sweep); set parameters with --param K=V."
+    )
+    print("Units are the model's where it declares them; states without a unit are dimensionless.")
+    print()
+    widths = _widths({**rows, **noisy})
+    _print_table(rows, widths)
+    print()
+    print("Noisy models for `jaxphase return-times --model NAME`:")
+    print()
+    _print_table(noisy, widths)
     return 0
+
+
+#: Plain-text lines for the noisy models (their docstrings carry LaTeX).
+_NOISY_DESCRIPTIONS = {
+    "noisy-van-der-pol": "The paper's Van der Pol driven by Ornstein-Uhlenbeck noise (Eq. 4)",
+    "noisy-stuart-landau": "Stuart-Landau with isotropic white noise; exact mean period",
+}
+
+
+def _python_name(make) -> str:
+    """How to build the model in Python, e.g. ``jp.MorrisLecar.type_I``."""
+    return "jp." + getattr(make, "__qualname__", getattr(make, "__name__", repr(make)))
+
+
+def _state_units(model) -> list | None:
+    units = getattr(model, "state_units", None)
+    return list(units) if units is not None else None
+
+
+def _first_sentence(doc: str | None) -> str:
+    """The docstring's first sentence, without RST/LaTeX markup (a fallback for models
+    registered without a description)."""
+    import re
+
+    text = " ".join((doc or "").strip().split("\n\n")[0].split())
+    text = re.sub(r"\$[^$]*\$", "", text).replace("``", "").replace("`", "")
+    text = re.split(r"(?<=[.:])\s", text)[0].rstrip(" .:,")
+    return re.sub(r"\s+([,.)])", r"\1", text)
+
+
+def _with_unit(name: str, unit: str | None) -> str:
+    return f"{name} [{unit}]" if unit and unit != "1" else name
+
+
+_HEAD = ("model", "python", "states", "description")
+
+
+def _columns(rows: dict) -> list[tuple]:
+    out = []
+    for name, r in rows.items():
+        units = r.get("state_units") or [None] * len(r["states"])
+        states = ", ".join(_with_unit(s, u) for s, u in zip(r["states"], units))
+        out.append((name, r["python"], states, r["summary"], r))
+    return out
+
+
+def _widths(rows: dict) -> list[int]:
+    lines = _columns(rows)
+    return [max(len(_HEAD[i]), *(len(ln[i]) for ln in lines)) for i in range(3)]
+
+
+def _print_table(rows: dict, w: list[int]) -> None:
+    """``model  python  states  description`` columns (widths ``w``), then each model's
+    parameters (with defaults and units) wrapped under its row: plain text, aligned."""
+    import shutil
+    import textwrap
+
+    width = max(80, min(shutil.get_terminal_size((100, 24)).columns, 120))
+    lines = _columns(rows)
+    head = _HEAD
+    print(f"{head[0]:{w[0]}}  {head[1]:{w[1]}}  {head[2]:{w[2]}}  {head[3]}")
+    print(f"{'-' * w[0]}  {'-' * w[1]}  {'-' * w[2]}  {'-' * len(head[3])}")
+    indent = " " * (w[0] + 2)
+    for name, py, states, summary, r in lines:
+        print(f"{name:{w[0]}}  {py:{w[1]}}  {states:{w[2]}}  {summary}")
+        pu = r.get("parameter_units", {})
+        ps = [
+            # A no-break space keeps a value and its unit on one line when wrapped.
+            f"{k}={v:g}" + (f"\u00a0{pu[k]}" if pu.get(k) and pu[k] != "1" else "")
+            for k, v in r["parameters"].items()
+        ]
+        if "options" in r:
+            ps += [f"{k}={'|'.join(v)}" for k, v in r["options"].items()]
+        text = "parameters: " + ", ".join(ps) if ps else "parameters: none"
+        text = textwrap.fill(text, width, initial_indent=indent, subsequent_indent=indent + "  ")
+        print(text.replace("\u00a0", " "))
 
 
 def _noisy_parameters(make, m) -> dict:

@@ -53,6 +53,7 @@ def add_parser(sub):
 
 
 def run(args):
+    import inspect
     import math
 
     import jax
@@ -78,8 +79,23 @@ def run(args):
     if not (math.isfinite(args.dt) and args.dt > 0):
         raise CLIError(f"--dt must be a finite number > 0, got {args.dt:g}")
     factory = NOISY_MODELS[args.model]
+    params = parse_params(args.param, _numeric_params(factory))
+    valid = inspect.signature(factory).parameters
+    unknown = [k for k in params if k not in valid]
+    if unknown:
+        defaults = ", ".join(
+            f"{k} (default {p.default:g})"
+            if isinstance(p.default, (int, float))
+            else f"{k} (default {p.default!r})"
+            for k, p in valid.items()
+            if p.default is not inspect.Parameter.empty
+        )
+        raise CLIError(
+            f"bad parameters for {args.model!r}: no parameter {', '.join(map(repr, unknown))}; "
+            f"its parameters are {defaults}"
+        )
     try:
-        model = factory(**parse_params(args.param, _numeric_params(factory)))
+        model = factory(**params)
     except TypeError as e:
         raise CLIError(f"bad parameters for {args.model!r}: {e}") from None
     # --cycles counts periods of the oscillator itself (period_hint is only a rough guess:
