@@ -27,6 +27,7 @@ from ._distributed import process_split
 from ._files import save_npz
 from ._interp import TWO_PI
 from ._models.base import AbstractOscillator
+from ._models.labels import model_label, state_units
 from ._phase import asymptotic_phase, phase_estimate
 from ._status import PhaseStatus
 
@@ -195,9 +196,20 @@ def _grid_states(model, xs, ys, axes, base):
 
 
 def _settings_json(phase_kwargs: dict) -> dict:
-    # Human-readable settings for meta (the fingerprint uses the values themselves).
+    """Human-readable settings for meta: every keyword of `asymptotic_phase` with the value it
+    ran with (its default unless given), so a saved map says how it was computed (the
+    fingerprint uses the values themselves)."""
+    import inspect
+
+    effective = {
+        k: p.default
+        for k, p in inspect.signature(asymptotic_phase).parameters.items()
+        if p.kind is inspect.Parameter.KEYWORD_ONLY and k != "args"
+    }
+    effective.update(phase_kwargs)
     return {
-        k: (v if isinstance(v, (int, float, str)) else repr(v)) for k, v in phase_kwargs.items()
+        k: (v if v is None or isinstance(v, (int, float, str)) else repr(v))
+        for k, v in effective.items()
     }
 
 
@@ -208,6 +220,16 @@ def cycle_meta(model, cycle) -> dict:
         "parameters": {k: v for k, v in model.parameters().items() if isinstance(v, float)},
         "period": float(cycle.period),
         "cycle_y0": np.asarray(cycle.y0, dtype=float).tolist(),
+    }
+
+
+def _plot_meta(model) -> dict:
+    """What figures label a map with: the model and its parameters in one line, and the names
+    and units (where the model declares them) of all its states."""
+    return {
+        "label": model_label(model),
+        "state_names": list(model.state_names),
+        "state_units": state_units(model),
     }
 
 
@@ -324,6 +346,7 @@ def isochron_map(
     names = model.state_names
     meta = {
         **cycle_meta(model, cycle),
+        **_plot_meta(model),
         "axes": list(axes),
         "base_state": base.tolist(),
         "settings": settings,

@@ -168,8 +168,9 @@ def check_out_folder(out: str, files=()) -> None:
 
 def model_label(model) -> str:
     """``VanDerPol(mu=2)``: the class and its numeric parameters, for titles."""
-    ps = {k: v for k, v in model.parameters().items() if isinstance(v, float)}
-    return f"{type(model).__name__}(" + ", ".join(f"{k}={v:g}" for k, v in ps.items()) + ")"
+    from .._models.labels import model_label
+
+    return model_label(model)
 
 
 def to_jsonable(x):

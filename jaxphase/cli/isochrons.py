@@ -168,7 +168,7 @@ def run(args):
         cycle,
         levels=args.levels,
         path=os.path.join(args.out, "isochrons.png"),
-        title=f"Isochrons of {label}",
+        # The default title: the model, its parameters and (for n > 2) the slice values.
     )
     plot.phase_surface(pm, path=os.path.join(args.out, "phase_surface.png"))
     summary = {

@@ -9,17 +9,98 @@ from ._style import PHASE_CMAP, PHASE_TICKLABELS, PHASE_TICKS, new_figure, savef
 TWO_PI = 2 * np.pi
 
 
-def _colorbar(fig, mappable, ax):
-    cb = fig.colorbar(mappable, ax=ax, ticks=PHASE_TICKS, shrink=0.9)
+def _colorbar(fig, mappable, ax, **kwargs):
+    cb = fig.colorbar(mappable, ax=ax, ticks=PHASE_TICKS, **kwargs)
     cb.ax.set_yticklabels(PHASE_TICKLABELS)
     cb.set_label("asymptotic phase θ [rad]")
     return cb
 
 
+def _axis_labels(pm, units=None) -> tuple[str, str]:
+    """``V [mV]``-style labels of the map's two axes: the state names, and the units where the
+    model declares them (``pm.meta["state_units"]``, or ``units`` given here)."""
+    if units is None:
+        all_units = pm.meta.get("state_units")
+        axes = pm.meta.get("axes", [0, 1])
+        if all_units is not None and len(all_units) > max(axes):
+            units = [all_units[axes[0]], all_units[axes[1]]]
+    if units is None:
+        units = [None, None]
+    return tuple(
+        f"{name} [{u}]" if u and u != "1" else str(name) for name, u in zip(pm.labels, units)
+    )
+
+
+def _model_line(pm) -> str:
+    """The model and its parameters (``VanDerPol(mu=5)``), from the map's metadata."""
+    label = pm.meta.get("label")
+    if label:
+        return label
+    ps = pm.meta.get("parameters") or {}
+    name = pm.meta.get("model", "the oscillator")
+    inner = ", ".join(f"{k}={v:g}" for k, v in ps.items() if isinstance(v, (int, float)))
+    return f"{name}({inner})" if ps else name
+
+
+def _slice_line(pm) -> str:
+    """For a slice of a model with more than two states: the values the other states are held
+    at (``pm.meta["base_state"]``), e.g. ``slice at m = 0.0529, h = 0.596, n = 0.318``."""
+    base = pm.meta.get("base_state")
+    names = pm.meta.get("state_names")
+    axes = pm.meta.get("axes", [0, 1])
+    if base is None or names is None or len(base) <= 2:
+        return ""
+    units = pm.meta.get("state_units") or [None] * len(base)
+    held = [
+        f"{names[k]} = {base[k]:.4g}" + (f" {units[k]}" if units[k] and units[k] != "1" else "")
+        for k in range(len(base))
+        if k not in axes
+    ]
+    return "slice at " + ", ".join(held)
+
+
+def _title(pm, what: str, extra: str = "") -> str:
+    import textwrap
+
+    first = textwrap.fill(f"{what} of {_model_line(pm)}", 70)
+    rest = textwrap.fill("; ".join(t for t in (_slice_line(pm), extra) if t), 80)
+    return f"{first}\n{rest}" if rest else first
+
+
+def _level_text(levels) -> str:
+    if isinstance(levels, int):
+        return f"isochrons at θ = 2πk/{levels}"
+    return f"{len(levels)} isochrons"
+
+
+def _failed_label(pm, bad) -> str:
+    """``no phase: 12 of 3600 points (MAX_STEPS 10, OTHER_ATTRACTOR 2)``."""
+    counts = {k: v for k, v in pm.summary().items() if k != "CONVERGED" and v}
+    how = ", ".join(f"{k} {v}" for k, v in sorted(counts.items(), key=lambda kv: -kv[1])[:3])
+    if len(counts) > 3:
+        how += ", ..."
+    n_bad = int(bad.sum())
+    return f"no phase: {n_bad} of {bad.size} points" + (f" ({how})" if how else "")
+
+
+#: How points without a phase are drawn: grey, cross-hatched (no phase colour map has it).
+FAILED_STYLE = {"facecolor": "0.6", "hatch": "xxx", "edgecolor": "0.25"}
+
+
 def phase_map(
-    pm, cycle=None, *, levels=10, backward=None, ax=None, path=None, title=None, show_zero=True
+    pm,
+    cycle=None,
+    *,
+    levels=10,
+    backward=None,
+    ax=None,
+    path=None,
+    title=None,
+    show_zero=True,
+    cmap=None,
+    units=None,
 ):
-    """Fig. 5: the phase field coloured blue (0) to red (2 pi), isochrons as black lines.
+    """Fig. 5: the phase field in a cyclic colour map, isochrons as black lines.
 
     Arguments:
         pm: a `PhaseMap`.
@@ -27,14 +108,31 @@ def phase_map(
         levels: isochron phases (radians) or their number (equally spaced).
         backward: optional ``{theta: [curves]}`` from `backward_isochrons`, drawn dashed.
         path: save the figure there (PNG) if given.
+        title: default: the model with its parameters (from ``pm.meta``), the slice values of
+            the other states for a model with more than two, and the isochron levels.
+        cmap: the colour map of the phase, default ``"twilight"`` (cyclic: 0 and 2 pi have one
+            colour, so the cut is no edge in the picture); ``cmap="jet"`` gives the paper's look
+            (blue 0 to red 2 pi, the cut a blue/red edge).
+        units: the two axes' units (default: the model's ``state_units`` recorded in
+            ``pm.meta``; the axes then say just the state names where none are declared).
+
+    Points without a converged phase (NaN) are drawn grey and cross-hatched, and counted by
+    status in the legend. The legend sits below the axes, clear of the data.
 
     A ``cycle`` other than the one the map was computed for (its period and phase-zero state
     are in ``pm.meta``) is refused with a ``ValueError``.
+
+    Example:
+        >>> jp.plot.phase_map(pm, cycle, path="vdp.png")            # cyclic map
+        >>> jp.plot.phase_map(pm, cycle, cmap="jet", path="fig5.png")  # the paper's colours
     """
+    import matplotlib.patches as mpatches
+    import matplotlib.patheffects as pe
+
     if cycle is not None and hasattr(pm, "check_cycle"):
         pm.check_cycle(cycle)
     if ax is None:
-        fig, ax = new_figure(figsize=(6.4, 5.2))
+        fig, ax = new_figure(figsize=(6.4, 6.0))
     else:
         fig = ax.figure
     x, y, ph = np.asarray(pm.x), np.asarray(pm.y), np.asarray(pm.phase)
@@ -42,12 +140,13 @@ def phase_map(
         x,
         y,
         np.ma.masked_invalid(ph),
-        cmap=PHASE_CMAP,
+        cmap=cmap or PHASE_CMAP,
         vmin=0,
         vmax=TWO_PI,
         shading="nearest",
         rasterized=True,
     )
+    handles = []
     bad = ~np.isfinite(ph)
     if bad.any():
         ax.pcolormesh(
@@ -56,84 +155,173 @@ def phase_map(
             np.ma.masked_where(~bad, np.ones_like(ph)),
             cmap="Greys",
             vmin=0,
-            vmax=2,
+            vmax=1.0 / 0.6,  # -> grey 0.6, FAILED_STYLE's face colour
             shading="nearest",
             rasterized=True,
         )
+        # Hatching over the failed cells (contourf of the 0/1 mask at the cell edges), so they
+        # read as "no data" in any colour map and in greyscale print.
+        xe, ye = _edges(x), _edges(y)
+        mask = np.pad(bad.astype(float), 1)
+        with _hatch_colour(FAILED_STYLE["edgecolor"]):
+            ax.contourf(
+                np.r_[xe[0], 0.5 * (xe[:-1] + xe[1:]), xe[-1]],
+                np.r_[ye[0], 0.5 * (ye[:-1] + ye[1:]), ye[-1]],
+                mask,
+                levels=[0.5, 1.5],
+                colors="none",
+                hatches=[FAILED_STYLE["hatch"]],
+            )
+        handles.append(mpatches.Patch(**FAILED_STYLE, label=_failed_label(pm, bad)))
+    # Thin halos keep the lines readable over both the light and the dark parts of the map.
+    light = [pe.Stroke(linewidth=2.2, foreground="w", alpha=0.7), pe.Normal()]
+    dark = [pe.Stroke(linewidth=3.6, foreground="k"), pe.Normal()]
     first = True
     for curves in pm.isochrons(levels).values():
         for c in curves:
-            ax.plot(c[:, 0], c[:, 1], color="k", lw=0.9, label="isochrons" if first else None)
+            (ln,) = ax.plot(c[:, 0], c[:, 1], color="k", lw=0.9, path_effects=light)
+            if first:
+                ln.set_label(_level_text(levels).replace("isochrons at", "isochrons,"))
+                handles.insert(0, ln)
             first = False
     if backward is not None:
         first = True
         for curves in backward.values():
             for c in curves:
-                ax.plot(
-                    c[:, 0],
-                    c[:, 1],
-                    color="w",
-                    lw=0.8,
-                    ls="--",
-                    label="backward-integrated" if first else None,
-                )
+                (ln,) = ax.plot(c[:, 0], c[:, 1], color="gold", lw=0.9, ls="--", path_effects=dark)
+                if first:
+                    ln.set_label("backward-integrated isochrons")
+                    handles.append(ln)
                 first = False
     if cycle is not None:
         ax0, ax1 = pm.meta.get("axes", [0, 1])
         st = np.asarray(cycle.states)
-        ax.plot(
+        (ln,) = ax.plot(
             np.r_[st[:, ax0], st[0, ax0]],
             np.r_[st[:, ax1], st[0, ax1]],
             color="w",
             lw=2.0,
+            path_effects=dark,
             label="limit cycle Γ",
         )
+        handles.append(ln)
         if show_zero:
             y0 = np.asarray(cycle.y0)
-            ax.plot(y0[ax0], y0[ax1], "o", ms=8, mfc="red", mec="k", label="phase zero")
-    ax.legend(loc="upper right", fontsize=8, framealpha=0.85)
+            (ln,) = ax.plot(y0[ax0], y0[ax1], "o", ms=8, mfc="red", mec="k", label="phase zero")
+            handles.append(ln)
     ax.set_xlim(x[0], x[-1])
     ax.set_ylim(y[0], y[-1])
-    ax.set_xlabel(f"{pm.labels[0]} [state units]")
-    ax.set_ylabel(f"{pm.labels[1]} [state units]")
-    ax.set_title(title or f"Isochrons of {pm.meta.get('model', 'the oscillator')}")
-    _colorbar(fig, mesh, ax)
+    xlabel, ylabel = _axis_labels(pm, units)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title or _title(pm, "Asymptotic phase and isochrons", _level_text(levels)))
+    _colorbar(fig, mesh, ax, shrink=0.9)
+    if handles:
+        # Below the axes (under the x label), never over the map.
+        ax.legend(
+            handles=handles,
+            loc="upper center",
+            bbox_to_anchor=(0.5, -0.12),
+            ncols=_legend_columns([h.get_label() for h in handles]),
+            fontsize=8,
+            frameon=False,
+        )
     return savefig(fig, path)
 
 
-def phase_surface(pm, *, path=None, title=None, elev=35, azim=-125):
-    """Fig. 6a: the asymptotic phase as a surface over the initial-condition plane."""
-    fig = __import__("matplotlib.pyplot").pyplot.figure(figsize=(7, 5.5))
+def _legend_columns(labels) -> int:
+    """As many columns as fit under a 6.4-inch-wide map at font size 8 (~80 characters), so
+    that the legend never widens the figure and squeezes the map."""
+    for n in (3, 2):
+        rows = [labels[i::n] for i in range(n)]
+        if sum(max((len(t) for t in r), default=0) + 6 for r in rows) <= 80:
+            return min(n, len(labels))
+    return 1
+
+
+def _edges(v):
+    """Cell edges of a grid of cell centres ``v`` (as ``shading="nearest"`` draws them)."""
+    v = np.asarray(v, dtype=float)
+    mid = 0.5 * (v[1:] + v[:-1])
+    return np.r_[v[0] - (mid[0] - v[0]), mid, v[-1] + (v[-1] - mid[-1])]
+
+
+def _hatch_colour(colour):
+    import matplotlib as mpl
+
+    return mpl.rc_context({"hatch.color": colour, "hatch.linewidth": 0.6})
+
+
+def _surface_quads(x, y, ph):
+    """The grid's cells as 3-D quads, leaving out the cells that straddle the 0/2 pi cut (corner
+    phases more than pi apart) or touch a point without a phase: the surface is split cleanly
+    along the cut instead of being joined by a wall of steep cells."""
+    X, Y = np.meshgrid(x, y)
+    corners = np.stack([ph[:-1, :-1], ph[:-1, 1:], ph[1:, 1:], ph[1:, :-1]], axis=-1)
+    finite = np.all(np.isfinite(corners), axis=-1)
+    filled = np.where(np.isfinite(corners), corners, 0.0)
+    span = np.where(finite, filled.max(-1) - filled.min(-1), np.inf)
+    keep = finite & (span < np.pi)
+    cx = np.stack([X[:-1, :-1], X[:-1, 1:], X[1:, 1:], X[1:, :-1]], axis=-1)
+    cy = np.stack([Y[:-1, :-1], Y[:-1, 1:], Y[1:, 1:], Y[1:, :-1]], axis=-1)
+    verts = np.stack([cx[keep], cy[keep], corners[keep]], axis=-1)  # (m, 4, 3)
+    return verts, corners[keep].mean(axis=-1), int((finite & ~keep).sum())
+
+
+def phase_surface(
+    pm, *, path=None, title=None, elev=35, azim=-125, cmap=None, units=None, max_cells=120
+):
+    """Fig. 6a: the asymptotic phase as a surface over the initial-condition plane.
+
+    The surface is split along the 0/2 pi cut: cells whose corners lie on both sides of it are
+    left out, so the jump shows as a clean gap between the top (2 pi) and bottom (0) sheets, not
+    as a wall. Points without a phase leave holes. ``cmap`` (default ``"twilight"``,
+    ``"jet"`` for the paper's look), ``units`` and the default ``title`` are as in
+    `phase_map`; at most ``max_cells`` grid points per axis are drawn (every k-th point).
+
+    Example:
+        >>> jp.plot.phase_surface(pm, path="surface.png")
+    """
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import LightSource, Normalize
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    fig = plt.figure(figsize=(7, 5.5), layout="constrained")
     ax = fig.add_subplot(projection="3d")
-    stride = max(1, np.asarray(pm.phase).shape[0] // 120)
-    X, Y = np.meshgrid(np.asarray(pm.x)[::stride], np.asarray(pm.y)[::stride])
-    ph = np.array(pm.phase, dtype=float)[::stride, ::stride]
-    # The 0/2 pi cut is a jump of the phase, not a wall: leave the cells across it out.
-    cut = np.zeros(ph.shape, bool)
-    jx = np.abs(np.diff(ph, axis=1)) > np.pi
-    jy = np.abs(np.diff(ph, axis=0)) > np.pi
-    cut[:, 1:] |= jx
-    cut[1:, :] |= jy
-    ph[cut] = np.nan
-    surf = ax.plot_surface(
-        X,
-        Y,
-        ph,
-        cmap=PHASE_CMAP,
-        vmin=0,
-        vmax=TWO_PI,
-        linewidth=0,
+    ph_full = np.asarray(pm.phase, dtype=float)
+    sy = max(1, -(-ph_full.shape[0] // max_cells))
+    sx = max(1, -(-ph_full.shape[1] // max_cells))
+    x, y = np.asarray(pm.x)[::sx], np.asarray(pm.y)[::sy]
+    ph = ph_full[::sy, ::sx]
+    verts, face_phase, n_cut = _surface_quads(x, y, ph)
+    cm = plt.get_cmap(cmap or PHASE_CMAP)
+    norm = Normalize(0, TWO_PI)
+    coll = Poly3DCollection(
+        verts,
+        facecolors=cm(norm(face_phase)),
+        shade=True,
+        lightsource=LightSource(azdeg=225, altdeg=50),
+        linewidths=0,
         antialiased=False,
     )
-    ax.set_xlabel(f"{pm.labels[0]} [state units]")
-    ax.set_ylabel(f"{pm.labels[1]} [state units]")
-    ax.set_zlabel("θ [rad]")
+    ax.add_collection3d(coll)
+    ax.set_xlim(x[0], x[-1])
+    ax.set_ylim(y[0], y[-1])
     ax.set_zlim(0, TWO_PI)
+    xlabel, ylabel = _axis_labels(pm, units)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_zlabel("θ [rad]")
     ax.set_zticks(PHASE_TICKS)
     ax.set_zticklabels(PHASE_TICKLABELS)
     ax.view_init(elev=elev, azim=azim)
-    ax.set_title(title or "Asymptotic phase over the state plane")
-    cb = fig.colorbar(surf, ax=ax, shrink=0.6, pad=0.1, ticks=PHASE_TICKS)
+    n_bad = int((~np.isfinite(ph_full)).sum())
+    extra = "split along the 0/2π cut" + (
+        f"; {n_bad} of {ph_full.size} points without a phase (holes)" if n_bad else ""
+    )
+    ax.set_title(title or _title(pm, "Asymptotic phase", extra))
+    sm = plt.cm.ScalarMappable(norm=norm, cmap=cm)
+    cb = fig.colorbar(sm, ax=ax, shrink=0.6, pad=0.1, ticks=PHASE_TICKS)
     cb.ax.set_yticklabels(PHASE_TICKLABELS)
     cb.set_label("θ [rad]")
     return savefig(fig, path)

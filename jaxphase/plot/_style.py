@@ -9,9 +9,10 @@ if not os.environ.get("DISPLAY") and "MPLBACKEND" not in os.environ:
 
 import matplotlib.pyplot as plt  # noqa: E402
 
-#: Phase colour map: blue at 0 to red at 2 pi (paper Fig. 5). Cyclic maps hide the 0/2 pi cut,
-#: which is a feature of the paper's figures, so we keep its convention.
-PHASE_CMAP = "jet"
+#: Default phase colour map: cyclic (0 and 2 pi share a colour), because the asymptotic phase is
+#: an angle and the 0/2 pi cut is a convention, not an edge of the field. The paper's figures use
+#: jet (blue 0 to red 2 pi, the cut a blue/red edge): pass ``cmap="jet"`` for that look.
+PHASE_CMAP = "twilight"
 PHASE_TICKS = [0, 1.5707963267948966, 3.141592653589793, 4.71238898038469, 6.283185307179586]
 PHASE_TICKLABELS = ["0", "π/2", "π", "3π/2", "2π"]
 
@@ -32,7 +33,9 @@ def new_figure(*args, **kwargs):
 
 
 def state_label(model, i: int) -> str:
+    """``V [mV]``: the state's name and its unit where the model declares one (none for a
+    dimensionless state, ``"1"``)."""
     names = model.state_names
     unit = getattr(model, "state_units", None)
-    u = f" [{unit[i]}]" if unit else ""
+    u = f" [{unit[i]}]" if unit and unit[i] != "1" else ""
     return f"{names[i]}{u}"
