@@ -42,7 +42,8 @@ def add_parser(sub):
     p.add_argument(
         "--compare",
         action="store_true",
-        help="overlay the other two methods on the figure and report the differences",
+        help="overlay the other two methods on the figure and report the largest |Z| "
+        "difference to each as max_abs_difference_to (a key present only with --compare)",
     )
     p.add_argument("--out", required=True, help="output folder")
     p.set_defaults(func=run)
@@ -148,7 +149,8 @@ def run(args):
         "status": prc.summary(),
         "theta": theta,
         "Z": Z,
-        "max_abs_difference_to": diffs,
+        # Only with --compare: an empty {} would read as "compared, no differences".
+        **({"max_abs_difference_to": diffs} if args.compare else {}),
         "files": ["prc.png", "prc.csv", "prc.json"],
     }
     write_text(os.path.join(args.out, "prc.json"), dump_json(out))
@@ -160,7 +162,7 @@ def run(args):
                     "method": args.method,
                     "status": prc.summary(),
                     "normalisation_error": float(prc.normalisation_error),
-                    "max_abs_difference_to": diffs,
+                    **({"max_abs_difference_to": diffs} if args.compare else {}),
                 }
             )
         )

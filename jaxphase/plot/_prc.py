@@ -42,7 +42,7 @@ def prc_curve(
     ``(T_1 - T_0) / T_0 = -A Z_i / (2 pi)``.
     """
     if ax is None:
-        fig, ax = new_figure(figsize=(6.4, 4.0))
+        fig, ax = new_figure(figsize=(8.4, 4.0))
     else:
         fig = ax.figure
     n = prc.Z.shape[1]
@@ -63,8 +63,9 @@ def prc_curve(
     markers = ["o", "s", "^", "v", "x"]
     for k, other in enumerate(others):
         th, Zo = np.asarray(other.theta), np.asarray(other.Z)
-        step = max(1, len(th) // 48)
-        # Stagger each method's samples, so that methods that agree do not hide each other.
+        # At most ~48 markers per curve, and each method on its own samples (staggered), so
+        # that methods that agree do not hide each other's markers.
+        step = max(1, len(th) // 48, len(others))
         start = (k * step) // max(1, len(others))
         for i in range(n):
             if np.all(np.isnan(Zo[:, i])):
@@ -79,22 +80,16 @@ def prc_curve(
                 label=f"$Z_{{{names[i]}}}$ ({labels[k + 1]})",
             )
     ax.axhline(0.0, color="0.6", lw=0.8)
-    ax.axvline(0.0, color="red", lw=1.2, ls="--")
-    ax.annotate(
-        zero_label,
-        xy=(0.0, 1.0),
-        xycoords=("data", "axes fraction"),
-        xytext=(4, -12),
-        textcoords="offset points",
-        color="red",
-        fontsize=8,
-    )
-    ax.set_xlim(0.0, TWO_PI)
+    ax.axvline(0.0, color="red", lw=1.2, ls="--", label=f"θ = 0, {zero_label}".replace(" (", "\n(", 1))
+    # A margin either side, so that the phase-zero line is not hidden in the left spine.
+    pad = 0.03 * TWO_PI
+    ax.set_xlim(-pad, TWO_PI + pad)
     ax.set_xticks(PHASE_TICKS)
     ax.set_xticklabels(PHASE_TICKLABELS)
     ax.set_xlabel("phase θ at the perturbation [rad]")
     ax.set_ylabel("PRC Z(θ) [rad per unit state]")
-    ax.legend(fontsize=8, loc="lower right")
+    # Outside the axes, to the right: a legend inside would cover some curve at some phase.
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
     if title:
         ax.set_title(title)
     return savefig(fig, path)
