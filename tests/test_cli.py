@@ -204,6 +204,7 @@ def test_direct_prc_that_fails_everywhere_exits_1(tmp_path, capsys):
     data = json.loads((tmp_path / "prc.json").read_text())
     assert data["settings"] == {"num_points": 8, "amplitude": 10.0, "cycles": 3}
     assert data["normalisation_error"] is None  # nothing was checked: null, not 0
+    assert "max_abs_difference_to" not in data  # only with --compare (issue 16)
 
 
 def test_belt_friction_prc_and_map_by_the_event_model(tmp_path, capsys):

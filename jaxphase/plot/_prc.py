@@ -80,7 +80,9 @@ def prc_curve(
                 label=f"$Z_{{{names[i]}}}$ ({labels[k + 1]})",
             )
     ax.axhline(0.0, color="0.6", lw=0.8)
-    ax.axvline(0.0, color="red", lw=1.2, ls="--", label=f"θ = 0, {zero_label}".replace(" (", "\n(", 1))
+    ax.axvline(
+        0.0, color="red", lw=1.2, ls="--", label=f"θ = 0, {zero_label}".replace(" (", "\n(", 1)
+    )
     # A margin either side, so that the phase-zero line is not hidden in the left spine.
     pad = 0.03 * TWO_PI
     ax.set_xlim(-pad, TWO_PI + pad)

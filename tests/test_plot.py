@@ -1,0 +1,127 @@
+"""Figures of jaxphase.plot, on synthetic inputs (no computation): what a reader must be able to
+see in them (issue 16). Each test draws one small figure (well under a second)."""
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+import jaxphase as jp  # noqa: E402
+from jaxphase import plot  # noqa: E402
+from jaxphase.plot._phase_maps import _surface_quads  # noqa: E402
+
+TWO_PI = 2 * np.pi
+
+
+def _angle_map(n=41, bad=(), meta=None, labels=("x", "v")):
+    """The phase arg(x + i v) in [0, 2 pi) on [-1, 1]^2: one cut, along the positive x axis."""
+    x = np.linspace(-1.0, 1.0, n)
+    y = np.linspace(-1.025, 0.975, n)  # no grid row on the cut (y = 0)
+    X, Y = np.meshgrid(x, y)
+    ph = np.mod(np.arctan2(Y, X), TWO_PI)
+    st = np.zeros(ph.shape, int)
+    for (i, j), code in bad:
+        ph[i, j] = np.nan
+        st[i, j] = int(code)
+    return jp.PhaseMap(x=x, y=y, phase=ph, status=st, labels=labels, meta=meta or {})
+
+
+@pytest.fixture(autouse=True)
+def _close():
+    yield
+    plt.close("all")
+
+
+def _inside(bbox_a, bbox_b) -> bool:
+    """Whether two display boxes overlap."""
+    return bbox_a.overlaps(bbox_b)
+
+
+def test_phase_map_cyclic_by_default_and_jet_on_request():
+    pm = _angle_map()
+    fig = plot.phase_map(pm)
+    assert fig.axes[0].collections[0].get_cmap().name == "twilight"
+    fig = plot.phase_map(pm, cmap="jet")
+    assert fig.axes[0].collections[0].get_cmap().name == "jet"
+
+
+def test_phase_map_failed_points_counted_and_legend_off_the_data():
+    MT, OA = jp.PhaseStatus.MAX_TIME, jp.PhaseStatus.OTHER_ATTRACTOR
+    pm = _angle_map(bad=[((3, 4), MT), ((3, 5), MT), ((30, 30), OA)])
+    fig = plot.phase_map(pm)
+    ax = fig.axes[0]
+    texts = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert "no phase: 3 of 1681 points (MAX_TIME 2, OTHER_ATTRACTOR 1)" in texts
+    fig.canvas.draw()
+    r = fig.canvas.get_renderer()
+    assert not _inside(ax.get_legend().get_window_extent(r), ax.get_window_extent(r))
+
+
+def test_phase_map_labels_units_and_slice_title():
+    meta = {
+        "label": "HodgkinHuxley(I=10)",
+        "state_names": ["V", "m", "h", "n"],
+        "state_units": ["mV", "1", "1", "1"],
+        "axes": [0, 1],
+        "base_state": [-60.0, 0.05, 0.6, 0.32],
+    }
+    pm = _angle_map(meta=meta, labels=("V", "m"))
+    for fig in (plot.phase_map(pm, levels=4), plot.phase_surface(pm)):
+        ax = fig.axes[0]
+        assert ax.get_xlabel() == "V [mV]" and ax.get_ylabel() == "m"  # "1": dimensionless
+        title = ax.get_title()
+        assert "HodgkinHuxley(I=10)" in title and "slice at h = 0.6, n = 0.32" in title
+    # A map without recorded units or label (an old file): names only, model from meta.
+    pm = _angle_map(meta={"model": "VanDerPol", "parameters": {"mu": 5.0}})
+    ax = plot.phase_map(pm).axes[0]
+    assert (ax.get_xlabel(), ax.get_ylabel()) == ("x", "v")
+    assert "VanDerPol(mu=5)" in ax.get_title()
+
+
+def test_surface_split_along_the_cut():
+    # arg(z) jumps from 2 pi to 0 across the positive x axis: the cells straddling it are
+    # left out (one per grid column right of the origin, 20 here, plus at most the cells at the
+    # origin, where every phase meets); every kept cell is continuous.
+    pm = _angle_map(n=41)
+    x, y, ph = np.asarray(pm.x), np.asarray(pm.y), np.asarray(pm.phase)
+    verts, face, n_cut = _surface_quads(x, y, ph)
+    z = verts[..., 2]
+    assert np.all(z.max(1) - z.min(1) < np.pi)
+    assert np.sum(x[1:] > 0) <= n_cut <= np.sum(x[1:] > 0) + 2
+    assert len(verts) + n_cut == 40 * 40
+    # A point without a phase removes the 4 cells around it.
+    pm = _angle_map(n=41, bad=[((10, 10), jp.PhaseStatus.MAX_TIME)])
+    verts2, _, _ = _surface_quads(x, y, np.asarray(pm.phase))
+    assert len(verts) - len(verts2) == 4
+
+
+def test_prc_legend_outside_and_zero_line_visible():
+    theta = np.linspace(0, TWO_PI, 32, endpoint=False)
+
+    class FakePRC:  # only what prc_curve reads
+        def __init__(self, method, shift=0.0):
+            self.theta = theta
+            self.Z = np.stack([np.sin(theta + shift), np.cos(theta)], 1)
+            self.method = method
+
+    fig = plot.prc_curve(FakePRC("adjoint"), others=[FakePRC("autodiff"), FakePRC("direct")])
+    ax = fig.axes[0]
+    assert ax.get_xlim()[0] < 0  # the dashed theta = 0 line is off the left spine
+    fig.canvas.draw()
+    r = fig.canvas.get_renderer()
+    assert not _inside(ax.get_legend().get_window_extent(r), ax.get_window_extent(r))
+    # The two overlaid methods sit on different samples (staggered), so neither hides the other.
+    marks = [ln for ln in ax.get_lines() if ln.get_marker() in ("o", "s")]
+    xs = [set(np.round(ln.get_xdata(), 12)) for ln in marks]
+    assert xs[0].isdisjoint(xs[2]) and len(xs[0]) == 16
+
+
+def test_map_meta_records_effective_settings():
+    from jaxphase._isochron import _settings_json
+
+    s = _settings_json({"rtol": 1e-7})
+    assert s["rtol"] == 1e-7 and s["atol"] == 1e-9 and s["phase_tol"] == 1e-9
+    assert s["max_periods"] == 60 and s["solver"] == "Dopri8()"
