@@ -172,7 +172,8 @@ def fig4(out, *, quick: bool = False) -> dict:
 
 
 def fig5(out, *, quick: bool = False) -> dict:
-    """Fig. 5: isochrons of Van der Pol (mu = 1) over [-3, 3]^2, phase blue (0) to red (2 pi)."""
+    """Fig. 5: isochrons of Van der Pol (mu = 1) over [-3, 3]^2, phase blue (0) to red (2 pi)
+    (the paper's jet; the library's default map is the cyclic twilight)."""
     import jaxphase as jp
     import jaxphase.plot as jpp
 
@@ -206,6 +207,7 @@ def fig5(out, *, quick: bool = False) -> dict:
         backward=back,
         path=_path(out, "fig5"),
         title="Van der Pol μ = 1: isochrons at θ = 2πk/10 (cf. paper Fig. 5)",
+        cmap="jet",  # the paper's colours, for the side-by-side comparison
     )
     _close(fig)
     status = np.asarray(pm.status)
@@ -227,7 +229,10 @@ def fig6a(out, *, quick: bool = False) -> dict:
 
     pm = _vdp_map(quick)
     fig = jpp.phase_surface(
-        pm, path=_path(out, "fig6a"), title="Van der Pol μ = 1: asymptotic phase (cf. Fig. 6a)"
+        pm,
+        path=_path(out, "fig6a"),
+        title="Van der Pol μ = 1: asymptotic phase (cf. Fig. 6a)",
+        cmap="jet",  # the paper's colours
     )
     _close(fig)
     ph = np.asarray(pm.phase)
@@ -379,7 +384,9 @@ def fig10(out, *, quick: bool = False) -> dict:
     sec = time.perf_counter() - t0
     from .plot import savefig
 
-    fig = jpp.phase_surface(pm, title="Stick-slip oscillator: asymptotic phase (cf. Fig. 10)")
+    fig = jpp.phase_surface(
+        pm, title="Stick-slip oscillator: asymptotic phase (cf. Fig. 10)", cmap="jet"
+    )
     fig.axes[0].set_xlabel("x [length units]")
     fig.axes[0].set_ylabel("ẋ [length / time]")
     savefig(fig, _path(out, "fig10"))
@@ -389,6 +396,7 @@ def fig10(out, *, quick: bool = False) -> dict:
         cyc.as_limit_cycle(),
         levels=8,
         title="Stick-slip oscillator: phase map and isochrons (θ = 2πk/8)",
+        cmap="jet",
     )
     fig.axes[0].set_xlabel("x [length units]")
     fig.axes[0].set_ylabel("ẋ [length units / time unit]")

@@ -1,5 +1,7 @@
 """Plotting helpers (matplotlib). Each function returns the ``Figure`` and saves it if ``path``
-is given. Every axis is labelled with its units; phase colour maps run blue (0) to red (2 pi)."""
+is given. Axes are labelled with the model's state names, and units where the model declares them
+(``state_units``). Phase colour maps are cyclic (``twilight``) by default; ``cmap="jet"`` gives the
+paper's blue (0) to red (2 pi)."""
 
 from ._forced import plot_forced_response as plot_forced_response
 from ._forced import plot_reset_response as plot_reset_response
