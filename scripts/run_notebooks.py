@@ -67,7 +67,9 @@ def run(path: pathlib.Path, timeout: int = 1200) -> float:
     nb = nbformat.read(path, as_version=4)
     with tempfile.TemporaryDirectory() as out:
         os.environ["JAXPHASE_NOTEBOOK_OUT"] = out
-        os.environ.setdefault("MPLBACKEND", "Agg")
+        # The inline backend, so that figures are saved in the notebook (jaxphase.plot falls
+        # back to Agg, which shows nothing, where no display and no MPLBACKEND is set).
+        os.environ["MPLBACKEND"] = "module://matplotlib_inline.backend_inline"
         client = nbclient.NotebookClient(
             nb,
             timeout=timeout,
