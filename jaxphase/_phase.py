@@ -234,7 +234,7 @@ def _kernel(model, cycle, c: _Carry, args, solver, tol, max_steps, stop_fraction
         # (near an equilibrium, where the phase is ill-conditioned).
         local = jnp.max(jnp.abs(err) / scale, axis=1)
         speed = jnp.max(jnp.abs(c.f) / scale, axis=1)
-        sens = jnp.maximum(zs, kappa * omega / jnp.maximum(speed, 1e-300))
+        sens = jnp.maximum(zs, 3.0 * kappa * omega / jnp.maximum(speed, 1e-300))
         eint = c.eint + jnp.where(accept, local * sens, 0.0)
         steps = c.steps + short
         away = jnp.max(jnp.abs(y - center) / scale, axis=1) > escape_radius
@@ -538,13 +538,15 @@ def asymptotic_phase(
         for k in out:
             out[k][idx] = np.asarray(getattr(sub, k))[: idx.size]
     # Integration error: each point's accumulated bound (local error estimates times the phase's
-    # sensitivity) scaled by how pessimistic that bound is on the cycle lanes, times 10 for safety (measured:
-    # 2-20x above the actual error on Van der Pol, 1.2x near its unstable focus).
+    # sensitivity) scaled by how pessimistic that bound is on the cycle lanes, times 20 for
+    # safety. Measured on the 200 x 200 Van der Pol map against a 1e-12 reference: the reported
+    # error is 1.5-40 x the actual one, and >= 1.5 x for the points near the unstable focus
+    # (at 10 x, 4 of 40 000 were under-reported by up to 1.4 x).
     drift = np.max(np.abs(np.angle(np.exp(1j * (out["est"][calib] - theta_pad)))))
     bound_cycle = np.max(out["eint"][calib])
     factor = drift / bound_cycle if bound_cycle > 0 else 1.0
     out = {k: v[:n] for k, v in out.items()}
-    integration = 10.0 * factor * out["eint"] + 1e-14 * out["k"]
+    integration = 20.0 * factor * out["eint"] + 1e-14 * out["k"]
     # Where a point's bound is 1e3 times that of a cycle trajectory over the same time, it passed
     # so near an equilibrium that its phase is ill-conditioned at these tolerances.
     per_period = bound_cycle / 2
