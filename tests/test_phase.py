@@ -196,3 +196,42 @@ def test_bad_arguments(vdp):
     with pytest.raises(ValueError, match="cycle has 2 states but the model has 3"):
         m3 = jp.ODEOscillator(lambda t, y, p: -y, None, y0=[1.0, 0.0, 0.0])
         jp.asymptotic_phase(m3, cycle, np.zeros((4, 3)))
+
+
+def test_isolation_batch_equals_each_point_alone(vdp):
+    # One adaptive step per point: a point's result does not depend on what shares its batch.
+    # Far (forces tiny explicit steps: SOLVER_FAILED alone), blow-up scale, NaN input beside good
+    # points; and a model whose vector field is NaN beyond r = 2 (issue 11's inputs).
+    model, cycle = vdp
+    good = np.array([[0.0, 0.5], [-1.0, -0.75], [2.0, 0.0]])
+    ref = jp.asymptotic_phase(model, cycle, good)
+    assert np.all(np.asarray(ref.status) == 0)
+    S = jp.PhaseStatus
+    for bad, code in (
+        ([1000.0, 0.0], S.SOLVER_FAILED),
+        ([2000.0, 0.0], S.SOLVER_FAILED),
+        ([1e5, 1e5], S.DIVERGED),
+        ([np.nan, 0.0], S.INVALID_INPUT),
+    ):
+        res = jp.asymptotic_phase(model, cycle, np.vstack([good, [bad]]))
+        assert np.array_equal(np.asarray(res.phase)[:3], np.asarray(ref.phase)), bad
+        assert np.asarray(res.status).tolist() == [0, 0, 0, code], (bad, res.status)
+        alone = jp.asymptotic_phase(model, cycle, np.asarray(bad))
+        assert int(alone.status) == code
+
+    def nan_outside(t, y, p):
+        x, v = y
+        r2 = x * x + v * v
+        f = jnp.stack([x - v - x * r2, x + v - v * r2])
+        return jnp.where(r2 > 4, jnp.nan, f)
+
+    m2 = jp.ODEOscillator(nan_outside, None, y0=[0.5, 0.0])
+    c2 = jp.find_limit_cycle(m2)
+    pts = np.array([[0.5, 0.2], [3.0, 0.0], [0.1, -0.9]])
+    res = jp.asymptotic_phase(m2, c2, pts)
+    assert np.asarray(res.status).tolist() == [S.CONVERGED, S.SOLVER_FAILED, S.CONVERGED]
+    # Radius and angle decouple here: the phase is the angle.
+    ph = np.asarray(res.phase)
+    assert circ(ph[[0, 2]], np.arctan2(pts[[0, 2], 1], pts[[0, 2], 0])).max() < 1e-8
+    for i in (0, 2):
+        assert float(jp.asymptotic_phase(m2, c2, pts[i]).phase) == ph[i]

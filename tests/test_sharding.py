@@ -6,8 +6,10 @@ the batch is coupled:
 
 - `jax.shard_map` over independent members (noisy paths drawn from per-path keys, per-phase
   autodiff monodromies): each device runs the same per-member arithmetic, bit for bit;
-- batches partitioned by layout (GSPMD: `asymptotic_phase` with its shared step, vmapped
-  event-driven belt and forced trajectories, sample paths): the same step sequence, but XLA may
+- `asymptotic_phase`: every point has its own step size and the batch is split with
+  `jax.shard_map`: bit for bit, bad points included (the default-suite check);
+- batches partitioned by layout (GSPMD: vmapped event-driven belt and forced trajectories,
+  sample paths): the same step sequence, but XLA may
   block reductions such as the nearest-cycle-point matmul differently, so equal to round-off
   (bound 1e-12 rad; measured 0 to 2e-15), and for event-driven trajectories to the event
   tolerance (bound 1e-9: round-off can move an event time within its 1e-11 tolerance);
@@ -26,29 +28,46 @@ import pytest
 import jaxphase as jp
 from jaxphase._sharding import resolve_devices, shard_batch
 
-SCRIPT = textwrap.dedent(
+_HEAD = """
+import numpy as np, jax, jax.numpy as jnp, jaxphase as jp
+assert len(jax.devices()) == 2
+
+def same(a, b):
+    a, b = np.asarray(a), np.asarray(b)
+    assert a.shape == b.shape, (a.shape, b.shape)
+    assert np.array_equal(a, b, equal_nan=True), np.nanmax(np.abs(a - b))
+
+def close(a, b, tol=1e-12):
+    a, b = np.asarray(a), np.asarray(b)
+    assert a.shape == b.shape, (a.shape, b.shape)
+    assert np.array_equal(np.isnan(a), np.isnan(b))
+    d = np.nanmax(np.abs(a - b)) if a.size else 0.0
+    assert d <= tol, d
+
+m = jp.VanDerPol(); c = jp.find_limit_cycle(m)
+"""
+
+# The default suite: the asymptotic phase (per-point steps, so sharding changes nothing: bit for
+# bit, bad points included) and a shard_map sweep.
+FAST = (
+    _HEAD
+    + """
+good = np.array([[0, .5], [-1, -.75], [2, 0]])
+pts = np.concatenate([good, [[1000.0, 0.0], [np.nan, 0.0], [1e5, 1e5]], good + 0.1])
+a = jp.asymptotic_phase(m, c, pts); b = jp.asymptotic_phase(m, c, pts, devices="all")
+same(a.phase, b.phase); same(a.status, b.status); same(a.error, b.error)
+alone = [jp.asymptotic_phase(m, c, p, devices="all") for p in pts[[0, 3, 6]]]
+same([float(r.phase) for r in alone], np.asarray(a.phase)[[0, 3, 6]])
+meth = jp.AutodiffPRC()
+a = jp.phase_response(m, c, method=meth, num_points=37)
+b = jp.phase_response(m, c, method=meth, num_points=37, devices="all")
+same(a.Z, b.Z); same(a.status, b.status); same(a.normalisation_error, b.normalisation_error)
+print("all equal")
+"""
+)
+
+SLOW = _HEAD + textwrap.dedent(
     """
-    import numpy as np, jax, jax.numpy as jnp, jaxphase as jp
-    assert len(jax.devices()) == 2
-
-    def same(a, b):
-        a, b = np.asarray(a), np.asarray(b)
-        assert a.shape == b.shape, (a.shape, b.shape)
-        assert np.array_equal(a, b, equal_nan=True), np.nanmax(np.abs(a - b))
-
-    def close(a, b, tol=1e-12):
-        a, b = np.asarray(a), np.asarray(b)
-        assert a.shape == b.shape, (a.shape, b.shape)
-        assert np.array_equal(np.isnan(a), np.isnan(b))
-        d = np.nanmax(np.abs(a - b)) if a.size else 0.0
-        assert d <= tol, d
-
-    m = jp.VanDerPol(); c = jp.find_limit_cycle(m)
-    # Odd batch sizes: the padding to a multiple of the device count must be dropped.
-    meth = jp.AutodiffPRC()
-    a = jp.phase_response(m, c, method=meth, num_points=37)
-    b = jp.phase_response(m, c, method=meth, num_points=37, devices="all")
-    same(a.Z, b.Z); same(a.status, b.status); same(a.normalisation_error, b.normalisation_error)
     meth = jp.DirectPRC(amplitude=1e-4, cycles=2)
     a = jp.phase_response(m, c, method=meth, num_points=21)
     b = jp.phase_response(m, c, method=meth, num_points=21, devices=jax.devices())
@@ -99,14 +118,24 @@ SCRIPT = textwrap.dedent(
 )
 
 
-@pytest.mark.skipif(sys.platform == "win32", reason="host device count flag")
-def test_sharded_sweeps_equal_single_device():
+def _run(script):
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2")
     r = subprocess.run(
-        [sys.executable, "-c", SCRIPT], env=env, capture_output=True, text=True, timeout=900
+        [sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=900
     )
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-4000:]
     assert "all equal" in r.stdout
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="host device count flag")
+def test_sharded_phases_equal_single_device():
+    _run(FAST)
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(sys.platform == "win32", reason="host device count flag")
+def test_sharded_sweeps_equal_single_device():
+    _run(SLOW)
 
 
 def test_resolve_devices_errors():
