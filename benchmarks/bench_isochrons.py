@@ -75,8 +75,9 @@ def main():
 
     # 1. jaxphase, at the benchmark settings (target 1e-6 rad) and at the library defaults.
     bench = dict(rtol=1e-7, atol=1e-7, phase_tol=1e-6)
-    # Looser settings whose error is still below the scipy loop's (checked below, reported).
-    matched = dict(rtol=1e-6, atol=1e-6, phase_tol=1e-5)
+    # Settings whose error is below the scipy loop's on the whole grid, not only on the subset
+    # (with per-point steps, rtol 1e-7 gives 6.5e-8 on the subset but 9.3e-7 near the focus).
+    matched = dict(rtol=1e-8, atol=1e-8, phase_tol=1e-7)
     variants = [
         ("jaxphase_1e-6", bench),
         ("jaxphase_default", {}),
@@ -182,7 +183,7 @@ def main():
         "jaxphase_1e-6": "jaxphase, benchmark settings (rtol 1e-7, phase_tol 1e-6), 1 device",
         "jaxphase_1e-6_all_devices": f"jaxphase, benchmark settings, {len(jax.devices())} devices",
         "jaxphase_default": "jaxphase, library defaults (rtol 1e-9, phase_tol 1e-9), 1 device",
-        "jaxphase_scipy_accuracy": "jaxphase, scipy's accuracy (rtol 1e-6, phase_tol 1e-5), 1 device",
+        "jaxphase_scipy_accuracy": "jaxphase, scipy's accuracy (rtol 1e-8, phase_tol 1e-7), 1 device",
         "jaxphase_scipy_accuracy_all_devices": f"jaxphase, scipy's accuracy, {len(jax.devices())} devices",
     }
     rows = []

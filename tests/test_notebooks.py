@@ -1,4 +1,10 @@
-"""Every notebook in notebooks/ runs top to bottom (they are part of the product)."""
+"""Every notebook in notebooks/ runs top to bottom (they are part of the product).
+
+Executing all five takes ~12 minutes of CPU, more than the default suite's budget: the default
+suite executes the shortest one (04) and checks that every committed notebook's outputs belong to
+its code (`test_committed_outputs_match_code`; `python scripts/run_notebooks.py` re-executes and
+commits them). `pytest -m slow` executes the other four.
+"""
 
 import pathlib
 
@@ -7,7 +13,13 @@ import pytest
 NOTEBOOKS = sorted((pathlib.Path(__file__).parent.parent / "notebooks").glob("*.ipynb"))
 
 
-@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
+_RUN = [
+    pytest.param(p, id=p.stem, marks=() if p.stem.startswith("04") else pytest.mark.slow)
+    for p in NOTEBOOKS
+]
+
+
+@pytest.mark.parametrize("path", _RUN)
 def test_notebook_runs(path, tmp_path, monkeypatch):
     nbformat = pytest.importorskip("nbformat", reason="notebook tests need the [test] extra")
     nbclient = pytest.importorskip("nbclient", reason="notebook tests need the [test] extra")
