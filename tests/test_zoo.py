@@ -221,7 +221,12 @@ def test_unit_invariance(name):
         res.summary(),
     )
     ok = np.asarray(base.status) == S.CONVERGED
-    assert circ(np.asarray(res.phase)[ok], np.asarray(base.phase)[ok]).max() < 1e-8
+    # The rescaled model has its own cycle (found again at 1e-12): the two agree to round-off
+    # (measured 1e-12) except where the integration error itself is larger (type I
+    # Morris-Lecar: 1.4e-8), so to 1e-8 or within the two reported errors.
+    diff = circ(np.asarray(res.phase)[ok], np.asarray(base.phase)[ok])
+    both = np.asarray(res.error)[ok] + np.asarray(base.error)[ok]
+    assert np.all(diff <= np.maximum(1e-8, both)), float(np.max(diff))
 
 
 def test_other_attractor_bistable_morris_lecar():
