@@ -193,6 +193,40 @@ def _flow(model, y0, T, args, solver, rtol, atol, max_steps, adjoint):
     return sol.ys[-1], sol.result
 
 
+def _monodromy(model, y0, T, args, solver, rtol, atol, max_steps):
+    """``(phi_T(y0), d phi_T / d y0, code)`` from the variational equation ``Phi' = J Phi``
+    integrated beside the state, so that the step-size control sees ``Phi``.
+
+    Not ``jax.jacfwd`` of the flow: forward-mode tangents ride on the primal's step sizes, which
+    nothing bounds once a strongly contracting component has decayed to zero (it does, during the
+    transient): an explicit solver then steps outside its stability region for that component and
+    the tangent grows. Measured on a Hopf cycle times ``z' = -50 z`` (period 2 pi, Dopri8, rtol
+    1e-12): ``jacfwd`` gave the multiplier -1.4e8 (status UNSTABLE) where the truth is 3e-137.
+    """
+    n = model.n
+
+    def variational(t, u, args_):
+        y, phi = u
+        f, jvp = jax.linearize(lambda yy: model.vector_field(t, yy, args), y)
+        return f, jax.vmap(jvp, in_axes=1, out_axes=1)(phi)
+
+    sol = dfx.diffeqsolve(
+        dfx.ODETerm(variational),
+        solver,
+        0.0,
+        T,
+        None,
+        (y0, jnp.eye(n, dtype=y0.dtype)),
+        args=args,
+        saveat=dfx.SaveAt(t1=True),
+        stepsize_controller=dfx.PIDController(rtol=rtol, atol=atol),
+        adjoint=dfx.DirectAdjoint(),
+        max_steps=max_steps,
+        throw=False,
+    )
+    return sol.ys[0][-1], sol.ys[1][-1], _solve_code(sol.result)
+
+
 def _solve_code(result) -> Int[Array, ""]:
     """A diffrax result as a `CycleStatus`: SUCCESS, MAX_STEPS or SOLVER_FAILED."""
     return jnp.where(
@@ -463,11 +497,7 @@ def _shoot(
     y_star = jnp.where(finite, y_n, y_g)
     T = jnp.where(finite, T_n, T_g)
 
-    flow_y = lambda y: _flow(model, y, T, args, solver, rtol, atol, max_steps, dfx.DirectAdjoint())[
-        0
-    ]
-    monodromy = jax.jacfwd(flow_y)(y_star)
-    yT, _ = _flow(model, y_star, T, args, solver, rtol, atol, max_steps, dfx.DirectAdjoint())
+    yT, monodromy, mono_code = _monodromy(model, y_star, T, args, solver, rtol, atol, max_steps)
     closure = jnp.linalg.norm(yT - y_star)
 
     f0 = model.vector_field(0.0, y_star, args)
@@ -531,7 +561,9 @@ def _shoot(
     )
     no_osc = jnp.where(oscillating & moving, CycleStatus.SUCCESS, CycleStatus.NO_OSCILLATION)
     unstable = jnp.where(stable, CycleStatus.SUCCESS, CycleStatus.UNSTABLE)
-    status = _first_failure(jnp.asarray(guess_code), no_osc, newton_fail, sample_code, unstable)
+    status = _first_failure(
+        jnp.asarray(guess_code), no_osc, newton_fail, mono_code, sample_code, unstable
+    )
     return LimitCycle(
         period=T,
         y0=y_star,
