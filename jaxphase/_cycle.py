@@ -227,6 +227,54 @@ def _monodromy(model, y0, T, args, solver, rtol, atol, max_steps):
     return sol.ys[0][-1], sol.ys[1][-1], _solve_code(sol.result)
 
 
+def _flow_error(model, y, T, args, solver, rtol, atol, max_steps):
+    """About the global error of ``phi_T(y)`` at ``rtol``: its distance from the same flow at
+    ``10 rtol``, which is ~8 times the error at ``rtol`` for Dopri8 or Kvaerno5 (error ~
+    tol^(p/(p+1))), so an over-estimate by that factor. 0 where either integration fails."""
+    y, T = jax.lax.stop_gradient((y, T))
+    fine, r1 = _flow(model, y, T, args, solver, rtol, atol, max_steps, None)
+    coarse, r2 = _flow(model, y, T, args, solver, 10 * rtol, 10 * atol, max_steps, None)
+    err = jnp.linalg.norm(fine - coarse)
+    ok = (r1 == dfx.RESULTS.successful) & (r2 == dfx.RESULTS.successful) & jnp.isfinite(err)
+    return jnp.where(ok, err, 0.0)
+
+
+#: The most turns of the cycle a converged shooting period is checked for (`_turns`).
+_MAX_TURNS = 16
+
+
+def _turns(model, y, T, args, solver, rtol, atol, max_steps):
+    """How many turns of the cycle the closed orbit ``phi_T(y) = y`` makes: the largest
+    ``k <= _MAX_TURNS`` with ``phi_{T/k}(y) = y`` (to ``1e-6`` of the orbit's size), else 1.
+
+    Newton shooting converges as well to ``k T`` as to the period ``T`` when the crossing scan
+    paired crossings ``k`` periods apart: Hodgkin-Huxley with ``period_guess=50`` gave
+    ``3 x 14.636`` and Van der Pol at mu = 200 ``2 x 323.9``, both with status SUCCESS. The
+    converged ``y`` is on the cycle, so the flow closes exactly at every ``T/k`` that is a
+    multiple of the period; one integration over ``[0, T]`` checks them all. Shooting closes to
+    ~``rtol`` x the orbit's size, a true ``k``-th turn to the same; a period-``k`` orbit (period
+    doubling) does not close at ``T/k`` at all, so the bound ``1e-6`` separates them widely.
+    """
+    ks = jnp.arange(_MAX_TURNS, 1, -1)  # T / ks increasing, as SaveAt needs
+    y, T = jax.lax.stop_gradient((y, T))
+    sol = solve(
+        model,
+        y,
+        0.0,
+        T,
+        args=args,
+        solver=solver,
+        rtol=rtol,
+        atol=atol,
+        saveat=dfx.SaveAt(ts=T / ks),
+        max_steps=max_steps,
+    )
+    size = jnp.max(jnp.ptp(jnp.concatenate([sol.ys, y[None]]), axis=0))
+    dist = jnp.linalg.norm(sol.ys - y, axis=1)
+    closes = (sol.result == dfx.RESULTS.successful) & (dist <= 1e-6 * (1 + size))
+    return jnp.max(jnp.where(closes, ks, 1)).astype(T.dtype)
+
+
 def _solve_code(result) -> Int[Array, ""]:
     """A diffrax result as a `CycleStatus`: SUCCESS, MAX_STEPS or SOLVER_FAILED."""
     return jnp.where(
@@ -476,8 +524,21 @@ def _shoot(
             max_steps,
             dfx.DirectAdjoint(),
         )
-        r = jnp.concatenate([yT - y, phase_condition.g(model, y, args)[None]])
+        r = jnp.concatenate([yT - y, phase_condition.g(model, y, args)[None]]) / floor
         return jnp.where(bad, jnp.nan, r), res
+
+    # Newton stops when both its step (in (y, T)) and |residual| are below newton_tol. The
+    # residual cannot go below the integration's global error, which on relaxation cycles is
+    # far above newton_tol (Van der Pol mu = 1000 at rtol 1e-10: |r| stalls at 2e-8..1e-7
+    # while the steps in T are ~3e-8 = 2e-11 relative; cycle_sweep said NEWTON_FAILED). So the
+    # residual is measured in units of that error where it is larger: Newton's iterates are
+    # unchanged by the scaling, only its residual test stops asking for the impossible; the
+    # test on the steps, which sets the accuracy of (y, T), is untouched.
+    floor = jax.lax.stop_gradient(
+        jnp.maximum(
+            1.0, _flow_error(model, y_g, T_g, args, solver, rtol, atol, max_steps) / newton_tol
+        )
+    )
 
     sol = optx.root_find(
         residual,
@@ -496,8 +557,14 @@ def _shoot(
     # failure is a status, never a NaN inside a solver.
     y_star = jnp.where(finite, y_n, y_g)
     T = jnp.where(finite, T_n, T_g)
+    T = T / _turns(model, y_star, T, args, solver, rtol, atol, max_steps)
 
-    yT, monodromy, mono_code = _monodromy(model, y_star, T, args, solver, rtol, atol, max_steps)
+    _, monodromy, mono_code = _monodromy(model, y_star, T, args, solver, rtol, atol, max_steps)
+    # The closure with Newton's own discretisation (primal step control): it is the residual
+    # Newton saw. The variational solve takes other steps, and two discretisations of a
+    # relaxation cycle differ by the global error (Van der Pol mu = 1000 at rtol 1e-10: 1.4e-5),
+    # which says nothing about whether Newton stalled.
+    yT, _ = _flow(model, y_star, T, args, solver, rtol, atol, max_steps, dfx.DirectAdjoint())
     closure = jnp.linalg.norm(yT - y_star)
 
     f0 = model.vector_field(0.0, y_star, args)

@@ -153,6 +153,20 @@ def test_floquet_two_unresolved_are_flagged_bounds():
     assert abs(float(cycle.divergence_integral) - (-4 * np.pi - 220 * np.pi)) < 1e-8 * 224 * np.pi
 
 
+def test_long_period_guess_finds_the_minimal_period():
+    # Hodgkin-Huxley with period_guess=100 (or an .ode file's `@ total=50`) paired crossings
+    # several periods apart and Newton converged to 6 x 14.636 (87.817) with SUCCESS; 50 gave
+    # 3 x on older code. The minimal period is checked after shooting (phi_{T/k}(y) = y).
+    # Reference 14.6362: scipy DOP853 at 1e-12 (tests/test_zoo.py, 4 decimals there); the two
+    # guesses must agree with each other to shooting accuracy (1e-9).
+    model = jp.HodgkinHuxley()
+    periods = [float(jp.find_limit_cycle(model, period_guess=g).period) for g in (50.0, 100.0)]
+    assert abs(periods[0] - 14.6362) < 1e-4 and abs(periods[1] - periods[0]) < 1e-9, periods
+    # A guess k periods long on a simple cycle: Van der Pol mu = 1 from 3 x its period.
+    cycle = jp.find_limit_cycle(jp.VanDerPol(mu=1.0), period_guess=20.0)
+    assert abs(float(cycle.period) - 6.663286859323) < 1e-9
+
+
 def test_sweep_geometric_keeps_every_value_cli(tmp_path):
     # The input lost mu = 67, 133, 200 (NaN rows); now every value converges, the last
     # ones with the stiff fallback.
