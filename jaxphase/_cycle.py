@@ -503,6 +503,63 @@ def _shoot(
     newton_tol,
     guess_code=CycleStatus.SUCCESS,
 ):
+    """`_shoot_newton`, or only the status where the guess's integrations already failed
+    (MAX_STEPS or SOLVER_FAILED): Newton and the samples would each run into the same step
+    limit. Van der Pol mu = 200 with Dopri8: the guess stops at max_steps after 5 s, the rest
+    took 15 s more before the stiff fallback could start (and per value in `cycle_sweep`)."""
+    go = lambda: _shoot_newton(
+        model,
+        z0,
+        oscillating,
+        phase_condition,
+        args,
+        solver,
+        rtol,
+        atol,
+        num_points,
+        max_steps,
+        newton_tol,
+        guess_code,
+    )
+    if isinstance(guess_code, int):
+        return go()
+    skip = lambda: _failed_cycle(jax.eval_shape(go), z0, guess_code)
+    return jax.lax.cond(_integration_failed(guess_code), skip, go)
+
+
+def _integration_failed(code):
+    return (code == CycleStatus.MAX_STEPS) | (code == CycleStatus.SOLVER_FAILED)
+
+
+def _failed_cycle(shapes, z0, code):
+    """A `LimitCycle` of the structure ``shapes`` that is only a status: NaN samples, the
+    guess ``z0 = (y, T)`` as ``y0`` and ``period``."""
+    n = z0.shape[0] - 1
+    nan = lambda s: jnp.full(
+        s.shape, jnp.nan if jnp.issubdtype(s.dtype, jnp.inexact) else 0, s.dtype
+    )
+    cycle = jax.tree_util.tree_map(nan, shapes)
+    return eqx.tree_at(
+        lambda c: (c.period, c.y0, c.status),
+        cycle,
+        (z0[n], z0[:n], jnp.asarray(code, dtype=shapes.status.dtype)),
+    )
+
+
+def _shoot_newton(
+    model,
+    z0,
+    oscillating,
+    phase_condition,
+    args,
+    solver,
+    rtol,
+    atol,
+    num_points,
+    max_steps,
+    newton_tol,
+    guess_code=CycleStatus.SUCCESS,
+):
     """Newton shooting from ``z0 = (y, T)``, then sampling, Floquet multipliers and the iPRC."""
     n = model.n
     y_g, T_g = z0[:n], z0[n]
@@ -648,39 +705,8 @@ def _shoot(
     )
 
 
-@eqx.filter_jit
-def _find(
-    model,
-    y0,
-    T_hint,
-    phase_condition,
-    args,
-    solver,
-    rtol,
-    atol,
-    num_points,
-    max_steps,
-    transient_periods,
-    newton_tol,
-):
-    y_guess, T_guess, oscillating, code = _initial_guess(
-        model, y0, T_hint, phase_condition, args, solver, max_steps, transient_periods
-    )
-    z0 = jnp.concatenate([y_guess, T_guess[None]])
-    return _shoot(
-        model,
-        z0,
-        oscillating,
-        phase_condition,
-        args,
-        solver,
-        rtol,
-        atol,
-        num_points,
-        max_steps,
-        newton_tol,
-        code,
-    )
+_guess_jit = eqx.filter_jit(_initial_guess)
+_shoot_jit = eqx.filter_jit(_shoot)
 
 
 def find_limit_cycle(
@@ -779,10 +805,13 @@ def find_limit_cycle(
     if solver is not None and not isinstance(solver, dfx.AbstractSolver):
         raise ValueError(f"solver must be a diffrax solver or None (auto), got {solver!r}")
     T_hint = jnp.asarray(model.period_hint if period_guess is None else period_guess, dtype=float)
-    run = lambda s: _find(
+    guess = lambda s: _guess_jit(
+        model, y0, T_hint, phase_condition, args, s, max_steps, transient_periods
+    )
+    shoot = lambda s, g: _shoot_jit(
         model,
-        y0,
-        T_hint,
+        jnp.concatenate([g[0], g[1][None]]),
+        g[2],
         phase_condition,
         args,
         s,
@@ -790,13 +819,27 @@ def find_limit_cycle(
         atol,
         num_points,
         max_steps,
-        transient_periods,
         newton_tol,
+        g[3],
     )
-    cycle = run(dfx.Dopri8() if solver is None else solver)
+    s = dfx.Dopri8() if solver is None else solver
+    g = guess(s)
+    concrete = not isinstance(g[3], jax.core.Tracer)
+    # The stiff fallback as soon as the explicit guess hits max_steps (or fails): the explicit
+    # shooting is then not even compiled (Van der Pol mu = 200: 16 s saved).
+    if solver is None and concrete and bool(_integration_failed(g[3])):
+        s = stiff_solver()
+        g = guess(s)
+    if concrete and bool(_integration_failed(g[3])):
+        z0 = jnp.concatenate([g[0], g[1][None]])
+        cycle = _failed_cycle(eqx.filter_eval_shape(shoot, s, g), z0, g[3])
+    else:
+        cycle = shoot(s, g)
     if solver is None and not isinstance(cycle.status, jax.core.Tracer):
         if int(cycle.status) in (CycleStatus.MAX_STEPS, CycleStatus.SOLVER_FAILED):
-            cycle = run(stiff_solver())
+            if not isinstance(s, type(stiff_solver())):
+                s = stiff_solver()
+                cycle = shoot(s, guess(s))
     if throw:
         status = cycle.status
         if not isinstance(status, jax.core.Tracer):

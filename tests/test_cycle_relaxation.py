@@ -18,8 +18,10 @@ import jaxphase as jp
 # from the Poincare-Lindstedt series 2 pi (1 + mu^2/16 - 5 mu^4/3072), next term ~1e-13.
 VDP_REF = {
     0.01: 2 * np.pi * (1 + 0.01**2 / 16 - 5 * 0.01**4 / 3072),
+    1.0: 6.663286859323172,
     30.0: 50.54368648274368,
     100.0: 162.83707109240981,
+    200.0: 323.9160418326933,
     1000.0: 1614.401125815266,
 }
 # int_0^T div F dt on Van der Pol's cycle (Liouville), scipy Radau with the integral as a state.
@@ -180,8 +182,10 @@ def test_sweep_geometric_keeps_every_value_cli(tmp_path):
     summary = json.loads((out / "sweep.json").read_text())
     assert summary["status"] == {"SUCCESS": 4}
     periods = np.array(summary["columns"]["period"], dtype=float)
-    ref = [jp.find_limit_cycle(jp.VanDerPol(mu=m)).period for m in (1.0, 200.0)]
-    assert abs(periods[0] - float(ref[0])) < 1e-8 and abs(periods[-1] - float(ref[1])) < 1e-7
+    # mu = 200 came back as 2 x 323.9 with SUCCESS before the minimal-period check. The sweep
+    # integrates at rtol 1e-10 (newton_tol 1e-9): 1e-8 relative against scipy at 1e-12.
+    for mu, T in ((1.0, periods[0]), (200.0, periods[-1])):
+        assert abs(T / VDP_REF[mu] - 1) < 1e-8, (mu, T, VDP_REF[mu])
 
 
 def test_period_guess_and_solver_flags(capsys):
