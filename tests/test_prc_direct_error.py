@@ -16,15 +16,15 @@ import jaxphase as jp
 OMEGA, C = 0.3, -2.5
 
 
-def _sl(lam):
-    def f(t, y, p):
-        x, v = y
-        r2 = x * x + v * v
-        return jnp.stack(
-            [p * x - OMEGA * v - (x - C * v) * r2, OMEGA * x + p * v - (v + C * x) * r2]
-        )
+def _sl_field(t, y, p):
+    x, v = y
+    r2 = x * x + v * v
+    return jnp.stack([p * x - OMEGA * v - (x - C * v) * r2, OMEGA * x + p * v - (v + C * x) * r2])
 
-    return jp.ODEOscillator(f, lam, y0=[0.5, 0.1])
+
+def _sl(lam):
+    # One module-level field for both lambdas: the second cycle reuses the first's compilation.
+    return jp.ODEOscillator(_sl_field, lam, y0=[0.5, 0.1])
 
 
 def _exact(theta, lam):
