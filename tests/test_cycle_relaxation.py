@@ -211,10 +211,13 @@ def test_van_der_pol_every_mu_and_cli_sweep(tmp_path):
         jac = lambda t, y: [[0, 1], [-2 * mu * y[0] * y[1] - 1, mu * (1 - y[0] ** 2)]]
         ev = lambda t, y: y[1] if y[0] > 0 else 1.0
         ev.direction = -1
+        if mu < 0.05:  # Poincare-Lindstedt; next term 193 mu^6 / 884736: 1e-12 at mu = 0.042
+            return 2 * np.pi * (1 + mu**2 / 16 - 5 * mu**4 / 3072)
+        # The amplitude relaxes like exp(-mu t) for small mu: 8 periods from [2, 0] left the
+        # period 7e-9 off at mu = 0.042 (it depends on the amplitude); 50 / mu leaves e^-50.
         T0 = max(2 * np.pi, 1.614 * mu + 2)
-        s = solve_ivp(
-            f, (0, 8 * T0), [2.0, 0.0], "Radau", jac=jac, rtol=1e-12, atol=1e-12, events=ev
-        )
+        t1 = max(8 * T0, 50 / mu)
+        s = solve_ivp(f, (0, t1), [2.0, 0.0], "Radau", jac=jac, rtol=1e-12, atol=1e-12, events=ev)
         return s.t_events[0][-1] - s.t_events[0][-2]
 
     for mu in np.geomspace(0.01, 1000, 9):
