@@ -193,6 +193,88 @@ def _flow(model, y0, T, args, solver, rtol, atol, max_steps, adjoint):
     return sol.ys[-1], sol.result
 
 
+def _monodromy(model, y0, T, args, solver, rtol, atol, max_steps):
+    """``(phi_T(y0), d phi_T / d y0, code)`` from the variational equation ``Phi' = J Phi``
+    integrated beside the state, so that the step-size control sees ``Phi``.
+
+    Not ``jax.jacfwd`` of the flow: forward-mode tangents ride on the primal's step sizes, which
+    nothing bounds once a strongly contracting component has decayed to zero (it does, during the
+    transient): an explicit solver then steps outside its stability region for that component and
+    the tangent grows. Measured on a Hopf cycle times ``z' = -50 z`` (period 2 pi, Dopri8, rtol
+    1e-12): ``jacfwd`` gave the multiplier -1.4e8 (status UNSTABLE) where the truth is 3e-137.
+    """
+    n = model.n
+
+    def variational(t, u, args_):
+        y, phi = u
+        f, jvp = jax.linearize(lambda yy: model.vector_field(t, yy, args), y)
+        return f, jax.vmap(jvp, in_axes=1, out_axes=1)(phi)
+
+    sol = dfx.diffeqsolve(
+        dfx.ODETerm(variational),
+        solver,
+        0.0,
+        T,
+        None,
+        (y0, jnp.eye(n, dtype=y0.dtype)),
+        args=args,
+        saveat=dfx.SaveAt(t1=True),
+        stepsize_controller=dfx.PIDController(rtol=rtol, atol=atol),
+        adjoint=dfx.DirectAdjoint(),
+        max_steps=max_steps,
+        throw=False,
+    )
+    return sol.ys[0][-1], sol.ys[1][-1], _solve_code(sol.result)
+
+
+def _flow_error(model, y, T, args, solver, rtol, atol, max_steps):
+    """About the global error of ``phi_T(y)`` at ``rtol``: its distance from the same flow at
+    ``10 rtol``, which is ~8 times the error at ``rtol`` for Dopri8 or Kvaerno5 (error ~
+    tol^(p/(p+1))), so an over-estimate by that factor. 0 where either integration fails."""
+    y, T = jax.lax.stop_gradient((y, T))
+    fine, r1 = _flow(model, y, T, args, solver, rtol, atol, max_steps, None)
+    coarse, r2 = _flow(model, y, T, args, solver, 10 * rtol, 10 * atol, max_steps, None)
+    err = jnp.linalg.norm(fine - coarse)
+    ok = (r1 == dfx.RESULTS.successful) & (r2 == dfx.RESULTS.successful) & jnp.isfinite(err)
+    return jnp.where(ok, err, 0.0)
+
+
+#: The most turns of the cycle a converged shooting period is checked for (`_turns`).
+_MAX_TURNS = 16
+
+
+def _turns(model, y, T, args, solver, rtol, atol, max_steps):
+    """How many turns of the cycle the closed orbit ``phi_T(y) = y`` makes: the largest
+    ``k <= _MAX_TURNS`` with ``phi_{T/k}(y) = y`` (to ``1e-6`` of the orbit's size), else 1.
+
+    Newton shooting converges as well to ``k T`` as to the period ``T`` when the crossing scan
+    paired crossings ``k`` periods apart: Hodgkin-Huxley with ``period_guess=50`` gave
+    ``3 x 14.636`` and Van der Pol at mu = 200 ``2 x 323.9``, both with status SUCCESS. The
+    converged ``y`` is on the cycle, so the flow closes exactly at every ``T/k`` that is a
+    multiple of the period; one integration over ``[0, T]`` checks them all. Shooting closes to
+    ~``rtol`` x the orbit's size, a true ``k``-th turn to the same; a period-``k`` orbit (period
+    doubling) does not close at ``T/k`` at all, so the bound ``1e-6`` separates them widely.
+    """
+    ks = jnp.arange(_MAX_TURNS, 1, -1)  # T / ks increasing, as SaveAt needs
+    y, T = jax.lax.stop_gradient((y, T))
+    sol = solve(
+        model,
+        y,
+        0.0,
+        T,
+        args=args,
+        solver=solver,
+        rtol=rtol,
+        atol=atol,
+        saveat=dfx.SaveAt(ts=T / ks),
+        max_steps=max_steps,
+    )
+    size = jnp.max(jnp.ptp(jnp.concatenate([sol.ys, y[None]]), axis=0))
+    dist = jnp.linalg.norm(sol.ys - y, axis=1)
+    closes = (sol.result == dfx.RESULTS.successful) & (dist <= 1e-6 * (1 + size))
+    return jnp.max(jnp.where(closes, ks, 1)).astype(T.dtype)
+
+
 def _solve_code(result) -> Int[Array, ""]:
     """A diffrax result as a `CycleStatus`: SUCCESS, MAX_STEPS or SOLVER_FAILED."""
     return jnp.where(
@@ -421,6 +503,63 @@ def _shoot(
     newton_tol,
     guess_code=CycleStatus.SUCCESS,
 ):
+    """`_shoot_newton`, or only the status where the guess's integrations already failed
+    (MAX_STEPS or SOLVER_FAILED): Newton and the samples would each run into the same step
+    limit. Van der Pol mu = 200 with Dopri8: the guess stops at max_steps after 5 s, the rest
+    took 15 s more before the stiff fallback could start (and per value in `cycle_sweep`)."""
+    go = lambda: _shoot_newton(
+        model,
+        z0,
+        oscillating,
+        phase_condition,
+        args,
+        solver,
+        rtol,
+        atol,
+        num_points,
+        max_steps,
+        newton_tol,
+        guess_code,
+    )
+    if isinstance(guess_code, int):
+        return go()
+    skip = lambda: _failed_cycle(jax.eval_shape(go), z0, guess_code)
+    return jax.lax.cond(_integration_failed(guess_code), skip, go)
+
+
+def _integration_failed(code):
+    return (code == CycleStatus.MAX_STEPS) | (code == CycleStatus.SOLVER_FAILED)
+
+
+def _failed_cycle(shapes, z0, code):
+    """A `LimitCycle` of the structure ``shapes`` that is only a status: NaN samples, the
+    guess ``z0 = (y, T)`` as ``y0`` and ``period``."""
+    n = z0.shape[0] - 1
+    nan = lambda s: jnp.full(
+        s.shape, jnp.nan if jnp.issubdtype(s.dtype, jnp.inexact) else 0, s.dtype
+    )
+    cycle = jax.tree_util.tree_map(nan, shapes)
+    return eqx.tree_at(
+        lambda c: (c.period, c.y0, c.status),
+        cycle,
+        (z0[n], z0[:n], jnp.asarray(code, dtype=shapes.status.dtype)),
+    )
+
+
+def _shoot_newton(
+    model,
+    z0,
+    oscillating,
+    phase_condition,
+    args,
+    solver,
+    rtol,
+    atol,
+    num_points,
+    max_steps,
+    newton_tol,
+    guess_code=CycleStatus.SUCCESS,
+):
     """Newton shooting from ``z0 = (y, T)``, then sampling, Floquet multipliers and the iPRC."""
     n = model.n
     y_g, T_g = z0[:n], z0[n]
@@ -442,8 +581,21 @@ def _shoot(
             max_steps,
             dfx.DirectAdjoint(),
         )
-        r = jnp.concatenate([yT - y, phase_condition.g(model, y, args)[None]])
+        r = jnp.concatenate([yT - y, phase_condition.g(model, y, args)[None]]) / floor
         return jnp.where(bad, jnp.nan, r), res
+
+    # Newton stops when both its step (in (y, T)) and |residual| are below newton_tol. The
+    # residual cannot go below the integration's global error, which on relaxation cycles is
+    # far above newton_tol (Van der Pol mu = 1000 at rtol 1e-10: |r| stalls at 2e-8..1e-7
+    # while the steps in T are ~3e-8 = 2e-11 relative; cycle_sweep said NEWTON_FAILED). So the
+    # residual is measured in units of that error where it is larger: Newton's iterates are
+    # unchanged by the scaling, only its residual test stops asking for the impossible; the
+    # test on the steps, which sets the accuracy of (y, T), is untouched.
+    floor = jax.lax.stop_gradient(
+        jnp.maximum(
+            1.0, _flow_error(model, y_g, T_g, args, solver, rtol, atol, max_steps) / newton_tol
+        )
+    )
 
     sol = optx.root_find(
         residual,
@@ -462,11 +614,13 @@ def _shoot(
     # failure is a status, never a NaN inside a solver.
     y_star = jnp.where(finite, y_n, y_g)
     T = jnp.where(finite, T_n, T_g)
+    T = T / _turns(model, y_star, T, args, solver, rtol, atol, max_steps)
 
-    flow_y = lambda y: _flow(model, y, T, args, solver, rtol, atol, max_steps, dfx.DirectAdjoint())[
-        0
-    ]
-    monodromy = jax.jacfwd(flow_y)(y_star)
+    _, monodromy, mono_code = _monodromy(model, y_star, T, args, solver, rtol, atol, max_steps)
+    # The closure with Newton's own discretisation (primal step control): it is the residual
+    # Newton saw. The variational solve takes other steps, and two discretisations of a
+    # relaxation cycle differ by the global error (Van der Pol mu = 1000 at rtol 1e-10: 1.4e-5),
+    # which says nothing about whether Newton stalled.
     yT, _ = _flow(model, y_star, T, args, solver, rtol, atol, max_steps, dfx.DirectAdjoint())
     closure = jnp.linalg.norm(yT - y_star)
 
@@ -531,7 +685,9 @@ def _shoot(
     )
     no_osc = jnp.where(oscillating & moving, CycleStatus.SUCCESS, CycleStatus.NO_OSCILLATION)
     unstable = jnp.where(stable, CycleStatus.SUCCESS, CycleStatus.UNSTABLE)
-    status = _first_failure(jnp.asarray(guess_code), no_osc, newton_fail, sample_code, unstable)
+    status = _first_failure(
+        jnp.asarray(guess_code), no_osc, newton_fail, mono_code, sample_code, unstable
+    )
     return LimitCycle(
         period=T,
         y0=y_star,
@@ -549,39 +705,8 @@ def _shoot(
     )
 
 
-@eqx.filter_jit
-def _find(
-    model,
-    y0,
-    T_hint,
-    phase_condition,
-    args,
-    solver,
-    rtol,
-    atol,
-    num_points,
-    max_steps,
-    transient_periods,
-    newton_tol,
-):
-    y_guess, T_guess, oscillating, code = _initial_guess(
-        model, y0, T_hint, phase_condition, args, solver, max_steps, transient_periods
-    )
-    z0 = jnp.concatenate([y_guess, T_guess[None]])
-    return _shoot(
-        model,
-        z0,
-        oscillating,
-        phase_condition,
-        args,
-        solver,
-        rtol,
-        atol,
-        num_points,
-        max_steps,
-        newton_tol,
-        code,
-    )
+_guess_jit = eqx.filter_jit(_initial_guess)
+_shoot_jit = eqx.filter_jit(_shoot)
 
 
 def find_limit_cycle(
@@ -680,10 +805,13 @@ def find_limit_cycle(
     if solver is not None and not isinstance(solver, dfx.AbstractSolver):
         raise ValueError(f"solver must be a diffrax solver or None (auto), got {solver!r}")
     T_hint = jnp.asarray(model.period_hint if period_guess is None else period_guess, dtype=float)
-    run = lambda s: _find(
+    guess = lambda s: _guess_jit(
+        model, y0, T_hint, phase_condition, args, s, max_steps, transient_periods
+    )
+    shoot = lambda s, g: _shoot_jit(
         model,
-        y0,
-        T_hint,
+        jnp.concatenate([g[0], g[1][None]]),
+        g[2],
         phase_condition,
         args,
         s,
@@ -691,13 +819,27 @@ def find_limit_cycle(
         atol,
         num_points,
         max_steps,
-        transient_periods,
         newton_tol,
+        g[3],
     )
-    cycle = run(dfx.Dopri8() if solver is None else solver)
+    s = dfx.Dopri8() if solver is None else solver
+    g = guess(s)
+    concrete = not isinstance(g[3], jax.core.Tracer)
+    # The stiff fallback as soon as the explicit guess hits max_steps (or fails): the explicit
+    # shooting is then not even compiled (Van der Pol mu = 200: 16 s saved).
+    if solver is None and concrete and bool(_integration_failed(g[3])):
+        s = stiff_solver()
+        g = guess(s)
+    if concrete and bool(_integration_failed(g[3])):
+        z0 = jnp.concatenate([g[0], g[1][None]])
+        cycle = _failed_cycle(eqx.filter_eval_shape(shoot, s, g), z0, g[3])
+    else:
+        cycle = shoot(s, g)
     if solver is None and not isinstance(cycle.status, jax.core.Tracer):
         if int(cycle.status) in (CycleStatus.MAX_STEPS, CycleStatus.SOLVER_FAILED):
-            cycle = run(stiff_solver())
+            if not isinstance(s, type(stiff_solver())):
+                s = stiff_solver()
+                cycle = shoot(s, guess(s))
     if throw:
         status = cycle.status
         if not isinstance(status, jax.core.Tracer):

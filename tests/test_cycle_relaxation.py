@@ -18,8 +18,10 @@ import jaxphase as jp
 # from the Poincare-Lindstedt series 2 pi (1 + mu^2/16 - 5 mu^4/3072), next term ~1e-13.
 VDP_REF = {
     0.01: 2 * np.pi * (1 + 0.01**2 / 16 - 5 * 0.01**4 / 3072),
+    1.0: 6.663286859323172,
     30.0: 50.54368648274368,
     100.0: 162.83707109240981,
+    200.0: 323.9160418326933,
     1000.0: 1614.401125815266,
 }
 # int_0^T div F dt on Van der Pol's cycle (Liouville), scipy Radau with the integral as a state.
@@ -153,6 +155,20 @@ def test_floquet_two_unresolved_are_flagged_bounds():
     assert abs(float(cycle.divergence_integral) - (-4 * np.pi - 220 * np.pi)) < 1e-8 * 224 * np.pi
 
 
+def test_long_period_guess_finds_the_minimal_period():
+    # Hodgkin-Huxley with period_guess=100 (or an .ode file's `@ total=50`) paired crossings
+    # several periods apart and Newton converged to 6 x 14.636 (87.817) with SUCCESS; 50 gave
+    # 3 x on older code. The minimal period is checked after shooting (phi_{T/k}(y) = y).
+    # Reference 14.6362: scipy DOP853 at 1e-12 (tests/test_zoo.py, 4 decimals there); the two
+    # guesses must agree with each other to shooting accuracy (1e-9).
+    model = jp.HodgkinHuxley()
+    periods = [float(jp.find_limit_cycle(model, period_guess=g).period) for g in (50.0, 100.0)]
+    assert abs(periods[0] - 14.6362) < 1e-4 and abs(periods[1] - periods[0]) < 1e-9, periods
+    # A guess k periods long on a simple cycle: Van der Pol mu = 1 from 3 x its period.
+    cycle = jp.find_limit_cycle(jp.VanDerPol(mu=1.0), period_guess=20.0)
+    assert abs(float(cycle.period) - 6.663286859323) < 1e-9
+
+
 def test_sweep_geometric_keeps_every_value_cli(tmp_path):
     # The input lost mu = 67, 133, 200 (NaN rows); now every value converges, the last
     # ones with the stiff fallback.
@@ -166,8 +182,10 @@ def test_sweep_geometric_keeps_every_value_cli(tmp_path):
     summary = json.loads((out / "sweep.json").read_text())
     assert summary["status"] == {"SUCCESS": 4}
     periods = np.array(summary["columns"]["period"], dtype=float)
-    ref = [jp.find_limit_cycle(jp.VanDerPol(mu=m)).period for m in (1.0, 200.0)]
-    assert abs(periods[0] - float(ref[0])) < 1e-8 and abs(periods[-1] - float(ref[1])) < 1e-7
+    # mu = 200 came back as 2 x 323.9 with SUCCESS before the minimal-period check. The sweep
+    # integrates at rtol 1e-10 (newton_tol 1e-9): 1e-8 relative against scipy at 1e-12.
+    for mu, T in ((1.0, periods[0]), (200.0, periods[-1])):
+        assert abs(T / VDP_REF[mu] - 1) < 1e-8, (mu, T, VDP_REF[mu])
 
 
 def test_period_guess_and_solver_flags(capsys):
@@ -193,10 +211,13 @@ def test_van_der_pol_every_mu_and_cli_sweep(tmp_path):
         jac = lambda t, y: [[0, 1], [-2 * mu * y[0] * y[1] - 1, mu * (1 - y[0] ** 2)]]
         ev = lambda t, y: y[1] if y[0] > 0 else 1.0
         ev.direction = -1
+        if mu < 0.05:  # Poincare-Lindstedt; next term 193 mu^6 / 884736: 1e-12 at mu = 0.042
+            return 2 * np.pi * (1 + mu**2 / 16 - 5 * mu**4 / 3072)
+        # The amplitude relaxes like exp(-mu t) for small mu: 8 periods from [2, 0] left the
+        # period 7e-9 off at mu = 0.042 (it depends on the amplitude); 50 / mu leaves e^-50.
         T0 = max(2 * np.pi, 1.614 * mu + 2)
-        s = solve_ivp(
-            f, (0, 8 * T0), [2.0, 0.0], "Radau", jac=jac, rtol=1e-12, atol=1e-12, events=ev
-        )
+        t1 = max(8 * T0, 50 / mu)
+        s = solve_ivp(f, (0, t1), [2.0, 0.0], "Radau", jac=jac, rtol=1e-12, atol=1e-12, events=ev)
         return s.t_events[0][-1] - s.t_events[0][-2]
 
     for mu in np.geomspace(0.01, 1000, 9):
