@@ -169,6 +169,8 @@ def test_long_period_guess_finds_the_minimal_period():
     assert abs(float(cycle.period) - 6.663286859323) < 1e-9
 
 
+# 84 s on a quiet machine: over the default suite's budget.
+@pytest.mark.slow
 def test_sweep_geometric_keeps_every_value_cli(tmp_path):
     # The input lost mu = 67, 133, 200 (NaN rows); now every value converges, the last
     # ones with the stiff fallback.
