@@ -17,6 +17,7 @@ from ._cycle import (
     MaximumOf,
     _initial_guess,
     _shoot,
+    find_limit_cycle,
     stiff_solver,
 )
 from ._models.base import AbstractOscillator, ODEOscillator
@@ -351,4 +352,71 @@ def _continuation(
             cycles = jax.tree_util.tree_map(
                 lambda a, b: None if a is None else jnp.concatenate([a[:k], b]), cycles, rest
             )
-    return cycles
+    return _retry_alone(
+        model,
+        names,
+        values,
+        cycles,
+        phase_condition,
+        args,
+        solver,
+        rtol,
+        atol,
+        num_points,
+        max_steps,
+        newton_tol,
+    )
+
+
+def _retry_alone(
+    model,
+    names,
+    values,
+    cycles,
+    phase_condition,
+    args,
+    solver,
+    rtol,
+    atol,
+    num_points,
+    max_steps,
+    newton_tol,
+):
+    """Values where continuation failed are solved again one by one with `find_limit_cycle`
+    (its own transient and initial guess, the automatic stiff fallback), from the nearest good
+    neighbour's cycle: continuation's 2-period warm start can leave Newton too far from a
+    relaxation cycle (Van der Pol at mu = 108 and 149 in a 30-value sweep to 1000)."""
+    status = np.asarray(cycles.status)
+    good = np.flatnonzero(status == CycleStatus.SUCCESS)
+    bad = np.flatnonzero(status != CycleStatus.SUCCESS)
+    if not bad.size or not good.size:
+        return cycles
+    leaves, treedef = jax.tree_util.tree_flatten(cycles, is_leaf=lambda x: x is None)
+    leaves = [None if x is None else np.array(x) for x in leaves]
+    for i in bad:
+        j = int(good[np.argmin(np.abs(good - i))])
+        one = find_limit_cycle(
+            _with(model, names, values[i]),
+            np.asarray(cycles.y0[j]),
+            period_guess=float(cycles.period[j]),
+            phase_condition=phase_condition,
+            args=args,
+            solver=solver,
+            rtol=rtol,
+            atol=atol,
+            num_points=num_points,
+            max_steps=max_steps,
+            newton_tol=newton_tol,
+            throw=False,
+        )
+        if int(one.status) != CycleStatus.SUCCESS:
+            continue
+        new = jax.tree_util.tree_leaves(one, is_leaf=lambda x: x is None)
+        if len(new) != len(leaves):
+            continue
+        for a, b in zip(leaves, new):
+            if a is not None and b is not None and np.shape(a)[1:] == np.shape(b):
+                a[i] = np.asarray(b)
+    return jax.tree_util.tree_unflatten(
+        treedef, [None if x is None else jnp.asarray(x) for x in leaves]
+    )
