@@ -60,6 +60,8 @@ def test_explicit_solver_at_its_step_limit_is_a_status():
         jp.find_limit_cycle(model, solver=dfx.Dopri8())
 
 
+# 30-60 s (Kvaerno5's compile): over the default suite's budget.
+@pytest.mark.slow
 def test_kvaerno5_default_root_finder_returns_a_status():
     # The issue's input: this raised EquinoxRuntimeError (NaN into a linear solve) instead of
     # returning a status. Now it converges; had it not, it would have to be a status.

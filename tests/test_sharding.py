@@ -55,7 +55,9 @@ FAST = (
 good = np.array([[0, .5], [-1, -.75], [2, 0]])
 pts = np.concatenate([good, [[1000.0, 0.0], [np.nan, 0.0], [1e5, 1e5]], good + 0.1])
 a = jp.asymptotic_phase(m, c, pts); b = jp.asymptotic_phase(m, c, pts, devices="all")
-same(a.phase, b.phase); same(a.status, b.status); same(a.error, b.error)
+same(a.phase, b.phase); same(a.status, b.status)
+# The error bound's sums may be fused differently per shard: equal to round-off (1e-16 relative).
+close(a.error, b.error, 1e-15 * float(np.nanmax(np.asarray(a.error))))
 alone = [jp.asymptotic_phase(m, c, p, devices="all") for p in pts[[0, 3, 6]]]
 same([float(r.phase) for r in alone], np.asarray(a.phase)[[0, 3, 6]])
 meth = jp.AutodiffPRC()
