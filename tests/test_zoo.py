@@ -199,7 +199,15 @@ def test_period_on_cycle_and_off_cycle_phases(name):
         assert circ(ph, ref) < max(e, 0) + 2e-9, (p, ph, ref, e)
 
 
-@pytest.mark.parametrize("name", CASES)
+# Hodgkin-Huxley's invariance check (40 s) runs with the slow ones; its phases are in the default
+# suite through the test above.
+INVARIANCE = [
+    pytest.param(k, marks=() if k in FAST - {"hodgkin-huxley"} else pytest.mark.slow, id=k)
+    for k in ZOO
+]
+
+
+@pytest.mark.parametrize("name", INVARIANCE)
 def test_unit_invariance(name):
     model, cycle, _ = zoo(name)
     rng = np.random.default_rng(11)
