@@ -373,6 +373,44 @@ def _classify_rest(model, y, args):
     return jax.vmap(one)(y)
 
 
+def _calibration(est, theta, eint):
+    """``(factor, bound_cycle)`` from the on-cycle calibration lanes (phases ``theta``, run two
+    periods): how pessimistic the accumulated error bound ``eint`` is against the lanes' actual
+    phase drift, and the bound of a trajectory on the cycle over two periods."""
+    drift = jnp.max(jnp.abs(_wrap(jnp.asarray(est) - jnp.asarray(theta))))
+    bound = jnp.max(jnp.asarray(eint))
+    return jnp.where(bound > 0, drift / jnp.where(bound > 0, bound, 1.0), 1.0), bound
+
+
+def _finish(status, phase, error, eint, k, factor, bound_cycle, growth):
+    """Final ``(phase, status, error)`` of kernel results: the integration error added to the
+    error, ILL_CONDITIONED and the rest classification applied, NaN where not CONVERGED. Shared
+    by `asymptotic_phase` and `phase_function` (one implementation of the phase logic)."""
+    status, eint, k = jnp.asarray(status), jnp.asarray(eint), jnp.asarray(k)
+    # Integration error: each point's accumulated bound (local error estimates times the phase's
+    # sensitivity) scaled by how pessimistic that bound is on the cycle lanes, times 20 for
+    # safety. Measured on the 200 x 200 Van der Pol map against a 1e-12 reference: the reported
+    # error is 1.5-40 x the actual one, and >= 1.5 x for the points near the unstable focus
+    # (at 10 x, 4 of 40 000 were under-reported by up to 1.4 x).
+    integration = 20.0 * factor * eint + 1e-14 * k
+    # Where a point's bound is 1e3 times that of a cycle trajectory over the same time, it passed
+    # so near an equilibrium that its phase is ill-conditioned at these tolerances.
+    amplified = eint > 1e3 * (bound_cycle / 2) * jnp.maximum(k, 1)
+    conv = status == PhaseStatus.CONVERGED
+    status = jnp.where(conv & amplified, PhaseStatus.ILL_CONDITIONED, status)
+    # A state at rest on a stable equilibrium (growth < 0) belongs to another attractor.
+    settled = jnp.where(growth < 0, PhaseStatus.OTHER_ATTRACTOR, PhaseStatus.EQUILIBRIUM)
+    status = jnp.where(status == _AT_REST, settled, status)
+    ok = status == PhaseStatus.CONVERGED
+    phase = jnp.where(ok, phase, jnp.nan)
+    # mod can round 2 pi - tiny up to exactly 2 pi.
+    phase = jnp.where(phase >= TWO_PI, 0.0, phase)
+    return phase, status, jnp.where(ok, error + integration, jnp.nan)
+
+
+_finish_jit = jax.jit(_finish)
+
+
 def asymptotic_phase(
     model: AbstractOscillator,
     cycle: LimitCycle,
@@ -537,41 +575,33 @@ def asymptotic_phase(
         )
         for k in out:
             out[k][idx] = np.asarray(getattr(sub, k))[: idx.size]
-    # Integration error: each point's accumulated bound (local error estimates times the phase's
-    # sensitivity) scaled by how pessimistic that bound is on the cycle lanes, times 20 for
-    # safety. Measured on the 200 x 200 Van der Pol map against a 1e-12 reference: the reported
-    # error is 1.5-40 x the actual one, and >= 1.5 x for the points near the unstable focus
-    # (at 10 x, 4 of 40 000 were under-reported by up to 1.4 x).
-    drift = np.max(np.abs(np.angle(np.exp(1j * (out["est"][calib] - theta_pad)))))
-    bound_cycle = np.max(out["eint"][calib])
-    factor = drift / bound_cycle if bound_cycle > 0 else 1.0
+    factor, bound_cycle = _calibration(out["est"][calib], theta_pad, out["eint"][calib])
     out = {k: v[:n] for k, v in out.items()}
-    integration = 20.0 * factor * out["eint"] + 1e-14 * out["k"]
-    # Where a point's bound is 1e3 times that of a cycle trajectory over the same time, it passed
-    # so near an equilibrium that its phase is ill-conditioned at these tolerances.
-    per_period = bound_cycle / 2
-    amplified = out["eint"] > 1e3 * per_period * np.maximum(out["k"], 1)
-    conv = out["status"] == PhaseStatus.CONVERGED
-    out["status"][conv & amplified] = int(PhaseStatus.ILL_CONDITIONED)
-    out["error"] = out["error"] + integration
     rest = np.nonzero(out["status"] == _AT_REST)[0]
+    growth = np.full(n, np.nan)
     if rest.size:
         m = _next_bucket(rest.size)
         pts = np.concatenate(
             [out["y"][rest], np.broadcast_to(out["y"][rest[:1]], (m - rest.size, model.n))]
         )
-        growth = np.asarray(_classify_rest(model, jnp.asarray(pts), args))[: rest.size]
-        out["status"][rest] = np.where(
-            growth < 0, int(PhaseStatus.OTHER_ATTRACTOR), int(PhaseStatus.EQUILIBRIUM)
+        growth[rest] = np.asarray(_classify_rest(model, jnp.asarray(pts), args))[: rest.size]
+    phase, status, error = (
+        np.asarray(a)
+        for a in _finish_jit(
+            out["status"],
+            out["phase"],
+            out["error"],
+            out["eint"],
+            out["k"],
+            factor,
+            bound_cycle,
+            growth,
         )
-    ok = out["status"] == PhaseStatus.CONVERGED
-    phase = np.where(ok, out["phase"], np.nan)
-    # mod can round 2 pi - tiny up to exactly 2 pi.
-    phase = np.where(phase >= 2 * np.pi, 0.0, phase)
+    )
     return AsymptoticPhase(
         phase=jnp.asarray(phase.reshape(batch)),
-        status=jnp.asarray(out["status"].reshape(batch)),
-        error=jnp.asarray(np.where(ok, out["error"], np.nan).reshape(batch)),
+        status=jnp.asarray(status.reshape(batch)),
+        error=jnp.asarray(error.reshape(batch)),
         time=jnp.asarray(out["tconv"].reshape(batch)),
         distance=jnp.asarray(out["dist"].reshape(batch)),
     )

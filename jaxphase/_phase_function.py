@@ -1,0 +1,283 @@
+"""The asymptotic phase of one state as a JAX function: jit, vmap, grad and jacfwd."""
+
+from __future__ import annotations
+
+import diffrax as dfx
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, ArrayLike, Float, Int, PyTree
+
+from ._cycle import LimitCycle
+from ._interp import TWO_PI, hermite
+from ._models.base import AbstractOscillator
+from ._phase import (
+    _AT_REST,
+    _CALIB,
+    _RUNNING,
+    AsymptoticPhase,
+    _calibration,
+    _classify_rest,
+    _finish,
+    _kernel,
+    _project,
+    _start,
+    _tableau,
+    cycle_scales,
+)
+from ._status import PhaseStatus
+
+
+def _nograd(tree):
+    dynamic, static = eqx.partition(tree, eqx.is_array)
+    return eqx.combine(jax.lax.stop_gradient(dynamic), static)
+
+
+def _is_concrete(x) -> bool:
+    return not isinstance(x, jax.core.Tracer)
+
+
+class PhaseFunction(eqx.Module):
+    """The asymptotic phase of one state, as a pure JAX function (see `phase_function`).
+
+    ``f(y0)`` returns ``(phase, status)``: the phase in radians in [0, 2 pi) (zero at
+    ``cycle.y0``), NaN unless ``status`` is ``PhaseStatus.CONVERGED``. ``f.solve(y0)`` returns
+    the whole `AsymptoticPhase` record (error, time, distance) of that state.
+
+    Both trace: use them under ``jax.jit``, ``jax.vmap`` (over states, or over parameters with
+    the function built inside the mapped function) and ``jax.grad`` / ``jax.jacfwd``. The
+    derivative is the implicit one (see `phase_function`), not autodiff through the solver's
+    stopping logic. ``f`` is an equinox Module: pass it into jitted functions as an argument.
+    """
+
+    model: AbstractOscillator
+    cycle: LimitCycle
+    args: PyTree
+    solver: dfx.AbstractSolver
+    tol: tuple[Array, Array, Array, Array]
+    max_periods: Int[Array, ""]
+    max_steps: Int[Array, ""]
+    factor: Float[Array, ""]
+    bound_cycle: Float[Array, ""]
+    cycle_ok: Array
+    gradient_max_steps: int = eqx.field(static=True)
+
+    def __call__(self, y0: Float[ArrayLike, " n"]) -> tuple[Float[Array, ""], Int[Array, ""]]:
+        r = self.solve(y0)
+        return r.phase, r.status
+
+    def solve(self, y0: Float[ArrayLike, " n"]) -> AsymptoticPhase:
+        """The `AsymptoticPhase` record of one state (scalar fields)."""
+        y0 = jnp.asarray(y0, dtype=float)
+        if y0.shape != (self.model.n,):
+            raise ValueError(
+                f"a phase function takes one state of shape ({self.model.n},) for "
+                f"{type(self.model).__name__}, got {y0.shape}; use jax.vmap for batches"
+            )
+        out = _phase_record(y0, self)
+        return AsymptoticPhase(
+            phase=out[0],
+            status=out[1].astype(int),
+            error=out[2],
+            time=out[3],
+            distance=out[4],
+        )
+
+
+def _run(pf: PhaseFunction, y0):
+    """The kernel on one state; returns ``(phase, status, error, time, distance)`` and the
+    final checkpoint time (for the implicit derivative)."""
+    model, cycle, args = _nograd((pf.model, pf.cycle, pf.args))
+    y0 = jax.lax.stop_gradient(y0)
+    good = jnp.all(jnp.isfinite(y0)) & pf.cycle_ok
+    status0 = jnp.where(good, _RUNNING, PhaseStatus.INVALID_INPUT)[None]
+    y = jnp.where(good, y0, cycle.y0)[None]
+    c = _start(y, status0, cycle.period / 64, pf.max_periods, False)
+    c = _kernel(model, cycle, c, args, pf.solver, pf.tol, pf.max_steps, jnp.zeros(()))
+    growth = _classify_rest(model, c.y, args)
+    growth = jnp.where(c.status == _AT_REST, growth, jnp.nan)
+    phase, status, error = _finish(
+        c.status, c.phase, c.error, c.eint, c.k, pf.factor, pf.bound_cycle, growth
+    )
+    record = (phase[0], status[0], error[0], c.tconv[0], c.dist[0])
+    return record, c.tconv[0]
+
+
+def _surrogate(y0, pf: PhaseFunction, t1):
+    """``theta_hat(phi_t1(y0)) - omega t1``: the linear-isochron reading of the state reached at
+    ``t1`` (a differentiable projection: one Newton step from the converged nearest phase, whose
+    derivative is the implicit-function one), minus the cycle's advance. Its derivative with
+    respect to ``y0`` and to the parameters (model, cycle, args) is the phase's, to second order
+    in the final distance to the cycle (docs/isochrons.md)."""
+    cycle = pf.cycle
+    rtol, atol = pf.tol[0], pf.tol[1]
+    center, scale = jax.lax.stop_gradient(cycle_scales(cycle))
+    sol = dfx.diffeqsolve(
+        dfx.ODETerm(pf.model.vector_field),
+        dfx.Dopri8(),
+        0.0,
+        t1,
+        jax.lax.stop_gradient(cycle.period) / 64,
+        y0,
+        args=pf.args,
+        saveat=dfx.SaveAt(t1=True),
+        stepsize_controller=dfx.PIDController(rtol=rtol, atol=atol * scale),
+        max_steps=pf.gradient_max_steps,
+        throw=False,
+    )
+    y = sol.ys[-1]
+    theta0, _, _ = _project(*jax.lax.stop_gradient((cycle, center, scale, y[None])))
+    theta0 = jax.lax.stop_gradient(theta0)
+    slopes = cycle.velocities / cycle.omega
+    g, g1, g2 = hermite(cycle.states, slopes, theta0, derivatives=2)
+    w = 1.0 / scale**2
+    r = g[0] - y
+    f = jnp.sum(w * r * g1[0])
+    fp = jnp.sum(w * g1[0] * g1[0]) + jnp.sum(w * r * g2[0])
+    theta = theta0[0] - f / fp
+    est = theta + jnp.sum(cycle.prc(theta) * (y - cycle.state(theta))) - cycle.omega * t1
+    return est, sol.result == dfx.RESULTS.successful
+
+
+def _gradients(y0, pf: PhaseFunction, t1):
+    """Gradient of the phase with respect to ``y0`` and to every inexact array in ``pf``."""
+    grad = eqx.filter_grad(lambda d: _surrogate(d[0], d[1], t1)[0])
+    return grad((y0, pf))
+
+
+def _dot_tangents(grads, tangents):
+    flat_g = jax.tree_util.tree_leaves(grads, is_leaf=lambda x: x is None)
+    flat_t = jax.tree_util.tree_leaves(tangents, is_leaf=lambda x: x is None)
+    total = jnp.zeros(())
+    for g, t in zip(flat_g, flat_t, strict=True):
+        if g is None or t is None:
+            continue
+        total = total + jnp.sum(g * t)
+    return total
+
+
+@eqx.filter_custom_jvp
+def _phase_record_inner(y0, pf):
+    record, _ = _run(pf, y0)
+    return jnp.stack([record[0], record[1].astype(float), *record[2:]])
+
+
+@_phase_record_inner.def_jvp
+def _phase_record_jvp(primals, tangents):
+    y0, pf = primals
+    record, t1 = _run(pf, y0)
+    out = jnp.stack([record[0], record[1].astype(float), *record[2:]])
+    grads = _gradients(y0, pf, t1)
+    dphase = _dot_tangents(grads, tangents)
+    dphase = jnp.where(record[1] == PhaseStatus.CONVERGED, dphase, jnp.nan)
+    return out, jnp.zeros_like(out).at[0].set(dphase)
+
+
+@eqx.filter_jit
+def _phase_record(y0, pf):
+    return _phase_record_inner(y0, pf)
+
+
+@eqx.filter_jit
+def _calibrate(model, cycle, args, solver, tol, max_steps):
+    theta = TWO_PI * jnp.arange(_CALIB) / _CALIB
+    y = cycle.state(theta)
+    c = _start(y, jnp.full(_CALIB, _RUNNING), cycle.period / 64, 2, True)
+    c = _kernel(model, cycle, c, args, solver, tol, max_steps, jnp.zeros(()))
+    return _calibration(c.est, theta, c.eint)
+
+
+def phase_function(
+    model: AbstractOscillator,
+    cycle: LimitCycle,
+    *,
+    args: PyTree = None,
+    solver: dfx.AbstractSolver = dfx.Dopri8(),
+    rtol: float = 1e-9,
+    atol: float = 1e-9,
+    phase_tol: float = 1e-9,
+    max_periods: int = 60,
+    escape_radius: float | None = None,
+    max_steps: int = 100_000,
+    gradient_max_steps: int = 65_536,
+) -> PhaseFunction:
+    """The asymptotic phase of one state as a JAX function ``f(y0) -> (phase, status)``.
+
+    ``f`` runs the same per-point kernel and the same status logic as `asymptotic_phase` (its
+    results for a state equal that function's to round-off), but it is a pure JAX function:
+    it works under ``jax.jit``, ``jax.vmap`` and ``jax.grad`` / ``jax.jacfwd``, with the model,
+    cycle and args as traced values (build ``f`` inside the function you map or differentiate
+    over parameters). Phase is in radians in [0, 2 pi), zero at ``cycle.y0``; NaN unless
+    ``status == PhaseStatus.CONVERGED``.
+
+    Derivatives are implicit, not autodiff through the solver's stopping logic. At convergence
+    ``theta(y0) = theta_hat(phi_t(y0)) - omega t``, where ``phi_t(y0)`` is the state at the
+    final checkpoint time ``t`` and ``theta_hat`` the linear-isochron reading ``theta* + Z(theta*)
+    . (y - gamma(theta*))`` at the nearest cycle point ``theta*``. The derivative of the right-hand
+    side (a reverse-mode pass through one diffrax solve of ``phi_t`` and through the cycle's
+    interpolants, with ``theta*`` differentiated by the implicit function theorem) equals the
+    phase's to second order in the final distance to the cycle, because the reading is exact on
+    the cycle and consistent with the flow to first order off it (docs/isochrons.md). Derivatives
+    with respect to the model's parameters include the cycle's own dependence on them when the
+    cycle is computed from the model inside the differentiated function (``find_limit_cycle``
+    is differentiable). Where ``status`` is not CONVERGED the derivative is NaN. On the cycle
+    ``grad f = cycle.prc(theta)``.
+
+    Arguments:
+        model, cycle: the oscillator and its `LimitCycle`. If ``cycle.status`` is not SUCCESS,
+            `ValueError` (or, for a traced cycle, every state gets ``INVALID_INPUT``).
+        args, solver, rtol, atol, phase_tol, max_periods, escape_radius, max_steps: as for
+            `asymptotic_phase`.
+        gradient_max_steps: step budget of the derivative's diffrax solve (its reverse pass
+            checkpoints against it); a derivative whose solve runs out is NaN.
+
+    Returns:
+        A `PhaseFunction`: ``f(y0) -> (phase, status)``, ``f.solve(y0) -> AsymptoticPhase``.
+
+    Example:
+        >>> m = jp.VanDerPol(mu=1.0); c = jp.find_limit_cycle(m)
+        >>> f = jp.phase_function(m, c)
+        >>> jax.grad(lambda y: f(y)[0])(jnp.array([0.5, 0.5]))   # d phase / d y0, rad/unit
+        >>> jax.jit(jax.vmap(f))(jnp.array([[0.5, 0.5], [1.0, 0.0]]))   # (phases, statuses)
+    """
+    if not isinstance(model, AbstractOscillator):
+        raise ValueError(
+            f"model must be a jaxphase oscillator (AbstractOscillator), got {type(model).__name__}"
+        )
+    if cycle.states.shape[1] != model.n:
+        raise ValueError(f"cycle has {cycle.states.shape[1]} states but the model has {model.n}")
+    if _is_concrete(cycle.status) and int(cycle.status) != 0:
+        raise ValueError(
+            f"cycle.status is {int(cycle.status)} (not SUCCESS): no stable cycle to phase against"
+        )
+    _tableau(solver)
+    checks = (("rtol", rtol), ("atol", atol), ("phase_tol", phase_tol))
+    for name, v in checks + (("escape_radius", 1e3 if escape_radius is None else escape_radius),):
+        if _is_concrete(v) and not (np.isfinite(v) and v > 0):
+            raise ValueError(f"{name} must be a positive number, got {v}")
+    if not (int(max_periods) == max_periods and max_periods >= 2):
+        raise ValueError(f"max_periods must be an integer >= 2, got {max_periods}")
+    if not (int(max_steps) == max_steps and max_steps >= 1):
+        raise ValueError(f"max_steps must be an integer >= 1, got {max_steps}")
+    if not (int(gradient_max_steps) == gradient_max_steps and gradient_max_steps >= 16):
+        raise ValueError(f"gradient_max_steps must be an integer >= 16, got {gradient_max_steps}")
+    radius = 1e3 if escape_radius is None else escape_radius
+    tol = tuple(jnp.asarray(v, dtype=float) for v in (rtol, atol, phase_tol, radius))
+    steps = jnp.asarray(int(max_steps))
+    # The integration-error calibration of `asymptotic_phase` (on-cycle lanes over two periods),
+    # run once here for every state f will see.
+    factor, bound = _calibrate(*_nograd((model, cycle, args)), solver, tol, steps)
+    return PhaseFunction(
+        model=model,
+        cycle=cycle,
+        args=args,
+        solver=solver,
+        tol=tol,
+        max_periods=jnp.asarray(int(max_periods)),
+        max_steps=steps,
+        factor=factor,
+        bound_cycle=bound,
+        cycle_ok=jax.lax.stop_gradient(cycle.status) == 0,
+        gradient_max_steps=int(gradient_max_steps),
+    )
