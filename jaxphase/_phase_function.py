@@ -5,6 +5,7 @@ from __future__ import annotations
 import diffrax as dfx
 import equinox as eqx
 import jax
+import jax.flatten_util
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Int, PyTree
@@ -104,30 +105,78 @@ def _run(pf: PhaseFunction, y0):
     return record, c.tconv[0]
 
 
-def _surrogate(y0, pf: PhaseFunction, t1):
-    """``theta_hat(phi_t1(y0)) - omega t1``: the linear-isochron reading of the state reached at
-    ``t1`` (a differentiable projection: one Newton step from the converged nearest phase, whose
-    derivative is the implicit-function one), minus the cycle's advance. Its derivative with
-    respect to ``y0`` and to the parameters (model, cycle, args) is the phase's, to second order
-    in the final distance to the cycle (docs/isochrons.md)."""
-    cycle = pf.cycle
-    rtol, atol = pf.tol[0], pf.tol[1]
-    center, scale = jax.lax.stop_gradient(cycle_scales(cycle))
+def _flow_end(y0, model, args, cycle, tol, max_steps, t1, adjoint):
+    """``phi_t1(y0)`` by diffrax (Dopri8), and whether the solve succeeded."""
+    _, scale = jax.lax.stop_gradient(cycle_scales(cycle))
     sol = dfx.diffeqsolve(
-        dfx.ODETerm(pf.model.vector_field),
+        dfx.ODETerm(model.vector_field),
         dfx.Dopri8(),
         0.0,
         t1,
         jax.lax.stop_gradient(cycle.period) / 64,
         y0,
-        args=pf.args,
+        args=args,
         saveat=dfx.SaveAt(t1=True),
-        stepsize_controller=dfx.PIDController(rtol=rtol, atol=atol * scale),
-        max_steps=pf.gradient_max_steps,
+        stepsize_controller=dfx.PIDController(rtol=tol[0], atol=tol[1] * scale),
+        max_steps=max_steps,
+        adjoint=adjoint,
         throw=False,
     )
-    y = sol.ys[-1]
-    theta0, _, _ = _project(*jax.lax.stop_gradient((cycle, center, scale, y[None])))
+    return sol.ys[-1], sol.result == dfx.RESULTS.successful
+
+
+def _rk_flow(y0, model, args, cycle, tol, max_steps, t1, solver):
+    """``phi_t1(y0)`` by the explicit Runge-Kutta tableau of ``solver`` with the step-size
+    control of `asymptotic_phase`'s kernel, as a plain ``lax.while_loop`` so that forward-mode
+    derivatives ride along the solve. The step sizes are not differentiated: the tangent is the
+    exact derivative of the Runge-Kutta map over the chosen steps, a consistent discretisation of
+    the variational equation. Returns ``(state, ok)``."""
+    tab = _tableau(solver)
+    order = float(solver.error_order(None))
+    _, scale = jax.lax.stop_gradient(cycle_scales(cycle))
+    rtol, atol = tol[0], tol[1]
+    field = lambda t, y: model.vector_field(t, y, args)
+    a_rows = [np.asarray(a, dtype=float) for a in tab.a_lower]
+    cs = np.asarray(tab.c, dtype=float)
+    b_sol, b_err = np.asarray(tab.b_sol, dtype=float), np.asarray(tab.b_error, dtype=float)
+
+    def combo(coefs, ks):
+        terms = [float(a) * k for a, k in zip(coefs, ks) if a != 0.0]
+        return sum(terms[1:], terms[0])
+
+    def step(s):
+        t, y, dt, n = s
+        h = jax.lax.stop_gradient(jnp.minimum(dt, t1 - t))
+        ks = [field(t, y)]
+        for j, a in enumerate(a_rows):
+            ks.append(field(t + cs[j] * h, y + h * combo(a, ks)))
+        y1 = y + h * combo(b_sol, ks)
+        err = jax.lax.stop_gradient(h * combo(b_err, ks))
+        w = atol * scale + rtol * jnp.maximum(jnp.abs(y), jnp.abs(y1))
+        errn = jax.lax.stop_gradient(jnp.max(jnp.abs(err) / w))
+        errn = jnp.where(jnp.isfinite(errn), errn, jnp.inf)
+        accept = errn <= 1.0
+        factor = 0.9 * jnp.where(errn > 0, errn, 1e-300) ** (-1.0 / order)
+        factor = jnp.where(accept, jnp.clip(factor, 1.0, 10.0), jnp.clip(factor, 0.2, 0.9))
+        last = h >= t1 - t
+        t = jnp.where(accept, jnp.where(last, t1, t + h), t)
+        return t, jnp.where(accept, y1, y), jnp.where(accept & last, dt, h * factor), n + 1
+
+    dt0 = jax.lax.stop_gradient(cycle.period) / 64
+    t, y, _, _ = jax.lax.while_loop(
+        lambda s: (s[0] < t1) & (s[3] < max_steps), step, (jnp.zeros(()), y0, dt0, 0)
+    )
+    return y, (t >= t1) & jnp.all(jnp.isfinite(y))
+
+
+def _reading(y, cycle, t1):
+    """``theta_hat(y) - omega t1``: the linear-isochron reading ``theta* + Z(theta*) . (y -
+    gamma(theta*))`` of a state near the cycle, minus the cycle's advance over ``t1``.
+    ``theta*`` is the nearest cycle phase (`_project`, not differentiated) refined by one
+    differentiable Newton step, whose derivative at the converged point is the implicit-function
+    one. Straight-line code (no loops), so its derivatives transpose."""
+    center, scale = jax.lax.stop_gradient(cycle_scales(cycle))
+    theta0, _, _ = _project(*_nograd((cycle, center, scale, y[None])))
     theta0 = jax.lax.stop_gradient(theta0)
     slopes = cycle.velocities / cycle.omega
     g, g1, g2 = hermite(cycle.states, slopes, theta0, derivatives=2)
@@ -136,14 +185,12 @@ def _surrogate(y0, pf: PhaseFunction, t1):
     f = jnp.sum(w * r * g1[0])
     fp = jnp.sum(w * g1[0] * g1[0]) + jnp.sum(w * r * g2[0])
     theta = theta0[0] - f / fp
-    est = theta + jnp.sum(cycle.prc(theta) * (y - cycle.state(theta))) - cycle.omega * t1
-    return est, sol.result == dfx.RESULTS.successful
+    return theta + jnp.sum(cycle.prc(theta) * (y - cycle.state(theta))) - cycle.omega * t1
 
 
-def _gradients(y0, pf: PhaseFunction, t1):
-    """Gradient of the phase with respect to ``y0`` and to every inexact array in ``pf``."""
-    grad = eqx.filter_grad(lambda d: _surrogate(d[0], d[1], t1)[0])
-    return grad((y0, pf))
+# Up to this many states + parameters the flow's derivative is taken in forward mode (measured on
+# Van der Pol: 10 000 state gradients in X s forward against Y s reverse).
+_FORWARD_MAX = 32
 
 
 def _dot_tangents(grads, tangents):
@@ -151,10 +198,49 @@ def _dot_tangents(grads, tangents):
     flat_t = jax.tree_util.tree_leaves(tangents, is_leaf=lambda x: x is None)
     total = jnp.zeros(())
     for g, t in zip(flat_g, flat_t, strict=True):
-        if g is None or t is None:
-            continue
-        total = total + jnp.sum(g * t)
+        if g is not None and t is not None:
+            total = total + jnp.sum(g * t)
     return total
+
+
+def _dphase(y0, pf: PhaseFunction, t1, tangents):
+    """The phase's tangent in the direction ``tangents`` of ``(y0, pf)``.
+
+    ``theta(y0) = theta_hat(phi_t1(y0)) - omega t1`` holds for the converged phase at its final
+    checkpoint time ``t1``; its derivative equals the phase's to second order in the final
+    distance to the cycle (docs/isochrons.md). The flow part (state, model, args) is a gradient
+    by one reverse-mode pass (small: n + the parameters); the cycle part a forward derivative of
+    the reading, linear in the cycle's tangent (which ``find_limit_cycle`` provides), so no
+    cycle-sized gradient is formed per state."""
+    ty0, tpf = tangents
+    cyc = _nograd(pf.cycle)
+
+    dynamic, static = eqx.partition((y0, pf.model, pf.args), eqx.is_inexact_array)
+    flat, unravel = jax.flatten_util.ravel_pytree(dynamic)
+
+    def through_flow(x, adjoint):
+        d = eqx.combine(unravel(x), static)
+        if adjoint is None:
+            y, ok = _rk_flow(d[0], d[1], d[2], cyc, pf.tol, pf.gradient_max_steps, t1, pf.solver)
+        else:
+            y, ok = _flow_end(d[0], d[1], d[2], cyc, pf.tol, pf.gradient_max_steps, t1, adjoint)
+        return _reading(y, cyc, t1), (y, ok)
+
+    # Forward mode (the tangents ride along one solve) while the state and parameters are few;
+    # reverse mode (recursive checkpointing) for many parameters.
+    if flat.size <= _FORWARD_MAX:
+        g, (y_end, ok) = jax.jacfwd(through_flow, has_aux=True)(flat, None)
+    else:
+        g, (y_end, ok) = jax.grad(through_flow, has_aux=True)(
+            flat, dfx.RecursiveCheckpointAdjoint()
+        )
+    g = eqx.combine(unravel(g), static)
+    total = _dot_tangents(g, (ty0, tpf.model, tpf.args))
+    if any(t is not None for t in jax.tree_util.tree_leaves(tpf.cycle)):
+        y_end = jax.lax.stop_gradient(y_end)
+        _, dc = eqx.filter_jvp(lambda c: _reading(y_end, c, t1), (pf.cycle,), (tpf.cycle,))
+        total = total + dc
+    return jnp.where(ok, total, jnp.nan)
 
 
 @eqx.filter_custom_jvp
@@ -168,8 +254,7 @@ def _phase_record_jvp(primals, tangents):
     y0, pf = primals
     record, t1 = _run(pf, y0)
     out = jnp.stack([record[0], record[1].astype(float), *record[2:]])
-    grads = _gradients(y0, pf, t1)
-    dphase = _dot_tangents(grads, tangents)
+    dphase = _dphase(y0, pf, t1, tangents)
     dphase = jnp.where(record[1] == PhaseStatus.CONVERGED, dphase, jnp.nan)
     return out, jnp.zeros_like(out).at[0].set(dphase)
 
