@@ -546,6 +546,11 @@ def _failed_cycle(shapes, z0, code):
     )
 
 
+def _nograd(tree):
+    dynamic, static = eqx.partition(tree, eqx.is_array)
+    return eqx.combine(jax.lax.stop_gradient(dynamic), static)
+
+
 def _shoot_newton(
     model,
     z0,
@@ -564,7 +569,7 @@ def _shoot_newton(
     n = model.n
     y_g, T_g = z0[:n], z0[n]
 
-    def residual(z, model):
+    def residual(z, model, adjoint=dfx.DirectAdjoint()):
         y, T = z[:n], z[n]
         # Non-finite or non-positive iterates are not integrated (a NaN state inside an
         # implicit solver's linear solve raises; a negative T integrates a contracting cycle
@@ -579,7 +584,7 @@ def _shoot_newton(
             rtol,
             atol,
             max_steps,
-            dfx.DirectAdjoint(),
+            adjoint,
         )
         r = jnp.concatenate([yT - y, phase_condition.g(model, y, args)[None]]) / floor
         return jnp.where(bad, jnp.nan, r), res
@@ -597,18 +602,32 @@ def _shoot_newton(
         )
     )
 
+    model_nd = _nograd(model)
     sol = optx.root_find(
         residual,
         optx.Newton(rtol=newton_tol, atol=newton_tol, linear_solver=lx.LU()),
-        z0,
-        args=model,
+        jax.lax.stop_gradient(z0),
+        args=model_nd,
         has_aux=True,
         max_steps=40,
         throw=False,
     )
     newton_ok = sol.result == optx.RESULTS.successful
     newton_code = _solve_code(sol.aux)
-    y_n, T_n = sol.value[:n], sol.value[n]
+    # The derivative of (y, T) with respect to the parameters by the implicit function theorem,
+    # as one Newton correction with a frozen Jacobian, z* - J^-1 (r(z*, p) - r(z*, p0)): zero in
+    # value, -J^-1 dr/dp in derivative. Not optimistix's implicit adjoint: reverse mode through
+    # it transposes DirectAdjoint's forward-mode solve, which is wrong for parameters of the
+    # vector field in diffrax 0.7.2 (Stuart-Landau, d period / d c: 3.71745 against the exact
+    # 3.71786; measured in tests/test_phase_function.py). The residual's parameter derivative
+    # here comes by recursive checkpointing, which is right.
+    z_n = jax.lax.stop_gradient(sol.value)
+    safe_z = jnp.where(jnp.all(jnp.isfinite(z_n)) & (z_n[n] > 0), z_n, jax.lax.stop_gradient(z0))
+    jac = jax.jacfwd(lambda z: residual(z, model_nd, dfx.ForwardMode())[0])(safe_z)
+    r_p = residual(safe_z, model, dfx.RecursiveCheckpointAdjoint())[0]
+    dz = jnp.linalg.solve(jac, r_p - jax.lax.stop_gradient(r_p))
+    z_n = z_n - jnp.where(jnp.all(jnp.isfinite(jax.lax.stop_gradient(dz))), dz, 0.0)
+    y_n, T_n = z_n[:n], z_n[n]
     finite = jnp.all(jnp.isfinite(sol.value)) & (T_n > 0)
     # Every later solve starts from finite values (the guess where Newton failed), so that a
     # failure is a status, never a NaN inside a solver.

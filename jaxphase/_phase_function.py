@@ -240,7 +240,7 @@ def _dphase(y0, pf: PhaseFunction, t1, tangents):
         y_end = jax.lax.stop_gradient(y_end)
         _, dc = eqx.filter_jvp(lambda c: _reading(y_end, c, t1), (pf.cycle,), (tpf.cycle,))
         total = total + dc
-    return jnp.where(ok, total, jnp.nan)
+    return total, ok
 
 
 @eqx.filter_custom_jvp
@@ -254,8 +254,9 @@ def _phase_record_jvp(primals, tangents):
     y0, pf = primals
     record, t1 = _run(pf, y0)
     out = jnp.stack([record[0], record[1].astype(float), *record[2:]])
-    dphase = _dphase(y0, pf, t1, tangents)
-    dphase = jnp.where(record[1] == PhaseStatus.CONVERGED, dphase, jnp.nan)
+    dphase, ok = _dphase(y0, pf, t1, tangents)
+    # A factor, not a select: a NaN offset would vanish when reverse mode transposes the rule.
+    dphase = dphase * jnp.where(ok & (record[1] == PhaseStatus.CONVERGED), 1.0, jnp.nan)
     return out, jnp.zeros_like(out).at[0].set(dphase)
 
 

@@ -49,13 +49,23 @@ def test_stuart_landau_closed_form(omega, c):
     assert float(cycle.normalisation_error) < 1e-8
 
 
-def test_period_gradient_matches_finite_differences():
-    period = lambda mu: jp.find_limit_cycle(jp.VanDerPol(mu=mu)).period
-    g = float(jax.grad(period)(1.0))
-    h = 1e-4
-    fd = (float(period(1.0 + h)) - float(period(1.0 - h))) / (2 * h)
-    # Central differences have O(h^2) ~ 1e-8 truncation error; shooting noise ~1e-11 / h.
-    assert abs(g - fd) < 1e-6 * abs(fd)
+def test_cycle_gradient_stuart_landau_closed_form():
+    """d/dc of the Stuart-Landau cycle (omega = 2, c = 0.7): the period 2 pi / (omega - c) has
+    derivative 2 pi / (omega - c)^2; the samples (cos, sin) do not move; Z = (-sin - c cos,
+    cos - c sin) has derivative (-cos, -sin). Before the implicit derivative was taken by
+    recursive checkpointing (optimistix's transposed DirectAdjoint), d period / d c was off by
+    1.1e-4 relative and d Z / d c by 1.2e-4."""
+    k = 1000
+    th = 2 * np.pi * k / 8192
+
+    def parts(c):
+        cycle = jp.find_limit_cycle(jp.StuartLandau(omega=2.0, c=c))
+        return jnp.stack([cycle.period, cycle.Z[k, 0], cycle.Z[k, 1], cycle.states[k, 0]])
+
+    g = np.asarray(jax.jacrev(parts)(0.7))
+    exact = np.array([2 * np.pi / 1.3**2, -np.cos(th), -np.sin(th), 0.0])
+    # Limited by the 1e-12 solves (and Z's adjoint solve, ~1e-8).
+    np.testing.assert_allclose(g, exact, rtol=1e-7, atol=1e-8)
 
 
 def test_user_function_route():
