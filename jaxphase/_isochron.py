@@ -42,6 +42,10 @@ class PhaseMap(eqx.Module):
         status: `PhaseStatus` codes, shape ``(ny, nx)``.
         labels: names of the two axes (e.g. ``("x", "v")``).
         meta: JSON-able settings (model, parameters, period, tolerances, timing).
+        gradient: with ``isochron_map(..., gradient=True)``, the gradient of the phase with
+            respect to the whole state at each grid point, shape ``(ny, nx, n)``, in rad per
+            unit of each state component (on the cycle it is the iPRC ``Z``); NaN where
+            ``status`` is not ``CONVERGED``. ``None`` otherwise.
     """
 
     x: Float[Array, " nx"]
@@ -50,6 +54,7 @@ class PhaseMap(eqx.Module):
     status: Int[Array, "ny nx"]
     labels: tuple[str, str] = ("x", "y")
     meta: dict = eqx.field(default_factory=dict)
+    gradient: Float[Array, "ny nx n"] | None = None
 
     def __check_init__(self):
         ny, nx = np.shape(self.y)[0], np.shape(self.x)[0]
@@ -57,6 +62,11 @@ class PhaseMap(eqx.Module):
             raise ValueError(
                 f"phase and status must have shape (ny, nx) = {(ny, nx)}, got "
                 f"{np.shape(self.phase)} and {np.shape(self.status)}"
+            )
+        if self.gradient is not None and np.shape(self.gradient)[:2] != (ny, nx):
+            raise ValueError(
+                f"gradient must have shape (ny, nx, n) = {(ny, nx)} + (n,), got "
+                f"{np.shape(self.gradient)}"
             )
 
     def isochrons(self, levels: int | Sequence[float] = 10) -> dict[float, list[np.ndarray]]:
@@ -96,6 +106,7 @@ class PhaseMap(eqx.Module):
             status=np.asarray(self.status),
             labels=np.asarray(self.labels),
             meta=np.asarray(json.dumps(self.meta)),
+            **({} if self.gradient is None else {"gradient": np.asarray(self.gradient)}),
         )
 
     @classmethod
@@ -116,6 +127,7 @@ class PhaseMap(eqx.Module):
                 if missing:
                     raise bad(f"missing array(s) {', '.join(sorted(missing))}")
                 a = {k: d[k] for k in need}
+                gradient = d["gradient"] if "gradient" in d.files else None
         except ValueError as e:
             if str(e).startswith(path):
                 raise
@@ -149,6 +161,11 @@ class PhaseMap(eqx.Module):
             raise bad("meta is not JSON") from None
         if not isinstance(meta, dict):
             raise bad("meta is not a JSON object")
+        if gradient is not None:
+            if gradient.ndim != 3 or gradient.shape[:2] != phase.shape:
+                raise bad(f"gradient must have shape (ny, nx, n), got {gradient.shape}")
+            if np.any(np.isfinite(gradient).any(axis=2) & (status != PhaseStatus.CONVERGED)):
+                raise bad("gradient must be NaN where status is not CONVERGED")
         return cls(
             x=jnp.asarray(x),
             y=jnp.asarray(y),
@@ -156,6 +173,7 @@ class PhaseMap(eqx.Module):
             status=jnp.asarray(status),
             labels=tuple(str(s) for s in labels),
             meta=meta,
+            gradient=None if gradient is None else jnp.asarray(gradient),
         )
 
     def check_cycle(self, cycle) -> None:
@@ -247,6 +265,7 @@ def isochron_map(
     progress: bool = True,
     processes: bool | None = None,
     gather_timeout: float | None = None,
+    gradient: bool = False,
     **phase_kwargs,
 ) -> PhaseMap:
     """Asymptotic phase over a uniform 2-D grid of initial conditions.
@@ -279,6 +298,11 @@ def isochron_map(
             also resumes from the chunks any process finished. See ``docs/scaling.md``.
         gather_timeout: seconds a process that finished its chunks waits for the others
             before the all-gather (default 24 h, or ``$JAXPHASE_GATHER_TIMEOUT``).
+        gradient: also compute ``PhaseMap.gradient``, the phase's gradient with respect to the
+            state at every grid point (`phase_function`'s implicit derivative; ~1.5 s per 10 000
+            points on 2 cores after compilation). It is a second pass over the grid, after the
+            phases, in chunks of ``chunk_size`` (not checkpointed); its phases are checked
+            against the map's. `jaxphase.plot.phase_sensitivity` draws ``|grad theta|``.
         phase_kwargs: passed to [`jaxphase.asymptotic_phase`][] (``rtol``, ``phase_tol``,
             ``devices="all"`` to shard each chunk over this process's devices, ...).
 
@@ -343,6 +367,12 @@ def isochron_map(
         gather_timeout=gather_timeout,
     )
     elapsed = time.perf_counter() - t_start
+    grad_field = None
+    if gradient:
+        t_grad = time.perf_counter()
+        grad_field = _gradient_field(model, cycle, pts, phase, status, size, phase_kwargs)
+        grad_field = grad_field.reshape(ny, nx, model.n)
+        grad_seconds = time.perf_counter() - t_grad
     names = model.state_names
     meta = {
         **cycle_meta(model, cycle),
@@ -356,6 +386,8 @@ def isochron_map(
         "chunks": info,
         "fingerprint": key,
     }
+    if gradient:
+        meta["gradient_seconds"] = grad_seconds
     return PhaseMap(
         x=jnp.asarray(xs),
         y=jnp.asarray(ys),
@@ -363,7 +395,51 @@ def isochron_map(
         status=jnp.asarray(status.reshape(ny, nx)),
         labels=(names[axes[0]], names[axes[1]]),
         meta=meta,
+        gradient=None if grad_field is None else jnp.asarray(grad_field),
     )
+
+
+# The settings of `asymptotic_phase` that `phase_function` takes too.
+_PHASE_FUNCTION_KEYS = (
+    "args",
+    "solver",
+    "rtol",
+    "atol",
+    "phase_tol",
+    "max_periods",
+    "escape_radius",
+    "max_steps",
+)
+
+
+def _gradient_field(model, cycle, pts, phase, status, size, phase_kwargs):
+    """``d phase / d state`` at ``pts`` (N, n) in chunks of ``size``, by `phase_function`; NaN
+    where the map's status is not CONVERGED or where the phase function's value disagrees
+    with the map's (it runs the same kernel: they agree to round-off)."""
+    from ._phase_function import phase_function
+
+    f = phase_function(
+        model, cycle, **{k: v for k, v in phase_kwargs.items() if k in _PHASE_FUNCTION_KEYS}
+    )
+    value_and_grad = _value_and_grad_batch
+    out = np.full(pts.shape, np.nan)
+    pad = np.asarray(cycle.y0)
+    for a in range(0, pts.shape[0], size):
+        chunk = pts[a : a + size]
+        m = chunk.shape[0]
+        if m < size:
+            chunk = np.concatenate([chunk, np.broadcast_to(pad, (size - m, model.n))])
+        val, g = value_and_grad(f, jnp.asarray(chunk))
+        val, g = np.asarray(val)[:m], np.asarray(g)[:m]
+        agree = np.abs(np.angle(np.exp(1j * (val - phase[a : a + m])))) < 1e-9
+        ok = (status[a : a + m] == PhaseStatus.CONVERGED) & agree
+        out[a : a + m] = np.where(ok[:, None], g, np.nan)
+    return out
+
+
+@eqx.filter_jit
+def _value_and_grad_batch(f, ys):
+    return jax.vmap(jax.value_and_grad(lambda y: f(y)[0]))(ys)
 
 
 @eqx.filter_jit

@@ -153,3 +153,25 @@ def test_bad_input_is_named(vdp_f):
         jp.phase_function(model, cycle, rtol=-1.0)
     with pytest.raises(ValueError, match="max_periods"):
         jp.phase_function(model, cycle, max_periods=1)
+
+
+def test_isochron_map_gradient_field(vdp, tmp_path):
+    model, cycle = vdp
+    pm = jp.isochron_map(model, cycle, (-3, 3), (-3, 3), (7, 6), gradient=True, progress=False)
+    assert pm.gradient.shape == (6, 7, 2)
+    ok = np.asarray(pm.status) == jp.PhaseStatus.CONVERGED
+    g = np.asarray(pm.gradient)
+    assert np.all(np.isfinite(g[ok])) and np.all(np.isnan(g[~ok]))
+    # The field is phase_function's derivative at the grid points: spot-check three of them
+    # against finite differences of asymptotic_phase.
+    for i, j in [(0, 0), (2, 3), (5, 6)]:
+        y = np.array([float(pm.x[j]), float(pm.y[i])])
+        fd = _fd_gradient(model, cycle, y)
+        assert np.linalg.norm(g[i, j] - fd) < 1e-6 * np.linalg.norm(fd)
+    pm.save(tmp_path / "m.npz")
+    back = jp.PhaseMap.load(tmp_path / "m.npz")
+    np.testing.assert_array_equal(np.asarray(back.gradient), g)
+    fig = jp.plot.phase_sensitivity(back, cycle, path=tmp_path / "s.png")
+    assert (tmp_path / "s.png").stat().st_size > 10_000 and fig is not None
+    with pytest.raises(ValueError, match="gradient=True"):
+        jp.plot.phase_sensitivity(jp.isochron_map(model, cycle, (0, 1), (0, 1), 2, progress=False))

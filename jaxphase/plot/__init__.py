@@ -13,6 +13,7 @@ from ._nonsmooth import eta_response_plot as eta_response_plot
 from ._nonsmooth import smoothing_convergence_plot as smoothing_convergence_plot
 from ._nonsmooth import stick_slip_trajectories as stick_slip_trajectories
 from ._phase_maps import phase_map as phase_map
+from ._phase_maps import phase_sensitivity as phase_sensitivity
 from ._phase_maps import phase_surface as phase_surface
 from ._phase_maps import time_histories as time_histories
 from ._prc import finite_prc_surface as finite_prc_surface

@@ -126,7 +126,6 @@ def phase_map(
         >>> jp.plot.phase_map(pm, cycle, path="vdp.png")            # cyclic map
         >>> jp.plot.phase_map(pm, cycle, cmap="jet", path="fig5.png")  # the paper's colours
     """
-    import matplotlib.patches as mpatches
     import matplotlib.patheffects as pe
 
     if cycle is not None and hasattr(pm, "check_cycle"):
@@ -148,31 +147,7 @@ def phase_map(
     )
     handles = []
     bad = ~np.isfinite(ph)
-    if bad.any():
-        ax.pcolormesh(
-            x,
-            y,
-            np.ma.masked_where(~bad, np.ones_like(ph)),
-            cmap="Greys",
-            vmin=0,
-            vmax=1.0 / 0.6,  # -> grey 0.6, FAILED_STYLE's face colour
-            shading="nearest",
-            rasterized=True,
-        )
-        # Hatching over the failed cells (contourf of the 0/1 mask at the cell edges), so they
-        # read as "no data" in any colour map and in greyscale print.
-        xe, ye = _edges(x), _edges(y)
-        mask = np.pad(bad.astype(float), 1)
-        with _hatch_colour(FAILED_STYLE["edgecolor"]):
-            ax.contourf(
-                np.r_[xe[0], 0.5 * (xe[:-1] + xe[1:]), xe[-1]],
-                np.r_[ye[0], 0.5 * (ye[:-1] + ye[1:]), ye[-1]],
-                mask,
-                levels=[0.5, 1.5],
-                colors="none",
-                hatches=[FAILED_STYLE["hatch"]],
-            )
-        handles.append(mpatches.Patch(**FAILED_STYLE, label=_failed_label(pm, bad)))
+    _draw_failed(ax, pm, x, y, bad, handles)
     # Thin halos keep the lines readable over both the light and the dark parts of the map.
     light = [pe.Stroke(linewidth=2.2, foreground="w", alpha=0.7), pe.Normal()]
     dark = [pe.Stroke(linewidth=3.6, foreground="k"), pe.Normal()]
@@ -193,22 +168,7 @@ def phase_map(
                     ln.set_label("backward-integrated isochrons")
                     handles.append(ln)
                 first = False
-    if cycle is not None:
-        ax0, ax1 = pm.meta.get("axes", [0, 1])
-        st = np.asarray(cycle.states)
-        (ln,) = ax.plot(
-            np.r_[st[:, ax0], st[0, ax0]],
-            np.r_[st[:, ax1], st[0, ax1]],
-            color="w",
-            lw=2.0,
-            path_effects=dark,
-            label="limit cycle Γ",
-        )
-        handles.append(ln)
-        if show_zero:
-            y0 = np.asarray(cycle.y0)
-            (ln,) = ax.plot(y0[ax0], y0[ax1], "o", ms=8, mfc="red", mec="k", label="phase zero")
-            handles.append(ln)
+    _draw_cycle(ax, pm, cycle, show_zero, handles)
     ax.set_xlim(x[0], x[-1])
     ax.set_ylim(y[0], y[-1])
     xlabel, ylabel = _axis_labels(pm, units)
@@ -227,6 +187,122 @@ def phase_map(
             frameon=False,
         )
     return savefig(fig, path)
+
+
+def phase_sensitivity(pm, cycle=None, *, ax=None, path=None, title=None, cmap="magma", units=None):
+    """Where the oscillator is most easily reset: ``log10 |grad theta|`` over the map.
+
+    ``|grad theta|`` is the length of the phase gradient's two in-plane components (the map's
+    two axes, ``d theta / d x_a`` and ``d theta / d x_b``), in rad per unit of the axes' states
+    (``PhaseMap.gradient``, from ``isochron_map(..., gradient=True)``). It is the phase shift per
+    unit kick in the most effective in-plane direction: large near the phaseless set (an unstable
+    focus, where all isochrons meet) and along thin bundles of isochrons, ``|Z|`` on the cycle.
+    Where the two axes have different units the length mixes them; read it per axis from
+    ``pm.gradient`` then.
+
+    Example:
+        >>> pm = jp.isochron_map(model, cycle, (-3, 3), (-3, 3), 200, gradient=True)
+        >>> jp.plot.phase_sensitivity(pm, cycle, path="sensitivity.png")
+    """
+    if pm.gradient is None:
+        raise ValueError(
+            "this PhaseMap has no gradient: compute it with isochron_map(..., gradient=True)"
+        )
+    if cycle is not None and hasattr(pm, "check_cycle"):
+        pm.check_cycle(cycle)
+    if ax is None:
+        fig, ax = new_figure(figsize=(6.4, 6.0))
+    else:
+        fig = ax.figure
+    x, y = np.asarray(pm.x), np.asarray(pm.y)
+    ax0, ax1 = pm.meta.get("axes", [0, 1])
+    g = np.asarray(pm.gradient)
+    norm = np.hypot(g[..., ax0], g[..., ax1])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        val = np.log10(norm)
+    ok = np.isfinite(val)
+    mesh = ax.pcolormesh(
+        x, y, np.ma.masked_invalid(val), cmap=cmap, shading="nearest", rasterized=True
+    )
+    handles = []
+    _draw_failed(ax, pm, x, y, ~ok, handles)
+    _draw_cycle(ax, pm, cycle, True, handles)
+    ax.set_xlim(x[0], x[-1])
+    ax.set_ylim(y[0], y[-1])
+    xlabel, ylabel = _axis_labels(pm, units)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    lo, hi = (np.nanmin(val[ok]), np.nanmax(val[ok])) if ok.any() else (np.nan, np.nan)
+    extra = f"|∇θ| from {10**lo:.2g} to {10**hi:.2g} rad per unit" if ok.any() else ""
+    ax.set_title(title or _title(pm, "Phase sensitivity", extra))
+    cb = fig.colorbar(mesh, ax=ax, shrink=0.9)
+    cb.set_label("log10 |∇θ|  [rad per unit state]")
+    if handles:
+        ax.legend(
+            handles=handles,
+            loc="upper center",
+            bbox_to_anchor=(0.5, -0.12),
+            ncols=_legend_columns([h.get_label() for h in handles]),
+            fontsize=8,
+            frameon=False,
+        )
+    return savefig(fig, path)
+
+
+def _draw_failed(ax, pm, x, y, bad, handles):
+    """Points without a phase: grey and cross-hatched, counted by status in the legend."""
+    import matplotlib.patches as mpatches
+
+    if not bad.any():
+        return
+    ax.pcolormesh(
+        x,
+        y,
+        np.ma.masked_where(~bad, np.ones(bad.shape)),
+        cmap="Greys",
+        vmin=0,
+        vmax=1.0 / 0.6,  # -> grey 0.6, FAILED_STYLE's face colour
+        shading="nearest",
+        rasterized=True,
+    )
+    # Hatching over the failed cells (contourf of the 0/1 mask at the cell edges), so they
+    # read as "no data" in any colour map and in greyscale print.
+    xe, ye = _edges(x), _edges(y)
+    mask = np.pad(bad.astype(float), 1)
+    with _hatch_colour(FAILED_STYLE["edgecolor"]):
+        ax.contourf(
+            np.r_[xe[0], 0.5 * (xe[:-1] + xe[1:]), xe[-1]],
+            np.r_[ye[0], 0.5 * (ye[:-1] + ye[1:]), ye[-1]],
+            mask,
+            levels=[0.5, 1.5],
+            colors="none",
+            hatches=[FAILED_STYLE["hatch"]],
+        )
+    handles.append(mpatches.Patch(**FAILED_STYLE, label=_failed_label(pm, bad)))
+
+
+def _draw_cycle(ax, pm, cycle, show_zero, handles):
+    """The cycle as a white line (dark halo), its phase zero as a red dot."""
+    import matplotlib.patheffects as pe
+
+    dark = [pe.Stroke(linewidth=3.6, foreground="k"), pe.Normal()]
+    if cycle is None:
+        return
+    ax0, ax1 = pm.meta.get("axes", [0, 1])
+    st = np.asarray(cycle.states)
+    (ln,) = ax.plot(
+        np.r_[st[:, ax0], st[0, ax0]],
+        np.r_[st[:, ax1], st[0, ax1]],
+        color="w",
+        lw=2.0,
+        path_effects=dark,
+        label="limit cycle Γ",
+    )
+    handles.append(ln)
+    if show_zero:
+        y0 = np.asarray(cycle.y0)
+        (ln,) = ax.plot(y0[ax0], y0[ax1], "o", ms=8, mfc="red", mec="k", label="phase zero")
+        handles.append(ln)
 
 
 def _legend_columns(labels) -> int:
