@@ -188,8 +188,10 @@ def _reading(y, cycle, t1):
     return theta + jnp.sum(cycle.prc(theta) * (y - cycle.state(theta))) - cycle.omega * t1
 
 
-# Up to this many states + parameters the flow's derivative is taken in forward mode (measured on
-# Van der Pol: 10 000 state gradients in X s forward against Y s reverse).
+# Up to this many states + parameters the flow's derivative is taken in forward mode through the
+# kernel's own Runge-Kutta step; beyond, in reverse mode through diffrax. Measured on Van der Pol,
+# 10 000 state gradients on 2 shared cores: 1.5 s forward, 9.2 s reverse through diffrax (and
+# 10.4 s forward through diffrax's ForwardMode: diffrax's per-step cost, not the mode, dominates).
 _FORWARD_MAX = 32
 
 

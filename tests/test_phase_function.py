@@ -175,3 +175,21 @@ def test_isochron_map_gradient_field(vdp, tmp_path):
     assert (tmp_path / "s.png").stat().st_size > 10_000 and fig is not None
     with pytest.raises(ValueError, match="gradient=True"):
         jp.plot.phase_sensitivity(jp.isochron_map(model, cycle, (0, 1), (0, 1), 2, progress=False))
+
+
+@pytest.mark.slow
+def test_vmap_over_parameters_matches_asymptotic_phase():
+    y0 = jnp.array([0.5, 0.5])
+    mus = jnp.array([0.8, 1.0, 1.3])
+
+    def phase(mu):
+        model = jp.VanDerPol(mu=mu)
+        return jp.phase_function(model, jp.find_limit_cycle(model))(y0)
+
+    ph, st = jax.vmap(phase)(mus)
+    assert np.all(np.asarray(st) == jp.PhaseStatus.CONVERGED)
+    for mu, p in zip(mus, np.asarray(ph)):
+        model = jp.VanDerPol(mu=float(mu))
+        ref = jp.asymptotic_phase(model, jp.find_limit_cycle(model), y0[None]).phase[0]
+        # Cycles found under vmap and alone differ by the shooting's tolerance (~1e-12).
+        assert abs(_wrap(p - float(ref))) < 1e-9
