@@ -13,6 +13,7 @@ import numpy as np
 import optimistix as optx
 from jaxtyping import Array, ArrayLike, Float, Int, PyTree
 
+from ._hostchecks import no_host_checks
 from ._integrate import solve
 from ._interp import TWO_PI, hermite, periodic_slopes
 from ._models.base import AbstractOscillator
@@ -705,8 +706,8 @@ def _shoot_newton(
     )
 
 
-_guess_jit = eqx.filter_jit(_initial_guess)
-_shoot_jit = eqx.filter_jit(_shoot)
+_guess_jit = eqx.filter_jit(no_host_checks(_initial_guess))
+_shoot_jit = eqx.filter_jit(no_host_checks(_shoot))
 
 
 def find_limit_cycle(

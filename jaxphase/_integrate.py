@@ -9,6 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float, PyTree
 
+from ._hostchecks import no_host_checks
 from ._models.base import AbstractOscillator
 
 
@@ -96,6 +97,7 @@ def simulate(
     flat = y0.reshape(-1, model.n)
 
     @eqx.filter_jit
+    @no_host_checks
     def run(model, flat, ts):
         def one(y):
             return solve(

@@ -25,6 +25,7 @@ from ._checkpoint import (
 from ._cycle import LimitCycle
 from ._distributed import process_split
 from ._files import save_npz
+from ._hostchecks import no_host_checks
 from ._interp import TWO_PI
 from ._models.base import AbstractOscillator
 from ._models.labels import model_label, state_units
@@ -367,6 +368,7 @@ def isochron_map(
 
 
 @eqx.filter_jit
+@no_host_checks
 def _backward_kernel(model, cycle, thetas, s, periods, lo, hi, args, rtol, atol, max_steps):
     T = cycle.period
     p = cycle.state(thetas)  # (P, 2)
@@ -388,7 +390,9 @@ def _backward_kernel(model, cycle, thetas, s, periods, lo, hi, args, rtol, atol,
     def phase_of(q):
         # One period forward shrinks the distance by the Floquet multiplier, so the linear
         # isochron estimate there is accurate to O((rho s)^2).
-        y = dfx.diffeqsolve(
+        # throw=False (throw=True is a host callback, which keeps the kernel out of the
+        # persistent compilation cache): a failed solve gives NaN, and a NaN point is not drawn.
+        sol = dfx.diffeqsolve(
             dfx.ODETerm(vf),
             dfx.Dopri8(),
             0.0,
@@ -397,9 +401,10 @@ def _backward_kernel(model, cycle, thetas, s, periods, lo, hi, args, rtol, atol,
             q,
             stepsize_controller=controller,
             max_steps=max_steps,
-        ).ys[-1]
-        th, _ = phase_estimate(cycle, y)
-        return th
+            throw=False,
+        )
+        th, _ = phase_estimate(cycle, sol.ys[-1])
+        return jnp.where(sol.result == dfx.RESULTS.successful, th, jnp.nan)
 
     def correct(q, _):
         d = jnp.mod(phase_of(q) - target + jnp.pi, TWO_PI) - jnp.pi

@@ -20,6 +20,7 @@ from ._cycle import (
     find_limit_cycle,
     stiff_solver,
 )
+from ._hostchecks import no_host_checks
 from ._models.base import AbstractOscillator, ODEOscillator
 from ._status import CycleStatus
 
@@ -119,6 +120,7 @@ def _parameter_keys(model, names):
 
 
 @eqx.filter_jit
+@no_host_checks
 def _sweep(
     model,
     names,

@@ -10,6 +10,7 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Int, PyTree
 
 from .._cycle import LimitCycle
+from .._hostchecks import no_host_checks
 from .._status import CYCLE_MESSAGES, CycleStatus
 from .base import AbstractForcedOscillator
 from .integrate import OK, piecewise_solve
@@ -75,6 +76,7 @@ def _settings(args, solver, rtol, atol, max_steps, max_crossings):
 
 
 @eqx.filter_jit
+@no_host_checks
 def stroboscopic_map(
     model: AbstractForcedOscillator,
     y: Float[Array, " n"],
@@ -113,6 +115,7 @@ def stroboscopic_map(
 
 
 @eqx.filter_jit
+@no_host_checks
 def _transient(model, y0, t0, num_periods, keep, settings):
     T_f = model.forcing_period
 
@@ -127,6 +130,7 @@ def _transient(model, y0, t0, num_periods, keep, settings):
 
 
 @eqx.filter_jit
+@no_host_checks
 def _newton(model, y, t0, m, tol, max_iter, settings):
     T = m * model.forcing_period
     n = y.shape[0]
@@ -154,6 +158,7 @@ def _newton(model, y, t0, m, tol, max_iter, settings):
 
 
 @eqx.filter_jit
+@no_host_checks
 def _sample(model, y, t0, T, num_points, settings):
     ts = t0 + jnp.arange(num_points) * (T / num_points)
     sol, ys = piecewise_solve(model, y, t0, t0 + T, saveat_ts=ts, **settings)

@@ -10,6 +10,7 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Int, PyTree
 
 from .._cycle import LimitCycle
+from .._hostchecks import no_host_checks
 from .._interp import TWO_PI, hermite
 from .._phase import AsymptoticPhase
 from .._sharding import DevicesLike, put_batch, resolve_devices
@@ -37,6 +38,7 @@ def _multiple(model, cycle) -> int:
 
 
 @eqx.filter_jit
+@no_host_checks
 def _rounds(model, cycle, y, status, t0, m, max_rounds, capture, escape_radius, settings):
     T_f = model.forcing_period
     # m is traced (one compile for every period multiple): pad the copies to _MAX_COPIES and
@@ -240,6 +242,7 @@ def forced_asymptotic_phase(
 
 
 @eqx.filter_jit
+@no_host_checks
 def response_phase(
     cycle: LimitCycle,
     ts: Float[ArrayLike, " K"],
@@ -383,6 +386,7 @@ def reset_response(
 
 
 @eqx.filter_jit
+@no_host_checks
 def _reset(model, orbit, t_reset, factor, component, num_cycles, per_cycle, settings):
     cycle = orbit.cycle
     T_f = model.forcing_period

@@ -11,6 +11,7 @@ import optimistix as optx
 from jaxtyping import Array, Float, Int
 
 from .._cycle import AbstractPhaseCondition, LimitCycle, MaximumOf
+from .._hostchecks import no_host_checks
 from .._interp import TWO_PI, hermite, linear
 from .belt_friction import BeltFriction
 from .events import HybridStatus, hybrid_simulate, slip_segment
@@ -205,6 +206,7 @@ def _chain(model, y_start, sides, durs, n_arcs, max_steps, adjoint=None):
 
 
 @eqx.filter_jit
+@no_host_checks
 def hybrid_period(
     model: BeltFriction, *, rtol: float = 1e-12, atol: float = 1e-12, max_steps: int = 4096
 ) -> Float[Array, ""]:
@@ -277,6 +279,7 @@ def _adjoint_arc(model, y_end, z_end, side, dur, t_query, rtol, atol, max_steps)
 
 
 @eqx.filter_jit
+@no_host_checks
 def _build(model, phase_shift, num_points, rtol, atol, max_steps):
     v = model.v
     y_rel = jnp.stack([model.x_release, v])

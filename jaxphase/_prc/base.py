@@ -11,6 +11,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float, Int, PyTree
 
 from .._cycle import LimitCycle
+from .._hostchecks import no_host_checks
 from .._interp import TWO_PI, hermite
 from .._models.base import AbstractOscillator
 from .._sharding import DevicesLike, resolve_devices, shard_batch
@@ -139,6 +140,7 @@ def normalisation_residual(model, cycle, theta, Z, ok, args):
 
 
 @eqx.filter_jit
+@no_host_checks
 def _phase_response(model, cycle, method, num_points, args, place=None):
     theta = jnp.arange(num_points) * (TWO_PI / num_points)
     # Methods return (Z, status, residual) or, with their own error estimate, a fourth entry.

@@ -11,6 +11,7 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Int, PyTree
 
 from .._cycle import LimitCycle
+from .._hostchecks import no_host_checks
 from .._interp import TWO_PI
 from .._models.base import AbstractOscillator
 from .._phase import asymptotic_phase
@@ -163,6 +164,7 @@ def finite_phase_response(
 
 
 @eqx.filter_jit
+@no_host_checks
 def _perturb(perturbation, base, amps):
     per_amp = jax.vmap(perturbation, in_axes=(None, 0))
     return jax.vmap(per_amp, in_axes=(0, None))(base, amps)

@@ -11,6 +11,7 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Float, PyTree
 
 from .._cycle import LimitCycle
+from .._hostchecks import no_host_checks
 from .._interp import TWO_PI
 from .._models.base import AbstractOscillator, check_param, param
 from .base import PRC
@@ -208,6 +209,7 @@ def interaction_function(
 
 
 @eqx.filter_jit
+@no_host_checks
 def _interaction(cycle, prc, coupling):
     theta = prc.theta
     m = theta.shape[0]

@@ -15,6 +15,7 @@ import jax
 import jax.numpy as jnp
 import jax.random as jr
 
+from .._hostchecks import no_host_checks
 from .._sharding import shard_batch
 
 
@@ -42,6 +43,7 @@ def chunk_noise(keys, c, chunk_len, m, dt):
 
 
 @eqx.filter_jit
+@no_host_checks
 def run_engine(
     model,
     sections,
@@ -176,6 +178,7 @@ def run_engine_on(place, *engine_args) -> EngineOutput:
 
 
 @eqx.filter_jit
+@no_host_checks
 def _sharded_engine(place, batched, rep, chunk_len, max_store, max_strobe):
     def fn(b, r):
         model, sections, scheme, *traced = r
@@ -185,6 +188,7 @@ def _sharded_engine(place, batched, rep, chunk_len, max_store, max_strobe):
 
 
 @eqx.filter_jit
+@no_host_checks
 def run_paths(
     model, scheme, y0, keys, dt, t0, args, num_chunks: int, chunk_len: int, save_every: int
 ):

@@ -11,6 +11,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, PRNGKeyArray, PyTree
 
+from .._hostchecks import no_host_checks
 from .noise import AbstractNoisyOscillator
 
 _DEFAULT_SOLVER = dfx.SRA1()
@@ -76,6 +77,7 @@ def sample_paths_diffrax(
     keys = jax.random.split(key, num_paths)
 
     @eqx.filter_jit
+    @no_host_checks
     def run(model, keys):
         def one(k):
             k_init, k_bm = jax.random.split(k)

@@ -28,6 +28,7 @@ import numpy as np
 import optax
 from jaxtyping import Array, ArrayLike, Float
 
+from .._hostchecks import no_host_checks
 from .._models.base import check_param, param
 from .._sharding import DevicesLike, resolve_devices
 from ._engine import chunk_noise, path_keys, run_engine_on
@@ -390,6 +391,7 @@ def fit_almost_isophase(
     penalty_w = (kk * (kk + 1)) ** 2
 
     @eqx.filter_jit
+    @no_host_checks
     def loss_fn(coef, dW, H, lam_keys):
         Tj, _, _, _ = node_times(coef, dW, H, lam_keys, K)
         Tbar = Tj.mean()
@@ -402,6 +404,7 @@ def fit_almost_isophase(
     dW, H, lam_keys = setup(k_fit, K)
 
     @eqx.filter_jit
+    @no_host_checks
     def update(coef, state):
         loss, grad = jax.value_and_grad(loss_fn)(coef, dW, H, lam_keys)
         upd, state = opt.update(grad, state)
