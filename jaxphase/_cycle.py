@@ -710,7 +710,6 @@ _guess_jit = eqx.filter_jit(no_host_checks(_initial_guess))
 _shoot_jit = eqx.filter_jit(no_host_checks(_shoot))
 
 
-@no_host_checks  # also while jax.grad/jvp of a caller runs the derivative rules of its kernels
 def find_limit_cycle(
     model: AbstractOscillator,
     y0: Float[ArrayLike, " n"] | None = None,

@@ -3,7 +3,8 @@
 Each ``figN(out, *, quick=False)`` computes its figure with public jaxphase APIs and
 `jaxphase.plot` helpers only, writes ``out/<name>.png`` and returns the numbers the figure shows
 (JSON-serialisable floats, lists and strings). ``quick=True`` shrinks grids, ensembles and
-sample counts (for CI: measured 168 s on two shared CPU cores, almost all of it compilation);
+sample counts (for CI: measured 351 s with an empty compilation cache and 129 s with a warm one,
+on two shared CPU cores at load ~5, benchmarks/results/latency.md; mostly compilation);
 the full mode took 290 s (docs/reproduction.md). `make_gallery` runs a selection, records each figure's wall
 time, and reports a failing figure in one line while the others still run.
 
@@ -172,8 +173,8 @@ def fig4(out, *, quick: bool = False) -> dict:
 
 
 def fig5(out, *, quick: bool = False) -> dict:
-    """Fig. 5: isochrons of Van der Pol (mu = 1) over [-3, 3]^2, phase blue (0) to red (2 pi)
-    (the paper's jet; the library's default map is the cyclic twilight)."""
+    """Fig. 5: isochrons of Van der Pol (mu = 1) over [-3, 3]^2, in the library's cyclic colour
+    map (0 and 2 pi one colour; the paper's jet is ``cmap="jet"`` in `jaxphase.plot`)."""
     import jaxphase as jp
     import jaxphase.plot as jpp
 
@@ -207,7 +208,6 @@ def fig5(out, *, quick: bool = False) -> dict:
         backward=back,
         path=_path(out, "fig5"),
         title="Van der Pol μ = 1: isochrons at θ = 2πk/10 (cf. paper Fig. 5)",
-        cmap="jet",  # the paper's colours, for the side-by-side comparison
     )
     _close(fig)
     status = np.asarray(pm.status)
@@ -232,7 +232,6 @@ def fig6a(out, *, quick: bool = False) -> dict:
         pm,
         path=_path(out, "fig6a"),
         title="Van der Pol μ = 1: asymptotic phase (cf. Fig. 6a)",
-        cmap="jet",  # the paper's colours
     )
     _close(fig)
     ph = np.asarray(pm.phase)
@@ -384,19 +383,19 @@ def fig10(out, *, quick: bool = False) -> dict:
     sec = time.perf_counter() - t0
     from .plot import savefig
 
+    # The paper's parameters (v = 0.1 the belt speed, k = 1000 the stiffness), exact event mode.
     fig = jpp.phase_surface(
-        pm, title="Stick-slip oscillator: asymptotic phase (cf. Fig. 10)", cmap="jet"
+        pm, title="Stick-slip oscillator (v = 0.1, k = 1000): asymptotic phase (cf. Fig. 10)"
     )
     fig.axes[0].set_xlabel("x [length units]")
-    fig.axes[0].set_ylabel("ẋ [length / time]")
+    fig.axes[0].set_ylabel("ẋ [length units / time unit]")
     savefig(fig, _path(out, "fig10"))
     _close(fig)
     fig = jpp.phase_map(
         pm,
         cyc.as_limit_cycle(),
         levels=8,
-        title="Stick-slip oscillator: phase map and isochrons (θ = 2πk/8)",
-        cmap="jet",
+        title="Stick-slip oscillator (v = 0.1, k = 1000): phase map, isochrons θ = 2πk/8",
     )
     fig.axes[0].set_xlabel("x [length units]")
     fig.axes[0].set_ylabel("ẋ [length units / time unit]")

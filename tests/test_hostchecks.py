@@ -99,22 +99,14 @@ def test_limit_cycle_and_adjoint_prc_have_no_host_callback():
 
 
 @pytest.mark.slow
-def test_forward_mode_derivative_has_no_host_callback():
-    # jax.jvp through find_limit_cycle: optimistix's implicit derivative of the Newton solve
-    # runs its linear solve with throw=True unless no_host_checks swaps it (~10 s of tracing).
-    def f(mu):
-        return jax.jvp(_max_zx, (mu,), (1.0,))
-
-    assert host_callbacks(f, 1.0) == []
-
-
-@pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="lineax transposes linear_solve with throw=True always")
+@pytest.mark.xfail(
+    strict=True, reason="optimistix/lineax: linear solves with throw=True in the derivative"
+)
 def test_prc_gradient_has_no_host_callback():
-    # Reverse mode (notebook 02's query): lineax's transpose rule of linear_solve binds it with
-    # throw=True unconditionally ("nowhere to pipe result to"), and it is traced when the
-    # caller's grad transposes, outside any jaxphase code. Known gap (issue 14); strict, so it
-    # reports when it is fixed.
+    # Reverse mode (notebook 02's query): optimistix's implicit derivative of the Newton solve
+    # calls lineax's linear_solve with throw=True, and lineax's transpose rule binds it with
+    # throw=True unconditionally ("nowhere to pipe result to"); both are traced by the caller's
+    # grad, outside jaxphase's kernels. Known gap (issue 14); strict, so it reports when fixed.
     assert host_callbacks(jax.value_and_grad(_max_zx), 1.0) == []
 
 

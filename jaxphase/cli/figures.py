@@ -22,7 +22,9 @@ def add_parser(sub):
     p.add_argument(
         "--quick",
         action="store_true",
-        help="small grids and ensembles, for CI (about 3 minutes on 2 cores, mostly compilation)",
+        help="small grids and ensembles, for CI (measured on a shared 2-core machine at load ~5: "
+        "351 s with an empty compilation cache, 129 s with a warm one; mostly compilation, "
+        "see benchmarks/results/latency.md)",
     )
     p.add_argument(
         "--only",
