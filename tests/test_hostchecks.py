@@ -1,12 +1,15 @@
 """No host callbacks in the hot kernels (jaxphase/_hostchecks.py), so that JAX's persistent
 compilation cache can store them (it refuses any kernel with a host callback).
 
-The detector traces a kernel to its jaxpr (no compilation: fast) and walks every nested jaxpr
-for callback primitives (``pure_callback``, ``io_callback``, ``debug_callback``: equinox's
-runtime errors and jax.debug both lower to one of them, and only they become the host callbacks
-that ``jax._src.compiler`` refuses to cache). The negative controls show that the detector fires
-on ``eqx.error_if`` and on a diffrax solve with traced save times outside `no_host_checks`.
+The detector lowers a kernel (traced and converted to StableHLO, not compiled: a few seconds)
+and searches the module for host-callback custom calls (``xla_ffi_python_cpu_callback`` and
+the like): the module is what XLA compiles and what the cache would store, so callbacks that a
+primitive adds only when it is lowered (lineax's checks) are seen too, which a walk of the
+jaxpr misses. The negative controls show that the detector fires on ``eqx.error_if`` and on a
+diffrax solve with traced save times outside `no_host_checks`.
 """
+
+import re
 
 import diffrax as dfx
 import equinox as eqx
@@ -19,31 +22,10 @@ import jaxphase as jp
 from jaxphase._hostchecks import no_host_checks
 
 
-def _subjaxprs(eqn):
-    for v in eqn.params.values():
-        for j in v if isinstance(v, (list, tuple)) else [v]:
-            if hasattr(j, "jaxpr") and hasattr(j.jaxpr, "eqns"):
-                yield j.jaxpr
-            elif hasattr(j, "eqns"):
-                yield j
-
-
 def host_callbacks(fn, *args):
-    """Names of the callback primitives in ``fn``'s jaxpr (all nesting levels)."""
-    found, seen = [], set()
-
-    def walk(jaxpr):
-        if id(jaxpr) in seen:
-            return
-        seen.add(id(jaxpr))
-        for e in jaxpr.eqns:
-            if "callback" in e.primitive.name:
-                found.append(e.primitive.name)
-            for s in _subjaxprs(e):
-                walk(s)
-
-    walk(eqx.filter_make_jaxpr(fn)(*args)[0].jaxpr)
-    return found
+    """The host-callback custom calls in ``fn``'s lowered module (jitted with equinox)."""
+    text = eqx.filter_jit(fn).lower(*args).as_text()
+    return re.findall(r"custom_call @(\w*callback\w*)", text)
 
 
 # -- negative controls: the detector must fire ----------------------------------------------
