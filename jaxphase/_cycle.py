@@ -524,8 +524,21 @@ def _shoot(
     )
     if isinstance(guess_code, int):
         return go()
-    skip = lambda: _failed_cycle(jax.eval_shape(go), z0, guess_code)
-    return jax.lax.cond(_integration_failed(guess_code), skip, go)
+    # The failed branch needs go's output shapes. jax.lax.cond traces its branches in order, so
+    # with go first its shapes are taken from that trace: jax.eval_shape(go) would trace the
+    # whole Newton shooting a second time (measured: ~half of this kernel's 9 s of tracing, in
+    # every process, since the persistent cache stores compiled code, not traces).
+    shapes = []
+
+    def traced_go():
+        out = go()
+        shapes.append(jax.tree_util.tree_map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), out))
+        return out
+
+    def skip():
+        return _failed_cycle(shapes[0] if shapes else jax.eval_shape(go), z0, guess_code)
+
+    return jax.lax.cond(~_integration_failed(guess_code), traced_go, skip)
 
 
 def _integration_failed(code):
