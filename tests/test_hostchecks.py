@@ -81,14 +81,12 @@ def test_limit_cycle_and_adjoint_prc_have_no_host_callback():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True, reason="optimistix/lineax: linear solves with throw=True in the derivative"
-)
 def test_prc_gradient_has_no_host_callback():
-    # Reverse mode (notebook 02's query): optimistix's implicit derivative of the Newton solve
-    # calls lineax's linear_solve with throw=True, and lineax's transpose rule binds it with
-    # throw=True unconditionally ("nowhere to pipe result to"); both are traced by the caller's
-    # grad, outside jaxphase's kernels. Known gap (issue 14); strict, so it reports when fixed.
+    # Reverse mode (notebook 02's query). optimistix's implicit derivative of the Newton solve
+    # called lineax's linear_solve with throw=True in its transpose (a host callback traced by
+    # the caller's grad); find_limit_cycle now takes the derivative of (y, T) by its own
+    # frozen-Jacobian Newton correction (jnp.linalg.solve), so nothing differentiates through
+    # optimistix.
     assert host_callbacks(jax.value_and_grad(_max_zx), 1.0) == []
 
 
