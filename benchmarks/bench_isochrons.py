@@ -9,6 +9,10 @@ Times, in the same run:
 3. brute force: `jax.vmap(diffrax.diffeqsolve)` integrating every point to t = 200 (Tsit5, PID
    1e-8), then the phase at t = 200 by nearest cycle point + linear isochron, on a subset,
    extrapolated.
+4. a hand-written C peer of jaxphase's own algorithm (benchmarks/peer_kernel.c: the same Dopri8
+   tableau, controller, per-point steps, period checkpoints and linear-isochron reading from
+   jaxphase's cycle arrays), built by the benchmark with the system C compiler, OpenMP over all
+   cores; run at each jaxphase row's settings right after it, and the ratio jaxphase / peer.
 Accuracy of each is measured against a tight jaxphase reference (rtol 1e-12) on the subset.
 
 Usage: python benchmarks/bench_isochrons.py [--grid 200] [--subset 40] [--brute 4000]
@@ -21,6 +25,7 @@ import argparse
 import json
 import os
 import platform
+import sys
 import time
 
 import diffrax as dfx
@@ -32,6 +37,10 @@ from scipy.integrate import solve_ivp
 import jaxphase as jp
 
 HERE = os.path.dirname(os.path.abspath(__file__))
+
+
+def load():
+    return os.getloadavg()[0]
 
 
 def circ(a, b):
@@ -86,6 +95,11 @@ def main():
     if len(jax.devices()) > 1:  # e.g. XLA_FLAGS=--xla_force_host_platform_device_count=2
         variants.append(("jaxphase_1e-6_all_devices", dict(bench, devices="all")))
         variants.append(("jaxphase_scipy_accuracy_all_devices", dict(matched, devices="all")))
+    sys.path.insert(0, HERE)
+    from _peer import Peer
+
+    peer = Peer(model, cycle)
+    results["c_peer_build"] = peer.info
     for label, kw in variants:
         t0 = time.perf_counter()
         pm = jp.isochron_map(model, cycle, (-3, 3), (-3, 3), a.grid, progress=False, **kw)
@@ -105,8 +119,33 @@ def main():
             "points_per_s": n / run,
             "max_err_rad_subset": float(circ(mine, ref_sub).max()),
             "status": pm.summary(),
+            "load_1min": load(),
         }
         print(label, results[label])
+        # The C peer at the same settings, right after (same machine state).
+        pk = {k: v for k, v in kw.items() if k in ("rtol", "atol", "phase_tol")}
+        pk = dict(dict(rtol=1e-9, atol=1e-9, phase_tol=1e-9), **pk)
+        peer(grid, **pk)
+        pruns = []
+        for _ in range(a.repeats):
+            t0 = time.perf_counter()
+            ph, st, _, steps = peer(grid, **pk)
+            pruns.append(time.perf_counter() - t0)
+        prun = float(np.median(pruns))
+        mine_grid = np.asarray(pm.phase).reshape(-1)
+        both = np.isfinite(ph) & np.isfinite(mine_grid)
+        results[label]["c_peer"] = {
+            "threads": os.cpu_count(),
+            "run_s": prun,
+            "runs_s": pruns,
+            "max_err_rad_subset": float(circ(peer(sub, **pk)[0], ref_sub).max()),
+            "max_diff_to_jaxphase_rad_grid": float(circ(ph[both], mine_grid[both]).max()),
+            "converged": int(np.sum(st == 0)),
+            "mean_steps_per_point": float(steps.mean()),
+            "load_1min": load(),
+        }
+        results[label]["jaxphase_over_c_peer"] = run / prun
+        print(" c peer", results[label]["c_peer"], "ratio", run / prun)
 
     # 2. scipy loop at the same accuracy (DOP853 rtol 1e-8 gives ~1e-7 rad after 8 periods).
     t0 = time.perf_counter()
@@ -167,6 +206,7 @@ def main():
         v["at_least_as_accurate_as_scipy"] = v["max_err_rad_subset"] <= sp_err
     j = results["jaxphase_1e-6"]["run_s"]
     results["ratios"] = {
+        "jaxphase_over_c_peer": results["jaxphase_1e-6"]["jaxphase_over_c_peer"],
         "scipy_loop_over_jaxphase": sp_s / j,
         "brute_vmap_over_jaxphase": br_s / j,
     }
@@ -192,7 +232,14 @@ def main():
         rows.append(
             f"| {names[label]} | {v['run_s']:.2f} s | {v['compile_s']:.1f} s | "
             f"{v['points_per_s']:.0f} | {v['max_err_rad_subset']:.1e} | "
-            f"{v['scipy_over_this']:.0f}x | {v['brute_over_this']:.0f}x |"
+            f"{v['scipy_over_this']:.0f}x | {v['brute_over_this']:.0f}x | "
+            f"{v['jaxphase_over_c_peer']:.1f}x | {v['load_1min']:.1f} |"
+        )
+        cp = v["c_peer"]
+        rows.append(
+            f"| C peer, same settings, {cp['threads']} threads | {cp['run_s']:.2f} s | "
+            f"build | {n / cp['run_s']:.0f} | {cp['max_err_rad_subset']:.1e} | "
+            f"{sp_s / cp['run_s']:.0f}x | {br_s / cp['run_s']:.0f}x | 1 | {cp['load_1min']:.1f} |"
         )
     md = (
         f"""# Isochron map benchmark (Van der Pol mu = 1, {a.grid} x {a.grid} on [-3, 3]^2)
@@ -200,15 +247,19 @@ def main():
 Machine: {r["machine"]}. Times are wall-clock medians of {a.repeats} steady runs; compile separately.
 Errors are max |phase - reference| on {a.subset} random grid points (reference: rtol 1e-12).
 The peers run in the same process. "scipy's accuracy" rows use settings whose measured error is
-at most the scipy loop's ({sp_err:.1e} rad).
+at most the scipy loop's ({sp_err:.1e} rad). Each jaxphase row is followed by the hand-written C
+peer of the same algorithm (benchmarks/peer_kernel.c, {r["c_peer_build"]["compiler"]},
+`{r["c_peer_build"]["flags"]}`, OpenMP: {r["c_peer_build"]["openmp"]}; scalar code, one point at a
+time per thread) at the same settings, timed right after it. The machine is shared: "load" is the
+1-minute load average when the row was measured, and times are upper bounds.
 
-| method | time for the grid | compile | points/s | max error (rad) | scipy loop / this | brute force / this |
-|---|---|---|---|---|---|---|
+| method | time for the grid | compile | points/s | max error (rad) | scipy loop / this | brute force / this | jaxphase / C peer | load |
+|---|---|---|---|---|---|---|---|---|
 """
         + "\n".join(rows)
         + f"""
-| scipy `solve_ivp` DOP853 loop (rtol 1e-8, 8 periods, {a.subset} points, extrapolated) | {sp_s:.0f} s | - | {n / sp_s:.1f} | {sp_err:.1e} | 1 | |
-| brute force `vmap(diffeqsolve)` Tsit5 to t = 200 ({m} points, extrapolated) | {br_s:.1f} s | {r["brute_vmap"]["compile_s"]:.1f} s | {n / br_s:.0f} | {r["brute_vmap"]["max_err_rad_subset"]:.1e} | | 1 |
+| scipy `solve_ivp` DOP853 loop (rtol 1e-8, 8 periods, {a.subset} points, extrapolated) | {sp_s:.0f} s | - | {n / sp_s:.1f} | {sp_err:.1e} | 1 | | | |
+| brute force `vmap(diffeqsolve)` Tsit5 to t = 200 ({m} points, extrapolated) | {br_s:.1f} s | {r["brute_vmap"]["compile_s"]:.1f} s | {n / br_s:.0f} | {r["brute_vmap"]["max_err_rad_subset"]:.1e} | | 1 | | |
 """
     )
     with open(os.path.join(a.out, "isochrons.md"), "w") as f:
