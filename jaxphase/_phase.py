@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import functools
 import math
+import operator
 
 import diffrax as dfx
 import equinox as eqx
@@ -12,7 +14,7 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Int, PyTree
 
 from ._cycle import LimitCycle
-from ._interp import TWO_PI, hermite
+from ._interp import TWO_PI, periodic_slopes
 from ._models.base import AbstractOscillator
 from ._sharding import DevicesLike, put_batch, resolve_devices, shard_batch
 from ._status import PhaseStatus
@@ -63,41 +65,103 @@ def cycle_scales(cycle: LimitCycle) -> tuple[Float[Array, " n"], Float[Array, " 
     return 0.5 * (lo + hi), jnp.where(ptp > 1e-9 * big, ptp, big)
 
 
+def _hermite_rows(values, slopes, theta, derivatives=0):
+    """`hermite` for component-major samples ``values``, ``slopes`` (n, M) at ``theta`` (N,):
+    returns (n, N) arrays (the same arithmetic, one row per component)."""
+    m = values.shape[1]
+    h = TWO_PI / m
+    u = jnp.mod(theta, TWO_PI) / h
+    i = jnp.clip(jnp.floor(u).astype(int), 0, m - 1)
+    s = u - i
+    j = (i + 1) % m
+    p0, p1 = values[:, i], values[:, j]
+    m0, m1 = slopes[:, i] * h, slopes[:, j] * h
+    s2, s3 = s * s, s * s * s
+    val = (
+        (2 * s3 - 3 * s2 + 1) * p0
+        + (s3 - 2 * s2 + s) * m0
+        + (-2 * s3 + 3 * s2) * p1
+        + (s3 - s2) * m1
+    )
+    if derivatives == 0:
+        return val
+    d1 = (
+        (6 * s2 - 6 * s) * p0
+        + (3 * s2 - 4 * s + 1) * m0
+        + (-6 * s2 + 6 * s) * p1
+        + (3 * s2 - 2 * s) * m1
+    ) / h
+    d2 = ((12 * s - 6) * p0 + (6 * s - 4) * m0 + (-12 * s + 6) * p1 + (6 * s - 2) * m1) / h**2
+    return val, d1, d2
+
+
 def _project(cycle, center, scale, y, coarse=512, newton_steps=4):
-    """Nearest cycle phase of each ``y`` in scaled coordinates ``(y - center) / scale``: brute
-    force on ``coarse`` samples, then on every sample within one coarse spacing of the best (fast
-    segments, such as spikes and relaxation jumps, fall between coarse samples), then Newton on the
-    Hermite interpolant. Returns ``(theta, gamma(theta), scaled distance)``."""
+    """Nearest cycle phase of each ``y`` (N, n) in scaled coordinates ``(y - center) / scale``;
+    `_project_rows` on the transposed batch. Returns ``(theta, gamma(theta) (N, n), scaled
+    distance)``."""
+    theta, g, d = _project_rows(cycle, center, scale, y.T, coarse, newton_steps)
+    return theta, g.T, d
+
+
+def _project_rows(cycle, center, scale, y, coarse=512, newton_steps=4):
+    """Nearest cycle phase of each column of ``y`` (n, N) in scaled coordinates ``(y - center)
+    / scale``: brute force on ``coarse`` samples, then on every sample within one coarse spacing
+    of the best (fast segments, such as spikes and relaxation jumps, fall between coarse
+    samples), then Newton on the Hermite interpolant. Returns ``(theta, gamma(theta) (n, N),
+    scaled distance)``.
+
+    The searches keep a running minimum over the samples (elementwise passes over the batch,
+    the first sample of least distance wins, as with argmin): on XLA-CPU an argmin over a
+    (batch, samples) matrix cost 18x more (measured: 136 -> 7.4 ms for 20 480 points).
+    """
     m = cycle.num_points
+    n = y.shape[0]
     stride = max(1, m // coarse)
-    states = (cycle.states - center) / scale
-    u = (y - center) / scale
-    sub = states[::stride]
-    d2 = jnp.sum(u**2, 1)[:, None] - 2 * u @ sub.T + jnp.sum(sub**2, 1)[None, :]
-    j = jnp.argmin(d2, axis=1) * stride
+    c_col, s_col = center[:, None], scale[:, None]
+    states = ((cycle.states - center) / scale).T  # (n, M)
+    u = (y - c_col) / s_col
+    dist2 = lambda col: functools.reduce(operator.add, [(col[i] - u[i]) ** 2 for i in range(n)])
+
+    def search(js, j0):
+        # First index of least distance among samples js(k), k = 0..len-1.
+        def body(k, best):
+            d_best, j_best = best
+            j = js(k)
+            d2 = dist2(states[:, j] if j.ndim else states[:, j][:, None])
+            better = d2 < d_best
+            return jnp.where(better, d2, d_best), jnp.where(better, j, j_best)
+
+        return body, (jnp.full(u.shape[1], jnp.inf), j0)
+
+    n_coarse = -(-m // stride)
+    body, init = search(lambda k: k * stride, jnp.zeros(u.shape[1], dtype=int))
+    _, j = jax.lax.fori_loop(0, n_coarse, body, init, unroll=8)
     if stride > 1:
-        near = jnp.mod(j[:, None] + jnp.arange(-stride, stride + 1)[None, :], m)
-        d2 = jnp.sum((states[near] - u[:, None, :]) ** 2, axis=2)
-        j = jnp.take_along_axis(near, jnp.argmin(d2, axis=1)[:, None], axis=1)[:, 0]
+        j_c = j
+        body, init = search(lambda k: jnp.mod(j_c + (k - stride), m), j_c)
+        _, j = jax.lax.fori_loop(0, 2 * stride + 1, body, init, unroll=True)
     h = TWO_PI / m
     theta = j * h
-    slopes = cycle.velocities / cycle.omega
-    w = 1.0 / scale**2
+    values = cycle.states.T
+    slopes = (cycle.velocities / cycle.omega).T
+    w = (1.0 / scale**2)[:, None]
+    rsum = lambda x: functools.reduce(operator.add, [x[i] for i in range(n)])
 
     def newton(theta, _):
-        g, g1, g2 = hermite(cycle.states, slopes, theta, derivatives=2)
+        g, g1, g2 = _hermite_rows(values, slopes, theta, derivatives=2)
         r = g - y
-        f = jnp.sum(w * r * g1, 1)
-        fp = jnp.sum(w * g1 * g1, 1) + jnp.sum(w * r * g2, 1)
+        f = rsum(w * r * g1)
+        gg = rsum(w * g1 * g1)
+        fp = gg + rsum(w * r * g2)
         # Where the full Newton derivative is not positive (strong curvature), Gauss-Newton.
-        fp = jnp.where(fp > 0, fp, jnp.sum(w * g1 * g1, 1))
+        fp = jnp.where(fp > 0, fp, gg)
         step = jnp.where(fp > 0, f / jnp.where(fp > 0, fp, 1.0), 0.0)
         return theta - jnp.clip(step, -h, h), None
 
     theta, _ = jax.lax.scan(newton, theta, None, length=newton_steps)
     theta = jnp.mod(theta, TWO_PI)
-    g = hermite(cycle.states, slopes, theta)
-    return theta, g, jnp.sqrt(jnp.sum(((y - g) / scale) ** 2, 1))
+    g = _hermite_rows(values, slopes, theta)
+    return theta, g, jnp.sqrt(rsum(((y - g) / s_col) ** 2))
 
 
 def project_to_cycle(cycle: LimitCycle, y: Float[Array, "N n"]):
@@ -176,11 +240,28 @@ def _kernel(model, cycle, c: _Carry, args, solver, tol, max_steps, stop_fraction
     Periods end at exact multiples of the cycle's period, where all points that reached theirs
     are projected onto the cycle together (one projection per period for the whole batch).
     """
+    parts = _kernel_parts(model, cycle, args, solver, tol, max_steps, stop_fraction, c.y.shape[0])
+    c = parts["prepare"](c)
+    c = jax.lax.while_loop(parts["running"], parts["period"], c)
+    return parts["finish"](c)
+
+
+def _kernel_parts(model, cycle, args, solver, tol, max_steps, stop_fraction, n_local):
+    """The pieces of `_kernel` (one step of every point, the period checkpoint, ...), apart so
+    that they can be timed one by one (benchmarks/profile_kernel.py).
+
+    Inside, states are stored component-major, ``(n, N)``: per-component rows are contiguous, so
+    the vector field, the error norm and the escape tests (maxima over the few components) are
+    plain elementwise passes over the batch; with ``(N, n)`` rows XLA-CPU runs those as slow
+    reductions over a minor axis of length n (measured: 3.5 -> ... ms per Dopri8 step on 20 480
+    points).
+    """
     rtol, atol, phase_tol, escape_radius = tol
     tab = _tableau(solver)
     order = float(solver.error_order(None))
     T, omega = cycle.period, cycle.omega
     center, scale = cycle_scales(cycle)
+    center_c, scale_c = center[:, None], scale[:, None]
     speed_cycle = jnp.max(jnp.abs(cycle.velocities) / scale, axis=1)
     # Speeds beyond this are a run-away (possibly a finite-time blow-up).
     escape_speed = 1e3 * jnp.max(speed_cycle)
@@ -193,13 +274,19 @@ def _kernel(model, cycle, c: _Carry, args, solver, tol, max_steps, stop_fraction
     mults = jnp.abs(cycle.floquet_multipliers[1:])
     rho2 = jnp.max(mults) ** 2 if mults.size else jnp.zeros(())
     d_floor = jnp.maximum(1e-2 * jnp.sqrt(phase_tol), 10 * jnp.maximum(rtol, atol))
-    n_local = c.y.shape[0]
     stop_count = jnp.floor(stop_fraction * n_local)
-    fields = lambda t, y: jax.vmap(model.vector_field, in_axes=(0, 0, None))(t, y, args)
+    n = cycle.states.shape[1]
+    # `cycle.prc`, component-major.
+    z_rows, z_slopes = cycle.Z.T, periodic_slopes(cycle.Z).T
+    vf = jax.vmap(model.vector_field, in_axes=(0, 1, None), out_axes=1)
+    fields = lambda t, y: vf(t, y, args)
     a_rows = [np.asarray(a, dtype=float) for a in tab.a_lower]
     cs = np.asarray(tab.c, dtype=float)
     b_sol, b_err = np.asarray(tab.b_sol, dtype=float), np.asarray(tab.b_error, dtype=float)
     fsal = bool(tab.fsal) and float(cs[-1]) == 1.0 and np.allclose(a_rows[-1], b_sol[:-1])
+    # Maximum over the components (rows), written as elementwise maxima of the rows.
+    cmax = lambda x: functools.reduce(jnp.maximum, [x[i] for i in range(x.shape[0])])
+    call = lambda x: functools.reduce(jnp.logical_and, [x[i] for i in range(x.shape[0])])
 
     def combo(coefs, ks):
         terms = [float(a) * k for a, k in zip(coefs, ks) if a != 0.0]
@@ -213,13 +300,13 @@ def _kernel(model, cycle, c: _Carry, args, solver, tol, max_steps, stop_fraction
         clipped = h < c.dt
         ks = [c.f]
         for j, a in enumerate(a_rows):
-            ks.append(fields(c.t + cs[j] * h, c.y + h[:, None] * combo(a, ks)))
-        y1 = c.y + h[:, None] * combo(b_sol, ks)
-        err = h[:, None] * combo(b_err, ks)
+            ks.append(fields(c.t + cs[j] * h, c.y + h * combo(a, ks)))
+        y1 = c.y + h * combo(b_sol, ks)
+        err = h * combo(b_err, ks)
         f1 = ks[-1] if fsal else fields(c.t + h, y1)
-        w = atol * scale + rtol * jnp.maximum(jnp.abs(c.y), jnp.abs(y1))
-        errn = jnp.max(jnp.abs(err) / w, axis=1)
-        finite = jnp.all(jnp.isfinite(y1) & jnp.isfinite(f1), axis=1) & jnp.isfinite(errn)
+        w = atol * scale_c + rtol * jnp.maximum(jnp.abs(c.y), jnp.abs(y1))
+        errn = cmax(jnp.abs(err) / w)
+        finite = call(jnp.isfinite(y1) & jnp.isfinite(f1)) & jnp.isfinite(errn)
         errn = jnp.where(finite, errn, jnp.inf)
         accept = short & (errn <= 1.0)
         factor = 0.9 * jnp.where(errn > 0, errn, 1e-300) ** (-1.0 / order)
@@ -227,18 +314,18 @@ def _kernel(model, cycle, c: _Carry, args, solver, tol, max_steps, stop_fraction
         dt = jnp.where(accept & clipped, c.dt, h * factor)
         dt = jnp.where(short, dt, c.dt)
         t = jnp.where(accept, jnp.where(clipped, t_end, c.t + h), c.t)
-        y = jnp.where(accept[:, None], y1, c.y)
-        f = jnp.where(accept[:, None], f1, c.f)
+        y = jnp.where(accept, y1, c.y)
+        f = jnp.where(accept, f1, c.f)
         # Phase error bound of this step: its local error (scaled) times the phase's sensitivity,
         # at least that of the cycle, more where the flow is slower than anywhere on the cycle
         # (near an equilibrium, where the phase is ill-conditioned).
-        local = jnp.max(jnp.abs(err) / scale, axis=1)
-        speed = jnp.max(jnp.abs(c.f) / scale, axis=1)
+        local = cmax(jnp.abs(err) / scale_c)
+        speed = cmax(jnp.abs(c.f) / scale_c)
         sens = jnp.maximum(zs, 3.0 * kappa * omega / jnp.maximum(speed, 1e-300))
         eint = c.eint + jnp.where(accept, local * sens, 0.0)
         steps = c.steps + short
-        away = jnp.max(jnp.abs(y - center) / scale, axis=1) > escape_radius
-        fast = jnp.max(jnp.abs(f) / scale, axis=1) > escape_speed
+        away = cmax(jnp.abs(y - center_c) / scale_c) > escape_radius
+        fast = cmax(jnp.abs(f) / scale_c) > escape_speed
         status = jnp.where(accept & (away | fast), PhaseStatus.DIVERGED, c.status)
         stuck = short & ((steps >= max_steps) | (dt < 1e-12 * T)) & (status == _RUNNING)
         status = jnp.where(stuck, PhaseStatus.SOLVER_FAILED, status)
@@ -251,8 +338,10 @@ def _kernel(model, cycle, c: _Carry, args, solver, tol, max_steps, stop_fraction
 
     def checkpoint(c: _Carry) -> _Carry:
         landed = (c.status == _RUNNING) & (c.t >= (c.k + 1) * T)
-        theta, g, d = _project(cycle, center, scale, c.y)
-        est = jnp.mod(theta + jnp.sum(cycle.prc(theta) * (c.y - g), 1) - omega * c.t, TWO_PI)
+        theta, g, d = _project_rows(cycle, center, scale, c.y)
+        z = _hermite_rows(z_rows, z_slopes, theta)
+        lin = functools.reduce(operator.add, [z[i] * (c.y[i] - g[i]) for i in range(n)])
+        est = jnp.mod(theta + lin - omega * c.t, TWO_PI)
         diff = jnp.abs(_wrap(est - c.est))
         obs = (d / jnp.where(c.dist > 0, c.dist, 1.0)) ** 2
         # The linear isochron's error falls like distance^2, i.e. by the squared slowest Floquet
@@ -262,7 +351,7 @@ def _kernel(model, cycle, c: _Carry, args, solver, tol, max_steps, stop_fraction
         tail = jnp.where(r < 0.999, diff * r / (1.0 - r), jnp.inf)
         conv = landed & (c.k >= 1) & (d <= _D_VALID) & (diff < 1e-3) & (tail <= phase_tol)
         conv = conv & ~c.calib
-        moved = jnp.max(jnp.abs(c.y - c.y_prev) / scale, axis=1)
+        moved = cmax(jnp.abs(c.y - c.y_prev) / scale_c)
         q = moved / jnp.where(c.moved > 0, c.moved, jnp.inf)
         geometric = (c.k >= 2) & (q < 0.9) & (c.q < 0.9)
         remaining = moved * q / (1.0 - jnp.minimum(q, 0.9))
@@ -280,7 +369,7 @@ def _kernel(model, cycle, c: _Carry, args, solver, tol, max_steps, stop_fraction
         out_of_time = landed & (status == _RUNNING) & (c.k + 1 >= c.limit)
         status = jnp.where(out_of_time, PhaseStatus.MAX_TIME, status)
         done = landed & (status != _RUNNING)
-        y_limit = c.y + (c.y - c.y_prev) * (q / (1.0 - jnp.minimum(q, 0.9)))[:, None]
+        y_limit = c.y + (c.y - c.y_prev) * (q / (1.0 - jnp.minimum(q, 0.9)))
         return eqx.tree_at(
             lambda c: (
                 (c.y, c.k, c.steps, c.y_prev, c.est, c.dist, c.moved, c.q)
@@ -288,10 +377,10 @@ def _kernel(model, cycle, c: _Carry, args, solver, tol, max_steps, stop_fraction
             ),
             c,
             (
-                jnp.where((at_rest & geometric)[:, None], y_limit, c.y),
+                jnp.where(at_rest & geometric, y_limit, c.y),
                 c.k + landed,
                 jnp.where(landed, 0, c.steps),
-                jnp.where(landed[:, None], c.y, c.y_prev),
+                jnp.where(landed, c.y, c.y_prev),
                 jnp.where(landed, est, c.est),
                 jnp.where(landed, d, c.dist),
                 jnp.where(landed, moved, c.moved),
@@ -310,11 +399,29 @@ def _kernel(model, cycle, c: _Carry, args, solver, tol, max_steps, stop_fraction
         c = jax.lax.while_loop(lambda c: n_short(c) > stop_count, step, c)
         return checkpoint(c)
 
-    # The first stage of the next step (recomputed here rather than carried in from outside
-    # the compiled call; a non-finite field is rejected by the first step).
-    f0 = fields(c.t, c.y)
-    c = eqx.tree_at(lambda c: c.f, c, jnp.where(jnp.isfinite(f0), f0, 0.0))
-    return jax.lax.while_loop(lambda c: jnp.sum(c.status == _RUNNING) > stop_count, period, c)
+    def prepare(c: _Carry) -> _Carry:
+        # Component-major states, and the first stage of the next step (recomputed here rather
+        # than carried in from outside the compiled call; a non-finite field is rejected by
+        # the first step).
+        y = c.y.T
+        f0 = fields(c.t, y)
+        f0 = jnp.where(jnp.isfinite(f0), f0, 0.0)
+        return eqx.tree_at(lambda c: (c.y, c.f, c.y_prev), c, (y, f0, c.y_prev.T))
+
+    def finish(c: _Carry) -> _Carry:
+        return eqx.tree_at(lambda c: (c.y, c.f, c.y_prev), c, (c.y.T, c.f.T, c.y_prev.T))
+
+    return dict(
+        fields=fields,
+        step=step,
+        checkpoint=checkpoint,
+        n_short=n_short,
+        period=period,
+        running=lambda c: jnp.sum(c.status == _RUNNING) > stop_count,
+        prepare=prepare,
+        finish=finish,
+        stop_count=stop_count,
+    )
 
 
 @eqx.filter_jit
