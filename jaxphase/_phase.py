@@ -253,7 +253,7 @@ def _kernel_parts(model, cycle, args, solver, tol, max_steps, stop_fraction, n_l
     Inside, states are stored component-major, ``(n, N)``: per-component rows are contiguous, so
     the vector field, the error norm and the escape tests (maxima over the few components) are
     plain elementwise passes over the batch; with ``(N, n)`` rows XLA-CPU runs those as slow
-    reductions over a minor axis of length n (measured: 3.5 -> ... ms per Dopri8 step on 20 480
+    reductions over a minor axis of length n (measured: 3.5 -> 1.9 ms per Dopri8 step on 20 480
     points).
     """
     rtol, atol, phase_tol, escape_radius = tol
@@ -288,6 +288,13 @@ def _kernel_parts(model, cycle, args, solver, tol, max_steps, stop_fraction, n_l
     cmax = lambda x: functools.reduce(jnp.maximum, [x[i] for i in range(x.shape[0])])
     call = lambda x: functools.reduce(jnp.logical_and, [x[i] for i in range(x.shape[0])])
 
+    # errn^(-1/order) of the controller; for order 8 (Dopri8) by three square roots, cheaper
+    # than pow on XLA-CPU (measured 5-7 % of the whole kernel).
+    if order == 8.0:
+        root = lambda x: 1.0 / jnp.sqrt(jnp.sqrt(jnp.sqrt(x)))
+    else:
+        root = lambda x: x ** (-1.0 / order)
+
     def combo(coefs, ks):
         terms = [float(a) * k for a, k in zip(coefs, ks) if a != 0.0]
         return sum(terms[1:], terms[0])
@@ -309,7 +316,7 @@ def _kernel_parts(model, cycle, args, solver, tol, max_steps, stop_fraction, n_l
         finite = call(jnp.isfinite(y1) & jnp.isfinite(f1)) & jnp.isfinite(errn)
         errn = jnp.where(finite, errn, jnp.inf)
         accept = short & (errn <= 1.0)
-        factor = 0.9 * jnp.where(errn > 0, errn, 1e-300) ** (-1.0 / order)
+        factor = 0.9 * root(jnp.where(errn > 0, errn, 1e-300))
         factor = jnp.where(errn <= 1.0, jnp.clip(factor, 1.0, 10.0), jnp.clip(factor, 0.2, 0.9))
         dt = jnp.where(accept & clipped, c.dt, h * factor)
         dt = jnp.where(short, dt, c.dt)
