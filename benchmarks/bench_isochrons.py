@@ -249,8 +249,8 @@ Errors are max |phase - reference| on {a.subset} random grid points (reference: 
 The peers run in the same process. "scipy's accuracy" rows use settings whose measured error is
 at most the scipy loop's ({sp_err:.1e} rad). Each jaxphase row is followed by the hand-written C
 peer of the same algorithm (benchmarks/peer_kernel.c, {r["c_peer_build"]["compiler"]},
-`{r["c_peer_build"]["flags"]}`, OpenMP: {r["c_peer_build"]["openmp"]}; scalar code, one point at a
-time per thread) at the same settings, timed right after it. The machine is shared: "load" is the
+`{r["c_peer_build"]["flags"]}`, OpenMP: {r["c_peer_build"]["openmp"]}; lanes of 8 points per
+thread, vectorised by the compiler) at the same settings, timed right after it. The machine is shared: "load" is the
 1-minute load average when the row was measured, and times are upper bounds.
 
 | method | time for the grid | compile | points/s | max error (rad) | scipy loop / this | brute force / this | jaxphase / C peer | load |

@@ -1,6 +1,8 @@
 /* Hand-written peer of jaxphase's asymptotic-phase kernel (jaxphase/_phase.py `_kernel`), for
- * benchmarks/bench_isochrons.py only: the same algorithm, written as plain C, one point at a time,
- * points spread over OpenMP threads. Built by the benchmark with the system C compiler.
+ * benchmarks/bench_isochrons.py only: the same algorithm, written as plain C, in lanes of L points
+ * per OpenMP thread (the stages of all lanes at once, so the compiler vectorises them; each lane
+ * with its own step size, refilled with the next point as soon as its point has a status). Built
+ * by the benchmark with the system C compiler.
  *
  * Same as `_kernel`: the explicit Runge-Kutta tableau passed in (diffrax's Dopri8), every point with
  * its own step size; error norm max_i |err_i| / (atol scale_i + rtol max(|y_i|, |y1_i|)); accept at
@@ -144,113 +146,196 @@ static inline double wrap(double x) {
     return r - M_PI;
 }
 
-/* One point, to a status. Returns the status; writes phase and the time at the end. */
-static int one_point(const tableau_t *tb, const cycle_t *cy, double mu, const double *y0, double T,
-                     double omega, double rtol, double atol, double phase_tol, double rho2,
-                     double d_floor, double escape_radius, double escape_speed, int max_periods,
-                     long max_steps, double dt0, double *phase, double *t_out, long *n_steps) {
+/* Lanes of L points per thread, each with its own step size, time and period count (as in
+ * `_kernel`): the Runge-Kutta stages are computed for all L lanes at once (loops over the lane
+ * index, which the compiler turns into SIMD), everything else lane by lane. A lane whose point has
+ * a status takes the next point of the batch at once. */
+#define L 8
+
+typedef struct {
+    int idx;                    /* point index, -1: idle */
+    int kp;                     /* periods done */
+    long steps, total;
+    double t, dt, est, dist, moved, qq;
+    double y_prev[N];
+} lane_t;
+
+typedef struct {
+    const tableau_t *tb;
+    const cycle_t *cy;
+    double mu, T, omega, rtol, atol, phase_tol, rho2, d_floor, escape_radius, escape_speed, dt0;
+    int max_periods;
+    long max_steps;
+    const double *y0s;
+    double *phase, *time;
+    int *status;
+    long *steps;
+} job_t;
+
+static void finish(const job_t *jb, lane_t *ln, int status, double ph) {
+    jb->status[ln->idx] = status;
+    jb->phase[ln->idx] = ph;
+    jb->time[ln->idx] = ln->t;
+    jb->steps[ln->idx] = ln->total;
+    ln->idx = -1;
+}
+
+/* Period checkpoint of one lane at t = (kp + 1) T; returns 1 if the point has a status. */
+static int checkpoint(const job_t *jb, lane_t *ln, const double *y) {
+    const cycle_t *cy = jb->cy;
     const double *sc = cy->scale;
-    double y[N], f[N], k[NS_MAX][N], yt[N], y1[N], err[N], y_prev[N];
-    double t = 0, dt = dt0, est = NAN, dist = NAN, moved = NAN, qq = NAN;
-    long total = 0;
-    for (int q = 0; q < N; q++) y[q] = y_prev[q] = y0[q];
-    field(mu, y, f);
-    *phase = NAN;
-    for (int kp = 0; kp < max_periods; kp++) {
-        double t_end = (kp + 1) * T;
-        long steps = 0;
-        while (t < t_end) {
-            double hh = fmin(dt, t_end - t);
-            int clipped = hh < dt;
-            for (int q = 0; q < N; q++) k[0][q] = f[q];
-            for (int i = 1; i < NS; i++) {
-                for (int q = 0; q < N; q++) {
-                    double s = 0;
-                    for (int j = 0; j < i; j++) s += tb->a[i * NS + j] * k[j][q];
-                    yt[q] = y[q] + hh * s;
-                }
-                field(mu, yt, k[i]);
+    double g[N], d, zt[N];
+    double theta = project(cy, y, g, &d);
+    hermite(cy->m, cy->z, cy->zslopes, theta, zt, 0, 0);
+    double lin = theta - jb->omega * ln->t;
+    for (int q = 0; q < N; q++) lin += zt[q] * (y[q] - g[q]);
+    double e_new = fmod(lin, TWO_PI);
+    if (e_new < 0) e_new += TWO_PI;
+    double diff = fabs(wrap(e_new - ln->est));
+    double obs = d / (ln->dist > 0 ? ln->dist : 1.0);
+    obs *= obs;
+    double r = d <= jb->d_floor ? jb->rho2 : fmax(jb->rho2, obs);
+    double tail = r < 0.999 ? diff * r / (1.0 - r) : INFINITY;
+    int conv = ln->kp >= 1 && d <= 1e-3 && diff < 1e-3 && tail <= jb->phase_tol;
+    double mv = 0;
+    for (int q = 0; q < N; q++) mv = fmax(mv, fabs(y[q] - ln->y_prev[q]) / sc[q]);
+    double qn = mv / (ln->moved > 0 ? ln->moved : INFINITY);
+    int geometric = ln->kp >= 2 && qn < 0.9 && ln->qq < 0.9;
+    double remaining = mv * qn / (1.0 - fmin(qn, 0.9));
+    if (conv) { finish(jb, ln, 0, e_new); return 1; }
+    if (d > 1e-2 && (mv <= 1e-10 || (geometric && remaining <= 1e-3 * d))) {
+        finish(jb, ln, 4, NAN);
+        return 1;
+    }
+    if (ln->kp + 1 >= jb->max_periods) { finish(jb, ln, 1, NAN); return 1; }
+    ln->est = e_new; ln->dist = d; ln->moved = mv; ln->qq = qn;
+    for (int q = 0; q < N; q++) ln->y_prev[q] = y[q];
+    ln->kp++;
+    ln->steps = 0;
+    return 0;
+}
+
+static void run_lanes(const job_t *jb, int npts, int *next) {
+    const tableau_t *tb = jb->tb;
+    const double *sc = jb->cy->scale;
+    lane_t ln[L];
+    double y[N][L], f[N][L], k[NS][N][L], yt[N][L], y1[N][L], err[N][L], h[L];
+    int active = 0;
+    for (int l = 0; l < L; l++) {
+        ln[l].idx = -1;
+        for (int q = 0; q < N; q++) y[q][l] = f[q][l] = 0.0;
+    }
+    for (;;) {
+        /* Refill idle lanes. */
+        for (int l = 0; l < L; l++) {
+            if (ln[l].idx >= 0) continue;
+            int p;
+#pragma omp atomic capture
+            p = (*next)++;
+            if (p >= npts) continue;
+            lane_t *a = &ln[l];
+            a->idx = p; a->kp = 0; a->steps = a->total = 0;
+            a->t = 0; a->dt = jb->dt0; a->est = a->dist = a->moved = a->qq = NAN;
+            double y0[N], f0[N];
+            for (int q = 0; q < N; q++) y0[q] = a->y_prev[q] = jb->y0s[p * N + q];
+            field(jb->mu, y0, f0);
+            for (int q = 0; q < N; q++) { y[q][l] = y0[q]; f[q][l] = f0[q]; }
+        }
+        active = 0;
+        for (int l = 0; l < L; l++) {
+            if (ln[l].idx >= 0) {
+                active = 1;
+                h[l] = fmin(ln[l].dt, (ln[l].kp + 1) * jb->T - ln[l].t);
+            } else {
+                h[l] = 0.0;
             }
-            double en = 0;
-            int finite = 1;
+        }
+        if (!active) return;
+        /* The stages, all lanes at once. */
+        for (int q = 0; q < N; q++)
+            for (int l = 0; l < L; l++) k[0][q][l] = f[q][l];
+        for (int i = 1; i < NS; i++) {
             for (int q = 0; q < N; q++) {
+                for (int l = 0; l < L; l++) {
+                    double s = 0;
+                    for (int j = 0; j < i; j++) s += tb->a[i * NS + j] * k[j][q][l];
+                    yt[q][l] = y[q][l] + h[l] * s;
+                }
+            }
+            for (int l = 0; l < L; l++) {
+                k[i][0][l] = yt[1][l];
+                k[i][1][l] = jb->mu * (1.0 - yt[0][l] * yt[0][l]) * yt[1][l] - yt[0][l];
+            }
+        }
+        for (int q = 0; q < N; q++) {
+            for (int l = 0; l < L; l++) {
                 double s = 0, e = 0;
                 for (int j = 0; j < NS; j++) {
-                    s += tb->bs[j] * k[j][q];
-                    e += tb->be[j] * k[j][q];
+                    s += tb->bs[j] * k[j][q][l];
+                    e += tb->be[j] * k[j][q][l];
                 }
-                y1[q] = y[q] + hh * s;
-                err[q] = hh * e;
+                y1[q][l] = y[q][l] + h[l] * s;
+                err[q][l] = h[l] * e;
             }
-            double f1[N];
-            if (tb->fsal) {
-                for (int q = 0; q < N; q++) f1[q] = k[NS - 1][q];
-            } else {
-                field(mu, y1, f1);
+        }
+        /* Control, lane by lane. */
+        for (int l = 0; l < L; l++) {
+            lane_t *a = &ln[l];
+            if (a->idx < 0) continue;
+            double t_end = (a->kp + 1) * jb->T, hh = h[l];
+            int clipped = hh < a->dt;
+            double f1[N], en = 0;
+            int finite = 1;
+            for (int q = 0; q < N; q++) {
+                f1[q] = tb->fsal ? k[NS - 1][q][l] : 0.0;
+            }
+            if (!tb->fsal) {
+                double yy[N];
+                for (int q = 0; q < N; q++) yy[q] = y1[q][l];
+                field(jb->mu, yy, f1);
             }
             for (int q = 0; q < N; q++) {
-                double w = atol * sc[q] + rtol * fmax(fabs(y[q]), fabs(y1[q]));
-                double r = fabs(err[q]) / w;
+                double w = jb->atol * sc[q] + jb->rtol * fmax(fabs(y[q][l]), fabs(y1[q][l]));
+                double r = fabs(err[q][l]) / w;
                 if (r > en || isnan(r)) en = r;
-                if (!isfinite(y1[q]) || !isfinite(f1[q])) finite = 0;
+                if (!isfinite(y1[q][l]) || !isfinite(f1[q])) finite = 0;
             }
             if (!finite || !isfinite(en)) en = INFINITY;
-            steps++;
-            total++;
+            a->steps++;
+            a->total++;
             int accept = en <= 1.0;
             double base = en > 0 ? en : 1e-300;
-            /* x^(-1/8) by square roots for Dopri8 (a libm pow per step is a fifth of the time). */
             double fac = 0.9 * (tb->order == 8.0 ? 1.0 / sqrt(sqrt(sqrt(base)))
                                                  : pow(base, -1.0 / tb->order));
             if (accept) fac = fmin(fmax(fac, 1.0), 10.0);
             else fac = fmin(fmax(fac, 0.2), 0.9);
-            double ndt = (accept && clipped) ? dt : hh * fac;
+            double ndt = (accept && clipped) ? a->dt : hh * fac;
             if (accept) {
-                t = clipped ? t_end : t + hh;
-                for (int q = 0; q < N; q++) { y[q] = y1[q]; f[q] = f1[q]; }
+                a->t = clipped ? t_end : a->t + hh;
                 double away = 0, fast = 0;
                 for (int q = 0; q < N; q++) {
-                    away = fmax(away, fabs(y[q] - cy->center[q]) / sc[q]);
-                    fast = fmax(fast, fabs(f[q]) / sc[q]);
+                    y[q][l] = y1[q][l];
+                    f[q][l] = f1[q];
+                    away = fmax(away, fabs(y[q][l] - jb->cy->center[q]) / sc[q]);
+                    fast = fmax(fast, fabs(f[q][l]) / sc[q]);
                 }
-                if (away > escape_radius || fast > escape_speed) {
-                    *t_out = t; *n_steps = total;
-                    return 2; /* DIVERGED */
+                if (away > jb->escape_radius || fast > jb->escape_speed) {
+                    finish(jb, a, 2, NAN); /* DIVERGED */
+                    continue;
                 }
             }
-            dt = ndt;
-            if (steps >= max_steps || dt < 1e-12 * T) {
-                *t_out = t; *n_steps = total;
-                return 5; /* SOLVER_FAILED */
+            a->dt = ndt;
+            if (a->steps >= jb->max_steps || a->dt < 1e-12 * jb->T) {
+                finish(jb, a, 5, NAN); /* SOLVER_FAILED */
+                continue;
+            }
+            if (a->t >= t_end) {
+                double yy[N];
+                for (int q = 0; q < N; q++) yy[q] = y[q][l];
+                checkpoint(jb, a, yy);
             }
         }
-        /* Checkpoint at t = (kp + 1) T. */
-        double g[N], d, zt[N];
-        double theta = project(cy, y, g, &d);
-        hermite(cy->m, cy->z, cy->zslopes, theta, zt, 0, 0);
-        double lin = theta - omega * t;
-        for (int q = 0; q < N; q++) lin += zt[q] * (y[q] - g[q]);
-        double e_new = fmod(lin, TWO_PI);
-        if (e_new < 0) e_new += TWO_PI;
-        double diff = fabs(wrap(e_new - est));
-        double obs = d / (dist > 0 ? dist : 1.0);
-        obs *= obs;
-        double r = d <= d_floor ? rho2 : fmax(rho2, obs);
-        double tail = r < 0.999 ? diff * r / (1.0 - r) : INFINITY;
-        int conv = kp >= 1 && d <= 1e-3 && diff < 1e-3 && tail <= phase_tol;
-        double mv = 0;
-        for (int q = 0; q < N; q++) mv = fmax(mv, fabs(y[q] - y_prev[q]) / sc[q]);
-        double qn = mv / (moved > 0 ? moved : INFINITY);
-        int geometric = kp >= 2 && qn < 0.9 && qq < 0.9;
-        double remaining = mv * qn / (1.0 - fmin(qn, 0.9));
-        *t_out = t;
-        *n_steps = total;
-        if (conv) { *phase = e_new; return 0; }
-        if (d > 1e-2 && (mv <= 1e-10 || (geometric && remaining <= 1e-3 * d))) return 4;
-        est = e_new; dist = d; moved = mv; qq = qn;
-        for (int q = 0; q < N; q++) y_prev[q] = y[q];
     }
-    return 1; /* MAX_TIME */
 }
 
 /* The whole batch: npts points (npts, N) in y0s; writes phase, status, time and step counts. */
@@ -269,12 +354,11 @@ int peer_phase(int npts, const double *y0s, int ns, const double *a, const doubl
         for (int q = 0; q < N; q++) scaled[j * N + q] = (states[j * N + q] - center[q]) / scale[q];
     cycle_t cy = {m, stride, states, slopes, z, zslopes, center, scale, scaled};
     double d_floor = fmax(1e-2 * sqrt(phase_tol), 10 * fmax(rtol, atol));
-#pragma omp parallel for schedule(dynamic, 64) num_threads(threads)
-    for (int p = 0; p < npts; p++) {
-        status[p] = one_point(&tb, &cy, mu, y0s + p * N, T, omega, rtol, atol, phase_tol, rho2,
-                              d_floor, escape_radius, escape_speed, max_periods, max_steps, dt0,
-                              phase + p, time + p, steps + p);
-    }
+    job_t jb = {&tb, &cy, mu, T, omega, rtol, atol, phase_tol, rho2, d_floor, escape_radius,
+                escape_speed, dt0, max_periods, max_steps, y0s, phase, time, status, steps};
+    int next = 0;
+#pragma omp parallel num_threads(threads)
+    run_lanes(&jb, npts, &next);
     free(scaled);
     return 0;
 }

@@ -69,6 +69,7 @@ def main():
     steps = with_parts(lambda p, c: jax.lax.fori_loop(0, nsteps, lambda i, c: p["step"](c), c))
     ckpt = with_parts(lambda p, c: p["checkpoint"](c))
     field = with_parts(lambda p, c: p["fields"](c.t, c.y))
+
     # Count: steps per period of the batch (inner loop trips) and periods (outer trips).
     @eqx.filter_jit
     def counted(c):
