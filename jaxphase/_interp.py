@@ -10,20 +10,26 @@ import jax.numpy as jnp
 TWO_PI = 2 * jnp.pi
 
 
-def hermite(values, slopes, theta, *, derivatives: int = 0):
+def hermite(values, slopes, theta, *, derivatives: int = 0, rows: bool = False):
     """Evaluate at ``theta`` (any shape) the periodic Hermite interpolant of ``values`` (M, n).
 
     Returns the value (``*theta.shape, n``) and, if ``derivatives`` is 1 or 2, the first (and
-    second) derivative with respect to theta as a tuple.
+    second) derivative with respect to theta as a tuple. With ``rows=True`` the samples are
+    component-major, ``values`` and ``slopes`` (n, M), ``theta`` of shape (N,), and the results
+    (n, N) (the same arithmetic; the asymptotic-phase kernel's layout).
     """
-    m = values.shape[0]
+    m = values.shape[1] if rows else values.shape[0]
     h = TWO_PI / m
     u = jnp.mod(theta, TWO_PI) / h
     i = jnp.clip(jnp.floor(u).astype(int), 0, m - 1)
-    s = (u - i)[..., None]
+    s = (u - i) if rows else (u - i)[..., None]
     j = (i + 1) % m
-    p0, p1 = values[i], values[j]
-    m0, m1 = slopes[i] * h, slopes[j] * h
+    if rows:
+        p0, p1 = values[:, i], values[:, j]
+        m0, m1 = slopes[:, i] * h, slopes[:, j] * h
+    else:
+        p0, p1 = values[i], values[j]
+        m0, m1 = slopes[i] * h, slopes[j] * h
     s2, s3 = s * s, s * s * s
     val = (
         (2 * s3 - 3 * s2 + 1) * p0

@@ -14,7 +14,7 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Int, PyTree
 
 from ._cycle import LimitCycle
-from ._interp import TWO_PI, periodic_slopes
+from ._interp import TWO_PI, hermite, periodic_slopes
 from ._models.base import AbstractOscillator
 from ._sharding import DevicesLike, put_batch, resolve_devices, shard_batch
 from ._status import PhaseStatus
@@ -68,31 +68,7 @@ def cycle_scales(cycle: LimitCycle) -> tuple[Float[Array, " n"], Float[Array, " 
 def _hermite_rows(values, slopes, theta, derivatives=0):
     """`hermite` for component-major samples ``values``, ``slopes`` (n, M) at ``theta`` (N,):
     returns (n, N) arrays (the same arithmetic, one row per component)."""
-    m = values.shape[1]
-    h = TWO_PI / m
-    u = jnp.mod(theta, TWO_PI) / h
-    i = jnp.clip(jnp.floor(u).astype(int), 0, m - 1)
-    s = u - i
-    j = (i + 1) % m
-    p0, p1 = values[:, i], values[:, j]
-    m0, m1 = slopes[:, i] * h, slopes[:, j] * h
-    s2, s3 = s * s, s * s * s
-    val = (
-        (2 * s3 - 3 * s2 + 1) * p0
-        + (s3 - 2 * s2 + s) * m0
-        + (-2 * s3 + 3 * s2) * p1
-        + (s3 - s2) * m1
-    )
-    if derivatives == 0:
-        return val
-    d1 = (
-        (6 * s2 - 6 * s) * p0
-        + (3 * s2 - 4 * s + 1) * m0
-        + (-6 * s2 + 6 * s) * p1
-        + (3 * s2 - 2 * s) * m1
-    ) / h
-    d2 = ((12 * s - 6) * p0 + (6 * s - 4) * m0 + (-12 * s + 6) * p1 + (6 * s - 2) * m1) / h**2
-    return val, d1, d2
+    return hermite(values, slopes, theta, derivatives=derivatives, rows=True)
 
 
 def _project(cycle, center, scale, y, coarse=512, newton_steps=4):
