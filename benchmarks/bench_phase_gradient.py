@@ -5,9 +5,10 @@ Van der Pol, mu = 1. In one run:
 - d theta / d y0 of N_STATE = 10 000 states uniform in [-3, 3]^2: `phase_function`'s implicit
   derivative (jax.vmap(jax.value_and_grad(f)), phases and gradients together) against central
   finite differences of `asymptotic_phase` (2 n = 4 extra batched calls, step h);
-- d theta / d mu of N_PARAM = 1 000 of those states, the cycle's dependence included (the cycle
-  is found inside the differentiated function; reverse mode through find_limit_cycle's implicit
-  derivative) against central differences in mu (two cycles and two batched phase calls).
+- d theta / d mu of the same N_PARAM = 10 000 states, the cycle's dependence included (the cycle
+  is found inside the differentiated function): jax.jacfwd over mu of the vmapped phase function
+  (one cycle tangent serves all states), against central differences in mu (two cycles and two
+  batched phase calls).
 
 Accuracy is measured against a reference: the implicit derivative at rtol = atol = phase_tol =
 1e-12 (tests/test_phase_function.py checks it against tight finite differences to ~1e-9).
@@ -32,7 +33,7 @@ import jaxphase as jp
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 N_STATE = 10_000
-N_PARAM = 1_000
+N_PARAM = 10_000
 TIGHT = dict(rtol=1e-12, atol=1e-12, phase_tol=1e-12)
 
 
@@ -103,27 +104,20 @@ def main():
     # --- d theta / d mu (cycle included) ------------------------------------------------------
     yp = yj[:N_PARAM]
 
-    def dmu(settings):
-        def phase_of(mu, y):
+    def phases(settings):
+        def of(mu, y):
             m = jp.VanDerPol(mu=mu)
-            return jp.phase_function(m, jp.find_limit_cycle(m), **settings)(y)[0]
+            f_mu = jp.phase_function(m, jp.find_limit_cycle(m), **settings)
+            return jax.vmap(lambda yy: f_mu(yy)[0])(y)
 
-        return jax.vmap(jax.grad(phase_of), in_axes=(None, 0))
+        return jax.jacfwd(of)
 
-    d_imp = jax.jit(dmu({}))
-    d, t_dm, c_dm = timed(lambda: d_imp(1.0, yp), repeats=1)
-    d_ref = np.asarray(jax.jit(dmu(TIGHT))(1.0, yp))
+    d_imp = jax.jit(phases({}))
+    d, t_dm, c_dm = timed(lambda: d_imp(1.0, yp), repeats=3)
+    d_ref = np.asarray(jax.jit(phases(TIGHT))(1.0, yp))
     med, worst = rel_err(np.asarray(d)[:, None], d_ref[:, None])
     rows.append(
-        (
-            "d theta / d mu",
-            N_PARAM,
-            "implicit (cycle's implicit derivative)",
-            t_dm,
-            c_dm,
-            med,
-            worst,
-        )
+        ("d theta / d mu", N_PARAM, "implicit, jax.jacfwd (cycle included)", t_dm, c_dm, med, worst)
     )
     out["param_implicit"] = dict(run_s=t_dm, compile_s=c_dm, rel_err_median=med, rel_err_max=worst)
 

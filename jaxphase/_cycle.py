@@ -178,6 +178,11 @@ def stiff_solver() -> dfx.AbstractSolver:
     return dfx.Kvaerno5(root_finder=dfx.with_stepsize_controller_tols(optx.Newton)())
 
 
+def _nograd(tree):
+    dynamic, static = eqx.partition(tree, eqx.is_array)
+    return eqx.combine(jax.lax.stop_gradient(dynamic), static)
+
+
 def _flow(model, y0, T, args, solver, rtol, atol, max_steps, adjoint):
     sol = solve(
         model,
@@ -232,7 +237,8 @@ def _flow_error(model, y, T, args, solver, rtol, atol, max_steps):
     """About the global error of ``phi_T(y)`` at ``rtol``: its distance from the same flow at
     ``10 rtol``, which is ~8 times the error at ``rtol`` for Dopri8 or Kvaerno5 (error ~
     tol^(p/(p+1))), so an over-estimate by that factor. 0 where either integration fails."""
-    y, T = jax.lax.stop_gradient((y, T))
+    # Not differentiated (it only sets the residual's units): no tangents into the solves.
+    model, y, T, args = _nograd((model, y, T, args))
     fine, r1 = _flow(model, y, T, args, solver, rtol, atol, max_steps, None)
     coarse, r2 = _flow(model, y, T, args, solver, 10 * rtol, 10 * atol, max_steps, None)
     err = jnp.linalg.norm(fine - coarse)
@@ -257,7 +263,7 @@ def _turns(model, y, T, args, solver, rtol, atol, max_steps):
     doubling) does not close at ``T/k`` at all, so the bound ``1e-6`` separates them widely.
     """
     ks = jnp.arange(_MAX_TURNS, 1, -1)  # T / ks increasing, as SaveAt needs
-    y, T = jax.lax.stop_gradient((y, T))
+    model, y, T, args = _nograd((model, y, T, args))
     sol = solve(
         model,
         y,
@@ -560,12 +566,7 @@ def _failed_cycle(shapes, z0, code):
     )
 
 
-def _nograd(tree):
-    dynamic, static = eqx.partition(tree, eqx.is_array)
-    return eqx.combine(jax.lax.stop_gradient(dynamic), static)
-
-
-def _shoot_newton(
+def _shoot_newton_impl(
     model,
     z0,
     oscillating,
@@ -630,15 +631,14 @@ def _shoot_newton(
     newton_code = _solve_code(sol.aux)
     # The derivative of (y, T) with respect to the parameters by the implicit function theorem,
     # as one Newton correction with a frozen Jacobian, z* - J^-1 (r(z*, p) - r(z*, p0)): zero in
-    # value, -J^-1 dr/dp in derivative. Not optimistix's implicit adjoint: reverse mode through
-    # it transposes DirectAdjoint's forward-mode solve, which is wrong for parameters of the
-    # vector field in diffrax 0.7.2 (Stuart-Landau, d period / d c: 3.71745 against the exact
-    # 3.71786; measured in tests/test_phase_function.py). The residual's parameter derivative
-    # here comes by recursive checkpointing, which is right.
+    # value, -J^-1 dr/dp in derivative (forward mode: see `_shoot_newton`'s derivative rule).
+    # Not optimistix's implicit adjoint: reverse mode through it transposes DirectAdjoint's
+    # forward-mode solve, which is wrong for parameters of the vector field in diffrax 0.7.2
+    # (Stuart-Landau, d period / d c: 3.71745 against the exact 3.71786; tests/test_cycle.py).
     z_n = jax.lax.stop_gradient(sol.value)
     safe_z = jnp.where(jnp.all(jnp.isfinite(z_n)) & (z_n[n] > 0), z_n, jax.lax.stop_gradient(z0))
     jac = jax.jacfwd(lambda z: residual(z, model_nd, dfx.ForwardMode())[0])(safe_z)
-    r_p = residual(safe_z, model, dfx.RecursiveCheckpointAdjoint())[0]
+    r_p = residual(safe_z, model, dfx.ForwardMode())[0]
     dz = jnp.linalg.solve(jac, r_p - jax.lax.stop_gradient(r_p))
     z_n = z_n - jnp.where(jnp.all(jnp.isfinite(jax.lax.stop_gradient(dz))), dz, 0.0)
     y_n, T_n = z_n[:n], z_n[n]
@@ -679,6 +679,7 @@ def _shoot_newton(
         args=args,
         saveat=dfx.SaveAt(ts=theta / omega, t1=True),
         stepsize_controller=dfx.PIDController(rtol=rtol, atol=atol),
+        adjoint=dfx.ForwardMode(),
         max_steps=max_steps,
         throw=False,
     )
@@ -705,6 +706,7 @@ def _shoot_newton(
         rtol=rtol,
         atol=atol,
         max_steps=max_steps,
+        adjoint=dfx.ForwardMode(),
     )
 
     # A converged Newton iterate must also close the orbit: a tiny step can stall far from a
@@ -736,6 +738,56 @@ def _shoot_newton(
         floquet_resolved=resolved,
         divergence_integral=div_integral,
     )
+
+
+def _is_none(x):
+    return x is None
+
+
+_shoot_newton = eqx.filter_custom_jvp(_shoot_newton_impl)
+
+
+@_shoot_newton.def_jvp
+@no_host_checks  # the rule is traced by the caller's jvp/grad, outside _shoot_jit's trace
+def _shoot_newton_jvp(primals, tangents):
+    """The cycle's derivative as an explicit Jacobian with respect to the differentiated inputs
+    (the model's, the phase condition's and args' parameters: a handful), by forward mode
+    through the shooting's own solves (ForwardMode, and the implicit-function correction of
+    ``(y, T)``), then applied to the tangent. The tangent is then linear in the inputs' tangent
+    through a plain matrix product, so reverse mode transposes it without differentiating any
+    solve backward, and a forward pass gives every sample's derivative at once: per-state
+    parameter derivatives of many phases share one cycle tangent instead of one reverse pass
+    through the cycle each (benchmarks/bench_phase_gradient.py)."""
+    flat_p, treedef = jax.tree_util.tree_flatten(primals, is_leaf=_is_none)
+    flat_t = jax.tree_util.tree_leaves(tangents, is_leaf=_is_none)
+    if len(flat_t) != len(flat_p):  # equinox passes one tangent (or None) per primal leaf
+        raise AssertionError(f"{len(flat_t)} tangents for {len(flat_p)} inputs")
+    idx = [i for i, t in enumerate(flat_t) if t is not None]
+    if not idx:
+        return _shoot_newton_impl(*primals), None
+    shapes = [(jnp.shape(flat_p[i]), jnp.result_type(flat_p[i])) for i in idx]
+    p0 = jnp.concatenate([jnp.ravel(flat_p[i]).astype(float) for i in idx])
+    t_vec = jnp.concatenate([jnp.ravel(flat_t[i]).astype(float) for i in idx])
+
+    def rebuild(p):
+        leaves, off = list(flat_p), 0
+        for i, (shape, dtype) in zip(idx, shapes):
+            k = int(np.prod(shape))
+            leaves[i] = p[off : off + k].reshape(shape).astype(dtype)
+            off += k
+        return jax.tree_util.tree_unflatten(treedef, leaves)
+
+    def real(x):
+        return eqx.is_array(x) and jnp.issubdtype(x.dtype, jnp.floating)
+
+    def outputs(p):
+        cycle = _shoot_newton_impl(*rebuild(p))
+        return [x for x in jax.tree_util.tree_leaves(cycle) if real(x)], cycle
+
+    jac, cycle = jax.jacfwd(outputs, has_aux=True)(p0)
+    t_real = iter([j @ t_vec for j in jac])
+    t_out = jax.tree_util.tree_map(lambda x: next(t_real) if real(x) else None, cycle)
+    return cycle, t_out
 
 
 _guess_jit = eqx.filter_jit(no_host_checks(_initial_guess))

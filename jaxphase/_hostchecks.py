@@ -8,11 +8,10 @@ validation of its *inputs* inside ``diffeqsolve``: traced ``SaveAt(ts=...)`` mus
 and inside ``[t0, t1]``, and a traced ``dt0`` must point from ``t0`` to ``t1``. These checks run
 whatever ``throw`` says, as ``equinox.internal.error_if``, which raises from the host.
 
-Not covered (a known gap): derivatives through Newton shooting. optimistix's implicit
-derivative solves its linear system with lineax's ``throw=True``, and lineax's transpose rule
-(reverse mode) binds its solve with ``throw=True`` unconditionally; both are traced by the
-caller's ``jax.grad``/``jax.jvp``, outside jaxphase's kernels, so a gradient query through
-`find_limit_cycle` still contains a host callback and is compiled in every process.
+Derivatives: `find_limit_cycle` and `phase_function` have their own derivative rules (custom
+JVPs, traced by the caller's ``jax.grad``/``jax.jvp`` outside the kernels' own traces); the rules
+are decorated too. Nothing differentiates through optimistix (whose implicit derivative solved
+with lineax's ``throw=True``, a host callback, in reverse mode).
 
 `no_host_checks` traces a kernel with those input checks in equinox's ``on_error="nan"`` mode:
 a violated check makes the checked save times NaN (no callback) and the solve's outputs not

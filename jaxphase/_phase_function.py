@@ -11,6 +11,7 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Int, PyTree
 
 from ._cycle import LimitCycle
+from ._hostchecks import no_host_checks
 from ._interp import TWO_PI, hermite
 from ._models.base import AbstractOscillator
 from ._phase import (
@@ -252,6 +253,7 @@ def _phase_record_inner(y0, pf):
 
 
 @_phase_record_inner.def_jvp
+@no_host_checks  # the rule is traced by the caller's jvp/grad
 def _phase_record_jvp(primals, tangents):
     y0, pf = primals
     record, t1 = _run(pf, y0)
@@ -309,7 +311,8 @@ def phase_function(
     the cycle and consistent with the flow to first order off it (docs/isochrons.md). Derivatives
     with respect to the model's parameters include the cycle's own dependence on them when the
     cycle is computed from the model inside the differentiated function (``find_limit_cycle``
-    is differentiable). Where ``status`` is not CONVERGED the derivative is NaN. On the cycle
+    is differentiable in forward and reverse mode; ``jax.jacfwd`` over a parameter of a vmapped
+    ``f`` gives every state's derivative from one cycle tangent). Where ``status`` is not CONVERGED the derivative is NaN. On the cycle
     ``grad f = cycle.prc(theta)``.
 
     Arguments:

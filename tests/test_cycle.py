@@ -54,7 +54,8 @@ def test_cycle_gradient_stuart_landau_closed_form():
     derivative 2 pi / (omega - c)^2; the samples (cos, sin) do not move; Z = (-sin - c cos,
     cos - c sin) has derivative (-cos, -sin). Before the implicit derivative was taken by
     recursive checkpointing (optimistix's transposed DirectAdjoint), d period / d c was off by
-    1.1e-4 relative and d Z / d c by 1.2e-4."""
+    1.1e-4 relative and d Z / d c by 1.2e-4, and jax.jacfwd did not run (recursive
+    checkpointing has no forward mode)."""
     k = 1000
     th = 2 * np.pi * k / 8192
 
@@ -62,10 +63,11 @@ def test_cycle_gradient_stuart_landau_closed_form():
         cycle = jp.find_limit_cycle(jp.StuartLandau(omega=2.0, c=c))
         return jnp.stack([cycle.period, cycle.Z[k, 0], cycle.Z[k, 1], cycle.states[k, 0]])
 
-    g = np.asarray(jax.jacrev(parts)(0.7))
     exact = np.array([2 * np.pi / 1.3**2, -np.cos(th), -np.sin(th), 0.0])
-    # Limited by the 1e-12 solves (and Z's adjoint solve, ~1e-8).
-    np.testing.assert_allclose(g, exact, rtol=1e-7, atol=1e-8)
+    # Reverse mode transposes the forward-mode Jacobian of the shooting's derivative rule; both
+    # are limited by the 1e-12 solves (and Z's adjoint solve, ~1e-8).
+    for jac in (jax.jacrev, jax.jacfwd):
+        np.testing.assert_allclose(np.asarray(jac(parts)(0.7)), exact, rtol=1e-7, atol=1e-8)
 
 
 def test_user_function_route():

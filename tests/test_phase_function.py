@@ -120,10 +120,12 @@ def test_stuart_landau_parameter_derivative_closed_form():
     c0 = 0.7
     # d theta / d c = -ln|z|: the cycle (the unit circle) does not move, its period does, and
     # that dependence enters through find_limit_cycle's implicit derivative.
+    exact = -np.log(np.hypot(ys[:, 0], ys[:, 1]))
     dc = jax.jit(jax.vmap(jax.grad(phase), in_axes=(None, 0)))(c0, ys)
-    np.testing.assert_allclose(
-        np.asarray(dc), -np.log(np.hypot(ys[:, 0], ys[:, 1])), rtol=1e-7, atol=1e-9
-    )
+    np.testing.assert_allclose(np.asarray(dc), exact, rtol=1e-7, atol=1e-9)
+    # Forward mode over the parameter: one cycle tangent for the whole batch.
+    dc_fwd = jax.jacfwd(lambda c: jax.vmap(lambda y: phase(c, y))(ys))(c0)
+    np.testing.assert_allclose(np.asarray(dc_fwd), exact, rtol=1e-7, atol=1e-9)
 
 
 @pytest.mark.slow

@@ -26,7 +26,18 @@ def left_floquet_vector(monodromy, f0, omega):
 
 
 def adjoint_prc_samples(
-    model, monodromy, period, states, velocities, *, args, solver, rtol, atol, max_steps
+    model,
+    monodromy,
+    period,
+    states,
+    velocities,
+    *,
+    args,
+    solver,
+    rtol,
+    atol,
+    max_steps,
+    adjoint=None,
 ):
     """Integrate ``dZ/dt = -J(gamma(t))^T Z`` backward over one period from the left Floquet
     vector, with ``gamma`` interpolated from the cycle samples (the backward flow of the cycle
@@ -53,6 +64,7 @@ def adjoint_prc_samples(
         w,
         saveat=dfx.SaveAt(ts=ts),
         stepsize_controller=dfx.PIDController(rtol=rtol, atol=atol),
+        adjoint=dfx.RecursiveCheckpointAdjoint() if adjoint is None else adjoint,
         max_steps=max_steps,
         throw=False,
     )
