@@ -59,6 +59,9 @@ def rel_err(a, ref):
     a, ref = a[ok], ref[ok]
     num = np.linalg.norm(np.atleast_2d(a - ref), axis=-1)
     den = np.linalg.norm(np.atleast_2d(ref), axis=-1)
+    # The worst relative errors sit where the derivative nearly vanishes (d theta / d mu ~ 2e-4
+    # at a few states): the absolute error is reported too.
+    rel_err.abs_max = float(np.max(num))
     return float(np.median(num / den)), float(np.max(num / den))
 
 
@@ -79,7 +82,18 @@ def main():
     _, g_ref = jax.block_until_ready(vg_ref(yj))
     g_ref, grad = np.asarray(g_ref), np.asarray(grad)
     med, worst = rel_err(grad, g_ref)
-    rows.append(("d theta / d y0", N_STATE, "implicit (phase_function)", t_imp, c_imp, med, worst))
+    rows.append(
+        (
+            "d theta / d y0",
+            N_STATE,
+            "implicit (phase_function)",
+            t_imp,
+            c_imp,
+            med,
+            worst,
+            rel_err.abs_max,
+        )
+    )
     out["state_implicit"] = dict(
         run_s=t_imp, compile_s=c_imp, rel_err_median=med, rel_err_max=worst
     )
@@ -96,7 +110,18 @@ def main():
     ):
         g_fd, t_fd, c_fd = timed(lambda s=settings, h=h: fd_state(s, h), repeats=1)
         med, worst = rel_err(g_fd, g_ref)
-        rows.append(("d theta / d y0", N_STATE, f"{name}, h = {h:g}", t_fd, c_fd, med, worst))
+        rows.append(
+            (
+                "d theta / d y0",
+                N_STATE,
+                f"{name}, h = {h:g}",
+                t_fd,
+                c_fd,
+                med,
+                worst,
+                rel_err.abs_max,
+            )
+        )
         out[f"state_fd_{h:g}"] = dict(
             run_s=t_fd, compile_s=c_fd, rel_err_median=med, rel_err_max=worst
         )
@@ -117,7 +142,12 @@ def main():
     d_ref = np.asarray(jax.jit(phases(TIGHT))(1.0, yp))
     med, worst = rel_err(np.asarray(d)[:, None], d_ref[:, None])
     rows.append(
-        ("d theta / d mu", N_PARAM, "implicit, jax.jacfwd (cycle included)", t_dm, c_dm, med, worst)
+        (
+            "d theta / d mu",
+            N_PARAM,
+            "implicit, jax.jacfwd (cycle included)",
+            *(t_dm, c_dm, med, worst, rel_err.abs_max),
+        )
     )
     out["param_implicit"] = dict(run_s=t_dm, compile_s=c_dm, rel_err_median=med, rel_err_max=worst)
 
@@ -136,7 +166,18 @@ def main():
     ):
         d_fd, t_fd, c_fd = timed(lambda s=settings, h=h: fd_mu(s, h), repeats=1)
         med, worst = rel_err(d_fd[:, None], d_ref[:, None])
-        rows.append(("d theta / d mu", N_PARAM, f"{name}, h = {h:g}", t_fd, c_fd, med, worst))
+        rows.append(
+            (
+                "d theta / d mu",
+                N_PARAM,
+                f"{name}, h = {h:g}",
+                t_fd,
+                c_fd,
+                med,
+                worst,
+                rel_err.abs_max,
+            )
+        )
         out[f"param_fd_{h:g}_{settings.get('rtol', 1e-9):g}"] = dict(
             run_s=t_fd, compile_s=c_fd, rel_err_median=med, rel_err_max=worst
         )
@@ -151,12 +192,14 @@ def main():
         "compiled calls (FD: one call, which includes the finite-difference batches' own "
         "compilation only on first use, reported apart).",
         "",
-        "| derivative | points | method | run [s] | compile [s] | rel. error median | rel. error max |",
-        "|---|---|---|---|---|---|---|",
+        "| derivative | points | method | run [s] | compile [s] | rel. error median | rel. error max "
+        "| abs. error max |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
-            f"| {r[0]} | {r[1]} | {r[2]} | {r[3]:.3g} | {r[4]:.3g} | {r[5]:.1e} | {r[6]:.1e} |"
+            f"| {r[0]} | {r[1]} | {r[2]} | {r[3]:.3g} | {r[4]:.3g} | {r[5]:.1e} | {r[6]:.1e} "
+            f"| {r[7]:.1e} |"
         )
     text = "\n".join(lines) + "\n"
     print(text)
