@@ -23,11 +23,11 @@ from __future__ import annotations
 import json
 import os
 import platform
-import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from _timing import timed  # benchmarks/, the script's folder
 
 import jaxphase as jp
 
@@ -35,19 +35,6 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 N_STATE = 10_000
 N_PARAM = 10_000
 TIGHT = dict(rtol=1e-12, atol=1e-12, phase_tol=1e-12)
-
-
-def timed(fn, repeats=3):
-    t0 = time.perf_counter()
-    out = jax.block_until_ready(fn())
-    first = time.perf_counter() - t0
-    runs = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn())
-        runs.append(time.perf_counter() - t0)
-    run = float(np.median(runs))
-    return out, run, max(first - run, 0.0)
 
 
 def wrap(x):

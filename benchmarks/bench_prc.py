@@ -21,6 +21,7 @@ import os
 import platform
 import time
 
+import _timing  # benchmarks/, the script's folder
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -34,16 +35,7 @@ M = 256
 
 
 def timed(fn, repeats=5):
-    t0 = time.perf_counter()
-    out = jax.block_until_ready(fn())
-    first = time.perf_counter() - t0
-    runs = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn())
-        runs.append(time.perf_counter() - t0)
-    run = float(np.median(runs))
-    return out, run, max(first - run, 0.0)
+    return _timing.timed(fn, repeats)
 
 
 def vdp_rhs(mu):
