@@ -64,10 +64,10 @@ def test_cycle_gradient_stuart_landau_closed_form():
         return jnp.stack([cycle.period, cycle.Z[k, 0], cycle.Z[k, 1], cycle.states[k, 0]])
 
     exact = np.array([2 * np.pi / 1.3**2, -np.cos(th), -np.sin(th), 0.0])
-    # Reverse mode transposes the forward-mode Jacobian of the shooting's derivative rule; both
-    # are limited by the 1e-12 solves (and Z's adjoint solve, ~1e-8).
-    for jac in (jax.jacrev, jax.jacfwd):
-        np.testing.assert_allclose(np.asarray(jac(parts)(0.7)), exact, rtol=1e-7, atol=1e-8)
+    # Reverse mode transposes the forward-mode Jacobian of the shooting's derivative rule
+    # (forward mode itself: test_phase_function's slow Stuart-Landau test, through jacfwd).
+    # Limited by the 1e-12 solves (and Z's adjoint solve, ~1e-8).
+    np.testing.assert_allclose(np.asarray(jax.jacrev(parts)(0.7)), exact, rtol=1e-7, atol=1e-8)
 
 
 def test_user_function_route():

@@ -55,6 +55,7 @@ def _run_pair(out, extra=()):
     return outs
 
 
+@pytest.mark.slow  # 64 s (suite budget); sharding within a process stays in tests/test_sharding.py
 def test_two_processes_equal_one(tmp_path):
     import jaxphase as jp
 

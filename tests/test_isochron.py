@@ -175,6 +175,7 @@ def test_bad_grid_arguments(vdp):
         jp.isochron_map(model, cycle, (-3, 3), (-3, 3), 10, axes=(0, 0))
 
 
+@pytest.mark.slow  # 21 s (suite budget); tests/test_sharding.py keeps the fast bitwise check
 def test_sharded_map_equals_single_device(tmp_path):
     # Two host devices in a fresh process (the device count is fixed when JAX starts).
     import os

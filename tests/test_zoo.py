@@ -199,11 +199,11 @@ def test_period_on_cycle_and_off_cycle_phases(name):
         assert circ(ph, ref) < max(e, 0) + 2e-9, (p, ph, ref, e)
 
 
-# Hodgkin-Huxley's invariance check (40 s) runs with the slow ones; its phases are in the default
-# suite through the test above.
+# The invariance checks of Hodgkin-Huxley (40 s) and Morris-Lecar (52 s) run with the slow ones
+# (suite budget); their phases are in the default suite through the test above, and relaxation
+# Van der Pol's invariance stays in it.
 INVARIANCE = [
-    pytest.param(k, marks=() if k in FAST - {"hodgkin-huxley"} else pytest.mark.slow, id=k)
-    for k in ZOO
+    pytest.param(k, marks=() if k == "van-der-pol-10" else pytest.mark.slow, id=k) for k in ZOO
 ]
 
 
