@@ -579,8 +579,13 @@ def _shoot_newton_impl(
     max_steps,
     newton_tol,
     guess_code=CycleStatus.SUCCESS,
+    *,
+    tangents: bool = False,
 ):
-    """Newton shooting from ``z0 = (y, T)``, then sampling, Floquet multipliers and the iPRC."""
+    """Newton shooting from ``z0 = (y, T)``, then sampling, Floquet multipliers and the iPRC.
+
+    ``tangents=True`` (inside the derivative rule, `_shoot_newton_jvp`) adds the implicit-function
+    correction of ``(y, T)``; the plain primal call skips it (its value is zero)."""
     n = model.n
     y_g, T_g = z0[:n], z0[n]
 
@@ -636,11 +641,13 @@ def _shoot_newton_impl(
     # forward-mode solve, which is wrong for parameters of the vector field in diffrax 0.7.2
     # (Stuart-Landau, d period / d c: 3.71745 against the exact 3.71786; tests/test_cycle.py).
     z_n = jax.lax.stop_gradient(sol.value)
-    safe_z = jnp.where(jnp.all(jnp.isfinite(z_n)) & (z_n[n] > 0), z_n, jax.lax.stop_gradient(z0))
-    jac = jax.jacfwd(lambda z: residual(z, model_nd, dfx.ForwardMode())[0])(safe_z)
-    r_p = residual(safe_z, model, dfx.ForwardMode())[0]
-    dz = jnp.linalg.solve(jac, r_p - jax.lax.stop_gradient(r_p))
-    z_n = z_n - jnp.where(jnp.all(jnp.isfinite(jax.lax.stop_gradient(dz))), dz, 0.0)
+    if tangents:
+        safe = jnp.all(jnp.isfinite(z_n)) & (z_n[n] > 0)
+        safe_z = jnp.where(safe, z_n, jax.lax.stop_gradient(z0))
+        jac = jax.jacfwd(lambda z: residual(z, model_nd, dfx.ForwardMode())[0])(safe_z)
+        r_p = residual(safe_z, model, dfx.ForwardMode())[0]
+        dz = jnp.linalg.solve(jac, r_p - jax.lax.stop_gradient(r_p))
+        z_n = z_n - jnp.where(jnp.all(jnp.isfinite(jax.lax.stop_gradient(dz))), dz, 0.0)
     y_n, T_n = z_n[:n], z_n[n]
     finite = jnp.all(jnp.isfinite(sol.value)) & (T_n > 0)
     # Every later solve starts from finite values (the guess where Newton failed), so that a
@@ -781,7 +788,7 @@ def _shoot_newton_jvp(primals, tangents):
         return eqx.is_array(x) and jnp.issubdtype(x.dtype, jnp.floating)
 
     def outputs(p):
-        cycle = _shoot_newton_impl(*rebuild(p))
+        cycle = _shoot_newton_impl(*rebuild(p), tangents=True)
         return [x for x in jax.tree_util.tree_leaves(cycle) if real(x)], cycle
 
     jac, cycle = jax.jacfwd(outputs, has_aux=True)(p0)
