@@ -176,16 +176,7 @@ def phase_map(
     ax.set_ylabel(ylabel)
     ax.set_title(title or _title(pm, "Asymptotic phase and isochrons", _level_text(levels)))
     _colorbar(fig, mesh, ax, shrink=0.9)
-    if handles:
-        # Below the axes (under the x label), never over the map.
-        ax.legend(
-            handles=handles,
-            loc="upper center",
-            bbox_to_anchor=(0.5, -0.12),
-            ncols=_legend_columns([h.get_label() for h in handles]),
-            fontsize=8,
-            frameon=False,
-        )
+    _legend_below(ax, handles)
     return savefig(fig, path)
 
 
@@ -237,15 +228,7 @@ def phase_sensitivity(pm, cycle=None, *, ax=None, path=None, title=None, cmap="m
     ax.set_title(title or _title(pm, "Phase sensitivity", extra))
     cb = fig.colorbar(mesh, ax=ax, shrink=0.9)
     cb.set_label("log10 |∇θ|  [rad per unit state]")
-    if handles:
-        ax.legend(
-            handles=handles,
-            loc="upper center",
-            bbox_to_anchor=(0.5, -0.12),
-            ncols=_legend_columns([h.get_label() for h in handles]),
-            fontsize=8,
-            frameon=False,
-        )
+    _legend_below(ax, handles)
     return savefig(fig, path)
 
 
@@ -303,6 +286,19 @@ def _draw_cycle(ax, pm, cycle, show_zero, handles):
         y0 = np.asarray(cycle.y0)
         (ln,) = ax.plot(y0[ax0], y0[ax1], "o", ms=8, mfc="red", mec="k", label="phase zero")
         handles.append(ln)
+
+
+def _legend_below(ax, handles):
+    """The legend below the axes (under the x label), never over the map."""
+    if handles:
+        ax.legend(
+            handles=handles,
+            loc="upper center",
+            bbox_to_anchor=(0.5, -0.12),
+            ncols=_legend_columns([h.get_label() for h in handles]),
+            fontsize=8,
+            frameon=False,
+        )
 
 
 def _legend_columns(labels) -> int:
