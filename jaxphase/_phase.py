@@ -208,6 +208,51 @@ def _tableau(solver):
     return tab
 
 
+def _rk_parts(solver):
+    """An explicit Runge-Kutta solver's tableau as numpy rows ``(a_rows, c, b_sol, b_error,
+    fsal)`` and the step-size controller's factor ``factor(errn)`` (diffrax's I-controller
+    constants); shared by `_kernel` and `phase_function`'s derivative flow."""
+    tab = _tableau(solver)
+    order = float(solver.error_order(None))
+    a_rows = [np.asarray(a, dtype=float) for a in tab.a_lower]
+    cs = np.asarray(tab.c, dtype=float)
+    b_sol, b_err = np.asarray(tab.b_sol, dtype=float), np.asarray(tab.b_error, dtype=float)
+    fsal = bool(tab.fsal) and float(cs[-1]) == 1.0 and np.allclose(a_rows[-1], b_sol[:-1])
+    # errn^(-1/order) of the controller; for order 8 (Dopri8) by three square roots, cheaper
+    # than pow on XLA-CPU (measured 5-7 % of the whole kernel).
+    if order == 8.0:
+        root = lambda x: 1.0 / jnp.sqrt(jnp.sqrt(jnp.sqrt(x)))
+    else:
+        root = lambda x: x ** (-1.0 / order)
+
+    def factor(errn):
+        f = 0.9 * root(jnp.where(errn > 0, errn, 1e-300))
+        return jnp.where(errn <= 1.0, jnp.clip(f, 1.0, 10.0), jnp.clip(f, 0.2, 0.9))
+
+    return a_rows, cs, b_sol, b_err, fsal, factor
+
+
+def _combo(coefs, ks):
+    """``sum_j coefs[j] ks[j]`` over the non-zero coefficients (a Runge-Kutta stage sum)."""
+    terms = [float(a) * k for a, k in zip(coefs, ks) if a != 0.0]
+    return sum(terms[1:], terms[0])
+
+
+def _check_settings(rtol, atol, phase_tol, max_periods, max_steps, escape_radius) -> float:
+    """`ValueError` naming a bad setting of `asymptotic_phase` / `phase_function` (traced values
+    pass unchecked); returns the escape radius (default 1e3)."""
+    radius = 1e3 if escape_radius is None else escape_radius
+    checks = (("rtol", rtol), ("atol", atol), ("phase_tol", phase_tol), ("escape_radius", radius))
+    for name, v in checks:
+        if not isinstance(v, jax.core.Tracer) and not (np.isfinite(v) and v > 0):
+            raise ValueError(f"{name} must be a positive number, got {v}")
+    if not (int(max_periods) == max_periods and max_periods >= 2):
+        raise ValueError(f"max_periods must be an integer >= 2, got {max_periods}")
+    if not (int(max_steps) == max_steps and max_steps >= 1):
+        raise ValueError(f"max_steps must be an integer >= 1, got {max_steps}")
+    return radius
+
+
 def _kernel(model, cycle, c: _Carry, args, solver, tol, max_steps, stop_fraction):
     """Advance the batch period by period until all but ``stop_fraction`` of it has a status.
 
@@ -233,8 +278,7 @@ def _kernel_parts(model, cycle, args, solver, tol, max_steps, stop_fraction, n_l
     points).
     """
     rtol, atol, phase_tol, escape_radius = tol
-    tab = _tableau(solver)
-    order = float(solver.error_order(None))
+    a_rows, cs, b_sol, b_err, fsal, step_factor = _rk_parts(solver)
     T, omega = cycle.period, cycle.omega
     center, scale = cycle_scales(cycle)
     center_c, scale_c = center[:, None], scale[:, None]
@@ -256,24 +300,11 @@ def _kernel_parts(model, cycle, args, solver, tol, max_steps, stop_fraction, n_l
     z_rows, z_slopes = cycle.Z.T, periodic_slopes(cycle.Z).T
     vf = jax.vmap(model.vector_field, in_axes=(0, 1, None), out_axes=1)
     fields = lambda t, y: vf(t, y, args)
-    a_rows = [np.asarray(a, dtype=float) for a in tab.a_lower]
-    cs = np.asarray(tab.c, dtype=float)
-    b_sol, b_err = np.asarray(tab.b_sol, dtype=float), np.asarray(tab.b_error, dtype=float)
-    fsal = bool(tab.fsal) and float(cs[-1]) == 1.0 and np.allclose(a_rows[-1], b_sol[:-1])
     # Maximum over the components (rows), written as elementwise maxima of the rows.
     cmax = lambda x: functools.reduce(jnp.maximum, [x[i] for i in range(x.shape[0])])
     call = lambda x: functools.reduce(jnp.logical_and, [x[i] for i in range(x.shape[0])])
 
-    # errn^(-1/order) of the controller; for order 8 (Dopri8) by three square roots, cheaper
-    # than pow on XLA-CPU (measured 5-7 % of the whole kernel).
-    if order == 8.0:
-        root = lambda x: 1.0 / jnp.sqrt(jnp.sqrt(jnp.sqrt(x)))
-    else:
-        root = lambda x: x ** (-1.0 / order)
-
-    def combo(coefs, ks):
-        terms = [float(a) * k for a, k in zip(coefs, ks) if a != 0.0]
-        return sum(terms[1:], terms[0])
+    combo = _combo
 
     def step(c: _Carry) -> _Carry:
         running = c.status == _RUNNING
@@ -292,9 +323,7 @@ def _kernel_parts(model, cycle, args, solver, tol, max_steps, stop_fraction, n_l
         finite = call(jnp.isfinite(y1) & jnp.isfinite(f1)) & jnp.isfinite(errn)
         errn = jnp.where(finite, errn, jnp.inf)
         accept = short & (errn <= 1.0)
-        factor = 0.9 * root(jnp.where(errn > 0, errn, 1e-300))
-        factor = jnp.where(errn <= 1.0, jnp.clip(factor, 1.0, 10.0), jnp.clip(factor, 0.2, 0.9))
-        dt = jnp.where(accept & clipped, c.dt, h * factor)
+        dt = jnp.where(accept & clipped, c.dt, h * step_factor(errn))
         dt = jnp.where(short, dt, c.dt)
         t = jnp.where(accept, jnp.where(clipped, t_end, c.t + h), c.t)
         y = jnp.where(accept, y1, c.y)
@@ -596,17 +625,7 @@ def asymptotic_phase(
             f"cycle.status is {int(cycle.status)} (not SUCCESS): no stable cycle to phase against"
         )
     _tableau(solver)
-    for name, v in (("rtol", rtol), ("atol", atol), ("phase_tol", phase_tol)):
-        if not (np.isfinite(v) and v > 0):
-            raise ValueError(f"{name} must be a positive number, got {v}")
-    if not (int(max_periods) == max_periods and max_periods >= 2):
-        raise ValueError(f"max_periods must be an integer >= 2, got {max_periods}")
-    if not (int(max_steps) == max_steps and max_steps >= 1):
-        raise ValueError(f"max_steps must be an integer >= 1, got {max_steps}")
-    if escape_radius is None:
-        escape_radius = 1e3
-    elif not (np.isfinite(escape_radius) and escape_radius > 0):
-        raise ValueError(f"escape_radius must be a positive number, got {escape_radius}")
+    escape_radius = _check_settings(rtol, atol, phase_tol, max_periods, max_steps, escape_radius)
     batch = y0s.shape[:-1]
     flat = y0s.reshape(-1, model.n)
     n = flat.shape[0]

@@ -7,7 +7,6 @@ import equinox as eqx
 import jax
 import jax.flatten_util
 import jax.numpy as jnp
-import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Int, PyTree
 
 from ._cycle import LimitCycle
@@ -20,10 +19,13 @@ from ._phase import (
     _RUNNING,
     AsymptoticPhase,
     _calibration,
+    _check_settings,
     _classify_rest,
+    _combo,
     _finish,
     _kernel,
     _project,
+    _rk_parts,
     _start,
     _tableau,
     cycle_scales,
@@ -132,18 +134,11 @@ def _rk_flow(y0, model, args, cycle, tol, max_steps, t1, solver):
     derivatives ride along the solve. The step sizes are not differentiated: the tangent is the
     exact derivative of the Runge-Kutta map over the chosen steps, a consistent discretisation of
     the variational equation. Returns ``(state, ok)``."""
-    tab = _tableau(solver)
-    order = float(solver.error_order(None))
+    a_rows, cs, b_sol, b_err, _, step_factor = _rk_parts(solver)
+    combo = _combo
     _, scale = jax.lax.stop_gradient(cycle_scales(cycle))
     rtol, atol = tol[0], tol[1]
     field = lambda t, y: model.vector_field(t, y, args)
-    a_rows = [np.asarray(a, dtype=float) for a in tab.a_lower]
-    cs = np.asarray(tab.c, dtype=float)
-    b_sol, b_err = np.asarray(tab.b_sol, dtype=float), np.asarray(tab.b_error, dtype=float)
-
-    def combo(coefs, ks):
-        terms = [float(a) * k for a, k in zip(coefs, ks) if a != 0.0]
-        return sum(terms[1:], terms[0])
 
     def step(s):
         t, y, dt, n = s
@@ -157,8 +152,7 @@ def _rk_flow(y0, model, args, cycle, tol, max_steps, t1, solver):
         errn = jax.lax.stop_gradient(jnp.max(jnp.abs(err) / w))
         errn = jnp.where(jnp.isfinite(errn), errn, jnp.inf)
         accept = errn <= 1.0
-        factor = 0.9 * jnp.where(errn > 0, errn, 1e-300) ** (-1.0 / order)
-        factor = jnp.where(accept, jnp.clip(factor, 1.0, 10.0), jnp.clip(factor, 0.2, 0.9))
+        factor = step_factor(errn)
         last = h >= t1 - t
         t = jnp.where(accept, jnp.where(last, t1, t + h), t)
         return t, jnp.where(accept, y1, y), jnp.where(accept & last, dt, h * factor), n + 1
@@ -343,17 +337,9 @@ def phase_function(
             f"cycle.status is {int(cycle.status)} (not SUCCESS): no stable cycle to phase against"
         )
     _tableau(solver)
-    checks = (("rtol", rtol), ("atol", atol), ("phase_tol", phase_tol))
-    for name, v in checks + (("escape_radius", 1e3 if escape_radius is None else escape_radius),):
-        if _is_concrete(v) and not (np.isfinite(v) and v > 0):
-            raise ValueError(f"{name} must be a positive number, got {v}")
-    if not (int(max_periods) == max_periods and max_periods >= 2):
-        raise ValueError(f"max_periods must be an integer >= 2, got {max_periods}")
-    if not (int(max_steps) == max_steps and max_steps >= 1):
-        raise ValueError(f"max_steps must be an integer >= 1, got {max_steps}")
+    radius = _check_settings(rtol, atol, phase_tol, max_periods, max_steps, escape_radius)
     if not (int(gradient_max_steps) == gradient_max_steps and gradient_max_steps >= 16):
         raise ValueError(f"gradient_max_steps must be an integer >= 16, got {gradient_max_steps}")
-    radius = 1e3 if escape_radius is None else escape_radius
     tol = tuple(jnp.asarray(v, dtype=float) for v in (rtol, atol, phase_tol, radius))
     steps = jnp.asarray(int(max_steps))
     # The integration-error calibration of `asymptotic_phase` (on-cycle lanes over two periods),
