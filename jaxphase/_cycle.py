@@ -13,9 +13,10 @@ import numpy as np
 import optimistix as optx
 from jaxtyping import Array, ArrayLike, Float, Int, PyTree
 
+from ._aot import exported_jit
 from ._hostchecks import no_host_checks
 from ._integrate import solve
-from ._interp import TWO_PI, hermite, periodic_slopes
+from ._interp import TWO_PI, hermite, host_hermite, on_host, periodic_slopes
 from ._models.base import AbstractOscillator
 from ._status import CYCLE_MESSAGES, CycleStatus
 
@@ -145,6 +146,9 @@ class LimitCycle(eqx.Module):
         Fourth-order Hermite interpolation of the samples with exact slopes F / omega: error
         ~1e-14 with the default 8192 samples.
         """
+        if on_host(theta, self.states, self.velocities, self.period):
+            vel = np.asarray(self.velocities) / (TWO_PI / float(self.period))
+            return host_hermite(self.states, vel, theta)
         theta = jnp.asarray(theta, dtype=float)
         return hermite(self.states, self.velocities / self.omega, theta)
 
@@ -152,6 +156,9 @@ class LimitCycle(eqx.Module):
         """The infinitesimal PRC ``Z(theta)`` (rad per unit state), by periodic cubic Hermite
         interpolation of the adjoint samples with fourth-order difference slopes (error
         O(h^4), h = 2 pi / num_points: ~1e-13 relative on 8192 smooth samples)."""
+        if on_host(theta, self.Z):
+            z = np.asarray(self.Z)
+            return host_hermite(z, periodic_slopes(z, xp=np), theta)
         return hermite(self.Z, periodic_slopes(self.Z), jnp.asarray(theta, dtype=float))
 
     def shift(self, dtheta: float) -> LimitCycle:
@@ -797,8 +804,9 @@ def _shoot_newton_jvp(primals, tangents):
     return cycle, t_out
 
 
-_guess_jit = eqx.filter_jit(no_host_checks(_initial_guess))
-_shoot_jit = eqx.filter_jit(no_host_checks(_shoot))
+# Exported as well as jitted: a later process reuses the traced kernels (jaxphase/_aot.py).
+_guess_jit = exported_jit(no_host_checks(_initial_guess), "cycle.initial_guess")
+_shoot_jit = exported_jit(no_host_checks(_shoot), "cycle.shoot")
 
 
 def find_limit_cycle(

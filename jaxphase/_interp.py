@@ -5,23 +5,26 @@ F(gamma) / omega``, so the interpolant is fourth-order accurate: with M = 8192 s
 is ~h^4/384 |gamma''''| ~ 1e-15 for the built-in models, far below solver tolerance.
 """
 
+import jax
 import jax.numpy as jnp
+import numpy as np
 
 TWO_PI = 2 * jnp.pi
 
 
-def hermite(values, slopes, theta, *, derivatives: int = 0, rows: bool = False):
+def hermite(values, slopes, theta, *, derivatives: int = 0, rows: bool = False, xp=jnp):
     """Evaluate at ``theta`` (any shape) the periodic Hermite interpolant of ``values`` (M, n).
 
     Returns the value (``*theta.shape, n``) and, if ``derivatives`` is 1 or 2, the first (and
     second) derivative with respect to theta as a tuple. With ``rows=True`` the samples are
     component-major, ``values`` and ``slopes`` (n, M), ``theta`` of shape (N,), and the results
-    (n, N) (the same arithmetic; the asymptotic-phase kernel's layout).
+    (n, N) (the same arithmetic; the asymptotic-phase kernel's layout). ``xp=numpy`` runs it on
+    the host (concrete arrays; one numpy pass instead of a dozen small XLA dispatches).
     """
     m = values.shape[1] if rows else values.shape[0]
     h = TWO_PI / m
-    u = jnp.mod(theta, TWO_PI) / h
-    i = jnp.clip(jnp.floor(u).astype(int), 0, m - 1)
+    u = xp.mod(theta, TWO_PI) / h
+    i = xp.clip(xp.floor(u).astype(int), 0, m - 1)
     s = (u - i) if rows else (u - i)[..., None]
     j = (i + 1) % m
     if rows:
@@ -51,11 +54,11 @@ def hermite(values, slopes, theta, *, derivatives: int = 0, rows: bool = False):
     return val, d1, d2
 
 
-def periodic_slopes(values):
+def periodic_slopes(values, xp=jnp):
     """d values / d theta at the samples of a periodic function sampled uniformly on [0, 2 pi):
     fourth-order central differences, so `hermite` with these slopes is fourth order too."""
     h = TWO_PI / values.shape[0]
-    r = lambda k: jnp.roll(values, k, axis=0)
+    r = lambda k: xp.roll(values, k, axis=0)
     return (r(2) - 8 * r(1) + 8 * r(-1) - r(-2)) / (12 * h)
 
 
@@ -66,3 +69,16 @@ def linear(values, theta):
     i = jnp.clip(jnp.floor(u).astype(int), 0, m - 1)
     s = (u - i)[..., None]
     return (1 - s) * values[i] + s * values[(i + 1) % m]
+
+
+def on_host(*xs) -> bool:
+    """True where every argument is concrete (no tracer): small host-side evaluations (a few
+    cycle states, a PRC value) then run in numpy, not as a dozen separately compiled XLA ops."""
+    return not any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(xs))
+
+
+def host_hermite(values, slopes, theta, **kwargs):
+    """`hermite` in numpy on concrete arrays, returned as a jax array."""
+    args = (np.asarray(values), np.asarray(slopes), np.asarray(theta, dtype=float))
+    out = hermite(*args, xp=np, **kwargs)
+    return jax.tree_util.tree_map(jnp.asarray, out)

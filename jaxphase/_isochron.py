@@ -15,6 +15,7 @@ import numpy as np
 import optimistix as optx
 from jaxtyping import Array, Float, Int, PyTree
 
+from ._aot import exported_jit
 from ._checkpoint import (
     check_max_steps,
     check_phase_status,
@@ -443,7 +444,7 @@ def _value_and_grad_batch(f, ys):
     return jax.vmap(jax.value_and_grad(lambda y: f(y)[0]))(ys)
 
 
-@eqx.filter_jit
+@exported_jit
 @no_host_checks
 def _backward_kernel(model, cycle, thetas, s, periods, lo, hi, args, rtol, atol, max_steps):
     T = cycle.period

@@ -13,8 +13,9 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Int, PyTree
 
+from ._aot import exported_jit
 from ._cycle import LimitCycle
-from ._interp import TWO_PI, hermite, periodic_slopes
+from ._interp import TWO_PI, hermite, on_host, periodic_slopes
 from ._models.base import AbstractOscillator
 from ._sharding import DevicesLike, put_batch, resolve_devices, shard_batch
 from ._status import PhaseStatus
@@ -436,7 +437,7 @@ def _kernel_parts(model, cycle, args, solver, tol, max_steps, stop_fraction, n_l
     )
 
 
-@eqx.filter_jit
+@exported_jit
 def _advance(model, cycle, carry, args, solver, tol, max_steps, stop_fraction, place):
     kernel = lambda c, rep: _kernel(*rep[:2], c, rep[2], solver, *rep[3:])
     rep = (model, cycle, args, tol, max_steps, stop_fraction)
@@ -444,28 +445,31 @@ def _advance(model, cycle, carry, args, solver, tol, max_steps, stop_fraction, p
 
 
 def _start(y, status, dt0, limit, calib):
+    # Built in numpy where the inputs are concrete: the kernel's first call moves it to the
+    # device(s) at once (no dozen small XLA dispatches on the host). Traced by phase_function.
+    xp = np if on_host(y, status, dt0, limit, calib) else jnp
+    y = xp.asarray(y, dtype=float)
     m = y.shape[0]
-    nan = jnp.full(m, jnp.nan)
-    y = jnp.asarray(y)
+    nan = xp.full(m, np.nan)
     return _Carry(
         y=y,
-        f=jnp.zeros_like(y),
-        t=jnp.zeros(m),
-        dt=jnp.full(m, dt0),
-        k=jnp.zeros(m, dtype=int),
-        steps=jnp.zeros(m, dtype=int),
+        f=xp.zeros_like(y),
+        t=xp.zeros(m),
+        dt=xp.full(m, dt0),
+        k=xp.zeros(m, dtype=int),
+        steps=xp.zeros(m, dtype=int),
         y_prev=y,
         est=nan,
         dist=nan,
         moved=nan,
         q=nan,
-        status=jnp.asarray(status),
+        status=xp.asarray(status),
         phase=nan,
         error=nan,
-        eint=jnp.zeros(m),
-        tconv=jnp.zeros(m),
-        limit=jnp.broadcast_to(jnp.asarray(limit, dtype=int), (m,)),
-        calib=jnp.broadcast_to(jnp.asarray(calib, dtype=bool), (m,)),
+        eint=xp.zeros(m),
+        tconv=xp.zeros(m),
+        limit=xp.broadcast_to(xp.asarray(limit, dtype=int), (m,)),
+        calib=xp.broadcast_to(xp.asarray(calib, dtype=bool), (m,)),
     )
 
 
@@ -473,7 +477,7 @@ def _next_bucket(k: int) -> int:
     return max(64, 1 << math.ceil(math.log2(max(k, 1))))
 
 
-@eqx.filter_jit
+@exported_jit
 def _classify_rest(model, y, args):
     """For states where a trajectory came to rest: refine the equilibrium (Newton on F = 0) and
     tell a stable one (another attractor) from an unstable one (a phaseless set)."""
@@ -678,7 +682,9 @@ def asymptotic_phase(
             m = place.round_up(m)
         y_fill = np.broadcast_to(np.asarray(cycle.y0), (m - idx.size, model.n))
         fill = _start(y_fill, np.full(m - idx.size, _RUNNING), dt0, 1, True)
-        sub = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[idx], b]), carry, fill)
+        sub = jax.tree_util.tree_map(
+            lambda a, b: np.concatenate([np.asarray(a)[idx], b]), carry, fill
+        )
         sub = _advance(
             model, cycle, put_batch(sub, place), stop_fraction=jnp.asarray(0.0), **settings
         )

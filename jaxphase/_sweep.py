@@ -11,6 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Int, PyTree
 
+from ._aot import exported_jit
 from ._cycle import (
     AbstractPhaseCondition,
     LimitCycle,
@@ -119,7 +120,7 @@ def _parameter_keys(model, names):
     return tuple(names)
 
 
-@eqx.filter_jit
+@exported_jit
 @no_host_checks
 def _sweep(
     model,

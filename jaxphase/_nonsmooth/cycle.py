@@ -10,6 +10,7 @@ import numpy as np
 import optimistix as optx
 from jaxtyping import Array, Float, Int
 
+from .._aot import exported_jit
 from .._cycle import AbstractPhaseCondition, LimitCycle, MaximumOf
 from .._hostchecks import no_host_checks
 from .._interp import TWO_PI, hermite, linear
@@ -205,7 +206,7 @@ def _chain(model, y_start, sides, durs, n_arcs, max_steps, adjoint=None):
     return t_slip, y_land[0]
 
 
-@eqx.filter_jit
+@exported_jit
 @no_host_checks
 def hybrid_period(
     model: BeltFriction, *, rtol: float = 1e-12, atol: float = 1e-12, max_steps: int = 4096
@@ -278,7 +279,7 @@ def _adjoint_arc(model, y_end, z_end, side, dur, t_query, rtol, atol, max_steps)
     return sol.ys[:-1, 2:][::-1], sol.ys[-1, 2:]
 
 
-@eqx.filter_jit
+@exported_jit
 @no_host_checks
 def _build(model, phase_shift, num_points, rtol, atol, max_steps):
     v = model.v

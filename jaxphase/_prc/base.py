@@ -10,6 +10,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float, Int, PyTree
 
+from .._aot import exported_jit
 from .._cycle import LimitCycle
 from .._hostchecks import no_host_checks
 from .._interp import TWO_PI, hermite
@@ -139,7 +140,7 @@ def normalisation_residual(model, cycle, theta, Z, ok, args):
     return jnp.where(jnp.any(ok), worst, jnp.nan), dots
 
 
-@eqx.filter_jit
+@exported_jit
 @no_host_checks
 def _phase_response(model, cycle, method, num_points, args, place=None):
     theta = jnp.arange(num_points) * (TWO_PI / num_points)

@@ -9,6 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int, PyTree
 
+from .._aot import exported_jit
 from .._cycle import LimitCycle
 from .._hostchecks import no_host_checks
 from .._interp import TWO_PI, linear
@@ -139,7 +140,7 @@ def amplitude_response(
     )
 
 
-@eqx.filter_jit
+@exported_jit
 @no_host_checks
 def _amplitude(model, cycle, v0, w0, lam, num_points, periods, args, solver, rtol, atol, max_steps):
     T, omega = cycle.period, cycle.omega

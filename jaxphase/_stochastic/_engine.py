@@ -15,6 +15,7 @@ import jax
 import jax.numpy as jnp
 import jax.random as jr
 
+from .._aot import exported_jit
 from .._hostchecks import no_host_checks
 from .._sharding import shard_batch
 
@@ -42,7 +43,7 @@ def chunk_noise(keys, c, chunk_len, m, dt):
     return jnp.sqrt(dt) * z[:, :, 0], jnp.sqrt(dt / 12) * z[:, :, 1]
 
 
-@eqx.filter_jit
+@exported_jit
 @no_host_checks
 def run_engine(
     model,
@@ -177,7 +178,7 @@ def run_engine_on(place, *engine_args) -> EngineOutput:
     return _sharded_engine(place, (y0, keys), rep, chunk_len, max_store, max_strobe)
 
 
-@eqx.filter_jit
+@exported_jit
 @no_host_checks
 def _sharded_engine(place, batched, rep, chunk_len, max_store, max_strobe):
     def fn(b, r):
@@ -187,7 +188,7 @@ def _sharded_engine(place, batched, rep, chunk_len, max_store, max_strobe):
     return shard_batch(fn, batched, rep, place=place)
 
 
-@eqx.filter_jit
+@exported_jit
 @no_host_checks
 def run_paths(
     model, scheme, y0, keys, dt, t0, args, num_chunks: int, chunk_len: int, save_every: int

@@ -1,0 +1,303 @@
+"""Exported kernels: a second process skips tracing, not only XLA compilation.
+
+JAX's persistent compilation cache (`jaxphase._config`) stores compiled XLA executables, but
+each process must still *trace* a kernel to find its cache key: for `find_limit_cycle` that is
+4-5 s of Python (diffrax's solver stages, Newton, the sampling solves), more than the cached
+compile it then skips. `exported_jit` keeps the traced kernel too, as a serialized
+``jax.export.Exported`` (StableHLO) in ``<cache dir>/exported/``. A later call with the same
+static configuration and the same argument shapes deserializes it (milliseconds), and the
+compiled executable then comes from the persistent cache.
+
+When it is safe to reuse a stored kernel (anything else takes the plain ``eqx.filter_jit``):
+
+- every argument that is not an array is of a known kind: jaxphase's, diffrax's, equinox's,
+  optimistix's or lineax's own modules and classes, Python scalars, strings, enums, and
+  functions defined at the top level of those packages. A user's own model class (whose
+  vector field could change between sessions without its name changing) is never exported;
+- the key holds the whole static configuration (the tree structure with its static fields),
+  every array's shape, dtype and weak type, the versions of jax, jaxlib, diffrax, equinox,
+  optimistix and lineax, the x64 flag, the backend, and a fingerprint of jaxphase's own source
+  files (so an edited checkout never reuses a kernel of the old code);
+- no argument is a tracer (a call under ``jit``, ``vmap`` or ``grad`` is traced as usual, so
+  derivative rules are untouched) and none is sharded over several devices;
+- the kernel exports at all (one with a host callback does not; it then runs as usual).
+
+Files are written atomically (a temporary name, then ``os.replace``) and a file that cannot be
+read is ignored and rewritten. ``JAXPHASE_EXPORT=0`` (or ``off``) turns this off; it is also off
+whenever the compilation cache is off (``JAXPHASE_CACHE_DIR=off``).
+"""
+
+from __future__ import annotations
+
+import enum
+import functools
+import hashlib
+import importlib.metadata
+import os
+import pickle
+import tempfile
+import threading
+
+import equinox as eqx
+import jax
+import numpy as np
+
+_SAFE_PACKAGES = (
+    "jaxphase",
+    "diffrax",
+    "equinox",
+    "optimistix",
+    "lineax",
+    "jax",
+    "jaxlib",
+    "numpy",
+    "builtins",
+)
+_SCALARS = (bool, int, float, complex, str, bytes, type(None), np.generic, np.dtype)
+_LOCK = threading.Lock()
+#: In-process memo: key -> the jitted call of the exported kernel (or None: not exportable).
+_LOADED: dict[str, object] = {}
+#: Counters for tests and benchmarks: exported (traced and written), loaded (read from disk),
+#: reused (in-process memo), bypassed (not eligible).
+stats = {"exported": 0, "loaded": 0, "reused": 0, "bypassed": 0, "failed": 0}
+
+
+def _enabled_dir() -> str | None:
+    if os.environ.get("JAXPHASE_EXPORT", "1").strip().lower() in ("0", "off", "false", "no"):
+        return None
+    from . import _config
+
+    if _config._CACHE is None or jax.config.jax_compilation_cache_dir != _config._CACHE:
+        return None
+    return os.path.join(_config._CACHE, "exported")
+
+
+@functools.cache
+def _environment() -> str:
+    """Versions, flags and jaxphase's source fingerprint: part of every key."""
+    parts = [f"x64={jax.config.jax_enable_x64}", f"backend={jax.default_backend()}"]
+    for dist in ("jax", "jaxlib", "diffrax", "equinox", "optimistix", "lineax"):
+        try:
+            parts.append(f"{dist}={importlib.metadata.version(dist)}")
+        except importlib.metadata.PackageNotFoundError:
+            parts.append(f"{dist}=?")
+    root = os.path.dirname(os.path.abspath(__file__))
+    digest = hashlib.sha256()
+    for folder, dirs, files in sorted(os.walk(root)):
+        dirs.sort()
+        for name in sorted(files):
+            if name.endswith(".py"):
+                path = os.path.join(folder, name)
+                with open(path, "rb") as fh:
+                    digest.update(path[len(root) :].encode() + b"\0" + fh.read())
+    parts.append("src=" + digest.hexdigest())
+    return ";".join(parts)
+
+
+def _safe_module(mod: str | None) -> bool:
+    return mod is not None and (mod.split(".")[0] in _SAFE_PACKAGES)
+
+
+def _safe_leaf(x) -> bool:
+    if isinstance(x, _SCALARS) or isinstance(x, enum.Enum):
+        return True
+    if isinstance(x, functools.partial):
+        return _safe_leaf(x.func) and all(_safe_leaf(a) for a in x.args)
+    if _named(x):
+        return _safe_module(x.__module__) and "<" not in x.__qualname__
+    # Other objects of the known packages (diffrax's sentinels, equinox's `Missing`) are keyed by
+    # their repr, where it names no memory address.
+    return _safe_module(type(x).__module__) and " at 0x" not in repr(x)
+
+
+def _named(x) -> bool:
+    """A function or class (also jitted functions and builtins), known by module and name."""
+    return (
+        callable(x)
+        and isinstance(getattr(x, "__qualname__", None), str)
+        and isinstance(getattr(x, "__module__", None), str)
+    )
+
+
+def _safe_tree(td) -> bool:
+    data = td.node_data()
+    if data is not None:
+        kind, aux = data
+        if not _safe_module(getattr(kind, "__module__", None)):
+            return False
+        if isinstance(aux, tuple) and not all(_safe_aux(a) for a in aux):
+            return False
+    return all(_safe_tree(c) for c in td.children())
+
+
+def _safe_aux(a) -> bool:
+    if isinstance(a, tuple | list):
+        return all(_safe_aux(b) for b in a)
+    if isinstance(a, dict):
+        return all(_safe_aux(b) for b in a.values())
+    return _safe_leaf(a)
+
+
+def _key(name: str, leaves, treedef) -> str | None:
+    """The stored kernel's key, or None where a leaf or node is not of a known kind."""
+    if not _safe_tree(treedef):
+        return None
+    desc = [name, _environment(), str(treedef)]
+    for x in leaves:
+        if eqx.is_array(x):
+            if isinstance(x, jax.core.Tracer):
+                return None
+            sharding = getattr(x, "sharding", None)
+            if sharding is not None and len(sharding.device_set) > 1:
+                return None
+            weak = bool(getattr(getattr(x, "aval", None), "weak_type", False))
+            desc.append(f"A{tuple(x.shape)}{x.dtype}{'w' if weak else ''}")
+        elif _safe_leaf(x):
+            desc.append("S" + _stable_repr(x))
+        else:
+            return None
+    return hashlib.sha256("\n".join(desc).encode()).hexdigest()
+
+
+def _stable_repr(x) -> str:
+    if isinstance(x, functools.partial):
+        return f"partial({_stable_repr(x.func)},{[_stable_repr(a) for a in x.args]})"
+    if isinstance(x, float):
+        return float.hex(x)
+    if _named(x) and not isinstance(x, _SCALARS):
+        return f"{type(x).__qualname__}:{x.__module__}.{x.__qualname__}"
+    return f"{type(x).__qualname__}:{x!r}"
+
+
+class _Slot:
+    """Where an array of the output goes back (a stored output's skeleton)."""
+
+
+def _write(path: str, payload: bytes) -> None:
+    folder = os.path.dirname(path)
+    os.makedirs(folder, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(payload)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _uncommitted(x):
+    """``x`` as a plain jit output would be: not committed to its device. A deserialized
+    kernel's outputs are committed to the device it ran on, and a committed array cannot meet a
+    batch sharded over several devices in one call (``asymptotic_phase(..., devices="all")``
+    with the cycle of `find_limit_cycle`). Same buffers, no copy; through a private constructor
+    of jax (a host copy if that ever moves; tests/test_aot.py checks it)."""
+    if not getattr(x, "_committed", False):
+        return x
+    try:
+        from jax._src.array import ArrayImpl
+
+        return ArrayImpl(x.aval, x.sharding, x._arrays, committed=False)
+    except Exception:  # pragma: no cover - a jax that moved its internals
+        return jax.numpy.asarray(np.asarray(x))
+
+
+def _runner(exported, skeleton_bytes):
+    skeleton = pickle.loads(skeleton_bytes)
+    sk_leaves, sk_def = jax.tree_util.tree_flatten(skeleton)
+    call = jax.jit(exported.call)
+
+    def run(arrays):
+        out = iter(call(*arrays))
+        return jax.tree_util.tree_unflatten(
+            sk_def, [_uncommitted(next(out)) if isinstance(x, _Slot) else x for x in sk_leaves]
+        )
+
+    return run
+
+
+def _export(fn, leaves, treedef, path):
+    mask = [eqx.is_array(x) for x in leaves]
+    static = [None if m else x for x, m in zip(leaves, mask)]
+    skeleton = []
+
+    def flat(*arrays):
+        it = iter(arrays)
+        full = [next(it) if m else s for m, s in zip(mask, static)]
+        a, k = jax.tree_util.tree_unflatten(treedef, full)
+        out = fn(*a, **k)
+        o_leaves, o_def = jax.tree_util.tree_flatten(out)
+        skeleton.append(
+            jax.tree_util.tree_unflatten(
+                o_def, [_Slot() if eqx.is_array(x) else x for x in o_leaves]
+            )
+        )
+        return [x for x in o_leaves if eqx.is_array(x)]
+
+    arrays = [x for x, m in zip(leaves, mask) if m]
+    exported = jax.export.export(jax.jit(flat))(*arrays)
+    skeleton_bytes = pickle.dumps(skeleton[0])
+    blob = bytes(exported.serialize())
+    _write(path, pickle.dumps({"exported": blob, "skeleton": skeleton_bytes}))
+    # Run what a later process will read (a deserialized kernel drops the outputs' weak types,
+    # which are part of the next kernel's key): this process then asks for the same keys.
+    return _runner(jax.export.deserialize(bytearray(blob)), skeleton_bytes)
+
+
+def exported_jit(fn, name: str | None = None):
+    """``eqx.filter_jit(fn)``, whose traced kernel is also stored on disk and reused by later
+    processes (see the module docstring). ``fn`` must be traceable as ``eqx.filter_jit`` traces
+    it: arrays are traced, everything else is static."""
+    jitted = eqx.filter_jit(fn)
+    name = name or f"{fn.__module__}.{fn.__qualname__}"
+
+    @functools.wraps(fn)
+    def call(*args, **kwargs):
+        folder = _enabled_dir()
+        if folder is None:
+            return jitted(*args, **kwargs)
+        leaves, treedef = jax.tree_util.tree_flatten((args, kwargs))
+        try:
+            key = _key(name, leaves, treedef)
+        except Exception:  # an argument this module does not know how to key: run as usual
+            key = None
+        if key is None:
+            stats["bypassed"] += 1
+            return jitted(*args, **kwargs)
+        arrays = [x for x in leaves if eqx.is_array(x)]
+        with _LOCK:
+            run = _LOADED.get(key, False)
+            if run is False:
+                run = _load_or_export(fn, leaves, treedef, os.path.join(folder, key + ".jxp"))
+                _LOADED[key] = run
+            else:
+                stats["reused"] += run is not None
+        if run is None:
+            return jitted(*args, **kwargs)
+        return run(arrays)
+
+    call.jitted = jitted
+    return call
+
+
+def _load_or_export(fn, leaves, treedef, path):
+    if os.path.exists(path):
+        try:
+            with open(path, "rb") as fh:
+                payload = pickle.load(fh)
+            run = _runner(
+                jax.export.deserialize(bytearray(payload["exported"])), payload["skeleton"]
+            )
+            stats["loaded"] += 1
+            return run
+        except Exception:  # unreadable or from an incompatible version: export it again
+            pass
+    try:
+        run = _export(fn, leaves, treedef, path)
+        stats["exported"] += 1
+        return run
+    except Exception:
+        # Not exportable (a host callback, an unpicklable static output, ...): run as usual.
+        stats["failed"] += 1
+        return None

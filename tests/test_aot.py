@@ -1,0 +1,168 @@
+"""Exported kernels (jaxphase/_aot.py): a later process reuses the traced kernel, bit for bit,
+and nothing that could have changed is ever reused."""
+
+import os
+import subprocess
+import sys
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxphase as jp
+from jaxphase import _aot
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+@pytest.fixture
+def store(tmp_path, monkeypatch):
+    """Exports on, into a fresh folder, with an empty in-process memo."""
+    monkeypatch.setattr(_aot, "_enabled_dir", lambda: str(tmp_path / "exported"))
+    monkeypatch.setattr(_aot, "_LOADED", {})
+    return tmp_path / "exported"
+
+
+def _counts():
+    return dict(_aot.stats)
+
+
+def _delta(before):
+    return {k: _aot.stats[k] - before[k] for k in before}
+
+
+def _kernel(y, scale, name):
+    # Static leaves of several kinds (an int, a str) and an output that is not all arrays.
+    z = jnp.sin(y) * scale + jnp.cumsum(y)
+    return {"z": z, "n": scale, "name": name, "total": jnp.sum(z)}
+
+
+kernel = _aot.exported_jit(_kernel, "tests.kernel")
+
+
+def test_export_then_load_is_bitwise_the_plain_jit(store):
+    y = jnp.linspace(0.0, 3.0, 17)
+    plain = eqx.filter_jit(_kernel)(y, 3, "a")
+    c = _counts()
+    first = kernel(y, 3, "a")
+    assert _delta(c)["exported"] == 1 and len(os.listdir(store)) == 1
+    _aot._LOADED.clear()  # as a new process would: read the file
+    c = _counts()
+    second = kernel(y, 3, "a")
+    assert _delta(c) == {"exported": 0, "loaded": 1, "reused": 0, "bypassed": 0, "failed": 0}
+    for out in (first, second):
+        assert out["n"] == 3 and out["name"] == "a"
+        np.testing.assert_array_equal(out["z"], plain["z"])
+        np.testing.assert_array_equal(out["total"], plain["total"])
+        # Not committed to a device, as a plain jit output: it can meet a sharded batch.
+        assert not out["z"]._committed
+    c = _counts()
+    kernel(y, 3, "a")
+    assert _delta(c)["reused"] == 1
+
+
+def test_a_new_static_value_or_shape_is_a_new_kernel(store):
+    y = jnp.linspace(0.0, 1.0, 8)
+    kernel(y, 3, "a")
+    kernel(y, 4, "a")
+    kernel(y, 3, "b")
+    kernel(jnp.linspace(0.0, 1.0, 9), 3, "a")
+    kernel(y.astype(jnp.float32), 3, "a")
+    assert len(os.listdir(store)) == 5
+    np.testing.assert_array_equal(kernel(y, 4, "a")["z"], eqx.filter_jit(_kernel)(y, 4, "a")["z"])
+
+
+def test_corrupt_file_is_exported_again(store):
+    y = jnp.arange(5.0)
+    kernel(y, 2, "c")
+    (path,) = list(store.iterdir())
+    path.write_bytes(b"not a kernel")
+    _aot._LOADED.clear()
+    c = _counts()
+    out = kernel(y, 2, "c")
+    assert _delta(c)["exported"] == 1
+    np.testing.assert_array_equal(out["z"], eqx.filter_jit(_kernel)(y, 2, "c")["z"])
+
+
+def test_unexportable_kernel_runs_as_usual(store):
+    def noisy(y):
+        jax.debug.callback(lambda v: None, y)  # a host callback: jax.export refuses it
+        return y * 2
+
+    f = _aot.exported_jit(noisy, "tests.noisy")
+    c = _counts()
+    np.testing.assert_array_equal(f(jnp.arange(3.0)), jnp.arange(3.0) * 2)
+    assert _delta(c)["failed"] == 1 and not any(store.glob("*.jxp"))
+
+
+def test_what_is_never_reused():
+    leaves = lambda *a: jax.tree_util.tree_flatten((a, {}))
+    y = jnp.ones(3)
+    key = lambda *a: _aot._key("k", *leaves(*a))
+    assert key(y, 1.0) is not None and key(y, 1.0) == key(y, 1.0)
+    assert key(y, 1.0) != key(y, 1.0 + 1e-15)  # floats keyed exactly
+    assert key(y, jp.MaximumOf(0)) != key(y, jp.MaximumOf(1))
+    assert key(jnp.asarray(1.0), 1) != key(jnp.ones((), float), 1)  # weak type
+    assert key(y, jnp.sin) is not None  # a top-level function of a known package
+    # A user's own function or class: its code could change between sessions under one name.
+    assert key(y, lambda x: x) is None
+    assert key(y, np.random.default_rng) is not None
+
+    class MyVanDerPol(jp.VanDerPol):
+        pass
+
+    assert key(y, MyVanDerPol()) is None
+    assert key(y, jp.VanDerPol()) is not None
+
+    @jax.jit
+    def traced(y):
+        assert key(y, 1) is None  # under a transformation: traced as usual
+        return y
+
+    traced(y)
+    if len(jax.devices()) > 1:
+        mesh = jax.sharding.Mesh(np.array(jax.devices()[:2]), ("b",))
+        spread = jax.device_put(jnp.ones(4), jax.sharding.NamedSharding(mesh, jax.P("b")))
+        assert key(spread, 1) is None
+
+
+def test_key_holds_versions_and_source():
+    env = _aot._environment()
+    for part in ("jax=", "jaxlib=", "diffrax=", "equinox=", "x64=True", "src="):
+        assert part in env
+
+
+_PROBE = r"""
+import json, sys
+import jax.numpy as jnp, numpy as np
+import jaxphase as jp
+from jaxphase import _aot, _phase
+pts = jnp.array([[0.01, -0.02], [1e-3, 2e-3]])
+g = np.asarray(_phase._classify_rest(jp.VanDerPol(mu=1.3), pts, None))
+print("OUT", json.dumps({"stats": _aot.stats, "g": g.tobytes().hex()}))
+"""
+
+
+def _probe(cache, export="1"):
+    env = dict(os.environ, JAXPHASE_CACHE_DIR=str(cache), JAXPHASE_EXPORT=export, PYTHONPATH=ROOT)
+    p = subprocess.run(
+        [sys.executable, "-c", _PROBE], env=env, capture_output=True, text=True, cwd=ROOT
+    )
+    assert p.returncode == 0, p.stderr[-2000:]
+    import json
+
+    return json.loads([ln for ln in p.stdout.splitlines() if ln.startswith("OUT")][-1][4:])
+
+
+def test_second_process_loads_the_exported_kernel(tmp_path):
+    # One of jaxphase's own kernels in three fresh processes: exports off, then on twice with a
+    # shared cache folder. The second exporting process traces nothing and gets the same bits.
+    plain = _probe(tmp_path / "plain", export="0")
+    first = _probe(tmp_path / "cache")
+    second = _probe(tmp_path / "cache")
+    assert plain["stats"]["exported"] == 0 and plain["stats"]["loaded"] == 0
+    assert first["stats"]["exported"] == 1, first
+    assert second["stats"]["loaded"] == 1 and second["stats"]["exported"] == 0, second
+    assert plain["g"] == first["g"] == second["g"]
