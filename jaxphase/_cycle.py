@@ -905,8 +905,11 @@ def find_limit_cycle(
     if solver is not None and not isinstance(solver, dfx.AbstractSolver):
         raise ValueError(f"solver must be a diffrax solver or None (auto), got {solver!r}")
     T_hint = jnp.asarray(model.period_hint if period_guess is None else period_guess, dtype=float)
+    # The first guess only starts Newton: the cycle does not depend on it, so it is not
+    # differentiated (under grad/jvp of the whole call it is then traced once, not with tangents,
+    # and the cycle's derivative rule has fewer inputs).
     guess = lambda s: _guess_jit(
-        model, y0, T_hint, phase_condition, args, s, max_steps, transient_periods
+        *_nograd((model, y0, T_hint, phase_condition, args)), s, max_steps, transient_periods
     )
     shoot = lambda s, g: _shoot_jit(
         model,

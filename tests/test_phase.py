@@ -235,3 +235,29 @@ def test_isolation_batch_equals_each_point_alone(vdp):
     assert circ(ph[[0, 2]], np.arctan2(pts[[0, 2], 1], pts[[0, 2], 0])).max() < 1e-8
     for i in (0, 2):
         assert float(jp.asymptotic_phase(m2, c2, pts[i]).phase) == ph[i]
+
+
+def test_repeated_batches_compile_only_kernels(vdp, caplog):
+    # Each batch leaves a different number of stragglers for the second round. Their small batch
+    # was once gathered by eager jnp ops, whose shapes changed with every batch: each call
+    # compiled ~40 new small XLA programs, kept for the life of the process (a 2000 x 2000 map
+    # in chunks grew to 3.6 GiB resident and spent 0.7 s per chunk compiling). Now a repeated
+    # call compiles nothing but jaxphase's own kernels (a new straggler bucket size is allowed).
+    import logging
+    import re
+
+    import jax
+
+    model, cycle = vdp
+    rng = np.random.default_rng(11)
+    jp.asymptotic_phase(model, cycle, rng.uniform(-3, 3, (1500, 2)))  # warm-up
+    names = []
+    with caplog.at_level(logging.WARNING), jax.log_compiles(True):
+        for _ in range(2):
+            res = jp.asymptotic_phase(model, cycle, rng.uniform(-3, 3, (1500, 2)))
+            assert np.mean(np.asarray(res.status) == 0) > 0.95
+    for rec in caplog.records:
+        m = re.match(r"Finished XLA compilation of jit\((\w+)\)", rec.getMessage())
+        if m:
+            names.append(m.group(1))
+    assert set(names) <= {"_advance", "call", "_finish", "_classify_rest"}, names
