@@ -79,6 +79,8 @@ else:  # a Python snippet
     rc = 0
     exec(compile(rest[0], "<entry>", "exec"), {})
 stats["rc"] = int(rc or 0)
+from jaxphase import _aot
+stats["exported_kernels"] = dict(_aot.stats)  # traced and stored / read back / not eligible
 stats["in_process_s"] = round(time.perf_counter() - t0, 3)
 sys.stdout.flush()
 print("LATENCY " + json.dumps(stats))
@@ -139,10 +141,20 @@ ENTRIES = [
         16.0,
     ),
     ("PRC gradient query (notebook 02)", "py", [_GRAD], 5.0, 81.0),
+    (
+        "PRC gradient query, find_limit_cycle(throw=False)",
+        "py",
+        [_GRAD.replace("jp.find_limit_cycle(m)", "jp.find_limit_cycle(m, throw=False)")],
+        5.0,
+        81.0,
+    ),
     ("figures --quick", "cli", ["figures", "--quick", "--out", "{out}"], 60.0, 168.0),
 ]
 # The gradient query's cold target is absolute (issue 14: <= 20 s), not a third of today's.
-COLD_TARGET = {"PRC gradient query (notebook 02)": 20.0}
+COLD_TARGET = {
+    "PRC gradient query (notebook 02)": 20.0,
+    "PRC gradient query, find_limit_cycle(throw=False)": 20.0,
+}
 
 
 def uptime() -> str:
@@ -269,8 +281,9 @@ def markdown(res, profile):
         "average is given with each row and every time is an upper bound for a quiet machine.",
         "",
         "| entry point | cold (s) | warm (s) | compiled (s, cold) | cache misses cold / hits"
-        " warm / misses warm | not cacheable (host callbacks) | load (1 min) |",
-        "|---|---|---|---|---|---|---|",
+        " warm / misses warm | not cacheable (host callbacks) | exported kernels read warm"
+        " | tracing warm (s) | load (1 min) |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in res["entries"]:
         c, w = r["cold"], r["warm"]
@@ -279,6 +292,8 @@ def markdown(res, profile):
             f"{w['wall_s']:.1f}{_ok(w['wall_s'], r['warm_target_s'])} | {c['compile_s']:.1f} | "
             f"{c.get('misses')} / {w.get('hits')} / {w.get('misses')} | "
             f"{c['not_stored']['host callbacks']} | "
+            f"{w.get('exported_kernels', {}).get('loaded', '?')} | "
+            f"{w.get('phase_s', {}).get('jaxpr_trace', 0):.1f} | "
             f"{c['load1_before']:.2f}-{w['load1_after']:.2f} |"
         )
     out += ["", "Commands:", ""]

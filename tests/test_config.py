@@ -20,6 +20,8 @@ def listen(event, **kw):
 jax.monitoring.register_event_listener(listen)
 from jaxphase.cli import main
 rc = main(sys.argv[1:])
+from jaxphase import _aot
+counts.update(exported=_aot.stats["exported"], loaded=_aot.stats["loaded"])
 print("COUNTS", json.dumps(counts))
 """
 
@@ -44,6 +46,9 @@ def test_second_process_hits_the_cache_for_the_main_job(tmp_path):
     assert first["misses"] > 0 and first["hits"] == 0, first
     assert second["hits"] >= first["misses"] - 2, (first, second)
     assert second["misses"] <= 2, second
+    # ... and reads the traced kernels back instead of tracing them (jaxphase/_aot.py).
+    assert first["exported"] >= 2 and second["exported"] == 0, (first, second)
+    assert second["loaded"] >= 2, second
 
 
 def test_cache_can_be_turned_off(tmp_path):
