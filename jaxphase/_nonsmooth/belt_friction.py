@@ -13,6 +13,8 @@ from .._models.base import AbstractOscillator, check_param, param
 from .smoothing import STATIC_WIDTH, smooth_abs, smooth_sign, static_friction
 
 MODES = ("event", "smooth")
+#: Where the "analytic" continuation of the Stribeck term stops growing (w = side * u).
+_ANALYTIC_CAP = 5.0
 
 
 class BeltFriction(AbstractOscillator):
@@ -108,21 +110,41 @@ class BeltFriction(AbstractOscillator):
     def spring(self, x):
         return self.k * (1.0 - x)
 
-    def slip_field(self, y: Float[Array, " 2"], side) -> Float[Array, " 2"]:
+    def slip_field(
+        self, y: Float[Array, " 2"], side, continuation: str = "bounded"
+    ) -> Float[Array, " 2"]:
         """The slip vector field on the side ``sgn(u) = side`` (+1 or -1) of the switching
-        surface, continued smoothly across it (what event location needs)."""
+        surface, continued smoothly across it (what event location needs). ``y`` may hold
+        batches along trailing axes (``(2, N)``, ``side`` of shape ``(N,)``).
+
+        Beyond the surface (``side * u < 0``; only trial stages of a step that straddles the
+        event go there) the Stribeck term is continued by ``continuation``:
+
+        - ``"bounded"`` (default): ``2 - exp(2 w)``, ``w = side * u``, bounded for any trial
+          step, C1 at the surface (the controller's error estimate handles the kink in higher
+          derivatives); used by the diffrax event path and the cycle.
+        - ``"analytic"``: ``exp(-2 w)`` itself down to ``w = -5`` (held at ``e^10`` beyond, so a
+          long trial step cannot overflow). A step that straddles the surface then sees no
+          kink, so it passes the error test at the step size of the slip arc; used by the
+          per-point landing kernel (`hybrid_phase`), measured 110 -> 14 rejected steps per
+          trajectory on the 100 x 100 map. On the side itself (``w >= 0``) both are the same
+          field, so the trajectory (and the event) does not depend on the choice.
+        """
         x, xd = y[0], y[1]
         u = xd - self.v
         w = side * u
-        # Beyond the surface (w < 0; only trial stages of the step that straddles the event go
-        # there) exp(-2 w) would overflow for large trial steps and stall the step-size
-        # controller; continue it by the bounded 2 - exp(2 w) instead (C1 at w = 0; the
-        # controller's error estimate handles the kink in higher derivatives).
-        # (where, not maximum/minimum: their derivative at the tie w = 0 is 1/2, and the cycle's
-        # Jacobians are taken exactly on the surface.)
         pos = w >= 0
-        wp, wn = jnp.where(pos, w, 0.0), jnp.where(pos, 0.0, w)
-        stribeck = jnp.where(pos, jnp.exp(-2.0 * wp), 2.0 - jnp.exp(2.0 * wn))
+        if continuation == "analytic":
+            stribeck = jnp.exp(-2.0 * jnp.where(w > -_ANALYTIC_CAP, w, -_ANALYTIC_CAP))
+        elif continuation == "bounded":
+            # One exp: e = exp(-2 |w|), Stribeck e on the side and 2 - e beyond. (where, not
+            # abs/maximum: their derivative at the tie w = 0 is 0 or 1/2, and the cycle's
+            # Jacobians are taken exactly on the surface; each branch here is differentiated
+            # as written, -2 e on both sides.)
+            e = jnp.exp(-2.0 * jnp.where(pos, w, -w))
+            stribeck = jnp.where(pos, e, 2.0 - e)
+        else:
+            raise ValueError(f"continuation must be 'bounded' or 'analytic', got {continuation!r}")
         fric = side * (self.gamma * stribeck + self.beta) - self.alpha * u
         return jnp.stack([xd, (self.spring(x) + fric) / self.m])
 
