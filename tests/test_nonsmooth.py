@@ -246,17 +246,17 @@ def test_smoothing_keeps_the_static_limit():
 
 
 def test_straggler_compaction_matches_one_batch(belt, monkeypatch):
-    """Big batches run a few segments together, then only the trajectories still running, in
-    smaller batches. Every trajectory is integrated on its own either way, so the phases agree
+    """The diffrax event path (method="diffrax"): big batches run a few segments together, then
+    only the trajectories still running, in smaller batches. Every trajectory is integrated on its own either way, so the phases agree
     with one uncompacted batch to the event tolerance (1e-11 rtol; bound 1e-9 rad; the batch
     shapes differ, so XLA may round differently)."""
     from jaxphase._nonsmooth import events
 
     model, cyc = belt
     pts = np.random.default_rng(7).uniform([0.0, -3.0], [2.0, 3.0], (600, 2))
-    a = jp.hybrid_phase(model, cyc, pts)
+    a = jp.hybrid_phase(model, cyc, pts, method="diffrax")
     monkeypatch.setattr(events, "_COMPACT_MIN", 10**9)  # one batch, run to the end
-    b = jp.hybrid_phase(model, cyc, pts)
+    b = jp.hybrid_phase(model, cyc, pts, method="diffrax")
     np.testing.assert_array_equal(np.asarray(a.status), np.asarray(b.status))
     assert np.mean(np.asarray(a.status) == 0) > 0.99
     np.testing.assert_allclose(_wrap(np.asarray(a.phase) - np.asarray(b.phase)), 0.0, atol=1e-9)

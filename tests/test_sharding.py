@@ -6,9 +6,10 @@ the batch is coupled:
 
 - `jax.shard_map` over independent members (noisy paths drawn from per-path keys, per-phase
   autodiff monodromies): each device runs the same per-member arithmetic, bit for bit;
-- `asymptotic_phase`: every point has its own step size and the batch is split with
-  `jax.shard_map`: bit for bit, bad points included (the default-suite check);
-- batches partitioned by layout (GSPMD: vmapped event-driven belt and forced trajectories,
+- `asymptotic_phase` and `hybrid_phase` (its landing kernel): every point has its own step
+  size and the batch is split with `jax.shard_map`: bit for bit, bad points included;
+- batches partitioned by layout (GSPMD: vmapped event-driven belt trajectories of
+  `hybrid_simulate`, forced trajectories,
   sample paths): the same step sequence, but XLA may
   block reductions such as the nearest-cycle-point matmul differently, so equal to round-off
   (bound 1e-12 rad; measured 0 to 2e-15), and for event-driven trajectories to the event
@@ -89,12 +90,18 @@ SLOW = _HEAD + textwrap.dedent(
 
     bm = jp.BeltFriction(); cyc = jp.find_hybrid_cycle(bm)
     pts = np.random.default_rng(0).uniform([0.0, -2.0], [2.0, 2.0], (33, 2))
-    # Event-driven: round-off can move an event time by up to the event tolerance (1e-11).
+    # The landing kernel (shard_map over points, each with its own step): bit for bit.
+    pts[3] = np.nan
     a = jp.hybrid_phase(bm, cyc, pts); b = jp.hybrid_phase(bm, cyc, pts, devices="all")
+    same(a.phase, b.phase); same(a.status, b.status)
+    # The diffrax event path (by layout): round-off can move an event time by up to the event
+    # tolerance (1e-11).
+    a = jp.hybrid_phase(bm, cyc, pts, method="diffrax")
+    b = jp.hybrid_phase(bm, cyc, pts, method="diffrax", devices="all")
     close(a.phase, b.phase, 1e-9); same(a.status, b.status)
     a = jp.eta_response(bm, cyc, np.linspace(0.8, 1.05, 9))
     b = jp.eta_response(bm, cyc, np.linspace(0.8, 1.05, 9), devices="all")
-    close(a.phase, b.phase, 1e-9)
+    same(a.phase, b.phase)
 
     sm = jp.SoftImpactOscillator(); sc = jp.find_limit_cycle(sm)
     p = np.random.default_rng(1).uniform(-1.0, 1.0, (19, 2))
