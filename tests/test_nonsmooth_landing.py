@@ -206,14 +206,14 @@ def test_bad_settings(belt):
 
 
 def test_queue_refill_equals_plain_batch(belt):
-    """Above 4096 points the lanes are refilled from a queue; a point's result does not depend on
-    its lane or batch: the same points in batches of 4000 (no queue) give identical results."""
+    """Above 1024 points the lanes are refilled from a queue; a point's result does not depend on
+    its lane or batch: the same points in batches of 1000 (no queue) give identical results."""
     model, cyc = belt
-    pts = np.random.default_rng(5).uniform([0.0, -3.0], [2.0, 3.0], (8000, 2))
+    pts = np.random.default_rng(5).uniform([0.0, -3.0], [2.0, 3.0], (3000, 2))
     pts[17] = np.nan
-    assert landing._lane_count(8192) == 4096
+    assert landing._lane_count(4096) == 1024 and landing._lane_count(1024) == 1024
     big = jp.hybrid_phase(model, cyc, pts)
-    parts = [jp.hybrid_phase(model, cyc, pts[a : a + 4000]) for a in (0, 4000)]
+    parts = [jp.hybrid_phase(model, cyc, pts[a : a + 1000]) for a in (0, 1000, 2000)]
     for name in ("status", "phase", "t_land", "x_land"):
         b = np.asarray(getattr(big, name))
         p = np.concatenate([np.asarray(getattr(r, name)) for r in parts])

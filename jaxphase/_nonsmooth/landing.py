@@ -219,9 +219,11 @@ def _landing_parts(model, settings):
 
 
 def _lane_count(n: int) -> int:
-    """Lanes for a batch of ``n`` points: all of them up to 4096, else an eighth (at least
-    4096), refilled from the queue of points as lanes land."""
-    return n if n <= 4096 else max(4096, -(-n // 8))
+    """Lanes for a batch of ``n`` points (per device): at most 1024, refilled from the queue of
+    points as lanes land. Narrow is faster on CPU (the 14 stage arrays stay in cache): the
+    200 x 200 map took 1.2 s with 1024 lanes, 1.2 s with 2048, 1.8 s with 4096, 1.35 s with 640
+    (2-core machine, one run each)."""
+    return min(n, 1024)
 
 
 def _kernel(pts, rep):
