@@ -1,9 +1,14 @@
 """Benchmark: belt-friction stick-slip phase maps (event mode, smoothed mode) against a scipy
 event-driven loop at the same tolerance, and the cost/accuracy of the smoothed mode against eps.
 
-Run: python benchmarks/bench_nonsmooth.py [--n 200] [--scipy-points 60] [--quick]
-Writes benchmarks/results/nonsmooth.md and .json. Times are wall-clock on a shared machine:
-compare ratios within one run.
+The event map is timed with the landing kernel (`hybrid_phase`'s default) and the diffrax event
+path (``method="diffrax"``) in the same run, beside the 200 x 200 Van der Pol isochron map at the
+benchmark settings of bench_kernel_ab.py (the issue's yardstick: the belt map within 10x of it).
+
+Run: JAXPHASE_CACHE_DIR=off PYTHONPATH=. python benchmarks/bench_nonsmooth.py [--n 200] [--scipy-points 60]
+[--quick] [--skip-smooth]. Writes benchmarks/results/nonsmooth.md and .json. Times are
+wall-clock on a shared machine: compare ratios within one run. "first call" minus "run" is the
+compile time only with the persistent compilation cache off (JAXPHASE_CACHE_DIR=off).
 """
 
 from __future__ import annotations
@@ -11,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import subprocess
 import time
 
 import diffrax as dfx
@@ -77,6 +83,7 @@ def main():
     ap.add_argument("--n", type=int, default=200)
     ap.add_argument("--scipy-points", type=int, default=60)
     ap.add_argument("--quick", action="store_true", help="small grids (CI smoke run)")
+    ap.add_argument("--skip-smooth", action="store_true", help="event-mode maps only")
     args = ap.parse_args()
     n = 40 if args.quick else args.n
     out = {"jax": jax.__version__, "devices": str(jax.devices())}
@@ -88,30 +95,79 @@ def main():
     out["period"] = float(cyc.period)
     out["stick_fraction"] = float(cyc.stick_fraction)
 
-    # ---- event-mode phase map: n x n --------------------------------------------------
+    # ---- event-mode phase map: n x n, landing kernel and diffrax path ------------------
     xs, ys = np.linspace(0.0, 2.0, n), np.linspace(-3.0, 3.0, n)
-    t0 = time.perf_counter()
-    pm = jp.hybrid_phase_map(model, cyc, xs, ys)
-    first = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    pm = jp.hybrid_phase_map(model, cyc, xs, ys)
-    run = time.perf_counter() - t0
+    out["uptime_before"] = _uptime()
+
+    def timed(fn, repeats):
+        t0 = time.perf_counter()
+        res = fn()
+        first = time.perf_counter() - t0
+        runs = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            res = fn()
+            np.asarray(res.phase)
+            runs.append(time.perf_counter() - t0)
+        return res, first, min(runs)
+
+    pm, first, run = timed(lambda: jp.hybrid_phase_map(model, cyc, xs, ys), 3)
     out["event_map"] = {
         "n": n,
+        "method": "kernel",
         "first_call_s": first,
         "run_s": run,
         "compile_s": first - run,
         "status": jp.PhaseStatus.summary(pm.status),
     }
-    print(f"event map {n}x{n}: run {run:.2f} s, compile ~{first - run:.1f} s")
+    print(f"event map {n}x{n}, kernel: run {run:.2f} s, first call {first:.1f} s")
+    pm_old, first_o, run_o = timed(
+        lambda: jp.hybrid_phase_map(model, cyc, xs, ys, method="diffrax"), 1
+    )
+    d_old = np.abs(wrap(np.asarray(pm.phase) - np.asarray(pm_old.phase)))
+    s_new, s_old = np.asarray(pm.status), np.asarray(pm_old.status)
+    out["event_map_diffrax"] = {
+        "n": n,
+        "method": "diffrax",
+        "first_call_s": first_o,
+        "run_s": run_o,
+        "compile_s": first_o - run_o,
+        "status": jp.PhaseStatus.summary(pm_old.status),
+        "max_phase_diff_vs_kernel_rad": float(np.nanmax(d_old)),
+        "median_phase_diff_vs_kernel_rad": float(np.nanmedian(d_old)),
+        "status_disagreements": [
+            {"x": float(X), "xd": float(Y), "kernel": int(a), "diffrax": int(b)}
+            for X, Y, a, b in zip(
+                *[np.meshgrid(xs, ys)[k][s_new != s_old] for k in (0, 1)],
+                s_new[s_new != s_old],
+                s_old[s_new != s_old],
+            )
+        ],
+    }
+    print(f"event map {n}x{n}, diffrax: run {run_o:.2f} s, first call {first_o:.1f} s; "
+          f"max |dphase| vs kernel {np.nanmax(d_old):.1e}, "
+          f"{int(np.sum(s_new != s_old))} status disagreements")  # fmt: skip
+
+    # ---- the yardstick: Van der Pol 200 x 200 isochron map (bench_kernel_ab settings) -----
+    vdp = jp.VanDerPol(1.0)
+    vc = jp.find_limit_cycle(vdp)
+    grid = dict(xlim=(-3, 3), ylim=(-3, 3), shape=200, progress=False)
+    vkw = dict(rtol=1e-7, atol=1e-7, phase_tol=1e-6)
+    _, first_v, run_v = timed(lambda: jp.isochron_map(vdp, vc, **grid, **vkw), 3)
+    out["vdp_map"] = {"n": 200, "settings": vkw, "first_call_s": first_v, "run_s": run_v}
+    out["ratio_belt_kernel_to_vdp"] = run / run_v
+    out["ratio_belt_diffrax_to_vdp"] = run_o / run_v
+    print(f"VdP map 200x200: run {run_v:.2f} s; belt/VdP: kernel {run / run_v:.1f}x, "
+          f"diffrax {run_o / run_v:.1f}x")  # fmt: skip
+    out["fresh_process"] = _fresh_process_first_call(n)
+    print("fresh process (cache off):", out["fresh_process"])
+    out["uptime_after_maps"] = _uptime()
+
     sharded = None
     if len(jax.devices()) > 1:  # e.g. XLA_FLAGS=--xla_force_host_platform_device_count=2
-        t0 = time.perf_counter()
-        jp.hybrid_phase_map(model, cyc, xs, ys, devices="all")
-        first_d = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        pm_d = jp.hybrid_phase_map(model, cyc, xs, ys, devices="all")
-        run_d = time.perf_counter() - t0
+        pm_d, first_d, run_d = timed(
+            lambda: jp.hybrid_phase_map(model, cyc, xs, ys, devices="all"), 1
+        )
         diff = float(np.nanmax(np.abs(wrap(np.asarray(pm_d.phase) - np.asarray(pm.phase)))))
         same_status = bool(np.array_equal(np.asarray(pm_d.status), np.asarray(pm.status)))
         sharded = {"devices": len(jax.devices()), "first_call_s": first_d, "run_s": run_d}
@@ -128,8 +184,8 @@ def main():
     t0 = time.perf_counter()
     sp = np.array([scipy_phase(p, cyc) for p in pts])
     sp_t = time.perf_counter() - t0
-    ours = np.asarray(pm.phase)[ii, jj]
-    err = np.abs(wrap(sp - ours))
+    err = np.abs(wrap(sp - np.asarray(pm.phase)[ii, jj]))
+    err_old = np.abs(wrap(sp - np.asarray(pm_old.phase)[ii, jj]))
     ok = np.isfinite(err)
     per_point = sp_t / K
     out["scipy"] = {
@@ -139,15 +195,21 @@ def main():
         "extrapolated_grid_s": per_point * n * n,
         "max_phase_diff_rad": float(np.max(err[ok])),
         "median_phase_diff_rad": float(np.median(err[ok])),
+        "max_phase_diff_diffrax_rad": float(np.nanmax(err_old)),
+        "median_phase_diff_diffrax_rad": float(np.nanmedian(err_old)),
     }
     out["speedup_event_vs_scipy"] = per_point * n * n / run
+    out["speedup_diffrax_vs_scipy"] = per_point * n * n / run_o
     if sharded is not None:
         sharded["speedup_vs_scipy"] = per_point * n * n / sharded["run_s"]
     print(
         f"scipy: {per_point * 1e3:.1f} ms/point -> {per_point * n * n:.0f} s for the grid "
         f"(extrapolated); speed-up {out['speedup_event_vs_scipy']:.0f}x; "
-        f"max |dphase| {np.max(err[ok]):.2e} rad"
+        f"max |dphase| {np.max(err[ok]):.2e} rad (diffrax path {np.nanmax(err_old):.2e})"
     )
+    if args.skip_smooth:
+        _write(out, n, K, sharded, [], [], None)
+        return
 
     # ---- smoothed mode: cycle vs eps (Kvaerno5 with Newton, as DIFFRAX-NOTES) -------------
     solver = dfx.Kvaerno5(root_finder=dfx.with_stepsize_controller_tols(optx.Newton)())
@@ -218,62 +280,151 @@ def main():
         print(maps[-1])
     out["smooth_map"] = maps
 
+    _write(out, n, K, sharded, rows, maps, ns)
+
+
+def _uptime() -> str:
+    try:
+        return subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
+    except OSError:
+        return "n/a"
+
+
+_FRESH = """
+import time, numpy as np, jaxphase as jp
+model = jp.BeltFriction(); cyc = jp.find_hybrid_cycle(model)
+xs, ys = np.linspace(0.0, 2.0, {n}), np.linspace(-3.0, 3.0, {n})
+t0 = time.perf_counter(); np.asarray(jp.hybrid_phase_map(model, cyc, xs, ys).phase)
+first = time.perf_counter() - t0
+t0 = time.perf_counter(); np.asarray(jp.hybrid_phase_map(model, cyc, xs, ys).phase)
+print(first, time.perf_counter() - t0)
+"""
+
+
+def _fresh_process_first_call(n: int) -> dict:
+    """First and second call of the kernel map in a new process with the compilation cache
+    off: their difference is the kernel's compile time."""
+    root = os.path.dirname(HERE)  # this checkout's jaxphase, not an installed one
+    env = dict(os.environ, JAXPHASE_CACHE_DIR="off", PYTHONPATH=root)
+    r = subprocess.run(
+        ["python3", "-c", _FRESH.format(n=n)], env=env, capture_output=True, text=True
+    )
+    try:
+        first, second = (float(v) for v in r.stdout.split())
+    except ValueError:
+        return {"error": r.stderr[-500:]}
+    return {"first_call_s": first, "run_s": second, "compile_s": first - second}
+
+
+def _write(out, n, K, sharded, rows, maps, ns):
+    ev, old, vdp, sp = out["event_map"], out["event_map_diffrax"], out["vdp_map"], out["scipy"]
+    fresh = out["fresh_process"]
+    per_point = sp["s_per_point"]
     os.makedirs(os.path.join(HERE, "results"), exist_ok=True)
     with open(os.path.join(HERE, "results", "nonsmooth.json"), "w") as f:
         json.dump(out, f, indent=2, default=str)
+    dis = old["status_disagreements"]
     lines = [
         "# Belt-friction stick-slip benchmark",
         "",
-        f"jax {out['jax']}, {out['devices']}. Shared machine: compare ratios within a run.",
+        f"jax {out['jax']}, {out['devices']}. Shared machine (2 cores, other work running):",
+        "compare ratios within a run. Load (`uptime`) before the event maps: "
+        f"`{out['uptime_before']}`; after: `{out['uptime_after_maps']}`.",
         "",
         f"Hybrid cycle: period {out['period']:.12f}, stick fraction {out['stick_fraction']:.6f}.",
         "",
-        "## Event-mode phase map vs scipy event loop (DOP853, same rtol 1e-11)",
+        f"## Event-mode phase map {n}x{n} (x in [0, 2], xd in [-3, 3], rtol = atol = 1e-11)",
         "",
-        "| grid | jaxphase run (s) | compile (s) | scipy per point (ms) | scipy grid (s, extrap.) "
-        "| speed-up | max / median phase diff (rad) |",
+        "Landing kernel (`hybrid_phase`'s default, jaxphase/_nonsmooth/landing.py) against the",
+        'diffrax event path (`method="diffrax"`, the default before), in the same run; run = best',
+        "of 3 (kernel) / 1 (diffrax), first call in this process (the compilation cache "
+        + ("off" if os.environ.get("JAXPHASE_CACHE_DIR") in ("0", "off") else "on")
+        + ").",
+        "",
+        "| path | run (s) | first call (s) | statuses | max / median phase diff vs kernel (rad) "
+        "| max / median vs scipy (rad) | speed-up vs scipy |",
         "|---|---|---|---|---|---|---|",
-        f"| {n}x{n} | {run:.2f} | {first - run:.1f} | {per_point * 1e3:.1f} | "
-        f"{per_point * n * n:.0f} | {out['speedup_event_vs_scipy']:.0f}x | "
-        f"{out['scipy']['max_phase_diff_rad']:.1e} / {out['scipy']['median_phase_diff_rad']:.1e} |",
+        f"| diffrax event path (before) | {old['run_s']:.2f} | {old['first_call_s']:.1f} | "
+        f"{old['status']} | {old['max_phase_diff_vs_kernel_rad']:.1e} / "
+        f"{old['median_phase_diff_vs_kernel_rad']:.1e} | {sp['max_phase_diff_diffrax_rad']:.1e} / "
+        f"{sp['median_phase_diff_diffrax_rad']:.1e} | {out['speedup_diffrax_vs_scipy']:.0f}x |",
+        f"| landing kernel (after) | {ev['run_s']:.2f} | {ev['first_call_s']:.1f} | "
+        f"{ev['status']} | 0 | {sp['max_phase_diff_rad']:.1e} / "
+        f"{sp['median_phase_diff_rad']:.1e} | {out['speedup_event_vs_scipy']:.0f}x |",
     ]
     if sharded is not None:
         lines.append(
-            f"| {n}x{n}, sharded over {sharded['devices']} devices | {sharded['run_s']:.2f} | "
-            f"{sharded['first_call_s'] - sharded['run_s']:.1f} | | | "
-            f"{sharded['speedup_vs_scipy']:.0f}x | vs the one-device map: "
-            f"{sharded['max_abs_diff_vs_one_device_rad']:.1e} rad, same statuses: "
-            f"{sharded['same_status']} |"
+            f"| landing kernel, sharded over {sharded['devices']} devices | "
+            f"{sharded['run_s']:.2f} | {sharded['first_call_s']:.1f} | same statuses: "
+            f"{sharded['same_status']} | {sharded['max_abs_diff_vs_one_device_rad']:.1e} | | "
+            f"{sharded['speedup_vs_scipy']:.0f}x |"
         )
     lines += [
         "",
-        f"scipy timed on {K} random grid points and extrapolated.",
+        f"Speed-up of the kernel over the diffrax path: {old['run_s'] / ev['run_s']:.0f}x (run).",
+        f"Status disagreements: {len(dis)}"
+        + (
+            ": "
+            + "; ".join(
+                f"({d['x']:.6f}, {d['xd']:.6f}): kernel {d['kernel']}, diffrax {d['diffrax']}"
+                for d in dis
+            )
+            if dis
+            else ""
+        )  # fmt: skip
+        + " (PhaseStatus codes).",
         "",
-        "## Smoothed mode: cycle against eps (Kvaerno5 + Newton, rtol 1e-10)",
+        "Kernel compile time in a fresh process with the cache off: "
+        + (
+            f"{fresh['compile_s']:.1f} s (first call {fresh['first_call_s']:.1f} s, "
+            f"second {fresh['run_s']:.2f} s)."
+            if "compile_s" in fresh
+            else f"failed ({fresh.get('error', '')})."
+        ),
         "",
-        "| eps | period | period error | stick fraction error | |mult 2| | wall (s) |",
-        "|---|---|---|---|---|---|",
+        "### Against the Van der Pol map (the issue's yardstick: within 10x)",
+        "",
+        "| map | run (s) | first call (s) | belt / VdP |",
+        "|---|---|---|---|",
+        f"| Van der Pol 200x200 `isochron_map` ({vdp['settings']}) | {vdp['run_s']:.2f} | "
+        f"{vdp['first_call_s']:.1f} | 1 |",
+        f"| belt {n}x{n}, landing kernel | {ev['run_s']:.2f} | {ev['first_call_s']:.1f} | "
+        f"{out['ratio_belt_kernel_to_vdp']:.1f}x |",
+        f"| belt {n}x{n}, diffrax path | {old['run_s']:.2f} | {old['first_call_s']:.1f} | "
+        f"{out['ratio_belt_diffrax_to_vdp']:.0f}x |",
+        "",
+        f"scipy (DOP853 event loop, rtol = atol = 1e-11) timed on {K} random grid points "
+        f"({per_point * 1e3:.1f} ms per point, {per_point * n * n:.0f} s for the grid "
+        "extrapolated); it is itself ~1e-10-1e-9 rad from a 1e-13 scipy run on the far states.",
     ]
-    for r in rows:
-        lines.append(
-            f"| {r['eps']:.0e} | {r['period']:.6f} | {r['period_error']:+.2e} | "
-            f"{r['stick_fraction_error']:+.2e} | {r['multiplier_2']:.1e} | "
-            f"{r['wall_s']:.1f} |"
-        )
-    lines += [
-        "",
-        "First row includes compilation.",
-        "",
-        f"## Smoothed-mode phase map ({ns}x{ns}, core asymptotic_phase) vs exact event map",
-        "",
-        "| eps | converged | median abs diff (rad) | within 0.1 rad | wall (s) |",
-        "|---|---|---|---|---|",
-    ]
-    for r in maps:
-        lines.append(
-            f"| {r['eps']:.0e} | {r['converged']} | {r['median_abs_diff_rad']} | "
-            f"{r['frac_within_0.1rad']} | {r['wall_s']:.1f} |"
-        )
+    if rows:
+        lines += [
+            "",
+            "## Smoothed mode: cycle against eps (Kvaerno5 + Newton, rtol 1e-10)",
+            "",
+            "| eps | period | period error | stick fraction error | |mult 2| | wall (s) |",
+            "|---|---|---|---|---|---|",
+        ]
+        for r in rows:
+            lines.append(
+                f"| {r['eps']:.0e} | {r['period']:.6f} | {r['period_error']:+.2e} | "
+                f"{r['stick_fraction_error']:+.2e} | {r['multiplier_2']:.1e} | "
+                f"{r['wall_s']:.1f} |"
+            )
+        lines += ["", "First row includes compilation."]
+    if maps:
+        lines += [
+            "",
+            f"## Smoothed-mode phase map ({ns}x{ns}, core asymptotic_phase) vs exact event map",
+            "",
+            "| eps | converged | median abs diff (rad) | within 0.1 rad | wall (s) |",
+            "|---|---|---|---|---|",
+        ]
+        for r in maps:
+            lines.append(
+                f"| {r['eps']:.0e} | {r['converged']} | {r['median_abs_diff_rad']} | "
+                f"{r['frac_within_0.1rad']} | {r['wall_s']:.1f} |"
+            )
     with open(os.path.join(HERE, "results", "nonsmooth.md"), "w") as f:
         f.write("\n".join(lines) + "\n")
 

@@ -41,7 +41,8 @@ class HybridStatus(enum.IntEnum):
     1     MAX_TIME          ``t1`` reached before the required landing on the stick set
     2     DIVERGED          the slip amplitude exceeded ``escape_amplitude``
     3     INVALID_INPUT     the initial state was NaN or inf
-    5     SOLVER_FAILED     a slip segment failed (e.g. ``max_steps``)
+    5     SOLVER_FAILED     a slip segment failed (``max_steps``, step-size underflow, non-finite
+                            arithmetic, an event not located)
     6     MAX_SEGMENTS      more than ``max_segments`` switching events (chattering)
     ====  ================  ======================================================================
     """
