@@ -102,7 +102,8 @@ def _start(model, y0s, t0, dt0):
 
 
 def _landing_parts(model, settings):
-    """``step`` (one trial of every lane) and ``running`` of the kernel."""
+    """The kernel's ``step``: one trial of every lane (a Dopri8 step, or an event-location
+    trial), elementwise over the lanes; finished lanes are left as they are."""
     t_max, rtol, atol, max_steps, max_segments, escape_amplitude = settings
     a_rows, cs, b_sol, b_err, fsal, step_factor = _rk_parts(dfx.Dopri8())
     v, mu = model.v, model.mu
