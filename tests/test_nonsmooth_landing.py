@@ -247,3 +247,17 @@ def test_200x200_map_matches_diffrax_path_and_scipy(belt):
     for i, j in zip(rng.integers(0, 200, 40), rng.integers(0, 200, 40)):
         ref = _phase_from_landing(cyc, *_scipy_landing((X[i, j], Y[i, j])))
         assert abs(_wrap(float(new.phase[i, j]) - ref)) < 1e-9, (X[i, j], Y[i, j])
+
+
+def test_kernel_has_no_host_callback():
+    """The kernel can be stored in the persistent compilation cache (no host callbacks; see
+    tests/test_hostchecks.py for the detector's negative controls)."""
+    import re
+
+    import jax.numpy as jnp
+
+    model = jp.BeltFriction()
+    settings = tuple(jnp.asarray(v) for v in (10.0, 1e-11, 1e-11, 100, 10, 10.0))
+    pts = jnp.zeros((64, 2))
+    text = landing._run.lower(model, pts, settings, jnp.asarray(0.0), None).as_text()
+    assert re.findall(r"custom_call @(\w*callback\w*)", text) == []
