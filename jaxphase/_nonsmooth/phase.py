@@ -20,7 +20,8 @@ class HybridPhase(eqx.Module):
     Attributes:
         phase: radians in [0, 2 pi), zero at ``cycle.y0``; NaN unless ``status == 0``.
         status: a `HybridStatus` code (0: landed on the belt, phase exact).
-        t_land, x_land: time and position of the first landing on the belt.
+        t_land, x_land: time and position of the first landing on the belt (NaN unless
+            ``status == 0``; ``t_land = 0`` for a state that starts stuck).
     """
 
     phase: Float[Array, "*batch"]
