@@ -71,12 +71,15 @@ def hybrid_phase(
     on either side, each trial a full Dopri8 step) until the surface is hit to round-off; there
     Eq. 9's rule lands the point (``|k (1 - x)| < mu``) or sends it across. Points are fed to the
     lanes from a queue, so slow points do not hold the batch. Accuracy at the defaults
-    (rtol = atol = 1e-11): phases agree with the diffrax event path and with a scipy DOP853
-    event loop to ~1e-9 rad, with the same statuses (200 x 200 map over x in [0, 2], xd in
-    [-3, 3]; benchmarks/results/nonsmooth.md, tests/test_nonsmooth_landing.py).
+    (rtol = atol = 1e-11): phases agree with the diffrax event path to 2e-9 rad and with a
+    scipy DOP853 event loop to 1e-9 rad, with the same statuses but for one point 1e-4 from the
+    unstable slip equilibrium that the diffrax path fails on (200 x 200 map over x in [0, 2],
+    xd in [-3, 3]; benchmarks/results/nonsmooth.md, tests/test_nonsmooth_landing.py). Near
+    that equilibrium, and far out near the unstable large oscillation, the phase itself is
+    ill-conditioned (errors of ~3e-7 rad at 1e-6 from the equilibrium, in both paths).
     ``method="diffrax"``: the older path, `hybrid_simulate` with ``stop_at_land=True`` (diffrax
-    solves with a diffrax ``Event`` per slip segment, vmapped; ~15x slower), kept for
-    comparison.
+    solves with a diffrax ``Event`` per slip segment, vmapped; 24x slower on the 200 x 200
+    map), kept for comparison.
 
     Arguments:
         model: a `BeltFriction`; cycle: its `HybridCycle`.
