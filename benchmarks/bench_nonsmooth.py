@@ -5,8 +5,8 @@ The event map is timed with the landing kernel (`hybrid_phase`'s default) and th
 path (``method="diffrax"``) in the same run, beside the 200 x 200 Van der Pol isochron map at the
 benchmark settings of bench_kernel_ab.py (the issue's yardstick: the belt map within 10x of it).
 
-Run: JAXPHASE_CACHE_DIR=off PYTHONPATH=. python benchmarks/bench_nonsmooth.py [--n 200] [--scipy-points 60]
-[--quick] [--skip-smooth]. Writes benchmarks/results/nonsmooth.md and .json. Times are
+Run: JAXPHASE_CACHE_DIR=off PYTHONPATH=. python benchmarks/bench_nonsmooth.py [--n 200]
+[--scipy-points 60] [--quick] [--skip-smooth]. Writes benchmarks/results/nonsmooth.md and .json. Times are
 wall-clock on a shared machine: compare ratios within one run. "first call" minus "run" is the
 compile time only with the persistent compilation cache off (JAXPHASE_CACHE_DIR=off).
 """
