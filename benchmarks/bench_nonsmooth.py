@@ -6,8 +6,8 @@ path (``method="diffrax"``) in the same run, beside the 200 x 200 Van der Pol is
 benchmark settings of bench_kernel_ab.py (the issue's yardstick: the belt map within 10x of it).
 
 Run: JAXPHASE_CACHE_DIR=off PYTHONPATH=. python benchmarks/bench_nonsmooth.py [--n 200]
-[--scipy-points 60] [--quick] [--skip-smooth]. Writes benchmarks/results/nonsmooth.md and .json. Times are
-wall-clock on a shared machine: compare ratios within one run. "first call" minus "run" is the
+[--scipy-points 60] [--quick] [--skip-smooth] (the last writes the .md without the
+smoothed-mode tables). Writes benchmarks/results/nonsmooth.md and .json. Times are wall-clock on a shared machine: compare ratios within one run. "first call" minus "run" is the
 compile time only with the persistent compilation cache off (JAXPHASE_CACHE_DIR=off).
 """
 
