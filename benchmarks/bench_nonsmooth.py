@@ -7,7 +7,8 @@ benchmark settings of bench_kernel_ab.py (the issue's yardstick: the belt map wi
 
 Run: JAXPHASE_CACHE_DIR=off PYTHONPATH=. python benchmarks/bench_nonsmooth.py [--n 200]
 [--scipy-points 60] [--quick] [--skip-smooth] (the last writes the .md without the
-smoothed-mode tables). Writes benchmarks/results/nonsmooth.md and .json. Times are wall-clock on a shared machine: compare ratios within one run. "first call" minus "run" is the
+smoothed-mode tables). Writes benchmarks/results/nonsmooth.md and .json. Times are
+wall-clock on a shared machine: compare ratios within one run. "first call" minus "run" is the
 compile time only with the persistent compilation cache off (JAXPHASE_CACHE_DIR=off).
 """
 
