@@ -278,6 +278,7 @@ def exported_jit(fn, name: str | None = None):
         return run(arrays)
 
     call.jitted = jitted
+    call.lower = jitted.lower  # as an eqx.filter_jit function (the traced, not the stored, kernel)
     return call
 
 

@@ -338,10 +338,18 @@ def _drive(model, flat, t0, t1, ts, stop_at_land, place, **settings):
         # Pad with a finished trajectory (its loop exits at once).
         done_row = int(np.nonzero(status != _RUNNING)[0][0])
         pad = np.concatenate([idx, np.full(m - idx.size, done_row)])
-        sub = jax.tree_util.tree_map(lambda x, p=pad: x[p], carry)
+        # Gathered and scattered back in numpy: eager jnp indexing with these changing sizes
+        # would compile new small XLA programs at every round (kept for the process's life).
+        sub = jax.tree_util.tree_map(lambda x, p=pad: np.asarray(x)[p], carry)
         last = m <= _COMPACT_MIN
         sub = run(put_batch(sub, place), _NO_LIMIT if last else _NEXT_ROUNDS)
-        carry = jax.tree_util.tree_map(lambda x, y, i=idx: x.at[i].set(y[: i.size]), carry, sub)
+
+        def scatter(x, y, i=idx):
+            x = np.array(x)
+            x[i] = np.asarray(y)[: i.size]
+            return x
+
+        carry = put_batch(jax.tree_util.tree_map(scatter, carry, sub), place)
         status = np.array(carry.status)
     return _finish_batch(carry)
 

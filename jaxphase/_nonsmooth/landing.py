@@ -41,6 +41,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array
 
+from .._aot import exported_jit
 from .._phase import _combo, _rk_parts
 from .._sharding import Placement, put_batch, shard_batch
 from .events import _RUNNING, HybridStatus, _bucket, initial_mode
@@ -275,7 +276,7 @@ def _kernel(pts, rep):
 _REFILL = 4
 
 
-@eqx.filter_jit
+@exported_jit
 def _run(model, pts, settings, t0, place: Placement | None):
     return shard_batch(_kernel, pts, (model, settings, t0), place=place)
 
