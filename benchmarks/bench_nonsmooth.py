@@ -403,16 +403,27 @@ def _write(out, n, K, sharded, rows, maps, ns):
             "",
             "## Smoothed mode: cycle against eps (Kvaerno5 + Newton, rtol 1e-10)",
             "",
-            "| eps | period | period error | stick fraction error | |mult 2| | wall (s) |",
-            "|---|---|---|---|---|---|",
+            "| eps | status | period | period error | stick fraction error | |mult 2| | wall (s) |",
+            "|---|---|---|---|---|---|---|",
         ]
         for r in rows:
-            lines.append(
-                f"| {r['eps']:.0e} | {r['period']:.6f} | {r['period_error']:+.2e} | "
-                f"{r['stick_fraction_error']:+.2e} | {r['multiplier_2']:.1e} | "
-                f"{r['wall_s']:.1f} |"
+            ok = r["status"] == 0
+            name = jp.CycleStatus(r["status"]).name
+            # A failed cycle's fields are not a cycle: no numbers for it.
+            nums = (
+                f"{r['period']:.6f} | {r['period_error']:+.2e} | "
+                f"{r['stick_fraction_error']:+.2e} | {r['multiplier_2']:.1e}"
+                if ok
+                else "- | - | - | -"
             )
-        lines += ["", "First row includes compilation."]
+            lines.append(f"| {r['eps']:.0e} | {name} | {nums} | {r['wall_s']:.1f} |")
+        lines += [
+            "",
+            "First row includes compilation. MAX_STEPS: Newton converged, but a later solve of",
+            "the cycle (monodromy or sampling; not the first guess) hit max_steps (200 000, and",
+            "also 10^6 at eps 1e-4): the smoothed field relaxes at ~38 / eps. Until commit d0f964f",
+            "a solve's max_steps was not turned into a status, and these rows read SUCCESS.",
+        ]
     if maps:
         lines += [
             "",

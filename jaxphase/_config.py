@@ -7,7 +7,9 @@ called ``jax.config.update("jax_enable_x64", True)`` yourself. Set the environme
 ``JAXPHASE_ENABLE_X64=0`` before the import to keep JAX's float32 default (at your own risk).
 
 It also turns on JAX's persistent compilation cache (see `_cache_dir`; opt out with
-``JAXPHASE_CACHE_DIR=off``), unless ``jax_compilation_cache_dir`` is already set.
+``JAXPHASE_CACHE_DIR=off``), unless ``jax_compilation_cache_dir`` is already set. The same
+folder keeps jaxphase's exported (traced) kernels, ``exported/`` (`jaxphase._aot`; off with
+``JAXPHASE_EXPORT=0``, and whenever the compilation cache is not jaxphase's own).
 """
 
 import os
