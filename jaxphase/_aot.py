@@ -131,6 +131,10 @@ def _safe_tree(td) -> bool:
 
 
 def _safe_aux(a) -> bool:
+    if isinstance(a, np.ndarray) or eqx.is_array(a):
+        # An array in a static field: its repr (part of the key) is summarized ("...") past a
+        # thousand entries, so two different arrays could share a key.
+        return False
     if isinstance(a, tuple | list):
         return all(_safe_aux(b) for b in a)
     if isinstance(a, dict):

@@ -115,6 +115,17 @@ def test_what_is_never_reused():
 
     assert key(y, MyVanDerPol()) is None
     assert key(y, jp.VanDerPol()) is not None
+    # A user's vector field inside jaxphase's own ODEOscillator: never reused.
+    user = jp.ODEOscillator(lambda t, y, p: -y, {}, y0=[1.0, 0.0])
+    assert key(y, user) is None
+
+    class Holder(eqx.Module):  # an array in a static field: its repr is summarized
+        a: object = eqx.field(static=True)
+
+    Holder.__module__ = "jaxphase.fake"  # as if it were jaxphase's own
+    with pytest.warns(UserWarning, match="static"):  # equinox warns against it too
+        held = Holder(np.arange(2000.0))
+    assert key(y, held) is None
 
     @jax.jit
     def traced(y):
