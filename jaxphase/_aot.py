@@ -12,15 +12,21 @@ When it is safe to reuse a stored kernel (anything else takes the plain ``eqx.fi
 
 - every argument that is not an array is of a known kind: jaxphase's, diffrax's, equinox's,
   optimistix's or lineax's own modules and classes, Python scalars, strings, enums, and
-  functions defined at the top level of those packages. A user's own model class (whose
+  functions defined at the top level of those packages (and of jax and numpy). A user's own model class (whose
   vector field could change between sessions without its name changing) is never exported;
 - the key holds the whole static configuration (the tree structure with its static fields),
   every array's shape, dtype and weak type, the versions of jax, jaxlib, diffrax, equinox,
   optimistix and lineax, the x64 flag, the backend, and a fingerprint of jaxphase's own source
   files (so an edited checkout never reuses a kernel of the old code);
-- no argument is a tracer (a call under ``jit``, ``vmap`` or ``grad`` is traced as usual, so
-  derivative rules are untouched) and none is sharded over several devices;
+- none of the arrays is sharded over several devices;
 - the kernel exports at all (one with a host callback does not; it then runs as usual).
+
+Under a transformation the stored program stands in only where it is exact: inside a caller's
+``jit`` (the arguments are tracers) the call becomes the stored program, which the caller's
+compilation inlines; under ``vmap`` or a derivative (``jvp``, ``grad``, ``jacfwd``), including
+later transformations of a jitted caller, the Python function itself is batched or
+differentiated (``jax.custom_batching.custom_vmap`` and ``jax.custom_jvp`` rules), so derivative
+rules and batching are exactly what they are without the store.
 
 Files are written atomically (a temporary name, then ``os.replace``) and a file that cannot be
 read is ignored and rewritten. ``JAXPHASE_EXPORT=0`` (or ``off``) turns this off; it is also off
@@ -41,6 +47,7 @@ import threading
 import equinox as eqx
 import jax
 import numpy as np
+from jax.custom_batching import custom_vmap
 
 _SAFE_PACKAGES = (
     "jaxphase",
@@ -54,7 +61,7 @@ _SAFE_PACKAGES = (
     "builtins",
 )
 _SCALARS = (bool, int, float, complex, str, bytes, type(None), np.generic, np.dtype)
-_LOCK = threading.Lock()
+_LOCK = threading.RLock()  # re-entrant: a stored kernel may call another while it is traced
 #: In-process memo: key -> the jitted call of the exported kernel (or None: not exportable).
 _LOADED: dict[str, object] = {}
 #: Counters for tests and benchmarks: exported (traced and written), loaded (read from disk),
@@ -149,13 +156,11 @@ def _key(name: str, leaves, treedef) -> str | None:
     desc = [name, _environment(), str(treedef)]
     for x in leaves:
         if eqx.is_array(x):
-            if isinstance(x, jax.core.Tracer):
-                return None
-            sharding = getattr(x, "sharding", None)
-            if sharding is not None and len(sharding.device_set) > 1:
-                return None
-            weak = bool(getattr(getattr(x, "aval", None), "weak_type", False))
-            desc.append(f"A{tuple(x.shape)}{x.dtype}{'w' if weak else ''}")
+            if not isinstance(x, jax.core.Tracer):
+                sharding = getattr(x, "sharding", None)
+                if sharding is not None and len(sharding.device_set) > 1:
+                    return None
+            desc.append(f"A{tuple(x.shape)}{x.dtype}{'w' if _weak(x) else ''}")
         elif _safe_leaf(x):
             desc.append("S" + _stable_repr(x))
         else:
@@ -207,21 +212,9 @@ def _uncommitted(x):
         return jax.numpy.asarray(np.asarray(x))
 
 
-def _runner(exported, skeleton_bytes):
-    skeleton = pickle.loads(skeleton_bytes)
-    sk_leaves, sk_def = jax.tree_util.tree_flatten(skeleton)
-    call = jax.jit(exported.call)
-
-    def run(arrays):
-        out = iter(call(*arrays))
-        return jax.tree_util.tree_unflatten(
-            sk_def, [_uncommitted(next(out)) if isinstance(x, _Slot) else x for x in sk_leaves]
-        )
-
-    return run
-
-
-def _export(fn, leaves, treedef, path):
+def _flat_fn(fn, leaves, treedef):
+    """``fn`` as a function of the array leaves of its arguments, returning its output's array
+    leaves (and recording the output's skeleton in ``.skeleton``)."""
     mask = [eqx.is_array(x) for x in leaves]
     static = [None if m else x for x, m in zip(leaves, mask)]
     skeleton = []
@@ -232,21 +225,74 @@ def _export(fn, leaves, treedef, path):
         a, k = jax.tree_util.tree_unflatten(treedef, full)
         out = fn(*a, **k)
         o_leaves, o_def = jax.tree_util.tree_flatten(out)
-        skeleton.append(
-            jax.tree_util.tree_unflatten(
-                o_def, [_Slot() if eqx.is_array(x) else x for x in o_leaves]
+        if not skeleton:
+            skeleton.append(
+                jax.tree_util.tree_unflatten(
+                    o_def, [_Slot() if eqx.is_array(x) else x for x in o_leaves]
+                )
             )
-        )
         return [x for x in o_leaves if eqx.is_array(x)]
 
-    arrays = [x for x, m in zip(leaves, mask) if m]
-    exported = jax.export.export(jax.jit(flat))(*arrays)
-    skeleton_bytes = pickle.dumps(skeleton[0])
+    flat.skeleton = skeleton
+    return flat
+
+
+def _runner(exported, skeleton_bytes, flat):
+    """``run(arrays)``: the stored kernel on concrete arrays (one compiled call), or, on tracers,
+    a call that a surrounding ``jit`` lowers to the stored program. Under ``vmap`` or a
+    derivative it is ``fn`` itself that is batched or differentiated (``flat``: the stored program
+    has no such rules, so it never stands in for them)."""
+    skeleton = pickle.loads(skeleton_bytes)
+    sk_leaves, sk_def = jax.tree_util.tree_flatten(skeleton)
+    eager = jax.jit(exported.call)
+
+    @custom_vmap
+    def stored(*arrays):
+        return list(exported.call(*arrays))
+
+    @stored.def_vmap
+    def _batched(axis_size, in_batched, *arrays):
+        out = jax.vmap(flat, in_axes=[0 if b else None for b in in_batched])(*arrays)
+        return out, [True] * len(out)
+
+    @jax.custom_jvp
+    def traced(*arrays):
+        return stored(*arrays)
+
+    @traced.defjvp
+    def _jvp(primals, tangents):
+        return jax.jvp(flat, primals, tangents)
+
+    def run(arrays):
+        if any(isinstance(x, jax.core.Tracer) for x in arrays):
+            out = iter(traced(*arrays))
+        else:
+            out = iter(_uncommitted(x) for x in eager(*arrays))
+        return jax.tree_util.tree_unflatten(
+            sk_def, [next(out) if isinstance(x, _Slot) else x for x in sk_leaves]
+        )
+
+    return run
+
+
+def _export(fn, leaves, treedef, path):
+    flat = _flat_fn(fn, leaves, treedef)
+    avals = [
+        jax.ShapeDtypeStruct(x.shape, x.dtype, weak_type=_weak(x))
+        for x in leaves
+        if eqx.is_array(x)
+    ]
+    exported = jax.export.export(jax.jit(flat))(*avals)
+    skeleton_bytes = pickle.dumps(flat.skeleton[0])
     blob = bytes(exported.serialize())
     _write(path, pickle.dumps({"exported": blob, "skeleton": skeleton_bytes}))
     # Run what a later process will read (a deserialized kernel drops the outputs' weak types,
     # which are part of the next kernel's key): this process then asks for the same keys.
-    return _runner(jax.export.deserialize(bytearray(blob)), skeleton_bytes)
+    return _runner(jax.export.deserialize(bytearray(blob)), skeleton_bytes, flat)
+
+
+def _weak(x) -> bool:
+    return bool(getattr(getattr(x, "aval", None), "weak_type", False))
 
 
 def exported_jit(fn, name: str | None = None):
@@ -292,7 +338,9 @@ def _load_or_export(fn, leaves, treedef, path):
             with open(path, "rb") as fh:
                 payload = pickle.load(fh)
             run = _runner(
-                jax.export.deserialize(bytearray(payload["exported"])), payload["skeleton"]
+                jax.export.deserialize(bytearray(payload["exported"])),
+                payload["skeleton"],
+                _flat_fn(fn, leaves, treedef),
             )
             stats["loaded"] += 1
             return run

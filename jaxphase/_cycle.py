@@ -758,7 +758,11 @@ def _is_none(x):
     return x is None
 
 
-_shoot_newton = eqx.filter_custom_jvp(_shoot_newton_impl)
+# Stored as well (jaxphase/_aot.py): inside a surrounding trace (the caller's jit, the branch
+# of `_shoot`'s cond) the primal shooting is then a call to the stored program, not traced again.
+_shoot_newton = eqx.filter_custom_jvp(
+    exported_jit(no_host_checks(_shoot_newton_impl), "cycle.shoot_newton")
+)
 
 
 @_shoot_newton.def_jvp
@@ -772,16 +776,30 @@ def _shoot_newton_jvp(primals, tangents):
     solve backward, and a forward pass gives every sample's derivative at once: per-state
     parameter derivatives of many phases share one cycle tangent instead of one reverse pass
     through the cycle each (benchmarks/bench_phase_gradient.py)."""
-    flat_p, treedef = jax.tree_util.tree_flatten(primals, is_leaf=_is_none)
+    flat_p = jax.tree_util.tree_leaves(primals, is_leaf=_is_none)
     flat_t = jax.tree_util.tree_leaves(tangents, is_leaf=_is_none)
     if len(flat_t) != len(flat_p):  # equinox passes one tangent (or None) per primal leaf
         raise AssertionError(f"{len(flat_t)} tangents for {len(flat_p)} inputs")
-    idx = [i for i, t in enumerate(flat_t) if t is not None]
+    idx = tuple(i for i, t in enumerate(flat_t) if t is not None)
     if not idx:
         return _shoot_newton_impl(*primals), None
+    t_vec = jnp.concatenate([jnp.ravel(flat_t[i]).astype(float) for i in idx])
+    jac, cycle = _jacobian_jit(primals, idx)
+    t_real = iter([j @ t_vec for j in jac])
+    t_out = jax.tree_util.tree_map(lambda x: next(t_real) if _real(x) else None, cycle)
+    return cycle, t_out
+
+
+def _real(x):
+    return eqx.is_array(x) and jnp.issubdtype(x.dtype, jnp.floating)
+
+
+def _cycle_jacobian(primals, idx):
+    """``(jacobian, cycle)``: the forward-mode Jacobian of the cycle's real outputs with respect
+    to the primal leaves ``idx`` (raveled and concatenated), and the cycle."""
+    flat_p, treedef = jax.tree_util.tree_flatten(primals, is_leaf=_is_none)
     shapes = [(jnp.shape(flat_p[i]), jnp.result_type(flat_p[i])) for i in idx]
     p0 = jnp.concatenate([jnp.ravel(flat_p[i]).astype(float) for i in idx])
-    t_vec = jnp.concatenate([jnp.ravel(flat_t[i]).astype(float) for i in idx])
 
     def rebuild(p):
         leaves, off = list(flat_p), 0
@@ -791,17 +809,16 @@ def _shoot_newton_jvp(primals, tangents):
             off += k
         return jax.tree_util.tree_unflatten(treedef, leaves)
 
-    def real(x):
-        return eqx.is_array(x) and jnp.issubdtype(x.dtype, jnp.floating)
-
     def outputs(p):
         cycle = _shoot_newton_impl(*rebuild(p), tangents=True)
-        return [x for x in jax.tree_util.tree_leaves(cycle) if real(x)], cycle
+        return [x for x in jax.tree_util.tree_leaves(cycle) if _real(x)], cycle
 
-    jac, cycle = jax.jacfwd(outputs, has_aux=True)(p0)
-    t_real = iter([j @ t_vec for j in jac])
-    t_out = jax.tree_util.tree_map(lambda x: next(t_real) if real(x) else None, cycle)
-    return cycle, t_out
+    return jax.jacfwd(outputs, has_aux=True)(p0)
+
+
+# Stored (jaxphase/_aot.py): the rule is traced inside the caller's jit/grad, where this Jacobian
+# (a forward-mode pass through every solve of the shooting) was most of the tracing.
+_jacobian_jit = exported_jit(no_host_checks(_cycle_jacobian), "cycle.shoot_jacobian")
 
 
 # Exported as well as jitted: a later process reuses the traced kernels (jaxphase/_aot.py).

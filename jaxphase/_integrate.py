@@ -9,6 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float, PyTree
 
+from ._aot import exported_jit
 from ._hostchecks import no_host_checks
 from ._models.base import AbstractOscillator
 
@@ -96,27 +97,30 @@ def simulate(
     ts = jnp.linspace(t0, t1, num_samples)
     flat = y0.reshape(-1, model.n)
 
-    @eqx.filter_jit
-    @no_host_checks
-    def run(model, flat, ts):
-        def one(y):
-            return solve(
-                model,
-                y,
-                ts[0],
-                ts[-1],
-                args=args,
-                solver=solver,
-                rtol=rtol,
-                atol=atol,
-                saveat=dfx.SaveAt(ts=ts),
-                max_steps=max_steps,
-            )
-
-        sol = jax.vmap(one)(flat)
-        return sol.ys, sol.result == dfx.RESULTS.successful
-
-    ys, ok = run(model, flat, ts)
+    ys, ok = _simulate_batch(model, flat, ts, args, solver, rtol, atol, max_steps)
     return SimulationResult(
         ts=ts, ys=ys.reshape(*y0.shape[:-1], num_samples, model.n), ok=ok.reshape(y0.shape[:-1])
     )
+
+
+# Module-level (not a closure per call), so that it is traced once per configuration and stored
+# (jaxphase/_aot.py).
+@exported_jit
+@no_host_checks
+def _simulate_batch(model, flat, ts, args, solver, rtol, atol, max_steps):
+    def one(y):
+        return solve(
+            model,
+            y,
+            ts[0],
+            ts[-1],
+            args=args,
+            solver=solver,
+            rtol=rtol,
+            atol=atol,
+            saveat=dfx.SaveAt(ts=ts),
+            max_steps=max_steps,
+        )
+
+    sol = jax.vmap(one)(flat)
+    return sol.ys, sol.result == dfx.RESULTS.successful

@@ -128,9 +128,9 @@ def test_what_is_never_reused():
     assert key(y, held) is None
 
     @jax.jit
-    def traced(y):
-        assert key(y, 1) is None  # under a transformation: traced as usual
-        return y
+    def traced(z):
+        assert key(z, 1) == key(y, 1)  # a tracer is keyed by its shape, dtype and weak type
+        return z
 
     traced(y)
     if len(jax.devices()) > 1:
@@ -177,3 +177,40 @@ def test_second_process_loads_the_exported_kernel(tmp_path):
     assert first["stats"]["exported"] == 1, first
     assert second["stats"]["loaded"] == 1 and second["stats"]["exported"] == 0, second
     assert plain["g"] == first["g"] == second["g"]
+
+
+def _smooth(y, p, k):
+    return {"v": jnp.sin(p * y) ** k + jnp.cumsum(y) * p, "n": jnp.sum(y > 0)}
+
+
+smooth = _aot.exported_jit(_smooth, "tests.smooth")
+
+
+def test_transformations_of_a_stored_kernel(store):
+    # Inside jit the stored program stands in; vmap, jvp and grad (also of a jitted caller) go
+    # through the Python function: every result equals the plain function's.
+    y, p = jnp.linspace(-1.0, 2.0, 7), jnp.asarray(1.3)
+    ref = _smooth(y, p, 3)
+    smooth(y, p, 3)  # stored
+    c = _counts()
+    out = jax.jit(lambda y, p: smooth(y, p, 3))(y, p)
+    assert _delta(c)["reused"] == 1  # the jitted caller used the stored program
+    np.testing.assert_allclose(out["v"], ref["v"], rtol=1e-15, atol=0)
+    assert int(out["n"]) == int(ref["n"])
+
+    loss = lambda p: jnp.sum(smooth(y, p, 3)["v"] ** 2)
+    plain = lambda p: jnp.sum(_smooth(y, p, 3)["v"] ** 2)
+    np.testing.assert_allclose(jax.grad(loss)(p), jax.grad(plain)(p), rtol=1e-14)
+    np.testing.assert_allclose(jax.jit(jax.grad(loss))(p), jax.jit(jax.grad(plain))(p), rtol=1e-14)
+    np.testing.assert_allclose(jax.grad(jax.jit(loss))(p), jax.grad(plain)(p), rtol=1e-14)
+    ps = jnp.array([0.5, 1.0, 1.7])
+    batched = jax.vmap(lambda p: smooth(y, p, 3)["v"])(ps)
+    np.testing.assert_allclose(batched, jax.vmap(lambda p: _smooth(y, p, 3)["v"])(ps), rtol=1e-15)
+    np.testing.assert_allclose(
+        jax.vmap(jax.jit(lambda p: smooth(y, p, 3)["v"]))(ps), batched, rtol=1e-15
+    )
+    np.testing.assert_allclose(
+        jax.vmap(jax.grad(loss))(ps), jax.vmap(jax.grad(plain))(ps), rtol=1e-14
+    )
+    jf = jax.jacfwd(lambda p: smooth(y, p, 3)["v"])(p)
+    np.testing.assert_allclose(jf, jax.jacfwd(lambda p: _smooth(y, p, 3)["v"])(p), rtol=1e-14)

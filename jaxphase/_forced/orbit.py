@@ -9,6 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Int, PyTree
 
+from .._aot import exported_jit
 from .._cycle import LimitCycle
 from .._hostchecks import no_host_checks
 from .._status import CYCLE_MESSAGES, CycleStatus
@@ -114,7 +115,7 @@ def stroboscopic_map(
     return sol.y, sol.jac, sol.status
 
 
-@eqx.filter_jit
+@exported_jit
 @no_host_checks
 def _transient(model, y0, t0, num_periods, keep, settings):
     T_f = model.forcing_period
@@ -129,7 +130,7 @@ def _transient(model, y0, t0, num_periods, keep, settings):
     return jax.lax.fori_loop(0, num_periods, body, (y0, jnp.zeros((), dtype=int), buf))
 
 
-@eqx.filter_jit
+@exported_jit
 @no_host_checks
 def _newton(model, y, t0, m, tol, max_iter, settings):
     T = m * model.forcing_period
@@ -157,7 +158,7 @@ def _newton(model, y, t0, m, tol, max_iter, settings):
     return y_last, sol, it, converged
 
 
-@eqx.filter_jit
+@exported_jit
 @no_host_checks
 def _sample(model, y, t0, T, num_points, settings):
     ts = t0 + jnp.arange(num_points) * (T / num_points)

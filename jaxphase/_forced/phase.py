@@ -9,6 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Int, PyTree
 
+from .._aot import exported_jit
 from .._cycle import LimitCycle
 from .._hostchecks import no_host_checks
 from .._interp import TWO_PI, hermite
@@ -385,7 +386,7 @@ def reset_response(
     return out
 
 
-@eqx.filter_jit
+@exported_jit
 @no_host_checks
 def _reset(model, orbit, t_reset, factor, component, num_cycles, per_cycle, settings):
     cycle = orbit.cycle

@@ -27,6 +27,7 @@ import numpy as np
 import optimistix as optx
 from jaxtyping import Array, Float, Int
 
+from .._aot import exported_jit
 from .._hostchecks import no_host_checks
 from .._sharding import DevicesLike, put_batch, resolve_devices
 
@@ -268,13 +269,13 @@ def _finish_one(c):
     )
 
 
-@eqx.filter_jit
+@exported_jit
 @no_host_checks
 def _init_batch(model, y0s, t0, ts, stop_at_land):
     return jax.vmap(lambda y: _init_one(model, y, t0, ts, stop_at_land))(y0s)
 
 
-@eqx.filter_jit
+@exported_jit
 @no_host_checks
 def _loop_batch(
     model,
@@ -305,7 +306,7 @@ def _loop_batch(
     return jax.vmap(fn)(carry)
 
 
-@eqx.filter_jit
+@exported_jit
 @no_host_checks
 def _finish_batch(carry):
     return jax.vmap(_finish_one)(carry)
