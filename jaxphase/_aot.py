@@ -108,8 +108,13 @@ def _safe_module(mod: str | None) -> bool:
 def _safe_leaf(x) -> bool:
     if isinstance(x, _SCALARS) or isinstance(x, enum.Enum):
         return True
+    if isinstance(x, np.ndarray) or eqx.is_array(x):
+        # An array held where it is static (inside a partial, a static field): its repr is
+        # summarized past a thousand entries, so it cannot be part of a key.
+        return False
     if isinstance(x, functools.partial):
-        return _safe_leaf(x.func) and all(_safe_leaf(a) for a in x.args)
+        parts = (x.func, *x.args, *x.keywords.values())
+        return all(_safe_leaf(a) for a in parts)
     if _named(x):
         return _safe_module(x.__module__) and "<" not in x.__qualname__
     # Other objects of the known packages (diffrax's sentinels, equinox's `Missing`) are keyed by
@@ -138,10 +143,6 @@ def _safe_tree(td) -> bool:
 
 
 def _safe_aux(a) -> bool:
-    if isinstance(a, np.ndarray) or eqx.is_array(a):
-        # An array in a static field: its repr (part of the key) is summarized ("...") past a
-        # thousand entries, so two different arrays could share a key.
-        return False
     if isinstance(a, tuple | list):
         return all(_safe_aux(b) for b in a)
     if isinstance(a, dict):
@@ -170,7 +171,8 @@ def _key(name: str, leaves, treedef) -> str | None:
 
 def _stable_repr(x) -> str:
     if isinstance(x, functools.partial):
-        return f"partial({_stable_repr(x.func)},{[_stable_repr(a) for a in x.args]})"
+        kw = {k: _stable_repr(v) for k, v in sorted(x.keywords.items())}
+        return f"partial({_stable_repr(x.func)},{[_stable_repr(a) for a in x.args]},{kw})"
     if isinstance(x, float):
         return float.hex(x)
     if _named(x) and not isinstance(x, _SCALARS):

@@ -1,6 +1,7 @@
 """Exported kernels (jaxphase/_aot.py): a later process reuses the traced kernel, bit for bit,
 and nothing that could have changed is ever reused."""
 
+import functools
 import os
 import subprocess
 import sys
@@ -109,6 +110,12 @@ def test_what_is_never_reused():
     # A user's own function or class: its code could change between sessions under one name.
     assert key(y, lambda x: x) is None
     assert key(y, np.random.default_rng) is not None
+    # A partial is keyed by its function, arguments and keywords.
+    part = lambda **kw: functools.partial(jnp.clip, **kw)
+    assert key(y, part(min=0.0)) is not None
+    assert key(y, part(min=0.0)) != key(y, part(min=1.0))
+    assert key(y, functools.partial(jnp.clip, 0.0)) != key(y, functools.partial(jnp.clip, 1.0))
+    assert key(y, functools.partial(jnp.clip, min=np.zeros(3))) is None  # an array inside
 
     class MyVanDerPol(jp.VanDerPol):
         pass
