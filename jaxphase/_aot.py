@@ -206,6 +206,9 @@ def _uncommitted(x):
     of jax (a host copy if that ever moves; tests/test_aot.py checks it)."""
     if not getattr(x, "_committed", False):
         return x
+    if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key):  # a typed key: unwrap, rewrap
+        impl = jax.random.key_impl(x)
+        return jax.random.wrap_key_data(_uncommitted(jax.random.key_data(x)), impl=impl)
     try:
         from jax._src.array import ArrayImpl
 

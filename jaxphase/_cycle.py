@@ -14,6 +14,7 @@ import optimistix as optx
 from jaxtyping import Array, ArrayLike, Float, Int, PyTree
 
 from ._aot import exported_jit
+from ._host import device_array, is_concrete
 from ._hostchecks import no_host_checks
 from ._integrate import solve
 from ._interp import TWO_PI, hermite, host_hermite, on_host, periodic_slopes
@@ -386,6 +387,8 @@ def _initial_guess(model, y0, T_hint, phase_condition, args, solver, max_steps, 
     """
     # A guess only: nothing here is differentiated (the period's gradient comes from the
     # implicit function theorem at the Newton solution), and the window loop cannot be.
+    if T_hint is None:
+        T_hint = jnp.asarray(model.period_hint, dtype=float)
     model, y0, T_hint = jax.lax.stop_gradient((model, y0, T_hint))
     sol = solve(
         model,
@@ -552,6 +555,13 @@ def _shoot(
         return _failed_cycle(shapes[0] if shapes else jax.eval_shape(go), z0, guess_code)
 
     return jax.lax.cond(~_integration_failed(guess_code), traced_go, skip)
+
+
+def _join(y, T):
+    """The Newton unknown ``(y, T)`` as one vector (in numpy on concrete values)."""
+    if is_concrete(y, T):
+        return np.concatenate([np.asarray(y), np.asarray(T)[None]])
+    return jnp.concatenate([y, T[None]])
 
 
 def _integration_failed(code):
@@ -905,7 +915,7 @@ def find_limit_cycle(
         raise ValueError(
             f"model must be a jaxphase oscillator (AbstractOscillator), got {type(model).__name__}"
         )
-    y0 = model.default_y0 if y0 is None else jnp.asarray(y0, dtype=float)
+    y0 = model.default_y0 if y0 is None else device_array(y0, float)
     if y0.shape != (model.n,):
         raise ValueError(
             f"y0 must have shape ({model.n},) for {type(model).__name__}, got {y0.shape}"
@@ -921,7 +931,9 @@ def find_limit_cycle(
         raise ValueError(f"transient_periods must be >= 0, got {transient_periods}")
     if solver is not None and not isinstance(solver, dfx.AbstractSolver):
         raise ValueError(f"solver must be a diffrax solver or None (auto), got {solver!r}")
-    T_hint = jnp.asarray(model.period_hint if period_guess is None else period_guess, dtype=float)
+    # None: the model's period_hint, evaluated inside the guess kernel (on the host it would be
+    # a few separately compiled eager ops).
+    T_hint = None if period_guess is None else device_array(period_guess, float)
     # The first guess only starts Newton: the cycle does not depend on it, so it is not
     # differentiated (under grad/jvp of the whole call it is then traced once, not with tangents,
     # and the cycle's derivative rule has fewer inputs).
@@ -930,7 +942,7 @@ def find_limit_cycle(
     )
     shoot = lambda s, g: _shoot_jit(
         model,
-        jnp.concatenate([g[0], g[1][None]]),
+        _join(g[0], g[1]),
         g[2],
         phase_condition,
         args,
@@ -947,11 +959,11 @@ def find_limit_cycle(
     concrete = not isinstance(g[3], jax.core.Tracer)
     # The stiff fallback as soon as the explicit guess hits max_steps (or fails): the explicit
     # shooting is then not even compiled (Van der Pol mu = 200: 16 s saved).
-    if solver is None and concrete and bool(_integration_failed(g[3])):
+    if solver is None and concrete and bool(_integration_failed(np.asarray(g[3]))):
         s = stiff_solver()
         g = guess(s)
-    if concrete and bool(_integration_failed(g[3])):
-        z0 = jnp.concatenate([g[0], g[1][None]])
+    if concrete and bool(_integration_failed(np.asarray(g[3]))):
+        z0 = _join(g[0], g[1])
         cycle = _failed_cycle(eqx.filter_eval_shape(shoot, s, g), z0, g[3])
     else:
         cycle = shoot(s, g)

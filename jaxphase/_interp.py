@@ -9,6 +9,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._host import device_array
+
 TWO_PI = 2 * jnp.pi
 
 
@@ -81,4 +83,4 @@ def host_hermite(values, slopes, theta, **kwargs):
     """`hermite` in numpy on concrete arrays, returned as a jax array."""
     args = (np.asarray(values), np.asarray(slopes), np.asarray(theta, dtype=float))
     out = hermite(*args, xp=np, **kwargs)
-    return jax.tree_util.tree_map(jnp.asarray, out)
+    return jax.tree_util.tree_map(device_array, out)

@@ -26,6 +26,7 @@ from ._checkpoint import (
 from ._cycle import LimitCycle
 from ._distributed import process_split
 from ._files import save_npz
+from ._host import device_array
 from ._hostchecks import no_host_checks
 from ._interp import TWO_PI
 from ._models.base import AbstractOscillator
@@ -391,13 +392,13 @@ def isochron_map(
     if gradient:
         meta["gradient_seconds"] = grad_seconds
     return PhaseMap(
-        x=jnp.asarray(xs),
-        y=jnp.asarray(ys),
-        phase=jnp.asarray(phase.reshape(ny, nx)),
-        status=jnp.asarray(status.reshape(ny, nx)),
+        x=device_array(xs),
+        y=device_array(ys),
+        phase=device_array(phase.reshape(ny, nx)),
+        status=device_array(status.reshape(ny, nx)),
         labels=(names[axes[0]], names[axes[1]]),
         meta=meta,
-        gradient=None if grad_field is None else jnp.asarray(grad_field),
+        gradient=None if grad_field is None else device_array(grad_field),
     )
 
 

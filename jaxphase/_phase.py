@@ -15,6 +15,7 @@ from jaxtyping import Array, ArrayLike, Float, Int, PyTree
 
 from ._aot import exported_jit
 from ._cycle import LimitCycle
+from ._host import device_array
 from ._interp import TWO_PI, hermite, on_host, periodic_slopes
 from ._models.base import AbstractOscillator
 from ._sharding import DevicesLike, put_batch, resolve_devices, shard_batch
@@ -194,8 +195,8 @@ class _Carry(eqx.Module):
     calib: Array  # (N,) bool: an on-cycle lane that measures the integration error
 
 
-def _wrap(x):
-    return jnp.mod(x + jnp.pi, TWO_PI) - jnp.pi
+def _wrap(x, xp=jnp):
+    return xp.mod(x + np.pi, TWO_PI) - np.pi
 
 
 def _tableau(solver):
@@ -496,20 +497,22 @@ def _classify_rest(model, y, args):
     return jax.vmap(one)(y)
 
 
-def _calibration(est, theta, eint):
+def _calibration(est, theta, eint, xp=jnp):
     """``(factor, bound_cycle)`` from the on-cycle calibration lanes (phases ``theta``, run two
     periods): how pessimistic the accumulated error bound ``eint`` is against the lanes' actual
-    phase drift, and the bound of a trajectory on the cycle over two periods."""
-    drift = jnp.max(jnp.abs(_wrap(jnp.asarray(est) - jnp.asarray(theta))))
-    bound = jnp.max(jnp.asarray(eint))
-    return jnp.where(bound > 0, drift / jnp.where(bound > 0, bound, 1.0), 1.0), bound
+    phase drift, and the bound of a trajectory on the cycle over two periods. ``xp=np`` on the
+    host (concrete kernel results: no eager XLA ops), ``jnp`` inside traces."""
+    drift = xp.max(xp.abs(_wrap(xp.asarray(est) - xp.asarray(theta), xp)))
+    bound = xp.max(xp.asarray(eint))
+    return xp.where(bound > 0, drift / xp.where(bound > 0, bound, 1.0), 1.0), bound
 
 
-def _finish(status, phase, error, eint, k, factor, bound_cycle, growth):
+def _finish(status, phase, error, eint, k, factor, bound_cycle, growth, xp=jnp):
     """Final ``(phase, status, error)`` of kernel results: the integration error added to the
     error, ILL_CONDITIONED and the rest classification applied, NaN where not CONVERGED. Shared
-    by `asymptotic_phase` and `phase_function` (one implementation of the phase logic)."""
-    status, eint, k = jnp.asarray(status), jnp.asarray(eint), jnp.asarray(k)
+    by `asymptotic_phase` (``xp=np``, on concrete results) and `phase_function` (``jnp``,
+    traced): one implementation of the phase logic."""
+    status, eint, k = xp.asarray(status), xp.asarray(eint), xp.asarray(k)
     # Integration error: each point's accumulated bound (local error estimates times the phase's
     # sensitivity) scaled by how pessimistic that bound is on the cycle lanes, times 20 for
     # safety. Measured on the 200 x 200 Van der Pol map against a 1e-12 reference: the reported
@@ -518,20 +521,17 @@ def _finish(status, phase, error, eint, k, factor, bound_cycle, growth):
     integration = 20.0 * factor * eint + 1e-14 * k
     # Where a point's bound is 1e3 times that of a cycle trajectory over the same time, it passed
     # so near an equilibrium that its phase is ill-conditioned at these tolerances.
-    amplified = eint > 1e3 * (bound_cycle / 2) * jnp.maximum(k, 1)
+    amplified = eint > 1e3 * (bound_cycle / 2) * xp.maximum(k, 1)
     conv = status == PhaseStatus.CONVERGED
-    status = jnp.where(conv & amplified, PhaseStatus.ILL_CONDITIONED, status)
+    status = xp.where(conv & amplified, PhaseStatus.ILL_CONDITIONED, status)
     # A state at rest on a stable equilibrium (growth < 0) belongs to another attractor.
-    settled = jnp.where(growth < 0, PhaseStatus.OTHER_ATTRACTOR, PhaseStatus.EQUILIBRIUM)
-    status = jnp.where(status == _AT_REST, settled, status)
+    settled = xp.where(growth < 0, PhaseStatus.OTHER_ATTRACTOR, PhaseStatus.EQUILIBRIUM)
+    status = xp.where(status == _AT_REST, settled, status)
     ok = status == PhaseStatus.CONVERGED
-    phase = jnp.where(ok, phase, jnp.nan)
+    phase = xp.where(ok, phase, xp.nan)
     # mod can round 2 pi - tiny up to exactly 2 pi.
-    phase = jnp.where(phase >= TWO_PI, 0.0, phase)
-    return phase, status, jnp.where(ok, error + integration, jnp.nan)
-
-
-_finish_jit = jax.jit(_finish)
+    phase = xp.where(phase >= TWO_PI, 0.0, phase)
+    return phase, status, xp.where(ok, error + integration, xp.nan)
 
 
 def asymptotic_phase(
@@ -659,8 +659,8 @@ def asymptotic_phase(
         args=args,
         solver=solver,
         # Traced, not static: new tolerances or limits do not recompile.
-        tol=tuple(jnp.asarray(v, dtype=float) for v in (rtol, atol, phase_tol, escape_radius)),
-        max_steps=jnp.asarray(int(max_steps)),
+        tol=tuple(device_array(v, float) for v in (rtol, atol, phase_tol, escape_radius)),
+        max_steps=device_array(int(max_steps)),
         place=place,
     )
     carry = _start(flat, status0, dt0, limit, calib)
@@ -668,7 +668,7 @@ def asymptotic_phase(
         model,
         cycle,
         put_batch(carry, place),
-        stop_fraction=jnp.asarray(0.01 if size >= 1024 else 0.0),
+        stop_fraction=device_array(0.01 if size >= 1024 else 0.0),
         **settings,
     )
     keys = ("status", "phase", "error", "tconv", "dist", "est", "eint", "k", "y")
@@ -686,11 +686,11 @@ def asymptotic_phase(
             lambda a, b: np.concatenate([np.asarray(a)[idx], b]), carry, fill
         )
         sub = _advance(
-            model, cycle, put_batch(sub, place), stop_fraction=jnp.asarray(0.0), **settings
+            model, cycle, put_batch(sub, place), stop_fraction=device_array(0.0), **settings
         )
         for k in out:
             out[k][idx] = np.asarray(getattr(sub, k))[: idx.size]
-    factor, bound_cycle = _calibration(out["est"][calib], theta_pad, out["eint"][calib])
+    factor, bound_cycle = _calibration(out["est"][calib], theta_pad, out["eint"][calib], np)
     out = {k: v[:n] for k, v in out.items()}
     rest = np.nonzero(out["status"] == _AT_REST)[0]
     growth = np.full(n, np.nan)
@@ -699,24 +699,22 @@ def asymptotic_phase(
         pts = np.concatenate(
             [out["y"][rest], np.broadcast_to(out["y"][rest[:1]], (m - rest.size, model.n))]
         )
-        growth[rest] = np.asarray(_classify_rest(model, jnp.asarray(pts), args))[: rest.size]
-    phase, status, error = (
-        np.asarray(a)
-        for a in _finish_jit(
-            out["status"],
-            out["phase"],
-            out["error"],
-            out["eint"],
-            out["k"],
-            factor,
-            bound_cycle,
-            growth,
-        )
+        growth[rest] = np.asarray(_classify_rest(model, device_array(pts), args))[: rest.size]
+    phase, status, error = _finish(
+        out["status"],
+        out["phase"],
+        out["error"],
+        out["eint"],
+        out["k"],
+        factor,
+        bound_cycle,
+        growth,
+        xp=np,
     )
     return AsymptoticPhase(
-        phase=jnp.asarray(phase.reshape(batch)),
-        status=jnp.asarray(status.reshape(batch)),
-        error=jnp.asarray(error.reshape(batch)),
-        time=jnp.asarray(out["tconv"].reshape(batch)),
-        distance=jnp.asarray(out["dist"].reshape(batch)),
+        phase=device_array(phase.reshape(batch)),
+        status=device_array(status.reshape(batch)),
+        error=device_array(error.reshape(batch)),
+        time=device_array(out["tconv"].reshape(batch)),
+        distance=device_array(out["dist"].reshape(batch)),
     )

@@ -320,3 +320,15 @@ def test_return_times_counts_oscillator_periods(capsys):
     assert out["run_time_per_path"] == 40 * out["period"]
     n = next(iter(out["sections"].values()))["num_returns"]
     assert 2 * 39 <= n <= 2 * 40, n
+
+
+@pytest.mark.parametrize("seed", [0, 5, -1, 2**32 + 7, -(2**63), 2**63 - 1])
+def test_seed_key_is_jax_random_key(seed):
+    # The CLI builds its key without running a jax program; it must be jax's own key.
+    import jax
+
+    from jaxphase.cli._common import seed_key
+
+    a = jax.random.key_data(seed_key(seed))
+    b = jax.random.key_data(jax.random.key(seed, impl="threefry2x32"))
+    np.testing.assert_array_equal(np.asarray(a), np.asarray(b))

@@ -260,3 +260,121 @@ def test_diffrax_driver_vmapped_keys():
     assert a.shape == (4, 11, 3) and ts.shape == (11,)
     assert float(jnp.max(jnp.abs(a - b))) < 1e-3
     assert float(jnp.max(jnp.abs(a[0] - a[1]))) > 1e-2
+
+
+def _reference_counts(ys, dt, sections, transient, max_store, strobe_period, max_strobe):
+    """The engine's counting rules, step by step in numpy on saved states (every step): the
+    independent reference for its chunked bookkeeping (which only visits steps where some
+    section function changes sign)."""
+    P, N1, _ = ys.shape
+    X = ys[:, :, :2]
+    S, dim = len(sections), 2
+    G = np.stack([np.asarray(jax.vmap(jax.vmap(s.g))(jnp.asarray(X))) for s in sections], -1)
+    rearm = np.array([float(s.rearm) for s in sections])
+    winding = np.array([bool(s.winding) for s in sections])
+
+    def admissible(j, y):
+        s = sections[j]
+        w = getattr(s, "where_normal", None)
+        return True if w is None else float(np.dot(np.asarray(w), y)) > float(s.where_offset)
+
+    armed = np.zeros((P, S), bool)
+    wind = np.zeros((P, S), int)
+    wmax = np.zeros((P, S), int)
+    last = np.zeros((P, S))
+    count = np.zeros((P, S), int)
+    total = np.zeros((P, S))
+    ncross = np.zeros((P, S), int)
+    first = np.full((P, S), np.nan)
+    buffer = np.full((P, S, max_store, 1 + dim), np.nan)
+    strobe = np.full((P, max_strobe, dim), np.nan)
+    for i in range(N1 - 1):
+        t = i * dt
+        g0, g1 = G[:, i], G[:, i + 1]
+        jump = winding[None, :] & (np.abs(g1 - g0) > np.pi)
+        cross = (g0 < 0) & (g1 >= 0) & ~jump
+        down = (g0 >= 0) & (g1 < 0) & ~jump
+        wind = wind + cross - down
+        record = wind > wmax
+        for p, j in zip(*np.nonzero(cross)):
+            s = g0[p, j] / (g0[p, j] - g1[p, j])
+            tc = t + s * dt
+            yc = X[p, i] + s * (X[p, i + 1] - X[p, i])
+            gate = record[p, j] if winding[j] else armed[p, j]
+            if gate and admissible(j, yc) and tc >= transient:
+                if ncross[p, j] > 0:
+                    count[p, j] += 1
+                    total[p, j] += tc - last[p, j]
+                if ncross[p, j] < max_store:
+                    rt = tc - last[p, j] if ncross[p, j] > 0 else np.nan
+                    buffer[p, j, ncross[p, j]] = [rt, *yc]
+                if ncross[p, j] == 0:
+                    first[p, j] = tc
+                ncross[p, j] += 1
+                last[p, j] = tc
+                armed[p, j] = False
+        armed = armed | (g1 < -rearm)
+        wmax = np.maximum(wmax, wind)
+        k1 = np.floor((t + dt) / strobe_period)
+        if k1 > np.floor(t / strobe_period) and k1 <= max_strobe:
+            sk = (k1 * strobe_period - t) / dt
+            strobe[:, int(k1) - 1] = X[:, i] + sk * (X[:, i + 1] - X[:, i])
+    return dict(count=count, total=total, ncross=ncross, first=first, buffer=buffer, strobe=strobe)
+
+
+@pytest.mark.parametrize("which, num_paths", [("all", 3), ("sigma3", 1)])
+def test_engine_bookkeeping_matches_a_step_by_step_reference(which, num_paths):
+    # The engine skips the bookkeeping of steps where no section function changes sign; here
+    # its counts, sums, stored crossings and strobe points are checked against the rules
+    # applied at every step (numpy) on the very same states (simulate_sde follows
+    # return_times' paths). Sections: the paper's three (hysteresis; Sigma3 restricted to
+    # x' > 0) and an angle-like section counted by net winding (wrap jumps); and Sigma3 alone
+    # on one path, where the re-arming between visited steps comes only from the running
+    # counts (with more lanes, other lanes' sign changes visit most steps anyway).
+    from jaxphase._stochastic.isophases import PolarSection
+
+    model = jp.NoisyVanDerPol()
+    sections = (*jp.paper_sections(), PolarSection([0.5, 3.0], [2.0, 2.0], orientation=-1.0))
+    if which == "sigma3":
+        sections = sections[2:3]
+    # dt = 0.02: a noise chunk (512 steps) spans 1.5 periods, so re-arming and counting meet
+    # inside chunks.
+    kw = dict(key=jax.random.key(5), num_paths=num_paths, dt=0.02)
+    rt = jp.return_times(
+        model,
+        sections,
+        t1=150.0,
+        transient=7.0,
+        max_store=8,
+        strobe_period=1.7,
+        max_strobe=12,
+        **kw,
+    )
+    paths = jp.simulate_sde(model, rt.t_end, save_every=1, **kw)
+    np.testing.assert_allclose(np.asarray(paths.ys[:, -1]), np.asarray(rt.final_state), atol=1e-12)
+    ref = _reference_counts(np.asarray(paths.ys), 0.02, sections, 7.0, 8, 1.7, 12)
+    assert ref["ncross"].min() >= 8  # every section was crossed and counted many times
+    np.testing.assert_array_equal(np.asarray(rt.count), ref["count"])
+    np.testing.assert_array_equal(np.asarray(rt.ncross), ref["ncross"])
+    np.testing.assert_allclose(np.asarray(rt.total), ref["total"], rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(rt.first), ref["first"], rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(rt.buffer), ref["buffer"], rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(rt.strobe), ref["strobe"], rtol=1e-10, atol=1e-12)
+
+
+def test_simulate_sde_follows_return_times_paths():
+    # Same key: the same noise chunk by chunk, whatever save_every is (to rounding between
+    # differently compiled programs).
+    model = jp.NoisyVanDerPol()
+    kw = dict(key=jax.random.key(2), num_paths=2)
+    rt = jp.return_times(model, t1=8.0, transient=0.0, max_store=2, **kw)
+    one = jp.simulate_sde(model, rt.t_end, save_every=1, **kw)
+    np.testing.assert_allclose(np.asarray(one.ys[:, -1]), np.asarray(rt.final_state), atol=1e-12)
+    for every in (7, 600):
+        p = jp.simulate_sde(model, 6.0, save_every=every, **kw)
+        k = p.ys.shape[1]
+        assert (k - 1) * every * 0.005 >= 6.0 - 1e-12
+        np.testing.assert_allclose(np.asarray(p.ts), np.asarray(one.ts)[::every][:k])
+        np.testing.assert_allclose(
+            np.asarray(p.ys), np.asarray(one.ys)[:, ::every][:, :k], atol=1e-12
+        )

@@ -6,8 +6,10 @@ from typing import ClassVar
 
 import equinox as eqx
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Float
 
+from .._host import device_array
 from .._models.base import check_param, param
 from .base import AbstractForcedOscillator
 
@@ -81,4 +83,4 @@ class SoftImpactOscillator(AbstractForcedOscillator):
 
     @property
     def default_y0(self):
-        return jnp.zeros(2)
+        return device_array(np.zeros(2))

@@ -12,10 +12,12 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float, PyTree
 
+from .._host import device_array
+
 
 def param(x: ArrayLike) -> Array:
     """Convert a parameter to a float64 JAX array (a traced leaf, so new values do not recompile)."""
-    return jnp.asarray(x, dtype=float)
+    return device_array(x, float)
 
 
 def _is_concrete(x) -> bool:
@@ -79,7 +81,7 @@ class AbstractOscillator(eqx.Module):
 
     @property
     def default_y0(self) -> Float[Array, " n"]:
-        return jnp.ones(self.n) * 0.5
+        return device_array(np.full(self.n, 0.5))
 
     @property
     def period_hint(self) -> Float[Array, ""]:

@@ -4,6 +4,7 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
+from .._host import device_array
 from .base import AbstractOscillator, check_param, param
 
 
@@ -35,7 +36,7 @@ class FitzHughNagumo(AbstractOscillator):
 
     @property
     def default_y0(self):
-        return jnp.array([-1.0, 1.0])
+        return device_array([-1.0, 1.0])
 
     @property
     def period_hint(self):

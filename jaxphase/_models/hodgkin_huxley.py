@@ -4,6 +4,7 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
+from .._host import device_array
 from .base import AbstractOscillator, check_param, param
 
 
@@ -87,7 +88,7 @@ class HodgkinHuxley(AbstractOscillator):
 
     @property
     def default_y0(self):
-        return jnp.array([-65.0, 0.05, 0.6, 0.32])
+        return device_array([-65.0, 0.05, 0.6, 0.32])
 
     @property
     def period_hint(self):

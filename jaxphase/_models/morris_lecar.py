@@ -4,6 +4,7 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
+from .._host import device_array
 from .base import AbstractOscillator, check_param, param
 
 
@@ -88,7 +89,7 @@ class MorrisLecar(AbstractOscillator):
 
     @property
     def default_y0(self):
-        return jnp.array([10.0, 0.3])
+        return device_array([10.0, 0.3])
 
     @property
     def period_hint(self):

@@ -4,6 +4,7 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
+from .._host import device_array
 from .base import AbstractOscillator, check_param, param
 
 
@@ -45,7 +46,7 @@ class StuartLandau(AbstractOscillator):
 
     @property
     def default_y0(self):
-        return jnp.array([0.5, 0.1])
+        return device_array([0.5, 0.1])
 
     @property
     def period_hint(self):

@@ -5,6 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from .._host import device_array, is_concrete
 from .base import AbstractOscillator, check_param, param
 
 
@@ -35,9 +36,10 @@ class VanDerPol(AbstractOscillator):
 
     @property
     def default_y0(self):
-        return jnp.array([2.0, 0.0])
+        return device_array([2.0, 0.0])
 
     @property
     def period_hint(self):
         # (3 - 2 ln 2) mu for large mu, 2 pi for small mu.
-        return jnp.maximum(2 * np.pi, (3 - 2 * np.log(2)) * self.mu + 2.0)
+        xp = np if is_concrete(self.mu) else jnp  # numpy on the host: no eager XLA ops
+        return xp.maximum(2 * np.pi, (3 - 2 * np.log(2)) * xp.asarray(self.mu) + 2.0)

@@ -9,6 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from .._host import device_array
 from .._models.base import AbstractOscillator, check_param, param
 from .smoothing import STATIC_WIDTH, smooth_abs, smooth_sign, static_friction
 
@@ -176,7 +177,7 @@ class BeltFriction(AbstractOscillator):
     @property
     def default_y0(self):
         # The paper's reference initial condition (Sec. 4.1.1).
-        return jnp.array([1.0, 1.0])
+        return device_array([1.0, 1.0])
 
     @property
     def period_hint(self):

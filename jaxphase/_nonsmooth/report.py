@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -27,10 +29,10 @@ def cycle_report(model, **kwargs) -> dict:
             "mode": "event",
             "parameters": params,
             "period": float(cyc.period),
-            "omega": float(cyc.omega),
+            "omega": 2 * math.pi / float(cyc.period),  # numpy-side: no eager jax op
             "stick_fraction": float(cyc.stick_fraction),
             "floquet_multipliers": [complex(z) for z in np.asarray(cyc.floquet_multipliers)],
-            "y0": [float(a) for a in cyc.y0],
+            "y0": np.asarray(cyc.y0).tolist(),
             "x_land": float(cyc.x_land),
             "x_release": float(cyc.x_release),
             "t_land": float(cyc.t_land),

@@ -14,6 +14,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import jax.random as jr
+import numpy as np
 
 from .._aot import exported_jit
 from .._hostchecks import no_host_checks
@@ -34,6 +35,18 @@ class EngineOutput(eqx.Module):
 
 def path_keys(key, num_paths):
     return jax.vmap(lambda p: jr.fold_in(key, p))(jnp.arange(num_paths))
+
+
+def start_states(model, key, y0):
+    """``(keys, y)``: each path's key ``fold_in(key, path)`` and its initial extended state from
+    the oscillator state ``y0[path]`` (auxiliary noise processes drawn from their stationary law
+    with the key ``fold_in(keys[path], 2**31 - 1)``, which the noise increments never use)."""
+    keys = path_keys(key, y0.shape[0])
+    init_keys = jax.vmap(lambda k: jr.fold_in(k, 2**31 - 1))(keys)
+    return keys, jax.vmap(model.initial_state)(init_keys, y0)
+
+
+start_states_jit = exported_jit(no_host_checks(start_states), "stochastic.start_states")
 
 
 def chunk_noise(keys, c, chunk_len, m, dt):
@@ -93,14 +106,8 @@ def run_engine(
         strobe=jnp.full((P, max(max_strobe, 1), dim), jnp.nan),
     )
 
-    def step(c, xs):
-        i, dW, H = xs
-        t = t0 + i * dt
-        y = c["y"]
-        y1 = scheme.step(model, t, y, dt, dW, H, args)
-        alive = c["alive"] & jnp.all(jnp.isfinite(y1), axis=1)
-        y1 = jnp.where(alive[:, None], y1, y)  # freeze a diverged path (it is reported, not used)
-        g0, g1 = c["g"], gvals(y1[:, :dim])
+    def bookkeep(c, t, y, y1, alive, g1):
+        g0 = c["g"]
         jump = is_jump(g0, g1)
         cross = (g0 < 0) & (g1 >= 0) & ~jump & alive[:, None]
         down = (g0 >= 0) & (g1 < 0) & ~jump & alive[:, None]
@@ -140,13 +147,51 @@ def run_engine(
             ys = y[:, :dim] + sk * (y1 - y)[:, :dim]
             kk = jnp.where(hit & (k1 <= max_strobe), k1 - 1, max_strobe).astype(jnp.int32)
             out["strobe"] = c["strobe"].at[jnp.arange(P), kk].set(ys, mode="drop")
-        return out, None
+        return out
 
     def chunk(ci, c):
         dW, H = chunk_noise(keys, ci, chunk_len, m, dt)
         i = ci * chunk_len + jnp.arange(chunk_len)
-        c, _ = jax.lax.scan(step, c, (i, dW, H))
-        return c
+
+        def dynamics(yc, xs):
+            y, alive = yc
+            k, dWk, Hk = xs
+            y1 = scheme.step(model, t0 + k * dt, y, dt, dWk, Hk, args)
+            alive = alive & jnp.all(jnp.isfinite(y1), axis=1)
+            y1 = jnp.where(alive[:, None], y1, y)  # freeze a diverged path (reported, not used)
+            return (y1, alive), (y1, alive)
+
+        # The states first, in a loop that holds nothing else (the bookkeeping of every step
+        # inside it was ~3/4 of the run time on small ensembles) ...
+        (y_end, alive_end), (Y1, A1) = jax.lax.scan(dynamics, (c["y"], c["alive"]), (i, dW, H))
+        Y0 = jnp.concatenate([c["y"][None], Y1[:-1]])
+        G1 = jax.vmap(gvals)(Y1[:, :, :dim])  # (L, P, S)
+        G0 = jnp.concatenate([c["g"][None], G1[:-1]])
+        # ... then the bookkeeping, only at the steps where some section function changes sign
+        # (or a strobe time falls): elsewhere nothing is counted and only the re-arming
+        # changes, a running "or", read from cumulative counts.
+        busy = jnp.any((G0 < 0) != (G1 < 0), axis=(1, 2))
+        if max_strobe > 0:
+            tk = t0 + i * dt
+            busy = busy | (
+                jnp.floor((tk + dt - t0) / strobe_period) > jnp.floor((tk - t0) / strobe_period)
+            )
+        arms = jnp.concatenate(
+            [jnp.zeros((1, P, S), jnp.int32), jnp.cumsum(G1 < -rearm, axis=0, dtype=jnp.int32)]
+        )  # arms[k]: re-arming steps among 0 .. k-1
+        steps = jnp.nonzero(busy, size=chunk_len, fill_value=chunk_len)[0]
+        # Everything the loop reads is taken before it and nothing of it after: an array used
+        # on both sides of a while loop is copied into it on every iteration.
+        g_end, arms_end = G1[-1], arms[-1]
+
+        def one(j, st):
+            cc, base = st  # base: re-arming count up to just after the last step done
+            k = steps[j]
+            cc = dict(cc, armed=cc["armed"] | (arms[k] > base), g=G0[k])
+            return bookkeep(cc, t0 + i[k] * dt, Y0[k], Y1[k], A1[k], G1[k]), arms[k + 1]
+
+        c, base = jax.lax.fori_loop(0, jnp.sum(busy), one, (c, arms[0]))
+        return dict(c, y=y_end, g=g_end, alive=alive_end, armed=c["armed"] | (arms_end > base))
 
     # A traced number of chunks: runs of any length share one compilation.
     c = jax.lax.fori_loop(0, num_chunks, chunk, carry0)
@@ -180,7 +225,25 @@ def run_engine_on(place, *engine_args) -> EngineOutput:
 
 @exported_jit
 @no_host_checks
-def _sharded_engine(place, batched, rep, chunk_len, max_store, max_strobe):
+def run_engine_from_key(
+    place, model, sections, scheme, key, y0, traced, num_paths, chunk_len, max_store, max_strobe
+) -> EngineOutput:
+    """`run_engine_on` of the paths `start_states` makes from ``key`` and the oscillator states
+    ``y0`` (one row per path, padding included), cut to the first ``num_paths`` paths: one
+    stored kernel from the key to the statistics (no eager ops, no host-side re-sharding)."""
+    keys, y = start_states(model, key, y0)
+    if place is None:
+        out = run_engine(
+            model, sections, scheme, y, keys, *traced, chunk_len, max_store, max_strobe
+        )
+    else:
+        out = _engine_shards(
+            place, (y, keys), (model, sections, scheme, *traced), chunk_len, max_store, max_strobe
+        )
+    return jax.tree_util.tree_map(lambda a: a[:num_paths], out)
+
+
+def _engine_shards(place, batched, rep, chunk_len, max_store, max_strobe):
     def fn(b, r):
         model, sections, scheme, *traced = r
         return run_engine(model, sections, scheme, *b, *traced, chunk_len, max_store, max_strobe)
@@ -190,33 +253,52 @@ def _sharded_engine(place, batched, rep, chunk_len, max_store, max_strobe):
 
 @exported_jit
 @no_host_checks
-def run_paths(
-    model, scheme, y0, keys, dt, t0, args, num_chunks: int, chunk_len: int, save_every: int
-):
-    """Like ``run_engine`` without sections, saving the ensemble every ``save_every`` steps:
-    returns ``(ts, ys)`` with ``ys`` of shape ``(P, num_saves, n_ext)`` (including ``t0``)."""
-    m = model.noise_dim
+def _sharded_engine(place, batched, rep, chunk_len, max_store, max_strobe):
+    return _engine_shards(place, batched, rep, chunk_len, max_store, max_strobe)
 
-    def step(y, xs):
-        i, dW, H = xs
-        return scheme.step(model, t0 + i * dt, y, dt, dW, H, args), None
+
+@exported_jit
+@no_host_checks
+def run_paths(
+    model, scheme, y0, keys, dt, t0, args, num_steps: int, chunk_len: int, save_every: int
+):
+    """Like ``run_engine`` without sections, saving the ensemble every ``save_every`` steps
+    (``num_steps`` a multiple of it): returns ``(ts, ys)`` with ``ys`` of shape ``(P,
+    num_steps // save_every + 1, n_ext)`` (including ``t0``).
+
+    The noise comes in chunks of ``chunk_len`` steps exactly as in `run_engine` (chunk ``c``
+    from ``fold_in(keys[p], c)``), whatever ``save_every`` is: with the engine's chunk length
+    a path here is the path `return_times` follows for the same key.
+    """
+    m = model.noise_dim
+    num_chunks = -(-num_steps // chunk_len)
+    # Saves per chunk are at most this many; slot j of chunk c holds global save number
+    # (c * chunk_len) // save_every + 1 + j when that falls in the chunk (known statically).
+    slots = -(-chunk_len // save_every) + 1
 
     def chunk(y, ci):
         dW, H = chunk_noise(keys, ci, chunk_len, m, dt)
-        i = ci * chunk_len + jnp.arange(chunk_len)
-        ns = chunk_len // save_every
+        n0 = ci * chunk_len
+        first = n0 // save_every + 1  # the first save number at or after step n0 + 1
 
-        def block(y, xs):
-            y, _ = jax.lax.scan(step, y, xs)
-            return y, y
+        def step(c, xs):
+            y, buf = c
+            j, dWj, Hj = xs
+            y1 = scheme.step(model, t0 + (n0 + j) * dt, y, dt, dWj, Hj, args)
+            n = n0 + j + 1
+            slot = jnp.clip(n // save_every - first, 0, slots - 1)
+            keep = jnp.where(n % save_every == 0, y1, buf[slot])
+            return (y1, jax.lax.dynamic_update_index_in_dim(buf, keep, slot, 0)), None
 
-        def split(a):
-            return a.reshape(ns, save_every, *a.shape[1:])
+        buf0 = jnp.zeros((slots, *y.shape), y.dtype)
+        (y, buf), _ = jax.lax.scan(step, (y, buf0), (jnp.arange(chunk_len), dW, H))
+        return y, buf
 
-        return jax.lax.scan(block, y, (split(i), split(dW), split(H)))
-
-    y, ys = jax.lax.scan(chunk, y0, jnp.arange(num_chunks))
-    ys = ys.reshape(-1, *y0.shape)
+    _, bufs = jax.lax.scan(chunk, y0, jnp.arange(num_chunks))  # (C, slots, P, n_ext)
+    saves = np.arange(1, num_steps // save_every + 1)
+    c = (saves * save_every - 1) // chunk_len
+    where = c * slots + saves - ((c * chunk_len) // save_every + 1)
+    ys = bufs.reshape(-1, *y0.shape)[where]
     ys = jnp.concatenate([y0[None], ys], 0)
     ts = t0 + dt * save_every * jnp.arange(ys.shape[0])
     return ts, jnp.moveaxis(ys, 0, 1)

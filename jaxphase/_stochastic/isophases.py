@@ -31,7 +31,7 @@ from jaxtyping import Array, ArrayLike, Float
 from .._hostchecks import no_host_checks
 from .._models.base import check_param, param
 from .._sharding import DevicesLike, resolve_devices
-from ._engine import chunk_noise, path_keys, run_engine_on
+from ._engine import chunk_noise, path_keys, run_engine_on, start_states_jit
 from .noise import AbstractNoisyOscillator
 from .return_times import _check_dt, _steps
 from .schemes import AbstractScheme, SRA1Scheme
@@ -139,12 +139,10 @@ def mean_first_return_times(
     t_max = 3 * float(model.period_hint) if t_max is None else float(t_max)
     place = resolve_devices(devices)
     total = J * K if place is None else place.round_up(J * K)
-    keys = path_keys(key, total)
     y0 = jnp.repeat(starts, K, axis=0)
     # Padding paths (dropped below) restart from the last point.
     y0 = jnp.concatenate([y0, jnp.broadcast_to(y0[-1], (total - J * K, y0.shape[1]))])
-    init_keys = jax.vmap(lambda k: jax.random.fold_in(k, 2**31 - 1))(keys)
-    y = jax.vmap(model.initial_state)(init_keys, y0)
+    keys, y = start_states_jit(model, key, y0)
     nc, L = _steps(t_max, dt)
     out = run_engine_on(
         place,

@@ -6,14 +6,12 @@ import enum
 import math
 
 import equinox as eqx
-import jax
-import jax.numpy as jnp
-import jax.random as jr
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float, PRNGKeyArray, PyTree
 
+from .._host import device_array
 from .._sharding import DevicesLike, put_batch, resolve_devices
-from ._engine import path_keys, run_engine_on, run_paths
+from ._engine import run_engine_from_key, run_paths, start_states_jit
 from .noise import AbstractNoisyOscillator
 from .schemes import AbstractScheme, SRA1Scheme
 from .sections import AbstractSection, paper_sections
@@ -183,21 +181,19 @@ def _check_dt(model: AbstractNoisyOscillator, dt):
         )
 
 
-def _initial_states(model, y0, keys):
-    y0 = jnp.asarray(model.default_y0 if y0 is None else y0, dtype=float)
-    if y0.shape[-1] != model.dim:
+def _path_starts(model, y0, num_paths: int) -> np.ndarray:
+    """The oscillator state of each of ``num_paths`` paths (padding included), checked, in
+    numpy: one row for all, or one per path (a padded ensemble repeats the last)."""
+    y0 = np.asarray(model.default_y0 if y0 is None else y0, dtype=float)
+    if y0.ndim == 0 or y0.shape[-1] != model.dim:
         raise ValueError(
             f"y0 must have shape (..., {model.dim}) (the oscillator state), got {y0.shape}"
         )
-    if not bool(jnp.all(jnp.isfinite(y0))):
+    if not np.all(np.isfinite(y0)):
         raise ValueError("y0 must be finite")
-    if y0.ndim == 2 and 1 < y0.shape[0] < keys.shape[0]:  # per-path starts, padded ensemble
-        y0 = jnp.concatenate(
-            [y0, jnp.broadcast_to(y0[-1], (keys.shape[0] - y0.shape[0], model.dim))]
-        )
-    y0 = jnp.broadcast_to(y0, (keys.shape[0], model.dim))
-    init_keys = jax.vmap(lambda k: jr.fold_in(k, 2**31 - 1))(keys)
-    return jax.vmap(model.initial_state)(init_keys, y0)
+    if y0.ndim == 2 and 1 < y0.shape[0] < num_paths:  # per-path starts, padded ensemble
+        y0 = np.concatenate([y0, np.broadcast_to(y0[-1], (num_paths - y0.shape[0], model.dim))])
+    return np.ascontiguousarray(np.broadcast_to(y0, (num_paths, model.dim)))
 
 
 #: Steps per noise chunk (static; the number of chunks is traced, so run lengths never recompile).
@@ -293,27 +289,22 @@ def return_times(
     place = resolve_devices(devices)
     # Extra paths pad the ensemble to a multiple of the device count; they are dropped below.
     padded = num_paths if place is None else place.round_up(num_paths)
-    keys = path_keys(key, padded)
-    y = _initial_states(model, y0, keys)
+    y0 = _path_starts(model, y0, padded)
     nc, L = _steps(t_run + transient, dt)
-    out = run_engine_on(
+    traced = (dt, 0.0, transient, strobe_period or 1.0)
+    out = run_engine_from_key(
         place,
         model,
         sections,
         scheme,
-        y,
-        keys,
-        jnp.asarray(dt),
-        jnp.asarray(0.0),
-        jnp.asarray(transient),
-        jnp.asarray(strobe_period or 1.0),
-        args,
-        jnp.asarray(nc),
+        key,
+        y0,
+        (*(device_array(v, float) for v in traced), args, device_array(nc)),
+        num_paths,
         L,
         int(max_store),
         int(max_strobe),
     )
-    out = jax.tree_util.tree_map(lambda a: a[:num_paths], out)
     return ReturnTimes(
         section_names=tuple(s.name for s in sections),
         count=out.count,
@@ -351,7 +342,8 @@ def simulate_sde(
     devices: DevicesLike = None,
 ) -> SamplePaths:
     """Noisy trajectories saved every ``save_every`` steps (for plots; use `return_times` for
-    statistics of long runs). Same noise as `return_times` for the same key and path.
+    statistics of long runs). The same paths as `return_times` follows for the same key
+    (the same noise, chunk by chunk, and initial states: equal to rounding, ~1e-15).
     ``devices="all"`` shards the paths across devices (equal to the one-device result to
     round-off).
 
@@ -366,15 +358,21 @@ def simulate_sde(
         raise ValueError(f"save_every must be a positive int, got {save_every!r}")
     place = resolve_devices(devices)
     padded = num_paths if place is None else place.round_up(num_paths)
-    keys = path_keys(key, padded)
-    y = _initial_states(model, y0, keys)
+    keys, y = start_states_jit(model, key, _path_starts(model, y0, padded))
     n = max(int(math.ceil(t1 / dt - 1e-9)), 1)
     n = int(math.ceil(n / save_every)) * save_every
-    L = save_every * max(1, min(1024 // save_every, n // save_every))
-    nc = int(math.ceil(n / L))
     # Laid out by path (GSPMD): each path's arithmetic is unchanged, so results are identical.
     y, keys = put_batch((y, keys), place)
     ts, ys = run_paths(
-        model, scheme, y, keys, jnp.asarray(dt), jnp.asarray(0.0), args, nc, L, save_every
+        model,
+        scheme,
+        y,
+        keys,
+        device_array(dt, float),
+        device_array(0.0, float),
+        args,
+        n,
+        CHUNK_LEN,
+        save_every,
     )
     return SamplePaths(ts=ts, ys=ys[:num_paths])

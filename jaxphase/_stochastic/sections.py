@@ -17,6 +17,7 @@ from typing import ClassVar
 
 import equinox as eqx
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
 from .._models.base import check_param, param
@@ -88,7 +89,7 @@ class LinearSection(AbstractSection):
         name: str = "section",
     ):
         self.normal = param(normal)
-        if self.normal.ndim != 1 or not bool(jnp.any(self.normal != 0)):
+        if self.normal.ndim != 1 or not np.any(np.asarray(self.normal) != 0):
             raise ValueError(f"normal must be a non-zero vector, got {normal}")
         self.offset = param(offset)
         if direction not in (1, -1, 1.0, -1.0):

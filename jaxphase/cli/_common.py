@@ -196,3 +196,15 @@ def to_jsonable(x):
 
 def dump_json(obj) -> str:
     return json.dumps(to_jsonable(obj), indent=2)
+
+
+def seed_key(seed: int):
+    """``jax.random.key(seed)`` for a 64-bit integer seed, built without running a jax program
+    (the threefry key of ``seed`` is its high and low 32-bit words; tests/cli check it equals
+    ``jax.random.key``)."""
+    import jax
+    import numpy as np
+
+    seed = int(seed)
+    words = np.array([(seed >> 32) & 0xFFFFFFFF, seed & 0xFFFFFFFF], dtype=np.uint32)
+    return jax.random.wrap_key_data(words, impl="threefry2x32")

@@ -21,13 +21,18 @@ def add_parser(sub):
 
 
 def cycle_report(model, cycle) -> dict:
+    import math
+
+    import numpy as np
+
     return {
         "model": type(model).__name__,
         "parameters": {k: v for k, v in model.parameters().items() if isinstance(v, float)},
+        # numpy, not iteration over jax arrays (each would compile an unstack).
         "period": float(cycle.period),
-        "omega": float(cycle.omega),
-        "y0": [float(v) for v in cycle.y0],
-        "floquet_multipliers": [complex(v) for v in cycle.floquet_multipliers],
+        "omega": 2 * math.pi / float(cycle.period),
+        "y0": np.asarray(cycle.y0).tolist(),
+        "floquet_multipliers": [complex(v) for v in np.asarray(cycle.floquet_multipliers)],
         "closure_error": float(cycle.closure_error),
     }
 

@@ -56,15 +56,13 @@ def run(args):
     import inspect
     import math
 
-    import jax
-
     import jaxphase as jp
 
     from .._stochastic.noise import NOISY_MODELS
     from .._stochastic.return_times import return_times
     from .._stochastic.schemes import EulerMaruyamaScheme, SRA1Scheme
     from . import CLIError
-    from ._common import dump_json, parse_params
+    from ._common import dump_json, parse_params, seed_key
 
     if args.model not in NOISY_MODELS:
         raise CLIError(
@@ -105,13 +103,16 @@ def run(args):
     try:
         rt = return_times(
             model,
-            key=jax.random.key(args.seed),
+            key=seed_key(args.seed),
             num_paths=args.paths,
             t1=args.cycles * period,
             transient=3 * period,
             dt=args.dt,
             scheme=scheme,
             max_store=2,
+            # Paths are independent: one slice per device (the CLI gives the process one
+            # device per core), bit for bit the one-device result.
+            devices="all",
         )
     except ValueError as e:
         if str(e).startswith("dt"):
