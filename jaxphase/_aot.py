@@ -23,10 +23,18 @@ When it is safe to reuse a stored kernel (anything else takes the plain ``eqx.fi
 
 Under a transformation the stored program stands in only where it is exact: inside a caller's
 ``jit`` (the arguments are tracers) the call becomes the stored program, which the caller's
-compilation inlines; under ``vmap`` or a derivative (``jvp``, ``grad``, ``jacfwd``), including
-later transformations of a jitted caller, the Python function itself is batched or
-differentiated (``jax.custom_batching.custom_vmap`` and ``jax.custom_jvp`` rules), so derivative
-rules and batching are exactly what they are without the store.
+compilation inlines; under ``vmap`` the Python function itself is batched
+(``jax.custom_batching.custom_vmap``). A first derivative (``grad``, ``jvp``, ``jacrev``,
+``jacfwd``, also of a jitted caller) uses two more stored programs, the kernel's JVP and VJP,
+exported at the first derivative next to the kernel (``<key>.jvp.jxp``, ``<key>.vjp.jxp``):
+the JVP is a linear map whose transpose is the VJP (``lax.custom_linear_solve`` carries such a
+pair), so reverse mode runs the stored VJP instead of tracing and transposing the kernel's
+Python function again in every process (the adjoint PRC's reverse pass was 2.5 s of each
+gradient query). Both are ``jax.jvp`` / ``jax.vjp`` of the same function, so derivatives are
+those without the store (to rounding). A kernel with no forward mode (a ``custom_vjp`` inside,
+as diffrax's checkpointed adjoint) gets only the VJP and a forward map that raises if it is
+ever run. Second and higher derivatives, and derivatives under ``vmap``, differentiate the
+Python function (``jax.custom_jvp`` rule), exactly as without the store.
 
 Files are written atomically (a temporary name, then ``os.replace``) and a file that cannot be
 read is ignored and rewritten. ``JAXPHASE_EXPORT=0`` (or ``off``) turns this off; it is also off
@@ -39,6 +47,7 @@ import enum
 import functools
 import hashlib
 import importlib.metadata
+import math
 import os
 import pickle
 import tempfile
@@ -242,14 +251,16 @@ def _flat_fn(fn, leaves, treedef):
     return flat
 
 
-def _runner(exported, skeleton_bytes, flat):
+def _runner(exported, skeleton_bytes, flat, path=None):
     """``run(arrays)``: the stored kernel on concrete arrays (one compiled call), or, on tracers,
-    a call that a surrounding ``jit`` lowers to the stored program. Under ``vmap`` or a
-    derivative it is ``fn`` itself that is batched or differentiated (``flat``: the stored program
-    has no such rules, so it never stands in for them)."""
+    a call that a surrounding ``jit`` lowers to the stored program. Under ``vmap`` it is ``fn``
+    itself that is batched (``flat``: the stored program has no batching rule). A derivative
+    of first order uses two more stored programs, the kernel's JVP and VJP (`_derivatives`,
+    next to ``path``); higher orders differentiate ``fn`` itself."""
     skeleton = pickle.loads(skeleton_bytes)
     sk_leaves, sk_def = jax.tree_util.tree_flatten(skeleton)
     eager = jax.jit(exported.call)
+    lin = []  # the derivative programs, loaded or exported at the first derivative
 
     @custom_vmap
     def stored(*arrays):
@@ -266,6 +277,11 @@ def _runner(exported, skeleton_bytes, flat):
 
     @traced.defjvp
     def _jvp(primals, tangents):
+        if path is not None and _first_order(primals):
+            if not lin:
+                lin.append(_derivatives(flat, primals, path))
+            if lin[0] is not None:
+                return stored(*primals), _stored_tangents(lin[0], primals, tangents)
         return jax.jvp(flat, primals, tangents)
 
     def run(arrays):
@@ -278,6 +294,191 @@ def _runner(exported, skeleton_bytes, flat):
         )
 
     return run
+
+
+def _first_order(primals) -> bool:
+    """Whether a JVP rule sees the primals of a first-order derivative: concrete arrays or the
+    tracers of a ``jit`` (any other tracer is an outer ``jvp``, ``grad`` or ``vmap``, which the
+    Python function handles exactly)."""
+    from jax._src.interpreters.partial_eval import DynamicJaxprTracer
+
+    return all(not isinstance(x, jax.core.Tracer) or type(x) is DynamicJaxprTracer for x in primals)
+
+
+def _inexact(x) -> bool:
+    return jax.numpy.issubdtype(x.dtype, jax.numpy.inexact)
+
+
+def _real_dtype(x):
+    return jax.numpy.finfo(x.dtype).dtype
+
+
+def _derivatives(flat, primals, path):
+    """``(jvp, vjp)`` stored programs of ``flat`` at these primal shapes, or ``None`` where there
+    is nothing to gain or it cannot be done (no float or complex input or output, mixed
+    precisions, export failed): the caller then differentiates ``flat`` itself.
+
+    ``jvp(*primals, *t)`` returns the inexact outputs' tangents for tangents ``t`` of the
+    inexact inputs; ``vjp(*primals, *c)`` the inexact inputs' cotangents for cotangents ``c`` of
+    the inexact outputs (integer and boolean inputs and outputs have no tangent)."""
+    avals = [jax.ShapeDtypeStruct(x.shape, x.dtype, weak_type=_weak(x)) for x in primals]
+    outs = jax.eval_shape(flat, *avals)
+    din = [i for i, x in enumerate(avals) if _inexact(x)]
+    dout = [i for i, x in enumerate(outs) if _inexact(x)]
+    reals = {_real_dtype(avals[i]) for i in din} | {_real_dtype(outs[i]) for i in dout}
+    if not din or not dout or len(reals) > 1:
+        return None  # (mixed precisions would not share one flat vector)
+
+    def full(vals, idx, like):
+        it, idx = iter(vals), set(idx)
+        return [
+            next(it) if i in idx else np.zeros(x.shape, jax.dtypes.float0)
+            for i, x in enumerate(like)
+        ]
+
+    def jvp_flat(*args):
+        ps, ts = args[: len(avals)], args[len(avals) :]
+        _, t_out = jax.jvp(flat, list(ps), full(ts, din, avals))
+        return [t_out[i] for i in dout]
+
+    def vjp_flat(*args):
+        ps, cs = args[: len(avals)], args[len(avals) :]
+        _, pullback = jax.vjp(flat, *ps)
+        (ct,) = [pullback(full(cs, dout, outs))]
+        return [ct[i] for i in din]
+
+    t_avals = [avals[i] for i in din]
+    c_avals = [jax.ShapeDtypeStruct(outs[i].shape, outs[i].dtype) for i in dout]
+    vjp = _load_or_export_program(vjp_flat, [*avals, *c_avals], f"{path[:-4]}.vjp.jxp")
+    if vjp is None:
+        return None
+    jvp = _load_or_export_program(jvp_flat, [*avals, *t_avals], f"{path[:-4]}.jvp.jxp")
+    if jvp is None:
+        # A kernel with a custom_vjp inside (diffrax's checkpointed adjoint) has no forward
+        # mode at all, and reverse mode never runs the forward map (it is only transposed):
+        # a stand-in that fails loudly if anything ever runs it.
+        jvp_flat = functools.partial(_no_forward, [outs[i] for i in dout])
+        jvp = _Stand(jvp_flat)
+    return din, dout, avals, outs, _batchable(jvp, jvp_flat), _batchable(vjp, vjp_flat)
+
+
+class _Stand:
+    def __init__(self, fn):
+        self.call = fn
+
+
+def _no_forward(like, *args):
+    msg = "forward-mode differentiation (jvp, jacfwd) is not supported by this kernel"
+    t = jax.numpy.sum(jax.numpy.ravel(args[-1]))
+    always = jax.numpy.isnan(t) | ~jax.numpy.isnan(t)  # traced: raised when run, not traced
+    return [eqx.error_if(jax.numpy.zeros(x.shape, x.dtype), always, msg) for x in like]
+
+
+def _batchable(prog, fn):
+    """The stored program ``prog`` of ``fn``, batched (``vmap``) as ``fn`` itself."""
+
+    @custom_vmap
+    def call(*arrays):
+        return list(prog.call(*arrays))
+
+    @call.def_vmap
+    def _batched(axis_size, in_batched, *arrays):
+        out = jax.vmap(fn, in_axes=[0 if b else None for b in in_batched])(*arrays)
+        return out, [True] * len(out)
+
+    return call
+
+
+def _load_or_export_program(fn, avals, path):
+    """A stored program of ``fn`` at ``avals`` (``None`` where it cannot be exported, which is
+    remembered next to ``path``: a later process does not trace it again to find out)."""
+    if os.path.exists(path + ".none"):
+        return None
+    if os.path.exists(path):
+        try:
+            with open(path, "rb") as fh:
+                prog = jax.export.deserialize(bytearray(fh.read()))
+            stats["loaded"] += 1
+            return prog
+        except Exception:  # unreadable: export it again
+            pass
+    try:
+        blob = bytes(jax.export.export(jax.jit(fn))(*avals).serialize())
+        _write(path, blob)
+        stats["exported"] += 1
+        return jax.export.deserialize(bytearray(blob))
+    except Exception:
+        stats["failed"] += 1
+        _write(path + ".none", b"")
+        return None
+
+
+def _stored_tangents(lin, primals, tangents):
+    """The output tangents of a stored kernel from its stored JVP, as a linear map whose
+    transpose is its stored VJP: ``lax.custom_linear_solve`` carries a linear map with a given
+    transpose, so reverse mode (``grad``) transposes it into the stored VJP instead of tracing
+    and transposing the kernel's Python function. It needs a square map of one real right-hand
+    side: on the flat vector ``(inputs, outputs)``, ``(t, _) -> (0, J t)``, whose transpose is
+    ``(_, c) -> (J^T c, 0)``. A complex leaf is its (real, imaginary) parts; its cotangent, in
+    jax's convention (the pairing ``Re(sum(x * y))``), is ``(real, -imaginary)``."""
+    din, dout, avals, outs, jvp, vjp = lin
+    ps = list(primals)
+    t_like = [avals[i] for i in din]
+    o_like = [outs[i] for i in dout]
+    dtype = _real_dtype(t_like[0])
+    n_in, n_out = _flat_size(t_like), _flat_size(o_like)
+
+    def solve(_, b):
+        t = _unflatten(b[:n_in], t_like, cotangent=False)
+        out = _flatten(jvp(*ps, *t), cotangent=False)
+        return jax.numpy.concatenate([jax.numpy.zeros(n_in, dtype), out])
+
+    def transpose_solve(_, c):
+        ct = _flatten(vjp(*ps, *_unflatten(c[n_in:], o_like, cotangent=True)), cotangent=True)
+        return jax.numpy.concatenate([ct, jax.numpy.zeros(n_out, dtype)])
+
+    t = [jax.numpy.asarray(tangents[i], avals[i].dtype) for i in din]
+    b = jax.numpy.concatenate([_flatten(t, cotangent=False), jax.numpy.zeros(n_out, dtype)])
+    x = jax.lax.custom_linear_solve(lambda v: v, b, solve, transpose_solve)
+    it = iter(_unflatten(x[n_in:], o_like, cotangent=False))
+    return [
+        next(it) if i in set(dout) else np.zeros(x.shape, jax.dtypes.float0)
+        for i, x in enumerate(outs)
+    ]
+
+
+def _flat_size(like) -> int:
+    return sum(math.prod(x.shape) * (2 if _complex(x) else 1) for x in like)
+
+
+def _complex(x) -> bool:
+    return jax.numpy.issubdtype(x.dtype, jax.numpy.complexfloating)
+
+
+def _flatten(parts, *, cotangent):
+    pieces = []
+    for x in parts:
+        x = jax.numpy.ravel(x)
+        if _complex(x):
+            pieces += [x.real, -x.imag if cotangent else x.imag]
+        else:
+            pieces.append(x)
+    return jax.numpy.concatenate(pieces)
+
+
+def _unflatten(v, like, *, cotangent):
+    parts, k = [], 0
+    for x in like:
+        n = math.prod(x.shape)
+        if _complex(x):
+            re, im = v[k : k + n], v[k + n : k + 2 * n]
+            z = re - 1j * im if cotangent else re + 1j * im
+            parts.append(z.astype(x.dtype).reshape(x.shape))
+            k += 2 * n
+        else:
+            parts.append(v[k : k + n].reshape(x.shape))
+            k += n
+    return parts
 
 
 def _export(fn, leaves, treedef, path):
@@ -293,7 +494,7 @@ def _export(fn, leaves, treedef, path):
     _write(path, pickle.dumps({"exported": blob, "skeleton": skeleton_bytes}))
     # Run what a later process will read (a deserialized kernel drops the outputs' weak types,
     # which are part of the next kernel's key): this process then asks for the same keys.
-    return _runner(jax.export.deserialize(bytearray(blob)), skeleton_bytes, flat)
+    return _runner(jax.export.deserialize(bytearray(blob)), skeleton_bytes, flat, path)
 
 
 def _weak(x) -> bool:
@@ -346,6 +547,7 @@ def _load_or_export(fn, leaves, treedef, path):
                 jax.export.deserialize(bytearray(payload["exported"])),
                 payload["skeleton"],
                 _flat_fn(fn, leaves, treedef),
+                path,
             )
             stats["loaded"] += 1
             return run

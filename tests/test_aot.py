@@ -194,8 +194,9 @@ smooth = _aot.exported_jit(_smooth, "tests.smooth")
 
 
 def test_transformations_of_a_stored_kernel(store):
-    # Inside jit the stored program stands in; vmap, jvp and grad (also of a jitted caller) go
-    # through the Python function: every result equals the plain function's.
+    # Inside jit the stored program stands in; vmap goes through the Python function, first
+    # derivatives through the stored JVP/VJP programs, higher ones through the Python
+    # function: every result equals the plain function's.
     y, p = jnp.linspace(-1.0, 2.0, 7), jnp.asarray(1.3)
     ref = _smooth(y, p, 3)
     smooth(y, p, 3)  # stored
@@ -221,3 +222,98 @@ def test_transformations_of_a_stored_kernel(store):
     )
     jf = jax.jacfwd(lambda p: smooth(y, p, 3)["v"])(p)
     np.testing.assert_allclose(jf, jax.jacfwd(lambda p: _smooth(y, p, 3)["v"])(p), rtol=1e-14)
+
+
+def _mixed(x, z, k, name):
+    # Float, complex and integer inputs and outputs (a cycle's Floquet multipliers are
+    # complex, its status an integer).
+    w = jnp.sin(x) * k + jnp.sum(x**2) * jnp.cos(x[::-1])
+    c = z * jnp.exp(1j * x[: z.shape[0]]) + z**2
+    return {
+        "w": w,
+        "c": c,
+        "k2": k * 2,
+        "name": name,
+        "total": jnp.sum(w * w) + jnp.sum(c * c).real,
+    }
+
+
+mixed = _aot.exported_jit(_mixed, "tests.mixed")
+
+
+def test_first_derivatives_use_stored_programs(store):
+    # Reverse mode transposes the stored JVP into the stored VJP (lax.custom_linear_solve), so
+    # a later process traces neither: grad, jacrev, jacfwd, jvp, linearize then vmap, vmap of
+    # grad and the Hessian (second order: the Python function) all equal the plain function's.
+    x = jnp.linspace(-1.0, 2.0, 6)
+    z = jnp.array([0.3 + 0.2j, -1.1 + 0.5j])
+    k = jnp.asarray(3)
+
+    def losses(f):
+        total = lambda x, z: f(x, z, k, "a")["total"]
+        cabs = lambda x, z: jnp.sum(jnp.abs(f(x, z, k, "a")["c"]) ** 2)
+        w = lambda x: f(x, z, k, "a")["w"]
+        return total, cabs, w
+
+    (t_s, a_s, w_s), (t_p, a_p, w_p) = losses(mixed), losses(_mixed)
+    mixed(x, z, k, "a")  # stored
+    before = _counts()
+    close = functools.partial(np.testing.assert_allclose, rtol=1e-13, atol=1e-14)
+    for argnums in (0, 1, (0, 1)):
+        for fs, fp in ((t_s, t_p), (a_s, a_p)):
+            gs = jax.grad(fs, argnums=argnums)(x, z)
+            gp = jax.grad(fp, argnums=argnums)(x, z)
+            jax.tree_util.tree_map(close, gs, gp)
+            jax.tree_util.tree_map(close, jax.jit(jax.grad(fs, argnums=argnums))(x, z), gp)
+    assert _delta(before)["exported"] == 2  # the JVP and the VJP programs, once
+    close(jax.jacrev(w_s)(x), jax.jacrev(w_p)(x))
+    close(jax.jacfwd(w_s)(x), jax.jacfwd(w_p)(x))
+    ts, vs = jax.jvp(w_s, (x,), (jnp.cos(x),))
+    tp, vp = jax.jvp(w_p, (x,), (jnp.cos(x),))
+    close(ts, tp)
+    close(vs, vp)
+    _, lin = jax.linearize(w_s, x)
+    _, lin_p = jax.linearize(w_p, x)
+    basis = jnp.eye(6)
+    close(jax.vmap(lin)(basis), jax.vmap(lin_p)(basis))
+    xs = jnp.stack([x, 2 * x, x - 1])
+    close(
+        jax.vmap(jax.grad(t_s))(xs, jnp.stack([z] * 3)),
+        jax.vmap(jax.grad(t_p))(xs, jnp.stack([z] * 3)),
+    )
+    close(jax.hessian(lambda x: t_s(x, z))(x), jax.hessian(lambda x: t_p(x, z))(x))
+    assert _delta(before)["exported"] == 2 and _delta(before)["failed"] == 0
+    # A new process (an empty memo) reads both programs instead of tracing them.
+    _aot._LOADED.clear()
+    before = _counts()
+    jax.tree_util.tree_map(
+        close, jax.grad(t_s, argnums=(0, 1))(x, z), jax.grad(t_p, argnums=(0, 1))(x, z)
+    )
+    assert _delta(before)["loaded"] == 3 and _delta(before)["exported"] == 0
+
+
+@jax.custom_vjp
+def _square(x):
+    return x**2
+
+
+_square.defvjp(lambda x: (x**2, x), lambda x, g: (2 * x * g,))
+
+
+def _with_custom_vjp(x):
+    return {"y": jnp.sin(_square(x))}
+
+
+with_custom_vjp = _aot.exported_jit(_with_custom_vjp, "tests.with_custom_vjp")
+
+
+def test_a_kernel_without_forward_mode(store):
+    # Like diffrax's checkpointed adjoint: reverse mode only. grad uses its stored VJP; forward
+    # mode fails as it does without the store (never a silent number).
+    x = jnp.linspace(0.1, 1.0, 5)
+    with_custom_vjp(x)
+    g = jax.grad(lambda x: jnp.sum(with_custom_vjp(x)["y"]))(x)
+    np.testing.assert_allclose(g, jnp.cos(x**2) * 2 * x, rtol=1e-14)
+    assert any(p.name.endswith(".jvp.jxp.none") for p in store.iterdir())
+    with pytest.raises(Exception, match="forward-mode|jvp"):
+        jax.block_until_ready(jax.jvp(lambda x: with_custom_vjp(x)["y"], (x,), (x,)))
