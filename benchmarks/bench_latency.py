@@ -87,8 +87,24 @@ print("LATENCY " + json.dumps(stats))
 """
 
 # Notebook 02's gradient query: d/dmu of max_theta Z_x(theta) through find_limit_cycle and the
-# adjoint PRC, one jitted value_and_grad (the notebook's cell, N = 64 phases).
+# adjoint PRC, one jitted value_and_grad (the notebook's cell, N = 64 phases): throw=False with
+# the statuses returned beside the value (has_aux) and checked after the call, as the notebook
+# does. The throw=True variant (a host callback inside the caller's jit, which the persistent
+# cache does not keep) is timed too.
 _GRAD = r"""
+import jax, jax.numpy as jnp, jaxphase as jp
+N = 64
+THETA_FINE = jnp.linspace(0.0, 2 * jnp.pi, 1025)[:-1]
+def max_zx(mu):
+    m = jp.VanDerPol(mu)
+    c = jp.find_limit_cycle(m, throw=False)
+    prc = jp.phase_response(m, c, num_points=N)
+    return jnp.max(prc.evaluate(THETA_FINE)[:, 0]), (c.status, prc.status)
+(f, (cs, ps)), g = jax.jit(jax.value_and_grad(max_zx, has_aux=True))(jnp.asarray(1.0))
+assert int(cs) == 0 and bool((ps == 0).all())
+print("max Z_x", float(f), "d/dmu", float(g))
+"""
+_GRAD_THROW = r"""
 import jax, jax.numpy as jnp, jaxphase as jp
 N = 64
 THETA_FINE = jnp.linspace(0.0, 2 * jnp.pi, 1025)[:-1]
@@ -140,20 +156,20 @@ ENTRIES = [
         4.0,
         16.0,
     ),
-    ("PRC gradient query (notebook 02)", "py", [_GRAD], 5.0, 81.0),
     (
-        "PRC gradient query, find_limit_cycle(throw=False)",
+        "PRC gradient query (notebook 02: throw=False, statuses checked after)",
         "py",
-        [_GRAD.replace("jp.find_limit_cycle(m)", "jp.find_limit_cycle(m, throw=False)")],
+        [_GRAD],
         5.0,
         81.0,
     ),
+    ("PRC gradient query, find_limit_cycle(throw=True) inside jit", "py", [_GRAD_THROW], 5.0, 81.0),
     ("figures --quick", "cli", ["figures", "--quick", "--out", "{out}"], 60.0, 168.0),
 ]
 # The gradient query's cold target is absolute (issue 14: <= 20 s), not a third of today's.
 COLD_TARGET = {
-    "PRC gradient query (notebook 02)": 20.0,
-    "PRC gradient query, find_limit_cycle(throw=False)": 20.0,
+    "PRC gradient query (notebook 02: throw=False, statuses checked after)": 20.0,
+    "PRC gradient query, find_limit_cycle(throw=True) inside jit": 20.0,
 }
 
 

@@ -322,8 +322,16 @@ def isochron_map(
     if nx < 2 or ny < 2:
         raise ValueError(f"shape must be at least 2 x 2, got {(nx, ny)}")
     for name, lim in (("xlim", xlim), ("ylim", ylim)):
-        if len(lim) != 2 or not np.all(np.isfinite(lim)) or not lim[0] < lim[1]:
-            raise ValueError(f"{name} must be (low, high) with low < high, got {tuple(lim)}")
+        arr = np.asarray(lim, dtype=float) if np.ndim(lim) == 1 else None
+        if arr is None or arr.shape != (2,):
+            got = f"shape {np.shape(lim)}" if np.size(lim) > 4 else repr(lim)
+            raise ValueError(
+                f"{name} must be a pair (low, high): the grid's range, not its points; got {got}"
+            )
+        if not np.all(np.isfinite(arr)) or not arr[0] < arr[1]:
+            raise ValueError(
+                f"{name} must be (low, high) with low < high, got {tuple(arr.tolist())}"
+            )
     if len(axes) != 2 or axes[0] == axes[1] or not all(0 <= a < model.n for a in axes):
         raise ValueError(f"axes must be two distinct state indices in [0, {model.n}), got {axes}")
     if not (isinstance(chunk_size, (int, np.integer)) and chunk_size >= 1):

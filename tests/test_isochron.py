@@ -169,6 +169,12 @@ def test_bad_grid_arguments(vdp):
     model, cycle = vdp
     with pytest.raises(ValueError, match="xlim must be"):
         jp.isochron_map(model, cycle, (3, -3), (-3, 3), 10)
+    # Grid points where the range belongs: a short message, not the 200 values.
+    with pytest.raises(ValueError, match=r"xlim must be a pair .*got shape \(200,\)$") as e:
+        jp.isochron_map(model, cycle, np.linspace(-3, 3, 200), (-3, 3), 10)
+    assert len(str(e.value)) < 120
+    with pytest.raises(ValueError, match="ylim must be a pair"):
+        jp.isochron_map(model, cycle, (-3, 3), 3.0, 10)
     with pytest.raises(ValueError, match="shape must be at least 2 x 2"):
         jp.isochron_map(model, cycle, (-3, 3), (-3, 3), 1)
     with pytest.raises(ValueError, match="axes must be two distinct"):
