@@ -281,7 +281,7 @@ def _runner(exported, skeleton_bytes, flat, path=None):
             if not lin:
                 lin.append(_derivatives(flat, primals, path))
             if lin[0] is not None:
-                return stored(*primals), _stored_tangents(lin[0], primals, tangents)
+                return _stored_tangents(lin[0], primals, tangents)
         return jax.jvp(flat, primals, tangents)
 
     def run(arrays):
@@ -314,13 +314,19 @@ def _real_dtype(x):
 
 
 def _derivatives(flat, primals, path):
-    """``(jvp, vjp)`` stored programs of ``flat`` at these primal shapes, or ``None`` where there
-    is nothing to gain or it cannot be done (no float or complex input or output, mixed
+    """The stored derivative programs of ``flat`` at these primal shapes, or ``None`` where
+    there is nothing to gain or it cannot be done (no float or complex input or output, mixed
     precisions, export failed): the caller then differentiates ``flat`` itself.
 
-    ``jvp(*primals, *t)`` returns the inexact outputs' tangents for tangents ``t`` of the
-    inexact inputs; ``vjp(*primals, *c)`` the inexact inputs' cotangents for cotangents ``c`` of
-    the inexact outputs (integer and boolean inputs and outputs have no tangent)."""
+    - ``fwd(*primals) -> [*outputs, *residuals]`` and ``bwd(*residuals, *c)``, the inexact
+      inputs' cotangents for cotangents ``c`` of the inexact outputs: ``jax.vjp`` of ``flat``
+      split at its residuals, as JAX's own reverse mode splits it (the forward pass runs once);
+      stored together in ``<key>.vjp.jxp``;
+    - ``jvp(*primals, *t)``, the inexact outputs' tangents for tangents ``t`` of the inexact
+      inputs (``<key>.jvp.jxp``), or, for a kernel with no forward mode, a stand-in that raises
+      if it is ever run.
+
+    Integer and boolean inputs and outputs have no tangent."""
     avals = [jax.ShapeDtypeStruct(x.shape, x.dtype, weak_type=_weak(x)) for x in primals]
     outs = jax.eval_shape(flat, *avals)
     din = [i for i, x in enumerate(avals) if _inexact(x)]
@@ -341,25 +347,61 @@ def _derivatives(flat, primals, path):
         _, t_out = jax.jvp(flat, list(ps), full(ts, din, avals))
         return [t_out[i] for i in dout]
 
-    def vjp_flat(*args):
-        ps, cs = args[: len(avals)], args[len(avals) :]
-        _, pullback = jax.vjp(flat, *ps)
-        (ct,) = [pullback(full(cs, dout, outs))]
+    res_def = []  # the residuals' tree (the pullback's), from the trace that exports fwd
+
+    def fwd_flat(*ps):
+        out, pullback = jax.vjp(flat, *ps)
+        res, tree = jax.tree_util.tree_flatten(pullback)
+        res_def[:] = [tree]
+        return [*out, *res]
+
+    def bwd_flat(*args):
+        n_res = len(args) - len(dout)
+        pullback = jax.tree_util.tree_unflatten(res_def[0], list(args[:n_res]))
+        ct = pullback(full(args[n_res:], dout, outs))
         return [ct[i] for i in din]
 
-    t_avals = [avals[i] for i in din]
-    c_avals = [jax.ShapeDtypeStruct(outs[i].shape, outs[i].dtype) for i in dout]
-    vjp = _load_or_export_program(vjp_flat, [*avals, *c_avals], f"{path[:-4]}.vjp.jxp")
-    if vjp is None:
+    def export_pair():
+        fwd = jax.export.export(jax.jit(fwd_flat))(*avals)
+        res_avals = fwd.out_avals[len(outs) :]
+        c_avals = [jax.ShapeDtypeStruct(outs[i].shape, outs[i].dtype) for i in dout]
+        bwd = jax.export.export(jax.jit(bwd_flat))(*res_avals, *c_avals)
+        return pickle.dumps({"fwd": bytes(fwd.serialize()), "bwd": bytes(bwd.serialize())})
+
+    pair = _stored_bytes(export_pair, f"{path[:-4]}.vjp.jxp")
+    if pair is None:
         return None
-    jvp = _load_or_export_program(jvp_flat, [*avals, *t_avals], f"{path[:-4]}.jvp.jxp")
+    payload = pickle.loads(pair)
+    fwd, bwd = (jax.export.deserialize(bytearray(payload[k])) for k in ("fwd", "bwd"))
+    jvp = _stored_bytes(
+        lambda: bytes(
+            jax.export.export(jax.jit(jvp_flat))(*avals, *[avals[i] for i in din]).serialize()
+        ),
+        f"{path[:-4]}.jvp.jxp",
+    )
     if jvp is None:
         # A kernel with a custom_vjp inside (diffrax's checkpointed adjoint) has no forward
         # mode at all, and reverse mode never runs the forward map (it is only transposed):
         # a stand-in that fails loudly if anything ever runs it.
         jvp_flat = functools.partial(_no_forward, [outs[i] for i in dout])
         jvp = _Stand(jvp_flat)
-    return din, dout, avals, outs, _batchable(jvp, jvp_flat), _batchable(vjp, vjp_flat)
+    else:
+        jvp = jax.export.deserialize(bytearray(jvp))
+    n_res = len(fwd.out_avals) - len(outs)
+
+    def fwd_python(*ps):  # what fwd is, for vmap (bwd's residuals then come batched too)
+        return fwd_flat(*ps)
+
+    return dict(
+        din=din,
+        dout=dout,
+        avals=avals,
+        outs=outs,
+        n_res=n_res,
+        fwd=_batchable(fwd, fwd_python),
+        bwd=_batchable(bwd, bwd_flat),
+        jvp=_batchable(jvp, jvp_flat),
+    )
 
 
 class _Stand:
@@ -389,40 +431,43 @@ def _batchable(prog, fn):
     return call
 
 
-def _load_or_export_program(fn, avals, path):
-    """A stored program of ``fn`` at ``avals`` (``None`` where it cannot be exported, which is
-    remembered next to ``path``: a later process does not trace it again to find out)."""
+def _stored_bytes(make, path) -> bytes | None:
+    """The bytes stored at ``path``, or ``make()``'s, written there; ``None`` where ``make``
+    fails, which is remembered next to ``path`` (a later process does not try again)."""
     if os.path.exists(path + ".none"):
         return None
     if os.path.exists(path):
         try:
             with open(path, "rb") as fh:
-                prog = jax.export.deserialize(bytearray(fh.read()))
+                blob = fh.read()
             stats["loaded"] += 1
-            return prog
+            return blob
         except Exception:  # unreadable: export it again
             pass
     try:
-        blob = bytes(jax.export.export(jax.jit(fn))(*avals).serialize())
-        _write(path, blob)
-        stats["exported"] += 1
-        return jax.export.deserialize(bytearray(blob))
+        blob = make()
     except Exception:
         stats["failed"] += 1
         _write(path + ".none", b"")
         return None
+    _write(path, blob)
+    stats["exported"] += 1
+    return blob
 
 
 def _stored_tangents(lin, primals, tangents):
-    """The output tangents of a stored kernel from its stored JVP, as a linear map whose
-    transpose is its stored VJP: ``lax.custom_linear_solve`` carries a linear map with a given
-    transpose, so reverse mode (``grad``) transposes it into the stored VJP instead of tracing
-    and transposing the kernel's Python function. It needs a square map of one real right-hand
-    side: on the flat vector ``(inputs, outputs)``, ``(t, _) -> (0, J t)``, whose transpose is
+    """``(outputs, output tangents)`` of a stored kernel from its stored programs: the outputs
+    and residuals from ``fwd``, the tangents from the stored JVP as a linear map whose transpose
+    is ``bwd`` on those residuals. ``lax.custom_linear_solve`` carries a linear map with a given
+    transpose, so reverse mode (``grad``) runs ``bwd`` instead of tracing and transposing the
+    kernel's Python function. It needs a square map of one real right-hand side: on the flat
+    vector ``(inputs, outputs)``, ``(t, _) -> (0, J t)``, whose transpose is
     ``(_, c) -> (J^T c, 0)``. A complex leaf is its (real, imaginary) parts; its cotangent, in
     jax's convention (the pairing ``Re(sum(x * y))``), is ``(real, -imaginary)``."""
-    din, dout, avals, outs, jvp, vjp = lin
+    din, dout, avals, outs = lin["din"], lin["dout"], lin["avals"], lin["outs"]
     ps = list(primals)
+    fwd_out = lin["fwd"](*ps)
+    out, res = fwd_out[: len(outs)], fwd_out[len(outs) :]
     t_like = [avals[i] for i in din]
     o_like = [outs[i] for i in dout]
     dtype = _real_dtype(t_like[0])
@@ -430,21 +475,22 @@ def _stored_tangents(lin, primals, tangents):
 
     def solve(_, b):
         t = _unflatten(b[:n_in], t_like, cotangent=False)
-        out = _flatten(jvp(*ps, *t), cotangent=False)
-        return jax.numpy.concatenate([jax.numpy.zeros(n_in, dtype), out])
+        tangent = _flatten(lin["jvp"](*ps, *t), cotangent=False)
+        return jax.numpy.concatenate([jax.numpy.zeros(n_in, dtype), tangent])
 
     def transpose_solve(_, c):
-        ct = _flatten(vjp(*ps, *_unflatten(c[n_in:], o_like, cotangent=True)), cotangent=True)
-        return jax.numpy.concatenate([ct, jax.numpy.zeros(n_out, dtype)])
+        cts = lin["bwd"](*res, *_unflatten(c[n_in:], o_like, cotangent=True))
+        return jax.numpy.concatenate([_flatten(cts, cotangent=True), jax.numpy.zeros(n_out, dtype)])
 
     t = [jax.numpy.asarray(tangents[i], avals[i].dtype) for i in din]
     b = jax.numpy.concatenate([_flatten(t, cotangent=False), jax.numpy.zeros(n_out, dtype)])
     x = jax.lax.custom_linear_solve(lambda v: v, b, solve, transpose_solve)
     it = iter(_unflatten(x[n_in:], o_like, cotangent=False))
-    return [
+    t_out = [
         next(it) if i in set(dout) else np.zeros(x.shape, jax.dtypes.float0)
         for i, x in enumerate(outs)
     ]
+    return list(out), t_out
 
 
 def _flat_size(like) -> int:
