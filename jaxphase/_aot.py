@@ -262,14 +262,7 @@ def _runner(exported, skeleton_bytes, flat, path=None):
     eager = jax.jit(exported.call)
     lin = []  # the derivative programs, loaded or exported at the first derivative
 
-    @custom_vmap
-    def stored(*arrays):
-        return list(exported.call(*arrays))
-
-    @stored.def_vmap
-    def _batched(axis_size, in_batched, *arrays):
-        out = jax.vmap(flat, in_axes=[0 if b else None for b in in_batched])(*arrays)
-        return out, [True] * len(out)
+    stored = _batchable(exported, flat)
 
     @jax.custom_jvp
     def traced(*arrays):

@@ -689,9 +689,9 @@ def _shoot_newton_impl(
 
     def augmented(t, u, args_):
         # The state and int div F dt along it (Liouville: the log of det of the monodromy).
-        y = u[:n]
+        y = u[0]
         jac = jax.jacfwd(lambda yy: model.vector_field(t, yy, args))(y)
-        return jnp.concatenate([model.vector_field(t, y, args), jnp.trace(jac)[None]])
+        return model.vector_field(t, y, args), jnp.trace(jac)
 
     samp = dfx.diffeqsolve(
         dfx.ODETerm(augmented),
@@ -699,16 +699,21 @@ def _shoot_newton_impl(
         0.0,
         T,
         None,
-        jnp.concatenate([y_star, jnp.zeros(1)]),
+        (y_star, jnp.zeros(())),
         args=args,
         saveat=dfx.SaveAt(ts=theta / omega, t1=True),
-        stepsize_controller=dfx.PIDController(rtol=rtol, atol=atol),
+        # The steps (and an implicit solver's Newton) are controlled on the state only: the
+        # divergence is a quadrature along it, and controlling it too stalled stiff cycles (the
+        # smoothed belt at eps 1e-4: div ~ -38 / eps, and its sensitivity to the state ~1 /
+        # eps^2 kept Newton from converging, 200 000 steps for a period the state alone takes
+        # in 251).
+        stepsize_controller=dfx.PIDController(rtol=rtol, atol=atol, norm=_state_norm),
         adjoint=dfx.ForwardMode(),
         max_steps=max_steps,
         throw=False,
     )
-    states = samp.ys[:-1, :n]
-    div_integral = samp.ys[-1, n]
+    states = samp.ys[0][:-1]
+    div_integral = samp.ys[1][-1]
     sample_code = _solve_code(samp.result)
     velocities = jax.vmap(lambda y: model.vector_field(0.0, y, args))(states)
     mon = jax.lax.stop_gradient(monodromy)
@@ -766,6 +771,11 @@ def _shoot_newton_impl(
 
 def _is_none(x):
     return x is None
+
+
+def _state_norm(error):
+    """The error norm of a (state, quadrature) pair: the state's alone."""
+    return optx.rms_norm(error[0])
 
 
 # Stored as well (jaxphase/_aot.py): inside a surrounding trace (the caller's jit, the branch

@@ -36,15 +36,20 @@ def _smooth(eps):
 
 
 def test_period_and_stick_fraction_converge(event_cycle):
+    # Down to eps = 1e-4 (the divergence quadrature is kept out of the sampling's step control:
+    # controlled too, it stalled Newton at eps <= 3e-4 and the cycle was MAX_STEPS).
     T0, s0 = float(event_cycle.period), float(event_cycle.stick_fraction)
     errs, serrs = [], []
-    for eps in (3e-3, 1e-3, 3e-4):
-        model, cyc = _smooth(eps)
+    for eps in (3e-3, 1e-3, 3e-4, 1e-4):
+        model, cyc = _smooth(eps)  # throw=True: SUCCESS or an error
         errs.append(abs(float(cyc.period) - T0))
         serrs.append(abs(smooth_stick_fraction(model, cyc) - s0))
-    # Error falls at least like eps^0.7 (measured ~eps^0.85-1: creep during stick).
-    assert errs[1] < errs[0] * (1 / 3) ** 0.7 and errs[2] < errs[1] * (1 / 3) ** 0.7
-    assert errs[2] < 0.01
+        # The trivial multiplier is 1 to the accuracy of the (very stiff) variational solve.
+        assert abs(abs(complex(cyc.floquet_multipliers[0])) - 1) < 1e-4
+    # Error falls at least like eps^0.7 (measured ~eps^0.8-1: creep during stick).
+    for a, b in zip(errs, errs[1:]):
+        assert b < a * (1 / 3) ** 0.7, errs
+    assert errs[-1] < 3e-3
     assert max(serrs) < 2e-3
 
 
