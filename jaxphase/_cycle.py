@@ -66,6 +66,10 @@ class Section(AbstractPhaseCondition):
         return jnp.dot(self.normal, y) - self.offset
 
 
+#: Largest ``normalisation_error`` of a cycle whose adjoint samples are served as its PRC.
+PRC_NORM_TOL = 1e-6
+
+
 class LimitCycle(eqx.Module):
     """A stable limit cycle, sampled on a uniform phase grid.
 
@@ -100,7 +104,7 @@ class LimitCycle(eqx.Module):
         status: a `CycleStatus` code (0 = success).
         closure_error: ``|phi_T(y0) - y0|`` after shooting.
         normalisation_error: ``max |Z . F - omega| / omega`` of the adjoint solution before the
-            pointwise renormalisation.
+            pointwise renormalisation; above ``1e-6`` (`PRC_NORM_TOL`) ``prc()`` is NaN.
     """
 
     period: Float[Array, ""]
@@ -156,11 +160,22 @@ class LimitCycle(eqx.Module):
     def prc(self, theta: Float[ArrayLike, " *batch"]) -> Float[Array, "*batch n"]:
         """The infinitesimal PRC ``Z(theta)`` (rad per unit state), by periodic cubic Hermite
         interpolation of the adjoint samples with fourth-order difference slopes (error
-        O(h^4), h = 2 pi / num_points: ~1e-13 relative on 8192 smooth samples)."""
-        if on_host(theta, self.Z):
+        O(h^4), h = 2 pi / num_points: ~1e-13 relative on 8192 smooth samples).
+
+        NaN where the samples are not a PRC: ``normalisation_error > 1e-6`` (the adjoint
+        solution before renormalisation misses ``Z . F = omega`` by more than that). That is a
+        relaxation cycle whose jumps the uniform phase samples do not resolve (Van der Pol at
+        mu = 100: 1.3e7; mu = 10: 9.5e-7) or a stiff smoothed switch (the belt's smoothed mode
+        at eps <= 3e-4). `phase_response` then computes the PRC with its own adaptive solve
+        and per-phase statuses. The asymptotic phase does not depend on it.
+        """
+        bad = self.normalisation_error > PRC_NORM_TOL
+        if on_host(theta, self.Z, bad):
             z = np.asarray(self.Z)
-            return host_hermite(z, periodic_slopes(z, xp=np), theta)
-        return hermite(self.Z, periodic_slopes(self.Z), jnp.asarray(theta, dtype=float))
+            out = host_hermite(z, periodic_slopes(z, xp=np), theta)
+            return jnp.full_like(out, np.nan) if bool(bad) else out
+        out = hermite(self.Z, periodic_slopes(self.Z), jnp.asarray(theta, dtype=float))
+        return jnp.where(bad, jnp.nan, out)
 
     def shift(self, dtheta: float) -> LimitCycle:
         """The same cycle with phase zero moved to the current phase ``dtheta``."""

@@ -8,6 +8,8 @@ them. The script is the slow test itself.
 """
 
 import diffrax as dfx
+import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -271,3 +273,33 @@ def test_references_against_scipy():
         ev = lambda y: (y[0] - y[0] ** 3 / 3 - y[1] + I) if y[0] > 0 else 1.0
         Tr, _ = run(f, jac, div, [-1.0, 1.0], 12 * 3 / eps, ev)
         assert abs(Tr - T) < 1e-9 * T
+
+
+def test_prc_is_nan_where_the_samples_are_not_a_prc(vdp):
+    # A cycle whose adjoint samples miss Z . F = omega by more than 1e-6 serves no PRC (NaN),
+    # never a wrong one; the threshold is the field's.
+    _, cycle = vdp
+    th = np.linspace(0.0, 6.0, 5)
+    assert float(cycle.normalisation_error) < 1e-9
+    assert np.all(np.isfinite(np.asarray(cycle.prc(th))))
+    bad = eqx.tree_at(lambda c: c.normalisation_error, cycle, jnp.asarray(2e-6))
+    assert np.all(np.isnan(np.asarray(bad.prc(th))))
+    assert np.all(np.isnan(np.asarray(jax.jit(lambda c: c.prc(th))(bad))))
+    phase, _ = jp.phase_estimate(bad, np.asarray(cycle.state(th)) + 0.01)
+    assert np.all(np.isnan(np.asarray(phase)))
+
+
+@pytest.mark.slow  # ~1 min: the stiff fallback's first compile
+def test_relaxation_cycle_prc_not_served_but_phase_right():
+    # Van der Pol mu = 100: 8192 uniform phase samples do not resolve the jumps, and the cycle's
+    # adjoint samples miss the normalisation by 1e7. prc() is NaN; asymptotic_phase, which
+    # does not need them, stays right (on-cycle points: their own phase, to its error bound).
+    m = jp.VanDerPol(100.0)
+    cycle = jp.find_limit_cycle(m)
+    assert float(cycle.normalisation_error) > 1e-6
+    th = np.linspace(0.0, 2 * np.pi, 9)[:-1]
+    assert np.all(np.isnan(np.asarray(cycle.prc(th))))
+    res = jp.asymptotic_phase(m, cycle, np.asarray(cycle.state(th)))
+    assert np.all(np.asarray(res.status) == jp.PhaseStatus.CONVERGED)
+    d = (np.asarray(res.phase) - th + np.pi) % (2 * np.pi) - np.pi
+    assert np.all(np.abs(d) <= np.asarray(res.error))
