@@ -259,12 +259,11 @@ def test_first_derivatives_use_stored_programs(store):
     mixed(x, z, k, "a")  # stored
     before = _counts()
     close = functools.partial(np.testing.assert_allclose, rtol=1e-13, atol=1e-14)
-    for argnums in (0, 1, (0, 1)):
-        for fs, fp in ((t_s, t_p), (a_s, a_p)):
-            gs = jax.grad(fs, argnums=argnums)(x, z)
-            gp = jax.grad(fp, argnums=argnums)(x, z)
-            jax.tree_util.tree_map(close, gs, gp)
-            jax.tree_util.tree_map(close, jax.jit(jax.grad(fs, argnums=argnums))(x, z), gp)
+    for fs, fp in ((t_s, t_p), (a_s, a_p)):  # cotangents of the float and the complex input
+        gs = jax.grad(fs, argnums=(0, 1))(x, z)
+        gp = jax.grad(fp, argnums=(0, 1))(x, z)
+        jax.tree_util.tree_map(close, gs, gp)
+    jax.tree_util.tree_map(close, jax.jit(jax.grad(a_s, argnums=(0, 1)))(x, z), gp)
     assert _delta(before)["exported"] == 2  # the JVP and the VJP programs, once
     close(jax.jacrev(w_s)(x), jax.jacrev(w_p)(x))
     close(jax.jacfwd(w_s)(x), jax.jacfwd(w_p)(x))

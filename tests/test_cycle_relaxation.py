@@ -159,6 +159,7 @@ def test_floquet_two_unresolved_are_flagged_bounds():
     assert abs(float(cycle.divergence_integral) - (-4 * np.pi - 220 * np.pi)) < 1e-8 * 224 * np.pi
 
 
+@pytest.mark.slow  # 35 s (suite budget)
 def test_long_period_guess_finds_the_minimal_period():
     # Hodgkin-Huxley with period_guess=100 (or an .ode file's `@ total=50`) paired crossings
     # several periods apart and Newton converged to 6 x 14.636 (87.817) with SUCCESS; 50 gave

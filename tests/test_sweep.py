@@ -7,6 +7,9 @@ import pytest
 import jaxphase as jp
 
 
+# 27 s (suite budget): test_stuart_landau_grid_matches_closed_form checks the sweep against
+# closed forms in the default suite.
+@pytest.mark.slow
 def test_van_der_pol_mu_sweep_matches_single_solves():
     values = np.geomspace(0.1, 10.0, 12)
     sw = jp.cycle_sweep(jp.VanDerPol(), "mu", values)
