@@ -54,15 +54,23 @@ def test_period_and_stick_fraction_converge(event_cycle):
 
 
 def test_smooth_prc_approaches_hybrid_prc(event_cycle):
-    """On the stick segment (most of the cycle) the smoothed adjoint PRC tends to (omega/v, 0)."""
+    """On the stick segment (most of the cycle) the smoothed adjoint solution tends to
+    (omega/v, 0). Not as a PRC: the adjoint samples miss Z . F = omega by 5e-2 (eps 3e-3) and
+    1.2 (eps 1e-3) near the switches, so `cycle.prc` is NaN and `phase_response` reports
+    NOT_NORMALISED everywhere; the raw samples away from the switches are compared."""
     diffs = []
     for eps in (3e-3, 1e-3):
         model, cyc = _smooth(eps)
+        assert float(cyc.normalisation_error) > 1e-6 and np.isnan(np.asarray(cyc.prc(0.5))).all()
         th = np.asarray(event_cycle.theta)
         stuck = np.asarray(event_cycle.states[:, 1]) == 0.1
         # Stay away from the switches (the smoothed transitions have width ~eps).
         core = stuck & (np.abs(np.asarray(event_cycle.states[:, 0]) - 1.02) < 0.05)
-        z_s = np.asarray(cyc.prc(th[core]))
+        grid = np.asarray(cyc.theta)
+        raw = np.asarray(cyc.Z)
+        z_s = np.stack(
+            [np.interp(th[core], grid, raw[:, i], period=2 * np.pi) for i in range(2)], -1
+        )
         z_h = np.asarray(event_cycle.Z)[core]
         diffs.append(np.median(np.abs(z_s[:, 0] - z_h[:, 0])) / abs(z_h[0, 0]))
     assert diffs[1] < diffs[0] and diffs[1] < 0.05
