@@ -349,6 +349,8 @@ def _derivatives(flat, primals, path):
         return [*out, *res]
 
     def bwd_flat(*args):
+        if not res_def:  # the pair was read from disk: trace fwd once for the residuals' tree
+            jax.eval_shape(fwd_flat, *avals)
         n_res = len(args) - len(dout)
         pullback = jax.tree_util.tree_unflatten(res_def[0], list(args[:n_res]))
         ct = pullback(full(args[n_res:], dout, outs))

@@ -289,6 +289,8 @@ def test_first_derivatives_use_stored_programs(store):
         close, jax.grad(t_s, argnums=(0, 1))(x, z), jax.grad(t_p, argnums=(0, 1))(x, z)
     )
     assert _delta(before)["loaded"] == 3 and _delta(before)["exported"] == 0
+    # Batching the read backward program (jacrev) traces the Python function for its residuals.
+    close(jax.jacrev(w_s)(x), jax.jacrev(w_p)(x))
 
 
 @jax.custom_vjp

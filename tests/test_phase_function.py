@@ -122,10 +122,15 @@ def test_stuart_landau_parameter_derivative_closed_form():
     # that dependence enters through find_limit_cycle's implicit derivative.
     exact = -np.log(np.hypot(ys[:, 0], ys[:, 1]))
     dc = jax.jit(jax.vmap(jax.grad(phase), in_axes=(None, 0)))(c0, ys)
-    np.testing.assert_allclose(np.asarray(dc), exact, rtol=1e-7, atol=1e-9)
+    # 2e-7: the cycle's states enter through its sampling solve, differentiated in forward mode
+    # with its tangents not under error control. Since the sampling controls the state alone
+    # (not the divergence quadrature too: that stalled stiff cycles), the worst point is 1.15e-7
+    # off (2.5e-8 absolute at (0.7, -0.4)); it was under 1e-7 before.
+    np.testing.assert_allclose(np.asarray(dc), exact, rtol=2e-7, atol=1e-9)
     # Forward mode over the parameter: one cycle tangent for the whole batch.
     dc_fwd = jax.jacfwd(lambda c: jax.vmap(lambda y: phase(c, y))(ys))(c0)
-    np.testing.assert_allclose(np.asarray(dc_fwd), exact, rtol=1e-7, atol=1e-9)
+    np.testing.assert_allclose(np.asarray(dc_fwd), exact, rtol=2e-7, atol=1e-9)
+    np.testing.assert_allclose(np.asarray(dc_fwd), np.asarray(dc), rtol=1e-9, atol=1e-12)
 
 
 @pytest.mark.slow
