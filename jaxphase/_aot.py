@@ -382,18 +382,12 @@ def _derivatives(flat, primals, path):
         jvp = _Stand(jvp_flat)
     else:
         jvp = jax.export.deserialize(bytearray(jvp))
-    n_res = len(fwd.out_avals) - len(outs)
-
-    def fwd_python(*ps):  # what fwd is, for vmap (bwd's residuals then come batched too)
-        return fwd_flat(*ps)
-
     return dict(
         din=din,
         dout=dout,
         avals=avals,
         outs=outs,
-        n_res=n_res,
-        fwd=_batchable(fwd, fwd_python),
+        fwd=_batchable(fwd, fwd_flat),  # (under vmap bwd's residuals then come batched too)
         bwd=_batchable(bwd, bwd_flat),
         jvp=_batchable(jvp, jvp_flat),
     )
