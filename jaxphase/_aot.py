@@ -52,6 +52,7 @@ import os
 import pickle
 import tempfile
 import threading
+import types
 
 import equinox as eqx
 import jax
@@ -379,7 +380,7 @@ def _derivatives(flat, primals, path):
         # mode at all, and reverse mode never runs the forward map (it is only transposed):
         # a stand-in that fails loudly if anything ever runs it.
         jvp_flat = functools.partial(_no_forward, [outs[i] for i in dout])
-        jvp = _Stand(jvp_flat)
+        jvp = types.SimpleNamespace(call=jvp_flat)
     else:
         jvp = jax.export.deserialize(bytearray(jvp))
     return dict(
@@ -391,11 +392,6 @@ def _derivatives(flat, primals, path):
         bwd=_batchable(bwd, bwd_flat),
         jvp=_batchable(jvp, jvp_flat),
     )
-
-
-class _Stand:
-    def __init__(self, fn):
-        self.call = fn
 
 
 def _no_forward(like, *args):
