@@ -222,22 +222,30 @@ def _flow(model, y0, T, args, solver, rtol, atol, max_steps, adjoint):
     return sol.ys[-1], sol.result
 
 
-def _monodromy(model, y0, T, args, solver, rtol, atol, max_steps):
-    """``(phi_T(y0), d phi_T / d y0, code)`` from the variational equation ``Phi' = J Phi``
-    integrated beside the state, so that the step-size control sees ``Phi``.
+def _variational(model, y0, T, ts, args, solver, rtol, atol, max_steps):
+    """``(states, monodromy, div_integral, code)``: the cycle's states at the times ``ts``,
+    ``d phi_T / d y0`` from the variational equation ``Phi' = J Phi`` integrated beside the
+    state, and ``int_0^T div F dt`` (Liouville: the log of the monodromy's determinant), in one
+    solve (one solve to trace and compile instead of two).
 
-    Not ``jax.jacfwd`` of the flow: forward-mode tangents ride on the primal's step sizes, which
-    nothing bounds once a strongly contracting component has decayed to zero (it does, during the
-    transient): an explicit solver then steps outside its stability region for that component and
-    the tangent grows. Measured on a Hopf cycle times ``z' = -50 z`` (period 2 pi, Dopri8, rtol
-    1e-12): ``jacfwd`` gave the multiplier -1.4e8 (status UNSTABLE) where the truth is 3e-137.
+    The step-size control sees the state and ``Phi``, not the divergence. ``Phi``: not
+    ``jax.jacfwd`` of the flow, because forward-mode tangents ride on the primal's step sizes,
+    which nothing bounds once a strongly contracting component has decayed to zero (it does,
+    during the transient): an explicit solver then steps outside its stability region for that
+    component and the tangent grows. Measured on a Hopf cycle times ``z' = -50 z`` (period
+    2 pi, Dopri8, rtol 1e-12): ``jacfwd`` gave the multiplier -1.4e8 (status UNSTABLE) where
+    the truth is 3e-137. Not the divergence: it is a quadrature along the state, and
+    controlling it stalled stiff cycles (the smoothed belt at eps 1e-4: div ~ -38 / eps, and
+    its sensitivity to the state ~1 / eps^2 kept an implicit solver's Newton from converging,
+    200 000 steps for a period the state alone takes in 251).
     """
     n = model.n
 
     def variational(t, u, args_):
-        y, phi = u
-        f, jvp = jax.linearize(lambda yy: model.vector_field(t, yy, args), y)
-        return f, jax.vmap(jvp, in_axes=1, out_axes=1)(phi)
+        y, phi, _ = u
+        f = lambda yy: model.vector_field(t, yy, args)
+        jac = jax.jacfwd(f)(y)
+        return f(y), jac @ phi, jnp.trace(jac)
 
     sol = dfx.diffeqsolve(
         dfx.ODETerm(variational),
@@ -245,15 +253,18 @@ def _monodromy(model, y0, T, args, solver, rtol, atol, max_steps):
         0.0,
         T,
         None,
-        (y0, jnp.eye(n, dtype=y0.dtype)),
+        (y0, jnp.eye(n, dtype=y0.dtype), jnp.zeros((), y0.dtype)),
         args=args,
-        saveat=dfx.SaveAt(t1=True),
-        stepsize_controller=dfx.PIDController(rtol=rtol, atol=atol),
-        adjoint=dfx.DirectAdjoint(),
+        saveat=dfx.SaveAt(
+            subs=[dfx.SubSaveAt(ts=ts, fn=lambda t, u, a: u[0]), dfx.SubSaveAt(t1=True)]
+        ),
+        stepsize_controller=dfx.PIDController(rtol=rtol, atol=atol, norm=_controlled_norm),
+        adjoint=dfx.ForwardMode(),
         max_steps=max_steps,
         throw=False,
     )
-    return sol.ys[0][-1], sol.ys[1][-1], _solve_code(sol.result)
+    states, (_, phi, div) = sol.ys
+    return states, phi[-1], div[-1], _solve_code(sol.result)
 
 
 def _flow_error(model, y, T, args, solver, rtol, atol, max_steps):
@@ -262,10 +273,14 @@ def _flow_error(model, y, T, args, solver, rtol, atol, max_steps):
     tol^(p/(p+1))), so an over-estimate by that factor. 0 where either integration fails."""
     # Not differentiated (it only sets the residual's units): no tangents into the solves.
     model, y, T, args = _nograd((model, y, T, args))
-    fine, r1 = _flow(model, y, T, args, solver, rtol, atol, max_steps, None)
-    coarse, r2 = _flow(model, y, T, args, solver, 10 * rtol, 10 * atol, max_steps, None)
-    err = jnp.linalg.norm(fine - coarse)
-    ok = (r1 == dfx.RESULTS.successful) & (r2 == dfx.RESULTS.successful) & jnp.isfinite(err)
+    # Both tolerances in one vmapped solve: one solve to trace and compile, not two (each
+    # Dopri8 solve is ~0.5 s of XLA compilation in every cold process).
+    scale = jnp.array([1.0, 10.0])
+    ends, res = jax.vmap(
+        lambda k: _flow(model, y, T, args, solver, k * rtol, k * atol, max_steps, None)
+    )(scale)
+    err = jnp.linalg.norm(ends[0] - ends[1])
+    ok = jnp.all(res == dfx.RESULTS.successful) & jnp.isfinite(err)
     return jnp.where(ok, err, 0.0)
 
 
@@ -274,8 +289,9 @@ _MAX_TURNS = 16
 
 
 def _turns(model, y, T, args, solver, rtol, atol, max_steps):
-    """How many turns of the cycle the closed orbit ``phi_T(y) = y`` makes: the largest
-    ``k <= _MAX_TURNS`` with ``phi_{T/k}(y) = y`` (to ``1e-6`` of the orbit's size), else 1.
+    """``(k, closure)``: how many turns of the cycle the closed orbit ``phi_T(y) = y`` makes,
+    the largest ``k <= _MAX_TURNS`` with ``phi_{T/k}(y) = y`` (to ``1e-6`` of the orbit's size,
+    else 1), and the closure ``|phi_{T/k}(y) - y|`` of that orbit.
 
     Newton shooting converges as well to ``k T`` as to the period ``T`` when the crossing scan
     paired crossings ``k`` periods apart: Hodgkin-Huxley with ``period_guess=50`` gave
@@ -284,6 +300,13 @@ def _turns(model, y, T, args, solver, rtol, atol, max_steps):
     multiple of the period; one integration over ``[0, T]`` checks them all. Shooting closes to
     ~``rtol`` x the orbit's size, a true ``k``-th turn to the same; a period-``k`` orbit (period
     doubling) does not close at ``T/k`` at all, so the bound ``1e-6`` separates them widely.
+
+    The closure at ``k = 1`` is the end of the same integration: the same steps as Newton's
+    residual (saving at ``T/k`` interpolates, it does not move the steps), so it is the residual
+    Newton saw. (A variational solve takes other steps, and two discretisations of a relaxation
+    cycle differ by the global error, Van der Pol mu = 1000 at rtol 1e-10: 1.4e-5, which says
+    nothing about whether Newton stalled.) At ``k > 1`` it is the dense output's value at
+    ``T/k``, which the turn test above has already bounded.
     """
     ks = jnp.arange(_MAX_TURNS, 1, -1)  # T / ks increasing, as SaveAt needs
     model, y, T, args = _nograd((model, y, T, args))
@@ -296,13 +319,16 @@ def _turns(model, y, T, args, solver, rtol, atol, max_steps):
         solver=solver,
         rtol=rtol,
         atol=atol,
-        saveat=dfx.SaveAt(ts=T / ks),
+        saveat=dfx.SaveAt(ts=T / ks, t1=True),
         max_steps=max_steps,
     )
     size = jnp.max(jnp.ptp(jnp.concatenate([sol.ys, y[None]]), axis=0))
     dist = jnp.linalg.norm(sol.ys - y, axis=1)
-    closes = (sol.result == dfx.RESULTS.successful) & (dist <= 1e-6 * (1 + size))
-    return jnp.max(jnp.where(closes, ks, 1)).astype(T.dtype)
+    ok = sol.result == dfx.RESULTS.successful
+    closes = ok & (dist[:-1] <= 1e-6 * (1 + size))
+    k = jnp.max(jnp.where(closes, ks, 1))
+    closure = jnp.where(k > 1, dist[jnp.argmax(ks == k)], dist[-1])
+    return k.astype(T.dtype), jnp.where(ok, closure, jnp.nan)
 
 
 def _solve_code(result) -> Int[Array, ""]:
@@ -686,50 +712,17 @@ def _shoot_newton_impl(
     # failure is a status, never a NaN inside a solver.
     y_star = jnp.where(finite, y_n, y_g)
     T = jnp.where(finite, T_n, T_g)
-    T = T / _turns(model, y_star, T, args, solver, rtol, atol, max_steps)
-
-    _, monodromy, mono_code = _monodromy(model, y_star, T, args, solver, rtol, atol, max_steps)
-    # The closure with Newton's own discretisation (primal step control): it is the residual
-    # Newton saw. The variational solve takes other steps, and two discretisations of a
-    # relaxation cycle differ by the global error (Van der Pol mu = 1000 at rtol 1e-10: 1.4e-5),
-    # which says nothing about whether Newton stalled.
-    yT, _ = _flow(model, y_star, T, args, solver, rtol, atol, max_steps, dfx.DirectAdjoint())
-    closure = jnp.linalg.norm(yT - y_star)
+    turns, closure = _turns(model, y_star, T, args, solver, rtol, atol, max_steps)
+    T = T / turns
 
     f0 = model.vector_field(0.0, y_star, args)
     moving = jnp.linalg.norm(f0) > 1e-8 * (1 + jnp.linalg.norm(y_star))
 
     omega = TWO_PI / T
     theta = jnp.arange(num_points) * (TWO_PI / num_points)
-
-    def augmented(t, u, args_):
-        # The state and int div F dt along it (Liouville: the log of det of the monodromy).
-        y = u[0]
-        jac = jax.jacfwd(lambda yy: model.vector_field(t, yy, args))(y)
-        return model.vector_field(t, y, args), jnp.trace(jac)
-
-    samp = dfx.diffeqsolve(
-        dfx.ODETerm(augmented),
-        solver,
-        0.0,
-        T,
-        None,
-        (y_star, jnp.zeros(())),
-        args=args,
-        saveat=dfx.SaveAt(ts=theta / omega, t1=True),
-        # The steps (and an implicit solver's Newton) are controlled on the state only: the
-        # divergence is a quadrature along it, and controlling it too stalled stiff cycles (the
-        # smoothed belt at eps 1e-4: div ~ -38 / eps, and its sensitivity to the state ~1 /
-        # eps^2 kept Newton from converging, 200 000 steps for a period the state alone takes
-        # in 251).
-        stepsize_controller=dfx.PIDController(rtol=rtol, atol=atol, norm=_state_norm),
-        adjoint=dfx.ForwardMode(),
-        max_steps=max_steps,
-        throw=False,
+    states, monodromy, div_integral, sample_code = _variational(
+        model, y_star, T, theta / omega, args, solver, rtol, atol, max_steps
     )
-    states = samp.ys[0][:-1]
-    div_integral = samp.ys[1][-1]
-    sample_code = _solve_code(samp.result)
     velocities = jax.vmap(lambda y: model.vector_field(0.0, y, args))(states)
     mon = jax.lax.stop_gradient(monodromy)
     mults, logs, resolved = _floquet(
@@ -764,9 +757,7 @@ def _shoot_newton_impl(
     )
     no_osc = jnp.where(oscillating & moving, CycleStatus.SUCCESS, CycleStatus.NO_OSCILLATION)
     unstable = jnp.where(stable, CycleStatus.SUCCESS, CycleStatus.UNSTABLE)
-    status = _first_failure(
-        jnp.asarray(guess_code), no_osc, newton_fail, mono_code, sample_code, unstable
-    )
+    status = _first_failure(jnp.asarray(guess_code), no_osc, newton_fail, sample_code, unstable)
     return LimitCycle(
         period=T,
         y0=y_star,
@@ -788,9 +779,10 @@ def _is_none(x):
     return x is None
 
 
-def _state_norm(error):
-    """The error norm of a (state, quadrature) pair: the state's alone."""
-    return optx.rms_norm(error[0])
+def _controlled_norm(error):
+    """The error norm of a (state, variational matrix, quadrature) triple: the quadrature's
+    error is not controlled (`_variational`)."""
+    return optx.rms_norm(error[:2])
 
 
 # Stored as well (jaxphase/_aot.py): inside a surrounding trace (the caller's jit, the branch
