@@ -388,31 +388,67 @@ def _analyse_window(model, ys, W, phase_condition, args):
     return dict(hit=hit, frac=frac, yc=yc, dt=dt, last=last, prev=prev, ok=ok, moving=moving)
 
 
-def _refine_crossing(model, y_start, span, phase_condition, args, solver, max_steps):
-    """The exact crossing of ``g`` after the sample ``y_start`` (within ``span``): an event
-    located by Newton on the solver's dense output. Sampled crossings are only good to the
-    sample spacing, which for relaxation cycles is longer than the fast jumps (Van der Pol
-    mu = 30: period guess off by 0.02, outside Newton shooting's basin of ~1 / mu)."""
+#: The most Newton-bisection iterations of `_refine_crossing` (bisection alone: 2^-48 of dt).
+_REFINE_ITERATIONS = 48
 
-    def cond(t, y, args, **kwargs):  # diffrax passes the solve's args (ours) by keyword
-        return phase_condition.g(model, y, args)
 
-    sol = dfx.diffeqsolve(
-        dfx.ODETerm(model.vector_field),
-        solver,
-        0.0,
-        span,
-        None,
-        y_start,
-        args=args,
-        saveat=dfx.SaveAt(t1=True),
-        stepsize_controller=dfx.PIDController(rtol=1e-11, atol=1e-11),
-        event=dfx.Event(cond, root_finder=optx.Newton(rtol=1e-13, atol=1e-13)),
-        max_steps=max_steps,
-        throw=False,
-    )
-    found = (sol.result == dfx.RESULTS.event_occurred) & jnp.all(jnp.isfinite(sol.ys[-1]))
-    return sol.ts[-1], sol.ys[-1], found
+def _refine_crossing(model, y_start, dt, t_guess, phase_condition, args, solver, max_steps):
+    """``(t, y, found)``: the exact crossing of ``g`` after the sample ``y_start`` (``g < 0``),
+    which the samples put in ``(0, dt]`` near ``t_guess``. Sampled crossings are only good to
+    the sample spacing, which for relaxation cycles is longer than the fast jumps (Van der Pol
+    mu = 30: period guess off by 0.02, outside Newton shooting's basin of ~1 / mu).
+
+    Safeguarded Newton in time on the flow itself, ``t <- t - g / (dg/dt)``, each iterate a
+    short integration from ``y_start``, inside a bracket where ``g`` changes sign (bisection
+    where Newton leaves it); the bracket's upper end is ``dt`` (or ``2 dt``, where the
+    re-integration at 1e-11 puts the crossing just past the sample). One plain solve in a loop:
+    a diffrax event (the earlier form) was half of the first guess's compilation."""
+
+    def at(t):
+        s = solve(
+            model,
+            y_start,
+            0.0,
+            t,
+            args=args,
+            solver=solver,
+            rtol=1e-11,
+            atol=1e-11,
+            max_steps=max_steps,
+        )
+        y = s.ys[-1]
+        gy, dg = jax.jvp(
+            lambda yy: phase_condition.g(model, yy, args),
+            (y,),
+            (model.vector_field(t, y, args),),
+        )
+        ok = (s.result == dfx.RESULTS.successful) & jnp.isfinite(gy) & jnp.all(jnp.isfinite(y))
+        return y, gy, dg, ok
+
+    def body(c):
+        i, lo, hi, bracketed, t, _, _, _ = c
+        y, gy, dg, ok = at(t)
+        up = ok & (gy >= 0)
+        lo = jnp.where(ok & ~up, t, lo)
+        hi = jnp.where(up, t, hi)
+        bracketed = bracketed | up
+        newton = t - gy / dg
+        inside = ok & jnp.isfinite(newton) & (newton > lo) & (newton <= hi)
+        # The first iterate is the sample's end dt (it sets the bracket), the second the
+        # samples' linear interpolation, later ones Newton's.
+        guess_ok = (i == 0) & (t_guess > lo) & (t_guess < hi)
+        nxt = jnp.where(guess_ok, t_guess, jnp.where(inside, newton, 0.5 * (lo + hi)))
+        # Integrations at 1e-11 move the steps with t: g is known to ~1e-11, so is the root.
+        converged = bracketed & ok & (jnp.abs(nxt - t) <= 1e-9 * dt) & ~guess_ok
+        return i + 1, lo, hi, bracketed, nxt, t, y, converged
+
+    def cond(c):
+        return (c[0] < _REFINE_ITERATIONS) & ~c[-1]
+
+    false = jnp.asarray(False)
+    init = (jnp.asarray(0), jnp.zeros_like(dt), 2 * dt, false, dt, dt, y_start, false)
+    _, _, _, _, _, t, y, found = jax.lax.while_loop(cond, body, init)
+    return t, y, found
 
 
 def _initial_guess(model, y0, T_hint, phase_condition, args, solver, max_steps, transient_periods):
@@ -431,21 +467,9 @@ def _initial_guess(model, y0, T_hint, phase_condition, args, solver, max_steps, 
     if T_hint is None:
         T_hint = jnp.asarray(model.period_hint, dtype=float)
     model, y0, T_hint = jax.lax.stop_gradient((model, y0, T_hint))
-    sol = solve(
-        model,
-        y0,
-        0.0,
-        transient_periods * T_hint,
-        args=args,
-        solver=solver,
-        rtol=1e-8,
-        atol=1e-8,
-        max_steps=max_steps,
-    )
-    code0 = _solve_code(sol.result)
     k = _SAMPLES
 
-    def window(y, W):
+    def window(y, W, tol):
         s = solve(
             model,
             y,
@@ -453,29 +477,36 @@ def _initial_guess(model, y0, T_hint, phase_condition, args, solver, max_steps, 
             W,
             args=args,
             solver=solver,
-            rtol=1e-9,
-            atol=1e-9,
+            rtol=tol,
+            atol=tol,
             saveat=dfx.SaveAt(ts=jnp.linspace(0.0, W, k)),
             max_steps=max_steps,
         )
         return s.ys, _solve_code(s.result)
 
+    # Iteration 0 is the transient (at 1e-8; its samples are not analysed), then windows at
+    # 1e-9: one solve in the loop, where a separate transient solve was one more to compile.
     def body(c):
-        it, y, W, _, _, code, _, _ = c
-        ys, code = window(y, W)
+        it, y, W, _, _, _, _, _ = c
+        ys, code = window(y, W, jnp.where(it == 0, 1e-8, 1e-9))
         info = _analyse_window(model, ys, W, phase_condition, args)
-        return it + 1, ys[-1], 2 * W, ys, W, code, info["ok"], info["moving"]
+        W_next = jnp.where(it == 0, W0, 2 * W)
+        return it + 1, ys[-1], W_next, ys, W, code, info["ok"] & (it > 0), info["moving"]
 
     def cond(c):
         it, _, _, _, _, code, ok, moving = c
-        again = ~ok & moving & (it <= _DOUBLINGS)
-        return (code == CycleStatus.SUCCESS) & ((it == 0) | again)
+        again = ~ok & moving & (it <= _DOUBLINGS + 1)
+        return (code == CycleStatus.SUCCESS) & ((it <= 1) | again)
 
     W0 = 4 * T_hint
     false = jnp.asarray(False)
-    init = (jnp.asarray(0), sol.ys[-1], W0, jnp.zeros((k, model.n)), W0, code0, false, false)
+    success = jnp.asarray(CycleStatus.SUCCESS)
+    init = (jnp.asarray(0), y0, transient_periods * T_hint, jnp.zeros((k, model.n)), W0) + (
+        success,
+        false,
+        false,
+    )
     _, _, _, ys, W, code, _, _ = jax.lax.while_loop(cond, body, init)
-    code = _first_failure(code0, code)
     info = _analyse_window(model, ys, W, phase_condition, args)
     hit, frac, yc, dt = info["hit"], info["frac"], info["yc"], info["dt"]
     last, prev = info["last"], info["prev"]
@@ -488,8 +519,8 @@ def _initial_guess(model, y0, T_hint, phase_condition, args, solver, max_steps, 
     # Exact crossings from the samples just before them (last, prev: the period; best: y).
     js = jnp.stack([jnp.maximum(last, 0), jnp.maximum(prev, 0), best])
     t_ev, y_ev, found = jax.vmap(
-        lambda y: _refine_crossing(model, y, 2 * dt, phase_condition, args, solver, max_steps)
-    )(ys[js])
+        lambda y, tg: _refine_crossing(model, y, dt, tg, phase_condition, args, solver, max_steps)
+    )(ys[js], frac[js] * dt)
     t_c = js * dt + jnp.where(found, t_ev, frac[js] * dt)
     period = jnp.where(found[0] & found[1], t_c[0] - t_c[1], period_s)
     y_best = jnp.where(found[2], y_ev[2], yc[best])

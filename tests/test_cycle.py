@@ -138,3 +138,34 @@ def test_prc_interpolation_is_fourth_order():
         coarse = eqx.tree_at(lambda c: c.Z, cycle, cycle.Z[:: cycle.num_points // m])
         errs.append(np.max(np.abs(np.asarray(coarse.prc(th)) - exact)))
     assert 12 < errs[0] / errs[1] < 20, errs
+
+
+@pytest.mark.parametrize(
+    "dt, t_guess, found",
+    [
+        (0.4, 0.25, True),  # the usual case: the crossing inside (0, dt], a fair first guess
+        (0.4, 0.001, True),  # a poor guess: bisection brings Newton back into the bracket
+        (0.29, 0.28, True),  # re-integrated, the crossing lies just past the sample at dt
+        (0.1, 0.05, False),  # no crossing within 2 dt: not found, never a made-up time
+    ],
+)
+def test_refine_crossing_on_the_stuart_landau_circle(dt, t_guess, found):
+    # On the unit circle of Stuart-Landau (omega = 1, c = 0) the angle is phi0 + t, and phase
+    # zero (MaximumOf(0): the maximum of x, an upward zero of g = -dx/dt = sin phi) is phi = 0:
+    # from phi0 = -0.3 the crossing is at t = 0.3 exactly, at the state (1, 0).
+    import diffrax as dfx
+
+    from jaxphase._cycle import _refine_crossing
+
+    phi0 = -0.3
+    y_start = jnp.array([np.cos(phi0), np.sin(phi0)])
+    t, y, ok = jax.jit(
+        lambda y0: _refine_crossing(
+            jp.StuartLandau(), y0, dt, t_guess, jp.MaximumOf(0), None, dfx.Dopri8(), 10_000
+        )
+    )(y_start)
+    assert bool(ok) == found
+    if found:
+        # Newton stops at a step of 1e-9 dt; the integrations are at 1e-11.
+        assert abs(float(t) - 0.3) < 1e-10
+        assert np.allclose(np.asarray(y), [1.0, 0.0], atol=1e-10)
