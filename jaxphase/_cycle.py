@@ -921,9 +921,9 @@ def find_limit_cycle(
         phase_condition: where phase zero is (default `MaximumOf(0)`: the maximum of the first
             state component). `Section` gives a crossing of a plane.
         solver: the integrator. ``None`` (default, "auto"): ``diffrax.Dopri8()``, and if it hits
-            ``max_steps`` or fails, again with the stiff `stiff_solver` (Kvaerno5 with a Newton
-            root finder), as relaxation cycles need (Van der Pol mu = 1000: 7.3e5 Dopri8 steps
-            per period against 3.4e3). The fallback needs a concrete status: under ``jit`` or
+            ``max_steps``, fails or Newton does not converge with it, again with the stiff
+            `stiff_solver` (Kvaerno5 with a Newton root finder), as relaxation cycles need
+            (Van der Pol mu = 1000: 7.3e5 Dopri8 steps per period against 3.4e3). The fallback needs a concrete status: under ``jit`` or
             ``grad`` of the whole call only Dopri8 is tried (pass a solver to choose).
         rtol, atol, max_steps: integration settings (diffrax names) for shooting and sampling.
         num_points: number of phase samples of the cycle (>= 16; default 8192).
@@ -1016,7 +1016,11 @@ def find_limit_cycle(
     else:
         cycle = shoot(s, g)
     if solver is None and not isinstance(cycle.status, jax.core.Tracer):
-        if int(cycle.status) in (CycleStatus.MAX_STEPS, CycleStatus.SOLVER_FAILED):
+        # Newton failing with the explicit solver is a sign of stiffness too: on Van der Pol at
+        # mu = 134 (rtol 1e-10) Dopri8's shooting ends NEWTON_FAILED or MAX_STEPS depending on
+        # the guess's last digits, where Kvaerno5 converges from either.
+        retry = (CycleStatus.MAX_STEPS, CycleStatus.SOLVER_FAILED, CycleStatus.NEWTON_FAILED)
+        if int(cycle.status) in retry:
             if not isinstance(s, type(stiff_solver())):
                 s = stiff_solver()
                 cycle = shoot(s, guess(s))
