@@ -392,9 +392,12 @@ def _analyse_window(model, ys, W, phase_condition, args):
 _REFINE_ITERATIONS = 48
 
 
-def _refine_crossing(model, y_start, dt, t_guess, phase_condition, args, solver, max_steps):
+def _refine_crossing(
+    model, y_start, dt, t_guess, phase_condition, args, solver, max_steps, go=True
+):
     """``(t, y, found)``: the exact crossing of ``g`` after the sample ``y_start`` (``g < 0``),
-    which the samples put in ``(0, dt]`` near ``t_guess``. Sampled crossings are only good to
+    which the samples put in ``(0, dt]`` near ``t_guess``; not tried where ``go`` is False (the
+    samples' own integration failed). Sampled crossings are only good to
     the sample spacing, which for relaxation cycles is longer than the fast jumps (Van der Pol
     mu = 30: period guess off by 0.02, outside Newton shooting's basin of ~1 / mu).
 
@@ -426,7 +429,7 @@ def _refine_crossing(model, y_start, dt, t_guess, phase_condition, args, solver,
         return y, gy, dg, ok
 
     def body(c):
-        i, lo, hi, bracketed, t, _, _, _ = c
+        i, lo, hi, bracketed, t, _, _, _, _ = c
         y, gy, dg, ok = at(t)
         up = ok & (gy >= 0)
         lo = jnp.where(ok & ~up, t, lo)
@@ -440,14 +443,17 @@ def _refine_crossing(model, y_start, dt, t_guess, phase_condition, args, solver,
         nxt = jnp.where(guess_ok, t_guess, jnp.where(inside, newton, 0.5 * (lo + hi)))
         # Integrations at 1e-11 move the steps with t: g is known to ~1e-11, so is the root.
         converged = bracketed & ok & (jnp.abs(nxt - t) <= 1e-9 * dt) & ~guess_ok
-        return i + 1, lo, hi, bracketed, nxt, t, y, converged
+        return i + 1, lo, hi, bracketed, nxt, t, y, ok, converged
 
     def cond(c):
-        return (c[0] < _REFINE_ITERATIONS) & ~c[-1]
+        # A failed integration (max_steps on a stiff cycle) would fail again at the next
+        # iterate: stop there (not found) rather than pay for up to _REFINE_ITERATIONS of them.
+        i, ok, converged = c[0], c[-2], c[-1]
+        return (i < _REFINE_ITERATIONS) & ok & ~converged
 
     false = jnp.asarray(False)
-    init = (jnp.asarray(0), jnp.zeros_like(dt), 2 * dt, false, dt, dt, y_start, false)
-    _, _, _, _, _, t, y, found = jax.lax.while_loop(cond, body, init)
+    init = (jnp.asarray(0), jnp.zeros_like(dt), 2 * dt, false, dt, dt, y_start, go, false)
+    _, _, _, _, _, t, y, _, found = jax.lax.while_loop(cond, body, init)
     return t, y, found
 
 
@@ -518,8 +524,11 @@ def _initial_guess(model, y0, T_hint, phase_condition, args, solver, max_steps, 
     best = jnp.argmax(jnp.where(in_last, hc, -jnp.inf))
     # Exact crossings from the samples just before them (last, prev: the period; best: y).
     js = jnp.stack([jnp.maximum(last, 0), jnp.maximum(prev, 0), best])
+    go = code == CycleStatus.SUCCESS
     t_ev, y_ev, found = jax.vmap(
-        lambda y, tg: _refine_crossing(model, y, dt, tg, phase_condition, args, solver, max_steps)
+        lambda y, tg: _refine_crossing(
+            model, y, dt, tg, phase_condition, args, solver, max_steps, go
+        )
     )(ys[js], frac[js] * dt)
     t_c = js * dt + jnp.where(found, t_ev, frac[js] * dt)
     period = jnp.where(found[0] & found[1], t_c[0] - t_c[1], period_s)
