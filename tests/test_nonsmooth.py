@@ -261,3 +261,25 @@ def test_straggler_compaction_matches_one_batch(belt, monkeypatch):
     assert np.mean(np.asarray(a.status) == 0) > 0.99
     np.testing.assert_allclose(_wrap(np.asarray(a.phase) - np.asarray(b.phase)), 0.0, atol=1e-9)
     np.testing.assert_allclose(np.asarray(a.t_land), np.asarray(b.t_land), rtol=0, atol=1e-9)
+
+
+def test_output_times_are_saved_in_windows_exactly_as_in_full(monkeypatch):
+    # Each slip segment's solve saves only the output times it can hold (`_output_window`);
+    # saving all of them (clipped into the segment, the earlier form) must give the very same
+    # numbers: saving interpolates, it does not move the steps or the events.
+    from jaxphase._nonsmooth import events
+
+    model = jp.BeltFriction()
+    rng = np.random.default_rng(1)
+    y0 = jnp.asarray(rng.uniform([0.5, -0.5], [1.8, 0.6], (9, 2)))
+    ts = jnp.asarray(np.sort(np.concatenate([rng.uniform(0, 4, 150), np.linspace(1, 1.2, 50)])))
+    assert events._output_window(model, ts) < ts.shape[0]  # the case under test: a real window
+    windowed = jp.hybrid_simulate(model, y0, 4.5, ts=ts)
+    monkeypatch.setattr(events, "_output_window", lambda model, ts: None)
+    full = jp.hybrid_simulate(model, y0, 4.5, ts=ts)
+    assert np.all(np.asarray(full.status) == jp.HybridStatus.OK)
+    assert np.isfinite(np.asarray(full.ys)).all()
+    np.testing.assert_array_equal(np.asarray(windowed.ys), np.asarray(full.ys))
+    np.testing.assert_array_equal(np.asarray(windowed.t), np.asarray(full.t))
+    with pytest.raises(ValueError, match="sorted"):
+        jp.hybrid_simulate(model, y0, 4.5, ts=ts[::-1])

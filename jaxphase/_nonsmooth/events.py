@@ -181,8 +181,15 @@ def _loop_one(
     max_steps,
     max_segments,
     escape_amplitude,
+    window=None,
 ):
-    """Advance one trajectory by at most ``rounds`` segments (stick or slip arcs)."""
+    """Advance one trajectory by at most ``rounds`` segments (stick or slip arcs).
+
+    ``window``: how many consecutive output times ``ts`` a slip segment (at most ``chunk`` long)
+    can hold; each segment's solve then saves only those, from the first ``ts >= t``. ``None``:
+    all of ``ts``. Clipped into the segment, every other output time is still saved (at its
+    start or end), one interpolation each, at every segment: Fig. 9's three trajectories with
+    4001 output times took 25.7 s, against 0.05 s without output times."""
     v, x_rel = model.v, model.x_release
     scale = jnp.sqrt(model.m / model.k)
     chunk = model.period_hint * _SLIP_CHUNK
@@ -203,8 +210,13 @@ def _loop_one(
         # `chunk` otherwise: under vmap every solve runs as long as its slowest member, so one
         # slow slip arc (near the unstable equilibrium) must not hold the batch for max_steps.
         t_slip1 = jnp.where(c.stuck, c.t, jnp.minimum(t1, c.t + chunk))
+        if ts is not None and window is not None:
+            i0 = jnp.clip(jnp.searchsorted(ts, c.t), 0, ts.shape[0] - window).astype(int)
+            ts_w = jax.lax.dynamic_slice(ts, (i0,), (window,))
+        else:
+            i0, ts_w = 0, ts
         te, ye, hit, ok, yss = slip_segment(
-            model, c.y, c.t, t_slip1, c.side, ts=ts, rtol=rtol, atol=atol, max_steps=max_steps
+            model, c.y, c.t, t_slip1, c.side, ts=ts_w, rtol=rtol, atol=atol, max_steps=max_steps
         )
         f_e = model.spring(ye[0])
         lands = hit & (jnp.abs(f_e) < model.mu)
@@ -219,9 +231,10 @@ def _loop_one(
         if ts is not None:
             in_stick = c.stuck & (ts >= c.t) & (ts <= t_stick_end)
             stick_ys = jnp.stack([c.y[0] + v * (ts - c.t), jnp.full_like(ts, v)], axis=1)
-            in_slip = ~c.stuck & (ts >= c.t) & (ts <= te)
             ys = jnp.where(in_stick[:, None], stick_ys, c.ys)
-            ys = jnp.where(in_slip[:, None], yss, ys)
+            in_slip = ~c.stuck & (ts_w >= c.t) & (ts_w <= te)
+            old_w = jax.lax.dynamic_slice(ys, (i0, 0), (ts_w.shape[0], 2))
+            ys = jax.lax.dynamic_update_slice(ys, jnp.where(in_slip[:, None], yss, old_w), (i0, 0))
         else:
             ys = c.ys
 
@@ -289,6 +302,7 @@ def _loop_batch(
     max_steps,
     max_segments,
     escape_amplitude,
+    window=None,
 ):
     fn = lambda c: _loop_one(
         model,
@@ -302,6 +316,7 @@ def _loop_batch(
         max_steps=max_steps,
         max_segments=max_segments,
         escape_amplitude=escape_amplitude,
+        window=window,
     )
     return jax.vmap(fn)(carry)
 
@@ -418,6 +433,8 @@ def hybrid_simulate(
         ts = jnp.asarray(ts, dtype=float)
         if ts.ndim != 1:
             raise ValueError(f"ts must be 1-D, got shape {ts.shape}")
+        if _concrete(ts) and not np.all(np.diff(np.asarray(ts)) >= 0):
+            raise ValueError("ts must be sorted (non-decreasing)")
     batch = y0s.shape[:-1]
     flat = y0s.reshape(-1, 2)
     n = flat.shape[0]
@@ -443,8 +460,27 @@ def hybrid_simulate(
         max_steps=max_steps,
         max_segments=jnp.asarray(max_segments),
         escape_amplitude=jnp.asarray(escape_amplitude, float),
+        window=_output_window(model, ts),
     )
     return jax.tree_util.tree_map(lambda a: a[:n].reshape(*batch, *a.shape[1:]), out)
+
+
+def _output_window(model, ts) -> int | None:
+    """The most output times a slip segment can hold (it is at most ``period_hint *
+    _SLIP_CHUNK`` long): one more than the most ``ts`` in any interval of that length, so that
+    each segment's solve saves only those (`_loop_one`). ``None`` (save all) where ``ts`` or the
+    hint is not concrete, or the window would hold them all anyway."""
+    if ts is None or not _concrete(ts):
+        return None
+    try:
+        chunk = float(model.period_hint) * _SLIP_CHUNK
+    except (TypeError, jax.errors.ConcretizationTypeError):
+        return None
+    t = np.asarray(ts)
+    if t.size == 0 or not np.isfinite(chunk):
+        return None
+    k = int(np.max(np.searchsorted(t, t + chunk, side="right") - np.arange(t.size))) + 1
+    return k if k < t.size else None
 
 
 def _bucket(n: int) -> int:
