@@ -22,9 +22,9 @@ def add_parser(sub):
     p.add_argument(
         "--quick",
         action="store_true",
-        help="small grids and ensembles, for CI (measured on a shared 2-core machine at load ~5: "
-        "351 s with an empty compilation cache, 129 s with a warm one; mostly compilation, "
-        "see benchmarks/results/latency.md)",
+        help="small grids and ensembles, for CI (measured on this project's 2-core machine: "
+        "90 s with an empty compilation cache, 20 s with a warm one; see "
+        "benchmarks/results/latency_figures.md)",
     )
     p.add_argument(
         "--only",
