@@ -478,6 +478,14 @@ def _next_bucket(k: int) -> int:
     return max(64, 1 << math.ceil(math.log2(max(k, 1))))
 
 
+def _straggler_bucket(size: int, stop: float, k: int) -> int:
+    """Lanes of the straggler batch after a main pass of ``size`` lanes that stopped with
+    ``k <= stop * size`` of them running: a function of ``size`` alone, so that every chunk of a
+    map shares one straggler compilation (sized by ``k``, a 300 x 300 map compiled it at 64,
+    128 and 256 lanes, 2.1 s each in a cold process); more only if ``k`` is ever larger."""
+    return max(_next_bucket(int(stop * size)), _next_bucket(k))
+
+
 @exported_jit
 def _classify_rest(model, y, args):
     """For states where a trajectory came to rest: refine the equilibrium (Newton on F = 0) and
@@ -664,11 +672,13 @@ def asymptotic_phase(
         place=place,
     )
     carry = _start(flat, status0, dt0, limit, calib)
+    # The main pass stops once all but 1 % of a large batch is done: the rest go on as stragglers.
+    stop = 0.01 if size >= 1024 else 0.0
     carry = _advance(
         model,
         cycle,
         put_batch(carry, place),
-        stop_fraction=device_array(0.01 if size >= 1024 else 0.0),
+        stop_fraction=device_array(stop),
         **settings,
     )
     keys = ("status", "phase", "error", "tconv", "dist", "est", "eint", "k", "y")
@@ -677,7 +687,7 @@ def asymptotic_phase(
     if idx.size:
         # Stragglers: continue each from where it is (its own time, step size and period
         # count), in a small batch padded with on-cycle lanes that stop after one period.
-        m = _next_bucket(idx.size)
+        m = _straggler_bucket(size, stop, idx.size)
         if place is not None:
             m = place.round_up(m)
         y_fill = np.broadcast_to(np.asarray(cycle.y0), (m - idx.size, model.n))
