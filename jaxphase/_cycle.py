@@ -397,9 +397,9 @@ def _refine_crossing(
 ):
     """``(t, y, found)``: the exact crossing of ``g`` after the sample ``y_start`` (``g < 0``),
     which the samples put in ``(0, dt]`` near ``t_guess``; not tried where ``go`` is False (the
-    samples' own integration failed). Sampled crossings are only good to
-    the sample spacing, which for relaxation cycles is longer than the fast jumps (Van der Pol
-    mu = 30: period guess off by 0.02, outside Newton shooting's basin of ~1 / mu).
+    samples' own integration failed). Sampled crossings are only good to the sample spacing,
+    which for relaxation cycles is longer than the fast jumps (Van der Pol mu = 30: period guess
+    off by 0.02, outside Newton shooting's basin of ~1 / mu).
 
     Safeguarded Newton in time on the flow itself, ``t <- t - g / (dg/dt)``, each iterate a
     short integration from ``y_start``, inside a bracket where ``g`` changes sign (bisection
@@ -506,12 +506,9 @@ def _initial_guess(model, y0, T_hint, phase_condition, args, solver, max_steps, 
 
     W0 = 4 * T_hint
     false = jnp.asarray(False)
-    success = jnp.asarray(CycleStatus.SUCCESS)
-    init = (jnp.asarray(0), y0, transient_periods * T_hint, jnp.zeros((k, model.n)), W0) + (
-        success,
-        false,
-        false,
-    )
+    ys0 = jnp.zeros((k, model.n))
+    code0 = jnp.asarray(CycleStatus.SUCCESS)
+    init = (jnp.asarray(0), y0, transient_periods * T_hint, ys0, W0, code0, false, false)
     _, _, _, ys, W, code, _, _ = jax.lax.while_loop(cond, body, init)
     info = _analyse_window(model, ys, W, phase_condition, args)
     hit, frac, yc, dt = info["hit"], info["frac"], info["yc"], info["dt"]
