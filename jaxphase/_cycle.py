@@ -661,30 +661,16 @@ def _failed_cycle(shapes, z0, code):
     )
 
 
-def _shoot_newton_impl(
-    model,
-    z0,
-    oscillating,
-    phase_condition,
-    args,
-    solver,
-    rtol,
-    atol,
-    num_points,
-    max_steps,
-    newton_tol,
-    guess_code=CycleStatus.SUCCESS,
-    *,
-    tangents: bool = False,
-):
-    """Newton shooting from ``z0 = (y, T)``, then sampling, Floquet multipliers and the iPRC.
-
-    ``tangents=True`` (inside the derivative rule, `_shoot_newton_jvp`) adds the implicit-function
-    correction of ``(y, T)``; the plain primal call skips it (its value is zero)."""
+def _newton(model, z0, phase_condition, args, solver, rtol, atol, max_steps, newton_tol):
+    """Newton shooting from ``z0 = (y, T)``: ``(y, T, closure, converged, code, moving)``, the
+    cycle's phase-zero state and period (the guess's where Newton's iterate is not finite), the
+    closure ``|phi_T(y) - y|`` (`_turns`), whether Newton converged to a finite iterate, its
+    integrations' `CycleStatus`, and whether the field moves at ``y``. Values only: not
+    differentiated (`_shoot_newton_jvp`)."""
     n = model.n
     y_g, T_g = z0[:n], z0[n]
 
-    def residual(z, model, adjoint=dfx.DirectAdjoint()):
+    def residual(z, model):
         y, T = z[:n], z[n]
         # Non-finite or non-positive iterates are not integrated (a NaN state inside an
         # implicit solver's linear solve raises; a negative T integrates a contracting cycle
@@ -699,7 +685,7 @@ def _shoot_newton_impl(
             rtol,
             atol,
             max_steps,
-            adjoint,
+            dfx.DirectAdjoint(),
         )
         r = jnp.concatenate([yT - y, phase_condition.g(model, y, args)[None]]) / floor
         return jnp.where(bad, jnp.nan, r), res
@@ -729,20 +715,9 @@ def _shoot_newton_impl(
     )
     newton_ok = sol.result == optx.RESULTS.successful
     newton_code = _solve_code(sol.aux)
-    # The derivative of (y, T) with respect to the parameters by the implicit function theorem,
-    # as one Newton correction with a frozen Jacobian, z* - J^-1 (r(z*, p) - r(z*, p0)): zero in
-    # value, -J^-1 dr/dp in derivative (forward mode: see `_shoot_newton`'s derivative rule).
-    # Not optimistix's implicit adjoint: reverse mode through it transposes DirectAdjoint's
-    # forward-mode solve, which is wrong for parameters of the vector field in diffrax 0.7.2
-    # (Stuart-Landau, d period / d c: 3.71745 against the exact 3.71786; tests/test_cycle.py).
+    # Not differentiated: the derivative rule (`_shoot_newton_jvp`) moves (y, T) by the
+    # implicit function theorem (`_cycle_from`).
     z_n = jax.lax.stop_gradient(sol.value)
-    if tangents:
-        safe = jnp.all(jnp.isfinite(z_n)) & (z_n[n] > 0)
-        safe_z = jnp.where(safe, z_n, jax.lax.stop_gradient(z0))
-        jac = jax.jacfwd(lambda z: residual(z, model_nd, dfx.ForwardMode())[0])(safe_z)
-        r_p = residual(safe_z, model, dfx.ForwardMode())[0]
-        dz = jnp.linalg.solve(jac, r_p - jax.lax.stop_gradient(r_p))
-        z_n = z_n - jnp.where(jnp.all(jnp.isfinite(jax.lax.stop_gradient(dz))), dz, 0.0)
     y_n, T_n = z_n[:n], z_n[n]
     finite = jnp.all(jnp.isfinite(sol.value)) & (T_n > 0)
     # Every later solve starts from finite values (the guess where Newton failed), so that a
@@ -755,40 +730,68 @@ def _shoot_newton_impl(
     f0 = model.vector_field(0.0, y_star, args)
     moving = jnp.linalg.norm(f0) > 1e-8 * (1 + jnp.linalg.norm(y_star))
 
-    omega = TWO_PI / T
-    theta = jnp.arange(num_points) * (TWO_PI / num_points)
-    states, monodromy, div_integral, sample_code = _variational(
-        model, y_star, T, theta / omega, args, solver, rtol, atol, max_steps
+    return y_star, T, closure, newton_ok & finite, newton_code, moving
+
+
+def _cycle_from(
+    model,
+    z0,
+    oscillating,
+    phase_condition,
+    args,
+    solver,
+    rtol,
+    atol,
+    num_points,
+    max_steps,
+    newton_tol,
+    guess_code,
+    found,
+    *,
+    ift: bool = False,
+):
+    """The `LimitCycle` through Newton's result ``found`` (`_newton`): samples, monodromy,
+    Floquet multipliers, iPRC and status.
+
+    ``ift=True`` (inside the derivative rule) first moves ``(y, T)`` by the implicit function
+    theorem, one Newton step with a frozen Jacobian, ``z - J^-1 (r(z, p) - r(z, p0))`` at the
+    converged ``z``: zero in value, ``-J^-1 dr/dp`` in derivative (forward mode). Not
+    optimistix's implicit adjoint: reverse mode through it transposes DirectAdjoint's
+    forward-mode solve, which is wrong for parameters of the vector field in diffrax 0.7.2
+    (Stuart-Landau, d period / d c: 3.71745 against the exact 3.71786; tests/test_cycle.py)."""
+    n = model.n
+    y_star, T, closure, converged, newton_code, moving = found
+    if ift:
+        z_c = jax.lax.stop_gradient(jnp.concatenate([y_star, T[None]]))
+
+        def residual(z, model, phase_condition, args):
+            yT, _ = _flow(
+                model, z[:n], z[n], args, solver, rtol, atol, max_steps, dfx.ForwardMode()
+            )
+            return jnp.concatenate([yT - z[:n], phase_condition.g(model, z[:n], args)[None]])
+
+        # J multiplies a zero in value: its own derivative is never needed.
+        frozen = _nograd((model, phase_condition, args))
+        jac = jax.jacfwd(lambda z: residual(z, *frozen))(z_c)
+        r_p = residual(z_c, model, phase_condition, args)
+        dz = jnp.linalg.solve(jac, r_p - jax.lax.stop_gradient(r_p))
+        z = z_c - jnp.where(jnp.all(jnp.isfinite(jax.lax.stop_gradient(dz))), dz, 0.0)
+        y_star, T = z[:n], z[n]
+    states, velocities, monodromy, div_integral, sample_code, Z, norm_err = _sample_cycle(
+        model, y_star, T, args, solver, rtol, atol, num_points, max_steps
     )
-    velocities = jax.vmap(lambda y: model.vector_field(0.0, y, args))(states)
     mon = jax.lax.stop_gradient(monodromy)
     mults, logs, resolved = _floquet(
         jnp.where(jnp.isfinite(mon), mon, 0.0), jax.lax.stop_gradient(div_integral), rtol
     )
     stable = jnp.max(jnp.where(jnp.arange(n) == 0, 0.0, jnp.abs(mults))) < 1.0 - 1e-10
 
-    from ._prc.adjoint import adjoint_prc_samples
-
-    Z, norm_err = adjoint_prc_samples(
-        model,
-        monodromy,
-        T,
-        states,
-        velocities,
-        args=args,
-        solver=solver,
-        rtol=rtol,
-        atol=atol,
-        max_steps=max_steps,
-        adjoint=dfx.ForwardMode(),
-    )
-
     # A converged Newton iterate must also close the orbit: a tiny step can stall far from a
     # periodic orbit. The bound is loose (shooting closes to ~rtol x the orbit's size).
     size = jnp.max(jnp.ptp(states, axis=0))
     closed = jnp.isfinite(closure) & (closure <= 1e-6 * (1 + size))
     newton_fail = jnp.where(
-        newton_ok & finite & closed & jnp.all(jnp.isfinite(monodromy)),
+        converged & closed & jnp.all(jnp.isfinite(monodromy)),
         CycleStatus.SUCCESS,
         jnp.where(newton_code != CycleStatus.SUCCESS, newton_code, CycleStatus.NEWTON_FAILED),
     )
@@ -812,6 +815,43 @@ def _shoot_newton_impl(
     )
 
 
+def _shoot_newton_impl(
+    model,
+    z0,
+    oscillating,
+    phase_condition,
+    args,
+    solver,
+    rtol,
+    atol,
+    num_points,
+    max_steps,
+    newton_tol,
+    guess_code=CycleStatus.SUCCESS,
+):
+    """Newton shooting from ``z0 = (y, T)`` (`_newton`), then sampling, Floquet multipliers and
+    the iPRC (`_cycle_from`).
+
+    Its derivative is `_shoot_newton_jvp`'s (the implicit function theorem at the converged
+    ``(y, T)``), not autodiff through Newton's iterations."""
+    found = _newton_jit(model, z0, phase_condition, args, solver, rtol, atol, max_steps, newton_tol)
+    return _cycle_from(
+        model,
+        z0,
+        oscillating,
+        phase_condition,
+        args,
+        solver,
+        rtol,
+        atol,
+        num_points,
+        max_steps,
+        newton_tol,
+        guess_code,
+        found,
+    )
+
+
 def _is_none(x):
     return x is None
 
@@ -822,11 +862,40 @@ def _controlled_norm(error):
     return optx.rms_norm(error[:2])
 
 
+def _sample_cycle(model, y_star, T, args, solver, rtol, atol, num_points, max_steps):
+    """``(states, velocities, monodromy, div_integral, code, Z, norm_err)`` of the cycle through
+    ``y_star`` of period ``T``: the samples at ``num_points`` uniform phases (phase zero at
+    ``y_star``), the monodromy and divergence integral (`_variational`), and the iPRC (adjoint).
+    Shared by the shooting and its derivative rule, which differentiates it."""
+    from ._prc.adjoint import adjoint_prc_samples
+
+    omega = TWO_PI / T
+    theta = jnp.arange(num_points) * (TWO_PI / num_points)
+    states, monodromy, div_integral, code = _variational(
+        model, y_star, T, theta / omega, args, solver, rtol, atol, max_steps
+    )
+    velocities = jax.vmap(lambda y: model.vector_field(0.0, y, args))(states)
+    Z, norm_err = adjoint_prc_samples(
+        model,
+        monodromy,
+        T,
+        states,
+        velocities,
+        args=args,
+        solver=solver,
+        rtol=rtol,
+        atol=atol,
+        max_steps=max_steps,
+        adjoint=dfx.ForwardMode(),
+    )
+    return states, velocities, monodromy, div_integral, code, Z, norm_err
+
+
 # Stored as well (jaxphase/_aot.py): inside a surrounding trace (the caller's jit, the branch
 # of `_shoot`'s cond) the primal shooting is then a call to the stored program, not traced again.
-_shoot_newton = eqx.filter_custom_jvp(
-    exported_jit(no_host_checks(_shoot_newton_impl), "cycle.shoot_newton")
-)
+_newton_jit = exported_jit(no_host_checks(_newton), "cycle.newton")
+_shoot_newton_jit = exported_jit(no_host_checks(_shoot_newton_impl), "cycle.shoot_newton")
+_shoot_newton = eqx.filter_custom_jvp(_shoot_newton_jit)
 
 
 @_shoot_newton.def_jvp
@@ -834,21 +903,27 @@ _shoot_newton = eqx.filter_custom_jvp(
 def _shoot_newton_jvp(primals, tangents):
     """The cycle's derivative as an explicit Jacobian with respect to the differentiated inputs
     (the model's, the phase condition's and args' parameters: a handful), by forward mode
-    through the shooting's own solves (ForwardMode, and the implicit-function correction of
-    ``(y, T)``), then applied to the tangent. The tangent is then linear in the inputs' tangent
-    through a plain matrix product, so reverse mode transposes it without differentiating any
-    solve backward, and a forward pass gives every sample's derivative at once: per-state
-    parameter derivatives of many phases share one cycle tangent instead of one reverse pass
-    through the cycle each (benchmarks/bench_phase_gradient.py)."""
+    through the sampling's own solves (ForwardMode) and the implicit-function correction of
+    ``(y, T)`` (`_cycle_from`), then applied to the tangent. The tangent is then linear in
+    the inputs' tangent through a plain matrix product, so reverse mode transposes it without
+    differentiating any solve backward, and a forward pass gives every sample's derivative at
+    once: per-state parameter derivatives of many phases share one cycle tangent instead of one
+    reverse pass through the cycle each (benchmarks/bench_phase_gradient.py).
+
+    Newton's solve is the primal kernel's (`_newton_jit`, the same traced or stored program as
+    without derivatives: not traced again); the samples are computed once, with their
+    tangents."""
     flat_p = jax.tree_util.tree_leaves(primals, is_leaf=_is_none)
     flat_t = jax.tree_util.tree_leaves(tangents, is_leaf=_is_none)
     if len(flat_t) != len(flat_p):  # equinox passes one tangent (or None) per primal leaf
         raise AssertionError(f"{len(flat_t)} tangents for {len(flat_p)} inputs")
     idx = tuple(i for i, t in enumerate(flat_t) if t is not None)
     if not idx:
-        return _shoot_newton_impl(*primals), None
+        return _shoot_newton_jit(*primals), None
+    model, z0, _, phase_condition, args, solver, rtol, atol, _, max_steps, newton_tol = primals[:11]
+    found = _newton_jit(model, z0, phase_condition, args, solver, rtol, atol, max_steps, newton_tol)
     t_vec = jnp.concatenate([jnp.ravel(flat_t[i]).astype(float) for i in idx])
-    jac, cycle = _jacobian_jit(primals, idx)
+    jac, cycle = _jacobian_jit(primals, idx, found)
     t_real = iter([j @ t_vec for j in jac])
     t_out = jax.tree_util.tree_map(lambda x: next(t_real) if _real(x) else None, cycle)
     return cycle, t_out
@@ -858,9 +933,10 @@ def _real(x):
     return eqx.is_array(x) and jnp.issubdtype(x.dtype, jnp.floating)
 
 
-def _cycle_jacobian(primals, idx):
-    """``(jacobian, cycle)``: the forward-mode Jacobian of the cycle's real outputs with respect
-    to the primal leaves ``idx`` (raveled and concatenated), and the cycle."""
+def _cycle_jacobian(primals, idx, found):
+    """``(jacobian, cycle)``: the forward-mode Jacobian of the cycle's real outputs (in the order
+    of its leaves) with respect to the primal leaves ``idx`` (raveled and concatenated), and the
+    cycle, from Newton's result ``found``."""
     flat_p, treedef = jax.tree_util.tree_flatten(primals, is_leaf=_is_none)
     shapes = [(jnp.shape(flat_p[i]), jnp.result_type(flat_p[i])) for i in idx]
     p0 = jnp.concatenate([jnp.ravel(flat_p[i]).astype(float) for i in idx])
@@ -874,14 +950,14 @@ def _cycle_jacobian(primals, idx):
         return jax.tree_util.tree_unflatten(treedef, leaves)
 
     def outputs(p):
-        cycle = _shoot_newton_impl(*rebuild(p), tangents=True)
+        cycle = _cycle_from(*rebuild(p), found, ift=True)
         return [x for x in jax.tree_util.tree_leaves(cycle) if _real(x)], cycle
 
     return jax.jacfwd(outputs, has_aux=True)(p0)
 
 
 # Stored (jaxphase/_aot.py): the rule is traced inside the caller's jit/grad, where this Jacobian
-# (a forward-mode pass through every solve of the shooting) was most of the tracing.
+# (a forward-mode pass through the sampling solves) was most of the tracing.
 _jacobian_jit = exported_jit(no_host_checks(_cycle_jacobian), "cycle.shoot_jacobian")
 
 
