@@ -73,7 +73,8 @@ def test_floquet_and_monodromy(belt):
     model, cyc = belt
     mults = np.asarray(cyc.floquet_multipliers)
     assert abs(mults[0] - 1) < 1e-9 and abs(mults[1]) < 1e-9
-    # Two independent constructions: event-time IFT gradient vs saltation-matrix product.
+    # Two compositions of the arcs' flow Jacobians: event-time IFT gradient vs saltation-matrix
+    # product (the flow Jacobians themselves are checked by finite differences below).
     np.testing.assert_allclose(cyc.monodromy, cyc.monodromy_saltation, atol=1e-6 * 760)
     f0 = model.filippov_field(cyc.y0)
     np.testing.assert_allclose(cyc.monodromy @ f0, f0, atol=1e-9 * np.linalg.norm(f0))

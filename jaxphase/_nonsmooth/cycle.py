@@ -57,7 +57,9 @@ class HybridCycle(eqx.Module):
         floquet_multipliers: ``(1, 0)``: the stick segment contracts the velocity exactly.
         monodromy: from the event-time (IFT) derivatives, ``-F(y*) grad t_release(y*)^T`` at the
             max-x point ``y*``; ``monodromy_saltation``: the product of slip-flow Jacobians and
-            saltation matrices at the same point (an independent computation).
+            saltation matrices at the same point (the same arc Jacobians, from one variational
+            solve per arc, composed the other way; both are checked against finite differences
+            of the event-driven flow in tests/test_nonsmooth.py).
         stick_fraction: the fraction of the period spent stuck on the belt (exact).
         t_land, t_release: cycle times (from phase zero) of the landing on and release from the
             belt; ``x_land``, ``x_release`` the positions.
@@ -182,6 +184,66 @@ def _arc_flow(model, y, side, dur, max_steps, adjoint=None):
     return sol.ys[-1]
 
 
+def _arc_variational(model, y, side, dur, max_steps):
+    """``(y_end, Phi)``: the slip flow over ``[0, dur]`` from ``y`` and its Jacobian
+    ``d y_end / d y``, from the variational equation ``Phi' = J Phi`` integrated beside the state
+    (one solve; the step control sees both). Reverse-differentiable (checkpointed adjoint)."""
+
+    def vf(t, u, s):
+        yy, phi = u
+        f = lambda z: model.slip_field(z, s)
+        return f(yy), jax.jacfwd(f)(yy) @ phi
+
+    sol = dfx.diffeqsolve(
+        dfx.ODETerm(vf),
+        dfx.Dopri8(),
+        0.0,
+        dur,
+        None,
+        (y, jnp.eye(2, dtype=y.dtype)),
+        args=side,
+        stepsize_controller=dfx.PIDController(rtol=1e-12, atol=1e-12),
+        max_steps=max_steps,
+        throw=False,
+    )
+    return sol.ys[0][-1], sol.ys[1][-1]
+
+
+def _pieces(model, y_rel, t_max, sides, durs, n_arcs, max_steps):
+    """Walk the cycle from the release point ``y_rel`` in ``_MAX_ARCS + 1`` pieces: release to
+    the maximum of ``x`` (``t_max`` into the first arc), the rest of the first arc, then the
+    other arcs; one variational solve per piece (`_arc_variational`).
+
+    Returns ``t_slip`` (the slip time, each event time corrected to first order by the implicit
+    function theorem, `ift_event_correction`: differentiable), ``x_land``, and per piece its end
+    state (velocity set to the belt's at an event), its
+    flow Jacobian, the slip field just before its end, and whether it is active."""
+    v = model.v
+    p_sides = jnp.concatenate([sides[:1], sides])
+    p_durs = jnp.concatenate([t_max[None], durs.at[0].add(-t_max)])
+    idx = jnp.arange(_MAX_ARCS + 1)
+
+    def step(carry, inp):
+        y, t_acc = carry
+        side, dur, i = inp
+        active = i < n_arcs + 1
+        ye, phi = _arc_variational(model, y, side, jnp.where(active, dur, 0.0), max_steps)
+        f = model.slip_field(ye, side)
+        event = active & (i > 0)  # every piece but the first ends on the belt's velocity
+        g = jnp.where(event, side * (ye[1] - v), 0.0)
+        dg = jnp.where(event, side * f[1], 1.0)
+        dt = ift_event_correction(g, dg)
+        y_next = jnp.where(event, (ye + f * dt).at[1].set(v), ye)
+        t_next = t_acc + jnp.where(active, dur, 0.0) + jnp.where(event, dt, 0.0)
+        y_end = jnp.where(event, ye.at[1].set(v), ye)
+        return (jnp.where(active, y_next, y), t_next), (y_end, phi, f, active)
+
+    (y_land, t_slip), (ends, jacs, fields, active) = jax.lax.scan(
+        step, (y_rel, jnp.zeros(())), (p_sides, p_durs, idx)
+    )
+    return t_slip, y_land[0], ends, jacs, fields, active
+
+
 def _chain(model, y_start, sides, durs, n_arcs, max_steps, adjoint=None):
     """Total slip time and landing position from ``y_start``, differentiable in the model's
     parameters and in ``y_start``: each arc end is corrected to first order by the implicit
@@ -220,11 +282,6 @@ def hybrid_period(
     y_rel = jnp.stack([model.x_release, model.v])
     sides, durs, n, _ = _discover(model, y_rel, -1.0, 0.0, rtol, atol, max_steps)
     t_slip, x_land = _chain(model, y_rel, sides, durs, n, max_steps)
-    return t_slip + (model.x_release - x_land) / model.v
-
-
-def _time_to_release(model, y, sides, durs, n, max_steps, adjoint=None):
-    t_slip, x_land = _chain(model, y, sides, durs, n, max_steps, adjoint)
     return t_slip + (model.x_release - x_land) / model.v
 
 
@@ -285,15 +342,17 @@ def _build(model, phase_shift, num_points, rtol, atol, max_steps):
     v = model.v
     y_rel = jnp.stack([model.x_release, v])
     sides, durs, n, landed = _discover(model, y_rel, -1.0, 0.0, rtol, atol, max_steps)
-    t_slip, x_land = _chain(model, y_rel, sides, durs, n, max_steps)
-    t_stick = (model.x_release - x_land) / v
-    T = t_slip + t_stick
-    omega = TWO_PI / T
 
     # Phase zero (default): the maximum of x, in the first arc after release.
     t_max, y_max = _first_zero_of_velocity(model, y_rel, rtol, atol, max_steps)
     t_max = jnp.where(t_max < durs[0], t_max, 0.0)
     y_max = jnp.where(t_max > 0, y_max, y_rel)
+    t_slip, x_land, ends, jacs, fields, active = _pieces(
+        model, y_rel, t_max, sides, durs, n, max_steps
+    )
+    t_stick = (model.x_release - x_land) / v
+    T = t_slip + t_stick
+    omega = TWO_PI / T
     s0 = t_max + phase_shift / omega  # cycle time (from release) of phase zero
 
     # Samples at uniform phase, from an event-driven run started at the release point.
@@ -304,43 +363,52 @@ def _build(model, phase_shift, num_points, rtol, atol, max_steps):
     velocities = jax.vmap(model.filippov_field)(states)
     y0 = states[0]
 
-    # Monodromy at the max-x point: (a) IFT event-time derivatives, (b) saltation product.
-    durs_m = durs.at[0].add(-t_max)
-    grad_tr = jax.jacfwd(
-        lambda y: _time_to_release(model, y, sides, durs_m, n, max_steps, dfx.ForwardMode())
-    )(y_max)
-    f_max = model.slip_field(y_max, -1.0)
-    mono = -jnp.outer(f_max, grad_tr)
-
-    def arc_jac(y, side, dur):
-        fwd = dfx.ForwardMode()
-        return jax.jacfwd(lambda yy: _arc_flow(model, yy, side, dur, max_steps, fwd))(y)
-
+    # Monodromy at the max-x point, from the pieces' flow Jacobians composed two ways.
     e_u = jnp.array([0.0, 1.0])
-    idx = jnp.arange(_MAX_ARCS)
+    stick_f = jnp.stack([v, 0.0])
 
     def event_saltation(ye, side, i):
-        # Landing (last arc): slip -> stick field (v, 0); otherwise a crossing to the other side.
+        # At the end of arc i: the landing (the last arc), slip -> stick field (v, 0);
+        # otherwise a crossing to the other side.
         f_minus = model.slip_field(ye, side)
-        f_plus = jnp.where(i == n - 1, jnp.stack([v, 0.0]), model.slip_field(ye, -side))
+        f_plus = jnp.where(i == n - 1, stick_f, model.slip_field(ye, -side))
         return saltation_matrix(f_minus, f_plus, e_u)
 
-    # (b): walk the arcs from y_max, composing flow Jacobians and saltation matrices.
-    def salt_step(carry, inp):
-        m_b, y = carry
-        side, dur, i = inp
-        active = i < n
-        dur = jnp.where(active, dur, 0.0)
-        jac = arc_jac(y, side, dur)
-        ye = _arc_flow(model, y, side, dur, max_steps).at[1].set(v)
-        m_new = event_saltation(ye, side, i) @ jac @ m_b
-        return (jnp.where(active, m_new, m_b), jnp.where(active, ye, y)), None
+    def compose(carry, inp):
+        # (a) the gradient of the time to release by the IFT at each event, (b) the product of
+        # flow Jacobians and saltation matrices, both from y_max (pieces 1..n).
+        d, grad_t, m_b = carry
+        ye, jac, f, on, side, i = inp
+        d_e = jac @ d
+        dt = -d_e[1] / f[1]
+        d_new = (d_e + jnp.outer(f, dt)).at[1].set(0.0)
+        m_new = event_saltation(ye, side, i - 1) @ jac @ m_b  # piece i ends arc i - 1
+        keep = on & (i > 0)
+        return (
+            jnp.where(keep, d_new, d),
+            jnp.where(keep, grad_t + dt, grad_t),
+            jnp.where(keep, m_new, m_b),
+        ), None
 
-    (m_b, _), _ = jax.lax.scan(salt_step, (jnp.eye(2), y_max), (sides, durs_m, idx))
-    # Release: stick field (v, 0) -> slip, on h = x - x_release.
+    (d, grad_t, m_b), _ = jax.lax.scan(
+        compose,
+        (jnp.eye(2), jnp.zeros(2), jnp.eye(2)),
+        (
+            ends,
+            jacs,
+            fields,
+            active,
+            jnp.concatenate([sides[:1], sides]),
+            jnp.arange(_MAX_ARCS + 1),
+        ),
+    )
+    grad_tr = grad_t - d[0] / v
+    f_max = model.slip_field(y_max, -1.0)
+    mono = -jnp.outer(f_max, grad_tr)
+    # Release: stick field (v, 0) -> slip, on h = x - x_release; then release -> max (piece 0).
     f_slip_rel = model.slip_field(y_rel, -1.0)
-    salt_rel = saltation_matrix(jnp.stack([v, 0.0]), f_slip_rel, jnp.array([1.0, 0.0]))
-    m_b = arc_jac(y_rel, -1.0, t_max) @ salt_rel @ m_b
+    salt_rel = saltation_matrix(stick_f, f_slip_rel, jnp.array([1.0, 0.0]))
+    m_b = jacs[0] @ salt_rel @ m_b
 
     mults = jnp.linalg.eigvals(jax.lax.stop_gradient(mono))
     mults = mults[jnp.argsort(-jnp.abs(mults))]
@@ -350,13 +418,8 @@ def _build(model, phase_shift, num_points, rtol, atol, max_steps):
     z_stick = jnp.stack([omega / v, 0.0])
     starts = jnp.concatenate([jnp.zeros(1), jnp.cumsum(durs)[:-1]])
 
-    def end_step(y, inp):
-        side, dur, i = inp
-        active = i < n
-        ye = _arc_flow(model, y, side, jnp.where(active, dur, 0.0), max_steps).at[1].set(v)
-        return jnp.where(active, ye, y), ye
-
-    _, y_ends = jax.lax.scan(end_step, y_rel, (sides, durs, idx))
+    y_ends = ends[1:]  # the arc ends (velocity on the belt's)
+    idx = jnp.arange(_MAX_ARCS)
 
     # Backward from the landing, Z(land-) = S_land^T Z_stick; at a crossing Z- = S^T Z+.
     def adj_step(carry, inp):
