@@ -676,6 +676,9 @@ def _newton(model, z0, phase_condition, args, solver, rtol, atol, max_steps, new
         # implicit solver's linear solve raises; a negative T integrates a contracting cycle
         # backward, where it blows up): the residual is NaN and Newton reports failure.
         bad = ~(jnp.all(jnp.isfinite(z)) & (T > 0))
+        # Newton's Jacobian is forward mode (optimistix linearizes the residual): ForwardMode,
+        # not DirectAdjoint, whose reverse-capable bounded loop made this kernel's compile
+        # 0.4 s longer for the same numbers (bit for bit on Van der Pol).
         yT, res = _flow(
             model,
             jnp.where(bad, y_g, y),
@@ -685,7 +688,7 @@ def _newton(model, z0, phase_condition, args, solver, rtol, atol, max_steps, new
             rtol,
             atol,
             max_steps,
-            dfx.DirectAdjoint(),
+            dfx.ForwardMode(),
         )
         r = jnp.concatenate([yT - y, phase_condition.g(model, y, args)[None]]) / floor
         return jnp.where(bad, jnp.nan, r), res
