@@ -166,8 +166,11 @@ class LimitCycle(eqx.Module):
         solution before renormalisation misses ``Z . F = omega`` by more than that). That is a
         relaxation cycle whose jumps the uniform phase samples do not resolve (Van der Pol at
         mu = 100: 1.3e7; mu = 10: 9.5e-7) or a stiff smoothed switch (the belt's smoothed mode
-        at eps <= 3e-4). `phase_response` then computes the PRC with its own adaptive solve
-        and per-phase statuses. The asymptotic phase does not depend on it.
+        at eps <= 3e-4). The asymptotic phase does not depend on it. For the PRC of such a
+        cycle use ``phase_response(model, cycle, method=AutodiffPRC())`` (a monodromy from each
+        phase, no interpolant; Van der Pol at mu = 100 agrees with finite differences of the
+        asymptotic phase to 1e-5 rad per unit state, max |Z| 5.8): the default `AdjointPRC`
+        rides on the same samples and reports every phase NOT_NORMALISED (NaN).
         """
         bad = self.normalisation_error > PRC_NORM_TOL
         if on_host(theta, self.Z, bad):

@@ -291,7 +291,7 @@ def test_prc_is_nan_where_the_samples_are_not_a_prc(vdp):
 
 
 @pytest.mark.slow  # ~1 min: the stiff fallback's first compile
-def test_relaxation_cycle_prc_not_served_but_phase_right():
+def test_relaxation_cycle_prc_not_served_but_phase_right_and_autodiff_prc_right():
     # Van der Pol mu = 100: 8192 uniform phase samples do not resolve the jumps, and the cycle's
     # adjoint samples miss the normalisation by 1e7. prc() is NaN; asymptotic_phase, which
     # does not need them, stays right (on-cycle points: their own phase, to its error bound).
@@ -304,3 +304,20 @@ def test_relaxation_cycle_prc_not_served_but_phase_right():
     assert np.all(np.asarray(res.status) == jp.PhaseStatus.CONVERGED)
     d = (np.asarray(res.phase) - th + np.pi) % (2 * np.pi) - np.pi
     assert np.all(np.abs(d) <= np.asarray(res.error))
+
+    # The default AdjointPRC rides on the same samples: every phase NOT_NORMALISED (NaN), never
+    # a wrong Z. AutodiffPRC (a monodromy from each phase, no interpolant) is a PRC, checked
+    # against central differences of the exact asymptotic phase after kicks of +-1e-5: their
+    # noise is ~phase_tol / 1e-5 = 1e-4 rad per unit state (measured: 8e-6), max |Z| = 5.8.
+    adj = jp.phase_response(m, cycle, num_points=64)
+    assert np.all(np.asarray(adj.status) == jp.PRCStatus.NOT_NORMALISED)
+    assert np.all(np.isnan(np.asarray(adj.Z)))
+    prc = jp.phase_response(m, cycle, num_points=256, method=jp.AutodiffPRC())
+    assert np.all(np.asarray(prc.status) == jp.PRCStatus.SUCCESS)
+    Z = np.asarray(prc.evaluate(th))
+    for i in range(2):
+        r = jp.finite_phase_response(m, cycle, jp.Kick(i), np.array([-1e-5, 1e-5]), theta=th)
+        ok = np.all(np.asarray(r.status) == 0, axis=1)
+        assert ok.sum() >= 6  # (the kicks at the jumps' phases may not converge: a status)
+        fd = (np.asarray(r.shift)[:, 1] - np.asarray(r.shift)[:, 0]) / 2e-5
+        np.testing.assert_allclose(Z[ok, i], fd[ok], rtol=0, atol=2e-4)
