@@ -26,7 +26,9 @@ Under a transformation the stored program stands in only where it is exact: insi
 compilation inlines; under ``vmap`` the Python function itself is batched
 (``jax.custom_batching.custom_vmap``). A first derivative (``grad``, ``jvp``, ``jacrev``,
 ``jacfwd``, also of a jitted caller) uses two more stored programs, the kernel's JVP and VJP,
-exported at the first derivative next to the kernel (``<key>.jvp.jxp``, ``<key>.vjp.jxp``):
+exported at the first derivative next to the kernel (``<key>.<inputs>.jvp.jxp``,
+``<key>.<inputs>.vjp.jxp``, for the set of inputs that have a tangent; the others, as a
+cycle's first guess, are constants of the programs):
 the JVP is a linear map whose transpose is the VJP (``lax.custom_linear_solve`` carries such a
 pair), so reverse mode runs the stored VJP instead of tracing and transposing the kernel's
 Python function again in every process (the adjoint PRC's reverse pass was 2.5 s of each
@@ -58,6 +60,7 @@ import equinox as eqx
 import jax
 import numpy as np
 from jax.custom_batching import custom_vmap
+from jax.custom_derivatives import SymbolicZero
 
 _SAFE_PACKAGES = (
     "jaxphase",
@@ -261,7 +264,9 @@ def _runner(exported, skeleton_bytes, flat, path=None):
     skeleton = pickle.loads(skeleton_bytes)
     sk_leaves, sk_def = jax.tree_util.tree_flatten(skeleton)
     eager = jax.jit(exported.call)
-    lin = []  # the derivative programs, loaded or exported at the first derivative
+    # The derivative programs, loaded or exported at the first derivative, per set of inputs
+    # that have a tangent.
+    lin = {}
 
     stored = _batchable(exported, flat)
 
@@ -269,14 +274,20 @@ def _runner(exported, skeleton_bytes, flat, path=None):
     def traced(*arrays):
         return stored(*arrays)
 
-    @traced.defjvp
     def _jvp(primals, tangents):
+        # Symbolic zeros: the inputs that are not differentiated (a cycle's first guess, a
+        # model's fixed parameters) stay out of the derivative programs. Differentiating
+        # them too was measured: the shooting's stored derivative carried four tangents through
+        # every sampling solve where one was needed (2.3 s more XLA in a cold gradient query).
+        used = tuple(i for i, t in enumerate(tangents) if not isinstance(t, SymbolicZero))
         if path is not None and _first_order(primals):
-            if not lin:
-                lin.append(_derivatives(flat, primals, path))
-            if lin[0] is not None:
-                return _stored_tangents(lin[0], primals, tangents)
-        return jax.jvp(flat, primals, tangents)
+            if used not in lin:
+                lin[used] = _derivatives(flat, primals, path, used)
+            if lin[used] is not None:
+                return _stored_tangents(lin[used], primals, tangents)
+        return jax.jvp(flat, primals, tuple(_instantiate(t) for t in tangents))
+
+    traced.defjvp(_jvp, symbolic_zeros=True)
 
     def run(arrays):
         if any(isinstance(x, jax.core.Tracer) for x in arrays):
@@ -307,24 +318,27 @@ def _real_dtype(x):
     return jax.numpy.finfo(x.dtype).dtype
 
 
-def _derivatives(flat, primals, path):
-    """The stored derivative programs of ``flat`` at these primal shapes, or ``None`` where
+def _derivatives(flat, primals, path, used):
+    """The stored derivative programs of ``flat`` at these primal shapes, with respect to the
+    inputs ``used`` (those with a tangent; the others enter as constants), or ``None`` where
     there is nothing to gain or it cannot be done (no float or complex input or output, mixed
     precisions, export failed): the caller then differentiates ``flat`` itself.
 
-    - ``fwd(*primals) -> [*outputs, *residuals]`` and ``bwd(*residuals, *c)``, the inexact
-      inputs' cotangents for cotangents ``c`` of the inexact outputs: ``jax.vjp`` of ``flat``
-      split at its residuals, as JAX's own reverse mode splits it (the forward pass runs once);
-      stored together in ``<key>.vjp.jxp``;
-    - ``jvp(*primals, *t)``, the inexact outputs' tangents for tangents ``t`` of the inexact
-      inputs (``<key>.jvp.jxp``), or, for a kernel with no forward mode, a stand-in that raises
-      if it is ever run.
+    - ``fwd(*primals) -> [*outputs, *residuals]`` and ``bwd(*residuals, *c)``, the
+      differentiated inexact inputs' cotangents for cotangents ``c`` of the inexact outputs:
+      ``jax.vjp`` of ``flat`` split at its residuals, as JAX's own reverse mode splits it (the
+      forward pass runs once); stored together in ``<key>.<inputs>.vjp.jxp``, ``<inputs>`` a
+      hash of the differentiated inputs' positions;
+    - ``jvp(*primals, *t)``, the inexact outputs' tangents for tangents ``t`` of those inputs
+      (``<key>.<inputs>.jvp.jxp``), or, for a kernel with no forward mode, a stand-in that
+      raises if it is ever run.
 
     Integer and boolean inputs and outputs have no tangent."""
     avals = [jax.ShapeDtypeStruct(x.shape, x.dtype, weak_type=_weak(x)) for x in primals]
     outs = jax.eval_shape(flat, *avals)
-    din = [i for i, x in enumerate(avals) if _inexact(x)]
     dout = [i for i, x in enumerate(outs) if _inexact(x)]
+    live = _live_inputs(flat, avals, [i in set(dout) for i in range(len(outs))])
+    din = [i for i in used if _inexact(avals[i]) and live[i]]
     reals = {_real_dtype(avals[i]) for i in din} | {_real_dtype(outs[i]) for i in dout}
     if not din or not dout or len(reals) > 1:
         return None  # (mixed precisions would not share one flat vector)
@@ -336,15 +350,26 @@ def _derivatives(flat, primals, path):
             for i, x in enumerate(like)
         ]
 
+    def of_din(ps):
+        """``flat`` as a function of the differentiated inputs, the others fixed at ``ps``."""
+
+        def f(*d):
+            args = list(ps)
+            for i, x in zip(din, d):
+                args[i] = x
+            return flat(*args)
+
+        return f
+
     def jvp_flat(*args):
         ps, ts = args[: len(avals)], args[len(avals) :]
-        _, t_out = jax.jvp(flat, list(ps), full(ts, din, avals))
+        _, t_out = jax.jvp(of_din(ps), [ps[i] for i in din], list(ts))
         return [t_out[i] for i in dout]
 
     res_def = []  # the residuals' tree (the pullback's), from the trace that exports fwd
 
     def fwd_flat(*ps):
-        out, pullback = jax.vjp(flat, *ps)
+        out, pullback = jax.vjp(of_din(ps), *[ps[i] for i in din])
         res, tree = jax.tree_util.tree_flatten(pullback)
         res_def[:] = [tree]
         return [*out, *res]
@@ -354,8 +379,7 @@ def _derivatives(flat, primals, path):
             jax.eval_shape(fwd_flat, *avals)
         n_res = len(args) - len(dout)
         pullback = jax.tree_util.tree_unflatten(res_def[0], list(args[:n_res]))
-        ct = pullback(full(args[n_res:], dout, outs))
-        return [ct[i] for i in din]
+        return list(pullback(full(args[n_res:], dout, outs)))
 
     def export_pair():
         fwd = jax.export.export(jax.jit(fwd_flat))(*avals)
@@ -364,7 +388,9 @@ def _derivatives(flat, primals, path):
         bwd = jax.export.export(jax.jit(bwd_flat))(*res_avals, *c_avals)
         return pickle.dumps({"fwd": bytes(fwd.serialize()), "bwd": bytes(bwd.serialize())})
 
-    pair = _stored_bytes(export_pair, f"{path[:-4]}.vjp.jxp")
+    # The set of differentiated inputs is part of the programs' names.
+    stem = path[:-4] + "." + hashlib.sha256(repr(tuple(din)).encode()).hexdigest()[:12]
+    pair = _stored_bytes(export_pair, f"{stem}.vjp.jxp")
     if pair is None:
         return None
     payload = pickle.loads(pair)
@@ -373,7 +399,7 @@ def _derivatives(flat, primals, path):
         lambda: bytes(
             jax.export.export(jax.jit(jvp_flat))(*avals, *[avals[i] for i in din]).serialize()
         ),
-        f"{path[:-4]}.jvp.jxp",
+        f"{stem}.jvp.jxp",
     )
     if jvp is None:
         # A kernel with a custom_vjp inside (diffrax's checkpointed adjoint) has no forward
@@ -392,6 +418,35 @@ def _derivatives(flat, primals, path):
         bwd=_batchable(bwd, bwd_flat),
         jvp=_batchable(jvp, jvp_flat),
     )
+
+
+def _live_inputs(flat, avals, used_outputs) -> list[bool]:
+    """Which inputs of ``flat`` the ``used_outputs`` depend on at all (dead-code analysis of its
+    jaxpr, traced once: jit's trace cache holds it from the kernel's export).
+
+    An input they do not depend on has a zero derivative, and is left out of the derivative
+    programs: its cotangent is then JAX's symbolic zero, not an array of zeros, and what
+    computes its tangent upstream is dead code. Measured: the adjoint PRC kernel does not read
+    the cycle's own ``Z``; with ``Z`` among its differentiated inputs, a gradient through
+    `find_limit_cycle` and `phase_response` kept the cycle's forward-mode PRC tangent alive
+    (compiled and run) only to multiply it by zero."""
+    try:
+        from jax._src.interpreters import partial_eval as pe
+
+        closed = jax.jit(flat).trace(*avals).jaxpr
+        _, live = pe.dce_jaxpr(closed.jaxpr, list(used_outputs))
+        if len(live) == len(avals):
+            return list(live)
+    except Exception:  # a jax whose internals moved: differentiate every input, as before
+        pass
+    return [True] * len(avals)
+
+
+def _instantiate(t):
+    """A tangent as an array (zeros for a symbolic zero; float0 for an integer input)."""
+    if isinstance(t, SymbolicZero):
+        return np.zeros(t.aval.shape, t.aval.dtype)
+    return t
 
 
 def _no_forward(like, *args):

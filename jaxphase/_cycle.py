@@ -753,36 +753,11 @@ def _cycle_from(
     newton_tol,
     guess_code,
     found,
-    *,
-    ift: bool = False,
 ):
     """The `LimitCycle` through Newton's result ``found`` (`_newton`): samples, monodromy,
-    Floquet multipliers, iPRC and status.
-
-    ``ift=True`` (inside the derivative rule) first moves ``(y, T)`` by the implicit function
-    theorem, one Newton step with a frozen Jacobian, ``z - J^-1 (r(z, p) - r(z, p0))`` at the
-    converged ``z``: zero in value, ``-J^-1 dr/dp`` in derivative (forward mode). Not
-    optimistix's implicit adjoint: reverse mode through it transposes DirectAdjoint's
-    forward-mode solve, which is wrong for parameters of the vector field in diffrax 0.7.2
-    (Stuart-Landau, d period / d c: 3.71745 against the exact 3.71786; tests/test_cycle.py)."""
+    Floquet multipliers, iPRC and status."""
     n = model.n
     y_star, T, closure, converged, newton_code, moving = found
-    if ift:
-        z_c = jax.lax.stop_gradient(jnp.concatenate([y_star, T[None]]))
-
-        def residual(z, model, phase_condition, args):
-            yT, _ = _flow(
-                model, z[:n], z[n], args, solver, rtol, atol, max_steps, dfx.ForwardMode()
-            )
-            return jnp.concatenate([yT - z[:n], phase_condition.g(model, z[:n], args)[None]])
-
-        # J multiplies a zero in value: its own derivative is never needed.
-        frozen = _nograd((model, phase_condition, args))
-        jac = jax.jacfwd(lambda z: residual(z, *frozen))(z_c)
-        r_p = residual(z_c, model, phase_condition, args)
-        dz = jnp.linalg.solve(jac, r_p - jax.lax.stop_gradient(r_p))
-        z = z_c - jnp.where(jnp.all(jnp.isfinite(jax.lax.stop_gradient(dz))), dz, 0.0)
-        y_star, T = z[:n], z[n]
     states, velocities, monodromy, div_integral, sample_code, Z, norm_err = _sample_cycle(
         model, y_star, T, args, solver, rtol, atol, num_points, max_steps
     )
@@ -942,7 +917,15 @@ def _real(x):
 def _cycle_jacobian(primals, idx, found):
     """``(jacobian, cycle)``: the forward-mode Jacobian of the cycle's real outputs (in the order
     of its leaves) with respect to the primal leaves ``idx`` (raveled and concatenated), and the
-    cycle, from Newton's result ``found``."""
+    cycle, from Newton's result ``found``.
+
+    ``(y, T)`` moves by the implicit function theorem, ``dz/dp = -J_z^-1 J_p``, with ``J_z`` and
+    ``J_p`` the shooting residual's Jacobians in ``z = (y, T)`` and in the parameters at the
+    converged ``z``, both from one forward-mode solve. Not optimistix's implicit adjoint: reverse
+    mode through it transposes DirectAdjoint's forward-mode solve, which is wrong for parameters
+    of the vector field in diffrax 0.7.2 (Stuart-Landau, d period / d c: 3.71745 against the
+    exact 3.71786; tests/test_cycle.py). The samples then follow ``(y, T)`` and the parameters
+    through the sampling solves (`_sample_cycle`), with their tangents."""
     flat_p, treedef = jax.tree_util.tree_flatten(primals, is_leaf=_is_none)
     shapes = [(jnp.shape(flat_p[i]), jnp.result_type(flat_p[i])) for i in idx]
     p0 = jnp.concatenate([jnp.ravel(flat_p[i]).astype(float) for i in idx])
@@ -955,8 +938,26 @@ def _cycle_jacobian(primals, idx, found):
             off += k
         return jax.tree_util.tree_unflatten(treedef, leaves)
 
+    model, z0, _, _, _, solver, rtol, atol, _, max_steps = primals[:10]
+    n = model.n
+    y_star, T, *rest = found
+    z_c = jnp.concatenate([y_star, T[None]])
+    safe = jnp.all(jnp.isfinite(z_c)) & (T > 0)
+    z_c = jax.lax.stop_gradient(jnp.where(safe, z_c, z0))
+
+    def residual(zp):
+        z, (model, _, _, phase_condition, args) = zp[: n + 1], rebuild(zp[n + 1 :])[:5]
+        yT, _ = _flow(model, z[:n], z[n], args, solver, rtol, atol, max_steps, dfx.ForwardMode())
+        return jnp.concatenate([yT - z[:n], phase_condition.g(model, z[:n], args)[None]])
+
+    jac = jax.jacfwd(residual)(jax.lax.stop_gradient(jnp.concatenate([z_c, p0])))
+    dz_dp = -jnp.linalg.solve(jac[:, : n + 1], jac[:, n + 1 :])
+    dz_dp = jnp.where(jnp.all(jnp.isfinite(dz_dp)), dz_dp, 0.0)
+
     def outputs(p):
-        cycle = _cycle_from(*rebuild(p), found, ift=True)
+        # Zero in value, dz/dp in derivative.
+        z = z_c + dz_dp @ (p - jax.lax.stop_gradient(p))
+        cycle = _cycle_from(*rebuild(p), (z[:n], z[n], *rest))
         return [x for x in jax.tree_util.tree_leaves(cycle) if _real(x)], cycle
 
     return jax.jacfwd(outputs, has_aux=True)(p0)

@@ -281,7 +281,9 @@ def test_first_derivatives_use_stored_programs(store):
         jax.vmap(jax.grad(t_p))(xs, jnp.stack([z] * 3)),
     )
     close(jax.hessian(lambda x: t_s(x, z))(x), jax.hessian(lambda x: t_p(x, z))(x))
-    assert _delta(before)["exported"] == 2 and _delta(before)["failed"] == 0
+    # The programs are per set of differentiated inputs (the others are constants of them):
+    # w in x alone (z has no tangent) has its own JVP and VJP.
+    assert _delta(before)["exported"] == 4 and _delta(before)["failed"] == 0
     # A new process (an empty memo) reads both programs instead of tracing them.
     _aot._LOADED.clear()
     before = _counts()
@@ -291,6 +293,29 @@ def test_first_derivatives_use_stored_programs(store):
     assert _delta(before)["loaded"] == 3 and _delta(before)["exported"] == 0
     # Batching the read backward program (jacrev) traces the Python function for its residuals.
     close(jax.jacrev(w_s)(x), jax.jacrev(w_p)(x))
+
+
+def _reads_two_of_three(a, b, c):
+    return {"v": jnp.sum(a**2) + b, "c_shape": c.shape[0]}
+
+
+reads_two = _aot.exported_jit(_reads_two_of_three, "tests.reads_two")
+
+
+def test_inputs_the_outputs_do_not_read_stay_out_of_the_derivative(store):
+    # Dead-code analysis of the kernel's jaxpr: c is never read, so it is not differentiated
+    # (its cotangent stays JAX's symbolic zero: whatever computes c's tangent upstream is dead).
+    a, b, c = jnp.arange(3.0), jnp.asarray(0.5), jnp.ones(4)
+    flat = lambda a, b, c: [_reads_two_of_three(a, b, c)["v"]]
+    avals = [jax.ShapeDtypeStruct(x.shape, x.dtype) for x in (a, b, c)]
+    assert _aot._live_inputs(flat, avals, [True]) == [True, True, False]
+    reads_two(a, b, c)  # stored
+    g = jax.grad(lambda a, b, c: reads_two(a, b, c)["v"], argnums=(0, 1, 2))(a, b, c)
+    np.testing.assert_allclose(g[0], 2 * a, rtol=1e-15)
+    assert float(g[1]) == 1.0 and np.all(np.asarray(g[2]) == 0.0)
+    # c's tangent still reaches nothing: forward mode gives the same.
+    _, t = jax.jvp(lambda c: reads_two(a, b, c)["v"], (c,), (jnp.ones(4),))
+    assert float(t) == 0.0
 
 
 @jax.custom_vjp
