@@ -116,6 +116,20 @@ f, g = jax.jit(jax.value_and_grad(max_zx))(jnp.asarray(1.0))
 print("max Z_x", float(f), "d/dmu", float(g))
 """
 
+# Issue 14's own map measurement ("the 200 x 200 Van der Pol map 8-13 s first call"): the map's
+# first call in a fresh process, after the import and the limit cycle, timed inside the process
+# (the "INNER_S" line; the table shows it, and the whole process beside it).
+_MAP_FIRST = r"""
+import time
+import numpy as np, jaxphase as jp
+m = jp.VanDerPol(1.0)
+c = jp.find_limit_cycle(m)
+t = time.perf_counter()
+pm = jp.isochron_map(m, c, (-3.0, 3.0), (-3.0, 3.0), 200, progress=False)
+np.asarray(pm.phase)
+print("INNER_S", time.perf_counter() - t)
+"""
+
 # name, kind, arguments ("{out}" is a fresh temporary folder), warm target (s), today's cold
 # time from issue 14 (s, upper end of the range; the cold target is a third of it).
 ENTRIES = [
@@ -142,6 +156,7 @@ ENTRIES = [
         6.0,
         13.0,
     ),
+    ("isochron_map 200 x 200: the map's own first call", "py", [_MAP_FIRST], None, 13.0),
     (
         "cycle belt-friction mode=event",
         "cli",
@@ -201,6 +216,8 @@ def run_entry(kind, args, cache, workdir):
     wall = time.perf_counter() - t0
     lines = [ln for ln in p.stdout.splitlines() if ln.startswith("LATENCY ")]
     stats = json.loads(lines[-1][8:]) if lines else {"rc": p.returncode}
+    inner = [float(ln.split()[1]) for ln in p.stdout.splitlines() if ln.startswith("INNER_S ")]
+    stats["inner_s"] = round(inner[-1], 2) if inner else None
     if p.returncode != 0:
         stats["stderr_tail"] = p.stderr[-1500:]
     mods = stats.get("modules", [])
@@ -303,9 +320,16 @@ def markdown(res, profile):
     ]
     for r in res["entries"]:
         c, w = r["cold"], r["warm"]
+
+        def cell(s, target):
+            # An entry timed inside its process: that time (checked), the process's beside it.
+            if s.get("inner_s") is not None:
+                return f"{s['inner_s']:.1f}{_ok(s['inner_s'], target)} (process {s['wall_s']:.1f})"
+            return f"{s['wall_s']:.1f}{_ok(s['wall_s'], target)}"
+
         out.append(
-            f"| {r['name']} | {c['wall_s']:.1f}{_ok(c['wall_s'], r['cold_target_s'])} | "
-            f"{w['wall_s']:.1f}{_ok(w['wall_s'], r['warm_target_s'])} | {c['compile_s']:.1f} | "
+            f"| {r['name']} | {cell(c, r['cold_target_s'])} | "
+            f"{cell(w, r['warm_target_s'])} | {c['compile_s']:.1f} | "
             f"{c.get('misses')} / {w.get('hits')} / {w.get('misses')} | "
             f"{c['not_stored']['host callbacks']} | "
             f"{w.get('exported_kernels', {}).get('loaded', '?')} | "
