@@ -885,7 +885,7 @@ def _shoot_newton_jvp(primals, tangents):
     """The cycle's derivative as an explicit Jacobian with respect to the differentiated inputs
     (the model's, the phase condition's and args' parameters: a handful), by forward mode
     through the sampling's own solves (ForwardMode) and the implicit-function correction of
-    ``(y, T)`` (`_cycle_from`), then applied to the tangent. The tangent is then linear in
+    ``(y, T)`` (`_cycle_jacobian`), then applied to the tangent. The tangent is then linear in
     the inputs' tangent through a plain matrix product, so reverse mode transposes it without
     differentiating any solve backward, and a forward pass gives every sample's derivative at
     once: per-state parameter derivatives of many phases share one cycle tangent instead of one
@@ -941,16 +941,17 @@ def _cycle_jacobian(primals, idx, found):
     model, z0, _, _, _, solver, rtol, atol, _, max_steps = primals[:10]
     n = model.n
     y_star, T, *rest = found
-    z_c = jnp.concatenate([y_star, T[None]])
+    z_c = jax.lax.stop_gradient(jnp.concatenate([y_star, T[None]]))
+    # Linearized at a point that integrates (the guess where Newton's result cannot be).
     safe = jnp.all(jnp.isfinite(z_c)) & (T > 0)
-    z_c = jax.lax.stop_gradient(jnp.where(safe, z_c, z0))
+    z_lin = jax.lax.stop_gradient(jnp.where(safe, z_c, z0))
 
     def residual(zp):
         z, (model, _, _, phase_condition, args) = zp[: n + 1], rebuild(zp[n + 1 :])[:5]
         yT, _ = _flow(model, z[:n], z[n], args, solver, rtol, atol, max_steps, dfx.ForwardMode())
         return jnp.concatenate([yT - z[:n], phase_condition.g(model, z[:n], args)[None]])
 
-    jac = jax.jacfwd(residual)(jax.lax.stop_gradient(jnp.concatenate([z_c, p0])))
+    jac = jax.jacfwd(residual)(jax.lax.stop_gradient(jnp.concatenate([z_lin, p0])))
     dz_dp = -jnp.linalg.solve(jac[:, : n + 1], jac[:, n + 1 :])
     dz_dp = jnp.where(jnp.all(jnp.isfinite(dz_dp)), dz_dp, 0.0)
 
