@@ -739,23 +739,12 @@ def _newton(model, z0, phase_condition, args, solver, rtol, atol, max_steps, new
     return y_star, T, closure, newton_ok & finite, newton_code, moving
 
 
-def _cycle_from(
-    model,
-    z0,
-    oscillating,
-    phase_condition,
-    args,
-    solver,
-    rtol,
-    atol,
-    num_points,
-    max_steps,
-    newton_tol,
-    guess_code,
-    found,
-):
+def _cycle_from(inputs, found):
     """The `LimitCycle` through Newton's result ``found`` (`_newton`): samples, monodromy,
-    Floquet multipliers, iPRC and status."""
+    Floquet multipliers, iPRC and status; ``inputs`` are `_shoot_newton_impl`'s arguments."""
+    model, _, oscillating, _, args, solver, rtol, atol, num_points, max_steps, _, guess_code = (
+        inputs
+    )
     n = model.n
     y_star, T, closure, converged, newton_code, moving = found
     states, velocities, monodromy, div_integral, sample_code, Z, norm_err = _sample_cycle(
@@ -816,21 +805,8 @@ def _shoot_newton_impl(
     Its derivative is `_shoot_newton_jvp`'s (the implicit function theorem at the converged
     ``(y, T)``), not autodiff through Newton's iterations."""
     found = _newton_jit(model, z0, phase_condition, args, solver, rtol, atol, max_steps, newton_tol)
-    return _cycle_from(
-        model,
-        z0,
-        oscillating,
-        phase_condition,
-        args,
-        solver,
-        rtol,
-        atol,
-        num_points,
-        max_steps,
-        newton_tol,
-        guess_code,
-        found,
-    )
+    inputs = (model, z0, oscillating, phase_condition, args, solver, rtol, atol, num_points)
+    return _cycle_from((*inputs, max_steps, newton_tol, guess_code), found)
 
 
 def _is_none(x):
@@ -958,7 +934,7 @@ def _cycle_jacobian(primals, idx, found):
     def outputs(p):
         # Zero in value, dz/dp in derivative.
         z = z_c + dz_dp @ (p - jax.lax.stop_gradient(p))
-        cycle = _cycle_from(*rebuild(p), (z[:n], z[n], *rest))
+        cycle = _cycle_from(rebuild(p), (z[:n], z[n], *rest))
         return [x for x in jax.tree_util.tree_leaves(cycle) if _real(x)], cycle
 
     return jax.jacfwd(outputs, has_aux=True)(p0)
