@@ -276,9 +276,10 @@ def _runner(exported, skeleton_bytes, flat, path=None):
 
     def _jvp(primals, tangents):
         # Symbolic zeros: the inputs that are not differentiated (a cycle's first guess, a
-        # model's fixed parameters) stay out of the derivative programs. Differentiating
-        # them too was measured: the shooting's stored derivative carried four tangents through
-        # every sampling solve where one was needed (2.3 s more XLA in a cold gradient query).
+        # model's fixed parameters) stay out of the derivative programs. Differentiating them
+        # too made the shooting's stored derivative carry four tangents (mu and the guess's
+        # three numbers) through every sampling solve where one was needed: measured, 0.4 s of
+        # XLA in a cold gradient query (12.1 -> 11.7 s).
         used = tuple(i for i, t in enumerate(tangents) if not isinstance(t, SymbolicZero))
         if path is not None and _first_order(primals):
             if used not in lin:
