@@ -215,9 +215,9 @@ def _pieces(model, y_rel, t_max, sides, durs, n_arcs, max_steps):
     other arcs; one variational solve per piece (`_arc_variational`).
 
     Returns ``t_slip`` (the slip time, each event time corrected to first order by the implicit
-    function theorem, `ift_event_correction`: differentiable), ``x_land``, and per piece its end
-    state (velocity set to the belt's at an event), its
-    flow Jacobian, the slip field just before its end, and whether it is active."""
+    function theorem, `ift_event_correction`: differentiable), ``x_land``, and per piece its
+    side, end state (velocity set to the belt's at an event), flow Jacobian, the slip field just
+    before its end, and whether it is active."""
     v = model.v
     p_sides = jnp.concatenate([sides[:1], sides])
     p_durs = jnp.concatenate([t_max[None], durs.at[0].add(-t_max)])
@@ -241,7 +241,7 @@ def _pieces(model, y_rel, t_max, sides, durs, n_arcs, max_steps):
     (y_land, t_slip), (ends, jacs, fields, active) = jax.lax.scan(
         step, (y_rel, jnp.zeros(())), (p_sides, p_durs, idx)
     )
-    return t_slip, y_land[0], ends, jacs, fields, active
+    return t_slip, y_land[0], (p_sides, ends, jacs, fields, active)
 
 
 def _chain(model, y_start, sides, durs, n_arcs, max_steps, adjoint=None):
@@ -347,9 +347,7 @@ def _build(model, phase_shift, num_points, rtol, atol, max_steps):
     t_max, y_max = _first_zero_of_velocity(model, y_rel, rtol, atol, max_steps)
     t_max = jnp.where(t_max < durs[0], t_max, 0.0)
     y_max = jnp.where(t_max > 0, y_max, y_rel)
-    t_slip, x_land, ends, jacs, fields, active = _pieces(
-        model, y_rel, t_max, sides, durs, n, max_steps
-    )
+    t_slip, x_land, pieces = _pieces(model, y_rel, t_max, sides, durs, n, max_steps)
     t_stick = (model.x_release - x_land) / v
     T = t_slip + t_stick
     omega = TWO_PI / T
@@ -378,7 +376,7 @@ def _build(model, phase_shift, num_points, rtol, atol, max_steps):
         # (a) the gradient of the time to release by the IFT at each event, (b) the product of
         # flow Jacobians and saltation matrices, both from y_max (pieces 1..n).
         d, grad_t, m_b = carry
-        ye, jac, f, on, side, i = inp
+        side, ye, jac, f, on, i = inp
         d_e = jac @ d
         dt = -d_e[1] / f[1]
         d_new = (d_e + jnp.outer(f, dt)).at[1].set(0.0)
@@ -393,15 +391,9 @@ def _build(model, phase_shift, num_points, rtol, atol, max_steps):
     (d, grad_t, m_b), _ = jax.lax.scan(
         compose,
         (jnp.eye(2), jnp.zeros(2), jnp.eye(2)),
-        (
-            ends,
-            jacs,
-            fields,
-            active,
-            jnp.concatenate([sides[:1], sides]),
-            jnp.arange(_MAX_ARCS + 1),
-        ),
+        (*pieces, jnp.arange(_MAX_ARCS + 1)),
     )
+    ends, jacs = pieces[1], pieces[2]
     grad_tr = grad_t - d[0] / v
     f_max = model.slip_field(y_max, -1.0)
     mono = -jnp.outer(f_max, grad_tr)
