@@ -5,6 +5,10 @@ non-smooth and noisy oscillators, batched over whole grids of initial conditions
 differentiable through the solver. Importing jaxphase enables float64 (see ``jaxphase._config``).
 """
 
+# The command line checks its arguments before JAX is imported, so that a typo costs a fraction
+# of a second: importing this module does it, and is a no-op unless this process is
+# `jaxphase ...` or `python -m jaxphase` (jaxphase/cli/_precheck.py).
+from .cli import _precheck  # noqa: F401
 from . import _config  # noqa: F401  (enables float64 before anything is traced)
 from ._custom_types import *  # noqa: F403
 from ._cycle import (

@@ -1,12 +1,16 @@
-"""Argument helpers shared by subcommands."""
+"""Argument helpers shared by subcommands.
+
+Parsing and the ``check_*`` functions import neither numpy nor JAX (they run before JAX is
+imported, see `jaxphase.cli._gate`); the rest import what they need when called.
+"""
 
 from __future__ import annotations
 
 import json
+import os
 
-import numpy as np
-
-from .._models.registry import MODELS, make_model
+from . import _spec
+from ._args import positive_float
 
 
 def add_model_args(parser, default: str | None = "van-der-pol") -> None:
@@ -14,30 +18,31 @@ def add_model_args(parser, default: str | None = "van-der-pol") -> None:
         "--model",
         default=default,
         required=default is None,
-        help=f"model name ({', '.join(sorted(MODELS))}) or an XPPAUT .ode file; default {default}",
+        help=f"model name ({', '.join(sorted(_spec.MODELS))}) or an XPPAUT .ode file; "
+        f"default {default}",
     )
     parser.add_argument(
         "--param",
         action="append",
         default=[],
         metavar="K=V",
-        help="model parameter, e.g. --param mu=2.0 (repeatable)",
+        help="model parameter, e.g. --param mu=2.0 (repeatable; `jaxphase models` lists them)",
     )
 
 
 #: ``--solver`` choices: ``auto`` is find_limit_cycle's default (Dopri8, stiff fallback).
-SOLVERS = ("auto", "dopri8", "tsit5", "kvaerno5")
+SOLVERS = _spec.SOLVERS
 
 
 def add_cycle_args(parser) -> None:
     """``--period-guess`` and ``--solver``: how the limit cycle is searched for."""
     parser.add_argument(
         "--period-guess",
-        type=float,
+        type=positive_float,
         default=None,
         metavar="T",
-        help="a rough period of the cycle (model time units; default: the model's hint). The "
-        "scan for the period grows its window when the guess is too short",
+        help="a rough period of the cycle (model time units, > 0; default: the model's hint). "
+        "The scan for the period grows its window when the guess is too short",
     )
     parser.add_argument(
         "--solver",
@@ -48,13 +53,67 @@ def add_cycle_args(parser) -> None:
     )
 
 
-def cycle_settings(args) -> dict:
-    """``period_guess`` and ``solver`` keywords for find_limit_cycle / cycle_sweep, checked."""
+def split_params(pairs: list[str]) -> dict[str, str]:
+    """``K=V`` pairs to ``{K: V}`` (strings), or a one-line error naming the bad pair."""
     from . import CLIError
 
+    out = {}
+    for p in pairs:
+        k, eq, v = p.partition("=")
+        k, v = k.strip(), v.strip()
+        if not eq or not k:
+            raise CLIError(f"--param expects K=V (e.g. --param mu=2), got {p!r}")
+        out[k] = v
+    return out
+
+
+def check_model_args(args, command: str | None = None) -> None:
+    """``--model`` and ``--param``, checked without JAX: a built-in name (with a suggestion
+    for a misspelt one) and its parameters against `jaxphase.cli._spec.MODELS`, or a readable
+    .ode file whose ``--param`` values are numbers (its names are checked when it is read)."""
+    from . import CLIError
+
+    params = split_params(args.param)
+    if is_ode_file(args.model):
+        if not os.path.isfile(args.model):
+            what = "is a folder" if os.path.isdir(args.model) else "does not exist"
+            raise CLIError(f"--model {args.model!r}: the .ode file {what}")
+        if not os.access(args.model, os.R_OK):
+            raise CLIError(f"--model {args.model!r}: the .ode file cannot be read (permissions)")
+        for k, v in params.items():
+            if k.lower() == "set":
+                continue
+            x = _spec.parse_value(v)
+            if x is None:
+                raise CLIError(f"--param {k} must be a number, got {v!r}")
+            if x != x or x in (float("inf"), float("-inf")):
+                raise CLIError(f"--param {k} must be a finite number, got {v!r}")
+        return
+    if args.model not in _spec.MODELS:
+        raise CLIError(
+            f"--model: unknown model {args.model!r}; known models: "
+            f"{', '.join(sorted(_spec.MODELS))}, or a path to an XPPAUT .ode file"
+            + _spec.closest(args.model, _spec.MODELS)
+        )
+    _spec.check_params(args.model, _spec.MODELS[args.model], params)
+
+
+def model_states(args) -> int | None:
+    """The number of states of a built-in ``--model`` (``None`` for an .ode file)."""
+    spec = _spec.MODELS.get(args.model)
+    return None if spec is None or is_ode_file(args.model) else len(spec["states"])
+
+
+def model_text(args) -> str:
+    """``van-der-pol (mu=2)`` / ``ml1.ode``: the model as the command line named it."""
+    name = os.path.basename(args.model) if is_ode_file(args.model) else args.model
+    return name + (f" ({', '.join(args.param)})" if args.param else "")
+
+
+def cycle_settings(args) -> dict:
+    """``period_guess`` and ``solver`` keywords for find_limit_cycle / cycle_sweep (the values
+    were checked by their argparse types)."""
     guess = getattr(args, "period_guess", None)
-    if guess is not None and not (np.isfinite(guess) and guess > 0):
-        raise CLIError(f"--period-guess must be a positive number, got {guess:g}")
     name = getattr(args, "solver", "auto")
     if name == "auto":
         solver = None
@@ -71,6 +130,9 @@ def find_cycle(model, args):
     """The model's limit cycle with the command line's ``--period-guess`` / ``--solver``."""
     import jaxphase as jp
 
+    from . import _progress
+
+    _progress.say(f"finding the limit cycle of {model_text(args)} ({_progress.COMPILES})")
     return jp.find_limit_cycle(model, **cycle_settings(args))
 
 
@@ -78,23 +140,21 @@ def parse_params(pairs: list[str], numeric: list[str] | None = None) -> dict:
     """``K=V`` pairs to a dict; V is a float where it parses, else a string (e.g.
     ``mode=event``). Names in ``numeric`` must be finite numbers: a clear error names the bad
     one and its value."""
+    import math
+
     from . import CLIError
 
     out = {}
-    for p in pairs:
-        if "=" not in p:
-            raise CLIError(f"--param expects K=V, got {p!r}")
-        k, v = p.split("=", 1)
-        k = k.strip()
+    for k, v in split_params(pairs).items():
         try:
             out[k] = float(v)
         except ValueError:
             if numeric is not None and k in numeric:
-                raise CLIError(f"--param {k} must be a number, got {v.strip()!r}") from None
-            out[k] = v.strip()
+                raise CLIError(f"--param {k} must be a number, got {v!r}") from None
+            out[k] = v
         else:
-            if numeric is not None and k in numeric and not np.isfinite(out[k]):
-                raise CLIError(f"--param {k} must be a finite number, got {v.strip()!r}")
+            if numeric is not None and k in numeric and not math.isfinite(out[k]):
+                raise CLIError(f"--param {k} must be a finite number, got {v!r}")
     return out
 
 
@@ -111,12 +171,11 @@ def numeric_fields(model) -> list[str]:
 
 def is_ode_file(name: str) -> bool:
     """``--model`` names an XPPAUT .ode file (a path ending in .ode, or an existing file)."""
-    import os
-
-    return name.lower().endswith(".ode") or (name not in MODELS and os.path.isfile(name))
+    return name.lower().endswith(".ode") or (name not in _spec.MODELS and os.path.isfile(name))
 
 
 def model_from_args(args):
+    """The model ``--model`` / ``--param`` name (checked before by `check_model_args`)."""
     from . import CLIError
 
     if is_ode_file(args.model):
@@ -128,6 +187,8 @@ def model_from_args(args):
             if isinstance(v, str) and k != "set":
                 raise CLIError(f"--param {k} must be a number, got {v!r}")
         return load_ode(args.model, **params)
+    from .._models.registry import MODELS, make_model
+
     if args.model not in MODELS:
         raise CLIError(f"unknown model {args.model!r}; run 'jaxphase models' for the list")
     numeric = numeric_fields(MODELS[args.model]())
@@ -136,9 +197,11 @@ def model_from_args(args):
 
 def check_range(flag: str, lim) -> None:
     """A ``LO HI`` pair of finite numbers with ``LO < HI``, or a one-line error naming ``flag``."""
+    import math
+
     from . import CLIError
 
-    if not (np.isfinite(lim).all() and lim[0] < lim[1]):
+    if not (all(math.isfinite(v) for v in lim) and lim[0] < lim[1]):
         raise CLIError(f"{flag} must be LO HI with LO < HI, got {lim[0]:g} {lim[1]:g}")
 
 
@@ -146,8 +209,6 @@ def check_out_folder(out: str, files=()) -> None:
     """``--out`` must be a writable folder (created here if missing), and none of ``files`` in
     it may be a folder (``chunks``, which must be one, excepted): said before any computation,
     naming the flag and the path."""
-    import os
-
     from .._files import check_writable_folder
     from . import CLIError
 
@@ -174,6 +235,8 @@ def model_label(model) -> str:
 
 
 def to_jsonable(x):
+    import numpy as np
+
     if isinstance(x, dict):
         return {k: to_jsonable(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):

@@ -17,7 +17,14 @@ def add_parser(sub):
     add_model_args(p)
     add_cycle_args(p)
     p.add_argument("--json", action="store_true", help="print JSON")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, check=check)
+    return p
+
+
+def check(args):
+    from ._common import check_model_args
+
+    check_model_args(args)
 
 
 def cycle_report(model, cycle) -> dict:
@@ -38,12 +45,13 @@ def cycle_report(model, cycle) -> dict:
 
 
 def run(args):
-
-    from ._common import dump_json, find_cycle, model_from_args
+    from . import _progress
+    from ._common import dump_json, find_cycle, model_from_args, model_text
 
     model = model_from_args(args)
     report = getattr(model, "cycle_report", None)
     if report is not None:  # models with extra cycle quantities (e.g. stick fraction)
+        _progress.say(f"finding the cycle of {model_text(args)} ({_progress.COMPILES})")
         out = report()
     else:
         out = cycle_report(model, find_cycle(model, args))

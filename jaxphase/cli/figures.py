@@ -4,7 +4,7 @@ from __future__ import annotations
 
 
 def add_parser(sub):
-    from .._gallery import FIGURES
+    from ._spec import FIGURES
 
     p = sub.add_parser(
         "figures",
@@ -32,24 +32,47 @@ def add_parser(sub):
         metavar="NAMES",
         help="comma-separated figure names, e.g. --only fig5,fig7a (default: all)",
     )
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, check=check)
+    return p
+
+
+def _only(args) -> list[str] | None:
+    from . import CLIError
+    from ._spec import FIGURES, closest
+
+    if args.only is None:
+        return None
+    only = [s.strip() for s in args.only.split(",") if s.strip()]
+    if not only:
+        raise CLIError(f"--only needs at least one figure name: {', '.join(FIGURES)}")
+    bad = [n for n in only if n not in FIGURES]
+    if bad:
+        raise CLIError(
+            f"--only: unknown figure(s) {', '.join(bad)}; choose from {', '.join(FIGURES)}"
+            + closest(bad[0], FIGURES)
+        )
+    return only
+
+
+def check(args):
+    from ._common import check_out_folder
+    from ._spec import FIGURES
+
+    only = _only(args)
+    names = only if only is not None else list(FIGURES)
+    check_out_folder(args.out, [f"{n}.png" for n in names] + ["figures.json"])
 
 
 def run(args):
     from .._gallery import FIGURES, make_gallery
-    from . import CLIError
-    from ._common import check_out_folder
+    from . import _progress
 
-    only = None
-    if args.only is not None:
-        only = [s.strip() for s in args.only.split(",") if s.strip()]
-        if not only:
-            raise CLIError("--only needs at least one figure name")
-        bad = [n for n in only if n not in FIGURES]
-        if bad:
-            raise CLIError(f"unknown figure(s) {', '.join(bad)}; choose from {', '.join(FIGURES)}")
+    only = _only(args)
     names = only if only is not None else list(FIGURES)
-    check_out_folder(args.out, [f"{n}.png" for n in names] + ["figures.json"])
+    _progress.say(
+        f"regenerating {len(names)} figure(s){' (quick)' if args.quick else ''}: "
+        f"{', '.join(names)} ({_progress.COMPILES})"
+    )
     index = make_gallery(args.out, quick=args.quick, only=only)
     ran = only if only is not None else list(FIGURES)  # the index may keep older entries
     failed = [n for n in ran if index["figures"][n]["status"] != "ok"]

@@ -4,10 +4,9 @@ import json
 import os
 import sys
 
-import numpy as np
-
 
 def add_parser(sub):
+    from ._args import finite_float, fraction, int_in
     from ._common import add_cycle_args, add_model_args
 
     p = sub.add_parser(
@@ -23,10 +22,15 @@ def add_parser(sub):
     )
     add_model_args(p)
     add_cycle_args(p)
-    p.add_argument("--grid", type=int, default=200, help="grid points per axis (default 200)")
+    p.add_argument(
+        "--grid",
+        type=int_in(2, 20000),
+        default=200,
+        help="grid points per axis, in [2, 20000] (default 200)",
+    )
     p.add_argument(
         "--xlim",
-        type=float,
+        type=finite_float,
         nargs=2,
         default=None,
         metavar=("LO", "HI"),
@@ -34,7 +38,7 @@ def add_parser(sub):
     )
     p.add_argument(
         "--ylim",
-        type=float,
+        type=finite_float,
         nargs=2,
         default=None,
         metavar=("LO", "HI"),
@@ -42,17 +46,22 @@ def add_parser(sub):
     )
     p.add_argument(
         "--axes",
-        type=int,
+        type=int_in(0),
         nargs=2,
         default=(0, 1),
         metavar=("I", "J"),
         help="state components on the axes (models with > 2 states; default 0 1)",
     )
-    p.add_argument("--levels", type=int, default=10, help="number of isochron lines (default 10)")
+    p.add_argument(
+        "--levels",
+        type=int_in(1, 1000),
+        default=10,
+        help="number of isochron lines, in [1, 1000] (default 10)",
+    )
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument(
         "--chunk-size",
-        type=int,
+        type=int_in(1, 10**8),
         default=20000,
         help="points per compiled call; bounds memory (default 20000)",
     )
@@ -62,16 +71,18 @@ def add_parser(sub):
         help="keep per-chunk checkpoints in OUT/chunks and resume from them",
     )
     p.add_argument(
-        "--phase-tol", type=float, default=1e-9, help="target phase error in rad (default 1e-9)"
+        "--phase-tol",
+        type=fraction,
+        default=1e-9,
+        help="target phase error in rad, in (0, 1) (default 1e-9)",
     )
     p.add_argument(
         "--rtol",
-        type=float,
+        type=fraction,
         default=1e-9,
         help="solver relative and absolute tolerance (default 1e-9; the README benchmark uses "
         "--rtol 1e-7 --phase-tol 1e-6, error ~3e-9 rad)",
     )
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument(
         "--single-device",
         action="store_true",
@@ -91,14 +102,19 @@ def add_parser(sub):
         default=None,
         help="address of process 0 (jax.distributed coordinator)",
     )
-    g.add_argument("--num-processes", type=int, default=None, metavar="P")
-    g.add_argument("--process-id", type=int, default=None, metavar="I", help="this process, 0..P-1")
+    g.add_argument(
+        "--num-processes", type=int_in(1), default=None, metavar="P", help="number of processes"
+    )
+    g.add_argument(
+        "--process-id", type=int_in(0), default=None, metavar="I", help="this process, 0..P-1"
+    )
     g.add_argument(
         "--distributed",
         action="store_true",
         help="initialise jax.distributed from the cluster environment (SLURM, Open MPI) instead",
     )
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, check=check)
+    return p
 
 
 def run(args):
@@ -111,21 +127,17 @@ def run(args):
 
     from .._distributed import process_split
     from .._files import write_text
-    from . import CLIError
+    from . import CLIError, _progress
     from ._common import dump_json, model_from_args, model_label
 
-    _check_args(args, CLIError)
-    rank = _start_processes(args, jp, CLIError)
+    rank = _start_processes(args, jp)
     model = model_from_args(args)
     i, j = args.axes
     if not (0 <= i < model.n and 0 <= j < model.n and i != j):
         raise CLIError(f"--axes must be two distinct indices in [0, {model.n}), got {i} {j}")
     belt = isinstance(model, jp.BeltFriction)
     if belt and model.mode != "event":
-        raise CLIError(
-            "belt-friction: the CLI map uses the exact event model (--param mode=event); the "
-            "smoothed mode is stiff, see jp.smooth_phase_map and docs/stick-slip.md"
-        )
+        raise CLIError(_SMOOTH_BELT)
     ck = os.path.join(args.out, "chunks") if args.resume else None
     hybrid, cycle = _find_cycle(model, belt, ck, rank, args)
     st = np.asarray(cycle.states)
@@ -139,7 +151,11 @@ def run(args):
     ylim = tuple(args.ylim) if args.ylim else default(j)
     devices = None if args.single_device else "all"
     settings = {"rtol": args.rtol, "atol": args.rtol, "phase_tol": args.phase_tol}
-    common = dict(chunk_size=args.chunk_size, checkpoint_dir=ck, progress=not args.no_progress)
+    common = dict(chunk_size=args.chunk_size, checkpoint_dir=ck, progress=_progress.enabled())
+    _progress.say(
+        f"computing the asymptotic phase on a {args.grid} x {args.grid} grid "
+        f"({_progress.COMPILES}; the bar's rate includes the first chunk's compilation)"
+    )
     if belt:
         # Exact phases from the landing on the belt: phase_tol does not apply.
         settings = {"rtol": args.rtol, "atol": args.rtol}
@@ -216,24 +232,58 @@ def run(args):
     return 0
 
 
-def _check_args(args, CLIError) -> None:
-    """Everything knowable from the arguments alone, before any computation."""
-    from ._common import check_out_folder, check_range
+def check(args) -> None:
+    """Everything knowable from the arguments alone, before any computation (and before JAX
+    is imported)."""
+    from . import CLIError
+    from ._common import (
+        check_model_args,
+        check_out_folder,
+        check_range,
+        model_states,
+        split_params,
+    )
+    from ._resources import check_fits, phase_map_bytes
+    from ._spec import HYBRID
 
-    if args.grid < 2 or args.grid > 20000:
-        raise CLIError(f"--grid must be in [2, 20000], got {args.grid}")
+    check_model_args(args)
+    if args.model in HYBRID and split_params(args.param).get("mode", "event") != "event":
+        raise CLIError(_SMOOTH_BELT)
     for name in ("xlim", "ylim"):
         if getattr(args, name) is not None:
             check_range(f"--{name}", getattr(args, name))
-    if args.levels < 1:
-        raise CLIError(f"--levels must be >= 1, got {args.levels}")
-    if args.chunk_size < 1:
-        raise CLIError(f"--chunk-size must be >= 1, got {args.chunk_size}")
-    for name in ("phase_tol", "rtol"):
-        v = getattr(args, name)
-        if not (np.isfinite(v) and 0 < v < 1):
-            raise CLIError(f"--{name.replace('_', '-')} must be in (0, 1), got {v:g}")
+    i, j = args.axes
+    n = model_states(args)
+    if i == j or (n is not None and not (i < n and j < n)):
+        where = f"[0, {n})" if n is not None else "the model's states"
+        raise CLIError(f"--axes must be two distinct indices in {where}, got {i} {j}")
+    _check_processes(args)
+    check_fits(
+        f"--grid {args.grid} ({args.grid**2:,} points)",
+        phase_map_bytes(args.grid),
+        "Use a smaller --grid.",
+    )
     check_out_folder(args.out, OUTPUTS)
+
+
+_SMOOTH_BELT = (
+    "belt-friction: the CLI map uses the exact event model (--param mode=event); the "
+    "smoothed mode is stiff, see jp.smooth_phase_map and docs/stick-slip.md"
+)
+
+
+def _check_processes(args) -> None:
+    from . import CLIError
+
+    explicit = [args.coordinator, args.num_processes, args.process_id]
+    if args.distributed or all(v is None for v in explicit):
+        return
+    if any(v is None for v in explicit):
+        raise CLIError(
+            "--coordinator, --num-processes and --process-id go together (or use --distributed)"
+        )
+    if not 0 <= args.process_id < args.num_processes:
+        raise CLIError(f"--process-id must be in [0, {args.num_processes}), got {args.process_id}")
 
 
 OUTPUTS = ("phase_map.npz", "isochrons.png", "phase_surface.png", "summary.json", "chunks")
@@ -296,18 +346,11 @@ def _timing(pm, summary_path) -> dict:
     }
 
 
-def _start_processes(args, jp, CLIError) -> int:
-    """Initialise jax.distributed when asked (before any JAX work); return this process's rank."""
+def _start_processes(args, jp) -> int:
+    """Initialise jax.distributed when asked (before any JAX work); return this process's rank
+    (the arguments were checked by `check`)."""
     explicit = [args.coordinator, args.num_processes, args.process_id]
     if not args.distributed and all(v is None for v in explicit):
         return 0
-    if not args.distributed and any(v is None for v in explicit):
-        raise CLIError(
-            "--coordinator, --num-processes and --process-id go together (or use --distributed)"
-        )
-    if args.num_processes is not None and args.num_processes < 1:
-        raise CLIError(f"--num-processes must be >= 1, got {args.num_processes}")
-    if args.process_id is not None and not 0 <= args.process_id < args.num_processes:
-        raise CLIError(f"--process-id must be in [0, {args.num_processes}), got {args.process_id}")
     rank, _ = jp.distributed_initialize(args.coordinator, args.num_processes, args.process_id)
     return rank

@@ -24,7 +24,24 @@ def add_parser(sub):
         metavar="K=V",
         help="with --model FILE.ode: a parameter value or set=NAME (repeatable)",
     )
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, check=check)
+    return p
+
+
+def check(args):
+    from . import CLIError
+    from ._common import check_model_args, is_ode_file
+
+    if args.model is None:
+        if args.param:
+            raise CLIError("--param needs --model FILE.ode (the built-in models list their own)")
+        return
+    if not is_ode_file(args.model):
+        raise CLIError(
+            f"--model takes an .ode file here, got {args.model!r}; "
+            "'jaxphase models' lists the built-in models"
+        )
+    check_model_args(args)
 
 
 def describe_ode(model) -> dict:
@@ -44,14 +61,7 @@ def describe_ode(model) -> dict:
 
 def run(args):
     if args.model is not None:
-        from . import CLIError
-        from ._common import dump_json, is_ode_file, model_from_args
-
-        if not is_ode_file(args.model):
-            raise CLIError(
-                f"--model takes an .ode file here, got {args.model!r}; "
-                "'jaxphase models' lists the built-in models"
-            )
+        from ._common import dump_json, model_from_args
 
         out = describe_ode(model_from_args(args))
         if args.json:

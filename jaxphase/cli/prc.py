@@ -3,10 +3,11 @@
 import os
 import sys
 
-METHODS = ("adjoint", "autodiff", "direct")
+from ._spec import PRC_METHODS as METHODS
 
 
 def add_parser(sub):
+    from ._args import int_in, positive_float
     from ._common import add_cycle_args, add_model_args
 
     p = sub.add_parser(
@@ -26,18 +27,24 @@ def add_parser(sub):
         help="adjoint (default), autodiff (left Floquet vector by jacfwd) or direct "
         "(kick + peak-time shift, as XPPAUT)",
     )
-    p.add_argument("--num-points", type=int, default=256, help="number of phases (default 256)")
+    p.add_argument(
+        "--num-points",
+        type=int_in(4, 100_000),
+        default=256,
+        help="number of phases, in [4, 100000] (default 256)",
+    )
     p.add_argument(
         "--amplitude",
-        type=float,
+        type=positive_float,
         default=1e-4,
-        help="direct method: kick size in state units (default 1e-4)",
+        help="direct method: kick size in state units, > 0 (default 1e-4)",
     )
     p.add_argument(
         "--cycles",
-        type=int,
+        type=int_in(1),
         default=3,
-        help="direct method: peaks to wait after the kick (default 3; XPPAUT uses 1)",
+        help="direct method: peaks to wait after the kick, >= 1 (default 3; XPPAUT uses 1). "
+        "Its memory grows with cycles x num-points: a run that cannot fit is refused",
     )
     p.add_argument(
         "--compare",
@@ -46,7 +53,56 @@ def add_parser(sub):
         "difference to each as max_abs_difference_to (a key present only with --compare)",
     )
     p.add_argument("--out", required=True, help="output folder")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, check=check)
+    return p
+
+
+def check(args):
+    """The arguments alone, before JAX is imported: the model, the method's limits, the
+    memory of a direct PRC for a built-in model (an .ode file's is checked once it is read),
+    and --out."""
+    from . import CLIError
+    from ._common import check_model_args, check_out_folder, model_states
+    from ._spec import FORCED, HYBRID
+
+    check_model_args(args)
+    if args.model in FORCED:
+        raise CLIError(_FORCED.format(model=args.model))
+    if args.model in HYBRID and (
+        dict(p.partition("=")[::2] for p in args.param).get("mode", "event") != "event"
+        or args.method != "adjoint"
+        or args.compare
+    ):
+        raise CLIError(_HYBRID)
+    n = model_states(args)
+    if n is not None:
+        _check_direct_memory(args, n)
+    check_out_folder(args.out, ("prc.png", "prc.csv", "prc.json"))
+
+
+_FORCED = (
+    "{model} is a forced oscillator: its response is locked to the forcing, so it "
+    "has no autonomous phase response curve; see jp.reset_response (docs/soft-impact.md)"
+)
+_HYBRID = (
+    "belt-friction: the PRC is the hybrid adjoint with saltation of the event model; "
+    "use --param mode=event --method adjoint (without --compare). The smoothed mode is "
+    "stiff and its PRC is compared with the hybrid one in docs/stick-slip.md"
+)
+
+
+def _check_direct_memory(args, n: int) -> None:
+    """The direct method saves every kicked trajectory densely over ``cycles + 1.5`` periods:
+    refuse what cannot fit (`jaxphase.cli._resources.direct_prc_bytes`)."""
+    from ._resources import check_fits, direct_prc_bytes
+
+    if args.method == "direct" or args.compare:
+        check_fits(
+            f"the direct PRC with --cycles {args.cycles} and --num-points {args.num_points} "
+            f"({n} states)",
+            direct_prc_bytes(n, args.num_points, args.cycles),
+            "Use fewer --cycles or --num-points.",
+        )
 
 
 def _method(name, args):
@@ -68,39 +124,33 @@ def run(args):
     from jaxphase import plot
 
     from .._files import save_csv, write_text
-    from . import CLIError
+    from . import CLIError, _progress
     from ._common import (
-        check_out_folder,
         dump_json,
         find_cycle,
         model_from_args,
         model_label,
+        model_text,
         to_jsonable,
     )
 
-    if not 4 <= args.num_points <= 100_000:
-        raise CLIError(f"--num-points must be in [4, 100000], got {args.num_points}")
-    if not args.amplitude > 0:
-        raise CLIError(f"--amplitude must be > 0, got {args.amplitude}")
-    if args.cycles < 1:
-        raise CLIError(f"--cycles must be >= 1, got {args.cycles}")
-    check_out_folder(args.out, ("prc.png", "prc.csv", "prc.json"))
     model = model_from_args(args)
     if isinstance(model, jp.AbstractForcedOscillator):
-        raise CLIError(
-            f"{args.model} is a forced oscillator: its response is locked to the forcing, so it "
-            "has no autonomous phase response curve; see jp.reset_response (docs/soft-impact.md)"
-        )
+        raise CLIError(_FORCED.format(model=args.model))
     if isinstance(model, jp.BeltFriction):
         if model.mode != "event" or args.method != "adjoint" or args.compare:
-            raise CLIError(
-                "belt-friction: the PRC is the hybrid adjoint with saltation of the event model; "
-                "use --param mode=event --method adjoint (without --compare). The smoothed mode is "
-                "stiff and its PRC is compared with the hybrid one in docs/stick-slip.md"
-            )
+            raise CLIError(_HYBRID)
+        _progress.say(
+            f"finding the hybrid cycle and PRC of {model_text(args)} ({_progress.COMPILES})"
+        )
         cycle, prc = _hybrid_prc(model, args.num_points)
     else:
+        _check_direct_memory(args, model.n)  # (an .ode file's state count is known now)
         cycle = find_cycle(model, args)
+        _progress.say(
+            f"computing the PRC ({args.method} method, {args.num_points} phases; "
+            f"{_progress.COMPILES})"
+        )
         prc = jp.phase_response(
             model, cycle, method=_method(args.method, args), num_points=args.num_points
         )
@@ -108,6 +158,7 @@ def run(args):
     if args.compare:
         for name in METHODS:
             if name != args.method:
+                _progress.say(f"computing the PRC by the {name} method, to compare")
                 o = jp.phase_response(
                     model, cycle, method=_method(name, args), num_points=args.num_points
                 )

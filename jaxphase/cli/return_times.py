@@ -4,7 +4,8 @@ from __future__ import annotations
 
 
 def add_parser(sub):
-    from .._stochastic.noise import NOISY_MODELS
+    from ._args import int_in, positive_float, seed_int
+    from ._spec import NOISY_MODELS
 
     p = sub.add_parser(
         "return-times",
@@ -29,18 +30,29 @@ def add_parser(sub):
     )
     p.add_argument(
         "--cycles",
-        type=float,
+        type=positive_float,
         default=1200.0,
         help="run length per path, in periods of the oscillator (the noise-free limit cycle's "
         "period, computed first; default 1200). Noise changes the mean period, so the number "
         "of returns is about cycles * period / mean",
     )
-    p.add_argument("--paths", type=int, default=16, help="independent paths (default 16)")
     p.add_argument(
-        "--seed", type=int, default=0, help="random seed, an integer in [-2**63, 2**63) (default 0)"
+        "--paths",
+        type=int_in(1, 10**7),
+        default=16,
+        help="independent paths, in [1, 10**7] (default 16)",
     )
     p.add_argument(
-        "--dt", type=float, default=0.005, help="fixed time step, model time units (default 0.005)"
+        "--seed",
+        type=seed_int,
+        default=0,
+        help="random seed, an integer in [-2**63, 2**63) (default 0)",
+    )
+    p.add_argument(
+        "--dt",
+        type=positive_float,
+        default=0.005,
+        help="fixed time step, model time units, > 0 (default 0.005)",
     )
     p.add_argument(
         "--scheme",
@@ -49,33 +61,35 @@ def add_parser(sub):
         help="integration scheme (default sra1)",
     )
     p.add_argument("--json", action="store_true", help="print JSON")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, check=check)
+    return p
+
+
+def check(args):
+    """The model and its parameters, before JAX is imported."""
+    from . import CLIError
+    from ._common import split_params
+    from ._spec import NOISY_MODELS, check_params, closest
+
+    if args.model not in NOISY_MODELS:
+        raise CLIError(
+            f"--model: unknown noisy model {args.model!r}; known: "
+            f"{', '.join(sorted(NOISY_MODELS))} (`jaxphase models` lists them)"
+            + closest(args.model, NOISY_MODELS)
+        )
+    check_params(args.model, NOISY_MODELS[args.model], split_params(args.param), "noisy model")
 
 
 def run(args):
     import inspect
-    import math
 
     import jaxphase as jp
 
     from .._stochastic.noise import NOISY_MODELS
-    from .._stochastic.return_times import return_times
     from .._stochastic.schemes import EulerMaruyamaScheme, SRA1Scheme
-    from . import CLIError
-    from ._common import dump_json, parse_params, seed_key
+    from . import CLIError, _progress
+    from ._common import dump_json, parse_params
 
-    if args.model not in NOISY_MODELS:
-        raise CLIError(
-            f"unknown noisy model {args.model!r}; known: {', '.join(sorted(NOISY_MODELS))}"
-        )
-    if not -(2**63) <= args.seed < 2**63:
-        raise CLIError(f"--seed must be an integer in [-2**63, 2**63), got {args.seed}")
-    if not (math.isfinite(args.cycles) and args.cycles > 0):
-        raise CLIError(f"--cycles must be a finite number > 0, got {args.cycles:g}")
-    if args.paths < 1:
-        raise CLIError(f"--paths must be >= 1, got {args.paths}")
-    if not (math.isfinite(args.dt) and args.dt > 0):
-        raise CLIError(f"--dt must be a finite number > 0, got {args.dt:g}")
     factory = NOISY_MODELS[args.model]
     params = parse_params(args.param, _numeric_params(factory))
     valid = inspect.signature(factory).parameters
@@ -98,22 +112,11 @@ def run(args):
         raise CLIError(f"bad parameters for {args.model!r}: {e}") from None
     # --cycles counts periods of the oscillator itself (period_hint is only a rough guess:
     # 2 pi for Van der Pol, whose period is 6.66 at mu = 1).
+    _progress.say(f"finding the noise-free limit cycle of {args.model} ({_progress.COMPILES})")
     period = float(jp.find_limit_cycle(model.oscillator).period)
     scheme = SRA1Scheme() if args.scheme == "sra1" else EulerMaruyamaScheme()
     try:
-        rt = return_times(
-            model,
-            key=seed_key(args.seed),
-            num_paths=args.paths,
-            t1=args.cycles * period,
-            transient=3 * period,
-            dt=args.dt,
-            scheme=scheme,
-            max_store=2,
-            # Paths are independent: one slice per device (the CLI gives the process one
-            # device per core), bit for bit the one-device result.
-            devices="all",
-        )
+        rt = _simulate(model, args, period, scheme)
     except ValueError as e:
         if str(e).startswith("dt"):
             raise CLIError(f"--dt {args.dt:g}: {e}") from None
@@ -149,6 +152,54 @@ def run(args):
                 f"returns {s['num_returns']}  {s['status']}"
             )
     return 0
+
+
+#: Runs of more chunks than this get a calibration run (same compiled program) for their
+#: time-left line.
+_CALIBRATE_ABOVE_CHUNKS = 200
+
+
+def _simulate(model, args, period, scheme):
+    """`return_times` as the command line asks for it. With progress shown, a long run is
+    preceded by a short calibration run of the same compiled program (the run length is one of
+    its inputs, so it compiles once): the first call compiles, the second measures the seconds
+    per chunk of steps, and the main run then shows an estimate of its time left."""
+    import time
+
+    from .._stochastic.return_times import CHUNK_LEN, _steps, return_times
+    from . import _progress
+    from ._common import seed_key
+
+    def call(t1):
+        return return_times(
+            model,
+            key=seed_key(args.seed),
+            num_paths=args.paths,
+            t1=t1,
+            transient=3 * period,
+            dt=args.dt,
+            scheme=scheme,
+            max_store=2,
+            # Paths are independent: one slice per device (the CLI gives the process one
+            # device per core), bit for bit the one-device result.
+            devices="all",
+        )
+
+    t1 = args.cycles * period
+    chunks, _ = _steps(t1 + 3 * period, args.dt)
+    what = f"simulating {args.paths} paths x {args.cycles:g} periods ({chunks * CHUNK_LEN:.3g} steps each)"
+    if not _progress.enabled() or chunks <= _CALIBRATE_ABOVE_CHUNKS:
+        _progress.say(f"{what} ({_progress.COMPILES})")
+        return call(t1)
+    _progress.say(f"{what}: compiling, then a short calibration run ({_progress.COMPILES})")
+    cal_t1 = 20 * CHUNK_LEN * args.dt  # (+ the transient): a few dozen chunks
+    call(cal_t1)  # compiles
+    cal_chunks, _ = _steps(cal_t1 + 3 * period, args.dt)
+    t0 = time.perf_counter()
+    call(cal_t1)
+    per_chunk = (time.perf_counter() - t0) / cal_chunks
+    with _progress.time_left(what, per_chunk * chunks):
+        return call(t1)
 
 
 def _numeric_params(factory) -> list[str]:

@@ -5,6 +5,7 @@ import sys
 
 
 def add_parser(sub):
+    from ._args import finite_float, int_in
     from ._common import add_cycle_args, add_model_args
 
     p = sub.add_parser(
@@ -21,21 +22,62 @@ def add_parser(sub):
     p.add_argument("--name", required=True, help="the parameter to sweep, e.g. mu")
     p.add_argument(
         "--range",
-        type=float,
+        type=finite_float,
         nargs=2,
         required=True,
         metavar=("LO", "HI"),
-        help="the parameter range",
+        help="the parameter range, LO < HI",
     )
-    p.add_argument("--num", type=int, default=30, help="number of values (default 30)")
+    p.add_argument(
+        "--num",
+        type=int_in(2, 10_000),
+        default=30,
+        help="number of values, in [2, 10000] (default 30)",
+    )
     p.add_argument(
         "--geometric",
         action="store_true",
         help="geometric spacing (for ranges over decades, e.g. mu in [0.1, 10])",
     )
-    p.add_argument("--component", type=int, default=0, help="iPRC component to report (default 0)")
+    p.add_argument(
+        "--component", type=int_in(0), default=0, help="iPRC component to report (default 0)"
+    )
     p.add_argument("--out", required=True, help="output folder")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, check=check)
+    return p
+
+
+def check(args):
+    """The arguments alone, before JAX is imported (a built-in model's parameter names and
+    state count are known; an .ode file's are checked once it is read)."""
+    from . import CLIError
+    from ._common import check_model_args, check_out_folder, check_range, model_states
+    from ._spec import FORCED, HYBRID, MODELS, closest
+
+    check_model_args(args)
+    check_range("--range", args.range)
+    lo, hi = args.range
+    if args.geometric and lo <= 0:
+        raise CLIError(f"--geometric needs LO > 0, got {lo:g}")
+    if args.model in FORCED or args.model in HYBRID:
+        raise CLIError(_NOT_SMOOTH.format(model=args.model))
+    n = model_states(args)
+    if n is not None:
+        known = list(MODELS[args.model]["params"])
+        if args.name not in known:
+            raise CLIError(
+                f"--name {args.name!r} is not a numeric parameter of {args.model}; it has "
+                f"{sorted(known)}" + closest(args.name, known)
+            )
+        if args.component >= n:
+            raise CLIError(f"--component must be in [0, {n}), got {args.component}")
+    check_out_folder(args.out, ("sweep.png", "sweep.csv", "sweep.json"))
+
+
+_NOT_SMOOTH = (
+    "{model}: sweeps use the smooth autonomous shooting of find_limit_cycle; "
+    "use van-der-pol, stuart-landau, fitzhugh-nagumo or your own model in Python"
+)
 
 
 def run(args):
@@ -47,31 +89,22 @@ def run(args):
     from jaxphase import plot
 
     from .._files import save_csv, write_text
-    from . import CLIError
+    from . import CLIError, _progress
     from ._common import (
-        check_out_folder,
-        check_range,
         cycle_settings,
         dump_json,
         model_from_args,
         model_label,
+        model_text,
         numeric_fields,
         to_jsonable,
     )
+    from ._spec import closest
 
-    check_range("--range", args.range)
     lo, hi = args.range
-    if not 2 <= args.num <= 10_000:
-        raise CLIError(f"--num must be in [2, 10000], got {args.num}")
-    if args.geometric and lo <= 0:
-        raise CLIError(f"--geometric needs LO > 0, got {lo:g}")
-    check_out_folder(args.out, ("sweep.png", "sweep.csv", "sweep.json"))
     model = model_from_args(args)
     if isinstance(model, (jp.AbstractForcedOscillator, jp.BeltFriction)):
-        raise CLIError(
-            f"{args.model}: sweeps use the smooth autonomous shooting of find_limit_cycle; "
-            "use van-der-pol, stuart-landau, fitzhugh-nagumo or your own model in Python"
-        )
+        raise CLIError(_NOT_SMOOTH.format(model=args.model))
     from .._sweep import _dict_params, _parameter_keys
 
     try:  # a model class's scalar fields; a loaded .ode file's parameters (any case)
@@ -81,11 +114,15 @@ def run(args):
         known = numeric_fields(model) if params is None else list(params)
         raise CLIError(
             f"--name {args.name!r} is not a numeric parameter of {args.model}; it has "
-            f"{sorted(known)}"
+            f"{sorted(known)}" + closest(args.name, known)
         ) from None
     if not 0 <= args.component < model.n:
         raise CLIError(f"--component must be in [0, {model.n}), got {args.component}")
     values = np.geomspace(lo, hi, args.num) if args.geometric else np.linspace(lo, hi, args.num)
+    _progress.say(
+        f"following the limit cycle of {model_text(args)} over {args.num} values of "
+        f"{args.name} in one compiled call ({_progress.COMPILES})"
+    )
     sw = jp.cycle_sweep(model, args.name, values, **cycle_settings(args))
     plot.cycle_sweep_plot(
         sw, component=args.component, log=args.geometric, path=os.path.join(args.out, "sweep.png")
