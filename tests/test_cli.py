@@ -26,46 +26,12 @@ def test_cycle_json(capsys):
 @pytest.mark.parametrize(
     "argv, msg",
     [
+        # (tests/test_cli_args.py checks every argument error before JAX in a fresh process;
+        # these run through main() in this process, as a program embedding the CLI would.)
         (["cycle", "--model", "nope"], "unknown model 'nope'"),
         (["cycle", "--param", "mu=-1"], "mu must be > 0"),
-        (["cycle", "--param", "mu"], "--param expects K=V"),
-        (["cycle", "--param", "beta=2"], "bad parameters for model 'van-der-pol'"),
-        (["isochrons", "--grid", "1", "--out", "x"], "--grid must be in"),
-        # Checked before any computation, named by their flags:
-        (["isochrons", "--xlim", "3", "-3", "--out", "x"], "--xlim must be LO HI with LO < HI"),
-        (["isochrons", "--levels", "0", "--out", "x"], "--levels must be >= 1"),
-        (["isochrons", "--chunk-size", "0", "--out", "x"], "--chunk-size must be >= 1"),
-        (["isochrons", "--phase-tol", "0", "--out", "x"], "--phase-tol must be in (0, 1)"),
-        (["cycle", "--param", "mu=abc"], "--param mu must be a number, got 'abc'"),
-        # issue 12: every argument error names the flag and the value.
-        (
-            ["isochrons", "--xlim", "-inf", "inf", "--out", "x"],
-            "--xlim must be LO HI with LO < HI, got -inf inf",
-        ),
-        (
-            ["isochrons", "--ylim", "-nan", "1", "--out", "x"],
-            "--ylim must be LO HI with LO < HI, got nan 1",
-        ),
-        (
-            ["return-times", "--seed", "99999999999999999999999"],
-            "--seed must be an integer in [-2**63, 2**63), got 99999999999999999999999",
-        ),
-        (["return-times", "--param", "n=abc"], "--param n must be a number, got 'abc'"),
-        (["return-times", "--dt", "-0.1"], "--dt must be a finite number > 0, got -0.1"),
-        (["return-times", "--cycles", "inf"], "--cycles must be a finite number > 0, got inf"),
-        (
-            ["prc", "--method", "direct", "--amplitude", "-1e-4", "--out", "x"],
-            "--amplitude must be > 0",
-        ),
+        (["isochrons", "--grid", "1", "--out", "x"], "--grid: must be an integer in [2, 20000]"),
         (["prc", "--model", "soft-impact", "--out", "x"], "soft-impact is a forced oscillator"),
-        (
-            ["isochrons", "--model", "belt-friction", "--param", "mode=smooth", "--out", "x"],
-            "the CLI map uses the exact event model",
-        ),
-        (
-            ["prc", "--model", "belt-friction", "--method", "direct", "--out", "x"],
-            "use --param mode=event --method adjoint",
-        ),
     ],
 )
 def test_bad_arguments_give_one_line_errors(argv, msg, capsys):
@@ -116,9 +82,7 @@ def test_help_for_every_subcommand(capsys):
     parser = build_parser()
     names = parser._subparsers._group_actions[0].choices
     for name in names:
-        with pytest.raises(SystemExit) as e:
-            main([name, "--help"])
-        assert e.value.code == 0
+        assert main([name, "--help"]) == 0
     assert {"models", "cycle", "isochrons"} <= set(names)
 
 
@@ -172,21 +136,6 @@ def test_models_table_is_plain_aligned_text(capsys):
     assert "I=10 µA/cm²" in params and "gNa=120 mS/cm²" in params
     assert "jp.noisy_stuart_landau" in out and "WhiteNoise" not in out
     assert "jp.MorrisLecar.type_I" in out
-
-
-@pytest.mark.parametrize(
-    "argv, msg",
-    [
-        (["cycle", "--param", "nu=2"], "no parameter 'nu'; its parameters are mu (default 1)"),
-        (
-            ["return-times", "--param", "D=1"],
-            "no parameter 'D'; its parameters are mu (default 1), n (default 0.3)",
-        ),
-    ],
-)
-def test_unknown_parameter_lists_valid_ones(argv, msg, capsys):
-    assert main(argv) == 2
-    assert msg in capsys.readouterr().err
 
 
 def test_broken_pipe_is_quiet():
@@ -332,3 +281,76 @@ def test_seed_key_is_jax_random_key(seed):
     a = jax.random.key_data(seed_key(seed))
     b = jax.random.key_data(jax.random.key(seed, impl="threefry2x32"))
     np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+# ---------------------------------------------------------------------------------------------
+# Runtime failures: one line on stderr, a non-zero status, the traceback only with --debug.
+
+
+def test_bad_ode_file_is_one_line(tmp_path, capsys):
+    f = tmp_path / "bad.ode"
+    f.write_text("x'=y\ny'=-x+(\ndone\n")
+    assert main(["cycle", "--model", str(f)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and f"{f}:2" in err, err
+    f.write_text("par a=1\nx'=y\ny'=-a*x\ndone\n")
+    assert main(["cycle", "--model", str(f), "--param", "b=2"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "has no parameter 'b'; parameters: ['a']" in err, err
+
+
+def _raise_runtime_check(*a, **k):
+    # A real failed runtime check (eqx.error_if in a compiled program), as the library raises.
+    import equinox as eqx
+    import jax.numpy as jnp
+
+    return eqx.filter_jit(lambda x: eqx.error_if(x, x > 0, "the shooting left the domain"))(
+        jnp.ones(())
+    )
+
+
+@pytest.mark.parametrize(
+    "fail, code, msg",
+    [
+        (_raise_runtime_check, 1, "jaxphase cycle: error: the shooting left the domain"),
+        (lambda *a, **k: 1 / 0, 1, "internal error: ZeroDivisionError: division by zero (run "),
+        (lambda *a, **k: (_ for _ in ()).throw(MemoryError()), 1, "error: out of memory"),
+        (lambda *a, **k: (_ for _ in ()).throw(ValueError("bad\nvalue")), 2, "error: bad"),
+    ],
+)
+def test_runtime_failures_are_one_line(monkeypatch, capsys, fail, code, msg):
+    import jaxphase as jp
+
+    monkeypatch.setattr(jp, "find_limit_cycle", fail)
+    assert main(["cycle"]) == code
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and msg in err, err
+    assert "Traceback" not in err
+
+
+def test_debug_shows_the_traceback(monkeypatch):
+    import jaxphase as jp
+
+    monkeypatch.setattr(jp, "find_limit_cycle", lambda *a, **k: 1 / 0)
+    with pytest.raises(ZeroDivisionError):
+        main(["cycle", "--debug"])
+    with pytest.raises(ZeroDivisionError):
+        main(["--debug", "cycle"])
+
+
+def test_status_lines_only_on_a_terminal(monkeypatch, capsys):
+    # issue 27: what the command is doing, on stderr, when stderr is a terminal; nothing
+    # when it is not (pipes, logs), nor with --no-progress.
+    from jaxphase.cli import _args
+
+    argv = ["cycle", "--model", "stuart-landau", "--json"]
+    assert main(argv) == 0
+    assert capsys.readouterr().err == ""
+    monkeypatch.setattr(_args, "stderr_is_terminal", lambda: True)
+    monkeypatch.setattr("jaxphase.cli._progress.stderr_is_terminal", lambda: True)
+    assert main(argv) == 0
+    err = capsys.readouterr().err
+    assert err.startswith("jaxphase cycle: finding the limit cycle of stuart-landau (the first")
+    assert len(err.splitlines()) == 1
+    assert main([*argv, "--no-progress"]) == 0
+    assert capsys.readouterr().err == ""
