@@ -30,7 +30,7 @@ def test_cycle_json(capsys):
         # these run through main() in this process, as a program embedding the CLI would.)
         (["cycle", "--model", "nope"], "unknown model 'nope'"),
         (["cycle", "--param", "mu=-1"], "mu must be > 0"),
-        (["isochrons", "--grid", "1", "--out", "x"], "--grid: must be an integer in [2, 20000]"),
+        (["isochrons", "--grid", "1", "--out", "x"], "--grid must be an integer in [2, 20000]"),
         (["prc", "--model", "soft-impact", "--out", "x"], "soft-impact is a forced oscillator"),
     ],
 )

@@ -46,14 +46,18 @@ CASES = [
     ),
     (["cycle", "--model", "hodgkin-huxley", "--param", "gna=1"], {}, "(did you mean 'gNa'?)"),
     (["cycle", "--model", "fitzhugh-nagumo", "--param", "eps=0"], {}, "eps must be > 0, got 0"),
-    (["cycle", "--period-guess", "-1"], {}, "argument --period-guess: must be a finite number > 0"),
-    (["cycle", "--period-guess", "inf"], {}, "must be a finite number > 0, got 'inf'"),
+    (
+        ["cycle", "--period-guess", "-1"],
+        {},
+        "--period-guess must be a positive number (finite, > 0)",
+    ),
+    (["cycle", "--period-guess", "inf"], {}, "must be a positive number (finite, > 0), got 'inf'"),
     # .ode files
-    (["cycle", "--model", "/nonexistent/x.ode"], {}, "the .ode file does not exist"),
+    (["cycle", "--model", "/nonexistent/x.ode"], {}, "no such .ode file"),
     (["cycle", "--model", ODE, "--param", "mu=xyz"], {}, "--param mu must be a number, got 'xyz'"),
     (["cycle", "--model", ODE, "--param", "mu=inf"], {}, "--param mu must be a finite number"),
     # isochrons
-    (["isochrons", "--grid", "1", "--out", "x"], {}, "argument --grid: must be an integer in [2, "),
+    (["isochrons", "--grid", "1", "--out", "x"], {}, "--grid must be an integer in [2, "),
     (
         ["isochrons", "--grid", "2.5", "--out", "x"],
         {},
@@ -62,19 +66,19 @@ CASES = [
     (["isochrons", "--grid", "30000", "--out", "x"], {}, "got 30000"),
     (["isochrons", "--xlim", "3", "-3", "--out", "x"], {}, "--xlim must be LO HI with LO < HI"),
     (["isochrons", "--xlim", "1", "1", "--out", "x"], {}, "--xlim must be LO HI with LO < HI"),
-    (["isochrons", "--xlim", "-inf", "inf", "--out", "x"], {}, "--xlim: must be a finite number"),
-    (["isochrons", "--ylim", "-nan", "1", "--out", "x"], {}, "--ylim: must be a finite number"),
-    (["isochrons", "--levels", "0", "--out", "x"], {}, "--levels: must be an integer in [1, 1000]"),
-    (["isochrons", "--chunk-size", "0", "--out", "x"], {}, "--chunk-size: must be an integer in"),
+    (["isochrons", "--xlim", "-inf", "inf", "--out", "x"], {}, "--xlim must be a finite number"),
+    (["isochrons", "--ylim", "-nan", "1", "--out", "x"], {}, "--ylim must be a finite number"),
+    (["isochrons", "--levels", "0", "--out", "x"], {}, "--levels must be an integer in [1, 1000]"),
+    (["isochrons", "--chunk-size", "0", "--out", "x"], {}, "--chunk-size must be an integer in"),
     (
         ["isochrons", "--phase-tol", "0", "--out", "x"],
         {},
-        "--phase-tol: must be in (0, 1), got '0'",
+        "--phase-tol must be in (0, 1), got '0'",
     ),
-    (["isochrons", "--rtol", "1", "--out", "x"], {}, "--rtol: must be in (0, 1), got '1'"),
+    (["isochrons", "--rtol", "1", "--out", "x"], {}, "--rtol must be in (0, 1), got '1'"),
     (["isochrons", "--axes", "0", "0", "--out", "x"], {}, "--axes must be two distinct indices"),
     (["isochrons", "--axes", "0", "4", "--out", "x"], {}, "indices in [0, 2), got 0 4"),
-    (["isochrons", "--axes", "-1", "1", "--out", "x"], {}, "--axes: must be an integer >= 0"),
+    (["isochrons", "--axes", "-1", "1", "--out", "x"], {}, "--axes must be an integer >= 0"),
     (
         ["isochrons", "--coordinator", "h:1", "--out", "x"],
         {},
@@ -98,10 +102,18 @@ CASES = [
         "--grid 2000 (4,000,000 points) would need at least 122.1 MiB of memory; 95.4 MiB is",
     ),
     # prc
-    (["prc", "--num-points", "3", "--out", "x"], {}, "--num-points: must be an integer in [4, 1"),
-    (["prc", "--amplitude", "-1e-4", "--out", "x"], {}, "--amplitude: must be a finite number > 0"),
-    (["prc", "--amplitude", "nan", "--out", "x"], {}, "--amplitude: must be a finite number > 0"),
-    (["prc", "--cycles", "0", "--out", "x"], {}, "--cycles: must be an integer >= 1, got 0"),
+    (["prc", "--num-points", "3", "--out", "x"], {}, "--num-points must be an integer in [4, 1"),
+    (
+        ["prc", "--amplitude", "-1e-4", "--out", "x"],
+        {},
+        "--amplitude must be a positive number (finite, > 0)",
+    ),
+    (
+        ["prc", "--amplitude", "nan", "--out", "x"],
+        {},
+        "--amplitude must be a positive number (finite, > 0)",
+    ),
+    (["prc", "--cycles", "0", "--out", "x"], {}, "--cycles must be an integer >= 1, got 0"),
     (
         ["prc", "--method", "direct", "--cycles", "1000000000", "--out", "x"],
         {},
@@ -150,7 +162,7 @@ CASES = [
     (
         ["return-times", "--seed", "99999999999999999999999"],
         {},
-        "--seed: must be an integer in [-2**63, 2**63), got 99999999999999999999999",
+        "--seed must be an integer in [-2**63, 2**63), got 99999999999999999999999",
     ),
     (["return-times", "--param", "n=abc"], {}, "--param n must be a number, got 'abc'"),
     (
@@ -160,10 +172,22 @@ CASES = [
     ),
     (["return-times", "--param", "n=-1"], {}, "n must be >= 0 (a noise intensity), got -1"),
     (["return-times", "--param", "convention=amp"], {}, "--param convention must be one of"),
-    (["return-times", "--dt", "-0.1"], {}, "--dt: must be a finite number > 0, got '-0.1'"),
-    (["return-times", "--cycles", "inf"], {}, "--cycles: must be a finite number > 0, got 'inf'"),
-    (["return-times", "--cycles", "0"], {}, "--cycles: must be a finite number > 0, got '0'"),
-    (["return-times", "--paths", "0"], {}, "--paths: must be an integer in [1, 10000000], got 0"),
+    (
+        ["return-times", "--dt", "-0.1"],
+        {},
+        "--dt must be a positive number (finite, > 0), got '-0.1'",
+    ),
+    (
+        ["return-times", "--cycles", "inf"],
+        {},
+        "--cycles must be a positive number (finite, > 0), got 'inf'",
+    ),
+    (
+        ["return-times", "--cycles", "0"],
+        {},
+        "--cycles must be a positive number (finite, > 0), got '0'",
+    ),
+    (["return-times", "--paths", "0"], {}, "--paths must be an integer in [1, 10000000], got 0"),
     # figures, models
     (
         ["figures", "--only", "fig99", "--out", "x"],

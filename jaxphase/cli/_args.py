@@ -18,6 +18,8 @@ class OneLineParser(argparse.ArgumentParser):
     argument and, for a misspelt choice, subcommand or option, the closest valid one."""
 
     def error(self, message):
+        # "argument --grid: must be ..." -> "--grid must be ..." (as the commands' own checks)
+        message = re.sub(r"^argument (-[-\w]+(?:/-[-\w]+)?): must ", r"\1 must ", message)
         message = _with_suggestion(self, message)
         self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
 
@@ -61,7 +63,7 @@ def positive_float(text: str) -> float:
     """A finite number ``> 0``."""
     v = _number(text)
     if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
+        raise argparse.ArgumentTypeError(f"must be a positive number (finite, > 0), got {text!r}")
     return v
 
 

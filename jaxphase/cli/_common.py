@@ -76,8 +76,12 @@ def check_model_args(args, command: str | None = None) -> None:
     params = split_params(args.param)
     if is_ode_file(args.model):
         if not os.path.isfile(args.model):
-            what = "is a folder" if os.path.isdir(args.model) else "does not exist"
-            raise CLIError(f"--model {args.model!r}: the .ode file {what}")
+            what = (
+                "is a folder, not an .ode file"
+                if os.path.isdir(args.model)
+                else "no such .ode file"
+            )
+            raise CLIError(f"--model {args.model!r}: {what}")
         if not os.access(args.model, os.R_OK):
             raise CLIError(f"--model {args.model!r}: the .ode file cannot be read (permissions)")
         for k, v in params.items():
