@@ -1,4 +1,4 @@
-"""Tokenizer and recursive-descent parser for XPPAUT expressions.
+"""Tokenizer and parser for XPPAUT expressions, iterative (no Python recursion).
 
 XPPAUT's operator precedence is not C's, and a file means what XPPAUT computes, so this
 grammar follows XPPAUT 8's parser as measured against its engine (``xpplab``; the table is in
@@ -10,14 +10,20 @@ docs/coming-from-xppaut.md and checked by tests/test_ode.py). From tightest to l
 4. ``+ - |``, left-associative.
 
 XPPAUT rejects a unary minus after a binary operator (``2*-3``) and ``!=``; both are accepted
-here with their obvious meaning (a superset: every file XPPAUT reads means the same here).
+here with their obvious meaning (a superset: every file XPPAUT reads means the same here). A
+sign right after ``^`` or a comparison binds to the next operand alone (``2^-1^2`` is
+``(2^(-1))^2``).
+
+.ode files are untrusted input, so nothing here recurses: the parser is an operator-precedence
+(shunting-yard) parser with explicit stacks, and the tree walkers keep their own stacks. 300
+nested parentheses, a 2000-term sum or an expression 10^5 levels deep parse in linear time;
+sizes are bounded where the model is built (translate.py's expansion budget).
 """
 
 from __future__ import annotations
 
-import dataclasses
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 from .errors import ODEFileError
 
@@ -34,11 +40,16 @@ _TOKEN = re.compile(
 )
 
 
-@dataclasses.dataclass(frozen=True)
 class Token:
-    kind: str  # "num", "name", "op" or "end"
-    text: str
-    col: int
+    __slots__ = ("kind", "text", "col")
+
+    def __init__(self, kind: str, text: str, col: int):
+        self.kind = kind  # "num", "name", "op" or "end"
+        self.text = text
+        self.col = col
+
+    def __repr__(self):
+        return f"Token({self.kind!r}, {self.text!r}, {self.col})"
 
 
 def tokenize(text: str, where: Callable[[str], ODEFileError]) -> list[Token]:
@@ -54,210 +65,318 @@ def tokenize(text: str, where: Callable[[str], ODEFileError]) -> list[Token]:
             if kind == "name":
                 tok = tok.lower()
                 if "." in tok:  # XPPAUT names have no dots: '-.6.xhi' is a typo, say where
-                    raise where(f"bad name {m.group()!r}")
+                    raise where(f"bad name {_short(m.group())!r}")
             out.append(Token(kind, tok, m.start()))
         i = m.end()
     out.append(Token("end", "", len(text)))
     return out
 
 
+def _short(s: str, n: int = 40) -> str:
+    return s if len(s) <= n else s[: n - 3] + "..."
+
+
 # -- syntax tree --------------------------------------------------------------------------------
+# Plain classes compared by identity: the default dataclass __eq__/__hash__/__repr__ recurse,
+# and a 2000-term sum is a tree 2000 deep.
 
 
-@dataclasses.dataclass(frozen=True)
-class Num:
-    value: float
+class Node:
+    __slots__ = ()
+
+    def __repr__(self):
+        return f"<{type(self).__name__} {to_text(self, 60)}>"
 
 
-@dataclasses.dataclass(frozen=True)
-class Name:
-    name: str
+class Num(Node):
+    __slots__ = ("value",)
+
+    def __init__(self, value: float):
+        self.value = value
 
 
-@dataclasses.dataclass(frozen=True)
-class Call:
-    name: str
-    args: tuple
+class Name(Node):
+    __slots__ = ("name",)
+
+    def __init__(self, name: str):
+        self.name = name
 
 
-@dataclasses.dataclass(frozen=True)
-class Unary:
-    op: str  # "-" or "+"
-    operand: object
+class Call(Node):
+    __slots__ = ("name", "args")
+
+    def __init__(self, name: str, args: tuple):
+        self.name = name
+        self.args = args
 
 
-@dataclasses.dataclass(frozen=True)
-class Binary:
-    op: str
-    left: object
-    right: object
+class Unary(Node):
+    __slots__ = ("op", "operand")
+
+    def __init__(self, op: str, operand):
+        self.op = op  # "-" or "+"
+        self.operand = operand
 
 
-@dataclasses.dataclass(frozen=True)
-class If:
-    cond: object
-    then: object
-    other: object
+class Binary(Node):
+    __slots__ = ("op", "left", "right")
+
+    def __init__(self, op: str, left, right):
+        self.op = op
+        self.left = left
+        self.right = right
 
 
-_TIGHT = {"^", "**", "<", ">", "<=", ">=", "==", "!="}
-_MUL = {"*", "/", "&"}
-_ADD = {"+", "-", "|"}
+class If(Node):
+    __slots__ = ("cond", "then", "other")
+
+    def __init__(self, cond, then, other):
+        self.cond = cond
+        self.then = then
+        self.other = other
 
 
-class ExprParser:
-    """Parse one expression from a token list, starting at ``pos``; ``parse`` stops at the
-    first token that cannot continue it (so ``par a=1 b=2`` reads item by item)."""
-
-    def __init__(self, tokens: list[Token], where: Callable[[str], ODEFileError]):
-        self.toks = tokens
-        self.pos = 0
-        self.where = where
-
-    def peek(self) -> Token:
-        return self.toks[self.pos]
-
-    def next(self) -> Token:
-        tok = self.toks[self.pos]
-        self.pos += 1
-        return tok
-
-    def expect(self, text: str) -> Token:
-        tok = self.next()
-        if tok.text != text or tok.kind == "end":
-            got = "end of line" if tok.kind == "end" else repr(tok.text)
-            raise self.where(f"expected {text!r}, got {got}")
-        return tok
-
-    def parse(self):
-        node = self._term()
-        while self.peek().kind == "op" and self.peek().text in _ADD:
-            op = self.next().text
-            node = Binary(op, node, self._term())
-        return node
-
-    def _term(self):
-        node = self._unary()
-        while self.peek().kind == "op" and self.peek().text in _MUL:
-            op = self.next().text
-            node = Binary(op, node, self._unary())
-        return node
-
-    def _unary(self):
-        tok = self.peek()
-        if tok.kind == "op" and tok.text in ("-", "+"):
-            self.next()
-            return Unary(tok.text, self._unary())
-        return self._tight()
-
-    def _tight(self):
-        node = self._primary()
-        while self.peek().kind == "op" and self.peek().text in _TIGHT:
-            op = self.next().text
-            op = "^" if op == "**" else op
-            node = Binary(op, node, self._operand())
-        return node
-
-    def _operand(self):
-        # The right operand of ^ or <: a primary, or a negated one (2^-1). XPPAUT refuses the
-        # latter; reading it as 2^(-1) is the only sensible meaning.
-        tok = self.peek()
-        if tok.kind == "op" and tok.text in ("-", "+"):
-            self.next()
-            return Unary(tok.text, self._operand())
-        return self._primary()
-
-    def _primary(self):
-        tok = self.next()
-        if tok.kind == "num":
-            return Num(float(tok.text))
-        if tok.kind == "op" and tok.text == "(":
-            node = self.parse()
-            self.expect(")")
-            return node
-        if tok.kind == "name":
-            if tok.text == "int" and self.peek().text in ("{", "["):
-                raise self.where("Volterra integrals (int{...}) are not supported")
-            if tok.text == "if" and self.peek().text == "(":
-                self.expect("(")
-                cond = self.parse()
-                self.expect(")")
-                self._keyword("then")
-                self.expect("(")
-                then = self.parse()
-                self.expect(")")
-                self._keyword("else")
-                self.expect("(")
-                other = self.parse()
-                self.expect(")")
-                return If(cond, then, other)
-            if self.peek().kind == "op" and self.peek().text == "(":
-                self.next()
-                args = []
-                if self.peek().text != ")":
-                    args.append(self.parse())
-                    while self.peek().text == ",":
-                        self.next()
-                        args.append(self.parse())
-                self.expect(")")
-                return Call(tok.text, tuple(args))
-            if self.peek().kind == "op" and self.peek().text == "[":
-                raise self.where(f"arrays ({tok.text}[...]) are not supported")
-            return Name(tok.text)
-        got = "end of line" if tok.kind == "end" else repr(tok.text)
-        raise self.where(f"syntax error: expected a number, name or '(', got {got}")
-
-    def _keyword(self, word):
-        tok = self.next()
-        if tok.kind != "name" or tok.text != word:
-            got = "end of line" if tok.kind == "end" else repr(tok.text)
-            raise self.where(
-                f"syntax error in if(...)then(...)else(...): expected {word!r}, got {got}"
-            )
+def children(node) -> tuple:
+    """A node's operands, in evaluation order."""
+    if isinstance(node, Binary):
+        return (node.left, node.right)
+    if isinstance(node, Unary):
+        return (node.operand,)
+    if isinstance(node, Call):
+        return node.args
+    if isinstance(node, If):
+        return (node.cond, node.then, node.other)
+    return ()
 
 
-def parse_expression(text: str, where: Callable[[str], ODEFileError]):
-    """The syntax tree of the whole of ``text``; trailing tokens are a syntax error."""
-    p = ExprParser(tokenize(text, where), where)
-    node = p.parse()
-    tok = p.peek()
-    if tok.kind != "end":
-        raise where(f"syntax error: unexpected {tok.text!r}")
-    return node
+def walk(node) -> Iterator:
+    """Every node of the tree (pre-order, iterative)."""
+    stack = [node]
+    while stack:
+        n = stack.pop()
+        yield n
+        stack.extend(reversed(children(n)))
+
+
+def postorder(node) -> Iterator:
+    """Every node after its operands (iterative)."""
+    stack = [(node, False)]
+    while stack:
+        n, done = stack.pop()
+        if done:
+            yield n
+            continue
+        stack.append((n, True))
+        for c in reversed(children(n)):
+            stack.append((c, False))
+
+
+def size(node) -> int:
+    """The number of nodes."""
+    return sum(1 for _ in walk(node))
 
 
 def names_in(node, out: set | None = None) -> set:
     """Every bare name in the tree."""
     out = set() if out is None else out
-    if isinstance(node, Name):
-        out.add(node.name)
-    elif isinstance(node, Call):
-        for a in node.args:
-            names_in(a, out)
-    elif isinstance(node, Unary):
-        names_in(node.operand, out)
-    elif isinstance(node, Binary):
-        names_in(node.left, out)
-        names_in(node.right, out)
-    elif isinstance(node, If):
-        for a in (node.cond, node.then, node.other):
-            names_in(a, out)
+    out.update(n.name for n in walk(node) if isinstance(n, Name))
     return out
 
 
 def calls_in(node, out: set | None = None) -> set:
     """Every called function name in the tree."""
     out = set() if out is None else out
-    if isinstance(node, Call):
-        out.add(node.name)
-        for a in node.args:
-            calls_in(a, out)
-    elif isinstance(node, Unary):
-        calls_in(node.operand, out)
-    elif isinstance(node, Binary):
-        calls_in(node.left, out)
-        calls_in(node.right, out)
-    elif isinstance(node, If):
-        for a in (node.cond, node.then, node.other):
-            calls_in(a, out)
+    out.update(n.name for n in walk(node) if isinstance(n, Call))
     return out
+
+
+_PREC_TEXT = {"+": 1, "-": 1, "|": 1, "*": 2, "/": 2, "&": 2}
+
+
+def to_text(node, limit: int = 80) -> str:
+    """The expression as text (fully parenthesised where needed), cut at ``limit`` chars."""
+    parts: list[str] = []
+    total = 0
+    stack: list = [node]
+    while stack and total <= limit:
+        n = stack.pop()
+        if isinstance(n, str):
+            s = n
+        elif isinstance(n, Num):
+            s = repr(n.value)
+            s = s[:-2] if s.endswith(".0") else s
+        elif isinstance(n, Name):
+            s = n.name
+        elif isinstance(n, Unary):
+            s = n.op
+            stack.append(n.operand)  # a Binary operand brings its own parentheses
+        elif isinstance(n, Binary):
+            s = ""
+            stack.extend([")", n.right, n.op, n.left, "("])
+        elif isinstance(n, Call):
+            s = n.name + "("
+            stack.append(")")
+            for k, a in enumerate(reversed(n.args)):
+                stack.append(a)
+                if k < len(n.args) - 1:
+                    stack.append(",")
+        elif isinstance(n, If):
+            s = "if("
+            stack.extend([")", n.other, ")else(", n.then, ")then(", n.cond])
+        else:  # pragma: no cover
+            s = "?"
+        parts.append(s)
+        total += len(s)
+    out = "".join(parts)
+    return out if len(out) <= limit and not stack else out[: limit - 3] + "..."
+
+
+# -- parser -------------------------------------------------------------------------------------
+
+_TIGHT = {"^", "**", "<", ">", "<=", ">=", "==", "!="}
+_MUL = {"*", "/", "&"}
+_ADD = {"+", "-", "|"}
+_BINARY_PREC = {**dict.fromkeys(_ADD, 1), **dict.fromkeys(_MUL, 2), **dict.fromkeys(_TIGHT, 4)}
+_PREFIX = 3  # a sign: looser than ^ and comparisons, tighter than * / &
+_PREFIX_TIGHT = 5  # a sign right after ^ or a comparison: binds to the next operand alone
+
+
+def _got(tok: Token) -> str:
+    return "end of line" if tok.kind == "end" else repr(_short(tok.text))
+
+
+class _Group:
+    """An open parenthesis on the operator stack: plain, a call's, or one of if()then()else()."""
+
+    __slots__ = ("kind", "name", "nargs", "out_base", "stage")
+
+    def __init__(self, kind, name=None, out_base=0):
+        self.kind = kind  # "paren", "call" or "if"
+        self.name = name
+        self.nargs = 0
+        self.out_base = out_base  # len(out) when the group opened
+        self.stage = 0  # if: 0 condition, 1 then, 2 else
+
+
+def parse_expression(text: str, where: Callable[[str], ODEFileError]):
+    """The syntax tree of the whole of ``text``; trailing tokens are a syntax error."""
+    toks = tokenize(text, where)
+    out: list = []  # operands
+    ops: list = []  # ("bin", op, prec) | ("pre", op, prec) | _Group
+    pos = 0
+    expect_operand = True
+    tight_context = False  # the next sign follows ^ or a comparison
+
+    def reduce_top():
+        kind = ops.pop()
+        if kind[0] == "bin":
+            b = out.pop()
+            a = out.pop()
+            out.append(Binary("^" if kind[1] == "**" else kind[1], a, b))
+        else:
+            out.append(Unary(kind[1], out.pop()))
+
+    def reduce_while(prec):
+        while ops and not isinstance(ops[-1], _Group) and ops[-1][2] >= prec:
+            reduce_top()
+
+    def expect_text(text_):
+        nonlocal pos
+        tok = toks[pos]
+        if tok.text != text_ or tok.kind == "end":
+            raise where(f"expected {text_!r}, got {_got(tok)}")
+        pos += 1
+
+    while True:
+        tok = toks[pos]
+        if expect_operand:
+            pos += 1
+            if tok.kind == "op" and tok.text in ("-", "+"):
+                ops.append(("pre", tok.text, _PREFIX_TIGHT if tight_context else _PREFIX))
+                continue
+            tight_context = False
+            if tok.kind == "num":
+                out.append(Num(float(tok.text)))
+                expect_operand = False
+            elif tok.kind == "op" and tok.text == "(":
+                ops.append(_Group("paren", out_base=len(out)))
+            elif tok.kind == "name":
+                nxt = toks[pos]
+                if tok.text == "int" and nxt.text in ("{", "["):
+                    raise where("Volterra integrals (int{...}) are not supported", "volterra")
+                if nxt.kind == "op" and nxt.text == "(":
+                    pos += 1
+                    if tok.text == "if":
+                        ops.append(_Group("if", out_base=len(out)))
+                    else:
+                        g = _Group("call", tok.text, out_base=len(out))
+                        ops.append(g)
+                        if toks[pos].kind == "op" and toks[pos].text == ")":
+                            pos += 1  # f(): no arguments
+                            ops.pop()
+                            out.append(Call(tok.text, ()))
+                            expect_operand = False
+                elif nxt.kind == "op" and nxt.text == "[":
+                    raise where(f"arrays ({tok.text}[...]) are not supported", "array")
+                else:
+                    out.append(Name(tok.text))
+                    expect_operand = False
+            else:
+                raise where(f"syntax error: expected a number, name or '(', got {_got(tok)}")
+            continue
+        # after an operand: a binary operator, ',' or ')' or the end
+        if tok.kind == "op" and tok.text in _BINARY_PREC:
+            pos += 1
+            prec = _BINARY_PREC[tok.text]
+            reduce_while(prec)
+            ops.append(("bin", tok.text, prec))
+            expect_operand = True
+            tight_context = prec == 4
+            continue
+        if tok.kind == "op" and tok.text in (",", ")"):
+            reduce_while(0)
+            if not ops:
+                raise where(f"syntax error: unexpected {tok.text!r}")
+            g = ops[-1]
+            pos += 1
+            if tok.text == ",":
+                if g.kind != "call":
+                    raise where("syntax error: unexpected ','")
+                g.nargs += 1
+                expect_operand = True
+                continue
+            ops.pop()
+            if g.kind == "paren":
+                pass  # the operand stays on top
+            elif g.kind == "call":
+                k = g.nargs + 1
+                args = tuple(out[-k:])
+                del out[-k:]
+                out.append(Call(g.name, args))
+            else:  # if(...)then(...)else(...)
+                if g.stage < 2:
+                    word = "then" if g.stage == 0 else "else"
+                    w = toks[pos]
+                    if w.kind != "name" or w.text != word:
+                        raise where(
+                            "syntax error in if(...)then(...)else(...): expected "
+                            f"{word!r}, got {_got(w)}"
+                        )
+                    pos += 1
+                    expect_text("(")
+                    g.stage += 1
+                    ops.append(g)
+                    expect_operand = True
+                    continue
+                other = out.pop()
+                then = out.pop()
+                cond = out.pop()
+                out.append(If(cond, then, other))
+            continue
+        if tok.kind == "end":
+            reduce_while(0)
+            if ops:
+                raise where("expected ')', got end of line")
+            assert len(out) == 1
+            return out[0]
+        raise where(f"syntax error: unexpected {_got(tok)}")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 
 import equinox as eqx
@@ -11,11 +12,14 @@ import numpy as np
 
 from .._models.base import ODEOscillator
 from .errors import ODEFileError
-from .parser import parse_ode
-from .translate import aux_fn, check, vector_field_fn
+from .parser import STIFF_METHODS, assignments, method_name, number, parse_ode
+from .translate import aux_fn, check, explicit_time, vector_field_fn
 
 #: XPPAUT's default integration time (TOTAL), the period hint of a file without ``@ total``.
 XPP_DEFAULT_TOTAL = 20.0
+
+#: The largest file read (XPPAUT's own files are under 20 kB; this bounds memory and time).
+MAX_FILE_BYTES = 4_000_000
 
 
 class ODEFileOscillator(ODEOscillator):
@@ -32,6 +36,11 @@ class ODEFileOscillator(ODEOscillator):
         options: the ``@`` options read (``total``, ``dt``, ``trans``, ``meth``, ``t0``), as text.
         sets: the names of the file's ``set`` blocks.
         notes: what was ignored while reading (plot options, ``bdry`` lines...).
+        explicit_time: whether the right-hand side uses ``t`` (directly, or through fixed
+            quantities and user functions): a forced, non-autonomous model, whose periodic
+            orbits are not autonomous limit cycles. Syntactic (``0*t`` counts), known from the
+            file without tracing; tools that need an autonomous field use it to refuse with a
+            message naming the file.
 
     Example:
         >>> model = jp.load_ode("lecar.ode", iapp=0.1)
@@ -46,6 +55,7 @@ class ODEFileOscillator(ODEOscillator):
     options: tuple[tuple[str, str], ...] = eqx.field(static=True)
     sets: tuple[str, ...] = eqx.field(static=True)
     notes: tuple[str, ...] = eqx.field(static=True)
+    explicit_time: bool = eqx.field(static=True)
 
     def __init__(
         self,
@@ -61,14 +71,29 @@ class ODEFileOscillator(ODEOscillator):
         options=(),
         sets=(),
         notes=(),
+        explicit_time=False,
     ):
         super().__init__(fn, params, y0=y0, period_hint=period_hint, names=names)
+        self.explicit_time = bool(explicit_time)
         self.source = source
         self.aux_names = tuple(aux_names)
         self.aux_function = aux_function
         self.options = tuple(options)
         self.sets = tuple(sets)
         self.notes = tuple(notes)
+
+    @property
+    def xpp_method(self) -> str:
+        """XPPAUT's integration method for the file (``@ meth=``, read by its first letter as
+        XPPAUT does; ``"rungekutta"``, XPPAUT's default, without one). Informational: jaxphase
+        chooses its own solvers."""
+        return dict(self.options).get("meth", "rungekutta")
+
+    @property
+    def stiff(self) -> bool:
+        """Whether the file asks XPPAUT for a stiff (implicit) method: gear, stiff, backeul,
+        2rb or cvode. A hint: pass a stiff solver (``solver=diffrax.Kvaerno5()``) where it helps."""
+        return self.xpp_method in STIFF_METHODS
 
     def aux(self, t, y) -> dict:
         """The file's ``aux`` outputs at time ``t`` and state ``y`` (shape ``(..., n)``; batch
@@ -85,17 +110,28 @@ class ODEFileOscillator(ODEOscillator):
 
 
 def _read(source) -> tuple[str, str]:
-    """(text, name for errors): a path to a file, or the text of one."""
-    if isinstance(source, os.PathLike) or (
-        isinstance(source, str) and "\n" not in source and "=" not in source
-    ):
+    """(text, name for errors): a path to a file, or the text of one.
+
+    A string is a path unless it has a line break: a model needs at least two lines (two
+    equations), and a folder name may contain ``=`` or ``'`` (``runs/dir=1/vdp.ode``)."""
+    if isinstance(source, os.PathLike) or (isinstance(source, str) and "\n" not in source):
         path = os.fspath(source)
         if not os.path.isfile(path):
-            raise ValueError(f"no such .ode file: {path!r}")
+            hint = " (the text of a file must have a line per statement)" if "=" in path else ""
+            raise ValueError(f"no such .ode file: {path!r}{hint}")
+        size = os.path.getsize(path)
+        if size > MAX_FILE_BYTES:
+            raise ODEFileError(
+                path, None, f"the file has {size} bytes; .ode files are read up to "
+                f"{MAX_FILE_BYTES} bytes"
+            )
         with open(path, encoding="utf-8", errors="replace") as f:
             return f.read(), path
     if not isinstance(source, str):
         raise ValueError(f"load_ode expects a path or the text of an .ode file, got {source!r}")
+    if len(source) > MAX_FILE_BYTES:
+        raise ODEFileError("<string>", None, f"the text has {len(source)} characters; .ode "
+                           f"files are read up to {MAX_FILE_BYTES}")
     return source, "<string>"
 
 
@@ -145,19 +181,20 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides) -> ODE
             known = ", ".join(sorted(spec.sets)) or "none"
             raise ValueError(f"{file}: no set {set!r} (sets: {known})")
         body, line = spec.sets[key]
-        from .parser import _assignments
 
         def where(msg, construct=None):
             return ODEFileError(file, line, msg, construct)
 
         ignored = []
-        for k, v in _assignments(body, where, values="number", spec=spec):
+        for k, text in assignments(body, where):
             if k in params:
-                params[k] = v
+                params[k] = number(k, text, where)
             elif k in states:
-                init[k] = v
+                init[k] = number(k, text, where)
             elif k == "total":
-                options["total"] = repr(v)
+                options["total"] = repr(number(k, text, where))
+            elif k.startswith("meth"):
+                options["meth"] = method_name(k, text, where)
             else:
                 ignored.append(k)
         if ignored:
@@ -191,13 +228,22 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides) -> ODE
             period_hint = float(options.get("total", XPP_DEFAULT_TOTAL))
         except ValueError:
             raise ODEFileError(
-                file, None, f"@ total must be a number, got {options['total']!r}"
+                file,
+                spec.option_lines.get("total"),
+                f"@ total must be a number, got {options['total']!r}",
             ) from None
-        if not period_hint > 0:
+        if not (period_hint > 0 and math.isfinite(period_hint)):
             period_hint = XPP_DEFAULT_TOTAL
     if len(states) < 2:
         raise ODEFileError(
             file, spec.states[0][2], "one state variable: a limit cycle needs at least two"
+        )
+    method = options.get("meth")
+    if method in STIFF_METHODS:
+        spec.notes.append(
+            f"meth={method} is a stiff method in XPPAUT: find_limit_cycle's default solver "
+            "(solver=None) falls back to the stiff Kvaerno5 when Dopri8 fails; pass "
+            "a stiff solver (solver=diffrax.Kvaerno5()) to use one from the start"
         )
     return ODEFileOscillator(
         vector_field_fn(spec),
@@ -211,4 +257,5 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides) -> ODE
         options=tuple(sorted(options.items())),
         sets=tuple(spec.sets),
         notes=tuple(spec.notes),
+        explicit_time=explicit_time(spec),
     )

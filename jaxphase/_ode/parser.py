@@ -6,6 +6,10 @@ expr`` user functions, ``!name = expr`` derived parameters, ``#`` comments, ``"`
 ``done``). Anything whose meaning differs from an autonomous ODE (maps, delays, noise, tables,
 Markov chains, events, arrays, DAEs) is refused, naming the file, line and construct: a model
 that runs with a silently different meaning is worse than one that does not load.
+
+Values in ``par``/``init``/``number``/``x(0)=``/``set`` must be numbers: XPPAUT reads them with
+C's ``atof`` (``par a=2*pi`` is 2, ``par a=1/0`` is 1), so an expression there would mean one
+thing in XPPAUT and another here; it is refused, pointing at derived parameters (``!a=2*pi``).
 """
 
 from __future__ import annotations
@@ -14,7 +18,7 @@ import dataclasses
 import re
 
 from .errors import ODEFileError
-from .expr import ExprParser, Name, Num, Unary, parse_expression, tokenize
+from .expr import names_in, parse_expression, tokenize
 
 #: Keyword -> statement kind. XPPAUT reads the first word; these are the spellings it accepts.
 _KEYWORDS = {
@@ -27,7 +31,7 @@ _KEYWORDS = {
     **dict.fromkeys(["b", "bdry", "bndry"], "bdry"),
     **dict.fromkeys(["only"], "only"),
     **dict.fromkeys(["w", "wie", "wiener"], "wiener"),
-    **dict.fromkeys(["t", "tab", "table"], "table"),
+    **dict.fromkeys(["t", "tab", "table", "tabular"], "table"),
     **dict.fromkeys(["m", "markov"], "markov"),
     **dict.fromkeys(["g", "global"], "global"),
     **dict.fromkeys(["special"], "special"),
@@ -53,6 +57,35 @@ _REFUSED = {
 #: Options read from ``@`` lines; the rest (plot windows, AUTO settings, ...) are noted.
 READ_OPTIONS = ("total", "dt", "trans", "meth", "t0")
 
+#: XPPAUT's integration methods by the first letter of ``meth=`` (measured on XPPAUT 8: any
+#: option name starting with ``meth`` sets it, ``meth=y`` is ``ymp``, ``meth=disc`` discrete,
+#: and a value starting with any other letter is read as discrete).
+METHODS = {
+    "d": "discrete",
+    "e": "euler",
+    "m": "modeuler",
+    "r": "rungekutta",
+    "a": "adams",
+    "g": "gear",
+    "v": "volterra",
+    "b": "backeul",
+    "q": "qualrk",
+    "s": "stiff",
+    "c": "cvode",
+    "5": "5dp",
+    "8": "83dp",
+    "2": "2rb",
+    "y": "ymp",
+}
+#: The implicit (stiff) ones. CVODE is XPPAUT's BDF/Newton integrator.
+STIFF_METHODS = frozenset({"gear", "backeul", "stiff", "cvode", "2rb"})
+
+#: Statement words XPPAUT also accepts by their first letter (it dispatches on it: ``pxyz a=1``
+#: is a ``par`` line there); refused here with the spelling to use.
+_FIRST_LETTER = {"p": "par", "i": "init", "n": "number", "a": "aux", "w": "wiener", "t": "table",
+                 "m": "markov", "g": "global", "v": "volterra", "e": "export", "o": "option",
+                 "b": "bdry", "d": "done"}
+
 
 @dataclasses.dataclass
 class ODESpec:
@@ -71,6 +104,8 @@ class ODESpec:
     sets: dict = dataclasses.field(default_factory=dict)  # name -> (text, line)
     notes: list = dataclasses.field(default_factory=list)
     lines: dict = dataclasses.field(default_factory=dict)  # declared name -> line
+    option_lines: dict = dataclasses.field(default_factory=dict)  # option -> line
+    history: dict = dataclasses.field(default_factory=dict)  # state -> (text, line): x(0)=f(t)
 
     def error(self, line, message, construct=None) -> ODEFileError:
         return ODEFileError(self.file, line, message, construct)
@@ -154,8 +189,11 @@ def _statement(spec: ODESpec, line: int, s: str, ignored_options: list) -> None:
 
     if s.startswith("@"):
         for k, v in _options(s[1:], where):
+            if k.startswith("meth"):
+                k, v = "meth", method_name(k, v, where)
             if k in READ_OPTIONS:
                 spec.options[k] = v
+                spec.option_lines[k] = line
             else:
                 ignored_options.append(k)
         return
@@ -182,7 +220,14 @@ def _statement(spec: ODESpec, line: int, s: str, ignored_options: list) -> None:
         raise where("Volterra equations (x(t) = ... int{...}) are not supported", "volterra")
     m = _RE_INIT.match(s)
     if m:
-        spec.init[m.group(1).lower()] = (_value(m.group(2), where, spec), line)
+        name, text = m.group(1).lower(), m.group(2).strip()
+        if not _NUMBER.fullmatch(text) and "t" in names_in(parse_expression(text, where)):
+            # x(0) = 1 - t: XPPAUT's initial function (the history of a delay equation on
+            # [-tau, 0]). Refused by check(), after the delay itself has been looked for, so
+            # the message names the delay.
+            spec.history[name] = (text, line)
+            return
+        spec.init[name] = (number(name, text, where), line)
         return
     m = _RE_FUNC.match(s)
     if m:
@@ -209,7 +254,13 @@ def _statement(spec: ODESpec, line: int, s: str, ignored_options: list) -> None:
     # "par(a=1)"-like glued forms are not XPPAUT's; the first word must stand alone.
     kind = _KEYWORDS.get(word)
     if kind is None:
-        raise where(f"unknown statement {word!r}")
+        hint = _FIRST_LETTER.get(word[:1])
+        if hint is not None:
+            raise where(
+                f"unknown statement {_short(word)!r} (XPPAUT reads a line by its first letter, "
+                f"as {hint!r}: write {hint!r})"
+            )
+        raise where(f"unknown statement {_short(word)!r}")
     if kind in _REFUSED:
         raise where(_REFUSED[kind], word)
     if kind == "done":
@@ -217,13 +268,13 @@ def _statement(spec: ODESpec, line: int, s: str, ignored_options: list) -> None:
         return
     if kind in ("par", "number"):
         target = spec.params if kind == "par" else spec.numbers
-        for k, v in _assignments(rest, where, values="number", spec=spec):
+        for k, v in assignments(rest, where):
             _declare(spec, line, k, "parameter" if kind == "par" else "number")
-            target[k] = v
+            target[k] = number(k, v, where)
         return
     if kind == "init":
-        for k, v in _assignments(rest, where, values="number", spec=spec):
-            spec.init[k] = (v, line)
+        for k, v in assignments(rest, where):
+            spec.init[k] = (number(k, v, where), line)
         return
     if kind == "aux":
         # XPPAUT lets aux names carry dots (aux P.E.=pe): they are output labels only.
@@ -249,58 +300,99 @@ def _statement(spec: ODESpec, line: int, s: str, ignored_options: list) -> None:
     raise where(f"unknown statement {word!r}")  # pragma: no cover (every kind is handled)
 
 
+def _short(s: str, n: int = 40) -> str:
+    return s if len(s) <= n else s[: n - 3] + "..."
+
+
+def method_name(key: str, value: str, where) -> str:
+    """XPPAUT's method for ``meth=value`` (by its first letter, as XPPAUT reads it); a map
+    (``discrete``, or a letter XPPAUT reads as discrete) is refused."""
+    name = METHODS.get(value[:1].lower())
+    if name is None:
+        raise where(
+            f"@ {key}={_short(value)}: unknown method (XPPAUT would iterate the file as a "
+            "discrete map); use one of " + ", ".join(sorted(set(METHODS.values()) - {"discrete"})),
+            "meth",
+        )
+    if name == "discrete":
+        raise where(
+            f"@ {key}={_short(value)}: a discrete map (XPPAUT iterates x(n+1) = right-hand "
+            "side), not a flow; jaxphase analyses ODEs and does not support maps",
+            "meth=discrete",
+        )
+    return name
+
+
 def _options(text, where):
-    """``@ total=100, dt=.05 axes=3d``: (name, value text) pairs."""
+    """``@ total=100, dt=.05 axes=3d``: (name, value text) pairs.
+
+    Split without backtracking regular expressions (a hostile line of spaces must not take
+    quadratic time): items separated by commas or blanks, ``a = 1`` regrouped."""
+    items = [it for it in re.split(r"[,\s]+", text) if it]
+    merged: list[str] = []
+    for it in items:
+        if merged and (merged[-1].endswith("=") or it.startswith("=")):
+            merged[-1] += it
+        else:
+            merged.append(it)
     out = []
-    for item in re.split(r"[,\s]+(?=[A-Za-z_][A-Za-z0-9_]*\s*=)", text.strip()):
-        item = item.strip().rstrip(",")
-        if not item:
-            continue
-        m = re.fullmatch(r"([A-Za-z_][A-Za-z0-9_]*)\s*=\s*(\S+?)", item)
+    for item in merged:
+        m = _RE_OPTION.fullmatch(item)
         if not m:
-            raise where(f"syntax error in @ options: {item!r}")
+            raise where(f"syntax error in @ options: {_short(item)!r}")
         out.append((m.group(1).lower(), m.group(2).lower()))
     return out
 
 
-def _assignments(text, where, values="number", spec=None):
-    """``a=1, b=2`` or ``a=1 b=2`` pairs; a name without ``=value`` is 0, as in XPPAUT."""
+_RE_OPTION = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)=([^=\s]+)")
+_NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
+
+
+def assignments(text, where) -> list[tuple[str, str]]:
+    """``a=1, b=2`` or ``a=1 b=2``: (name, value text) pairs; a name without ``=value`` gets
+    ``"0"``, as in XPPAUT. A value is the run of characters after ``=`` up to a comma or a
+    blank (XPPAUT's values have no blanks)."""
     toks = tokenize(text, where)
-    p = ExprParser(toks, where)
     out = []
-    while p.peek().kind != "end":
-        tok = p.next()
+    i = 0
+    while toks[i].kind != "end":
+        tok = toks[i]
+        i += 1
         if tok.kind == "op" and tok.text == ",":
             continue
         if tok.kind != "name":
-            raise where(f"syntax error: expected a name, got {tok.text!r}")
-        if p.peek().text != "=" or p.peek().kind == "end":
-            out.append((tok.text, 0.0))
+            raise where(f"syntax error: expected a name, got {_short(tok.text)!r}")
+        if not (toks[i].kind == "op" and toks[i].text == "="):
+            out.append((tok.text, "0"))
             continue
-        p.expect("=")
-        out.append((tok.text, _const(p.parse(), where, spec)))
+        i += 1
+        if toks[i].kind == "end" or toks[i].text == ",":
+            raise where(f"syntax error: no value after {tok.text!r}=")
+        j = i + 1
+        # the value: tokens that touch each other (no blank between), up to a comma
+        while (
+            toks[j].kind != "end"
+            and toks[j].text != ","
+            and toks[j].col == toks[j - 1].col + len(toks[j - 1].text)
+        ):
+            j += 1
+        out.append((tok.text, text[toks[i].col : toks[j - 1].col + len(toks[j - 1].text)]))
+        i = j
     return out
 
 
-def _value(text, where, spec):
-    return _const(parse_expression(text, where), where, spec)
-
-
-def _const(node, where, spec):
-    """A declaration's value: a number, or an expression of numbers, ``pi`` and numbers or
-    parameters declared above."""
-    import math
-
-    from .translate import evaluate_constant
-
-    known = {"pi": math.pi}
-    if spec is not None:
-        known.update(spec.numbers)
-        known.update(spec.params)
-    if isinstance(node, Num):
-        return node.value
-    if isinstance(node, Unary) and isinstance(node.operand, Num):
-        return -node.operand.value if node.op == "-" else node.operand.value
-    if isinstance(node, Name) and node.name not in known:
-        raise where(f"unknown name {node.name!r} in a value (values must be numbers)")
-    return evaluate_constant(node, known, where)
+def number(name: str, text: str, where) -> float:
+    """A declaration's value: a number literal, finite."""
+    if not _NUMBER.fullmatch(text):
+        lead = re.match(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?", text)
+        xpp = lead.group() if lead else "0"
+        raise where(
+            f"the value of {name!r} must be a number, got {_short(text)!r} (XPPAUT would read "
+            f"{xpp} and ignore the rest); for a computed parameter write a derived one, "
+            f"!{name} = {_short(text)}",
+            "value",
+        )
+    v = float(text)
+    if v != v or v in (float("inf"), float("-inf")):
+        raise where(f"the value of {name!r} is not a finite number: {_short(text)!r}", "value")
+    return v

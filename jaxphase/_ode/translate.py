@@ -3,6 +3,12 @@
 Parameters stay a dict of arrays passed at call time (so sweeping one never recompiles);
 ``number`` constants are folded in; derived parameters (``!d = 2*a``) are recomputed from the
 parameters on every call, as XPPAUT recomputes them when a parameter changes.
+
+Nothing here recurses in Python (a chain of 1500 user functions is a 1500-deep tree once
+inlined): the evaluator and every check keep explicit stacks. What a file may cost is bounded
+before anything is traced: `check` refuses a right-hand side that expands (user functions
+inlined) to more than `MAX_OPERATIONS` operations, and a constant part of an expression that
+is not finite (``1/0``, ``0^-1``, ``1e308^2``).
 """
 
 from __future__ import annotations
@@ -10,9 +16,10 @@ from __future__ import annotations
 import math
 
 import jax.numpy as jnp
+import numpy as np
 import jax.scipy.special as jss
 
-from .expr import Binary, Call, If, Name, Num, Unary, calls_in, names_in
+from .expr import Binary, Call, If, Name, Num, Unary, calls_in, names_in, postorder, to_text, walk
 
 
 def _mod(a, b):
@@ -72,7 +79,7 @@ REFUSED_FUNCTIONS = {
     "besseli": "besseli is not supported",
     "besselk": "besselk is not supported",
     "hom_bcs": "hom_bcs (boundary conditions) is not supported",
-    "sum": "sum(...)of(...) is not supported",
+    "sum": "sum(...)of(...) (array sums) is not supported",
     "shift": "shift (array indexing) is not supported",
     "del_shft": "del_shft (delayed array indexing) is not supported",
     "ishift": "ishift (array indexing) is not supported",
@@ -92,71 +99,123 @@ _CMP = {
     "|": lambda a, b: _f(_truth(a) | _truth(b)),
 }
 
+#: The most operations one evaluation of a file's right-hand side may expand to (user functions
+#: inlined at every call, each fixed quantity counted once). Tracing costs ~10 us and compiling
+#: ~50 us per operation, and the integrators trace the field several times (stages, Jacobians):
+#: 10^5 operations is minutes of compilation already; the corpus's largest file has ~2000.
+MAX_OPERATIONS = 100_000
+
+_ARITH = {
+    "+": np.add,
+    "-": np.subtract,
+    "*": np.multiply,
+    "/": np.divide,
+}
+
+
+def _is_float(x) -> bool:
+    return type(x) is float or type(x) is np.float64
+
 
 def _power(a, b):
     # Integer exponents as repeated multiplication (exact, and defined for negative bases with
     # finite gradients at 0): what C's pow gives XPPAUT for x^2 with x < 0.
-    if isinstance(b, float) and b.is_integer() and abs(b) <= 64:
+    if _is_float(a) and _is_float(b):
+        return _const_float(np.power, a, b)
+    if _is_float(b) and float(b).is_integer() and abs(b) <= 64:
         return a ** int(b)
     return jnp.power(a, b)
 
 
+def _const_float(op, a, b) -> float:
+    # Python's float arithmetic raises (1.0/0.0, 1e308**2) or goes complex ((-8.0)**0.5);
+    # C's, which XPPAUT has, gives inf/nan. Numbers folded at trace time follow C.
+    with np.errstate(all="ignore"):
+        return float(op(np.float64(a), np.float64(b)))
+
+
 def _binary(op, a, b):
-    if op == "+":
-        return a + b
-    if op == "-":
-        return a - b
-    if op == "*":
-        return a * b
-    if op == "/":
+    if op in _ARITH:
+        if _is_float(a) and _is_float(b):
+            return _const_float(_ARITH[op], a, b)
+        if op == "+":
+            return a + b
+        if op == "-":
+            return a - b
+        if op == "*":
+            return a * b
         return a / b
     if op == "^":
         return _power(a, b)
     return _CMP[op](a, b)
 
 
-def evaluate(node, lookup, call):
-    """Evaluate a tree: ``lookup(name)`` gives a name's value, ``call(name, args)`` a user
-    function's. Python floats stay Python floats where possible (integer powers fold)."""
-    if isinstance(node, Num):
-        return node.value
-    if isinstance(node, Name):
-        return lookup(node.name)
+def _apply(node, vals):
+    """A node's value from its operands' values (not for user-function calls)."""
     if isinstance(node, Unary):
-        v = evaluate(node.operand, lookup, call)
-        return -v if node.op == "-" else v
+        return -vals[0] if node.op == "-" else vals[0]
     if isinstance(node, Binary):
-        return _binary(
-            node.op, evaluate(node.left, lookup, call), evaluate(node.right, lookup, call)
-        )
+        return _binary(node.op, vals[0], vals[1])
     if isinstance(node, If):
-        c = evaluate(node.cond, lookup, call)
-        return jnp.where(
-            _truth(c), evaluate(node.then, lookup, call), evaluate(node.other, lookup, call)
-        )
-    if isinstance(node, Call):
-        args = [evaluate(a, lookup, call) for a in node.args]
-        if node.name in BUILTINS:
-            return BUILTINS[node.name][1](*args)
-        return call(node.name, args)
-    raise TypeError(node)  # pragma: no cover
+        return jnp.where(_truth(vals[0]), vals[1], vals[2])
+    return BUILTINS[node.name][1](*vals)
 
 
-def evaluate_constant(node, known: dict, where) -> float:
-    """A declaration's value from numbers already known (``par b=2*a`` after ``par a=1``)."""
+_EVAL, _APPLY, _STORE = 0, 1, 2
 
-    def lookup(name):
-        if name not in known:
-            raise where(f"unknown name {name!r} in a value")
-        return known[name]
 
-    def call(name, args):
-        raise where(f"unknown function {name!r} in a value")
+def evaluate(root, scope, env=None):
+    """The value of a tree, without recursion: names resolve in ``env`` (a user function's
+    arguments), then in ``scope`` (`_Scope`: states, parameters, fixed quantities computed on
+    first use); user functions are inlined at each call."""
+    todo = [(_EVAL, root, env)]
+    vals: list = []
+    functions = scope.spec.functions
+    while todo:
+        what, node, env = todo.pop()
+        if what == _EVAL:
+            if isinstance(node, Num):
+                vals.append(node.value)
+            elif isinstance(node, Name):
+                name = node.name
+                if env is not None and name in env:
+                    vals.append(env[name])
+                elif name in scope.values:
+                    vals.append(scope.values[name])
+                else:  # a fixed quantity or derived parameter: computed once, then kept
+                    todo.append((_STORE, name, None))
+                    todo.append((_EVAL, scope.tree(name), None))
+            elif isinstance(node, (Unary, Binary, If, Call)):
+                todo.append((_APPLY, node, env))
+                kids = (
+                    node.args
+                    if isinstance(node, Call)
+                    else (node.operand,)
+                    if isinstance(node, Unary)
+                    else (node.left, node.right)
+                    if isinstance(node, Binary)
+                    else (node.cond, node.then, node.other)
+                )
+                for kid in reversed(kids):
+                    todo.append((_EVAL, kid, env))
+            else:  # pragma: no cover
+                raise TypeError(node)
+        elif what == _APPLY:
+            k = len(node.args) if isinstance(node, Call) else _ARITY[type(node)]
+            args = vals[len(vals) - k :]
+            del vals[len(vals) - k :]
+            if isinstance(node, Call) and node.name not in BUILTINS:
+                fargs, tree, _ = functions[node.name]
+                todo.append((_EVAL, tree, dict(zip(fargs, args))))
+            else:
+                vals.append(_apply(node, args))
+        else:  # _STORE
+            scope.values[node] = vals[-1]
+    assert len(vals) == 1
+    return vals[0]
 
-    for name in calls_in(node):
-        if name not in BUILTINS:
-            raise where(f"unknown function {name!r} in a value")
-    return float(evaluate(node, lookup, call))
+
+_ARITY = {Unary: 1, Binary: 2, If: 3}
 
 
 # -- checks -------------------------------------------------------------------------------------
@@ -164,7 +223,8 @@ def evaluate_constant(node, known: dict, where) -> float:
 
 def check(spec) -> None:
     """Every name and call resolves, no definition is circular, derived parameters depend on
-    parameters alone: each failure names the file, line and name."""
+    parameters alone, constants are finite and the expanded size is bounded: each failure
+    names the file, line and construct."""
     states = {n for n, _, _ in spec.states}
     globals_ = (
         states
@@ -176,7 +236,11 @@ def check(spec) -> None:
     )
 
     def check_tree(tree, line, allowed, what):
-        for name in sorted(calls_in(tree)):
+        calls = {}
+        for node in walk(tree):
+            if isinstance(node, Call):
+                calls.setdefault(node.name, []).append(node)
+        for name in sorted(calls):
             if name in states:
                 raise spec.error(
                     line,
@@ -191,7 +255,7 @@ def check(spec) -> None:
                 want = len(spec.functions[name][0])
             else:
                 raise spec.error(line, f"unknown function {name!r} in {what}")
-            for node in _calls_named(tree, name):
+            for node in calls[name]:
                 if len(node.args) != want:
                     raise spec.error(
                         line, f"{name} takes {want} argument(s), got {len(node.args)} in {what}"
@@ -202,75 +266,211 @@ def check(spec) -> None:
                     raise spec.error(line, f"function {name!r} used without arguments in {what}")
                 raise spec.error(line, f"unknown name {name!r} in {what}")
 
+    trees = []  # (tree, line, allowed names, what, local argument names)
     for name, tree, line in spec.states:
-        check_tree(tree, line, globals_, f"{name}'")
+        trees.append((tree, line, globals_, f"{name}'", ()))
     for name, (tree, line) in spec.fixed.items():
-        check_tree(tree, line, globals_, name)
+        trees.append((tree, line, globals_, name, ()))
     for name, (tree, line) in spec.aux.items():
-        check_tree(tree, line, globals_, f"aux {name}")
+        trees.append((tree, line, globals_, f"aux {name}", ()))
     for name, (args, tree, line) in spec.functions.items():
-        check_tree(tree, line, globals_ | set(args), f"function {name}")
+        trees.append((tree, line, globals_ | set(args), f"function {name}", args))
     param_like = set(spec.params) | set(spec.numbers) | set(spec.derived) | {"pi"}
     for name, (tree, line) in spec.derived.items():
-        check_tree(tree, line, param_like, f"!{name} (derived parameters use parameters only)")
+        trees.append(
+            (tree, line, param_like, f"!{name} (derived parameters use parameters only)", ())
+        )
+    for tree, line, allowed, what, _ in trees:
+        check_tree(tree, line, allowed, what)
+    # The history of a delay equation, x(0) = f(t): after the trees, so that a file with the
+    # delay itself is refused for the delay (its real construct), not for its history.
+    for name, (text, line) in spec.history.items():
+        raise spec.error(
+            line,
+            f"{name}(0)={text}: an initial function of t is the history of a delay equation; "
+            "delay equations are not supported",
+            "delay",
+        )
     for name, (_, line) in spec.init.items():
         if name not in states:
             raise spec.error(line, f"init of {name!r}, which is not a state variable")
     _check_cycles(spec)
+    for tree, line, _, what, args in trees:
+        _check_constants(spec, tree, line, what, set(args))
+    _check_size(spec)
 
 
-def _calls_named(node, name):
-    out = []
+def _check_constants(spec, tree, line, what, local):
+    """The parts of an expression made of numbers alone (literals, ``number`` constants, pi,
+    built-ins of them) must be finite: ``1/0`` or ``1e308^2`` is a typo or a division by zero
+    that XPPAUT would silently replace by a large finite number. (With parameters or states
+    involved, IEEE arithmetic applies at run time and the solver's status reports the
+    consequence.)"""
+    known = {"pi": math.pi, **spec.numbers}
+    value = {}
+    with np.errstate(all="ignore"):
+        for node in postorder(tree):
+            if isinstance(node, Num):
+                v = node.value
+            elif isinstance(node, Name):
+                v = known.get(node.name) if node.name not in local else None
+            elif isinstance(node, Call) and node.name not in BUILTINS:
+                v = None
+            else:
+                ops = [value[id(c)] for c in _kids(node)]
+                if any(o is None for o in ops):
+                    v = None
+                else:
+                    v = float(np.asarray(_apply(node, [np.float64(o) for o in ops])))
+            value[id(node)] = v
+            if v is not None and not math.isfinite(v):
+                raise spec.error(
+                    line,
+                    f"in {what}: the constant {to_text(node, 40)} is {v} (numbers that are not "
+                    "finite are refused; XPPAUT would replace a division by zero by a large "
+                    "finite number)",
+                    "constant",
+                )
 
-    def walk(n):
-        if isinstance(n, Call):
-            if n.name == name:
-                out.append(n)
-            for a in n.args:
-                walk(a)
-        elif isinstance(n, Unary):
-            walk(n.operand)
-        elif isinstance(n, Binary):
-            walk(n.left)
-            walk(n.right)
-        elif isinstance(n, If):
-            walk(n.cond)
-            walk(n.then)
-            walk(n.other)
 
-    walk(node)
-    return out
+def _kids(node):
+    if isinstance(node, Binary):
+        return (node.left, node.right)
+    if isinstance(node, Unary):
+        return (node.operand,)
+    if isinstance(node, Call):
+        return node.args
+    if isinstance(node, If):
+        return (node.cond, node.then, node.other)
+    return ()
+
+
+def _topological(spec):
+    """Fixed quantities, derived parameters and functions, each after what it uses (the
+    definition graph is acyclic: `_check_cycles` ran)."""
+    graph = _graph(spec)
+    order, state = [], {}
+    for root in graph:
+        if root in state:
+            continue
+        stack = [(root, iter(sorted(graph[root])))]
+        state[root] = "open"
+        while stack:
+            n, it = stack[-1]
+            m = next(it, None)
+            if m is None:
+                stack.pop()
+                state[n] = "done"
+                order.append(n)
+            elif m not in state:
+                state[m] = "open"
+                stack.append((m, iter(sorted(graph.get(m, ())))))
+    return order
+
+
+def _cost(spec) -> dict:
+    """Operations of each definition with the functions it calls inlined (a function's cost is
+    paid at every call; a fixed quantity's once per evaluation)."""
+    cost: dict = {}
+    for name in _topological(spec):
+        if name in spec.functions:
+            tree = spec.functions[name][1]
+        elif name in spec.fixed:
+            tree = spec.fixed[name][0]
+        else:
+            tree = spec.derived[name][0]
+        cost[name] = _tree_cost(tree, spec, cost)
+    return cost
+
+
+def _tree_cost(tree, spec, cost) -> float:
+    c = 0.0
+    for node in walk(tree):
+        c += 1
+        if isinstance(node, Call) and node.name in spec.functions:
+            c += cost[node.name]
+    return c
+
+
+def _check_size(spec):
+    cost = _cost(spec)
+    total = sum(cost[n] for n in set(spec.fixed) | set(spec.derived))
+    worst = None
+    for name, tree, line in spec.states:
+        c = _tree_cost(tree, spec, cost)
+        total += c
+        if worst is None or c > worst[0]:
+            worst = (c, f"{name}'", line)
+    for name, (tree, line) in {**spec.fixed, **spec.derived}.items():
+        if cost[name] > worst[0]:
+            worst = (cost[name], name, line)
+    if total > MAX_OPERATIONS:
+        raise spec.error(
+            worst[2],
+            f"the right-hand side expands to {total:.3g} operations with its functions inlined "
+            f"(limit {MAX_OPERATIONS}; the largest part is {worst[1]}, {worst[0]:.3g})",
+            "size",
+        )
+
+
+def explicit_time(spec) -> bool:
+    """Whether the right-hand side uses ``t`` (directly, or through fixed quantities and user
+    functions; a function argument named ``t`` shadows it). Syntactic: ``0*t`` counts."""
+    uses: dict = {}
+    for name in _topological(spec):
+        if name in spec.functions:
+            args, tree, _ = spec.functions[name]
+        else:
+            args, tree = (), (spec.fixed.get(name) or spec.derived[name])[0]
+        uses[name] = _tree_uses_t(tree, set(args), uses)
+    return any(_tree_uses_t(tree, set(), uses) for _, tree, _ in spec.states)
+
+
+def _tree_uses_t(tree, local, uses) -> bool:
+    for node in walk(tree):
+        if isinstance(node, Name):
+            if node.name == "t" and "t" not in local:
+                return True
+            if node.name not in local and uses.get(node.name):
+                return True
+        elif isinstance(node, Call) and uses.get(node.name):
+            return True
+    return False
+
+
+def _graph(spec) -> dict:
+    defs = set(spec.fixed) | set(spec.derived) | set(spec.functions)
+    graph = {}
+    for name, (tree, _) in {**spec.fixed, **spec.derived}.items():
+        graph[name] = (names_in(tree) | calls_in(tree)) & defs
+    for name, (args, tree, _) in spec.functions.items():
+        graph[name] = ((names_in(tree) - set(args)) | calls_in(tree)) & defs
+    return graph
 
 
 def _check_cycles(spec):
-    graph, lines = {}, {}
-    for name, (tree, line) in {**spec.fixed, **spec.derived}.items():
-        graph[name] = (names_in(tree) | calls_in(tree)) & (
-            set(spec.fixed) | set(spec.derived) | set(spec.functions)
-        )
-        lines[name] = line
-    for name, (args, tree, line) in spec.functions.items():
-        deps = names_in(tree) - set(args)
-        graph[name] = (deps | calls_in(tree)) & (
-            set(spec.fixed) | set(spec.derived) | set(spec.functions)
-        )
-        lines[name] = line
-    state = {}
-
-    def visit(n, path):
-        if state.get(n) == "done":
-            return
-        if state.get(n) == "open":
-            cyc = path[path.index(n) :] + [n]
-            what = "recursive function" if n in spec.functions else "circular definition"
-            raise spec.error(lines[n], f"{what} (not supported): " + " -> ".join(cyc))
-        state[n] = "open"
-        for m in sorted(graph.get(n, ())):
-            visit(m, path + [n])
-        state[n] = "done"
-
-    for n in graph:
-        visit(n, [])
+    graph = _graph(spec)
+    lines = {n: v[-1] for n, v in {**spec.fixed, **spec.derived, **spec.functions}.items()}
+    state: dict = {}
+    for root in graph:
+        if root in state:
+            continue
+        path = [root]
+        stack = [iter(sorted(graph[root]))]
+        state[root] = "open"
+        while stack:
+            m = next(stack[-1], None)
+            if m is None:
+                stack.pop()
+                state[path.pop()] = "done"
+            elif state.get(m) == "open":
+                cyc = path[path.index(m) :] + [m]
+                what = "recursive function" if m in spec.functions else "circular definition"
+                raise spec.error(lines[m], f"{what} (not supported): " + " -> ".join(cyc))
+            elif m not in state:
+                state[m] = "open"
+                path.append(m)
+                stack.append(iter(sorted(graph.get(m, ()))))
 
 
 # -- translation --------------------------------------------------------------------------------
@@ -284,25 +484,10 @@ class _Scope:
         self.spec = spec
         self.values = {"t": t, "pi": math.pi, **spec.numbers, **params, **state_values}
 
-    def lookup(self, name):
-        if name in self.values:
-            return self.values[name]
+    def tree(self, name):
         if name in self.spec.derived:
-            tree = self.spec.derived[name][0]
-        else:
-            tree = self.spec.fixed[name][0]
-        v = evaluate(tree, self.lookup, self.call)
-        self.values[name] = v
-        return v
-
-    def call(self, name, args):
-        fargs, tree, _ = self.spec.functions[name]
-        local = dict(zip(fargs, args))
-
-        def lookup(n):
-            return local[n] if n in local else self.lookup(n)
-
-        return evaluate(tree, lookup, self.call)
+            return self.spec.derived[name][0]
+        return self.spec.fixed[name][0]
 
 
 def vector_field_fn(spec):
@@ -312,7 +497,7 @@ def vector_field_fn(spec):
 
     def fn(t, y, params):
         scope = _Scope(spec, t, {n: y[i] for i, n in enumerate(names)}, params)
-        out = [jnp.asarray(evaluate(tr, scope.lookup, scope.call), dtype=float) for tr in trees]
+        out = [jnp.asarray(evaluate(tr, scope), dtype=float) for tr in trees]
         return jnp.stack(jnp.broadcast_arrays(*out))
 
     return fn
@@ -325,8 +510,7 @@ def aux_fn(spec):
     def fn(t, y, params):
         scope = _Scope(spec, t, {n: y[..., i] for i, n in enumerate(names)}, params)
         return {
-            k: jnp.asarray(evaluate(tr, scope.lookup, scope.call), dtype=float)
-            for k, (tr, _) in spec.aux.items()
+            k: jnp.asarray(evaluate(tr, scope), dtype=float) for k, (tr, _) in spec.aux.items()
         }
 
     return fn
