@@ -208,8 +208,8 @@ def to_text(node, limit: int = 80) -> str:
         elif isinstance(n, Name):
             s = n.name
         elif isinstance(n, Unary):
-            s = n.op
-            stack.append(n.operand)  # a Binary operand brings its own parentheses
+            s = "(" + n.op
+            stack.extend([")", n.operand])
         elif isinstance(n, Binary):
             s = ""
             stack.extend([")", n.right, n.op, n.left, "("])

@@ -18,8 +18,8 @@ from .translate import aux_fn, check, explicit_time, vector_field_fn
 #: XPPAUT's default integration time (TOTAL), the period hint of a file without ``@ total``.
 XPP_DEFAULT_TOTAL = 20.0
 
-#: The largest file read (XPPAUT's own files are under 20 kB; this bounds memory and time).
-MAX_FILE_BYTES = 4_000_000
+#: The largest file read: XPPAUT's own files are under 4 kB; a megabyte parses in a few seconds.
+MAX_FILE_BYTES = 1_000_000
 
 
 class ODEFileOscillator(ODEOscillator):

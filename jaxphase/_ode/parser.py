@@ -80,11 +80,6 @@ METHODS = {
 #: The implicit (stiff) ones. CVODE is XPPAUT's BDF/Newton integrator.
 STIFF_METHODS = frozenset({"gear", "backeul", "stiff", "cvode", "2rb"})
 
-#: Statement words XPPAUT also accepts by their first letter (it dispatches on it: ``pxyz a=1``
-#: is a ``par`` line there); refused here with the spelling to use.
-_FIRST_LETTER = {"p": "par", "i": "init", "n": "number", "a": "aux", "w": "wiener", "t": "table",
-                 "m": "markov", "g": "global", "v": "volterra", "e": "export", "o": "option",
-                 "b": "bdry", "d": "done"}
 
 
 @dataclasses.dataclass
@@ -106,6 +101,7 @@ class ODESpec:
     lines: dict = dataclasses.field(default_factory=dict)  # declared name -> line
     option_lines: dict = dataclasses.field(default_factory=dict)  # option -> line
     history: dict = dataclasses.field(default_factory=dict)  # state -> (text, line): x(0)=f(t)
+    deferred: list = dataclasses.field(default_factory=list)  # errors raised after the parse
 
     def error(self, line, message, construct=None) -> ODEFileError:
         return ODEFileError(self.file, line, message, construct)
@@ -163,6 +159,8 @@ def parse_ode(text: str, file: str = "<string>") -> ODESpec:
         if spec.options.pop("__done__", None):
             ended = True
             break
+    if spec.deferred:
+        raise spec.deferred[0]
     if not ended:
         spec.notes.append("no 'done' line (read to the end of the file)")
     if ignored_options:
@@ -190,7 +188,13 @@ def _statement(spec: ODESpec, line: int, s: str, ignored_options: list) -> None:
     if s.startswith("@"):
         for k, v in _options(s[1:], where):
             if k.startswith("meth"):
-                k, v = "meth", method_name(k, v, where)
+                try:
+                    k, v = "meth", method_name(k, v, where)
+                except ODEFileError as e:
+                    # A map: refused after the whole file is read, so that a construct of its
+                    # own (export, table...) is named first where there is one.
+                    spec.deferred.append(e)
+                    continue
             if k in READ_OPTIONS:
                 spec.options[k] = v
                 spec.option_lines[k] = line
@@ -254,11 +258,19 @@ def _statement(spec: ODESpec, line: int, s: str, ignored_options: list) -> None:
     # "par(a=1)"-like glued forms are not XPPAUT's; the first word must stand alone.
     kind = _KEYWORDS.get(word)
     if kind is None:
-        hint = _FIRST_LETTER.get(word[:1])
+        hint = next(
+            (
+                kind
+                for spelling, kind in _KEYWORDS.items()
+                if (len(spelling) >= 3 and word.startswith(spelling))
+                or (len(word) >= 2 and spelling.startswith(word))
+            ),
+            None,
+        )
         if hint is not None:
             raise where(
-                f"unknown statement {_short(word)!r} (XPPAUT reads a line by its first letter, "
-                f"as {hint!r}: write {hint!r})"
+                f"unknown statement {_short(word)!r} (XPPAUT may read it as {hint!r} by its "
+                f"first letter: write {hint!r})"
             )
         raise where(f"unknown statement {_short(word)!r}")
     if kind in _REFUSED:
@@ -270,7 +282,7 @@ def _statement(spec: ODESpec, line: int, s: str, ignored_options: list) -> None:
         target = spec.params if kind == "par" else spec.numbers
         for k, v in assignments(rest, where):
             _declare(spec, line, k, "parameter" if kind == "par" else "number")
-            target[k] = number(k, v, where)
+            target[k] = number(k, v, where, kind)
         return
     if kind == "init":
         for k, v in assignments(rest, where):
@@ -381,15 +393,20 @@ def assignments(text, where) -> list[tuple[str, str]]:
     return out
 
 
-def number(name: str, text: str, where) -> float:
-    """A declaration's value: a number literal, finite."""
+def number(name: str, text: str, where, kind: str = "value") -> float:
+    """A declaration's value: a number literal, finite. ``kind`` ("par" for parameters) picks
+    the advice in the error."""
     if not _NUMBER.fullmatch(text):
-        lead = re.match(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?", text)
+        lead = _NUMBER.match(text)
         xpp = lead.group() if lead else "0"
+        advice = (
+            f"for a computed parameter write a derived one, !{name} = {_short(text)}"
+            if kind == "par"
+            else "write the number"
+        )
         raise where(
             f"the value of {name!r} must be a number, got {_short(text)!r} (XPPAUT would read "
-            f"{xpp} and ignore the rest); for a computed parameter write a derived one, "
-            f"!{name} = {_short(text)}",
+            f"{xpp} and ignore the rest); {advice}",
             "value",
         )
     v = float(text)

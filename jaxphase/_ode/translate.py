@@ -295,9 +295,9 @@ def check(spec) -> None:
         if name not in states:
             raise spec.error(line, f"init of {name!r}, which is not a state variable")
     _check_cycles(spec)
+    _check_size(spec)
     for tree, line, _, what, args in trees:
         _check_constants(spec, tree, line, what, set(args))
-    _check_size(spec)
 
 
 def _check_constants(spec, tree, line, what, local):
@@ -326,9 +326,9 @@ def _check_constants(spec, tree, line, what, local):
             if v is not None and not math.isfinite(v):
                 raise spec.error(
                     line,
-                    f"in {what}: the constant {to_text(node, 40)} is {v} (numbers that are not "
-                    "finite are refused; XPPAUT would replace a division by zero by a large "
-                    "finite number)",
+                    f"in {what}: the constant {to_text(node, 40)} evaluates to {v} (a constant "
+                    "that is not finite is refused: XPPAUT would go on with it, or with a large "
+                    "number in place of a division by zero)",
                     "constant",
                 )
 
