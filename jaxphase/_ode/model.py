@@ -122,16 +122,20 @@ def _read(source) -> tuple[str, str]:
         size = os.path.getsize(path)
         if size > MAX_FILE_BYTES:
             raise ODEFileError(
-                path, None, f"the file has {size} bytes; .ode files are read up to "
-                f"{MAX_FILE_BYTES} bytes"
+                path,
+                None,
+                f"the file has {size} bytes; .ode files are read up to {MAX_FILE_BYTES} bytes",
             )
         with open(path, encoding="utf-8", errors="replace") as f:
             return f.read(), path
     if not isinstance(source, str):
         raise ValueError(f"load_ode expects a path or the text of an .ode file, got {source!r}")
     if len(source) > MAX_FILE_BYTES:
-        raise ODEFileError("<string>", None, f"the text has {len(source)} characters; .ode "
-                           f"files are read up to {MAX_FILE_BYTES}")
+        raise ODEFileError(
+            "<string>",
+            None,
+            f"the text has {len(source)} characters; .ode files are read up to {MAX_FILE_BYTES}",
+        )
     return source, "<string>"
 
 

@@ -81,7 +81,6 @@ METHODS = {
 STIFF_METHODS = frozenset({"gear", "backeul", "stiff", "cvode", "2rb"})
 
 
-
 @dataclasses.dataclass
 class ODESpec:
     """A parsed .ode file (names lower-cased, values as floats, expressions as trees)."""

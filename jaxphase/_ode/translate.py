@@ -15,8 +15,10 @@ from __future__ import annotations
 
 import math
 
+import jax
 import jax.numpy as jnp
 import numpy as np
+from jax import lax
 import jax.scipy.special as jss
 
 from .expr import Binary, Call, If, Name, Num, Unary, calls_in, names_in, postorder, to_text, walk
@@ -100,10 +102,11 @@ _CMP = {
 }
 
 #: The most operations one evaluation of a file's right-hand side may expand to (user functions
-#: inlined at every call, each fixed quantity counted once). Tracing costs ~10 us and compiling
-#: ~50 us per operation, and the integrators trace the field several times (stages, Jacobians):
-#: 10^5 operations is minutes of compilation already; the corpus's largest file has ~2000.
-MAX_OPERATIONS = 100_000
+#: inlined at every call, each fixed quantity counted once). Tracing costs ~0.13 ms and XLA's
+#: compilation ~0.5 ms per operation (measured on 2 cores), and the integrators trace the field
+#: several times (stages, Jacobians): 5 10^4 operations is minutes of compilation already,
+#: while XPPAUT's largest example files have a few hundred.
+MAX_OPERATIONS = 50_000
 
 _ARITH = {
     "+": np.add,
@@ -123,7 +126,7 @@ def _power(a, b):
     if _is_float(a) and _is_float(b):
         return _const_float(np.power, a, b)
     if _is_float(b) and float(b).is_integer() and abs(b) <= 64:
-        return a ** int(b)
+        return lax.integer_pow(a, int(b)) if _float_array(a) else a ** int(b)
     return jnp.power(a, b)
 
 
@@ -134,10 +137,30 @@ def _const_float(op, a, b) -> float:
         return float(op(np.float64(a), np.float64(b)))
 
 
+_LAX = {"+": lax.add, "-": lax.sub, "*": lax.mul, "/": lax.div}
+
+
+def _float_array(x) -> bool:
+    return isinstance(x, jax.Array) and jnp.issubdtype(x.dtype, jnp.floating)
+
+
+def _lax_ok(a, b) -> bool:
+    # lax's primitives directly where no promotion or broadcasting is needed: jnp's operators
+    # are jitted wrappers, ~5 times slower to trace (0.6 ms against 0.13 ms per operation),
+    # which a file's 10^4-operation right-hand side feels at every trace.
+    if _float_array(a):
+        if _float_array(b):
+            return a.shape == b.shape and a.dtype == b.dtype
+        return type(b) is float
+    return type(a) is float and _float_array(b)
+
+
 def _binary(op, a, b):
     if op in _ARITH:
         if _is_float(a) and _is_float(b):
             return _const_float(_ARITH[op], a, b)
+        if _lax_ok(a, b):
+            return _LAX[op](a, b)
         if op == "+":
             return a + b
         if op == "-":
@@ -153,7 +176,10 @@ def _binary(op, a, b):
 def _apply(node, vals):
     """A node's value from its operands' values (not for user-function calls)."""
     if isinstance(node, Unary):
-        return -vals[0] if node.op == "-" else vals[0]
+        v = vals[0]
+        if node.op == "+":
+            return v
+        return lax.neg(v) if _float_array(v) else -v
     if isinstance(node, Binary):
         return _binary(node.op, vals[0], vals[1])
     if isinstance(node, If):
@@ -509,8 +535,6 @@ def aux_fn(spec):
 
     def fn(t, y, params):
         scope = _Scope(spec, t, {n: y[..., i] for i, n in enumerate(names)}, params)
-        return {
-            k: jnp.asarray(evaluate(tr, scope), dtype=float) for k, (tr, _) in spec.aux.items()
-        }
+        return {k: jnp.asarray(evaluate(tr, scope), dtype=float) for k, (tr, _) in spec.aux.items()}
 
     return fn
