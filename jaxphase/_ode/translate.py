@@ -17,9 +17,9 @@ import math
 
 import jax
 import jax.numpy as jnp
+import jax.scipy.special as jss
 import numpy as np
 from jax import lax
-import jax.scipy.special as jss
 
 from .expr import Binary, Call, If, Name, Num, Unary, calls_in, names_in, postorder, to_text, walk
 
@@ -427,7 +427,7 @@ def _check_size(spec):
         total += c
         if worst is None or c > worst[0]:
             worst = (c, f"{name}'", line)
-    for name, (tree, line) in {**spec.fixed, **spec.derived}.items():
+    for name, (_, line) in {**spec.fixed, **spec.derived}.items():
         if cost[name] > worst[0]:
             worst = (cost[name], name, line)
     if total > MAX_OPERATIONS:
