@@ -193,7 +193,7 @@ def test_refusals_name_the_real_construct(tmp_path):
     delay = "p tau=3\ndx/dt = -x + delay(x,tau)\nx(0)=1-t\ny'=-y\n"
     _refused(tmp_path, delay, 2, "delays (delay(x, tau))", construct="delay")
     _refused(tmp_path, "x(0)=1-t\n" + BASE, 1, "history of a delay equation", construct="delay")
-    _refused(tmp_path, "tabular w % 3 0 2 t\n" + BASE, 1, "table (tabulated", construct="tabular")
+    _refused(tmp_path, "tabular w % 3 0 2 t\n" + BASE, 1, "table (tabulated", construct="table")
     _refused(tmp_path, "parfoo a=1\n" + BASE, 1, "unknown statement 'parfoo'", "write 'par'")
 
 

@@ -58,7 +58,7 @@ def tokenize(text: str, where: Callable[[str], ODEFileError]) -> list[Token]:
     while i < len(text):
         m = _TOKEN.match(text, i)
         if m is None:
-            raise where(f"unexpected character {text[i]!r}")
+            raise where(f"unexpected character {text[i]!r}", "syntax")
         kind = m.lastgroup
         if kind != "ws":
             tok = m.group()
@@ -284,7 +284,7 @@ def parse_expression(text: str, where: Callable[[str], ODEFileError]):
         nonlocal pos
         tok = toks[pos]
         if tok.text != text_ or tok.kind == "end":
-            raise where(f"expected {text_!r}, got {_got(tok)}")
+            raise where(f"expected {text_!r}, got {_got(tok)}", "syntax")
         pos += 1
 
     while True:
@@ -322,7 +322,9 @@ def parse_expression(text: str, where: Callable[[str], ODEFileError]):
                     out.append(Name(tok.text))
                     expect_operand = False
             else:
-                raise where(f"syntax error: expected a number, name or '(', got {_got(tok)}")
+                raise where(
+                    f"syntax error: expected a number, name or '(', got {_got(tok)}", "syntax"
+                )
             continue
         # after an operand: a binary operator, ',' or ')' or the end
         if tok.kind == "op" and tok.text in _BINARY_PREC:
@@ -336,12 +338,12 @@ def parse_expression(text: str, where: Callable[[str], ODEFileError]):
         if tok.kind == "op" and tok.text in (",", ")"):
             reduce_while(0)
             if not ops:
-                raise where(f"syntax error: unexpected {tok.text!r}")
+                raise where(f"syntax error: unexpected {tok.text!r}", "syntax")
             g = ops[-1]
             pos += 1
             if tok.text == ",":
                 if g.kind != "call":
-                    raise where("syntax error: unexpected ','")
+                    raise where("syntax error: unexpected ','", "syntax")
                 g.nargs += 1
                 expect_operand = True
                 continue
@@ -360,7 +362,8 @@ def parse_expression(text: str, where: Callable[[str], ODEFileError]):
                     if w.kind != "name" or w.text != word:
                         raise where(
                             "syntax error in if(...)then(...)else(...): expected "
-                            f"{word!r}, got {_got(w)}"
+                            f"{word!r}, got {_got(w)}",
+                            "syntax",
                         )
                     pos += 1
                     expect_text("(")
@@ -376,7 +379,7 @@ def parse_expression(text: str, where: Callable[[str], ODEFileError]):
         if tok.kind == "end":
             reduce_while(0)
             if ops:
-                raise where("expected ')', got end of line")
+                raise where("expected ')', got end of line", "syntax")
             assert len(out) == 1
             return out[0]
-        raise where(f"syntax error: unexpected {_got(tok)}")
+        raise where(f"syntax error: unexpected {_got(tok)}", "syntax")

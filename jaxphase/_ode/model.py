@@ -152,12 +152,19 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides) -> ODE
     is XPPAUT's, which is not C's: see docs/coming-from-xppaut.md. Names ignore case.
 
     Refused, with ``file:line: construct`` in a one-line `ODEFileError` (a ``ValueError``):
-    maps ``x(t+1)``, delays, ``wiener``, ``table``, ``markov``, ``global`` events, ``special``,
-    arrays ``x[1..n]``, DAEs, Volterra equations, random functions, ``#include``. Unknown
-    names and syntax errors name the file, line and token the same way.
+    maps (``x(t+1)``, ``@ meth=discrete``), delays, ``wiener``, ``table``, ``markov``,
+    ``global`` events, ``special``, arrays ``x[1..n]``, DAEs, Volterra equations, random
+    functions, ``#include``. Unknown names and syntax errors name the file, line and token the
+    same way. Values of ``par``/``init``/``number``/``set`` must be number literals (XPPAUT
+    reads them with ``atof``: ``par a=2*pi`` is 2 there), and a constant part of an
+    expression that is not finite (``1/0``) is refused; with parameters or states involved,
+    arithmetic is IEEE at run time. The file is untrusted input: parsing and evaluation never
+    recurse, files over `MAX_FILE_BYTES` and right-hand sides that expand to more than
+    ``translate.MAX_OPERATIONS`` operations are refused (docs/coming-from-xppaut.md).
 
     Arguments:
-        source: a path to an .ode file, or the file's text.
+        source: a path to an .ode file (a string without a line break, or a ``PathLike``;
+            folder names may contain ``=``), or the file's text.
         set: the name of one of the file's ``set`` blocks to apply (parameters and initial
             values in it; its plot options are ignored).
         y0: initial state overriding the file's ``init`` (default: the file's, 0 elsewhere).
@@ -240,7 +247,10 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides) -> ODE
             period_hint = XPP_DEFAULT_TOTAL
     if len(states) < 2:
         raise ODEFileError(
-            file, spec.states[0][2], "one state variable: a limit cycle needs at least two"
+            file,
+            spec.states[0][2],
+            "one state variable: a limit cycle needs at least two",
+            "one variable",
         )
     method = options.get("meth")
     if method in STIFF_METHODS:

@@ -269,11 +269,12 @@ def _statement(spec: ODESpec, line: int, s: str, ignored_options: list) -> None:
         if hint is not None:
             raise where(
                 f"unknown statement {_short(word)!r} (XPPAUT may read it as {hint!r} by its "
-                f"first letter: write {hint!r})"
+                f"first letter: write {hint!r})",
+                "statement",
             )
-        raise where(f"unknown statement {_short(word)!r}")
+        raise where(f"unknown statement {_short(word)!r}", "statement")
     if kind in _REFUSED:
-        raise where(_REFUSED[kind], word)
+        raise where(_REFUSED[kind], kind)
     if kind == "done":
         spec.options["__done__"] = "1"
         return

@@ -280,7 +280,7 @@ def check(spec) -> None:
             elif name in spec.functions:
                 want = len(spec.functions[name][0])
             else:
-                raise spec.error(line, f"unknown function {name!r} in {what}")
+                raise spec.error(line, f"unknown function {name!r} in {what}", "unknown name")
             for node in calls[name]:
                 if len(node.args) != want:
                     raise spec.error(
@@ -290,7 +290,7 @@ def check(spec) -> None:
             if name not in allowed:
                 if name in spec.functions or name in BUILTINS:
                     raise spec.error(line, f"function {name!r} used without arguments in {what}")
-                raise spec.error(line, f"unknown name {name!r} in {what}")
+                raise spec.error(line, f"unknown name {name!r} in {what}", "unknown name")
 
     trees = []  # (tree, line, allowed names, what, local argument names)
     for name, tree, line in spec.states:
@@ -492,7 +492,7 @@ def _check_cycles(spec):
             elif state.get(m) == "open":
                 cyc = path[path.index(m) :] + [m]
                 what = "recursive function" if m in spec.functions else "circular definition"
-                raise spec.error(lines[m], f"{what} (not supported): " + " -> ".join(cyc))
+                raise spec.error(lines[m], f"{what} (not supported): " + " -> ".join(cyc), what)
             elif m not in state:
                 state[m] = "open"
                 path.append(m)

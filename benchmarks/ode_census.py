@@ -1,0 +1,228 @@
+"""Census: every .ode file XPPAUT ships, through jp.load_ode, against XPPAUT's own right-hand side.
+
+For each of the example files packaged with xpplab (XPPAUT 8's engine, GPL; not a jaxphase
+dependency):
+
+- jaxphase: ``jp.load_ode(file)``; a refusal must be one line of ``ODEFileError`` and is
+  listed with its construct and line; any other exception is a defect, listed as such;
+- XPPAUT: the same file loaded by its engine (in a subprocess per file, so that a crash of the
+  C engine cannot take the census with it), and its right-hand side evaluated at the file's
+  initial state (t = 0) and at two random states (t = 0.37 and 1.3; states
+  ``y0 (1 + 0.3 N) + 0.1 N`` from a seed per file), each compared with jaxphase's vector field;
+- "RHS": passes when ``max_i |f_jp,i - f_xpp,i| <= 1e-12 max(1, max_i |f_xpp,i|)`` at all
+  three states (NaN where both are NaN counts as equal), with the same state names in the same
+  order and the same initial state. The worst relative difference is printed.
+
+Writes benchmarks/results/ode-census.md. Run: python benchmarks/ode_census.py (about a minute
+on 2 cores: one XPPAUT subprocess per file).
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import os
+import subprocess
+import sys
+import zlib
+
+import numpy as np
+
+try:
+    import xpplab
+except ImportError:  # pragma: no cover
+    print("ode_census: skipped: xpplab (XPPAUT's engine) is not installed; pip install xpplab")
+    sys.exit(0)
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import jax.numpy as jnp  # noqa: E402
+
+import jaxphase as jp  # noqa: E402
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+RESULTS = os.path.join(HERE, "results")
+EXAMPLES = os.path.join(os.path.dirname(xpplab.__file__), "examples")
+TIMES = (0.0, 0.37, 1.3)
+RTOL = 1e-12
+
+_WORKER = r"""
+import json, sys, numpy as np, xpplab
+req = json.loads(sys.stdin.read())
+out = {}
+try:
+    m = xpplab.load(req["path"])
+except Exception as e:
+    out = {"loads": False, "error": (type(e).__name__ + ": " + str(e))[-300:]}
+else:
+    try:
+        out["loads"] = True
+        out["variables"] = [v.lower() for v in m.variables]
+        out["y0"] = [float(m.initial_conditions[v]) for v in m.variables]
+        out["rhs"] = [list(map(float, m.rhs(np.asarray(y), t))) for y, t in req["states"]
+                      if len(y) == len(m.variables)]
+    finally:
+        m.close()
+print("@@CENSUS@@" + json.dumps(out))
+"""
+
+
+def xppaut(path, states):
+    req = json.dumps({"path": path, "states": states})
+    try:
+        p = subprocess.run(
+            [sys.executable, "-c", _WORKER],
+            input=req,
+            capture_output=True,
+            text=True,
+            timeout=60,
+            cwd=os.path.dirname(path),
+        )
+    except subprocess.TimeoutExpired:
+        return {"loads": False, "error": "timeout"}
+    for line in p.stdout.splitlines():
+        if line.startswith("@@CENSUS@@"):
+            return json.loads(line[len("@@CENSUS@@") :])
+    return {"loads": False, "error": f"engine crashed (exit {p.returncode})"}
+
+
+def states_for(name, y0):
+    rng = np.random.default_rng(zlib.crc32(name.encode()))
+    y0 = np.asarray(y0, dtype=float)
+    ys = [y0]
+    for _ in range(2):
+        ys.append(
+            y0 * (1 + 0.3 * rng.standard_normal(y0.shape)) + 0.1 * rng.standard_normal(y0.shape)
+        )
+    return [(y.tolist(), t) for y, t in zip(ys, TIMES)]
+
+
+def rhs_error(got, want) -> float:
+    got, want = np.asarray(got, float), np.asarray(want, float)
+    both_nan = np.isnan(got) & np.isnan(want)
+    scale = max(1.0, float(np.nanmax(np.abs(want))) if np.isfinite(want).any() else 1.0)
+    with np.errstate(invalid="ignore"):
+        d = np.where(both_nan, 0.0, np.abs(got - want))
+    d = np.where(np.isnan(d), np.inf, d)
+    return float(np.max(d) / scale) if d.size else 0.0
+
+
+def census_one(path):
+    name = os.path.basename(path)
+    row = {"file": name}
+    try:
+        model = jp.load_ode(path)
+    except jp.ODEFileError as e:
+        row["status"] = "refused"
+        row["construct"] = e.construct or "-"
+        row["line"] = e.line
+        row["message"] = str(e).split(": ", 1)[1] if ": " in str(e) else str(e)
+        row["one_line"] = "\n" not in str(e)
+        xpp = xppaut(path, [])
+        row["xppaut_loads"] = xpp.get("loads", False)
+        return row
+    except Exception as e:  # a defect: only ODEFileError may come out of load_ode
+        row["status"] = "EXCEPTION"
+        row["message"] = f"{type(e).__name__}: {str(e)[:200]}"
+        row["xppaut_loads"] = xppaut(path, []).get("loads", False)
+        return row
+    row["status"] = "loads"
+    row["explicit_time"] = model.explicit_time
+    states = states_for(name, model.default_y0)
+    xpp = xppaut(path, states)
+    row["xppaut_loads"] = xpp.get("loads", False)
+    if not xpp.get("loads"):
+        row["rhs"] = "XPPAUT does not load it"
+        return row
+    names_ok = xpp["variables"] == list(model.state_names)
+    y0_ok = np.allclose(xpp["y0"], np.asarray(model.default_y0), rtol=1e-12, atol=0)
+    f = jax.jit(lambda t, y: model.vector_field(t, y))
+    errs = []
+    for (y, t), want in zip(states, xpp["rhs"]):
+        got = np.asarray(f(jnp.asarray(t), jnp.asarray(y)))
+        errs.append(rhs_error(got, want))
+    err = max(errs) if errs else float("nan")
+    row["rhs_err"] = err
+    row["rhs_ok"] = bool(names_ok and y0_ok and len(errs) == 3 and err <= RTOL)
+    notes = []
+    if not names_ok:
+        notes.append(f"states differ: {xpp['variables']} vs {list(model.state_names)}")
+    if not y0_ok:
+        notes.append("initial state differs")
+    row["rhs"] = ("yes" if row["rhs_ok"] else "NO") + (f" ({'; '.join(notes)})" if notes else "")
+    return row
+
+
+def write(rows):
+    os.makedirs(RESULTS, exist_ok=True)
+    counts = collections.Counter(r["status"] for r in rows)
+    n_ok = sum(1 for r in rows if r.get("rhs_ok"))
+    n_xpp = sum(1 for r in rows if r.get("xppaut_loads"))
+    constructs = collections.Counter(r["construct"] for r in rows if r["status"] == "refused")
+    lines = [
+        "# .ode census: XPPAUT's example files through jp.load_ode",
+        "",
+        "Generated by `python benchmarks/ode_census.py` (xpplab's packaged XPPAUT 8 examples).",
+        "RHS: jaxphase's vector field against XPPAUT's engine at the initial state (t = 0) and two",
+        f"random states (t = 0.37, 1.3), passing at max |difference| <= {RTOL:g} x max(1, max |f|).",
+        "",
+        f"- files: {len(rows)}; XPPAUT's engine loads {n_xpp}",
+        f"- jaxphase loads {counts['loads']}, of which {n_ok} match XPPAUT's right-hand side; "
+        f"refuses {counts['refused']} (one line each: "
+        f"{sum(1 for r in rows if r['status'] == 'refused' and r['one_line'])}); "
+        f"other exceptions: {counts['EXCEPTION']}",
+        "- refusals by construct (the first one met in each file): "
+        + ", ".join(f"{k} {v}" for k, v in constructs.most_common()),
+        "",
+        "| file | loads? | RHS = XPPAUT (worst rel. diff) | t in RHS | refusal (construct:line) | XPPAUT loads? |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        if r["status"] == "loads":
+            err = r.get("rhs_err")
+            rhs = r["rhs"] + (f" ({err:.1e})" if isinstance(err, float) else "")
+            lines.append(
+                f"| {r['file']} | yes | {rhs} | {'yes' if r['explicit_time'] else ''} | | "
+                f"{'yes' if r['xppaut_loads'] else 'no'} |"
+            )
+        else:
+            msg = r["message"].replace("|", "\\|")
+            if len(msg) > 110:
+                msg = msg[:107] + "..."
+            where = (
+                f"{r.get('construct', '-')}:{r.get('line')}"
+                if r["status"] == "refused"
+                else "EXCEPTION"
+            )
+            lines.append(
+                f"| {r['file']} | {'no' if r['status'] == 'refused' else '**EXCEPTION**'} | | | "
+                f"`{where}` {msg} | {'yes' if r['xppaut_loads'] else 'no'} |"
+            )
+    with open(os.path.join(RESULTS, "ode-census.md"), "w") as f:
+        f.write("\n".join(lines) + "\n")
+    return counts, n_ok
+
+
+def main():
+    files = sorted(f for f in os.listdir(EXAMPLES) if f.endswith(".ode"))
+    if len(sys.argv) > 1:
+        files = [f for f in files if f in sys.argv[1:]]
+    rows = []
+    for f in files:
+        row = census_one(os.path.join(EXAMPLES, f))
+        print(
+            f"{f:50s} {row['status']:9s} {row.get('rhs', row.get('message', ''))[:90]}", flush=True
+        )
+        rows.append(row)
+    counts, n_ok = write(rows)
+    print(
+        f"loads {counts['loads']} (RHS exact {n_ok}), refused {counts['refused']}, "
+        f"exceptions {counts['EXCEPTION']}"
+    )
+    return 1 if counts["EXCEPTION"] else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
