@@ -401,3 +401,26 @@ def test_fuzz_corpus_files():
     assert len(names) > 100
     for name in names:
         _check_one(os.path.join(d, name), sets=False)
+
+
+@pytest.mark.slow
+def test_corpus_census_against_xppaut():
+    """benchmarks/ode_census.py's census as a test: no exception but ODEFileError, every
+    refusal one line with its construct, and every loaded file's right-hand side equal to
+    XPPAUT's to 1e-12 at three states except crazy.ode (sin(1/x) at x = 0: XPPAUT's division
+    guard, documented). About 2 minutes (one XPPAUT subprocess per file)."""
+    pytest.importorskip("xpplab", reason="xpplab (XPPAUT's engine) is not installed")
+    import importlib.util
+
+    here = os.path.join(os.path.dirname(__file__), "..", "benchmarks", "ode_census.py")
+    spec = importlib.util.spec_from_file_location("ode_census", here)
+    census = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(census)
+    names = sorted(f for f in os.listdir(census.EXAMPLES) if f.endswith(".ode"))
+    rows = [census.census_one(os.path.join(census.EXAMPLES, f)) for f in names]
+    assert not [r["file"] for r in rows if r["status"] == "EXCEPTION"]
+    refused = [r for r in rows if r["status"] == "refused"]
+    assert all(r["one_line"] and r["construct"] != "-" for r in refused)
+    wrong = [r["file"] for r in rows if r["status"] == "loads" and not r.get("rhs_ok")]
+    assert wrong == ["crazy.ode"], wrong
+    assert sum(r["status"] == "loads" for r in rows) >= 58
