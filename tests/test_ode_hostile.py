@@ -424,3 +424,12 @@ def test_corpus_census_against_xppaut():
     wrong = [r["file"] for r in rows if r["status"] == "loads" and not r.get("rhs_ok")]
     assert wrong == ["crazy.ode"], wrong
     assert sum(r["status"] == "loads" for r in rows) >= 58
+
+
+@pytest.mark.slow
+def test_run_time_inf_ends_with_a_failure_status():
+    """An infinite right-hand side at run time (a user function of a constant, 1/0) is no
+    exception: find_limit_cycle ends with a failure status (MAX_STEPS when measured)."""
+    m = jp.load_ode("f(u)=1/u\nx'=y+f(0)*x\ny'=-x\n")
+    c = jp.find_limit_cycle(m, throw=False, period_guess=6.0)
+    assert c.status != jp.CycleStatus.SUCCESS
