@@ -19,6 +19,7 @@ from ._hostchecks import no_host_checks
 from ._integrate import solve
 from ._interp import TWO_PI, hermite, host_hermite, on_host, periodic_slopes
 from ._models.base import AbstractOscillator
+from ._results import AbstractCycle
 from ._status import CYCLE_MESSAGES, CycleStatus
 
 
@@ -70,7 +71,7 @@ class Section(AbstractPhaseCondition):
 PRC_NORM_TOL = 1e-6
 
 
-class LimitCycle(eqx.Module):
+class LimitCycle(AbstractCycle):
     """A stable limit cycle, sampled on a uniform phase grid.
 
     Phase ``theta`` is in radians in [0, 2 pi): ``theta = omega t`` along the cycle, with
@@ -122,6 +123,7 @@ class LimitCycle(eqx.Module):
     floquet_log_multipliers: Array | None = None
     floquet_resolved: Array | None = None
     divergence_integral: Array | None = None
+    status_enum = CycleStatus  # (a class variable: prints ``status=SUCCESS``)
 
     @property
     def omega(self) -> Float[Array, ""]:
@@ -824,7 +826,7 @@ def _sample_cycle(model, y_star, T, args, solver, rtol, atol, num_points, max_st
     ``y_star`` of period ``T``: the samples at ``num_points`` uniform phases (phase zero at
     ``y_star``), the monodromy and divergence integral (`_variational`), and the iPRC (adjoint).
     Shared by the shooting and its derivative rule, which differentiates it."""
-    from ._prc.adjoint import adjoint_prc_samples
+    from ._adjoint_samples import adjoint_prc_samples
 
     omega = TWO_PI / T
     theta = jnp.arange(num_points) * (TWO_PI / num_points)
@@ -1006,29 +1008,28 @@ def find_limit_cycle(
         >>> float(cycle.period), abs(complex(cycle.floquet_multipliers[1]))
         (6.663286859323..., 0.000859...)
     """
-    from ._forced.base import AbstractForcedOscillator  # lazy: _forced imports this module
-
-    if isinstance(model, AbstractForcedOscillator):  # periodic response to the forcing
-        from ._forced.orbit import find_limit_cycle_forced
-
-        return find_limit_cycle_forced(
-            model,
-            y0,
-            period_guess=period_guess,
-            args=args,
-            solver=dfx.Dopri8() if solver is None else solver,
-            rtol=rtol,
-            atol=atol,
-            num_points=num_points,
-            max_steps=max_steps,
-            transient_periods=transient_periods,
-            newton_tol=newton_tol,
-            throw=throw,
-        )
     if not isinstance(model, AbstractOscillator):
         raise ValueError(
             f"model must be a jaxphase oscillator (AbstractOscillator), got {type(model).__name__}"
         )
+    # The model kind's own kernel (forced, hybrid: see AbstractOscillator._find_limit_cycle);
+    # NotImplemented for a smooth autonomous ODE, which the shooting below handles.
+    own = model._find_limit_cycle(
+        y0=y0,
+        period_guess=period_guess,
+        phase_condition=phase_condition,
+        args=args,
+        solver=solver,
+        rtol=rtol,
+        atol=atol,
+        num_points=num_points,
+        max_steps=max_steps,
+        transient_periods=transient_periods,
+        newton_tol=newton_tol,
+        throw=throw,
+    )
+    if own is not NotImplemented:
+        return own
     y0 = model.default_y0 if y0 is None else device_array(y0, float)
     if y0.shape != (model.n,):
         raise ValueError(

@@ -332,6 +332,25 @@ def isochron_map(
             raise ValueError(
                 f"{name} must be (low, high) with low < high, got {tuple(arr.tolist())}"
             )
+    # The model kind's own map (hybrid: see AbstractOscillator._isochron_map); NotImplemented
+    # for the chunks of `asymptotic_phase` below (which asks the kind for its phase kernel).
+    own = model._isochron_map(
+        cycle,
+        xlim,
+        ylim,
+        shape,
+        axes=axes,
+        base_state=base_state,
+        gradient=gradient,
+        chunk_size=chunk_size,
+        checkpoint_dir=checkpoint_dir,
+        progress=progress,
+        processes=processes,
+        gather_timeout=gather_timeout,
+        **phase_kwargs,
+    )
+    if own is not NotImplemented:
+        return own
     if len(axes) != 2 or axes[0] == axes[1] or not all(0 <= a < model.n for a in axes):
         raise ValueError(f"axes must be two distinct state indices in [0, {model.n}), got {axes}")
     if not (isinstance(chunk_size, (int, np.integer)) and chunk_size >= 1):

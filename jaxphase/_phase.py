@@ -18,13 +18,14 @@ from ._cycle import LimitCycle
 from ._host import device_array
 from ._interp import TWO_PI, hermite, on_host, periodic_slopes
 from ._models.base import AbstractOscillator
+from ._results import AbstractPhaseResult
 from ._sharding import DevicesLike, put_batch, resolve_devices, shard_batch
 from ._status import PhaseStatus
 
 _RUNNING = -1
 
 
-class AsymptoticPhase(eqx.Module):
+class AsymptoticPhase(AbstractPhaseResult):
     """Asymptotic phases of a batch of initial conditions.
 
     Attributes:
@@ -44,6 +45,7 @@ class AsymptoticPhase(eqx.Module):
     error: Float[Array, " *batch"]
     time: Float[Array, " *batch"]
     distance: Float[Array, " *batch"]
+    status_enum = PhaseStatus  # (a class variable: prints ``status={CONVERGED: ...}``)
 
     @property
     def converged(self) -> Array:
@@ -607,24 +609,23 @@ def asymptotic_phase(
         >>> res = jp.asymptotic_phase(model, cycle, jnp.array([[0.0, 0.5], [1.0, 0.75]]))
         >>> res.phase, res.status   # radians, PhaseStatus codes
     """
-    from ._forced.base import AbstractForcedOscillator  # lazy: _forced imports this module
-
-    if isinstance(model, AbstractForcedOscillator):  # phase relative to the forcing
-        from ._forced.phase import forced_asymptotic_phase
-
-        return forced_asymptotic_phase(
-            model,
-            cycle,
-            y0s,
-            args=args,
-            solver=solver,
-            rtol=rtol,
-            atol=atol,
-            max_periods=max_periods,
-            escape_radius=escape_radius,
-            max_steps=max_steps,
-            devices=devices,
-        )
+    # The model kind's own kernel (forced, hybrid: see AbstractOscillator._asymptotic_phase);
+    # NotImplemented for a smooth autonomous ODE, which the kernel below handles.
+    own = model._asymptotic_phase(
+        cycle,
+        y0s,
+        args=args,
+        solver=solver,
+        rtol=rtol,
+        atol=atol,
+        phase_tol=phase_tol,
+        max_periods=max_periods,
+        escape_radius=escape_radius,
+        max_steps=max_steps,
+        devices=devices,
+    )
+    if own is not NotImplemented:
+        return own
     y0s = np.asarray(y0s, dtype=float)
     if y0s.ndim == 0 or y0s.shape[-1] != model.n:
         raise ValueError(

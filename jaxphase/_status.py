@@ -19,11 +19,37 @@ code  name             meaning
 
 import enum
 
+import jax
 import numpy as np
 
 
 class StatusEnum(enum.IntEnum):
-    """An integer status enum with a ``summary`` of status arrays."""
+    """An integer status enum with a ``summary`` of status arrays.
+
+    Every status enum of jaxphase derives from it (`CycleStatus`, `PhaseStatus`, `PRCStatus`,
+    `HybridStatus`, `ReturnStatus`); code 0 is success in each, and ``SUCCESS`` names it in each
+    (the one spelling; ``CONVERGED`` and ``OK`` are the printed names where files and summaries
+    already use them). The table of codes is docs/conventions.md#status-codes.
+    """
+
+    @classmethod
+    def name_of(cls, code) -> str:
+        """The member name of one integer code (``"UNKNOWN(77)"`` for a code that is none)."""
+        try:
+            return cls(int(code)).name
+        except ValueError:
+            return f"UNKNOWN({int(code)})"
+
+    @classmethod
+    def describe(cls, status) -> str:
+        """A status value as text: its name for a scalar (``"SUCCESS"``), the `summary` counts
+        for an array (``"{CONVERGED: 3600}"``), the array's own repr under tracing."""
+        if isinstance(status, jax.core.Tracer):
+            return repr(status)
+        s = np.asarray(status)
+        if s.ndim == 0:
+            return cls.name_of(s)
+        return "{" + ", ".join(f"{k}: {v}" for k, v in cls.summary(s).items()) + "}"
 
     @classmethod
     def summary(cls, status) -> dict[str, int]:
@@ -46,6 +72,9 @@ class PhaseStatus(StatusEnum):
     SOLVER_FAILED = 5
     OTHER_ATTRACTOR = 6
     ILL_CONDITIONED = 7
+    #: The one spelling of success across status enums (an alias: the printed name stays
+    #: ``CONVERGED``, which saved maps and summaries use).
+    SUCCESS = 0
 
 
 class CycleStatus(StatusEnum):

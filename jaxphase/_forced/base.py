@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+from typing import ClassVar
+
+import diffrax as dfx
 import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float, Int, PyTree
 
 from .._interp import TWO_PI
 from .._models.base import AbstractOscillator
+from .orbit import find_limit_cycle_forced, find_periodic_orbit
+from .phase import forced_asymptotic_phase
 
 
 class AbstractForcedOscillator(AbstractOscillator):
@@ -33,6 +38,22 @@ class AbstractForcedOscillator(AbstractOscillator):
     """
 
     forcing_frequency: eqx.AbstractVar[Float[Array, ""]]
+    kind: ClassVar[str] = "forced"
+
+    # -- the kind's kernels (called by the verbs; see AbstractOscillator) ----------------------
+
+    def _find_limit_cycle(self, *, y0=None, solver=None, phase_condition=None, **options):
+        # The periodic response to the forcing (`find_periodic_orbit`'s ``cycle``); phase zero
+        # is set by the forcing, so the phase condition does not apply.
+        del phase_condition
+        solver = dfx.Dopri8() if solver is None else solver
+        return find_limit_cycle_forced(self, y0, solver=solver, **options)
+
+    def _asymptotic_phase(self, cycle, y0s, *, phase_tol=None, **options):
+        # Phase relative to the forcing; its convergence test is the capture radius (see
+        # `forced_asymptotic_phase`), so ``phase_tol`` does not apply.
+        del phase_tol
+        return forced_asymptotic_phase(self, cycle, y0s, **options)
 
     @property
     def forcing_period(self) -> Float[Array, ""]:
@@ -60,8 +81,6 @@ class AbstractForcedOscillator(AbstractOscillator):
         (``period``, ``omega``, ``y0``, ``floquet_multipliers`` with the trivial 1 first,
         ``closure_error``) plus ``forcing_period``, ``period_multiple``, ``map_multipliers`` and
         ``switchings_per_period``."""
-        from .orbit import find_periodic_orbit
-
         orbit = find_periodic_orbit(self)
         cycle = orbit.cycle
         params = {k: v for k, v in self.parameters().items() if isinstance(v, float)}

@@ -13,7 +13,6 @@ from .._aot import exported_jit
 from .._cycle import LimitCycle
 from .._hostchecks import no_host_checks
 from .._status import CYCLE_MESSAGES, CycleStatus
-from .base import AbstractForcedOscillator
 from .integrate import OK, piecewise_solve
 
 
@@ -79,7 +78,7 @@ def _settings(args, solver, rtol, atol, max_steps, max_crossings):
 @eqx.filter_jit
 @no_host_checks
 def stroboscopic_map(
-    model: AbstractForcedOscillator,
+    model,  # an AbstractForcedOscillator
     y: Float[Array, " n"],
     *,
     t0: float | Float[Array, ""] = 0.0,
@@ -168,7 +167,7 @@ def _sample(model, y, t0, T, num_points, settings):
 
 
 def find_periodic_orbit(
-    model: AbstractForcedOscillator,
+    model,  # an AbstractForcedOscillator
     y0: Float[ArrayLike, " n"] | None = None,
     *,
     t0: float = 0.0,
@@ -228,7 +227,7 @@ def find_periodic_orbit(
         >>> orbit = jp.find_periodic_orbit(jp.SoftImpactOscillator())
         >>> orbit.multiple, orbit.map_multipliers
     """
-    if not isinstance(model, AbstractForcedOscillator):
+    if getattr(model, "kind", None) != "forced":
         raise ValueError(
             f"model must be a forced oscillator (AbstractForcedOscillator), got "
             f"{type(model).__name__}"

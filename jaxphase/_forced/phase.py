@@ -16,7 +16,6 @@ from .._interp import TWO_PI, hermite
 from .._phase import AsymptoticPhase
 from .._sharding import DevicesLike, put_batch, resolve_devices
 from .._status import PhaseStatus
-from .base import AbstractForcedOscillator
 from .integrate import OK, piecewise_solve
 from .orbit import ForcedPeriodicOrbit
 
@@ -97,7 +96,7 @@ def _rounds(model, cycle, y, status, t0, m, max_rounds, capture, escape_radius, 
 
 
 def forced_asymptotic_phase(
-    model: AbstractForcedOscillator,
+    model,  # an AbstractForcedOscillator
     cycle: LimitCycle | ForcedPeriodicOrbit,
     y0s: Float[ArrayLike, "*batch n"],
     *,
@@ -153,7 +152,7 @@ def forced_asymptotic_phase(
     if isinstance(cycle, ForcedPeriodicOrbit):
         t0 = float(cycle.t0)
         cycle = cycle.cycle
-    if not isinstance(model, AbstractForcedOscillator):
+    if getattr(model, "kind", None) != "forced":
         raise ValueError(f"model must be a forced oscillator, got {type(model).__name__}")
     y0s = np.asarray(y0s, dtype=float)
     if y0s.ndim == 0 or y0s.shape[-1] != model.n:
@@ -325,7 +324,7 @@ class ResetResponse(eqx.Module):
 
 
 def reset_response(
-    model: AbstractForcedOscillator,
+    model,  # an AbstractForcedOscillator
     orbit: ForcedPeriodicOrbit,
     *,
     t_reset: float = 5.0,

@@ -70,6 +70,11 @@ class AbstractOscillator(eqx.Module):
     state_names: ClassVar[tuple[str, ...]]
     #: Units of the time variable, used in labels.
     time_unit: ClassVar[str] = "time units"
+    #: The model's kind: ``"smooth"`` (an autonomous ODE), ``"forced"``
+    #: (`AbstractForcedOscillator`) or ``"hybrid"`` (events and resets, `BeltFriction` in event
+    #: mode). What differs between kinds is in the kernel hooks below; the tag is for kernels
+    #: checking their input (they cannot import the kind's class, which imports them).
+    kind: ClassVar[str] = "smooth"
 
     def vector_field(self, t, y: Float[Array, " n"], args: PyTree = None) -> Float[Array, " n"]:
         raise NotImplementedError
@@ -99,6 +104,32 @@ class AbstractOscillator(eqx.Module):
 
     def __call__(self, t, y, args=None):
         return self.vector_field(t, y, args)
+
+    # -- the model kind's kernels ---------------------------------------------------------------
+    # One verb per concept for every kind of model (issue 29, docs/api.md): `find_limit_cycle`,
+    # `asymptotic_phase`, `isochron_map` and `phase_response` first ask the model for its own
+    # kernel through these hooks, with the verb's arguments as keywords. ``NotImplemented`` (the
+    # default) means "an autonomous smooth ODE": the verb's own shooting / phase kernel runs.
+    # A kind that differs (a forced model, a hybrid model with events and resets) overrides
+    # them, so the verbs never ask ``isinstance`` of a kind and a new kind is one class.
+
+    def _find_limit_cycle(self, **options):
+        """The kind's `find_limit_cycle` (``options``: the verb's arguments), or
+        ``NotImplemented`` for the smooth shooting."""
+        return NotImplemented
+
+    def _asymptotic_phase(self, cycle, y0s, **options):
+        """The kind's `asymptotic_phase`, or ``NotImplemented`` for the smooth kernel."""
+        return NotImplemented
+
+    def _isochron_map(self, cycle, xlim, ylim, shape, **options):
+        """The kind's `isochron_map`, or ``NotImplemented`` for the grid of `asymptotic_phase`
+        calls (which already goes through ``_asymptotic_phase``)."""
+        return NotImplemented
+
+    def _phase_response(self, cycle, **options):
+        """The kind's `phase_response`, or ``NotImplemented`` for the PRC methods."""
+        return NotImplemented
 
 
 class ODEOscillator(AbstractOscillator):

@@ -11,6 +11,10 @@ from jaxtyping import Array, Float
 
 from .._host import device_array
 from .._models.base import AbstractOscillator, check_param, param
+from .cycle import HybridCycle, find_hybrid_cycle
+from .maps import hybrid_phase_map
+from .phase import hybrid_phase
+from .report import cycle_report
 from .smoothing import STATIC_WIDTH, smooth_abs, smooth_sign, static_friction
 
 MODES = ("event", "smooth")
@@ -188,9 +192,152 @@ class BeltFriction(AbstractOscillator):
 
     def cycle_report(self, **kwargs) -> dict:
         """Period, omega, Floquet multipliers and stick fraction (for ``jaxphase cycle``)."""
-        from .report import cycle_report
-
         return cycle_report(self, **kwargs)
+
+    # -- the kind's kernels (called by the verbs; see AbstractOscillator) ----------------------
+    # In event mode the belt is a hybrid model: its cycle, phases and maps come from the
+    # event-driven kernels (cycle.py, phase.py, maps.py). In smooth mode it is an ODE like any
+    # other: the hooks return NotImplemented and the verbs' smooth kernels run.
+
+    @property
+    def kind(self) -> str:  # type: ignore[override]
+        return "hybrid" if self.mode == "event" else "smooth"
+
+    def _find_limit_cycle(self, **options):
+        if self.mode != "event":
+            return NotImplemented
+        return find_hybrid_cycle(self, **_cycle_options(**options))
+
+    def _asymptotic_phase(self, cycle, y0s, **options):
+        if self.mode != "event":
+            return NotImplemented
+        return hybrid_phase(self, _hybrid_cycle(cycle), y0s, **_phase_options(cycle, **options))
+
+    def _isochron_map(
+        self, cycle, xlim, ylim, shape, *, axes, base_state, gradient, chunk_size, **options
+    ):
+        if self.mode != "event":
+            return NotImplemented
+        if tuple(axes) != (0, 1) or base_state is not None or gradient:
+            raise ValueError(
+                "isochron_map of BeltFriction in event mode: axes, base_state and gradient do "
+                "not apply (the grid is (x, xd); the phase is exact, not differentiated)"
+            )
+        nx, ny = (shape, shape) if isinstance(shape, int) else tuple(shape)
+        keep = ("checkpoint_dir", "progress", "processes", "gather_timeout")
+        maps = {k: options.pop(k) for k in keep if k in options}
+        return hybrid_phase_map(
+            self,
+            _hybrid_cycle(cycle),
+            np.linspace(*xlim, nx),
+            np.linspace(*ylim, ny),
+            chunk_size=chunk_size,
+            **maps,
+            **_phase_options(cycle, **options),
+        )
+
+    def _phase_response(self, cycle, **options):
+        if self.mode != "event":
+            return NotImplemented
+        raise ValueError(
+            "phase_response of BeltFriction in event mode: the PRC methods assume a smooth cycle. "
+            "The hybrid infinitesimal PRC (adjoint with saltation matrices) is the cycle's own: "
+            "cycle.Z at cycle.theta, cycle.prc(theta) between them; jp.eta_response for the "
+            "response to finite kicks (docs/stick-slip.md)"
+        )
+
+
+def _hybrid_cycle(cycle):
+    if not isinstance(cycle, HybridCycle):
+        raise ValueError(
+            "BeltFriction in event mode needs its hybrid cycle (jp.find_limit_cycle(model) with "
+            f"the same model), got {type(cycle).__name__}"
+        )
+    return cycle
+
+
+_UNUSED = "does not apply to BeltFriction in event mode"
+
+
+def _cycle_options(
+    *,
+    y0,
+    period_guess,
+    phase_condition,
+    args,
+    solver,
+    rtol,
+    atol,
+    num_points,
+    max_steps,
+    transient_periods,
+    newton_tol,
+    throw,
+):
+    """`find_limit_cycle`'s arguments -> `find_hybrid_cycle`'s. The hybrid cycle is the
+    event-driven trajectory from the release point (every stick ends there), exact to the
+    solver tolerance: no first guess (``y0``, ``period_guess``, ``transient_periods``) and no
+    Newton iteration (``newton_tol``) are needed, and they are ignored."""
+    del y0, period_guess, transient_periods, newton_tol
+    if solver is not None:
+        raise ValueError(
+            f"solver {_UNUSED}: slip arcs are integrated with Dopri8 and their events located by "
+            "Newton's method (pass rtol/atol)"
+        )
+    if args is not None:
+        raise ValueError(f"args {_UNUSED} (the model's fields are its parameters)")
+    return dict(
+        phase_condition=phase_condition,
+        num_points=num_points,
+        rtol=rtol,
+        atol=atol,
+        max_steps=max_steps,
+        throw=throw,
+    )
+
+
+def _phase_options(
+    cycle,
+    *,
+    args=None,
+    solver=None,
+    rtol=1e-9,
+    atol=1e-9,
+    phase_tol=1e-9,
+    max_periods=60,
+    escape_radius=None,
+    max_steps=100_000,
+    devices=None,
+):
+    """`asymptotic_phase`'s arguments -> `hybrid_phase`'s.
+
+    The phase is exact once a trajectory lands on the belt (no convergence loop), so its error
+    is the slip arcs' integration error: they are integrated at ``min(rtol, phase_tol / 100)``
+    (and the same for ``atol``), 1e-11 at the defaults, where phases agree with a scipy DOP853
+    event loop to 1e-9 rad (tests/test_nonsmooth_landing.py). ``max_periods`` is the time
+    limit (``t_max = max_periods * period``); ``max_steps`` bounds the steps per slip arc.
+    """
+    import diffrax as dfx
+
+    if args is not None:
+        raise ValueError(f"args {_UNUSED} (the model's fields are its parameters)")
+    if solver is not None and type(solver) is not dfx.Dopri8:
+        raise ValueError(f"solver {_UNUSED}: the landing kernel steps with Dopri8's tableau")
+    if escape_radius is not None:
+        raise ValueError(
+            f"escape_radius {_UNUSED}: trajectories whose slip amplitude exceeds 10 are DIVERGED "
+            "(jp.hybrid_phase's escape_amplitude)"
+        )
+    for name, v in (("rtol", rtol), ("atol", atol), ("phase_tol", phase_tol)):
+        if not (np.isfinite(v) and v > 0):
+            raise ValueError(f"{name} must be a positive number, got {v}")
+    return dict(
+        t_max=float(max_periods) * float(cycle.period),
+        rtol=min(float(rtol), float(phase_tol) / 100),
+        atol=min(float(atol), float(phase_tol) / 100),
+        max_steps=max_steps,
+        devices=devices,
+    )
 
 
 def _concrete(model) -> bool:

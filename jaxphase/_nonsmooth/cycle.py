@@ -14,8 +14,9 @@ from .._aot import exported_jit
 from .._cycle import AbstractPhaseCondition, LimitCycle, MaximumOf
 from .._hostchecks import no_host_checks
 from .._interp import TWO_PI, hermite, linear
-from .belt_friction import BeltFriction
+from .._results import AbstractCycle
 from .events import HybridStatus, hybrid_simulate, slip_segment
+from .phase import hybrid_phase
 from .saltation import ift_event_correction, saltation_matrix
 
 _MAX_ARCS = 8
@@ -38,7 +39,7 @@ class PaperReference(AbstractPhaseCondition):
         raise NotImplementedError("PaperReference is a reference state, not a crossing")
 
 
-class HybridCycle(eqx.Module):
+class HybridCycle(AbstractCycle):
     """The stick-slip limit cycle of a `BeltFriction` model in event mode.
 
     Phase ``theta = omega t`` in radians in [0, 2 pi), zero at ``y0`` (by default the maximum
@@ -82,6 +83,7 @@ class HybridCycle(eqx.Module):
     num_arcs: Int[Array, ""]
     closure_error: Float[Array, ""]
     status: Int[Array, ""]
+    status_enum = HybridStatus  # (a class variable: prints ``status=OK``)
 
     @property
     def omega(self):
@@ -271,7 +273,7 @@ def _chain(model, y_start, sides, durs, n_arcs, max_steps, adjoint=None):
 @exported_jit
 @no_host_checks
 def hybrid_period(
-    model: BeltFriction, *, rtol: float = 1e-12, atol: float = 1e-12, max_steps: int = 4096
+    model, *, rtol: float = 1e-12, atol: float = 1e-12, max_steps: int = 4096
 ) -> Float[Array, ""]:
     """The period of the stick-slip cycle (release to release), differentiable in the model's
     parameters by the implicit function theorem at each event (not autodiff through events).
@@ -457,7 +459,7 @@ def _build(model, phase_shift, num_points, rtol, atol, max_steps):
 
 
 def find_hybrid_cycle(
-    model: BeltFriction,
+    model,  # a BeltFriction
     *,
     phase_condition: AbstractPhaseCondition = MaximumOf(0),
     num_points: int = 5000,
@@ -486,13 +488,13 @@ def find_hybrid_cycle(
         >>> cyc = jp.find_hybrid_cycle(jp.BeltFriction())
         >>> float(cyc.period), float(cyc.stick_fraction)   # 1.613632820..., 0.936793...
     """
-    if not isinstance(model, BeltFriction):
+    # (No isinstance: this module lies below belt_friction.py, whose class calls it.)
+    if not callable(getattr(model, "slip_field", None)):
         raise ValueError(f"model must be a BeltFriction, got {type(model).__name__}")
     if num_points < 16:
         raise ValueError(f"num_points must be >= 16, got {num_points}")
     if isinstance(phase_condition, PaperReference):
         base = _build(model, jnp.zeros(()), num_points, rtol, atol, max_steps)
-        from .phase import hybrid_phase
 
         run = hybrid_simulate(
             model, phase_condition.y0[None], phase_condition.t_ref, rtol=rtol, atol=atol
@@ -515,7 +517,7 @@ def find_hybrid_cycle(
 
 
 def period_from_crossings(
-    model: BeltFriction,
+    model,  # a BeltFriction
     y0=(1.0, 1.0),
     *,
     x_section: float = 1.04,

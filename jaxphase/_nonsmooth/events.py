@@ -17,8 +17,6 @@ it (each member has its own segment count and status).
 
 from __future__ import annotations
 
-import enum
-
 import diffrax as dfx
 import equinox as eqx
 import jax
@@ -30,9 +28,10 @@ from jaxtyping import Array, Float, Int
 from .._aot import exported_jit
 from .._hostchecks import no_host_checks
 from .._sharding import DevicesLike, put_batch, resolve_devices
+from .._status import StatusEnum
 
 
-class HybridStatus(enum.IntEnum):
+class HybridStatus(StatusEnum):
     """Per-trajectory status of an event-driven run (codes 0-5 agree with `PhaseStatus`).
 
     ====  ================  ======================================================================
@@ -54,6 +53,8 @@ class HybridStatus(enum.IntEnum):
     INVALID_INPUT = 3
     SOLVER_FAILED = 5
     MAX_SEGMENTS = 6
+    #: The one spelling of success across status enums (an alias; the printed name stays ``OK``).
+    SUCCESS = 0
 
 
 _RUNNING = -1

@@ -9,7 +9,10 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Int
 
+from .._checkpoint import check_max_steps, fingerprint, run_chunks
 from .._interp import TWO_PI
+from .._isochron import PhaseMap
+from .._phase import asymptotic_phase
 from .._status import PhaseStatus
 from .events import HybridStatus, hybrid_simulate
 from .phase import hybrid_phase
@@ -51,8 +54,6 @@ def _chunked_map(
 ):
     """(phase, status, info) on the grid ``xs`` by ``ys`` from ``phase_fn(points) ->
     (phase, status)``, through the shared chunk/checkpoint loop."""
-    from .._checkpoint import check_max_steps, fingerprint, run_chunks
-
     check_max_steps(settings)
 
     if xs.ndim != 1 or ys.ndim != 1 or xs.size < 1 or ys.size < 1:
@@ -142,8 +143,6 @@ def hybrid_phase_map(
         >>> pm = jp.hybrid_phase_map(model, cyc, np.linspace(0, 2, 200), np.linspace(-3, 3, 200))
         >>> jp.plot.phase_map(pm, cyc.as_limit_cycle())
     """
-    from .._isochron import PhaseMap
-
     xs, ys = np.asarray(x, float), np.asarray(y, float)
 
     def phase_fn(pts):
@@ -215,14 +214,10 @@ def smooth_phase_map(
     resumes from the finished chunks (damaged or foreign chunk files are recomputed, another
     sweep's folder is refused). ``processes`` and ``gather_timeout`` split the chunks between
     `jax.distributed` processes (see ``docs/scaling.md``)."""
-    import jaxphase as jp
-
-    from .._isochron import PhaseMap
-
     xs, ys = np.asarray(x, float), np.asarray(y, float)
 
     def phase_fn(pts):
-        res = jp.asymptotic_phase(model, cycle, pts, **kwargs)
+        res = asymptotic_phase(model, cycle, pts, **kwargs)
         return np.asarray(res.phase), np.asarray(res.status)
 
     t0 = time.perf_counter()

@@ -2,19 +2,19 @@
 
 from __future__ import annotations
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Int
 
 from .._interp import TWO_PI
+from .._results import AbstractPhaseResult
 from .._sharding import resolve_devices
 from .events import HybridStatus, hybrid_simulate
 from .landing import first_landing
 
 
-class HybridPhase(eqx.Module):
+class HybridPhase(AbstractPhaseResult):
     """Asymptotic phases from `hybrid_phase` (batch shape of the input).
 
     Attributes:
@@ -28,6 +28,7 @@ class HybridPhase(eqx.Module):
     status: Int[Array, "*batch"]
     t_land: Float[Array, "*batch"]
     x_land: Float[Array, "*batch"]
+    status_enum = HybridStatus  # (a class variable: prints ``status={OK: ...}``)
 
 
 def phase_of_landing(model, cycle, t_land, x_land):

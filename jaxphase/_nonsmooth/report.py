@@ -4,23 +4,23 @@ from __future__ import annotations
 
 import math
 
+import diffrax as dfx
 import numpy as np
+import optimistix as optx
+
+from .._cycle import find_limit_cycle
+from .cycle import find_hybrid_cycle
+from .smoothing import STATIC_WIDTH
 
 
 def smooth_stick_fraction(model, cycle) -> float:
     """Fraction of a smoothed-mode cycle on the rising branch of the friction law,
     ``|xd - v| < STATIC_WIDTH * eps`` (the smooth image of sticking; see smoothing.py)."""
-    from .smoothing import STATIC_WIDTH
-
     u = np.asarray(cycle.states[:, 1]) - float(model.v)
     return float(np.mean(np.abs(u) < STATIC_WIDTH * float(model.eps)))
 
 
 def cycle_report(model, **kwargs) -> dict:
-    import jaxphase as jp
-
-    from .cycle import find_hybrid_cycle
-
     params = {k: v for k, v in model.parameters().items() if isinstance(v, float)}
     if model.mode == "event":
         cyc = find_hybrid_cycle(model, **kwargs)
@@ -39,9 +39,6 @@ def cycle_report(model, **kwargs) -> dict:
             "t_release": float(cyc.t_release),
             "num_slip_arcs": int(cyc.num_arcs),
         }
-    import diffrax as dfx
-    import optimistix as optx
-
     # The smoothed model is stiff (relaxation ~38 / eps): the core's default Dopri8 fails for
     # eps <= 1e-3. These settings converged for eps = 1e-2 ... 1e-4 (benchmarks/bench_nonsmooth.py).
     settings = dict(
@@ -53,7 +50,7 @@ def cycle_report(model, **kwargs) -> dict:
         num_points=4096,
     )
     settings.update(kwargs)
-    cyc = jp.find_limit_cycle(model, **settings)
+    cyc = find_limit_cycle(model, **settings)
     return {
         "model": "BeltFriction",
         "mode": "smooth",

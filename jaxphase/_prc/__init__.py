@@ -6,7 +6,6 @@ from .autodiff import AutodiffPRC as AutodiffPRC
 from .base import PRC as PRC
 from .base import AbstractPRCMethod as AbstractPRCMethod
 from .base import PRCStatus as PRCStatus
-from .base import phase_response as phase_response
 from .direct import DirectPRC as DirectPRC
 from .finite import AbstractPerturbation as AbstractPerturbation
 from .finite import FinitePRC as FinitePRC
@@ -23,3 +22,4 @@ from .interaction import interaction_function as interaction_function
 from .interaction import pair_phase_difference as pair_phase_difference
 from .isostable import AmplitudeResponse as AmplitudeResponse
 from .isostable import amplitude_response as amplitude_response
+from .response import phase_response as phase_response

@@ -195,7 +195,7 @@ def interaction_function(
         >>> H = jp.interaction_function(model, cycle)
         >>> H.locked_states(epsilon=0.05).phi   # 0 (in-phase) and pi (anti-phase), with stability
     """
-    from .base import phase_response
+    from .response import phase_response
 
     coupling = DiffusiveCoupling() if coupling is None else coupling
     if not isinstance(coupling, AbstractCoupling):

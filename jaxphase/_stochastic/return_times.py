@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import enum
 import math
 
 import equinox as eqx
@@ -11,6 +10,7 @@ from jaxtyping import Array, ArrayLike, Float, PRNGKeyArray, PyTree
 
 from .._host import device_array
 from .._sharding import DevicesLike, put_batch, resolve_devices
+from .._status import StatusEnum
 from ._engine import run_engine_from_key, run_paths, start_states_jit
 from .noise import AbstractNoisyOscillator
 from .schemes import AbstractScheme, SRA1Scheme
@@ -19,7 +19,7 @@ from .sections import AbstractSection, paper_sections
 _DEFAULT_SCHEME = SRA1Scheme()
 
 
-class ReturnStatus(enum.IntEnum):
+class ReturnStatus(StatusEnum):
     """Per-section status of return-time statistics (``mean`` etc. are NaN unless ``OK``).
 
     ====  ============  ================================================================
@@ -34,6 +34,8 @@ class ReturnStatus(enum.IntEnum):
     NO_RETURNS = 1
     NO_ERROR_BAR = 2
     ALL_DIVERGED = 3
+    #: The one spelling of success across status enums (an alias; the printed name stays ``OK``).
+    SUCCESS = 0
 
 
 class ReturnTimes(eqx.Module):
