@@ -31,7 +31,12 @@ from ._ode import (
     ODEFileOscillator as ODEFileOscillator,
     load_ode as load_ode,
 )
-from ._status import CycleStatus as CycleStatus, PhaseStatus as PhaseStatus
+from ._status import (
+    CycleStatus as CycleStatus,
+    PhaseStatus as PhaseStatus,
+    StatusEnum as StatusEnum,
+)
+from ._results import AbstractCycle as AbstractCycle, AbstractPhaseResult as AbstractPhaseResult
 from ._checkpoint import CheckpointWarning as CheckpointWarning
 
 __version__ = "0.1.0"

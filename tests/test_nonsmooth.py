@@ -38,7 +38,8 @@ def _scipy_cycle(k=1000.0, m=1.0, v=0.1, mu=100.0, a=-0.3, b=-25.0, g=-0.3):
 @pytest.fixture(scope="module")
 def belt():
     model = jp.BeltFriction()
-    return model, jp.find_hybrid_cycle(model)
+    # through the one verb (issue 29); find_hybrid_cycle's default was 5000 samples
+    return model, jp.find_limit_cycle(model, num_points=5000)
 
 
 def test_cycle_matches_scipy(belt):
@@ -159,7 +160,7 @@ def test_phase_is_exact_along_trajectories(belt):
 
 def test_paper_reference_convention(belt):
     model, cyc = belt
-    paper = jp.find_hybrid_cycle(model, phase_condition=jp.PaperReference())
+    paper = jp.find_limit_cycle(model, phase_condition=jp.PaperReference(), num_points=5000)
     y_ref = jp.hybrid_simulate(model, jnp.array([[1.0, 1.0]]), 200.0).y
     # 124 cycles at rtol 1e-11 here vs 1e-12 inside find_hybrid_cycle: ~1e-7 rad apart.
     ph = float(_wrap(jp.hybrid_phase(model, paper, y_ref).phase[0]))

@@ -11,7 +11,7 @@ from jaxtyping import Array, Float
 
 from .._host import device_array
 from .._models.base import AbstractOscillator, check_param, param
-from .cycle import HybridCycle, find_hybrid_cycle
+from .cycle import HybridCycle, hybrid_cycle
 from .maps import hybrid_phase_map
 from .phase import hybrid_phase
 from .report import cycle_report
@@ -40,7 +40,8 @@ class BeltFriction(AbstractOscillator):
     Two modes:
 
     - ``mode="event"`` (default): the Filippov/event-driven model above, integrated by
-      [`jaxphase.find_hybrid_cycle`][] and friends with exact switching times (diffrax events
+      [`jaxphase.find_limit_cycle`][], [`jaxphase.asymptotic_phase`][] and
+      [`jaxphase.isochron_map`][] (which go to the event-driven kernels) with exact switching times (diffrax events
       located by Newton's method to solver tolerance). ``vector_field`` is then the Filippov
       field (``(v, 0)`` on the stick set), for evaluation only: integrating it with a plain ODE
       solver is wrong at the switching surface.
@@ -64,8 +65,9 @@ class BeltFriction(AbstractOscillator):
 
     Example:
         >>> model = jp.BeltFriction()                         # event mode
-        >>> cyc = jp.find_hybrid_cycle(model)
+        >>> cyc = jp.find_limit_cycle(model)                  # a HybridCycle
         >>> float(cyc.period), float(cyc.stick_fraction)     # 1.6136..., 0.9368...
+        >>> jp.asymptotic_phase(model, cyc, jnp.array([[0.5, 0.0]])).phase
         >>> smooth = jp.BeltFriction(mode="smooth", eps=1e-3)
         >>> jp.find_limit_cycle(smooth).period               # -> 1.61... as eps -> 0
     """
@@ -206,7 +208,7 @@ class BeltFriction(AbstractOscillator):
     def _find_limit_cycle(self, **options):
         if self.mode != "event":
             return NotImplemented
-        return find_hybrid_cycle(self, **_cycle_options(**options))
+        return hybrid_cycle(self, **_cycle_options(**options))
 
     def _asymptotic_phase(self, cycle, y0s, **options):
         if self.mode != "event":
@@ -291,7 +293,10 @@ def _cycle_options(
         num_points=num_points,
         rtol=rtol,
         atol=atol,
-        max_steps=max_steps,
+        # Per slip arc here (~10^2 steps each at rtol 1e-12): the verb's default (per period of
+        # the smooth shooting, 200 000) stands for the hybrid kernel's default 16 384, so the
+        # verb and find_hybrid_cycle share one compiled kernel and give identical cycles.
+        max_steps=16_384 if max_steps == 200_000 else int(max_steps),
         throw=throw,
     )
 
@@ -315,7 +320,8 @@ def _phase_options(
     is the slip arcs' integration error: they are integrated at ``min(rtol, phase_tol / 100)``
     (and the same for ``atol``), 1e-11 at the defaults, where phases agree with a scipy DOP853
     event loop to 1e-9 rad (tests/test_nonsmooth_landing.py). ``max_periods`` is the time
-    limit (``t_max = max_periods * period``); ``max_steps`` bounds the steps per slip arc.
+    limit (``t_max = max_periods * period``); ``max_steps`` bounds the steps per slip arc
+    (the verb's default 100 000 stands for `hybrid_phase`'s 16 384).
     """
     import diffrax as dfx
 
@@ -331,11 +337,15 @@ def _phase_options(
     for name, v in (("rtol", rtol), ("atol", atol), ("phase_tol", phase_tol)):
         if not (np.isfinite(v) and v > 0):
             raise ValueError(f"{name} must be a positive number, got {v}")
+    # phase_tol / 100 rounded to 15 digits: 1e-9 / 100 is 1.0000000000000001e-11 in binary,
+    # and the defaults should ask for hybrid_phase's own 1e-11 (the same compiled settings).
+    arcs = float(f"{float(phase_tol) / 100:.15g}")
     return dict(
         t_max=float(max_periods) * float(cycle.period),
-        rtol=min(float(rtol), float(phase_tol) / 100),
-        atol=min(float(atol), float(phase_tol) / 100),
-        max_steps=max_steps,
+        rtol=min(float(rtol), arcs),
+        atol=min(float(atol), arcs),
+        # per slip arc; the verb's default stands for hybrid_phase's (one compiled kernel)
+        max_steps=16_384 if max_steps == 100_000 else int(max_steps),
         devices=devices,
     )
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import diffrax as dfx
 import equinox as eqx
 import jax
@@ -458,7 +460,7 @@ def _build(model, phase_shift, num_points, rtol, atol, max_steps):
     )
 
 
-def find_hybrid_cycle(
+def hybrid_cycle(
     model,  # a BeltFriction
     *,
     phase_condition: AbstractPhaseCondition = MaximumOf(0),
@@ -484,8 +486,11 @@ def find_hybrid_cycle(
         rtol, atol, max_steps: slip-arc integration settings.
         throw: raise ``RuntimeError`` if the trajectory from the release point never lands.
 
+    ``jp.find_limit_cycle(BeltFriction())`` (event mode) calls it; ``find_hybrid_cycle`` is its
+    deprecated alias.
+
     Example:
-        >>> cyc = jp.find_hybrid_cycle(jp.BeltFriction())
+        >>> cyc = jp.find_limit_cycle(jp.BeltFriction())
         >>> float(cyc.period), float(cyc.stick_fraction)   # 1.613632820..., 0.936793...
     """
     # (No isinstance: this module lies below belt_friction.py, whose class calls it.)
@@ -510,10 +515,24 @@ def find_hybrid_cycle(
     cyc = _build(model, shift, num_points, rtol, atol, max_steps)
     if throw and int(cyc.status) != 0:
         raise RuntimeError(
-            "find_hybrid_cycle: the trajectory from the release point did not land on the belt "
+            "find_limit_cycle: the trajectory from the release point did not land on the belt "
             f"within {_MAX_ARCS} slip arcs (model: {model})"
         )
     return cyc
+
+
+def find_hybrid_cycle(model, **kwargs) -> HybridCycle:
+    """Deprecated: ``jp.find_limit_cycle(model)`` with ``model`` a `BeltFriction` in event mode
+    (the default) returns the same `HybridCycle` (its ``num_points`` defaults to 8192 there,
+    5000 here). The arguments are `hybrid_cycle`'s."""
+    warnings.warn(
+        "jp.find_hybrid_cycle is deprecated: use jp.find_limit_cycle(model) (BeltFriction in "
+        "event mode goes through it, with the same phase_condition, num_points, rtol, atol, "
+        "max_steps and throw; pass num_points=5000 for this function's default)",
+        DeprecationWarning,
+        stacklevel=2,
+    )
+    return hybrid_cycle(model, **kwargs)
 
 
 def period_from_crossings(

@@ -9,7 +9,7 @@ import numpy as np
 import optimistix as optx
 
 from .._cycle import find_limit_cycle
-from .cycle import find_hybrid_cycle
+from .cycle import hybrid_cycle
 from .smoothing import STATIC_WIDTH
 
 
@@ -23,7 +23,7 @@ def smooth_stick_fraction(model, cycle) -> float:
 def cycle_report(model, **kwargs) -> dict:
     params = {k: v for k, v in model.parameters().items() if isinstance(v, float)}
     if model.mode == "event":
-        cyc = find_hybrid_cycle(model, **kwargs)
+        cyc = hybrid_cycle(model, **kwargs)
         return {
             "model": "BeltFriction",
             "mode": "event",
