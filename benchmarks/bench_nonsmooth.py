@@ -91,7 +91,7 @@ def main():
     model = jp.BeltFriction()
 
     t0 = time.perf_counter()
-    cyc = jp.find_hybrid_cycle(model)
+    cyc = jp.find_limit_cycle(model, num_points=5000)
     out["cycle_first_call_s"] = time.perf_counter() - t0
     out["period"] = float(cyc.period)
     out["stick_fraction"] = float(cyc.stick_fraction)
@@ -293,7 +293,7 @@ def _uptime() -> str:
 
 _FRESH = """
 import time, numpy as np, jaxphase as jp
-model = jp.BeltFriction(); cyc = jp.find_hybrid_cycle(model)
+model = jp.BeltFriction(); cyc = jp.find_limit_cycle(model, num_points=5000)
 xs, ys = np.linspace(0.0, 2.0, {n}), np.linspace(-3.0, 3.0, {n})
 t0 = time.perf_counter(); np.asarray(jp.hybrid_phase_map(model, cyc, xs, ys).phase)
 first = time.perf_counter() - t0

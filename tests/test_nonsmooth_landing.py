@@ -56,7 +56,7 @@ def _phase_from_landing(cyc, t_land, x_land, v=0.1):
 @pytest.fixture(scope="module")
 def belt():
     model = jp.BeltFriction()
-    return model, jp.find_hybrid_cycle(model)
+    return model, jp.find_limit_cycle(model, num_points=5000)
 
 
 def _x_eq(model):

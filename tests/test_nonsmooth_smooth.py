@@ -18,7 +18,7 @@ SOLVER = dfx.Kvaerno5(root_finder=dfx.with_stepsize_controller_tols(optx.Newton)
 
 @pytest.fixture(scope="module")
 def event_cycle():
-    return jp.find_hybrid_cycle(jp.BeltFriction())
+    return jp.find_limit_cycle(jp.BeltFriction(), num_points=5000)
 
 
 def _smooth(eps):

@@ -88,7 +88,7 @@ SLOW = _HEAD + textwrap.dedent(
     b = jp.finite_phase_response(m, c, jp.Scale(0), [0.5, 0.9, 1.2], num_points=7, devices="all")
     close(a.phase, b.phase); same(a.status, b.status)
 
-    bm = jp.BeltFriction(); cyc = jp.find_hybrid_cycle(bm)
+    bm = jp.BeltFriction(); cyc = jp.find_limit_cycle(bm, num_points=5000)
     pts = np.random.default_rng(0).uniform([0.0, -2.0], [2.0, 2.0], (33, 2))
     # The landing kernel (shard_map over points, each with its own step): bit for bit.
     pts[3] = np.nan

@@ -311,7 +311,7 @@ def _find_cycle(model, belt, ck, rank, args):
     )
     cyc = load_cached(path, cls, key) if path else None
     if cyc is None:
-        cyc = jp.find_hybrid_cycle(model) if belt else find_cycle(model, args)
+        cyc = jp.find_limit_cycle(model, num_points=5000) if belt else find_cycle(model, args)
         if path and rank == 0 and type(cyc) is cls:  # (forced models: another type, not cached)
             save_cached(path, cyc, key)
     return (cyc, cyc.as_limit_cycle()) if belt else (None, cyc)

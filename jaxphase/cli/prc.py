@@ -247,7 +247,7 @@ def _hybrid_prc(model, num_points):
     from jaxphase._interp import TWO_PI
     from jaxphase._prc.base import PRC
 
-    cyc = jp.find_hybrid_cycle(model)
+    cyc = jp.find_limit_cycle(model, num_points=5000)
     theta = jnp.arange(num_points) * (TWO_PI / num_points)
     Z = cyc.prc(theta)
     # Z . F = omega on the cycle's own samples (F: the cycle's velocity, exact on the stick).
