@@ -49,12 +49,15 @@ import enum
 import functools
 import hashlib
 import importlib.metadata
+import json
 import math
 import os
-import pickle
-import tempfile
+import re
+import struct
+import sys
 import threading
 import types
+import warnings
 
 import equinox as eqx
 import jax
@@ -79,7 +82,7 @@ _LOCK = threading.RLock()  # re-entrant: a stored kernel may call another while 
 _LOADED: dict[str, object] = {}
 #: Counters for tests and benchmarks: exported (traced and written), loaded (read from disk),
 #: reused (in-process memo), bypassed (not eligible).
-stats = {"exported": 0, "loaded": 0, "reused": 0, "bypassed": 0, "failed": 0}
+stats = {"exported": 0, "loaded": 0, "reused": 0, "bypassed": 0, "failed": 0, "damaged": 0}
 
 
 def _enabled_dir() -> str | None:
@@ -128,6 +131,11 @@ def _safe_leaf(x) -> bool:
     if isinstance(x, functools.partial):
         parts = (x.func, *x.args, *x.keywords.values())
         return all(_safe_leaf(a) for a in parts)
+    owner = getattr(x, "__self__", None)
+    if owner is not None and not isinstance(owner, types.ModuleType):
+        # A bound method (``VanDerPol(mu=3.0).vector_field``): its name says nothing of the
+        # values of its object. Inside a model it is keyed by what it computes (`_model_token`).
+        return False
     if _named(x):
         return _safe_module(x.__module__) and "<" not in x.__qualname__
     # Other objects of the known packages (diffrax's sentinels, equinox's `Missing`) are keyed by
@@ -164,22 +172,236 @@ def _safe_aux(a) -> bool:
 
 
 def _key(name: str, leaves, treedef) -> str | None:
-    """The stored kernel's key, or None where a leaf or node is not of a known kind."""
-    if not _safe_tree(treedef):
+    """The stored kernel's key, or None where a leaf or node is not of a known kind.
+
+    jaxphase's own models (and every other static argument of a known package) are keyed by
+    their static configuration's repr; any other oscillator (a user's subclass, an
+    `ODEOscillator` of a user's function, an .ode file's model, a built-in's bound method) by
+    what it computes (`_model_token`). Array leaves are inputs of the program: keyed by shape,
+    dtype and weak type, never by value."""
+    tree = jax.tree_util.tree_unflatten(treedef, leaves)
+    outer, outer_def = jax.tree_util.tree_flatten(tree, is_leaf=_is_traced_model)
+    if not _safe_tree(outer_def):
         return None
-    desc = [name, _environment(), str(treedef)]
-    for x in leaves:
-        if eqx.is_array(x):
-            if not isinstance(x, jax.core.Tracer):
-                sharding = getattr(x, "sharding", None)
-                if sharding is not None and len(sharding.device_set) > 1:
-                    return None
-            desc.append(f"A{tuple(x.shape)}{x.dtype}{'w' if _weak(x) else ''}")
+    desc = [name, _environment(), str(outer_def)]
+    for x in outer:
+        if _is_traced_model(x):
+            token = _model_token(x)
+            if token is None:
+                return None
+            desc.append("M" + token)
+            arrays = [a for a in jax.tree_util.tree_leaves(x) if eqx.is_array(a)]
+        elif eqx.is_array(x):
+            arrays = [x]
         elif _safe_leaf(x):
             desc.append("S" + _stable_repr(x))
+            continue
         else:
             return None
+        for a in arrays:
+            if not isinstance(a, jax.core.Tracer):
+                sharding = getattr(a, "sharding", None)
+                if sharding is not None and len(sharding.device_set) > 1:
+                    return None
+            desc.append(f"A{tuple(a.shape)}{a.dtype}{'w' if _weak(a) else ''}")
     return hashlib.sha256("\n".join(desc).encode()).hexdigest()
+
+
+# ---------------------------------------------------------------------------------------------
+# A model's key from its computation.
+
+
+def _is_traced_model(x) -> bool:
+    """An oscillator that is not entirely jaxphase's own static configuration (a user's class,
+    a user's function inside `ODEOscillator`, an .ode file's model, a bound method...)."""
+    from ._models.base import AbstractOscillator
+
+    if not isinstance(x, AbstractOscillator):
+        return False
+    try:
+        return not _safe_tree(jax.tree_util.tree_structure(x))
+    except Exception:
+        return True
+
+
+#: jaxphase's classes whose static callables are reached only through the methods that
+#: `_model_token` traces: ``fn`` through ``vector_field``, an .ode file's ``aux_function``
+#: through ``aux`` (traced too).
+def _traced_owners() -> tuple[type, ...]:
+    from ._models.base import ODEOscillator
+
+    return (ODEOscillator,)
+
+
+_TOKENS: dict = {}  # (type, treedef, avals) -> token: one trace per model structure and process
+
+
+def _model_token(m) -> str | None:
+    """What ``m`` computes, as a hex SHA-256, or ``None`` where it cannot be told (a vector
+    field that does not trace with ``args=None``, an opaque static object, a closed-over
+    tracer): the model is then not stored.
+
+    The token holds:
+
+    - the jaxprs, as functions of the model's array leaves (its parameters: inputs of the
+      stored program, so their values are not part of the token) and of ``t`` and ``y``, of
+      ``vector_field(t, y, None)``, of its JVP in ``y`` and the parameters (a ``custom_jvp``
+      rule is inlined there), of ``period_hint`` and ``default_y0`` (read inside kernels), and
+      of an .ode model's ``aux``; with the *values* of every constant those jaxprs close over
+      (a bound method's model, a closure's arrays, a module global read while tracing);
+    - the class and its bases; for each class defined outside jaxphase and the libraries it
+      builds on, the code of its methods and properties, their closures and the globals they
+      read (`jaxphase._checkpoint.fingerprint`, strict: an object it cannot describe makes the
+      model unkeyable), since a kernel may call other methods than the vector field;
+    - the static fields (names, source, options) by value, and the array leaves' shapes and
+      dtypes.
+
+    Computed once per model structure in a process (a memo keyed by the model's tree
+    structure, which holds its static callables by identity): as ``jax.jit``'s own cache, a
+    global edited in place inside a running process is not seen until a new function or model
+    object is made."""
+    leaves, tdef = jax.tree_util.tree_flatten(m)
+    avals = tuple(
+        (tuple(x.shape), str(x.dtype), _weak(x)) if eqx.is_array(x) else None for x in leaves
+    )
+    memo = (type(m), tdef, avals)
+    try:
+        hit = _TOKENS.get(memo)
+    except Exception:  # an unhashable static field: no memo
+        memo, hit = None, None
+    if hit is not None:
+        return hit[0]
+    try:
+        token = _compute_token(m, leaves, tdef, avals)
+    except Exception:
+        token = None
+    if memo is not None:
+        _TOKENS[memo] = (token,)
+    return token
+
+
+def _compute_token(m, leaves, tdef, avals) -> str | None:
+    from ._checkpoint import _Opaque, fingerprint
+
+    h = hashlib.sha256()
+
+    def put(s):
+        h.update(s.encode() + b"\0")
+
+    cls = type(m)
+    owners = _traced_owners()
+    for c in cls.__mro__:
+        put(f"class {c.__module__}.{c.__qualname__}")
+        if not _safe_module(c.__module__):
+            # Methods, properties and class data (not dunders, whose only one a kernel calls
+            # is __call__; not dataclass or abc bookkeeping).
+            members = {
+                k: v
+                for k, v in sorted(vars(c).items())
+                if (not k.startswith("__") or k == "__call__")
+                and k != "_abc_impl"
+                and (
+                    isinstance(v, (property, staticmethod, classmethod)) or not isinstance(v, type)
+                )
+            }
+            try:
+                put("code " + fingerprint(members, strict=True))
+            except _Opaque:
+                return None
+    # Static fields by value; a static callable is covered by the traces below where the class
+    # is jaxphase's ODEOscillator (reached only through vector_field / aux), by its code where
+    # the class is the user's, and otherwise makes the model unkeyable.
+    user_class = not all(_safe_module(c.__module__) for c in cls.__mro__)
+    try:
+        put("static " + _describe_static(tdef, owners, user_class))
+    except _Opaque:
+        return None
+    put(f"avals {avals}")
+    put("traced " + _trace_fingerprint(m, leaves, tdef))
+    return h.hexdigest()
+
+
+def _describe_static(td, owners, user_class) -> str:
+    from ._checkpoint import _Opaque, fingerprint
+
+    data = td.node_data()
+    if data is None:
+        return "*"
+    kind, aux = data
+    covered = isinstance(kind, type) and issubclass(kind, owners)
+
+    def one(a):
+        if isinstance(a, tuple | list):
+            return "(" + ",".join(one(b) for b in a) + ")"
+        if isinstance(a, dict):
+            return "{" + ",".join(f"{k!r}:{one(b)}" for k, b in sorted(a.items(), key=str)) + "}"
+        if _safe_leaf(a):
+            return _stable_repr(a)
+        if callable(a) and covered:
+            return "<traced>"
+        if user_class or not _safe_module(getattr(kind, "__module__", None)):
+            return "value:" + fingerprint(a, strict=True)
+        raise _Opaque(f"a static {type(a).__qualname__} in {kind.__qualname__}")
+
+    head = f"{getattr(kind, '__module__', '')}.{getattr(kind, '__qualname__', kind)}[{one(aux)}]"
+    return (
+        head + "(" + ",".join(_describe_static(c, owners, user_class) for c in td.children()) + ")"
+    )
+
+
+def _trace_fingerprint(m, leaves, tdef) -> str:
+    """A hash of the jaxprs of ``m``'s vector field (and its JVP), period hint, initial state
+    and (an .ode model's) aux outputs, as functions of its array leaves, with the values of
+    their constants. Raises where the vector field does not trace."""
+    idx = [i for i, x in enumerate(leaves) if eqx.is_array(x)]
+    specs = [jax.ShapeDtypeStruct(leaves[i].shape, leaves[i].dtype) for i in idx]
+    inexact = [k for k, s in enumerate(specs) if jax.numpy.issubdtype(s.dtype, jax.numpy.inexact)]
+    real = jax.dtypes.canonicalize_dtype(float)
+    t = jax.ShapeDtypeStruct((), real)
+    y = jax.ShapeDtypeStruct((m.n,), real)
+
+    def rebuild(arrays):
+        full = list(leaves)
+        for i, a in zip(idx, arrays):
+            full[i] = a
+        return jax.tree_util.tree_unflatten(tdef, full)
+
+    def vf(arrays, t, y):
+        return rebuild(arrays).vector_field(t, y, None)
+
+    def vf_jvp(arrays, t, y, dp, dy):
+        def f(p, y):
+            a = list(arrays)
+            for k, v in zip(inexact, p):
+                a[k] = v
+            return vf(a, t, y)
+
+        return jax.jvp(f, ([arrays[k] for k in inexact], y), (dp, dy))
+
+    h = hashlib.sha256()
+
+    def put_jaxpr(fn, *args):
+        closed = jax.make_jaxpr(fn)(*args)
+        h.update(str(closed.jaxpr).encode() + b"\0")
+        for c in closed.consts:
+            a = np.asarray(c)  # a closed-over tracer raises here: not keyable
+            if a.dtype.hasobject:
+                raise TypeError("an object constant")
+            h.update(f"{a.dtype.str}{a.shape}".encode() + np.ascontiguousarray(a).tobytes())
+
+    put_jaxpr(vf, specs, t, y)
+    put_jaxpr(vf_jvp, specs, t, y, [specs[k] for k in inexact], y)
+    for name in ("period_hint", "default_y0"):
+        h.update(name.encode())
+        try:
+            put_jaxpr(lambda a, name=name: getattr(rebuild(a), name), specs)
+        except Exception:  # not traceable (host code): its value, read on the host
+            a = np.asarray(getattr(m, name))
+            h.update(f"{a.dtype.str}{a.shape}".encode() + np.ascontiguousarray(a).tobytes())
+    aux = getattr(m, "aux_function", None)
+    if aux is not None:
+        put_jaxpr(lambda a, t, y: rebuild(a).aux(t, y), specs, t, y)
+    return h.hexdigest()
 
 
 def _stable_repr(x) -> str:
@@ -197,18 +419,364 @@ class _Slot:
     """Where an array of the output goes back (a stored output's skeleton)."""
 
 
-def _write(path: str, payload: bytes) -> None:
-    folder = os.path.dirname(path)
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-")
+# ---------------------------------------------------------------------------------------------
+# Warnings: one line each, once per process and subject.
+
+
+class StoreWarning(UserWarning):
+    """A stored program was damaged or foreign (ignored and recomputed), or the program store
+    cannot be written (programs are then read but not stored)."""
+
+
+_WARNED: set = set()
+
+
+def _warn(subject: str, message: str) -> None:
+    """``message`` as one line (no source line under it), once per ``subject``."""
+    if subject in _WARNED:
+        return
+    _WARNED.add(subject)
+    warnings.warn_explicit(message, StoreWarning, filename="jaxphase", lineno=0)
+
+
+# ---------------------------------------------------------------------------------------------
+# The file format: no pickle. A stored file is
+#
+#     MAGIC (8 bytes) | SHA-256 of the rest (32 bytes) | header length (8 bytes, little endian)
+#     | header (UTF-8 JSON) | sections (raw bytes, in the header's order)
+#
+# The header names the file's key (its own name: a file copied under another key is foreign),
+# its kind (kernel, vjp, jvp), the sections' sizes and SHA-256s, and for a kernel the output's
+# skeleton as JSON (`_encode_tree`). Sections are the bytes ``jax.export`` serializes. Nothing
+# is read as an object: the checksum is checked first, then the JSON, then each section.
+
+MAGIC = b"JPXPRG\x00\x01"
+FORMAT = 1
+
+
+class _Damaged(Exception):
+    """Why a stored file cannot be used (one line)."""
+
+
+def _pack(key: str, kind: str, meta: dict, sections: list[tuple[str, bytes]]) -> bytes:
+    header = {
+        "format": FORMAT,
+        "key": key,
+        "kind": kind,
+        "meta": meta,
+        "sections": [[n, len(b), hashlib.sha256(b).hexdigest()] for n, b in sections],
+    }
+    head = json.dumps(header, sort_keys=True, separators=(",", ":")).encode()
+    body = struct.pack("<Q", len(head)) + head + b"".join(b for _, b in sections)
+    return MAGIC + hashlib.sha256(body).digest() + body
+
+
+def _unpack(blob: bytes, key: str, kind: str) -> tuple[dict, dict[str, bytes]]:
+    """``(meta, sections)`` of a file `_pack` wrote for ``key`` and ``kind``, else `_Damaged`."""
+    if len(blob) < len(MAGIC) + 40 or blob[: len(MAGIC)] != MAGIC:
+        raise _Damaged("not a jaxphase program file")
+    digest, body = blob[len(MAGIC) : len(MAGIC) + 32], blob[len(MAGIC) + 32 :]
+    if hashlib.sha256(body).digest() != digest:
+        raise _Damaged("its checksum does not match its content")
+    (n,) = struct.unpack("<Q", body[:8])
     try:
-        with os.fdopen(fd, "wb") as fh:
+        header = json.loads(body[8 : 8 + n].decode())
+    except ValueError:
+        raise _Damaged("its header is not JSON") from None
+    if not isinstance(header, dict) or header.get("format") != FORMAT:
+        raise _Damaged("written by another version of jaxphase")
+    if header.get("key") != key or header.get("kind") != kind:
+        raise _Damaged(f"holds the {header.get('kind')} of another computation")
+    sections, at = {}, 8 + n
+    for entry in header.get("sections", []):
+        name, size, sha = entry
+        part = body[at : at + size]
+        if len(part) != size or hashlib.sha256(part).hexdigest() != sha:
+            raise _Damaged(f"its section {name!r} is damaged")
+        sections[name] = part
+        at += size
+    if at != len(body):
+        raise _Damaged("it has trailing bytes")
+    meta = header.get("meta")
+    return (meta if isinstance(meta, dict) else {}), sections
+
+
+def _read(path: str, kind: str) -> tuple[dict, dict[str, bytes]] | None:
+    """The stored file at ``path``, checked; ``None`` (with one warning line) if it is missing,
+    unreadable, damaged or foreign: the caller then recomputes it (and overwrites it)."""
+    key = os.path.basename(path)
+    try:
+        with open(path, "rb") as fh:
+            blob = fh.read()
+    except FileNotFoundError:
+        return None
+    except OSError as e:
+        _warn(path, f"jaxphase: cannot read stored program {path} ({e.strerror}); recomputing it")
+        return None
+    try:
+        return _unpack(blob, key, kind)
+    except (_Damaged, ValueError, struct.error) as e:
+        why = str(e) if isinstance(e, _Damaged) else "its header is damaged"
+        _warn(path, f"jaxphase: stored program {path} ignored: {why}; recomputing it")
+        stats["damaged"] += 1
+        return None
+
+
+def _deserialize(path: str, blob: bytes):
+    """``jax.export.deserialize``, refusing a program that calls out of XLA (a host callback or
+    a custom call JAX does not guarantee: `_check_calls`)."""
+    exported = jax.export.deserialize(bytearray(blob))
+    _check_calls(exported)
+    return exported
+
+
+def _check_calls(exported) -> None:
+    """A stored program may only call custom-call targets that ``jax.export`` itself accepts
+    (LAPACK, shape assertions, ...): never a host callback, which would run Python code of this
+    process. ``jax.export`` refuses to export those; this check refuses to *run* them from a
+    file (a foreign file with a valid checksum)."""
+    try:
+        from jax._src.export._export import _CUSTOM_CALL_TARGETS_GUARANTEED_STABLE as allowed
+    except ImportError:  # pragma: no cover - a jax that moved it: accept what export accepts
+        return
+    text = exported.mlir_module()
+    for target in set(_CUSTOM_CALL.findall(text)) | set(_CALL_TARGET.findall(text)):
+        if target not in allowed:
+            raise _Damaged(f"it calls {target!r}, which no stored program may call")
+
+
+_CUSTOM_CALL = re.compile(r"custom_call\s*@([A-Za-z0-9_.$-]+)")
+_CALL_TARGET = re.compile(r"call_target_name\s*=\s*\"([^\"]*)\"")
+
+
+def _write(path: str, payload: bytes) -> bool:
+    """Store ``payload`` at ``path`` atomically; ``False`` (one warning line, and no further
+    writes in this process) where the store cannot be written."""
+    folder = os.path.dirname(path)
+    if _read_only(folder):
+        return False
+    from ._files import atomic_write
+
+    try:
+        with atomic_write(path, "wb") as fh:
             fh.write(payload)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+        return True
+    except OSError as e:
+        _READ_ONLY[folder] = True
+        cause = getattr(e.__cause__, "strerror", None) or e.strerror or str(e)
+        _warn(
+            "write:" + folder,
+            f"jaxphase: cannot write to the program store {folder} ({cause}); "
+            "stored programs are read, new ones are not stored",
+        )
+        return False
+
+
+_READ_ONLY: dict[str, bool] = {}
+
+
+def _read_only(folder: str) -> bool:
+    """Whether the program store ``folder`` must not be written: the cache is read-only
+    (`jaxphase._config`), or ``folder`` (or the first existing folder above it) has no write
+    permission, also for root (a folder made read-only on purpose, or shared, is never
+    written)."""
+    if folder not in _READ_ONLY:
+        from . import _config
+
+        probe = folder
+        while not os.path.isdir(probe) and os.path.dirname(probe) != probe:
+            probe = os.path.dirname(probe)
+        ro = bool(getattr(_config, "_READ_ONLY", False)) or not _config.writable(probe)
+        _READ_ONLY[folder] = ro
+        if ro and not getattr(_config, "_READ_ONLY", False):
+            _warn(
+                "write:" + folder,
+                f"jaxphase: the program store {folder} is read-only; stored programs are "
+                "read, new ones are not stored",
+            )
+    return _READ_ONLY[folder]
+
+
+# ---------------------------------------------------------------------------------------------
+# The output's skeleton as JSON: pytree nodes by module and qualified name (resolved only in
+# allow-listed packages already imported, never imported because a file says so), static values
+# as tagged JSON scalars.
+
+
+class _Unstorable(Exception):
+    pass
+
+
+def _ref(obj) -> list[str]:
+    mod, qual = getattr(obj, "__module__", None), getattr(obj, "__qualname__", None)
+    if not (isinstance(mod, str) and isinstance(qual, str)) or "<" in qual:
+        raise _Unstorable(f"{obj!r} has no importable name")
+    if not _safe_module(mod) or _resolve([mod, qual]) is not obj:
+        raise _Unstorable(f"{obj!r} is not a known package's")
+    return [mod, qual]
+
+
+def _resolve(ref):
+    mod, qual = ref
+    if not (isinstance(mod, str) and isinstance(qual, str)) or not _safe_module(mod):
+        raise _Damaged(f"names {mod}.{qual}, not of a known package")
+    obj = sys.modules.get(mod)
+    if obj is None:
+        raise _Damaged(f"names a module not imported: {mod}")
+    for part in qual.split("."):
+        if part.startswith("__") or "<" in part:
+            raise _Damaged(f"names {mod}.{qual}")
+        obj = getattr(obj, part)
+    return obj
+
+
+def _enc(x):
+    if x is None:
+        return ["n"]
+    if isinstance(x, enum.Enum):
+        return ["e", _ref(type(x)), _enc(x.value)]
+    if isinstance(x, bool):
+        return ["b", x]
+    if isinstance(x, int):
+        return ["i", str(x)]
+    if isinstance(x, float):
+        return ["f", float.hex(x)]
+    if isinstance(x, complex):
+        return ["c", float.hex(x.real), float.hex(x.imag)]
+    if isinstance(x, str):
+        return ["s", x]
+    if isinstance(x, bytes):
+        return ["y", x.hex()]
+    if isinstance(x, np.dtype):
+        return ["dt", x.str]
+    if isinstance(x, np.generic):
+        return ["g", x.dtype.str, x.tobytes().hex()]
+    if isinstance(x, tuple):
+        return ["t", [_enc(v) for v in x]]
+    if isinstance(x, list):
+        return ["l", [_enc(v) for v in x]]
+    if isinstance(x, dict):
+        return ["d", [[_enc(k), _enc(v)] for k, v in x.items()]]
+    if isinstance(x, type) or isinstance(x, types.FunctionType):
+        return ["k", _ref(x)]
+    # A sentinel of a known package (equinox's MISSING): found by identity in its module.
+    mod = sys.modules.get(getattr(type(x), "__module__", ""))
+    if mod is not None and _safe_module(mod.__name__):
+        for name, v in vars(mod).items():
+            if v is x and not name.startswith("__"):
+                return ["o", [mod.__name__, name]]
+    raise _Unstorable(f"cannot store a static output of type {type(x).__qualname__}")
+
+
+def _dec(v):
+    tag = v[0]
+    if tag == "n":
+        return None
+    if tag == "e":
+        cls = _resolve(v[1])
+        if not (isinstance(cls, type) and issubclass(cls, enum.Enum)):
+            raise _Damaged("names an enum that is not one")
+        return cls(_dec(v[2]))
+    if tag == "b":
+        return bool(v[1])
+    if tag == "i":
+        return int(v[1])
+    if tag == "f":
+        return float.fromhex(v[1])
+    if tag == "c":
+        return complex(float.fromhex(v[1]), float.fromhex(v[2]))
+    if tag == "s":
+        return str(v[1])
+    if tag == "y":
+        return bytes.fromhex(v[1])
+    if tag == "dt":
+        return np.dtype(v[1])
+    if tag == "g":
+        dt = np.dtype(v[1])
+        if dt.hasobject:
+            raise _Damaged("holds an object scalar")
+        return np.frombuffer(bytes.fromhex(v[2]), dt)[0]
+    if tag == "t":
+        return tuple(_dec(a) for a in v[1])
+    if tag == "l":
+        return [_dec(a) for a in v[1]]
+    if tag == "d":
+        return {_dec(k): _dec(a) for k, a in v[1]}
+    if tag == "k":
+        obj = _resolve(v[1])
+        if not (isinstance(obj, type) or isinstance(obj, types.FunctionType)):
+            raise _Damaged("names something that is neither a class nor a function")
+        return obj
+    if tag == "o":
+        return _resolve(v[1])
+    raise _Damaged(f"has an unknown tag {tag!r}")
+
+
+_BUILTIN_NODES = {"tuple": tuple, "list": list, "dict": dict, "None": type(None)}
+
+
+def _encode_tree(td) -> object:
+    data = td.node_data()
+    if data is None:
+        return "*"
+    kind, aux = data
+    name = next((k for k, v in _BUILTIN_NODES.items() if v is kind), None)
+    return {
+        "node": name if name is not None else _ref(kind),
+        "aux": _enc(aux),
+        "children": [_encode_tree(c) for c in td.children()],
+    }
+
+
+def _decode_tree(obj):
+    from jax._src.tree_util import default_registry
+
+    if obj == "*":
+        return jax.tree_util.tree_structure(0)
+    if not isinstance(obj, dict):
+        raise _Damaged("its skeleton is damaged")
+    node = obj["node"]
+    kind = _BUILTIN_NODES[node] if isinstance(node, str) else _resolve(node)
+    if not isinstance(kind, type):
+        raise _Damaged("its skeleton names a node that is not a class")
+    children = [_decode_tree(c) for c in obj["children"]]
+    return jax.tree_util.PyTreeDef.from_node_data_and_children(
+        default_registry, (kind, _dec(obj["aux"])), children
+    )
+
+
+def _encode_skeleton(skeleton) -> dict:
+    """The output skeleton (arrays as `_Slot`) as JSON; `_Unstorable` where a node or static
+    value has no safe description, or the description does not read back equal."""
+    leaves, td = jax.tree_util.tree_flatten(skeleton)
+    enc = {
+        "tree": _encode_tree(td),
+        "leaves": ["A" if isinstance(x, _Slot) else _enc(x) for x in leaves],
+    }
+    try:
+        back_leaves, back_td = _decode_skeleton(json.loads(json.dumps(enc)))
+    except _Damaged as e:
+        raise _Unstorable(str(e)) from None
+    same = back_td == td and all(
+        isinstance(a, _Slot) if isinstance(b, _Slot) else (type(a) is type(b) and a == b)
+        for b, a in zip(leaves, back_leaves)
+    )
+    if not same:
+        raise _Unstorable("the output's structure does not read back equal")
+    return enc
+
+
+def _decode_skeleton(enc: dict):
+    try:
+        td = _decode_tree(enc["tree"])
+        leaves = [_Slot() if v == "A" else _dec(v) for v in enc["leaves"]]
+    except _Damaged:
         raise
+    except Exception as e:
+        raise _Damaged(f"its skeleton does not read back ({type(e).__name__})") from None
+    if td.num_leaves != len(leaves):
+        raise _Damaged("its skeleton is damaged")
+    return leaves, td
 
 
 def _uncommitted(x):
@@ -255,14 +823,13 @@ def _flat_fn(fn, leaves, treedef):
     return flat
 
 
-def _runner(exported, skeleton_bytes, flat, path=None):
+def _runner(exported, skeleton, flat, path=None):
     """``run(arrays)``: the stored kernel on concrete arrays (one compiled call), or, on tracers,
     a call that a surrounding ``jit`` lowers to the stored program. Under ``vmap`` it is ``fn``
     itself that is batched (``flat``: the stored program has no batching rule). A derivative
     of first order uses two more stored programs, the kernel's JVP and VJP (`_derivatives`,
     next to ``path``); higher orders differentiate ``fn`` itself."""
-    skeleton = pickle.loads(skeleton_bytes)
-    sk_leaves, sk_def = jax.tree_util.tree_flatten(skeleton)
+    sk_leaves, sk_def = skeleton  # (`_decode_skeleton`)
     eager = jax.jit(exported.call)
     # The derivative programs, loaded or exported at the first derivative, per set of inputs
     # that have a tangent.
@@ -387,21 +954,19 @@ def _derivatives(flat, primals, path, used):
         res_avals = fwd.out_avals[len(outs) :]
         c_avals = [jax.ShapeDtypeStruct(outs[i].shape, outs[i].dtype) for i in dout]
         bwd = jax.export.export(jax.jit(bwd_flat))(*res_avals, *c_avals)
-        return pickle.dumps({"fwd": bytes(fwd.serialize()), "bwd": bytes(bwd.serialize())})
+        return [("fwd", bytes(fwd.serialize())), ("bwd", bytes(bwd.serialize()))]
+
+    def export_jvp():
+        exp = jax.export.export(jax.jit(jvp_flat))(*avals, *[avals[i] for i in din])
+        return [("exported", bytes(exp.serialize()))]
 
     # The set of differentiated inputs is part of the programs' names.
     stem = path[:-4] + "." + hashlib.sha256(repr(tuple(din)).encode()).hexdigest()[:12]
-    pair = _stored_bytes(export_pair, f"{stem}.vjp.jxp")
+    pair = _stored(export_pair, f"{stem}.vjp.jxp", "vjp", ("fwd", "bwd"))
     if pair is None:
         return None
-    payload = pickle.loads(pair)
-    fwd, bwd = (jax.export.deserialize(bytearray(payload[k])) for k in ("fwd", "bwd"))
-    jvp = _stored_bytes(
-        lambda: bytes(
-            jax.export.export(jax.jit(jvp_flat))(*avals, *[avals[i] for i in din]).serialize()
-        ),
-        f"{stem}.jvp.jxp",
-    )
+    fwd, bwd = pair["fwd"], pair["bwd"]
+    jvp = _stored(export_jvp, f"{stem}.jvp.jxp", "jvp", ("exported",))
     if jvp is None:
         # A kernel with a custom_vjp inside (diffrax's checkpointed adjoint) has no forward
         # mode at all, and reverse mode never runs the forward map (it is only transposed):
@@ -409,7 +974,7 @@ def _derivatives(flat, primals, path, used):
         jvp_flat = functools.partial(_no_forward, [outs[i] for i in dout])
         jvp = types.SimpleNamespace(call=jvp_flat)
     else:
-        jvp = jax.export.deserialize(bytearray(jvp))
+        jvp = jvp["exported"]
     return dict(
         din=din,
         dout=dout,
@@ -472,28 +1037,34 @@ def _batchable(prog, fn):
     return call
 
 
-def _stored_bytes(make, path) -> bytes | None:
-    """The bytes stored at ``path``, or ``make()``'s, written there; ``None`` where ``make``
-    fails, which is remembered next to ``path`` (a later process does not try again)."""
+def _stored(make, path, kind, names):
+    """The programs stored at ``path`` (``{name: Exported}`` for ``names``), or ``make()``'s
+    (``[(name, serialized bytes)]``), written there; ``None`` where ``make`` fails, which is
+    remembered next to ``path`` (a later process does not try again), or where the store cannot
+    be written and there is nothing stored (then nothing is gained over the plain function)."""
     if os.path.exists(path + ".none"):
         return None
-    if os.path.exists(path):
+    found = _read(path, kind)
+    if found is not None:
         try:
-            with open(path, "rb") as fh:
-                blob = fh.read()
+            out = {n: _deserialize(path, found[1][n]) for n in names}
             stats["loaded"] += 1
-            return blob
-        except Exception:  # unreadable: export it again
-            pass
+            return out
+        except Exception as e:  # foreign programs with a valid checksum, a jax that moved
+            why = str(e) if isinstance(e, _Damaged) else f"{type(e).__name__} on reading it"
+            _warn(path, f"jaxphase: stored program {path} ignored: {why}; recomputing it")
+            stats["damaged"] += 1
+    if _read_only(os.path.dirname(path)):
+        return None
     try:
-        blob = make()
+        sections = make()
     except Exception:
         stats["failed"] += 1
         _write(path + ".none", b"")
         return None
-    _write(path, blob)
+    _write(path, _pack(os.path.basename(path), kind, {}, sections))
     stats["exported"] += 1
-    return blob
+    return {n: jax.export.deserialize(bytearray(b)) for n, b in sections}
 
 
 def _stored_tangents(lin, primals, tangents):
@@ -576,12 +1147,14 @@ def _export(fn, leaves, treedef, path):
         if eqx.is_array(x)
     ]
     exported = jax.export.export(jax.jit(flat))(*avals)
-    skeleton_bytes = pickle.dumps(flat.skeleton[0])
+    skeleton = _encode_skeleton(flat.skeleton[0])
     blob = bytes(exported.serialize())
-    _write(path, pickle.dumps({"exported": blob, "skeleton": skeleton_bytes}))
+    _write(
+        path, _pack(os.path.basename(path), "kernel", {"skeleton": skeleton}, [("exported", blob)])
+    )
     # Run what a later process will read (a deserialized kernel drops the outputs' weak types,
     # which are part of the next kernel's key): this process then asks for the same keys.
-    return _runner(jax.export.deserialize(bytearray(blob)), skeleton_bytes, flat, path)
+    return _runner(jax.export.deserialize(bytearray(blob)), _decode_skeleton(skeleton), flat, path)
 
 
 def _weak(x) -> bool:
@@ -626,25 +1199,32 @@ def exported_jit(fn, name: str | None = None):
 
 
 def _load_or_export(fn, leaves, treedef, path):
-    if os.path.exists(path):
+    found = _read(path, "kernel")
+    if found is not None:
+        meta, sections = found
         try:
-            with open(path, "rb") as fh:
-                payload = pickle.load(fh)
             run = _runner(
-                jax.export.deserialize(bytearray(payload["exported"])),
-                payload["skeleton"],
+                _deserialize(path, sections["exported"]),
+                _decode_skeleton(meta["skeleton"]),
                 _flat_fn(fn, leaves, treedef),
                 path,
             )
             stats["loaded"] += 1
             return run
-        except Exception:  # unreadable or from an incompatible version: export it again
-            pass
+        except Exception as e:  # foreign content with a valid checksum, a jax that moved
+            why = str(e) if isinstance(e, _Damaged) else f"{type(e).__name__} on reading it"
+            _warn(path, f"jaxphase: stored program {path} ignored: {why}; recomputing it")
+            stats["damaged"] += 1
+    if _read_only(os.path.dirname(path)):
+        # Nothing to read and nothing may be written: the plain jit (tracing to export, then
+        # not storing, would cost more than it).
+        return None
     try:
         run = _export(fn, leaves, treedef, path)
         stats["exported"] += 1
         return run
     except Exception:
-        # Not exportable (a host callback, an unpicklable static output, ...): run as usual.
+        # Not exportable (a host callback, a static output with no safe description, ...):
+        # run as usual.
         stats["failed"] += 1
         return None

@@ -31,14 +31,52 @@ def _cache_dir() -> str | None:
     return os.path.join(base, "jaxphase")
 
 
+def writable(folder: str) -> bool:
+    """Whether jaxphase may write into the existing ``folder``: the system allows it and the
+    folder has a write permission bit set (a folder made read-only on purpose is honoured even
+    for root, whom the system would let write)."""
+    try:
+        mode = os.stat(folder).st_mode
+    except OSError:
+        return False
+    return bool(mode & 0o222) and os.access(folder, os.W_OK | os.X_OK)
+
+
+def _warn(message: str) -> None:
+    import warnings
+
+    warnings.warn_explicit(message, UserWarning, filename="jaxphase", lineno=0)
+
+
 # A persistent compilation cache, so that a second process (a CLI command, a fresh notebook
 # kernel) does not compile again. Left alone where the user configured one already.
+#
+# A cache folder that exists but cannot be written (shared, mounted read-only, restored from
+# elsewhere) is read and never written: JAX reads compiled programs from it but is told never to
+# write one (a minimum compile time no compilation reaches), and `jaxphase._aot` reads stored
+# programs but writes none. One warning line says so. A folder that cannot be created degrades
+# to no cache, with one warning line.
 _CACHE = _cache_dir()
+_READ_ONLY = False
 if _CACHE is not None and not jax.config.jax_compilation_cache_dir:
     try:
         os.makedirs(_CACHE, exist_ok=True)
+    except OSError as e:
+        if not os.path.isdir(_CACHE):
+            _warn(
+                f"jaxphase: cannot create the cache folder {_CACHE} ({e.strerror}); running without a cache"
+            )
+            _CACHE = None
+    if _CACHE is not None:
+        _READ_ONLY = not writable(_CACHE)
         jax.config.update("jax_compilation_cache_dir", _CACHE)
-        # jaxphase's kernels take 0.2-10 s to compile: cache them all, not only those over 1 s.
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.1)
-    except OSError:  # an unwritable home: run without the cache
-        _CACHE = None
+        if _READ_ONLY:
+            jax.config.update("jax_persistent_cache_min_compile_time_secs", 1e300)
+            _warn(
+                f"jaxphase: the cache folder {_CACHE} is read-only; compiled and stored "
+                "programs are read from it, new ones are not written"
+            )
+        else:
+            # jaxphase's kernels take 0.2-10 s to compile: cache them all, not only those over
+            # 1 s.
+            jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.1)

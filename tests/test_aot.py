@@ -52,7 +52,14 @@ def test_export_then_load_is_bitwise_the_plain_jit(store):
     _aot._LOADED.clear()  # as a new process would: read the file
     c = _counts()
     second = kernel(y, 3, "a")
-    assert _delta(c) == {"exported": 0, "loaded": 1, "reused": 0, "bypassed": 0, "failed": 0}
+    assert _delta(c) == {
+        "exported": 0,
+        "loaded": 1,
+        "reused": 0,
+        "bypassed": 0,
+        "failed": 0,
+        "damaged": 0,
+    }
     for out in (first, second):
         assert out["n"] == 3 and out["name"] == "a"
         np.testing.assert_array_equal(out["z"], plain["z"])
@@ -120,11 +127,18 @@ def test_what_is_never_reused():
     class MyVanDerPol(jp.VanDerPol):
         pass
 
-    assert key(y, MyVanDerPol()) is None
+    # A user's model is keyed by what it computes (tests/test_store_keys.py): the same
+    # computation as the built-in, under another class, is still another key.
+    assert key(y, MyVanDerPol()) is not None
+    assert key(y, MyVanDerPol()) != key(y, jp.VanDerPol())
     assert key(y, jp.VanDerPol()) is not None
-    # A user's vector field inside jaxphase's own ODEOscillator: never reused.
+    # A user's vector field inside jaxphase's own ODEOscillator: keyed by its traced jaxpr.
     user = jp.ODEOscillator(lambda t, y, p: -y, {}, y0=[1.0, 0.0])
-    assert key(y, user) is None
+    other = jp.ODEOscillator(lambda t, y, p: -2 * y, {}, y0=[1.0, 0.0])
+    assert key(y, user) is not None and key(y, user) != key(y, other)
+    # A built-in's bound method is not told by its name: mu is a value of the computation.
+    bound = lambda mu: jp.ODEOscillator(jp.VanDerPol(mu=mu).vector_field, y0=[2.0, 0.0])
+    assert key(y, bound(1.0)) != key(y, bound(3.0)) and key(y, bound(1.0)) == key(y, bound(1.0))
 
     class Holder(eqx.Module):  # an array in a static field: its repr is summarized
         a: object = eqx.field(static=True)
