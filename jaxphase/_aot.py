@@ -523,30 +523,29 @@ def _read(path: str, kind: str) -> tuple[dict, dict[str, bytes]] | None:
 
 
 def _deserialize(path: str, blob: bytes):
-    """``jax.export.deserialize``, refusing a program that calls out of XLA (a host callback or
-    a custom call JAX does not guarantee: `_check_calls`)."""
-    exported = jax.export.deserialize(bytearray(blob))
-    _check_calls(exported)
-    return exported
+    """``jax.export.deserialize``, refusing a program that calls back into Python
+    (`_check_calls`)."""
+    _check_calls(blob)
+    return jax.export.deserialize(bytearray(blob))
 
 
-def _check_calls(exported) -> None:
-    """A stored program may only call custom-call targets that ``jax.export`` itself accepts
-    (LAPACK, shape assertions, ...): never a host callback, which would run Python code of this
-    process. ``jax.export`` refuses to export those; this check refuses to *run* them from a
-    file (a foreign file with a valid checksum)."""
-    try:
-        from jax._src.export._export import _CUSTOM_CALL_TARGETS_GUARANTEED_STABLE as allowed
-    except ImportError:  # pragma: no cover - a jax that moved it: accept what export accepts
-        return
-    text = exported.mlir_module()
-    for target in set(_CUSTOM_CALL.findall(text)) | set(_CALL_TARGET.findall(text)):
-        if target not in allowed:
-            raise _Damaged(f"it calls {target!r}, which no stored program may call")
+#: Custom-call targets by which a compiled program runs Python code of this process (JAX's
+#: host callbacks: ``pure_callback``, ``io_callback``, ``debug.callback``), or any name that
+#: looks like one.
+_CALLBACK = re.compile(rb"[A-Za-z0-9_.]*callback[A-Za-z0-9_.]*", re.IGNORECASE)
 
 
-_CUSTOM_CALL = re.compile(r"custom_call\s*@([A-Za-z0-9_.$-]+)")
-_CALL_TARGET = re.compile(r"call_target_name\s*=\s*\"([^\"]*)\"")
+def _check_calls(blob: bytes) -> None:
+    """A stored program must not call back into Python: ``jax.export`` refuses to export a
+    host callback, so a stored file that names one is foreign (crafted, with a valid checksum).
+    The serialized program keeps its strings as bytes (MLIR bytecode's string table), so a scan
+    of the bytes finds such a target without parsing the program (printing it as text costs
+    0.5 s for the shooting kernel). A false alarm (a function of the user's named
+    ``*callback*``) only costs a recomputation."""
+    found = _CALLBACK.search(blob)
+    if found:
+        name = found.group().decode(errors="replace")[:60]
+        raise _Damaged(f"it calls {name!r}: a stored program never calls back into Python")
 
 
 def _write(path: str, payload: bytes) -> bool:
