@@ -12,8 +12,14 @@ When it is safe to reuse a stored kernel (anything else takes the plain ``eqx.fi
 
 - every argument that is not an array is of a known kind: jaxphase's, diffrax's, equinox's,
   optimistix's or lineax's own modules and classes, Python scalars, strings, enums, and
-  functions defined at the top level of those packages (and of jax and numpy). A user's own model class (whose
-  vector field could change between sessions without its name changing) is never exported;
+  functions defined at the top level of those packages (and of jax and numpy); or an
+  oscillator (`AbstractOscillator`) of any origin: a user's subclass, an `ODEOscillator` of a
+  user's function, an .ode file's model, a built-in's bound method. Those are keyed by what
+  they compute (`_model_token`): the jaxprs of their vector field (and its JVP), period hint
+  and initial state as functions of their parameters, with the values of every constant those
+  close over, and the code of a user class's methods with the globals they read. Their array
+  leaves (parameters, an .ode file's ``par`` values) are inputs of the program: a new value
+  reuses it. A bound method, closure or lambda outside an oscillator is not stored;
 - the key holds the whole static configuration (the tree structure with its static fields),
   every array's shape, dtype and weak type, the versions of jax, jaxlib, diffrax, equinox,
   optimistix and lineax, the x64 flag, the backend, and a fingerprint of jaxphase's own source
@@ -38,9 +44,16 @@ as diffrax's checkpointed adjoint) gets only the VJP and a forward map that rais
 ever run. Second and higher derivatives, and derivatives under ``vmap``, differentiate the
 Python function (``jax.custom_jvp`` rule), exactly as without the store.
 
-Files are written atomically (a temporary name, then ``os.replace``) and a file that cannot be
-read is ignored and rewritten. ``JAXPHASE_EXPORT=0`` (or ``off``) turns this off; it is also off
-whenever the compilation cache is off (``JAXPHASE_CACHE_DIR=off``).
+Nothing read from the store runs code: a file is a fixed binary header, a JSON header and
+the bytes ``jax.export`` serialized, with a SHA-256 of its content checked before anything in
+it is used; the output's skeleton is JSON whose classes are resolved by name only in packages
+already imported from an allow-list; a program naming a host callback is refused. A damaged,
+truncated or foreign file (another key's, another format, a planted pickle) is named in one
+`StoreWarning` line, ignored and recomputed (docs/files-and-safety.md). Files are written
+atomically (`jaxphase._files.atomic_write`). A store that cannot be written (a read-only or
+shared cache, a full disk) is read and never written, with one warning line.
+``JAXPHASE_EXPORT=0`` (or ``off``) turns this off; it is also off whenever the compilation
+cache is off (``JAXPHASE_CACHE_DIR=off``).
 """
 
 from __future__ import annotations
