@@ -66,6 +66,7 @@ import json
 import math
 import os
 import re
+import stat
 import struct
 import sys
 import threading
@@ -464,6 +465,7 @@ def _warn(subject: str, message: str) -> None:
 # is read as an object: the checksum is checked first, then the JSON, then each section.
 
 MAGIC = b"JPXPRG\x00\x01"
+_MAX_BYTES = 1 << 30  # a stored program is 0.1-1 MB; a file past 1 GiB is not one
 FORMAT = 1
 
 
@@ -519,8 +521,15 @@ def _read(path: str, kind: str) -> tuple[dict, dict[str, bytes]] | None:
     unreadable, damaged or foreign: the caller then recomputes it (and overwrites it)."""
     key = os.path.basename(path)
     try:
+        st = os.stat(path)
+        if not stat.S_ISREG(st.st_mode) or st.st_size > _MAX_BYTES:
+            # A FIFO, a device (a link to /dev/zero) or a giant: never read.
+            what = "not a regular file" if not stat.S_ISREG(st.st_mode) else "too large"
+            _warn(path, f"jaxphase: stored program {path} ignored: {what}; recomputing it")
+            stats["damaged"] += 1
+            return None
         with open(path, "rb") as fh:
-            blob = fh.read()
+            blob = fh.read(_MAX_BYTES + 1)
     except FileNotFoundError:
         return None
     except OSError as e:

@@ -312,6 +312,8 @@ class _Bad(Exception):
 
 def _load_chunk(path: str, expect: dict, enum) -> tuple[np.ndarray, np.ndarray]:
     """The chunk at ``path`` if it is exactly the chunk ``expect`` describes, else `_Bad`."""
+    if not os.path.isfile(path):  # a FIFO or a device (a link to /dev/zero): never read
+        raise _Bad("is not a regular file")
     try:
         with np.load(path, allow_pickle=False) as d:
             keys = set(d.files)

@@ -136,6 +136,9 @@ def test_foreign_truncated_and_empty_files(store, monkeypatch):
         "another computation": lambda: a.write_bytes(b.read_bytes()),  # valid, foreign
         "not a jaxphase program file": lambda: a.write_bytes(b""),
         "checksum": lambda: a.write_bytes(a.read_bytes()[:-100]),
+        # A link to an endless device and a FIFO: never read (reading would never end).
+        "not a regular file": lambda: (a.unlink(), a.symlink_to("/dev/zero")),
+        "not a regular file ": lambda: (a.unlink(), os.mkfifo(a)),
     }
     for why, damage in cases.items():
         kernel(Y, 3)  # (rewrites a good file where the last case left it damaged)
@@ -143,7 +146,10 @@ def test_foreign_truncated_and_empty_files(store, monkeypatch):
         damage()
         z, _, warned = _fresh_call(store, monkeypatch)
         np.testing.assert_array_equal(z, PLAIN)
-        assert len(warned) == 1 and why in str(warned[0].message), (why, warned)
+        assert len(warned) == 1 and why.strip() in str(warned[0].message), (why, warned)
+        if not a.is_file() or a.is_symlink():
+            a.unlink()  # (a recomputed file could not replace it: the store stopped writing)
+            monkeypatch.setattr(_aot, "_READ_ONLY", {})
 
 
 def _named_callback(y):
