@@ -491,13 +491,21 @@ def run_chunks(
         from tqdm.auto import tqdm
 
         pts = np.array([b - a for a, b in bounds])
-        bar = tqdm(
-            total=int(pts[mine].sum()),
-            initial=int(pts[mine & done].sum()),
-            unit="pt",
-            desc=desc + (f" (process 0 of {nproc})" if nproc > 1 else ""),
-            leave=False,
-        )
+        label = desc + (f" (process 0 of {nproc})" if nproc > 1 else "")
+
+        def new_bar(initial, note=""):
+            return tqdm(
+                total=int(pts[mine].sum()),
+                initial=initial,
+                unit="pt",
+                desc=label + note,
+                leave=False,
+            )
+
+        # The first chunk computed in a process includes compiling its kernels (seconds): it
+        # gets a bar of its own, so that the rate and time left are measured on work only.
+        bar = new_bar(int(pts[mine & done].sum()), " (compiling, first chunk)")
+    first = True
     try:
         for i, (a, b) in enumerate(bounds):
             if done[i] or not mine[i]:
@@ -526,6 +534,11 @@ def run_chunks(
                 )
             if bar is not None:
                 bar.update(b - a)
+                if first:
+                    n = bar.n
+                    bar.close()
+                    bar = new_bar(n)
+            first = False
     finally:
         if bar is not None:
             bar.close()
