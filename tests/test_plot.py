@@ -98,25 +98,47 @@ def test_surface_split_along_the_cut():
     assert len(verts) - len(verts2) == 4
 
 
+class _FakePRC:  # only what prc_curve reads
+    def __init__(self, method, shift=0.0, scale=(1.0, 1.0)):
+        self.theta = np.linspace(0, TWO_PI, 32, endpoint=False)
+        self.Z = np.stack([scale[0] * np.sin(self.theta + shift), scale[1] * np.cos(self.theta)], 1)
+        self.method = method
+
+
 def test_prc_legend_outside_and_zero_line_visible():
-    theta = np.linspace(0, TWO_PI, 32, endpoint=False)
-
-    class FakePRC:  # only what prc_curve reads
-        def __init__(self, method, shift=0.0):
-            self.theta = theta
-            self.Z = np.stack([np.sin(theta + shift), np.cos(theta)], 1)
-            self.method = method
-
-    fig = plot.prc_curve(FakePRC("adjoint"), others=[FakePRC("autodiff"), FakePRC("direct")])
+    fig = plot.prc_curve(_FakePRC("adjoint"), others=[_FakePRC("autodiff"), _FakePRC("direct")])
     ax = fig.axes[0]
     assert ax.get_xlim()[0] < 0  # the dashed theta = 0 line is off the left spine
     fig.canvas.draw()
     r = fig.canvas.get_renderer()
-    assert not _inside(ax.get_legend().get_window_extent(r), ax.get_window_extent(r))
+    for a in fig.axes:
+        assert not _inside(ax.get_legend().get_window_extent(r), a.get_window_extent(r))
     # The two overlaid methods sit on different samples (staggered), so neither hides the other.
     marks = [ln for ln in ax.get_lines() if ln.get_marker() in ("o", "s")]
     xs = [set(np.round(ln.get_xdata(), 12)) for ln in marks]
-    assert xs[0].isdisjoint(xs[2]) and len(xs[0]) == 16
+    assert xs[0].isdisjoint(xs[1]) and len(xs[0]) == 16
+
+
+def test_prc_one_panel_per_component_with_units_and_name():
+    # A neuron-like PRC: Z_V is 100x smaller than Z_w; each panel must scale to its own data.
+    model = jp.MorrisLecar()
+    fig = plot.prc_curve(_FakePRC("adjoint", scale=(0.01, 1.0)), model)
+    a0, a1 = fig.axes[:2]
+    assert len(fig.axes) == 2 and a0.get_shared_x_axes().joined(a0, a1)
+    assert a0.get_ylabel() == "$Z_{V}$ [rad/mV]" and a1.get_ylabel() == "$Z_{w}$ [rad]"
+    assert 0.009 < a0.get_ylim()[1] < 0.02 and 0.9 < a1.get_ylim()[1] < 2
+    assert a0.get_title() == "Morris–Lecar: infinitesimal PRC"
+    assert "(" not in plot.model_name(jp.VanDerPol(mu=1.0))  # never a class repr
+    # an .ode model is named by its file, a plain function by its name
+    ode = jp.load_ode("tests/data/morris_lecar.ode")
+    assert plot.model_name(ode) == "morris_lecar.ode"
+
+    def hopf(t, y, p):
+        return y
+
+    assert plot.model_name(jp.ODEOscillator(hopf, {}, y0=[1.0, 0.0], period_hint=1.0)) == "hopf"
+    with pytest.raises(ValueError, match="one Axes per state"):
+        plot.prc_curve(_FakePRC("adjoint"), ax=a0)
 
 
 def test_map_meta_records_effective_settings():

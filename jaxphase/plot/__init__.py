@@ -19,5 +19,6 @@ from ._phase_maps import time_histories as time_histories
 from ._prc import finite_prc_surface as finite_prc_surface
 from ._prc import interaction_curve as interaction_curve
 from ._prc import prc_curve as prc_curve
+from ._style import model_name as model_name
 from ._style import savefig as savefig
 from ._sweep import cycle_sweep_plot as cycle_sweep_plot

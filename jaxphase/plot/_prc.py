@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._style import PHASE_TICKLABELS, PHASE_TICKS, new_figure, savefig
+from ._style import PHASE_TICKLABELS, PHASE_TICKS, model_name, new_figure, savefig, state_unit
 
 TWO_PI = 2 * np.pi
 _STYLES = ["-", "--", ":", "-."]
@@ -14,6 +14,15 @@ def _names(model, n):
     if model is not None:
         return list(model.state_names)
     return [f"y{i}" for i in range(n)]
+
+
+def _z_label(name: str, unit: str | None) -> str:
+    """``Z_V [rad/mV]``; a dimensionless state (unit ``"1"``) gives ``[rad]``."""
+    if unit is None:
+        return f"$Z_{{{name}}}$ [rad per unit {name}]"
+    if unit == "1":
+        return f"$Z_{{{name}}}$ [rad]"
+    return f"$Z_{{{name}}}$ [rad/{unit}]"
 
 
 def prc_curve(
@@ -27,73 +36,87 @@ def prc_curve(
     title=None,
     zero_label="phase zero (peak of the first state)",
 ):
-    """Fig. 6b: the infinitesimal PRC, every state component against the phase.
+    """Fig. 6b: the infinitesimal PRC, one panel per state component against the phase.
+
+    The panels share the phase axis; each has its own vertical scale and unit (``Z_i`` in rad
+    of phase per unit of state ``i``, from the model's ``state_units``), so that a small
+    component (the voltage of a neuron, next to its gating variables) is as readable as a
+    large one.
 
     Arguments:
         prc: a `PRC` (from `phase_response`).
-        model: the oscillator (for the state names in the legend).
-        others: more `PRC` s (e.g. other methods) overlaid as markers on the same components.
+        model: the oscillator (state names and units, and the default title).
+        others: more `PRC` s (e.g. other methods) overlaid as markers on the same panels.
         labels: legend labels for ``(prc, *others)`` (default: the method names).
-        zero_label: what phase zero is, shown at the marked line theta = 0.
+        ax: a sequence of one `Axes` per state component to draw into (default: a new figure).
         path: save the figure there if given.
+        title: the title (default: the model's short name, `model_name`, e.g.
+            ``"Hodgkin–Huxley: infinitesimal PRC"``; for an .ode model its file name).
+        zero_label: what phase zero is, shown at the marked line theta = 0.
 
-    The vertical axis is ``Z_i(theta)`` in rad of phase per unit of state ``i`` (positive =
-    phase advance); the paper's relative period change of a kick ``A e_i`` is
-    ``(T_1 - T_0) / T_0 = -A Z_i / (2 pi)``.
+    Returns:
+        The ``Figure``.
+
+    ``Z_i(theta) > 0`` is a phase advance; the paper's relative period change of a kick
+    ``A e_i`` is ``(T_1 - T_0) / T_0 = -A Z_i / (2 pi)``.
     """
-    if ax is None:
-        fig, ax = new_figure(figsize=(8.4, 4.0))
-    else:
-        fig = ax.figure
     n = prc.Z.shape[1]
+    if ax is None:
+        fig, axes = new_figure(n, 1, figsize=(8.4, 1.2 + 1.5 * n), sharex=True, squeeze=False)
+        axes = list(axes[:, 0])
+    else:
+        axes = [ax] if hasattr(ax, "plot") else list(ax)
+        if len(axes) != n:
+            raise ValueError(f"ax must hold one Axes per state component ({n}), got {len(axes)}")
+        fig = axes[0].figure
     names = _names(model, n)
     all_prcs = [prc, *others]
     labels = list(labels) if labels is not None else [p.method for p in all_prcs]
     theta = np.asarray(prc.theta)
     Z = np.asarray(prc.Z)
-    lines = []
-    for i in range(n):
-        (ln,) = ax.plot(
-            np.r_[theta, TWO_PI],
-            np.r_[Z[:, i], Z[0, i]],
-            lw=1.8,
-            label=f"$Z_{{{names[i]}}}$ ({labels[0]})",
-        )
-        lines.append(ln)
     markers = ["o", "s", "^", "v", "x"]
-    for k, other in enumerate(others):
-        th, Zo = np.asarray(other.theta), np.asarray(other.Z)
-        # At most ~48 markers per curve, and each method on its own samples (staggered), so
-        # that methods that agree do not hide each other's markers.
-        step = max(1, len(th) // 48, len(others))
-        start = (k * step) // max(1, len(others))
-        for i in range(n):
+    pad = 0.03 * TWO_PI  # a margin either side: the phase-zero line is not hidden in the spine
+    for i, a in enumerate(axes):
+        a.plot(np.r_[theta, TWO_PI], np.r_[Z[:, i], Z[0, i]], lw=1.8, color="C0", label=labels[0])
+        for k, other in enumerate(others):
+            th, Zo = np.asarray(other.theta), np.asarray(other.Z)
             if np.all(np.isnan(Zo[:, i])):
                 continue
-            ax.plot(
+            # At most ~48 markers per curve, and each method on its own samples (staggered), so
+            # that methods that agree do not hide each other's markers.
+            step = max(1, len(th) // 48, len(others))
+            start = (k * step) // max(1, len(others))
+            a.plot(
                 th[start::step],
                 Zo[start::step, i],
                 markers[k % len(markers)],
                 ms=4,
                 mfc="none",
-                color=lines[i].get_color(),
-                label=f"$Z_{{{names[i]}}}$ ({labels[k + 1]})",
+                color=f"C{k + 1}",
+                label=labels[k + 1],
             )
-    ax.axhline(0.0, color="0.6", lw=0.8)
-    ax.axvline(
-        0.0, color="red", lw=1.2, ls="--", label=f"θ = 0, {zero_label}".replace(" (", "\n(", 1)
+        a.axhline(0.0, color="0.6", lw=0.8)
+        a.axvline(0.0, color="red", lw=1.2, ls="--", label=f"θ = 0, {zero_label}")
+        a.set_ylabel(_z_label(names[i], state_unit(model, i)))
+        a.set_xlim(-pad, TWO_PI + pad)
+        a.set_xticks(PHASE_TICKS)
+        a.set_xticklabels(PHASE_TICKLABELS)
+    axes[-1].set_xlabel("phase θ at the perturbation [rad]")
+    # One legend (the same entries on every panel), outside the axes, above the first panel's
+    # right end: a legend inside would cover some curve at some phase.
+    handles, texts = axes[0].get_legend_handles_labels()
+    axes[0].legend(
+        handles,
+        [t.replace(" (", "\n(", 1) if t.startswith("θ = 0") else t for t in texts],
+        fontsize=8,
+        loc="upper left",
+        bbox_to_anchor=(1.01, 1.0),
+        frameon=False,
     )
-    # A margin either side, so that the phase-zero line is not hidden in the left spine.
-    pad = 0.03 * TWO_PI
-    ax.set_xlim(-pad, TWO_PI + pad)
-    ax.set_xticks(PHASE_TICKS)
-    ax.set_xticklabels(PHASE_TICKLABELS)
-    ax.set_xlabel("phase θ at the perturbation [rad]")
-    ax.set_ylabel("PRC Z(θ) [rad per unit state]")
-    # Outside the axes, to the right: a legend inside would cover some curve at some phase.
-    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+    if title is None and model is not None:
+        title = f"{model_name(model)}: infinitesimal PRC"
     if title:
-        ax.set_title(title)
+        axes[0].set_title(title)
     return savefig(fig, path)
 
 

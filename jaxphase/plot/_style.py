@@ -39,3 +39,39 @@ def state_label(model, i: int) -> str:
     unit = getattr(model, "state_units", None)
     u = f" [{unit[i]}]" if unit and unit[i] != "1" else ""
     return f"{names[i]}{u}"
+
+
+#: Short human names of the built-in models, for titles (never a class repr with parameters).
+_HUMAN_NAMES = {
+    "VanDerPol": "Van der Pol",
+    "StuartLandau": "Stuart–Landau",
+    "FitzHughNagumo": "FitzHugh–Nagumo",
+    "HodgkinHuxley": "Hodgkin–Huxley",
+    "MorrisLecar": "Morris–Lecar",
+    "BeltFriction": "belt friction",
+    "SoftImpactOscillator": "soft impact oscillator",
+    "NoisyVanDerPol": "noisy Van der Pol",
+}
+
+
+def model_name(model) -> str:
+    """A short human name of ``model`` for titles: ``Hodgkin–Huxley`` for a built-in model, the
+    file name (``lecar.ode``) for an XPPAUT file from `jaxphase.load_ode`, the function's name
+    for an `ODEOscillator`, else the class name. A string (a class name, as saved in a
+    `PhaseMap`'s metadata) is looked up the same way."""
+    if isinstance(model, str):
+        return _HUMAN_NAMES.get(model, model)
+    source = getattr(model, "source", None)
+    if isinstance(source, str):  # ODEFileOscillator
+        return "an .ode text" if source == "<string>" else os.path.basename(source)
+    fn = getattr(model, "fn", None)
+    if fn is not None and getattr(fn, "__name__", "<lambda>") != "<lambda>":
+        return fn.__name__
+    cls = type(model).__name__
+    return _HUMAN_NAMES.get(cls, cls)
+
+
+def state_unit(model, i: int) -> str | None:
+    """The unit of state ``i`` (``"1"`` for dimensionless) where the model declares one."""
+    units = getattr(model, "state_units", None) if model is not None else None
+    return str(units[i]) if units else None
