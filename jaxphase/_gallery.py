@@ -524,13 +524,7 @@ def diffusion(out, *, quick: bool = False) -> dict:
         for n in levels
     ]
     fig = jpp.phase_diffusion_curves(results, [f"n = {n:g}" for n in levels])
-    ax = fig.axes[0]
-    ax.set_xlabel("t [time units]")
-    ax.set_ylabel("variance [rad² (phase), state units² (amplitude)]")
-    ax.set_title(f"Noisy Van der Pol: phase vs amplitude variance, {paths} paths", fontsize=9)
-    lo, hi = ax.get_ylim()
-    ax.set_ylim(lo, hi * 1e2)  # room for the legend above the curves
-    ax.legend(fontsize=7, loc="upper left", ncols=2)
+    fig.suptitle("Noisy Van der Pol: the phase diffuses, the amplitude saturates", fontsize=10)
     from .plot import savefig
 
     savefig(fig, _path(out, "diffusion"))
@@ -540,6 +534,8 @@ def diffusion(out, *, quick: bool = False) -> dict:
         "num_paths": paths,
         "noise_n": list(levels),
         "D_phi_rad2_per_time": [float(r.diffusion) for r in results],
+        "D_phi_stderr": [float(r.diffusion_stderr) for r in results],
+        "ambiguous_steps": [int(r.ambiguous_steps) for r in results],
         "phase_variance_at_t1": [float(np.asarray(r.phase_variance)[-1]) for r in results],
         "amplitude_variance_at_t1": [float(np.asarray(r.amplitude_variance)[-1]) for r in results],
         "variance_ratio_at_t1": [

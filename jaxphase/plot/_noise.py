@@ -107,20 +107,64 @@ def isophase_curves(curves, *, cycle=None, labels=None, ax=None, path=None):
 
 
 def phase_diffusion_curves(results, labels, *, path=None):
-    """Phase variance (rad^2) and amplitude variance against time for several `PhaseDiffusion`
-    results (log scale: the paper's 'orders of magnitude')."""
-    fig, ax = new_figure(figsize=(5, 3.5))
-    for r, lab in zip(results, labels, strict=True):
+    """The growth of the phase variance and the saturation of the amplitude variance, for
+    several `PhaseDiffusion` results (one column each, linear axes so that linear growth can be
+    judged by eye).
+
+    Top row: the ensemble variance of the phase from the start (rad^2, line), the
+    time-averaged variance of the phase displacement over lag ``tau`` that ``D_phi`` is fitted
+    to (dots, at ``t = tau``), and the fitted line ``offset + 2 D_phi t`` (dashed) over the whole
+    run, with ``D_phi`` and its standard error in the panel's title; grey, the range that the
+    ensemble variance of that many paths falls in 95 % of the time about the line. Bottom row: the variance of
+    the distance from the cycle (state units^2).
+
+    Arguments:
+        results: `PhaseDiffusion` s (from `phase_diffusion`).
+        labels: one label per result (e.g. ``"n = 0.3"``).
+        path: save the figure there if given.
+
+    Returns:
+        The ``Figure``.
+    """
+    k = len(results)
+    fig, axes = new_figure(2, k, figsize=(3.6 * k + 0.4, 5.2), sharex=True, squeeze=False)
+    for j, (r, lab) in enumerate(zip(results, labels, strict=True)):
         ts = np.asarray(r.ts)
-        (ln,) = ax.semilogy(ts[1:], np.asarray(r.phase_variance)[1:], label=f"phase, {lab}")
-        ax.semilogy(
-            ts[1:],
-            np.asarray(r.amplitude_variance)[1:],
-            "--",
-            color=ln.get_color(),
-            label=f"amplitude, {lab}",
+        top, bottom = axes[0, j], axes[1, j]
+        top.plot(ts, np.asarray(r.phase_variance), color="C0", lw=1.4, label="ensemble Var θ(t)")
+        top.plot(
+            np.asarray(r.lags),
+            np.asarray(r.lag_variance),
+            "o",
+            ms=3.5,
+            color="C1",
+            label="time-averaged Var over lag τ = t",
         )
-    ax.set_xlabel("t [time units]")
-    ax.set_ylabel("variance [rad² | state units²]")
-    ax.legend(fontsize=7)
+        line = np.maximum(r.offset + 2 * r.diffusion * ts, 0.0)
+        top.plot(ts, line, "--", color="k", lw=1.0, label="fit 2 D_φ t + offset")
+        # Where the ensemble variance of this many paths falls 95 % of the time about the line
+        # (the sample variance of P Gaussian values has relative standard error sqrt(2/(P-1))).
+        rel = 2 * np.sqrt(2 / max(r.num_paths - 1, 1))
+        top.fill_between(
+            ts,
+            line * (1 - rel),
+            line * (1 + rel),
+            color="0.85",
+            lw=0,
+            zorder=0,
+            label=f"95 % range of a {r.num_paths}-path variance",
+        )
+        top.set_title(
+            f"{lab}: D_φ = {r.diffusion:.3g} ± {r.diffusion_stderr:.2g} rad²/time\n"
+            f"({r.num_paths} paths)",
+            fontsize=9,
+        )
+        top.set_ylim(bottom=0)
+        bottom.plot(ts, np.asarray(r.amplitude_variance), color="C2", lw=1.2)
+        bottom.set_ylim(bottom=0)
+        bottom.set_xlabel("t [time units]")
+        bottom.set_xlim(0, ts[-1])
+    axes[0, 0].set_ylabel("phase variance [rad²]")
+    axes[1, 0].set_ylabel("amplitude variance\n[state units²]")
+    axes[0, 0].legend(fontsize=7, loc="upper left")
     return savefig(fig, path)
