@@ -34,7 +34,14 @@ from ._ode import (
 from ._status import CycleStatus as CycleStatus, PhaseStatus as PhaseStatus
 from ._checkpoint import CheckpointWarning as CheckpointWarning
 
-__version__ = "0.1.0"
+# The version has one source, pyproject.toml, read from the installed distribution's metadata.
+try:
+    from importlib.metadata import PackageNotFoundError as _PackageNotFoundError
+    from importlib.metadata import version as _version
+
+    __version__ = _version("jaxphase")
+except _PackageNotFoundError:  # a source tree on sys.path, never installed
+    __version__ = "0+unknown"
 from ._phase import (
     AsymptoticPhase as AsymptoticPhase,
     asymptotic_phase as asymptotic_phase,
