@@ -28,7 +28,8 @@ def test_version_has_one_source():
     # editable install of another checkout reports that checkout's pyproject: compare the
     # numbers, which every checkout of one release shares.
     assert jaxphase.__version__ == _project()["version"]
-    assert '__version__ = "' not in (ROOT / "jaxphase" / "__init__.py").read_text()
+    # no second, hard-coded version number in the package
+    assert not re.search(r'__version__ = "\d', (ROOT / "jaxphase" / "__init__.py").read_text())
     cff = (ROOT / "CITATION.cff").read_text()
     assert re.search(r"^version: (\S+)$", cff, re.M).group(1) == _project()["version"]
 
