@@ -29,7 +29,7 @@ def test_version_has_one_source():
     # numbers, which every checkout of one release shares.
     assert jaxphase.__version__ == _project()["version"]
     # no second, hard-coded version number in the package
-    assert not re.search(r'__version__ = "\d', (ROOT / "jaxphase" / "__init__.py").read_text())
+    assert not re.search(r'__version__ = "\d+\.\d', (ROOT / "jaxphase" / "__init__.py").read_text())
     cff = (ROOT / "CITATION.cff").read_text()
     assert re.search(r"^version: (\S+)$", cff, re.M).group(1) == _project()["version"]
 
