@@ -125,7 +125,7 @@ def fig3(out, *, quick: bool = False) -> dict:
     orbit = jp.find_periodic_orbit(model)
     cycles = 40 if quick else 80
     resp = jp.reset_response(model, orbit, t_reset=5.0, factor=0.9, num_cycles=cycles)
-    fig = jpp.plot_reset_response(resp, model)
+    fig = jpp.reset_response(resp, model)
     ax = fig.axes[0]
     # Show the first 25 forcing cycles, where the two histories visibly differ.
     ax.set_xlim(0.0, 5.0 + 25 * _float(model.forcing_period))
@@ -479,7 +479,7 @@ def fig11b(out, *, quick: bool = False) -> dict:
     k = 95 if quick else 941
     eta = np.linspace(0.6, 1.07, k)
     resp = jp.eta_response(model, cyc, eta, tau=5.0)
-    fig = jpp.eta_response_plot(resp)
+    fig = jpp.eta_response(resp)
     ax = fig.axes[0]
     ax.set_xlabel("η (kick x → ηx at t = t_ref + 5)")
     ax.set_ylabel("asymptotic phase after the kick [rad]")
@@ -636,3 +636,97 @@ def _json_default(o):
     if isinstance(o, complex):
         return [o.real, o.imag]
     return str(o)
+
+
+# -- freshness of committed figures -----------------------------------------------------------
+
+#: Figures that are not drawn by a gallery function: the README's main-job figure, drawn by
+#: ``jaxphase isochrons`` (its command is in scripts/regenerate_figures.py). The files whose
+#: code draws it.
+OTHER_FIGURE_CODE = {
+    "vdp_isochrons": (
+        "jaxphase/cli/isochrons.py",
+        "jaxphase/_isochron.py",
+        "jaxphase/_phase.py",
+        "jaxphase/_cycle.py",
+        "jaxphase/plot/_phase_maps.py",
+        "jaxphase/plot/_style.py",
+    ),
+}
+
+
+def figure_owner(stem: str) -> str | None:
+    """The gallery function (or `OTHER_FIGURE_CODE` entry) that draws ``<stem>.png``:
+    ``fig10_map`` is drawn by ``fig10``."""
+    if stem in FIGURES or stem in OTHER_FIGURE_CODE:
+        return stem
+    owners = [k for k in FIGURES if stem.startswith(k + "_")]
+    return max(owners, key=len) if owners else None
+
+
+def _code_parts(name: str) -> tuple[list[str], list[str]]:
+    """``(functions, files)``: the `_gallery` functions the figure ``name`` runs (its own and the
+    helpers it calls, transitively) and the files (relative to the repository root) of every
+    ``jp.X`` and ``jpp.X`` they name, with the plot style. A change anywhere in those files
+    marks the figure stale; a change in what those modules import in turn does not (one
+    level)."""
+    import ast
+    import inspect
+
+    import jaxphase as jp
+    import jaxphase.plot as jpp
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    if name in OTHER_FIGURE_CODE:
+        return [], sorted(OTHER_FIGURE_CODE[name])
+    here = globals()
+    files = {"jaxphase/plot/_style.py"}
+    seen, todo = set(), [name]
+    while todo:
+        fn = todo.pop()
+        if fn in seen:
+            continue
+        seen.add(fn)
+        tree = ast.parse(inspect.getsource(here[fn]).lstrip())
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Name) and callable(here.get(node.id)) and node.id not in seen:
+                if getattr(here[node.id], "__module__", None) == __name__:
+                    todo.append(node.id)
+            if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name):
+                mod = {"jp": jp, "jpp": jpp}.get(node.value.id)
+                obj = getattr(mod, node.attr, None) if mod is not None else None
+                if obj is None:
+                    continue
+                try:
+                    src = inspect.getsourcefile(obj)
+                except TypeError:  # a constant or an instance: no source of its own
+                    src = inspect.getsourcefile(type(obj))
+                if src and os.path.abspath(src).startswith(root + os.sep):
+                    files.add(os.path.relpath(src, root).replace(os.sep, "/"))
+    return sorted(seen), sorted(files - {"jaxphase/_gallery.py"})
+
+
+def figure_code_hash(name: str) -> tuple[str, list[str]]:
+    """``(sha256, parts)``: the hash of the code that draws figure ``name`` (`_code_parts`: the
+    source of its gallery functions, each with its name, and the files it names, each with its
+    path), and the list of those parts."""
+    import hashlib
+    import inspect
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    functions, files = _code_parts(name)
+    h = hashlib.sha256()
+    for fn in functions:
+        h.update(fn.encode() + b"\0" + inspect.getsource(globals()[fn]).encode() + b"\0")
+    for rel in files:
+        with open(os.path.join(root, rel), "rb") as f:
+            h.update(rel.encode() + b"\0" + f.read() + b"\0")
+    return h.hexdigest(), [f"jaxphase._gallery.{fn}" for fn in functions] + files
+
+
+def numbers_hash(numbers) -> str:
+    """sha256 of a figure's numbers (its ``figures.json`` entry) as canonical JSON."""
+    import hashlib
+
+    text = json.dumps(numbers, sort_keys=True, default=_json_default, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()

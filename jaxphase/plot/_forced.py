@@ -7,13 +7,13 @@ import numpy as np
 from ._style import new_figure, savefig, state_label
 
 
-def plot_forced_response(model, orbit, *, path=None):
+def forced_response(model, orbit, *, path=None):
     """The periodic response of a forced oscillator: (a) phase portrait with the stroboscopic
     points (forcing phase zero) and, for a piecewise model, the switching boundary; (b) the first
     state over one response period against time, with the forcing phase on a second axis.
 
     Example:
-        >>> fig = jp.plot.plot_forced_response(model, jp.find_periodic_orbit(model))
+        >>> fig = jp.plot.forced_response(model, jp.find_periodic_orbit(model))
     """
     cycle = orbit.cycle
     states = np.asarray(cycle.states)
@@ -51,14 +51,14 @@ def plot_forced_response(model, orbit, *, path=None):
     return savefig(fig, path)
 
 
-def plot_reset_response(resp, model=None, *, component: int = 0, path=None):
+def reset_response(resp, model=None, *, component: int = 0, path=None):
     """Recovery from a reset (paper Fig. 3): (a) the reference response (blue dashed) and the
     reset trajectory (red); (b) the stroboscopic distance to the response against forcing cycles
     after the reset, with the Floquet rate ``contraction^k``; (c) the phase lag relative to the
     forcing-locked response (rad).
 
     Example:
-        >>> fig = jp.plot.plot_reset_response(jp.reset_response(model, orbit), model)
+        >>> fig = jp.plot.reset_response(jp.reset_response(model, orbit), model)
     """
     ts = np.asarray(resp.ts)
     fig, axes = new_figure(3, 1, figsize=(9, 8))
@@ -99,3 +99,9 @@ def plot_reset_response(resp, model=None, *, component: int = 0, path=None):
     ax.set_ylabel("phase lag [rad]")
     ax.set_title("(c) phase relative to the forcing-locked response")
     return savefig(fig, path)
+
+
+# Former names (before the plot functions were named after what they draw), kept so that
+# existing code keeps working.
+plot_forced_response = forced_response
+plot_reset_response = reset_response

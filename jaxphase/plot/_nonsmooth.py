@@ -38,7 +38,7 @@ def stick_slip_trajectories(
     return savefig(fig, path)
 
 
-def eta_response_plot(resp, *, ax=None, path=None):
+def eta_response(resp, *, ax=None, path=None):
     """Fig. 11b: phase after the kick ``x -> eta x`` against ``eta`` (radians)."""
     if ax is None:
         fig, ax = new_figure(figsize=(6, 3.5))
@@ -52,7 +52,7 @@ def eta_response_plot(resp, *, ax=None, path=None):
     return savefig(fig, path)
 
 
-def smoothing_convergence_plot(eps, errors: dict, *, ax=None, path=None):
+def smoothing_convergence(eps, errors: dict, *, ax=None, path=None):
     """Error of the smoothed mode against ``eps`` (log-log), one line per quantity."""
     if ax is None:
         fig, ax = new_figure(figsize=(5, 3.5))
@@ -64,3 +64,9 @@ def smoothing_convergence_plot(eps, errors: dict, *, ax=None, path=None):
     ax.set_ylabel("|smoothed - event|")
     ax.legend()
     return savefig(fig, path)
+
+
+# Former names (before the plot functions were named after what they draw), kept so that
+# existing code keeps working.
+eta_response_plot = eta_response
+smoothing_convergence_plot = smoothing_convergence

@@ -7,17 +7,17 @@ import numpy as np
 from ._style import new_figure, savefig
 
 
-def cycle_sweep_plot(sweep, *, component: int = 0, log: bool | None = None, path=None):
+def cycle_sweep(sweep, *, component: int = 0, log: bool | None = None, path=None):
     """Three panels against the swept parameter: the period (model time units), the modulus of
     the slowest non-trivial Floquet multiplier (log scale; < 1 is stable) and the max and min of
     the iPRC component ``component`` (rad per unit state). Failed values are left out.
 
     Example:
         >>> sw = jp.cycle_sweep(jp.VanDerPol(), "mu", np.geomspace(0.1, 10, 30))
-        >>> jp.plot.cycle_sweep_plot(sw, path="sweep.png")
+        >>> jp.plot.cycle_sweep(sw, path="sweep.png")
     """
     if isinstance(sweep.name, tuple):
-        raise ValueError("cycle_sweep_plot draws a 1-D sweep; index a cycle_grid row first")
+        raise ValueError("cycle_sweep draws a 1-D sweep; index a cycle_grid row first")
     x = np.asarray(sweep.values)
     ok = np.asarray(sweep.status) == 0
     mult = np.abs(np.asarray(sweep.floquet_multipliers))
@@ -47,3 +47,8 @@ def cycle_sweep_plot(sweep, *, component: int = 0, log: bool | None = None, path
     if not ok.all():
         axes[0].set_title(f"{int((~ok).sum())} of {ok.size} values failed (left out)")
     return savefig(fig, path)
+
+
+# Former names (before the plot functions were named after what they draw), kept so that
+# existing code keeps working.
+cycle_sweep_plot = cycle_sweep
