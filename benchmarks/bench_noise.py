@@ -93,6 +93,13 @@ def main():
     key = jax.random.key(0)
 
     only_iso = "--isophases-only" in sys.argv
+    # Recompute the phase diffusion rows only (section 4's D_phi), keep everything else.
+    only_diff = "--diffusion-only" in sys.argv
+    if only_diff:
+        with open(os.path.join(OUT, "noise.json")) as fh:
+            prev = json.load(fh)
+        res.update({k: prev[k] for k in ("benchmark", "paper_check", "almost_isophases")})
+        cycle = jp.find_limit_cycle(jp.VanDerPol())
     if only_iso:  # recompute section 3 only, keep the other sections of the last full run
         with open(os.path.join(OUT, "noise.json")) as fh:
             prev = json.load(fh)
@@ -101,7 +108,7 @@ def main():
         check = res["paper_check"]
         runs = check["runs"]
         m = jp.NoisyVanDerPol()
-    if not only_iso:
+    if not (only_iso or only_diff):
         # ---- 1. benchmark -------------------------------------------------------------------
         bench = {}
         for name, scheme in [
@@ -221,7 +228,7 @@ def main():
 
     # ---- 3. almost-isophases: residual spread against curve order (noisy Van der Pol) -------
     orders = []
-    for order in (0, 1, 2, 3):
+    for order in () if only_diff else (0, 1, 2, 3):
         f, secs = timed(
             lambda order=order: jp.fit_almost_isophase(
                 model,
@@ -249,7 +256,8 @@ def main():
             }
         )
         print("order", orders[-1])
-    res["almost_isophases"] = orders
+    if not only_diff:
+        res["almost_isophases"] = orders
 
     if not only_iso:
         # ---- 4. phase diffusion and locking against noise intensity n ---------------------------
@@ -262,12 +270,16 @@ def main():
                 {
                     "n": n,
                     "D_phi": pd.diffusion,
+                    "D_phi_stderr": pd.diffusion_stderr,
+                    "ambiguous_steps": pd.ambiguous_steps,
                     "phase_var_t400": float(pd.phase_variance[-1]),
                     "amplitude_var_t400": float(pd.amplitude_variance[-1]),
                     "amplitude_diffusion": pd.amplitude_diffusion,
                     "frequency": pd.frequency,
                 }
             )
+            if only_diff:
+                continue
             f = jp.HarmonicForcing(
                 jp.NoisyVanDerPol(n=n), amplitude=0.5, frequency=float(cycle.omega)
             )
@@ -283,7 +295,7 @@ def main():
             )
             print(diff[-1], lock[-1])
         res["phase_diffusion"] = diff
-        res["locking"] = lock
+        res["locking"] = prev["locking"] if only_diff else lock
 
     os.makedirs(OUT, exist_ok=True)
     with open(os.path.join(OUT, "noise.json"), "w") as f:
@@ -352,13 +364,14 @@ def main():
         "64 paths from the cycle, t = 400 (diffusion); forcing 0.5 cos(omega t) on x', "
         "32 paths, t = 500 (locking; deviation from the noise-free forced trajectory).",
         "",
-        "| n | D_phi (rad²/t) | Var phase (t=400) | Var amplitude (t=400) | ratio | "
+        "| n | D_phi ± standard error (rad²/t) | Var phase (t=400) | Var amplitude (t=400) | ratio | "
         "locking bound 95 % (rad) | max | slips |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for d, lk in zip(res["phase_diffusion"], res["locking"], strict=True):
         lines.append(
-            f"| {d['n']} | {d['D_phi']:.2e} | {d['phase_var_t400']:.3g} | "
+            f"| {d['n']} | {d['D_phi']:.3g} ± {d.get('D_phi_stderr', float('nan')):.2g} | "
+            f"{d['phase_var_t400']:.3g} | "
             f"{d['amplitude_var_t400']:.3g} | "
             f"{d['phase_var_t400'] / d['amplitude_var_t400']:.0f} | {lk['bound95']:.3f} | "
             f"{lk['max']:.3f} | {lk['slips']}/{lk['paths']} |"

@@ -1,3 +1,4 @@
+import gc
 import os
 
 os.environ.setdefault("MPLBACKEND", "Agg")
@@ -15,3 +16,54 @@ import jaxphase as jp  # noqa: E402
 def vdp():
     model = jp.VanDerPol(mu=1.0)
     return model, jp.find_limit_cycle(model)
+
+
+def _rss_mib() -> float:
+    """This process's resident memory now (MiB; Linux /proc, else NaN)."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return float("nan")
+
+
+_RSS: list[tuple[str, float, float]] = []
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _release_compiled_programs(request):
+    """After each test module, drop the compiled programs it left in this worker.
+
+    A worker kept every XLA executable that any earlier module compiled (jit caches are
+    per process and never evicted): about 5 GB by the end of the suite. The next module that
+    needs a kernel again reads it from the persistent compilation cache (and the exported-kernel
+    store) instead of holding it all along. ``JAXPHASE_TEST_KEEP_CACHES=1`` keeps them;
+    ``JAXPHASE_TEST_MEMORY=1`` prints the worker's resident memory after each module, before
+    and after the release.
+    """
+    yield
+    if os.environ.get("JAXPHASE_TEST_KEEP_CACHES") == "1":
+        return
+    before = _rss_mib()
+    jax.clear_caches()
+    from jaxphase import _aot, _gallery
+
+    _aot._LOADED.clear()  # jitted calls of stored programs: their executables
+    for name in dir(_gallery):  # the gallery's shared computations (maps, cycles, paths)
+        clear = getattr(getattr(_gallery, name), "cache_clear", None)
+        if clear is not None:
+            clear()
+    gc.collect()
+    _RSS.append((request.node.nodeid, before, _rss_mib()))
+
+
+def pytest_terminal_summary(terminalreporter):
+    if os.environ.get("JAXPHASE_TEST_MEMORY") == "1" and _RSS:
+        terminalreporter.write_line(
+            "resident memory after each module (MiB): before / after release"
+        )
+        for node, before, after in _RSS:
+            terminalreporter.write_line(f"  {node}: {before:.0f} / {after:.0f}")
