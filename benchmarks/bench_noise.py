@@ -100,6 +100,8 @@ def main():
             prev = json.load(fh)
         res.update({k: prev[k] for k in ("benchmark", "paper_check", "almost_isophases")})
         cycle = jp.find_limit_cycle(jp.VanDerPol())
+        check = res["paper_check"]
+        runs = check["runs"]
     if only_iso:  # recompute section 3 only, keep the other sections of the last full run
         with open(os.path.join(OUT, "noise.json")) as fh:
             prev = json.load(fh)
