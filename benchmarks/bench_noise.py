@@ -102,6 +102,7 @@ def main():
         cycle = jp.find_limit_cycle(jp.VanDerPol())
         check = res["paper_check"]
         runs = check["runs"]
+        m = jp.NoisyVanDerPol()
     if only_iso:  # recompute section 3 only, keep the other sections of the last full run
         with open(os.path.join(OUT, "noise.json")) as fh:
             prev = json.load(fh)
