@@ -73,12 +73,12 @@ def test_phase_map_labels_units_and_slice_title():
         ax = fig.axes[0]
         assert ax.get_xlabel() == "V [mV]" and ax.get_ylabel() == "m"  # "1": dimensionless
         title = ax.get_title()
-        assert "HodgkinHuxley(I=10)" in title and "slice at h = 0.6, n = 0.32" in title
+        assert "Hodgkin–Huxley (I = 10)" in title and "slice at h = 0.6, n = 0.32" in title
     # A map without recorded units or label (an old file): names only, model from meta.
     pm = _angle_map(meta={"model": "VanDerPol", "parameters": {"mu": 5.0}})
     ax = plot.phase_map(pm).axes[0]
     assert (ax.get_xlabel(), ax.get_ylabel()) == ("x", "v")
-    assert "VanDerPol(mu=5)" in ax.get_title()
+    assert "Van der Pol (mu = 5)" in ax.get_title()  # a short name, not the class repr
 
 
 def test_surface_split_along_the_cut():

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._style import PHASE_CMAP, PHASE_TICKLABELS, PHASE_TICKS, new_figure, savefig
+from ._style import PHASE_CMAP, PHASE_TICKLABELS, PHASE_TICKS, model_name, new_figure, savefig
 
 TWO_PI = 2 * np.pi
 
@@ -32,14 +32,24 @@ def _axis_labels(pm, units=None) -> tuple[str, str]:
 
 
 def _model_line(pm) -> str:
-    """The model and its parameters (``VanDerPol(mu=5)``), from the map's metadata."""
+    """The model's short name and its parameters (``Van der Pol (mu = 5)``), from the map's
+    metadata: never the class repr (``VanDerPol(mu=5)``) that the metadata records."""
+    import re
+
     label = pm.meta.get("label")
     if label:
-        return label
-    ps = pm.meta.get("parameters") or {}
-    name = pm.meta.get("model", "the oscillator")
-    inner = ", ".join(f"{k}={v:g}" for k, v in ps.items() if isinstance(v, (int, float)))
-    return f"{name}({inner})" if ps else name
+        m = re.fullmatch(r"(\w+)\((.*)\)", label)
+        if m is None:
+            return label
+        cls, parts = m.group(1), [t.strip() for t in m.group(2).split(",") if t.strip()]
+        if cls == "ODEOscillator" and parts and "=" not in parts[0]:
+            cls, parts = parts[0], parts[1:]  # named by its function
+        name, ps = model_name(cls), [t.replace("=", " = ") for t in parts]
+    else:
+        name = model_name(pm.meta.get("model", "the oscillator"))
+        params = pm.meta.get("parameters") or {}
+        ps = [f"{k} = {v:g}" for k, v in params.items() if isinstance(v, (int, float))]
+    return f"{name} ({', '.join(ps)})" if ps else name
 
 
 def _slice_line(pm) -> str:
