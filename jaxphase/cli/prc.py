@@ -74,7 +74,6 @@ def run(args):
         dump_json,
         find_cycle,
         model_from_args,
-        model_label,
         to_jsonable,
     )
 
@@ -118,7 +117,7 @@ def run(args):
         model,
         others=others,
         path=os.path.join(args.out, "prc.png"),
-        title=f"{model_label(model)}: PRC ({args.method})",
+        title=f"{plot.model_name(model)}: PRC ({args.method})",
     )
     theta, Z, status = np.asarray(prc.theta), np.asarray(prc.Z), np.asarray(prc.status)
     header = ",".join(["theta_rad"] + [f"Z_{s}" for s in model.state_names] + ["status"])
