@@ -39,16 +39,34 @@ def stick_slip_trajectories(
 
 
 def eta_response(resp, *, ax=None, path=None):
-    """Fig. 11b: phase after the kick ``x -> eta x`` against ``eta`` (radians)."""
+    """Fig. 11b: the phase after the kick ``x -> eta x`` against ``eta`` (radians, in
+    [0, 2 pi); kicks without a converged phase are left out and counted in the legend).
+
+    Arguments:
+        resp: an `EtaResponse` (from `eta_response`).
+        ax: an `Axes` to draw into (default: a new figure).
+        path: save the figure there if given.
+
+    Returns:
+        The ``Figure``.
+    """
+    from ._style import PHASE_TICKLABELS, PHASE_TICKS
+
     if ax is None:
         fig, ax = new_figure(figsize=(6, 3.5))
     else:
         fig = ax.figure
     ok = np.asarray(resp.status) == 0
-    ax.plot(np.asarray(resp.eta)[ok], np.asarray(resp.phase)[ok], ".", ms=2)
-    ax.set_xlabel("eta (x -> eta x)")
-    ax.set_ylabel("phase after the kick (rad)")
-    ax.set_ylim(0, 2 * np.pi)
+    ax.plot(np.asarray(resp.eta)[ok], np.asarray(resp.phase)[ok], ".", ms=2, label="phase")
+    if not ok.all():
+        ax.plot([], [], " ", label=f"no phase: {int((~ok).sum())} of {ok.size} kicks")
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+    ax.set_xlabel("η (kick x → η x)")
+    ax.set_ylabel("phase after the kick [rad]")
+    # A margin above 2 pi: phases just below 2 pi (6.2-6.28) must not sit on the frame.
+    ax.set_ylim(-0.1, 2 * np.pi + 0.1)
+    ax.set_yticks(PHASE_TICKS)
+    ax.set_yticklabels(PHASE_TICKLABELS)
     return savefig(fig, path)
 
 
