@@ -317,9 +317,6 @@ def fig7b(out, *, quick: bool = False) -> dict:
     model, cycle = _noisy()
     rt, paths, cycles = _return_times(quick)
     fig = jpp.return_time_panels(rt)
-    for ax in fig.axes:
-        if ax.get_legend() is not None:  # main panels: keep the legend clear of the inset
-            ax.legend(fontsize=7, loc="upper left")
     fig.suptitle(
         f"Noisy Van der Pol: return times to the paper's sections, T = {_float(cycle.period):.4f}",
         fontsize=9,

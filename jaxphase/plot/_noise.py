@@ -64,28 +64,57 @@ def noisy_trajectory(
 
 
 def return_time_panels(rt, *, path_index=0, bins=40, path=None):
-    """Fig. 7b: return time against cycle number for each section (one path), the pooled mean
-    (blue dashed) and mean +- std (grey dashed), with the histogram of all stored returns as
-    an inset. ``rt`` is a `ReturnTimes`."""
+    """Fig. 7b: for each section, the return times of one path against the return number (red
+    dots), the pooled mean (blue dashed) and mean ± standard deviation (grey dashed), and beside
+    it the histogram of all stored returns of all paths on the same return-time axis.
+
+    Arguments:
+        rt: a `ReturnTimes` (from `return_times`).
+        path_index: the path whose returns are drawn against the return number.
+        bins: histogram bins.
+        path: save the figure there if given.
+
+    Returns:
+        The ``Figure``.
+    """
     S = len(rt.section_names)
-    fig, axes = new_figure(S, 1, figsize=(6, 2.2 * S), sharex=True, squeeze=False)
+    fig, axes = new_figure(
+        S,
+        2,
+        figsize=(7.2, 2.3 * S),
+        sharey="row",
+        squeeze=False,
+        gridspec_kw={"width_ratios": [4, 1]},
+    )
     mean, std = rt.mean, rt.std
     times = np.asarray(rt.times)
-    for j, ax in enumerate(axes[:, 0]):
+    for j in range(S):
+        ax, hist = axes[j, 0], axes[j, 1]
         t = times[path_index, j]
         t = t[np.isfinite(t)]
-        ax.plot(np.arange(1, t.size + 1), t, ".", ms=2, color="tab:red")
+        ax.plot(np.arange(1, t.size + 1), t, ".", ms=2, color="tab:red", label="return time")
         ax.axhline(mean[j], ls="--", color="tab:blue", label=f"mean {mean[j]:.3f}")
-        for sgn in (-1, 1):
-            ax.axhline(mean[j] + sgn * std[j], ls="--", color="grey", lw=0.8)
+        for k, sgn in enumerate((-1, 1)):
+            ax.axhline(
+                mean[j] + sgn * std[j],
+                ls="--",
+                color="grey",
+                lw=0.8,
+                label=f"mean ± σ (σ = {std[j]:.3f})" if k == 0 else None,
+            )
         ax.set_ylabel("return time\n[time units]")
-        ax.set_title(rt.section_names[j], fontsize=8)
-        ax.legend(fontsize=7, loc="upper right")
-        ins = ax.inset_axes([0.72, 0.55, 0.25, 0.4])
+        ax.set_xlim(0, max(t.size, 1) + 1)
+        # Above the axes, never over the data; the section's name above its histogram.
+        ax.legend(fontsize=7, loc="lower left", bbox_to_anchor=(0.0, 1.0), ncols=3, frameon=False)
+        hist.set_title(rt.section_names[j], fontsize=8)
         allt = times[:, j].ravel()
-        ins.hist(allt[np.isfinite(allt)], bins=bins, color="tab:gray")
-        ins.tick_params(labelsize=5)
-    axes[-1, 0].set_xlabel("n (cycle number)")
+        hist.hist(allt[np.isfinite(allt)], bins=bins, color="tab:gray", orientation="horizontal")
+        hist.set_xlabel("count (all paths)" if j == S - 1 else "")
+        hist.tick_params(labelleft=False)
+    axes[-1, 0].set_xlabel(
+        f"n (return number of path {path_index}; {int(np.isfinite(times[path_index, -1]).sum())} "
+        "returns to the last section)"
+    )
     return savefig(fig, path)
 
 
