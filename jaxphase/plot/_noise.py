@@ -30,6 +30,13 @@ def _section_line(ax, sec, xlim, ylim, **kw):
     return ax.plot(cx + r * np.cos(ang), cy + r * np.sin(ang), **kw)
 
 
+def _section_label(name, k: int) -> str:
+    """``Σ1: x = 0`` from a section named ``Sigma1: x = 0`` (the same label in Fig. 7a and 7b);
+    ``Σ{k+1}`` for an unnamed one."""
+    name = str(name) if name else f"Sigma{k + 1}"
+    return name.replace("Sigma", "Σ")
+
+
 def noisy_trajectory(
     paths, *, cycle=None, sections=(), strobe=None, path_index=0, ax=None, path=None
 ):
@@ -50,7 +57,24 @@ def noisy_trajectory(
         ax.plot(s[:, 0], s[:, 1], color="k", lw=1, label="deterministic cycle")
     xlim, ylim = ax.get_xlim(), ax.get_ylim()
     for k, sec in enumerate(sections):
-        _section_line(ax, sec, xlim, ylim, color="gold", lw=2, label="sections" if k == 0 else None)
+        (ln,) = _section_line(
+            ax, sec, xlim, ylim, color="gold", lw=2, label="sections" if k == 0 else None
+        )
+        # Each section named at its end inside the axes, as the panels of Fig. 7b are.
+        xs, ys_ = ln.get_xdata(), ln.get_ydata()
+        inside = (xs > xlim[0]) & (xs < xlim[1]) & (ys_ > ylim[0]) & (ys_ < ylim[1])
+        if inside.any():
+            idx = np.nonzero(inside)[0]
+            i = idx[int(0.93 * (idx.size - 1))]  # near the end, clear of the frame
+            ax.annotate(
+                _section_label(getattr(sec, "name", None), k).split(":")[0],
+                (xs[i], ys_[i]),
+                fontsize=9,
+                fontweight="bold",
+                ha="center",
+                va="center",
+                bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "gold", "alpha": 0.9},
+            )
     if strobe is not None:
         st = np.asarray(strobe)
         st = st[np.isfinite(st[:, 0])]
@@ -106,7 +130,7 @@ def return_time_panels(rt, *, path_index=0, bins=40, path=None):
         ax.set_xlim(0, max(t.size, 1) + 1)
         # Above the axes, never over the data; the section's name above its histogram.
         ax.legend(fontsize=7, loc="lower left", bbox_to_anchor=(0.0, 1.0), ncols=3, frameon=False)
-        hist.set_title(rt.section_names[j], fontsize=8)
+        hist.set_title(_section_label(rt.section_names[j], j), fontsize=8)
         allt = times[:, j].ravel()
         hist.hist(allt[np.isfinite(allt)], bins=bins, color="tab:gray", orientation="horizontal")
         hist.set_xlabel("count (all paths)" if j == S - 1 else "")
