@@ -33,6 +33,17 @@ def _rss_mib() -> float:
 _RSS: list[tuple[str, float, float]] = []
 
 
+def _trim_heap() -> None:
+    """Hand freed heap pages back to the OS (glibc keeps them otherwise, so a worker's resident
+    memory would never drop after a release); a no-op elsewhere."""
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):
+        pass
+
+
 @pytest.fixture(autouse=True, scope="module")
 def _release_compiled_programs(request):
     """After each test module, drop the compiled programs it left in this worker.
@@ -57,6 +68,7 @@ def _release_compiled_programs(request):
         if clear is not None:
             clear()
     gc.collect()
+    _trim_heap()
     _RSS.append((request.node.nodeid, before, _rss_mib()))
 
 
