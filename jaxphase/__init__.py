@@ -43,7 +43,14 @@ from ._status import (
 from ._results import AbstractCycle as AbstractCycle, AbstractPhaseResult as AbstractPhaseResult
 from ._checkpoint import CheckpointWarning as CheckpointWarning
 
-__version__ = "0.1.0"
+# The version has one source, pyproject.toml, read from the installed distribution's metadata.
+try:
+    from importlib.metadata import PackageNotFoundError as _PackageNotFoundError
+    from importlib.metadata import version as _version
+
+    __version__ = _version("jaxphase")
+except _PackageNotFoundError:  # a source tree on sys.path, never installed
+    __version__ = "0+unknown"
 from ._phase import (
     AsymptoticPhase as AsymptoticPhase,
     asymptotic_phase as asymptotic_phase,

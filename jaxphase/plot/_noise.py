@@ -30,6 +30,13 @@ def _section_line(ax, sec, xlim, ylim, **kw):
     return ax.plot(cx + r * np.cos(ang), cy + r * np.sin(ang), **kw)
 
 
+def _section_label(name, k: int) -> str:
+    """``Σ1: x = 0`` from a section named ``Sigma1: x = 0`` (the same label in Fig. 7a and 7b);
+    ``Σ{k+1}`` for an unnamed one."""
+    name = str(name) if name else f"Sigma{k + 1}"
+    return name.replace("Sigma", "Σ")
+
+
 def noisy_trajectory(
     paths, *, cycle=None, sections=(), strobe=None, path_index=0, ax=None, path=None
 ):
@@ -50,7 +57,24 @@ def noisy_trajectory(
         ax.plot(s[:, 0], s[:, 1], color="k", lw=1, label="deterministic cycle")
     xlim, ylim = ax.get_xlim(), ax.get_ylim()
     for k, sec in enumerate(sections):
-        _section_line(ax, sec, xlim, ylim, color="gold", lw=2, label="sections" if k == 0 else None)
+        (ln,) = _section_line(
+            ax, sec, xlim, ylim, color="gold", lw=2, label="sections" if k == 0 else None
+        )
+        # Each section named at its end inside the axes, as the panels of Fig. 7b are.
+        xs, ys_ = ln.get_xdata(), ln.get_ydata()
+        inside = (xs > xlim[0]) & (xs < xlim[1]) & (ys_ > ylim[0]) & (ys_ < ylim[1])
+        if inside.any():
+            idx = np.nonzero(inside)[0]
+            i = idx[int(0.93 * (idx.size - 1))]  # near the end, clear of the frame
+            ax.annotate(
+                _section_label(getattr(sec, "name", None), k).split(":")[0],
+                (xs[i], ys_[i]),
+                fontsize=9,
+                fontweight="bold",
+                ha="center",
+                va="center",
+                bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "gold", "alpha": 0.9},
+            )
     if strobe is not None:
         st = np.asarray(strobe)
         st = st[np.isfinite(st[:, 0])]
@@ -64,28 +88,57 @@ def noisy_trajectory(
 
 
 def return_time_panels(rt, *, path_index=0, bins=40, path=None):
-    """Fig. 7b: return time against cycle number for each section (one path), the pooled mean
-    (blue dashed) and mean +- std (grey dashed), with the histogram of all stored returns as
-    an inset. ``rt`` is a `ReturnTimes`."""
+    """Fig. 7b: for each section, the return times of one path against the return number (red
+    dots), the pooled mean (blue dashed) and mean ± standard deviation (grey dashed), and beside
+    it the histogram of all stored returns of all paths on the same return-time axis.
+
+    Arguments:
+        rt: a `ReturnTimes` (from `return_times`).
+        path_index: the path whose returns are drawn against the return number.
+        bins: histogram bins.
+        path: save the figure there if given.
+
+    Returns:
+        The ``Figure``.
+    """
     S = len(rt.section_names)
-    fig, axes = new_figure(S, 1, figsize=(6, 2.2 * S), sharex=True, squeeze=False)
+    fig, axes = new_figure(
+        S,
+        2,
+        figsize=(7.2, 2.3 * S),
+        sharey="row",
+        squeeze=False,
+        gridspec_kw={"width_ratios": [4, 1]},
+    )
     mean, std = rt.mean, rt.std
     times = np.asarray(rt.times)
-    for j, ax in enumerate(axes[:, 0]):
+    for j in range(S):
+        ax, hist = axes[j, 0], axes[j, 1]
         t = times[path_index, j]
         t = t[np.isfinite(t)]
-        ax.plot(np.arange(1, t.size + 1), t, ".", ms=2, color="tab:red")
+        ax.plot(np.arange(1, t.size + 1), t, ".", ms=2, color="tab:red", label="return time")
         ax.axhline(mean[j], ls="--", color="tab:blue", label=f"mean {mean[j]:.3f}")
-        for sgn in (-1, 1):
-            ax.axhline(mean[j] + sgn * std[j], ls="--", color="grey", lw=0.8)
+        for k, sgn in enumerate((-1, 1)):
+            ax.axhline(
+                mean[j] + sgn * std[j],
+                ls="--",
+                color="grey",
+                lw=0.8,
+                label=f"mean ± σ (σ = {std[j]:.3f})" if k == 0 else None,
+            )
         ax.set_ylabel("return time\n[time units]")
-        ax.set_title(rt.section_names[j], fontsize=8)
-        ax.legend(fontsize=7, loc="upper right")
-        ins = ax.inset_axes([0.72, 0.55, 0.25, 0.4])
+        ax.set_xlim(0, max(t.size, 1) + 1)
+        # Above the axes, never over the data; the section's name above its histogram.
+        ax.legend(fontsize=7, loc="lower left", bbox_to_anchor=(0.0, 1.0), ncols=3, frameon=False)
+        hist.set_title(_section_label(rt.section_names[j], j), fontsize=8)
         allt = times[:, j].ravel()
-        ins.hist(allt[np.isfinite(allt)], bins=bins, color="tab:gray")
-        ins.tick_params(labelsize=5)
-    axes[-1, 0].set_xlabel("n (cycle number)")
+        hist.hist(allt[np.isfinite(allt)], bins=bins, color="tab:gray", orientation="horizontal")
+        hist.set_xlabel("count (all paths)" if j == S - 1 else "")
+        hist.tick_params(labelleft=False)
+    axes[-1, 0].set_xlabel(
+        f"n (return number of path {path_index}; {int(np.isfinite(times[path_index, -1]).sum())} "
+        "returns to the last section)"
+    )
     return savefig(fig, path)
 
 
@@ -107,20 +160,64 @@ def isophase_curves(curves, *, cycle=None, labels=None, ax=None, path=None):
 
 
 def phase_diffusion_curves(results, labels, *, path=None):
-    """Phase variance (rad^2) and amplitude variance against time for several `PhaseDiffusion`
-    results (log scale: the paper's 'orders of magnitude')."""
-    fig, ax = new_figure(figsize=(5, 3.5))
-    for r, lab in zip(results, labels, strict=True):
+    """The growth of the phase variance and the saturation of the amplitude variance, for
+    several `PhaseDiffusion` results (one column each, linear axes so that linear growth can be
+    judged by eye).
+
+    Top row: the ensemble variance of the phase from the start (rad^2, line), the
+    time-averaged variance of the phase displacement over lag ``tau`` that ``D_phi`` is fitted
+    to (dots, at ``t = tau``), and the fitted line ``offset + 2 D_phi t`` (dashed) over the whole
+    run, with ``D_phi`` and its standard error in the panel's title; grey, the range that the
+    ensemble variance of that many paths falls in 95 % of the time about the line. Bottom row: the variance of
+    the distance from the cycle (state units^2).
+
+    Arguments:
+        results: `PhaseDiffusion` s (from `phase_diffusion`).
+        labels: one label per result (e.g. ``"n = 0.3"``).
+        path: save the figure there if given.
+
+    Returns:
+        The ``Figure``.
+    """
+    k = len(results)
+    fig, axes = new_figure(2, k, figsize=(3.6 * k + 0.4, 5.2), sharex=True, squeeze=False)
+    for j, (r, lab) in enumerate(zip(results, labels, strict=True)):
         ts = np.asarray(r.ts)
-        (ln,) = ax.semilogy(ts[1:], np.asarray(r.phase_variance)[1:], label=f"phase, {lab}")
-        ax.semilogy(
-            ts[1:],
-            np.asarray(r.amplitude_variance)[1:],
-            "--",
-            color=ln.get_color(),
-            label=f"amplitude, {lab}",
+        top, bottom = axes[0, j], axes[1, j]
+        top.plot(ts, np.asarray(r.phase_variance), color="C0", lw=1.4, label="ensemble Var θ(t)")
+        top.plot(
+            np.asarray(r.lags),
+            np.asarray(r.lag_variance),
+            "o",
+            ms=3.5,
+            color="C1",
+            label="time-averaged Var over lag τ = t",
         )
-    ax.set_xlabel("t [time units]")
-    ax.set_ylabel("variance [rad² | state units²]")
-    ax.legend(fontsize=7)
+        line = np.maximum(r.offset + 2 * r.diffusion * ts, 0.0)
+        top.plot(ts, line, "--", color="k", lw=1.0, label="fit 2 D_φ t + offset")
+        # Where the ensemble variance of this many paths falls 95 % of the time about the line
+        # (the sample variance of P Gaussian values has relative standard error sqrt(2/(P-1))).
+        rel = 2 * np.sqrt(2 / max(r.num_paths - 1, 1))
+        top.fill_between(
+            ts,
+            line * (1 - rel),
+            line * (1 + rel),
+            color="0.85",
+            lw=0,
+            zorder=0,
+            label=f"95 % range of a {r.num_paths}-path variance",
+        )
+        top.set_title(
+            f"{lab}: D_φ = {r.diffusion:.3g} ± {r.diffusion_stderr:.2g} rad²/time\n"
+            f"({r.num_paths} paths)",
+            fontsize=9,
+        )
+        top.set_ylim(bottom=0)
+        bottom.plot(ts, np.asarray(r.amplitude_variance), color="C2", lw=1.2)
+        bottom.set_ylim(bottom=0)
+        bottom.set_xlabel("t [time units]")
+        bottom.set_xlim(0, ts[-1])
+    axes[0, 0].set_ylabel("phase variance [rad²]")
+    axes[1, 0].set_ylabel("amplitude variance\n[state units²]")
+    axes[0, 0].legend(fontsize=7, loc="upper left")
     return savefig(fig, path)
