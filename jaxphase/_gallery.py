@@ -78,7 +78,7 @@ def _belt():
     import jaxphase as jp
 
     model = jp.BeltFriction()
-    return model, jp.find_hybrid_cycle(model, phase_condition=jp.PaperReference())
+    return model, jp.find_limit_cycle(model, phase_condition=jp.PaperReference(), num_points=5000)
 
 
 @functools.cache
