@@ -49,6 +49,9 @@ class PhaseMap(eqx.Module):
             respect to the whole state at each grid point, shape ``(ny, nx, n)``, in rad per
             unit of each state component (on the cycle it is the iPRC ``Z``); NaN where
             ``status`` is not ``CONVERGED``. ``None`` otherwise.
+        cycle_index: with several cycles (``isochron_map(model, [c0, c1, ...], ...)``), the
+            index of the cycle each point converges to and whose phase ``phase`` is, -1 where
+            it converges to none of them; ``None`` for a one-cycle map.
     """
 
     x: Float[Array, " nx"]
@@ -58,6 +61,7 @@ class PhaseMap(eqx.Module):
     labels: tuple[str, str] = ("x", "y")
     meta: dict = eqx.field(default_factory=dict)
     gradient: Float[Array, "ny nx n"] | None = None
+    cycle_index: Int[Array, "ny nx"] | None = None
 
     def __check_init__(self):
         ny, nx = np.shape(self.y)[0], np.shape(self.x)[0]
@@ -65,6 +69,11 @@ class PhaseMap(eqx.Module):
             raise ValueError(
                 f"phase and status must have shape (ny, nx) = {(ny, nx)}, got "
                 f"{np.shape(self.phase)} and {np.shape(self.status)}"
+            )
+        if self.cycle_index is not None and np.shape(self.cycle_index) != (ny, nx):
+            raise ValueError(
+                f"cycle_index must have shape (ny, nx) = {(ny, nx)}, got "
+                f"{np.shape(self.cycle_index)}"
             )
         if self.gradient is not None and np.shape(self.gradient)[:2] != (ny, nx):
             raise ValueError(
@@ -110,6 +119,7 @@ class PhaseMap(eqx.Module):
             labels=np.asarray(self.labels),
             meta=np.asarray(json.dumps(self.meta)),
             **({} if self.gradient is None else {"gradient": np.asarray(self.gradient)}),
+            **({} if self.cycle_index is None else {"cycle_index": np.asarray(self.cycle_index)}),
         )
 
     @classmethod
@@ -131,6 +141,7 @@ class PhaseMap(eqx.Module):
                     raise bad(f"missing array(s) {', '.join(sorted(missing))}")
                 a = {k: d[k] for k in need}
                 gradient = d["gradient"] if "gradient" in d.files else None
+                index = d["cycle_index"] if "cycle_index" in d.files else None
         except ValueError as e:
             if str(e).startswith(path):
                 raise
@@ -169,6 +180,11 @@ class PhaseMap(eqx.Module):
                 raise bad(f"gradient must have shape (ny, nx, n), got {gradient.shape}")
             if np.any(np.isfinite(gradient).any(axis=2) & (status != PhaseStatus.CONVERGED)):
                 raise bad("gradient must be NaN where status is not CONVERGED")
+        if index is not None:
+            if index.shape != phase.shape or not np.issubdtype(index.dtype, np.integer):
+                raise bad(f"cycle_index must be integers of shape (ny, nx), got {index.shape}")
+            if np.any((index < 0) & (status == PhaseStatus.CONVERGED)) or np.any(index < -1):
+                raise bad("cycle_index must be >= 0 where CONVERGED and >= -1 elsewhere")
         return cls(
             x=jnp.asarray(x),
             y=jnp.asarray(y),
@@ -177,6 +193,7 @@ class PhaseMap(eqx.Module):
             labels=tuple(str(s) for s in labels),
             meta=meta,
             gradient=None if gradient is None else jnp.asarray(gradient),
+            cycle_index=None if index is None else jnp.asarray(index),
         )
 
     def check_cycle(self, cycle) -> None:
@@ -256,7 +273,7 @@ def _plot_meta(model) -> dict:
 
 def isochron_map(
     model: AbstractOscillator,
-    cycle: LimitCycle,
+    cycle: LimitCycle | Sequence[LimitCycle],
     xlim: tuple[float, float],
     ylim: tuple[float, float],
     shape: int | tuple[int, int] = 200,
@@ -286,8 +303,16 @@ def isochron_map(
     ``chunk_size`` is refused (`ValueError`) before anything is rewritten. See
     ``docs/scaling.md``.
 
+    With several coexisting cycles (``cycle`` a sequence ``[c0, c1, ...]``) every point gets the
+    phase of the cycle it converges to and ``PhaseMap.cycle_index`` says which: the grid is
+    first phased against ``c0`` (checkpointed as above); the points that converge to another
+    attractor (``OTHER_ATTRACTOR``) or run out of time are then phased against ``c1``, and so
+    on. Points that converge to none keep the status of the last attempt, index -1. The basins'
+    boundary (a repelling cycle) shows as ``ILL_CONDITIONED`` points between the families.
+
     Arguments:
-        model, cycle: the oscillator and its `LimitCycle`.
+        model, cycle: the oscillator and its `LimitCycle`, or a sequence of its coexisting
+            stable cycles.
         xlim, ylim: ranges of the two axes.
         shape: grid size, ``N`` for ``N x N`` or ``(nx, ny)``.
         chunk_size: points per compiled call (bounds memory: tens of bytes per point).
@@ -318,6 +343,15 @@ def isochron_map(
         >>> pm = jp.isochron_map(model, cycle, (-3, 3), (-3, 3), 200)
         >>> curves = pm.isochrons(10); pm.save("vdp.npz")
     """
+    others: list = []
+    if not isinstance(cycle, LimitCycle):
+        cycles = list(cycle)
+        if not cycles or not all(isinstance(c, LimitCycle) for c in cycles):
+            raise ValueError(
+                "cycle must be a LimitCycle or a non-empty sequence of LimitCycles, got "
+                f"{type(cycle).__name__}"
+            )
+        cycle, others = cycles[0], cycles[1:]
     nx, ny = (shape, shape) if isinstance(shape, int) else tuple(shape)
     if nx < 2 or ny < 2:
         raise ValueError(f"shape must be at least 2 x 2, got {(nx, ny)}")
@@ -337,6 +371,8 @@ def isochron_map(
     if not (isinstance(chunk_size, (int, np.integer)) and chunk_size >= 1):
         raise ValueError(f"chunk_size must be an integer >= 1, got {chunk_size!r}")
     check_max_steps(phase_kwargs)
+    if others and gradient:
+        raise ValueError("gradient=True takes one cycle (a map of several cycles has none)")
     base = np.asarray(cycle.y0 if base_state is None else base_state, dtype=float)
     if base.shape != (model.n,):
         raise ValueError(f"base_state must have shape ({model.n},), got {base.shape}")
@@ -354,7 +390,9 @@ def isochron_map(
         if m < size:  # pad with the cycle's phase-zero state: converges at once, keeps the shape
             chunk = np.concatenate([chunk, np.broadcast_to(pad, (size - m, model.n))])
         res = asymptotic_phase(model, cycle, chunk, **phase_kwargs)
-        return np.asarray(res.phase)[:m], np.asarray(res.status)[:m]
+        st = np.asarray(res.status)[:m]
+        # A map's phase is NaN unless CONVERGED (an ILL_CONDITIONED estimate is not drawn).
+        return np.where(st == PhaseStatus.CONVERGED, np.asarray(res.phase)[:m], np.nan), st
 
     describe = {
         **cycle_meta(model, cycle),
@@ -377,6 +415,29 @@ def isochron_map(
         desc=f"isochron map {ny}x{nx}",
         gather_timeout=gather_timeout,
     )
+    index = None
+    if others:
+        index = np.where(status == PhaseStatus.CONVERGED, 0, -1)
+        phase = np.where(status == PhaseStatus.CONVERGED, phase, np.nan)
+        for j, other in enumerate(others, start=1):
+            # Only the points that went elsewhere (or ran out of time) are tried on the next
+            # cycle; an unstable equilibrium, a divergence or an ill-conditioned point is not.
+            todo = np.nonzero(
+                (status == PhaseStatus.OTHER_ATTRACTOR) | (status == PhaseStatus.MAX_TIME)
+            )[0]
+            for a in range(0, todo.size, size):
+                sel = todo[a : a + size]
+                chunk = pts[sel]
+                if sel.size < size:
+                    chunk = np.concatenate(
+                        [chunk, np.broadcast_to(np.asarray(other.y0), (size - sel.size, model.n))]
+                    )
+                res = asymptotic_phase(model, other, chunk, **phase_kwargs)
+                ph, st = np.asarray(res.phase)[: sel.size], np.asarray(res.status)[: sel.size]
+                ok = st == PhaseStatus.CONVERGED
+                phase[sel] = np.where(ok, ph, np.nan)
+                status[sel] = st
+                index[sel] = np.where(ok, j, -1)
     elapsed = time.perf_counter() - t_start
     grad_field = None
     if gradient:
@@ -399,6 +460,8 @@ def isochron_map(
     }
     if gradient:
         meta["gradient_seconds"] = grad_seconds
+    if others:
+        meta["cycles"] = [cycle_meta(model, c) for c in [cycle, *others]]
     return PhaseMap(
         x=device_array(xs),
         y=device_array(ys),
@@ -407,6 +470,7 @@ def isochron_map(
         labels=(names[axes[0]], names[axes[1]]),
         meta=meta,
         gradient=None if grad_field is None else device_array(grad_field),
+        cycle_index=None if index is None else device_array(index.reshape(ny, nx)),
     )
 
 

@@ -172,6 +172,15 @@ _AT_REST = -2
 _D_VALID = 1e-3
 # Calibration lanes per batch.
 _CALIB = 16
+# Periods without progress toward the cycle, far from it and moving, after which a trajectory is
+# taken to be on another attractor (OTHER_ATTRACTOR).
+_STALL = 10
+# Step (in cycle units) of the forward difference for J u in the amplification estimate.
+_FD_EPS = 1e-7
+# The tightest tolerance of the second solve of ill-conditioned points (Dopri8 in float64).
+_TOL_FLOOR = 1e-13
+# Non-empty while `asymptotic_phase` runs such a second solve (which is not refined again).
+_REFINING: list = []
 
 
 class _Carry(eqx.Module):
@@ -190,6 +199,12 @@ class _Carry(eqx.Module):
     phase: Array
     error: Array
     eint: Array  # (N,) integration-error bound, rad
+    eint_prev: Array  # (N,) eint at the last checkpoint (the period's own integration noise)
+    u: Array  # (N, n) unit tangent transverse to the flow, in cycle units (error amplification)
+    amp: Array  # (N,) local errors propagated with the transverse growth along u, rad
+    eamp: Array  # (N,) largest amp so far: the amplified integration-error bound, rad
+    dmin: Array  # (N,) least scaled distance to the cycle at a checkpoint so far
+    since: Array  # (N,) checkpoints since dmin last fell by 1 %
     tconv: Array
     limit: Array  # (N,) period limit
     calib: Array  # (N,) bool: an on-cycle lane that measures the integration error
@@ -337,6 +352,33 @@ def _kernel_parts(model, cycle, args, solver, tol, max_steps, stop_fraction, n_l
         speed = cmax(jnp.abs(c.f) / scale_c)
         sens = jnp.maximum(zs, 3.0 * kappa * omega / jnp.maximum(speed, 1e-300))
         eint = c.eint + jnp.where(accept, local * sens, 0.0)
+        # Amplification (issue 25): near a repelling set (an unstable cycle, a saddle's stable
+        # manifold) the flow is not slow, yet an error made there is stretched transversally
+        # before the trajectory reaches the cycle, and |grad phase| ~ that stretch. `u` is a unit
+        # tangent transverse to the flow (in cycle units); its Rayleigh quotient u . J u is the
+        # growth rate of transverse perturbations along it (exact in the plane, where the
+        # transverse direction is unique; elsewhere u follows the fastest-growing direction as in
+        # a power iteration). `amp` carries the step errors forward with that growth (plus a
+        # round-off floor of the state), `eamp` is its largest value: the bound of errors made
+        # before the stretch, measured at its end.
+        # J u by a forward difference from the step's first stage (one more evaluation of the
+        # field per step; jax.jvp cost twice that, 35 % of the kernel): an indicator needs no
+        # more than a few digits.
+        ju = (fields(c.t, c.y + _FD_EPS * c.u * scale_c) - c.f) / (_FD_EPS * scale_c)
+        lam = functools.reduce(operator.add, [c.u[i] * ju[i] for i in range(n)])
+        lam = jnp.where(jnp.isfinite(lam), lam, 0.0)
+        grow = jnp.exp(jnp.clip(h * lam, -50.0, 50.0))
+        ulp = 64 * np.finfo(float).eps * cmax(jnp.abs(c.y) / scale_c)
+        amp = jnp.where(accept, c.amp * grow + (local + ulp) * sens, c.amp)
+        eamp = jnp.maximum(c.eamp, amp)
+        u1 = c.u + h * ju
+        fs = f1 / scale_c
+        fn2 = functools.reduce(operator.add, [fs[i] ** 2 for i in range(n)])
+        dot = functools.reduce(operator.add, [fs[i] * u1[i] for i in range(n)])
+        u1 = u1 - fs * (dot / jnp.where(fn2 > 0, fn2, 1.0))
+        un = jnp.sqrt(functools.reduce(operator.add, [u1[i] ** 2 for i in range(n)]))
+        good_u = accept & (un > 0) & jnp.isfinite(un)
+        u = jnp.where(good_u, u1 / jnp.where(good_u, un, 1.0), c.u)
         steps = c.steps + short
         away = cmax(jnp.abs(y - center_c) / scale_c) > escape_radius
         fast = cmax(jnp.abs(f) / scale_c) > escape_speed
@@ -345,9 +387,11 @@ def _kernel_parts(model, cycle, args, solver, tol, max_steps, stop_fraction, n_l
         status = jnp.where(stuck, PhaseStatus.SOLVER_FAILED, status)
         done = running & (status != _RUNNING)
         return eqx.tree_at(
-            lambda c: (c.y, c.f, c.t, c.dt, c.steps, c.eint, c.status, c.tconv),
+            lambda c: (
+                (c.y, c.f, c.t, c.dt, c.steps, c.eint, c.u, c.amp, c.eamp) + (c.status, c.tconv)
+            ),
             c,
-            (y, f, t, dt, steps, eint, status, jnp.where(done, t, c.tconv)),
+            (y, f, t, dt, steps, eint, u, amp, eamp, status, jnp.where(done, t, c.tconv)),
         )
 
     def checkpoint(c: _Carry) -> _Carry:
@@ -362,7 +406,15 @@ def _kernel_parts(model, cycle, args, solver, tol, max_steps, stop_fraction, n_l
         # multiplier per period (or slower, while far away); at the integration noise floor only
         # the multiplier is meaningful.
         r = jnp.where(d <= d_floor, rho2, jnp.maximum(rho2, obs))
-        tail = jnp.where(r < 0.999, diff * r / (1.0 - r), jnp.inf)
+        # At the noise floor (this and the last reading): the readings' difference is the
+        # integration noise of the period (its error bound, `eint`'s growth over it), not a
+        # geometric tail, whose remaining part there is O(d_floor^2) << phase_tol. Counting
+        # that noise as a tail with ratio rho^2 kept points *on* a weakly attracting cycle
+        # (rho^2 0.88) from ever converging (issue 25); the noise is reported in `error`.
+        floor = (d <= d_floor) & (c.dist <= d_floor)
+        diff_t = jnp.where(floor, jnp.maximum(diff - (c.eint - c.eint_prev), 0.0), diff)
+        tail = jnp.where(r < 0.999, diff_t * r / (1.0 - r), jnp.inf)
+        tail = jnp.where(diff_t == 0.0, 0.0, tail)
         conv = landed & (c.k >= 1) & (d <= _D_VALID) & (diff < 1e-3) & (tail <= phase_tol)
         conv = conv & ~c.calib
         moved = cmax(jnp.abs(c.y - c.y_prev) / scale_c)
@@ -377,9 +429,20 @@ def _kernel_parts(model, cycle, args, solver, tol, max_steps, stop_fraction, n_l
             & (d > 10 * _D_VALID)
             & ((moved <= 1e-10) | (geometric & (remaining <= 1e-3 * d)))
         )
+        # Another attractor that is not at rest (another cycle, issue 25): the distance to this
+        # cycle has not fallen by a fraction of its slowest contraction for _STALL periods
+        # while the state keeps moving and stays far. A trajectory that lingers near a
+        # repelling set moves little (a saddle) or for fewer periods (a repelling cycle).
+        fell = d < c.dmin * (1.0 - 0.1 * (1.0 - jnp.sqrt(rho2)))
+        since = jnp.where(landed, jnp.where(fell, 0, c.since + 1), c.since)
+        dmin = jnp.where(landed, jnp.minimum(c.dmin, d), c.dmin)
+        elsewhere = (
+            landed & ~conv & ~at_rest & (since >= _STALL) & (d > 10 * _D_VALID) & (moved > 1e-3)
+        )
         status = c.status
         status = jnp.where(conv, PhaseStatus.CONVERGED, status)
         status = jnp.where(at_rest, _AT_REST, status)
+        status = jnp.where(elsewhere & ~c.calib, PhaseStatus.OTHER_ATTRACTOR, status)
         out_of_time = landed & (status == _RUNNING) & (c.k + 1 >= c.limit)
         status = jnp.where(out_of_time, PhaseStatus.MAX_TIME, status)
         done = landed & (status != _RUNNING)
@@ -387,7 +450,7 @@ def _kernel_parts(model, cycle, args, solver, tol, max_steps, stop_fraction, n_l
         return eqx.tree_at(
             lambda c: (
                 (c.y, c.k, c.steps, c.y_prev, c.est, c.dist, c.moved, c.q)
-                + (c.status, c.phase, c.error, c.tconv)
+                + (c.status, c.phase, c.error, c.tconv, c.eint_prev, c.dmin, c.since)
             ),
             c,
             (
@@ -403,6 +466,9 @@ def _kernel_parts(model, cycle, args, solver, tol, max_steps, stop_fraction, n_l
                 jnp.where(conv, est, c.phase),
                 jnp.where(conv, tail, c.error),
                 jnp.where(done, c.t, c.tconv),
+                jnp.where(landed, c.eint, c.eint_prev),
+                dmin,
+                since,
             ),
         )
 
@@ -420,10 +486,22 @@ def _kernel_parts(model, cycle, args, solver, tol, max_steps, stop_fraction, n_l
         y = c.y.T
         f0 = fields(c.t, y)
         f0 = jnp.where(jnp.isfinite(f0), f0, 0.0)
-        return eqx.tree_at(lambda c: (c.y, c.f, c.y_prev), c, (y, f0, c.y_prev.T))
+        # A unit tangent transverse to the flow (in cycle units), unless carried in (stragglers).
+        fs = f0 / scale_c
+        fn = jnp.sqrt(functools.reduce(operator.add, [fs[i] ** 2 for i in range(n)]))
+        fs = fs / jnp.where(fn > 0, fn, 1.0)
+        # The unit vector least aligned with the flow, made orthogonal to it.
+        j = jnp.argmin(jnp.abs(fs), axis=0)
+        e = (jnp.arange(n)[:, None] == j[None, :]).astype(fs.dtype)
+        u0 = e - fs * jnp.sum(fs * e, axis=0)
+        u0 = u0 / jnp.sqrt(jnp.sum(u0 * u0, axis=0))
+        u = jnp.where(jnp.all(c.u == 0, axis=1)[None, :], u0, c.u.T)
+        return eqx.tree_at(lambda c: (c.y, c.f, c.y_prev, c.u), c, (y, f0, c.y_prev.T, u))
 
     def finish(c: _Carry) -> _Carry:
-        return eqx.tree_at(lambda c: (c.y, c.f, c.y_prev), c, (c.y.T, c.f.T, c.y_prev.T))
+        return eqx.tree_at(
+            lambda c: (c.y, c.f, c.y_prev, c.u), c, (c.y.T, c.f.T, c.y_prev.T, c.u.T)
+        )
 
     return dict(
         fields=fields,
@@ -468,6 +546,12 @@ def _start(y, status, dt0, limit, calib):
         phase=nan,
         error=nan,
         eint=xp.zeros(m),
+        eint_prev=xp.zeros(m),
+        u=xp.zeros_like(y),
+        amp=xp.zeros(m),
+        eamp=xp.zeros(m),
+        dmin=xp.full(m, np.inf),
+        since=xp.zeros(m, dtype=int),
         tconv=xp.zeros(m),
         limit=xp.broadcast_to(xp.asarray(limit, dtype=int), (m,)),
         calib=xp.broadcast_to(xp.asarray(calib, dtype=bool), (m,)),
@@ -515,31 +599,45 @@ def _calibration(est, theta, eint, xp=jnp):
     return xp.where(bound > 0, drift / xp.where(bound > 0, bound, 1.0), 1.0), bound
 
 
-def _finish(status, phase, error, eint, k, factor, bound_cycle, growth, xp=jnp):
-    """Final ``(phase, status, error)`` of kernel results: the integration error added to the
-    error, ILL_CONDITIONED and the rest classification applied, NaN where not CONVERGED. Shared
-    by `asymptotic_phase` (``xp=np``, on concrete results) and `phase_function` (``jnp``,
-    traced): one implementation of the phase logic."""
-    status, eint, k = xp.asarray(status), xp.asarray(eint), xp.asarray(k)
+def _finish(status, phase, error, eint, eamp, k, factor, bound_cycle, growth, phase_tol, xp=jnp):
+    """Final ``(phase, status, error, amplification)`` of kernel results: the integration error
+    added to the error, ILL_CONDITIONED and the rest classification applied, NaN where neither
+    CONVERGED nor ILL_CONDITIONED. Shared by `asymptotic_phase` (``xp=np``, on concrete
+    results) and `phase_function` (``jnp``, traced): one implementation of the phase logic.
+    ``amplification`` is each point's integration-error bound over that of a trajectory on the
+    cycle for the same time (1 for a well-conditioned point)."""
+    status, eint, eamp, k = (xp.asarray(v) for v in (status, eint, eamp, k))
     # Integration error: each point's accumulated bound (local error estimates times the phase's
     # sensitivity) scaled by how pessimistic that bound is on the cycle lanes, times 20 for
     # safety. Measured on the 200 x 200 Van der Pol map against a 1e-12 reference: the reported
     # error is 1.5-40 x the actual one, and >= 1.5 x for the points near the unstable focus
-    # (at 10 x, 4 of 40 000 were under-reported by up to 1.4 x).
-    integration = 20.0 * factor * eint + 1e-14 * k
-    # Where a point's bound is 1e3 times that of a cycle trajectory over the same time, it passed
-    # so near an equilibrium that its phase is ill-conditioned at these tolerances.
-    amplified = eint > 1e3 * (bound_cycle / 2) * xp.maximum(k, 1)
+    # (at 10 x, 4 of 40 000 were under-reported by up to 1.4 x). `eamp` is the same bound with
+    # each error carried forward by the transverse stretch that follows it (repelling sets).
+    # The amplified excess is not calibrated: the cycle lanes measure how pessimistic the bound
+    # is for errors on the cycle (where much of it cancels over a period: factor ~ 5e-3 at the
+    # defaults), while a stretched error does not cancel. Uncalibrated it covered the actual
+    # error of every point of the two-cycle model next to its repelling cycle, by 3-30 x
+    # (tests/test_phase_trust.py).
+    bound = xp.maximum(eint, eamp)
+    excess = xp.maximum(eamp - eint, 0.0)
+    integration = 20.0 * factor * eint + xp.maximum(20.0 * factor, 1.0) * excess + 1e-14 * k
+    amplification = bound / xp.maximum((bound_cycle / 2) * xp.maximum(k, 1), 1e-300)
     conv = status == PhaseStatus.CONVERGED
-    status = xp.where(conv & amplified, PhaseStatus.ILL_CONDITIONED, status)
+    total = error + integration
+    # A point whose bound is 1e3 times that of a cycle trajectory over the same time passed so
+    # near a repelling set (an equilibrium, an unstable cycle, a saddle's stable manifold) that
+    # its phase is ill-conditioned at these tolerances: where that also puts its error above
+    # phase_tol, ILL_CONDITIONED, with the estimate and its (honest) error.
+    ill = conv & (amplification > 1e3) & (total > phase_tol)
+    status = xp.where(ill, PhaseStatus.ILL_CONDITIONED, status)
     # A state at rest on a stable equilibrium (growth < 0) belongs to another attractor.
     settled = xp.where(growth < 0, PhaseStatus.OTHER_ATTRACTOR, PhaseStatus.EQUILIBRIUM)
     status = xp.where(status == _AT_REST, settled, status)
-    ok = status == PhaseStatus.CONVERGED
+    ok = (status == PhaseStatus.CONVERGED) | ill
     phase = xp.where(ok, phase, xp.nan)
     # mod can round 2 pi - tiny up to exactly 2 pi.
     phase = xp.where(phase >= TWO_PI, 0.0, phase)
-    return phase, status, xp.where(ok, error + integration, xp.nan)
+    return phase, status, xp.where(ok, total, xp.nan), amplification
 
 
 def asymptotic_phase(
@@ -681,7 +779,7 @@ def asymptotic_phase(
         stop_fraction=device_array(stop),
         **settings,
     )
-    keys = ("status", "phase", "error", "tconv", "dist", "est", "eint", "k", "y")
+    keys = ("status", "phase", "error", "tconv", "dist", "est", "eint", "eamp", "k", "y")
     out = {k: np.array(getattr(carry, k)) for k in keys}
     idx = np.nonzero(out["status"] == _RUNNING)[0]
     if idx.size:
@@ -710,17 +808,66 @@ def asymptotic_phase(
             [out["y"][rest], np.broadcast_to(out["y"][rest[:1]], (m - rest.size, model.n))]
         )
         growth[rest] = np.asarray(_classify_rest(model, device_array(pts), args))[: rest.size]
-    phase, status, error = _finish(
+    phase, status, error, amplification = _finish(
         out["status"],
         out["phase"],
         out["error"],
         out["eint"],
+        out["eamp"],
         out["k"],
         factor,
         bound_cycle,
         growth,
+        phase_tol,
         xp=np,
     )
+    # Ill-conditioned points (integration errors amplified 10 times beyond a cycle trajectory's,
+    # and an error above phase_tol) are solved again at 1e-3 times the tolerances: the second
+    # solve is the better estimate, and its difference from the first checks the first's bound.
+    # Where that bound was too small by some factor, the second's is scaled by that factor.
+    suspect = ((status == PhaseStatus.CONVERGED) & (amplification > 10) & (error > phase_tol)) | (
+        status == PhaseStatus.ILL_CONDITIONED
+    )
+    tight = (max(rtol * 1e-3, _TOL_FLOOR), max(atol * 1e-3, _TOL_FLOOR))
+    if (
+        suspect.any()
+        and not _REFINING
+        and (tight[0] < rtol / 2 or tight[1] < atol / 2)
+        and not isinstance(rtol, jax.core.Tracer)
+    ):
+        idx = np.nonzero(suspect)[0]
+        _REFINING.append(True)
+        try:
+            again = asymptotic_phase(
+                model,
+                cycle,
+                flat[idx],
+                args=args,
+                solver=solver,
+                rtol=tight[0],
+                atol=tight[1],
+                phase_tol=phase_tol,
+                max_periods=max_periods,
+                escape_radius=escape_radius,
+                max_steps=max_steps,
+                devices=devices,
+            )
+        finally:
+            _REFINING.pop()
+        p2, s2, e2 = (np.asarray(v) for v in (again.phase, again.status, again.error))
+        done = (s2 == PhaseStatus.CONVERGED) | (s2 == PhaseStatus.ILL_CONDITIONED)
+        # The tighter solve also decides where the trajectory goes (next to a repelling set the
+        # first may have crossed it): its classification replaces the first's; its failures
+        # (more steps per period, MAX_TIME) do not.
+        miss = np.abs(_wrap(p2 - phase[idx], np)) / np.where(error[idx] > 0, error[idx], 1e-300)
+        e2 = e2 * np.maximum(1.0, np.where(done, miss, 1.0))
+        # A second bound that had to be scaled up and still exceeds phase_tol: ill-conditioned.
+        s2 = np.where(done & (miss > 1) & (e2 > phase_tol), PhaseStatus.ILL_CONDITIONED, s2)
+        keep = done | (s2 == PhaseStatus.OTHER_ATTRACTOR) | (s2 == PhaseStatus.EQUILIBRIUM)
+        ii = idx[keep]
+        phase[ii], status[ii], error[ii] = p2[keep], s2[keep], e2[keep]
+        out["tconv"][ii] = np.asarray(again.time)[keep]
+        out["dist"][ii] = np.asarray(again.distance)[keep]
     return AsymptoticPhase(
         phase=device_array(phase.reshape(batch)),
         status=device_array(status.reshape(batch)),

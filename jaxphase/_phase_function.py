@@ -101,8 +101,17 @@ def _run(pf: PhaseFunction, y0):
     c = _kernel(model, cycle, c, args, pf.solver, pf.tol, pf.max_steps, jnp.zeros(()))
     growth = _classify_rest(model, c.y, args)
     growth = jnp.where(c.status == _AT_REST, growth, jnp.nan)
-    phase, status, error = _finish(
-        c.status, c.phase, c.error, c.eint, c.k, pf.factor, pf.bound_cycle, growth
+    phase, status, error, _ = _finish(
+        c.status,
+        c.phase,
+        c.error,
+        c.eint,
+        c.eamp,
+        c.k,
+        pf.factor,
+        pf.bound_cycle,
+        growth,
+        pf.tol[2],
     )
     record = (phase[0], status[0], error[0], c.tconv[0], c.dist[0])
     return record, c.tconv[0]
