@@ -30,10 +30,11 @@ class AsymptoticPhase(eqx.Module):
     Attributes:
         phase: radians in [0, 2 pi) (phase zero is the cycle's ``y0``; the phase of the cycle
             point reached at time ``t`` from phase zero is ``omega t``); NaN where ``status`` is
-            not ``CONVERGED``.
+            neither ``CONVERGED`` nor ``ILL_CONDITIONED`` (there: the best estimate).
         status: a `PhaseStatus` code per point.
-        error: the estimated phase error (rad) of converged points: the convergence tail plus
-            the (calibrated) integration error.
+        error: the estimated phase error (rad) of converged and ill-conditioned points: the
+            convergence tail plus the (calibrated) integration error and its amplification by
+            repelling sets (docs/isochrons.md).
         time: integration time each point needed (model time units).
         distance: distance to the cycle at that time, in units of the cycle's extent per
             component (`cycle_scales`).

@@ -5,15 +5,19 @@
 ====  ===============  ==========================================================================
 code  name             meaning
 ====  ===============  ==========================================================================
-0     CONVERGED        the phase estimate converged to ``phase_tol``; ``phase`` is valid
+0     CONVERGED        the phase is right to ``error`` (tail + integration error, amplification
+                       by repelling sets included); ``phase`` is valid
 1     MAX_TIME         still converging after ``max_periods`` periods; ``phase`` is NaN
 2     DIVERGED         the trajectory left the ball of radius ``escape_radius``; ``phase`` is NaN
 3     INVALID_INPUT    the initial condition was NaN or inf; ``phase`` is NaN
 4     EQUILIBRIUM      the trajectory sits on an equilibrium (a phaseless point); ``phase`` is NaN
 5     SOLVER_FAILED    the integrator failed (e.g. ``max_steps``); ``phase`` is NaN
-6     OTHER_ATTRACTOR  the trajectory settles on another attractor (a stable equilibrium); NaN
-7     ILL_CONDITIONED  the estimate converged but its integration-error bound exceeds the cap
-                       (the trajectory passed near an equilibrium); ``phase`` is NaN
+6     OTHER_ATTRACTOR  the trajectory settles on another attractor (a stable equilibrium, or
+                       another cycle: it stays far from this one, moving); ``phase`` is NaN
+7     ILL_CONDITIONED  the estimate converged, but a repelling set amplified the integration
+                       error 1e3 times beyond a cycle trajectory's and above ``phase_tol`` (also
+                       after a second solve at 1e-3 times the tolerances); ``phase`` is the best
+                       estimate and ``error`` its honest bound (not a success: test ``status``)
 ====  ===============  ==========================================================================
 """
 
