@@ -370,7 +370,9 @@ def _kernel_parts(model, cycle, args, solver, tol, max_steps, stop_fraction, n_l
         lam = jnp.where(jnp.isfinite(lam), lam, 0.0)
         grow = jnp.exp(jnp.clip(h * lam, -50.0, 50.0))
         ulp = 64 * np.finfo(float).eps * cmax(jnp.abs(c.y) / scale_c)
-        amp = jnp.where(accept, c.amp * grow + (local + ulp) * sens, c.amp)
+        # The cycle's sensitivity, not `sens`: near an equilibrium the stretch that follows is
+        # what makes |grad phase| ~ 1 / speed, and counting both squared it (VdP's focus).
+        amp = jnp.where(accept, c.amp * grow + (local + ulp) * zs, c.amp)
         eamp = jnp.maximum(c.eamp, amp)
         u1 = c.u + h * ju
         fs = f1 / scale_c

@@ -181,8 +181,11 @@ def test_time_limit_status(vdp):
     assert np.isnan(float(slow.phase[0]))
     ok = jp.asymptotic_phase(model, cycle, pts, max_periods=40)
     assert np.asarray(ok.status).tolist() == [S.ILL_CONDITIONED, S.CONVERGED, S.CONVERGED]
-    assert np.isnan(float(ok.phase[0]))
-    assert circ(ok.phase[2], 6.122549643) <= float(ok.error[2]) < 1e-5
+    # ILL_CONDITIONED keeps its best estimate and an error bound (issue 25).
+    assert np.isfinite(float(ok.phase[0])) and np.isfinite(float(ok.error[0]))
+    # The reference carries 9 digits (+-5e-10) and its own integration error near the focus.
+    assert circ(ok.phase[2], 6.122549643) <= float(ok.error[2]) + 3e-9
+    assert float(ok.error[2]) < 1e-5
 
 
 def test_bad_arguments(vdp):
