@@ -204,6 +204,7 @@ class _Carry(eqx.Module):
     u: Array  # (N, n) unit tangent transverse to the flow, in cycle units (error amplification)
     amp: Array  # (N,) local errors propagated with the transverse growth along u, rad
     eamp: Array  # (N,) largest amp so far: the amplified integration-error bound, rad
+    ezs: Array  # (N,) the same local errors summed without the growth (amp's unstretched part)
     dmin: Array  # (N,) least scaled distance to the cycle at a checkpoint so far
     since: Array  # (N,) checkpoints since dmin last fell by 1 %
     tconv: Array
@@ -374,6 +375,7 @@ def _kernel_parts(model, cycle, args, solver, tol, max_steps, stop_fraction, n_l
         # what makes |grad phase| ~ 1 / speed, and counting both squared it (VdP's focus).
         amp = jnp.where(accept, c.amp * grow + (local + ulp) * zs, c.amp)
         eamp = jnp.maximum(c.eamp, amp)
+        ezs = c.ezs + jnp.where(accept, (local + ulp) * zs, 0.0)
         u1 = c.u + h * ju
         fs = f1 / scale_c
         fn2 = functools.reduce(operator.add, [fs[i] ** 2 for i in range(n)])
@@ -391,10 +393,11 @@ def _kernel_parts(model, cycle, args, solver, tol, max_steps, stop_fraction, n_l
         done = running & (status != _RUNNING)
         return eqx.tree_at(
             lambda c: (
-                (c.y, c.f, c.t, c.dt, c.steps, c.eint, c.u, c.amp, c.eamp) + (c.status, c.tconv)
+                (c.y, c.f, c.t, c.dt, c.steps, c.eint, c.u, c.amp, c.eamp, c.ezs)
+                + (c.status, c.tconv)
             ),
             c,
-            (y, f, t, dt, steps, eint, u, amp, eamp, status, jnp.where(done, t, c.tconv)),
+            (y, f, t, dt, steps, eint, u, amp, eamp, ezs, status, jnp.where(done, t, c.tconv)),
         )
 
     def checkpoint(c: _Carry) -> _Carry:
@@ -553,6 +556,7 @@ def _start(y, status, dt0, limit, calib):
         u=xp.zeros_like(y),
         amp=xp.zeros(m),
         eamp=xp.zeros(m),
+        ezs=xp.zeros(m),
         dmin=xp.full(m, np.inf),
         since=xp.zeros(m, dtype=int),
         tconv=xp.zeros(m),
@@ -602,14 +606,16 @@ def _calibration(est, theta, eint, xp=jnp):
     return xp.where(bound > 0, drift / xp.where(bound > 0, bound, 1.0), 1.0), bound
 
 
-def _finish(status, phase, error, eint, eamp, k, factor, bound_cycle, growth, phase_tol, xp=jnp):
+def _finish(
+    status, phase, error, eint, eamp, ezs, k, factor, bound_cycle, growth, phase_tol, xp=jnp
+):
     """Final ``(phase, status, error, amplification)`` of kernel results: the integration error
     added to the error, ILL_CONDITIONED and the rest classification applied, NaN where neither
     CONVERGED nor ILL_CONDITIONED. Shared by `asymptotic_phase` (``xp=np``, on concrete
     results) and `phase_function` (``jnp``, traced): one implementation of the phase logic.
     ``amplification`` is each point's integration-error bound over that of a trajectory on the
     cycle for the same time (1 for a well-conditioned point)."""
-    status, eint, eamp, k = (xp.asarray(v) for v in (status, eint, eamp, k))
+    status, eint, eamp, ezs, k = (xp.asarray(v) for v in (status, eint, eamp, ezs, k))
     # Integration error: each point's accumulated bound (local error estimates times the phase's
     # sensitivity) scaled by how pessimistic that bound is on the cycle lanes, times 20 for
     # safety. Measured on the 200 x 200 Van der Pol map against a 1e-12 reference: the reported
@@ -620,9 +626,13 @@ def _finish(status, phase, error, eint, eamp, k, factor, bound_cycle, growth, ph
     # is for errors on the cycle (where much of it cancels over a period: factor ~ 5e-3 at the
     # defaults), while a stretched error does not cancel. Uncalibrated it covered the actual
     # error of every point of the two-cycle model next to its repelling cycle, by 3-30 x
-    # (tests/test_phase_trust.py).
+    # (tests/test_phase_trust.py). The excess is over `ezs`, the same errors unstretched, not
+    # over `eint`: near an unstable focus `eint`'s slow-flow sensitivity (~ 1 / speed) makes it
+    # larger than `eamp`, and calibrated by the cycle lanes it under-reported there once the
+    # calibration factor fell at tight tolerances (Van der Pol from (1e-4, 0) at rtol = atol =
+    # 1e-12: 6.3e-10 reported, 2.1e-9 actual against DOP853 at 1e-13; `eamp` 9.4e-8).
     bound = xp.maximum(eint, eamp)
-    excess = xp.maximum(eamp - eint, 0.0)
+    excess = xp.maximum(eamp - ezs, 0.0)
     integration = 20.0 * factor * eint + xp.maximum(20.0 * factor, 1.0) * excess + 1e-14 * k
     amplification = bound / xp.maximum((bound_cycle / 2) * xp.maximum(k, 1), 1e-300)
     conv = status == PhaseStatus.CONVERGED
@@ -782,7 +792,7 @@ def asymptotic_phase(
         stop_fraction=device_array(stop),
         **settings,
     )
-    keys = ("status", "phase", "error", "tconv", "dist", "est", "eint", "eamp", "k", "y")
+    keys = ("status", "phase", "error", "tconv", "dist", "est", "eint", "eamp", "ezs", "k", "y")
     out = {k: np.array(getattr(carry, k)) for k in keys}
     idx = np.nonzero(out["status"] == _RUNNING)[0]
     if idx.size:
@@ -817,6 +827,7 @@ def asymptotic_phase(
         out["error"],
         out["eint"],
         out["eamp"],
+        out["ezs"],
         out["k"],
         factor,
         bound_cycle,

@@ -107,6 +107,7 @@ def _run(pf: PhaseFunction, y0):
         c.error,
         c.eint,
         c.eamp,
+        c.ezs,
         c.k,
         pf.factor,
         pf.bound_cycle,

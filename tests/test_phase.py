@@ -169,10 +169,12 @@ def test_per_point_status():
 def test_time_limit_status(vdp):
     # Van der Pol's origin repels at rate mu / 2: from 1e-7 it takes ~5 periods to reach the
     # cycle, so a 3-period limit reports MAX_TIME. With time enough it gets there, but at atol
-    # 1e-9 a start 1e-7 from the equilibrium is not resolved (its phase from scipy at atol 1e-16
-    # is 5.0598; at these tolerances the result is not determined): ILL_CONDITIONED, no phase.
+    # 1e-9 a start 1e-7 from the equilibrium is not resolved to phase_tol (its phase from scipy
+    # DOP853 at rtol 1e-13, atol 1e-17..1e-19: 5.05979214182, spread 3e-12): ILL_CONDITIONED,
+    # with its best estimate and an error that covers it.
     # From 1e-4 the phase is resolved, and its reported error covers the actual one (scipy
-    # DOP853 at rtol 1e-13, atol 1e-16: 6.122549643).
+    # DOP853: 6.122549643046, the spread over rtol 3e-14..1e-12, atol 1e-17..1e-13 and
+    # readings after 30 and 40 periods 4e-12).
     model, cycle = vdp
     pts = np.array([[1e-7, 0.0], [2.0, 2.0], [1e-4, 0.0]])
     S = jp.PhaseStatus
@@ -182,9 +184,8 @@ def test_time_limit_status(vdp):
     ok = jp.asymptotic_phase(model, cycle, pts, max_periods=40)
     assert np.asarray(ok.status).tolist() == [S.ILL_CONDITIONED, S.CONVERGED, S.CONVERGED]
     # ILL_CONDITIONED keeps its best estimate and an error bound (issue 25).
-    assert np.isfinite(float(ok.phase[0])) and np.isfinite(float(ok.error[0]))
-    # The reference carries 9 digits (+-5e-10) and its own integration error near the focus.
-    assert circ(ok.phase[2], 6.122549643) <= float(ok.error[2]) + 3e-9
+    assert circ(ok.phase[0], 5.05979214182) <= float(ok.error[0]) < 1e-3
+    assert circ(ok.phase[2], 6.122549643046) <= float(ok.error[2])
     assert float(ok.error[2]) < 1e-5
 
 
