@@ -58,6 +58,7 @@ cache is off (``JAXPHASE_CACHE_DIR=off``).
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import functools
 import hashlib
@@ -295,7 +296,6 @@ def _model_token(m) -> str | None:
 
 
 def _compute_token(m, leaves, tdef, avals) -> str | None:
-    from ._checkpoint import _Opaque, fingerprint
 
     h = hashlib.sha256()
 
@@ -336,7 +336,6 @@ def _compute_token(m, leaves, tdef, avals) -> str | None:
 
 
 def _describe_static(td, owners, user_class) -> str:
-    from ._checkpoint import _Opaque, fingerprint
 
     data = td.node_data()
     if data is None:
@@ -1249,3 +1248,212 @@ def _load_or_export(fn, leaves, treedef, path):
         # run as usual.
         stats["failed"] += 1
         return None
+
+
+# ---------------------------------------------------------------------------------------------
+# Fingerprints of values, for checkpoints (jaxphase._checkpoint) and user classes' code (not reprs: an equinox module prints its parameters as ``f64[]``).
+
+
+class _Opaque(Exception):
+    """An object a strict fingerprint cannot describe by value (its repr names a memory
+    address and it is no dataclass, function, array or container)."""
+
+
+class _Ctx:
+    def __init__(self, strict: bool):
+        self.strict = strict
+        self.seen: set[int] = set()
+
+
+def _feed(h, x, depth: int = 0, ctx: _Ctx | None = None) -> None:
+    ctx = ctx or _Ctx(False)
+    if depth > 60:  # self-referencing objects: stop rather than recurse forever
+        if ctx.strict:
+            raise _Opaque("nested too deep")
+        h.update(b"<deep>")
+        return
+    d = depth + 1
+    if x is None or isinstance(x, (bool, int, float, complex, str, bytes)):
+        h.update(f"{type(x).__name__}:{x!r};".encode())
+    elif isinstance(x, types.ModuleType):
+        h.update(f"module:{x.__name__};".encode())
+    elif isinstance(x, (np.ndarray, np.generic)) or hasattr(x, "__array__"):
+        try:
+            a = np.asarray(x)
+        except Exception:  # e.g. a tracer: fall back to its type
+            if ctx.strict:
+                raise _Opaque(f"an array that has no value here ({type(x).__name__})") from None
+            h.update(f"<{type(x).__name__}>".encode())
+            return
+        if a.dtype == object:
+            h.update(b"objarray:")
+            for v in a.ravel():
+                _feed(h, v, d, ctx)
+            return
+        h.update(f"array:{a.dtype.str}:{a.shape};".encode())
+        h.update(np.ascontiguousarray(a).tobytes())
+    elif isinstance(x, (list, tuple, set, frozenset)):
+        items = sorted(x, key=repr) if isinstance(x, (set, frozenset)) else x
+        h.update(f"{type(x).__name__}[{len(x)}]:".encode())
+        for v in items:
+            _feed(h, v, d, ctx)
+    elif isinstance(x, dict):
+        h.update(f"dict[{len(x)}]:".encode())
+        for k in sorted(x, key=str):
+            _feed(h, str(k), d, ctx)
+            _feed(h, x[k], d, ctx)
+    elif dataclasses.is_dataclass(x) and not isinstance(x, type):  # equinox modules too
+        h.update(f"{type(x).__module__}.{type(x).__qualname__}(".encode())
+        for f in dataclasses.fields(x):
+            h.update(f"{f.name}=".encode())
+            _feed(h, getattr(x, f.name, None), d, ctx)
+        h.update(b")")
+        _feed_computation(h, x)
+    elif isinstance(x, functools.partial):
+        h.update(b"partial:")
+        _feed(h, (x.func, x.args, x.keywords), d, ctx)
+    elif isinstance(x, types.MethodType):
+        h.update(b"method:")
+        _feed(h, x.__func__, d, ctx)
+        _feed(h, x.__self__, d, ctx)
+    elif isinstance(x, (property, staticmethod, classmethod)):
+        h.update(f"{type(x).__name__}:".encode())
+        for f in (x.fget, x.fset, x.fdel) if isinstance(x, property) else (x.__func__,):
+            _feed(h, f, d, ctx)
+    elif isinstance(x, types.FunctionType):
+        h.update(f"function:{x.__module__}.{x.__qualname__};".encode())
+        if _library(x.__module__) and "<" not in x.__qualname__:
+            return  # a library's top-level function: its name and the versions (fingerprint)
+        if id(x) in ctx.seen:  # recursion between functions: once is enough
+            return
+        ctx.seen.add(id(x))
+        _feed_code(h, x.__code__, d, ctx)
+        _feed(h, x.__defaults__, d, ctx)
+        _feed(h, x.__kwdefaults__, d, ctx)
+        _feed(h, [c.cell_contents for c in (x.__closure__ or ()) if _has_contents(c)], d, ctx)
+        _feed_globals(h, x, d, ctx)
+    elif isinstance(x, type):
+        h.update(f"type:{x.__module__}.{x.__qualname__};".encode())
+        if not _library(x.__module__) and id(x) not in ctx.seen:
+            # A user's class: what it defines (an edited method is another class).
+            ctx.seen.add(id(x))
+            for k, v in sorted(vars(x).items()):
+                if isinstance(v, (types.FunctionType, property, staticmethod, classmethod)):
+                    h.update(f"{k}=".encode())
+                    _feed(h, v, d, ctx)
+    elif callable(x) and hasattr(x, "__wrapped__"):  # jax.jit, functools.wraps, ...
+        h.update(f"wrapped:{type(x).__qualname__}:".encode())
+        _feed(h, x.__wrapped__, d, ctx)
+    else:
+        r = repr(x)
+        # Default reprs carry a memory address, different in every process: use the type only.
+        h.update(f"{type(x).__module__}.{type(x).__qualname__}:".encode())
+        if " at 0x" not in r:
+            h.update(r.encode())
+        else:  # at least the name of a callable
+            named = _library(getattr(x, "__module__", None) or type(x).__module__)
+            if ctx.strict and not named:
+                raise _Opaque(f"an object of type {type(x).__qualname__}")
+            name = f"{getattr(x, '__module__', '')}.{getattr(x, '__qualname__', '')}"
+            h.update(name.encode())
+
+
+def _library(module: str | None) -> bool:
+    """Whether ``module`` belongs to jaxphase, the libraries it builds on, or Python's
+    standard library: its functions are told by name (and the versions in every
+    fingerprint)."""
+    if not isinstance(module, str):
+        return False
+
+    top = module.split(".")[0]
+    return top in _SAFE_PACKAGES or top in sys.stdlib_module_names or top in _PACKAGES
+
+
+#: Other installed libraries whose functions a model may call (told by name and version).
+_PACKAGES = ("scipy", "jaxtyping", "interpax", "quadax")
+
+
+def _has_contents(cell) -> bool:
+    try:
+        _ = cell.cell_contents
+    except ValueError:  # an empty cell (a name not bound yet)
+        return False
+    return True
+
+
+def _code_names(code) -> set[str]:
+    names = set(code.co_names)
+    for c in code.co_consts:
+        if isinstance(c, types.CodeType):
+            names |= _code_names(c)
+    return names
+
+
+def _feed_code(h, code, depth, ctx=None) -> None:
+    h.update(code.co_code)
+    h.update(repr(code.co_names).encode())
+    for c in code.co_consts:
+        if isinstance(c, types.CodeType):
+            _feed_code(h, c, depth + 1, ctx)
+        else:
+            _feed(h, c, depth + 1, ctx)
+
+
+def _feed_globals(h, fn, depth, ctx) -> None:
+    """The values of the module globals ``fn``'s code names: a constant (``SHEAR = 3.0``), a
+    helper function, a class, and of a user's module the attributes the code names
+    (``params.SHEAR``). A library module is told by its name."""
+    names = sorted(_code_names(fn.__code__))
+    g = fn.__globals__
+    for name in names:
+        if name not in g:
+            continue
+        v = g[name]
+        h.update(f"global:{name}=".encode())
+        if isinstance(v, types.ModuleType):
+            h.update(f"module:{v.__name__};".encode())
+            if not _library(v.__name__):
+                for attr in names:
+                    if attr in vars(v) and not isinstance(vars(v)[attr], types.ModuleType):
+                        h.update(f"{v.__name__}.{attr}=".encode())
+                        _feed(h, vars(v)[attr], depth + 1, ctx)
+        else:
+            _feed(h, v, depth + 1, ctx)
+
+
+def _feed_computation(h, x) -> None:
+    """For an oscillator that is not only jaxphase's own configuration: what it computes (the
+    traced vector field with its constants: `jaxphase._aot._model_token`), which sees what
+    code and values alone can miss (a global of another module, a C function)."""
+
+    try:
+        if not _is_traced_model(x):
+            return
+    except Exception:
+        return
+    token = _model_token(x)
+    h.update(f"computes:{token or 'untraceable'};".encode())
+
+
+def fingerprint(*objs, strict: bool = False) -> str:
+    """A hex SHA-256 of the *values* in ``objs``: arrays by dtype, shape and bytes, equinox
+    modules and dataclasses by type and fields, functions by name, byte code, constants,
+    closure and the module globals they read, a user's class by the code it defines, an
+    oscillator that is not jaxphase's own also by its traced vector field
+    (`jaxphase._aot._model_token`); with the versions of jaxphase (its source), jax and the
+    libraries, and the platform. Equal values give equal fingerprints in every process.
+
+    With ``strict``, an object that can only be told by its type (its repr names a memory
+    address) raises `_Opaque` instead of being fed by its type's name.
+
+    Example:
+        >>> fingerprint(jp.StuartLandau(2.0, 1.0)) != fingerprint(jp.StuartLandau(1.0, 0.0))
+        True
+    """
+
+    h = hashlib.sha256()
+    h.update(_environment().encode())
+    ctx = _Ctx(strict)
+    for o in objs:
+        _feed(h, o, 0, ctx)
+    return h.hexdigest()

@@ -32,6 +32,7 @@ from ._interp import TWO_PI
 from ._models.base import AbstractOscillator
 from ._models.labels import model_label, state_units
 from ._phase import asymptotic_phase, phase_estimate
+from ._results import AbstractCycle
 from ._status import PhaseStatus
 
 
@@ -344,12 +345,12 @@ def isochron_map(
         >>> curves = pm.isochrons(10); pm.save("vdp.npz")
     """
     others: list = []
-    if not isinstance(cycle, LimitCycle):
-        cycles = list(cycle)
-        if not cycles or not all(isinstance(c, LimitCycle) for c in cycles):
+    if not isinstance(cycle, AbstractCycle):
+        cycles = list(cycle) if isinstance(cycle, Sequence) else []
+        if not cycles or not all(isinstance(c, AbstractCycle) for c in cycles):
             raise ValueError(
-                "cycle must be a LimitCycle or a non-empty sequence of LimitCycles, got "
-                f"{type(cycle).__name__}"
+                "cycle must be a cycle (find_limit_cycle's result) or a non-empty sequence of "
+                f"them, got {type(cycle).__name__}"
             )
         cycle, others = cycles[0], cycles[1:]
     nx, ny = (shape, shape) if isinstance(shape, int) else tuple(shape)
@@ -384,6 +385,11 @@ def isochron_map(
         **phase_kwargs,
     )
     if own is not NotImplemented:
+        if others:
+            raise ValueError(
+                f"isochron_map of {type(model).__name__}: several cycles are supported for "
+                "smooth models only (this model kind maps one cycle)"
+            )
         return own
     if len(axes) != 2 or axes[0] == axes[1] or not all(0 <= a < model.n for a in axes):
         raise ValueError(f"axes must be two distinct state indices in [0, {model.n}), got {axes}")
