@@ -68,6 +68,10 @@ class Section(AbstractPhaseCondition):
 
 #: Largest ``normalisation_error`` of a cycle whose adjoint samples are served as its PRC.
 PRC_NORM_TOL = 1e-6
+#: Largest ``|m_1 - 1|`` of the trivial Floquet multiplier of a SUCCESS or UNSTABLE cycle (every
+#: periodic orbit of an autonomous flow has ``m_1 = 1`` exactly; the computed one misses by the
+#: monodromy's error, measured below 1e-7 on the test models and XPPAUT's corpus).
+TRIVIAL_TOL = 1e-4
 
 
 class LimitCycle(eqx.Module):
@@ -287,50 +291,98 @@ def _flow_error(model, y, T, args, solver, rtol, atol, max_steps):
     return jnp.where(ok, err, 0.0)
 
 
-#: The most turns of the cycle a converged shooting period is checked for (`_turns`).
-_MAX_TURNS = 16
+#: The most turns of the cycle every divisor of a converged shooting period is checked for
+#: (`_turns`); beyond it the first return to the start decides (any number of turns).
+_MAX_TURNS = 64
+#: Samples of the orbit over ``[0, T]`` in which `_turns` looks for its first return.
+_RETURN_SAMPLES = 4096
+#: Scaled distance (in units of each component's range on the orbit) within which a closed orbit
+#: returns to its start: shooting closes to ~rtol, a distinct loop of a period-k orbit misses by
+#: far more.
+_CLOSE_TOL = 1e-6
+
+
+def _orbit_scales(ys):
+    """Per-component range of the samples ``ys`` (m, n); a component constant on them is measured
+    in the largest range of the others (as `cycle_scales`), so distances do not depend on the
+    model's units."""
+    ptp = jnp.ptp(ys, axis=0)
+    big = jnp.max(ptp)
+    big = jnp.where(big > 0, big, 1.0)
+    return jnp.where(ptp > 1e-9 * big, ptp, big)
 
 
 def _turns(model, y, T, args, solver, rtol, atol, max_steps):
-    """``(k, closure)``: how many turns of the cycle the closed orbit ``phi_T(y) = y`` makes,
-    the largest ``k <= _MAX_TURNS`` with ``phi_{T/k}(y) = y`` (to ``1e-6`` of the orbit's size,
-    else 1), and the closure ``|phi_{T/k}(y) - y|`` of that orbit.
+    """``(k, closure)``: how many turns of the cycle the closed orbit ``phi_T(y) = y`` makes
+    (``phi_{T/k}(y) = y`` to `_CLOSE_TOL` in units of each component's range on the orbit, else
+    1), and the closure ``max_i |phi_{T/k}(y) - y|_i / range_i`` of that orbit (scaled, so
+    it means the same in any units).
 
     Newton shooting converges as well to ``k T`` as to the period ``T`` when the crossing scan
     paired crossings ``k`` periods apart: Hodgkin-Huxley with ``period_guess=50`` gave
-    ``3 x 14.636`` and Van der Pol at mu = 200 ``2 x 323.9``, both with status SUCCESS. The
-    converged ``y`` is on the cycle, so the flow closes exactly at every ``T/k`` that is a
-    multiple of the period; one integration over ``[0, T]`` checks them all. Shooting closes to
-    ~``rtol`` x the orbit's size, a true ``k``-th turn to the same; a period-``k`` orbit (period
-    doubling) does not close at ``T/k`` at all, so the bound ``1e-6`` separates them widely.
+    ``3 x 14.636``, Van der Pol at mu = 200 ``2 x 323.9``, XPPAUT's ``transient.ode``
+    ``29 x 0.19233``, all with status SUCCESS. The converged ``y`` is on the cycle, so the flow
+    returns to ``y`` exactly at every multiple of the period. Two tests, one integration over
+    ``[0, T]``: (1) every ``k <= _MAX_TURNS`` (the saved states at ``T / k``, dense output);
+    (2) for any ``k``: the first return of the sampled orbit to within 1e-2 of ``y`` (scaled)
+    after leaving it gives ``k = round(T / t_return)``, checked by one more integration to
+    ``T / k``. A period-``k`` orbit (period doubling) does not close at ``T/k`` at all, so the
+    bound separates them widely.
 
     The closure at ``k = 1`` is the end of the same integration: the same steps as Newton's
     residual (saving at ``T/k`` interpolates, it does not move the steps), so it is the residual
     Newton saw. (A variational solve takes other steps, and two discretisations of a relaxation
     cycle differ by the global error, Van der Pol mu = 1000 at rtol 1e-10: 1.4e-5, which says
-    nothing about whether Newton stalled.) At ``k > 1`` it is the dense output's value at
-    ``T/k``, which the turn test above has already bounded.
+    nothing about whether Newton stalled.)
     """
     ks = jnp.arange(_MAX_TURNS, 1, -1)  # T / ks increasing, as SaveAt needs
     model, y, T, args = _nograd((model, y, T, args))
-    sol = solve(
-        model,
-        y,
+    m = _RETURN_SAMPLES
+    dense = jnp.linspace(0.0, T, m)
+    sol = dfx.diffeqsolve(
+        dfx.ODETerm(model.vector_field),
+        solver,
         0.0,
         T,
+        None,
+        y,
         args=args,
-        solver=solver,
-        rtol=rtol,
-        atol=atol,
-        saveat=dfx.SaveAt(ts=T / ks, t1=True),
+        saveat=dfx.SaveAt(
+            subs=[dfx.SubSaveAt(ts=T / ks), dfx.SubSaveAt(ts=dense), dfx.SubSaveAt(t1=True)]
+        ),
+        stepsize_controller=dfx.PIDController(rtol=rtol, atol=atol),
         max_steps=max_steps,
+        throw=False,
     )
-    size = jnp.max(jnp.ptp(jnp.concatenate([sol.ys, y[None]]), axis=0))
-    dist = jnp.linalg.norm(sol.ys - y, axis=1)
+    at_k, samples, end = sol.ys
+    scale = _orbit_scales(jnp.concatenate([samples, y[None]]))
+    dist = lambda z: jnp.max(jnp.abs(z - y) / scale, axis=-1)
     ok = sol.result == dfx.RESULTS.successful
-    closes = ok & (dist[:-1] <= 1e-6 * (1 + size))
-    k = jnp.max(jnp.where(closes, ks, 1))
-    closure = jnp.where(k > 1, dist[jnp.argmax(ks == k)], dist[-1])
+    closes = ok & (dist(at_k) <= _CLOSE_TOL)
+    k_small = jnp.max(jnp.where(closes, ks, 1))
+    # The first return: the first local minimum of the sampled distance below 1e-2 after the
+    # orbit has been farther than 0.1 from y.
+    d = dist(samples)
+    j = jnp.arange(m)
+    left = jnp.cumsum(d > 0.1) > 0
+    minimum = (j > 0) & (j < m - 1) & (d <= jnp.roll(d, 1)) & (d <= jnp.roll(d, -1))
+    cand = left & minimum & (d < 1e-2)
+    first = jnp.argmax(cand)
+    t_ret = dense[first]
+    k_ret = jnp.where(jnp.any(cand) & ok, jnp.round(T / t_ret), 1.0)
+    k_ret = jnp.maximum(k_ret, 1.0)
+    big_k = k_ret > _MAX_TURNS
+    # Only then integrated far (a short step otherwise: the result is not used).
+    t_ret = jnp.where(big_k, T / k_ret, 1e-6 * T)
+    y_ret, res_ret = _flow(model, y, t_ret, args, solver, rtol, atol, max_steps, None)
+    ret_ok = big_k & (res_ret == dfx.RESULTS.successful)
+    ret_ok = ret_ok & (dist(y_ret) <= _CLOSE_TOL)
+    k = jnp.where(ret_ok, k_ret, k_small.astype(T.dtype))
+    closure = jnp.where(
+        ret_ok,
+        dist(y_ret),
+        jnp.where(k_small > 1, dist(at_k)[jnp.argmax(ks == k_small)], dist(end[-1])),
+    )
     return k.astype(T.dtype), jnp.where(ok, closure, jnp.nan)
 
 
@@ -650,18 +702,19 @@ def _integration_failed(code):
 
 
 def _failed_cycle(shapes, z0, code):
-    """A `LimitCycle` of the structure ``shapes`` that is only a status: NaN samples, the
-    guess ``z0 = (y, T)`` as ``y0`` and ``period``."""
-    n = z0.shape[0] - 1
+    """A `LimitCycle` of the structure ``shapes`` that is only a status: every number NaN (a
+    failed result carries nothing that looks like a period or a state of a cycle)."""
+    del z0
     nan = lambda s: jnp.full(
         s.shape, jnp.nan if jnp.issubdtype(s.dtype, jnp.inexact) else 0, s.dtype
     )
     cycle = jax.tree_util.tree_map(nan, shapes)
-    return eqx.tree_at(
-        lambda c: (c.period, c.y0, c.status),
-        cycle,
-        (z0[n], z0[:n], jnp.asarray(code, dtype=shapes.status.dtype)),
-    )
+    return eqx.tree_at(lambda c: c.status, cycle, jnp.asarray(code, dtype=shapes.status.dtype))
+
+
+def _nan_unless(valid, x):
+    """``x`` where ``valid``, NaN (of its dtype) elsewhere."""
+    return jnp.where(valid, x, jnp.asarray(jnp.nan, dtype=x.dtype))
 
 
 def _newton(model, z0, phase_condition, args, solver, rtol, atol, max_steps, newton_tol):
@@ -754,20 +807,38 @@ def _cycle_from(inputs, found):
     mults, logs, resolved = _floquet(
         jnp.where(jnp.isfinite(mon), mon, 0.0), jax.lax.stop_gradient(div_integral), rtol
     )
-    stable = jnp.max(jnp.where(jnp.arange(n) == 0, 0.0, jnp.abs(mults))) < 1.0 - 1e-10
+    # Stable: every non-trivial multiplier below 1 by more than the multipliers' accuracy (ten
+    # times the trivial one's distance from 1, at least 1e-5); a semistable cycle (a double
+    # multiplier 1: r' = -r (r - 1)^2) was SUCCESS with 1 - 1e-10 as the bound.
+    margin = jnp.maximum(1e-5, 10 * jnp.abs(mults[0] - 1.0))
+    stable = jnp.max(jnp.where(jnp.arange(n) == 0, 0.0, jnp.abs(mults))) < 1.0 - margin
 
     # A converged Newton iterate must also close the orbit: a tiny step can stall far from a
-    # periodic orbit. The bound is loose (shooting closes to ~rtol x the orbit's size).
-    size = jnp.max(jnp.ptp(states, axis=0))
-    closed = jnp.isfinite(closure) & (closure <= 1e-6 * (1 + size))
+    # periodic orbit. The closure is scaled per component (`_turns`), so the bound means the
+    # same in any units (shooting closes to ~rtol of the orbit's range).
+    closed = jnp.isfinite(closure) & (closure <= _CLOSE_TOL)
     newton_fail = jnp.where(
         converged & closed & jnp.all(jnp.isfinite(monodromy)),
         CycleStatus.SUCCESS,
         jnp.where(newton_code != CycleStatus.SUCCESS, newton_code, CycleStatus.NEWTON_FAILED),
     )
     no_osc = jnp.where(oscillating & moving, CycleStatus.SUCCESS, CycleStatus.NO_OSCILLATION)
+    # Every periodic orbit of an autonomous flow has the multiplier 1 (its own direction): a
+    # closed orbit without it is not one (a closed piece of a transient of a t-dependent
+    # field: XPPAUT's wcstim.ode closed at 6.92 with multipliers 0.116 and 0.022).
+    periodic = jnp.isfinite(mults[0]) & (jnp.abs(mults[0] - 1.0) <= TRIVIAL_TOL)
+    not_cycle = jnp.where(periodic, CycleStatus.SUCCESS, CycleStatus.NOT_PERIODIC)
     unstable = jnp.where(stable, CycleStatus.SUCCESS, CycleStatus.UNSTABLE)
-    status = _first_failure(jnp.asarray(guess_code), no_osc, newton_fail, sample_code, unstable)
+    status = _first_failure(
+        jnp.asarray(guess_code), no_osc, newton_fail, sample_code, not_cycle, unstable
+    )
+    # A failed result carries no number that looks like a cycle's (NaN); an UNSTABLE one is a
+    # periodic orbit and keeps its values. The closure is a diagnostic and is kept.
+    valid = (status == CycleStatus.SUCCESS) | (status == CycleStatus.UNSTABLE)
+    T, y_star, states, velocities, Z, mults, monodromy, norm_err, logs, div_integral = (
+        _nan_unless(valid, x)
+        for x in (T, y_star, states, velocities, Z, mults, monodromy, norm_err, logs, div_integral)
+    )
     return LimitCycle(
         period=T,
         y0=y_star,
@@ -811,6 +882,45 @@ def _shoot_newton_impl(
 
 def _is_none(x):
     return x is None
+
+
+def _depends_on_time(model, y, args) -> bool:
+    """Whether ``model.vector_field(t, y, args)`` uses ``t``: its jaxpr in ``t`` (abstract
+    inputs: nothing is evaluated, under an outer trace too) after dead-code elimination still
+    reads ``t``, or tracing fails on an abstract ``t`` (Python control flow on ``t``). A model
+    written with ``t`` but not depending on it (``0 * t``) counts as depending on it."""
+    from jax._src.interpreters import partial_eval as pe
+
+    dyn, static = eqx.partition((model, args), eqx.is_array)
+    spec = lambda x: jax.ShapeDtypeStruct(jnp.shape(x), jnp.result_type(x))
+
+    def field(t, yy, dyn):
+        m, a = eqx.combine(dyn, static)
+        return m.vector_field(t, yy, a)
+
+    try:
+        closed = jax.make_jaxpr(field)(
+            jax.ShapeDtypeStruct((), jnp.result_type(float)),
+            spec(y),
+            jax.tree_util.tree_map(spec, dyn),
+        )
+    except jax.errors.ConcretizationTypeError:
+        return True
+    jaxpr = closed.jaxpr
+    _, used = pe.dce_jaxpr(jaxpr, [True] * len(jaxpr.outvars))
+    return bool(used[0])
+
+
+def _near_orbit(cycle, y, tol) -> bool:
+    """Whether the state ``y`` is within ``tol`` of the orbit ``cycle.states`` (in units of
+    each component's range on it)."""
+    st = np.asarray(cycle.states)
+    if not np.all(np.isfinite(st)):
+        return False
+    ptp = np.ptp(st, axis=0)
+    big = ptp.max() if ptp.max() > 0 else 1.0
+    scale = np.where(ptp > 1e-9 * big, ptp, big)
+    return bool(np.min(np.max(np.abs(st - np.asarray(y)) / scale, axis=1)) <= tol)
 
 
 def _controlled_norm(error):
@@ -1029,6 +1139,7 @@ def find_limit_cycle(
         raise ValueError(
             f"model must be a jaxphase oscillator (AbstractOscillator), got {type(model).__name__}"
         )
+    user_y0 = y0
     y0 = model.default_y0 if y0 is None else device_array(y0, float)
     if y0.shape != (model.n,):
         raise ValueError(
@@ -1045,6 +1156,20 @@ def find_limit_cycle(
         raise ValueError(f"transient_periods must be >= 0, got {transient_periods}")
     if solver is not None and not isinstance(solver, dfx.AbstractSolver):
         raise ValueError(f"solver must be a diffrax solver or None (auto), got {solver!r}")
+    if _depends_on_time(model, y0, args):
+        # A closed orbit of a t-dependent field from t = 0 is not a cycle: XPPAUT's wcstim.ode
+        # (a stimulus for t < 1) and forcpend.ode (forced by cos t) were SUCCESS here.
+        raise ValueError(
+            f"find_limit_cycle: the right-hand side of {type(model).__name__} depends on the "
+            "time t explicitly, so it is not autonomous and has no limit cycle of its own. For a "
+            "periodically forced model write it as a jp.AbstractForcedOscillator and use "
+            "jp.find_periodic_orbit (the periodic response to the forcing); find_limit_cycle "
+            "treats autonomous models only."
+        )
+    # The user asks for the cycle near a state (y0 and period_guess both given): Newton straight
+    # from there as well, which converges to unstable cycles as readily as to stable ones (the
+    # transient runs away from an unstable cycle and finds another attractor or none).
+    near = user_y0 is not None and period_guess is not None
     # None: the model's period_hint, evaluated inside the guess kernel (on the host it would be
     # a few separately compiled eager ops).
     T_hint = None if period_guess is None else device_array(period_guess, float)
@@ -1090,12 +1215,28 @@ def find_limit_cycle(
             if not isinstance(s, type(stiff_solver())):
                 s = stiff_solver()
                 cycle = shoot(s, guess(s))
+    if near and not isinstance(cycle.status, jax.core.Tracer):
+        # Unless the cycle found passes by y0 already: then Newton from y0 finds the same one.
+        far = int(cycle.status) != CycleStatus.SUCCESS or not _near_orbit(cycle, y0, 0.05)
+        if far:
+            g0 = (y0, T_hint, jnp.ones_like(g[2]), jnp.zeros_like(g[3]))
+            direct = shoot(s, g0)
+            ok = (CycleStatus.SUCCESS, CycleStatus.UNSTABLE)
+            if int(direct.status) in ok and _near_orbit(direct, y0, 0.1):
+                cycle = direct
     if throw:
         status = cycle.status
         if not isinstance(status, jax.core.Tracer):
             code = int(status)
             if code != CycleStatus.SUCCESS:
-                raise RuntimeError(CYCLE_MESSAGES[CycleStatus(code)] + f" (model: {model})")
+                extra = ""
+                if code == CycleStatus.UNSTABLE:
+                    mult = np.asarray(cycle.floquet_multipliers)[1:]
+                    extra = (
+                        f" Period {float(cycle.period):.10g}, largest non-trivial multiplier "
+                        f"modulus {np.max(np.abs(mult)):.6g}."
+                    )
+                raise RuntimeError(CYCLE_MESSAGES[CycleStatus(code)] + extra + f" (model: {model})")
         else:
             msgs = [""] + [CYCLE_MESSAGES[CycleStatus(i)] for i in range(1, len(CycleStatus))]
             cycle = eqx.tree_at(

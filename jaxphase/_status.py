@@ -57,6 +57,7 @@ class CycleStatus(StatusEnum):
     UNSTABLE = 3
     MAX_STEPS = 4
     SOLVER_FAILED = 5
+    NOT_PERIODIC = 6
 
 
 CYCLE_MESSAGES = {
@@ -71,7 +72,9 @@ CYCLE_MESSAGES = {
     ),
     CycleStatus.UNSTABLE: (
         "find_limit_cycle: the periodic orbit found is not stable (a non-trivial Floquet "
-        "multiplier has modulus >= 1): asymptotic phase is undefined around it."
+        "multiplier has modulus >= 1, or too close to 1 to tell: semistable): asymptotic phase "
+        "is undefined around it. With "
+        "throw=False the result carries the unstable orbit (period, states, multipliers)."
     ),
     CycleStatus.MAX_STEPS: (
         "find_limit_cycle: the integrator hit max_steps (a stiff cycle for an explicit solver, or "
@@ -81,5 +84,10 @@ CYCLE_MESSAGES = {
     CycleStatus.SOLVER_FAILED: (
         "find_limit_cycle: the integrator failed (non-finite state or step size underflow): the "
         "trajectory may blow up from y0, or the vector field returns NaN there."
+    ),
+    CycleStatus.NOT_PERIODIC: (
+        "find_limit_cycle: the closed orbit found is not a periodic orbit of an autonomous flow: "
+        "it has no Floquet multiplier within 1e-4 of 1 (a closure of a transient, or a "
+        "right-hand side that is not autonomous). Try another y0 or period_guess."
     ),
 }

@@ -109,3 +109,23 @@ def test_ode_file_sweep_matches_closed_form():
     sw = jp.cycle_sweep(model, "OMEGA", omegas, period_guess=4.2, num_points=64)
     assert np.all(np.asarray(sw.status) == jp.CycleStatus.SUCCESS)
     np.testing.assert_allclose(np.asarray(sw.period), 2 * np.pi / (omegas - 0.5), rtol=1e-9)
+
+
+def test_sweep_point_where_the_cycle_is_lost_carries_its_failure():
+    """Through a Hopf bifurcation (a user Hopf normal form, x' = a x - y - x r^2, ...): for
+    a > 0 the cycle r = sqrt(a) of period 2 pi (closed form), for a < 0 none. The lost points
+    carry NO_OSCILLATION and NaN numbers, not the last good point's (issue 25, section 4)."""
+
+    def hopf(t, y, p):
+        x, v = y[0], y[1]
+        r2 = x**2 + v**2
+        return jnp.stack([p["a"] * x - v - x * r2, p["a"] * v + x - v * r2])
+
+    model = jp.ODEOscillator(hopf, {"a": 1.0}, y0=[0.5, 0.0], period_hint=6.0)
+    sw = jp.cycle_sweep(model, "a", [1.0, 0.5, -0.5, -1.0], num_points=64)
+    status = np.asarray(sw.status)
+    assert list(status[:2]) == [jp.CycleStatus.SUCCESS] * 2
+    np.testing.assert_allclose(np.asarray(sw.period[:2]), 2 * np.pi, rtol=1e-9)
+    assert np.all(status[2:] != jp.CycleStatus.SUCCESS)
+    for x in (sw.period, sw.floquet_multipliers, sw.cycles.states, sw.cycles.y0):
+        assert np.all(np.isnan(np.asarray(x)[2:]))

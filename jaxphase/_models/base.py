@@ -101,6 +101,26 @@ class AbstractOscillator(eqx.Module):
         return self.vector_field(t, y, args)
 
 
+def _field_time_scale(fn, y0, params) -> float:
+    """A rough period of ``fn`` near ``y0`` in its own time unit: ``2 pi / |lambda|`` of the
+    slowest eigenvalue of the Jacobian at ``y0`` (eigenvalues are invariant under rescaling
+    each state, and scale with 1 / time unit), capped at 1000 times that of the fastest (a
+    near-zero rate says nothing about the period; 1000 keeps a relaxation cycle within the first
+    guess's window doubling). ``2 pi`` where the Jacobian is zero, not finite or not concrete.
+    A fixed default (2 pi time units) was an absolute time: Hodgkin-Huxley in seconds (period
+    0.0146) ran a transient of 8600 periods and ended MAX_STEPS."""
+    try:
+        jac = np.asarray(jax.jacfwd(lambda y: jnp.asarray(fn(0.0, y, params)))(y0), dtype=float)
+        lam = np.abs(np.linalg.eigvals(jac))
+    except (jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError):
+        return 2 * np.pi
+    lam = lam[np.isfinite(lam)]
+    if lam.size == 0 or lam.max() <= 0:
+        return 2 * np.pi
+    slow = max(lam[lam > 0].min(), 1e-3 * lam.max())
+    return float(2 * np.pi / slow)
+
+
 class ODEOscillator(AbstractOscillator):
     """Wrap a plain function as an oscillator, without subclassing.
 
@@ -109,7 +129,10 @@ class ODEOscillator(AbstractOscillator):
             (converted leaf by leaf to float arrays, so it can be swept and differentiated).
         params: the parameters passed to ``fn``.
         y0: a state in the basin of the stable cycle; its length fixes ``n``.
-        period_hint: a rough period (default 2 pi).
+        period_hint: a rough period (default: from the linearization at ``y0``, ``2 pi /
+            |lambda|`` of its slowest eigenvalue, at most 1000 times that of its fastest; 2 pi
+            where it is zero). It depends on neither the time unit nor the states' units: the
+            same model in ms or in s gets the same hint in its own unit.
         names: state names (default ``x0, x1, ...``).
 
     Example:
@@ -126,7 +149,7 @@ class ODEOscillator(AbstractOscillator):
     hint: Float[Array, ""]
     names: tuple[str, ...] = eqx.field(static=True)
 
-    def __init__(self, fn, params=None, *, y0, period_hint=2 * np.pi, names=None):
+    def __init__(self, fn, params=None, *, y0, period_hint=None, names=None):
         if not callable(fn):
             raise ValueError(f"fn must be callable, got {fn!r}")
         self.fn = fn
@@ -138,6 +161,8 @@ class ODEOscillator(AbstractOscillator):
             )
         check_param("y0", y0, lambda v: True, "finite")
         self.y0 = y0
+        if period_hint is None:
+            period_hint = _field_time_scale(fn, self.y0, self.params)
         check_param("period_hint", period_hint, lambda v: v > 0, "> 0")
         self.hint = param(period_hint)
         names = tuple(names) if names is not None else tuple(f"x{i}" for i in range(y0.shape[0]))
