@@ -75,7 +75,8 @@ TRIVIAL_TOL = 1e-4
 
 
 class LimitCycle(eqx.Module):
-    """A stable limit cycle, sampled on a uniform phase grid.
+    """A stable limit cycle (or, with status UNSTABLE, an unstable one), sampled on a uniform
+    phase grid.
 
     Phase ``theta`` is in radians in [0, 2 pi): ``theta = omega t`` along the cycle, with
     ``theta = 0`` at ``y0`` (the point chosen by the phase condition, by default the maximum of
@@ -105,8 +106,11 @@ class LimitCycle(eqx.Module):
         divergence_integral: ``int_0^T div F dt`` along the cycle, integrated with the samples
             (``= log det monodromy``).
         monodromy: the monodromy matrix ``d phi_T / d y0``.
-        status: a `CycleStatus` code (0 = success).
-        closure_error: ``|phi_T(y0) - y0|`` after shooting.
+        status: a `CycleStatus` code (0 = success). Only SUCCESS and UNSTABLE (a periodic
+            orbit that repels) carry numbers: for every other status all fields but
+            ``closure_error`` are NaN.
+        closure_error: ``max_i |phi_T(y0) - y0|_i / range_i`` after shooting, in units of each
+            component's range on the orbit (at most 1e-6 for SUCCESS).
         normalisation_error: ``max |Z . F - omega| / omega`` of the adjoint solution before the
             pointwise renormalisation; above ``1e-6`` (`PRC_NORM_TOL`) ``prc()`` is NaN.
     """
@@ -277,18 +281,22 @@ def _variational(model, y0, T, ts, args, solver, rtol, atol, max_steps):
 def _flow_error(model, y, T, args, solver, rtol, atol, max_steps):
     """About the global error of ``phi_T(y)`` at ``rtol``: its distance from the same flow at
     ``10 rtol``, which is ~8 times the error at ``rtol`` for Dopri8 or Kvaerno5 (error ~
-    tol^(p/(p+1))), so an over-estimate by that factor. 0 where either integration fails."""
+    tol^(p/(p+1))), so an over-estimate by that factor. 0 where either integration fails.
+    Returns ``(error, code)``, ``code`` the `CycleStatus` of the flow at ``rtol``."""
     # Not differentiated (it only sets the residual's units): no tangents into the solves.
     model, y, T, args = _nograd((model, y, T, args))
     # Both tolerances in one vmapped solve: one solve to trace and compile, not two (each
     # Dopri8 solve is ~0.5 s of XLA compilation in every cold process).
     scale = jnp.array([1.0, 10.0])
-    ends, res = jax.vmap(
-        lambda k: _flow(model, y, T, args, solver, k * rtol, k * atol, max_steps, None)
-    )(scale)
+
+    def flow(k):
+        end, res = _flow(model, y, T, args, solver, k * rtol, k * atol, max_steps, None)
+        return end, _solve_code(res)
+
+    ends, codes = jax.vmap(flow)(scale)
     err = jnp.linalg.norm(ends[0] - ends[1])
-    ok = jnp.all(res == dfx.RESULTS.successful) & jnp.isfinite(err)
-    return jnp.where(ok, err, 0.0)
+    ok = jnp.all(codes == CycleStatus.SUCCESS) & jnp.isfinite(err)
+    return jnp.where(ok, err, 0.0), codes[0]
 
 
 #: The most turns of the cycle every divisor of a converged shooting period is checked for
@@ -756,38 +764,51 @@ def _newton(model, z0, phase_condition, args, solver, rtol, atol, max_steps, new
     # residual is measured in units of that error where it is larger: Newton's iterates are
     # unchanged by the scaling, only its residual test stops asking for the impossible; the
     # test on the steps, which sets the accuracy of (y, T), is untouched.
-    floor = jax.lax.stop_gradient(
-        jnp.maximum(
-            1.0, _flow_error(model, y_g, T_g, args, solver, rtol, atol, max_steps) / newton_tol
-        )
-    )
+    flow_err, guess_flow = _flow_error(model, y_g, T_g, args, solver, rtol, atol, max_steps)
+    floor = jax.lax.stop_gradient(jnp.maximum(1.0, flow_err / newton_tol))
+    # The guess's own period cannot be integrated at rtol (max_steps or a failure): Newton would
+    # repeat that integration in every iteration, and the sampling after it. XPPAUT's
+    # fieldnoy.ode (stiff, period 302.86): Kvaerno5 at rtol = atol = 1e-12 is below its error
+    # floor (1e6 steps, 58 % rejected, for a period that 1e-10 does in 3507), and shooting took
+    # 117 s to say MAX_STEPS. Now one integration says it.
+    doomed = guess_flow != CycleStatus.SUCCESS
 
     model_nd = _nograd(model)
-    sol = optx.root_find(
-        residual,
-        optx.Newton(rtol=newton_tol, atol=newton_tol, linear_solver=lx.LU()),
-        jax.lax.stop_gradient(z0),
-        args=model_nd,
-        has_aux=True,
-        max_steps=40,
-        throw=False,
-    )
-    newton_ok = sol.result == optx.RESULTS.successful
-    newton_code = _solve_code(sol.aux)
+
+    def newton(_):
+        sol = optx.root_find(
+            residual,
+            optx.Newton(rtol=newton_tol, atol=newton_tol, linear_solver=lx.LU()),
+            jax.lax.stop_gradient(z0),
+            args=model_nd,
+            has_aux=True,
+            max_steps=40,
+            throw=False,
+        )
+        return sol.value, sol.result == optx.RESULTS.successful, _solve_code(sol.aux)
+
+    def skip(_):
+        return jax.lax.stop_gradient(z0), jnp.asarray(False), guess_flow
+
+    value, newton_ok, newton_code = jax.lax.cond(doomed, skip, newton, None)
     # Not differentiated: the derivative rule (`_shoot_newton_jvp`) moves (y, T) by the
     # implicit function theorem (`_cycle_from`).
-    z_n = jax.lax.stop_gradient(sol.value)
+    z_n = jax.lax.stop_gradient(value)
     y_n, T_n = z_n[:n], z_n[n]
-    finite = jnp.all(jnp.isfinite(sol.value)) & (T_n > 0)
+    finite = jnp.all(jnp.isfinite(value)) & (T_n > 0)
     # Every later solve starts from finite values (the guess where Newton failed), so that a
-    # failure is a status, never a NaN inside a solver.
+    # failure is a status, never a NaN inside a solver; where the guess's period could not be
+    # integrated, the later solves only run a token interval (their results are not used).
     y_star = jnp.where(finite, y_n, y_g)
     T = jnp.where(finite, T_n, T_g)
+    T = jnp.where(doomed, 1e-6 * T_g, T)
     turns, closure = _turns(model, y_star, T, args, solver, rtol, atol, max_steps)
     T = T / turns
 
     f0 = model.vector_field(0.0, y_star, args)
-    moving = jnp.linalg.norm(f0) > 1e-8 * (1 + jnp.linalg.norm(y_star))
+    # Whether the field moves at y: relative to the orbit's size in `_cycle_from` (the same in
+    # any units); here only that it is not zero.
+    moving = jnp.any(f0 != 0)
 
     return y_star, T, closure, newton_ok & finite, newton_code, moving
 
@@ -809,7 +830,8 @@ def _cycle_from(inputs, found):
     )
     # Stable: every non-trivial multiplier below 1 by more than the multipliers' accuracy (ten
     # times the trivial one's distance from 1, at least 1e-5); a semistable cycle (a double
-    # multiplier 1: r' = -r (r - 1)^2) was SUCCESS with 1 - 1e-10 as the bound.
+    # multiplier 1: r' = -r (r - 1)^2) was SUCCESS with 1 - 1e-10 as the bound: Newton stops
+    # short of the double root there, at r = 1 + 1.7e-7, where the multiplier is 1 - 2.2e-6.
     margin = jnp.maximum(1e-5, 10 * jnp.abs(mults[0] - 1.0))
     stable = jnp.max(jnp.where(jnp.arange(n) == 0, 0.0, jnp.abs(mults))) < 1.0 - margin
 
@@ -822,6 +844,10 @@ def _cycle_from(inputs, found):
         CycleStatus.SUCCESS,
         jnp.where(newton_code != CycleStatus.SUCCESS, newton_code, CycleStatus.NEWTON_FAILED),
     )
+    # Moving: the orbit's largest speed, in ranges of each component per period (>= 2 on any
+    # cycle), not round-off around an equilibrium (where Newton's g(y) = 0 holds at any T).
+    speed = T * jnp.max(jnp.abs(velocities) / _orbit_scales(states))
+    moving = moving & jnp.isfinite(speed) & (speed > 1e-6)
     no_osc = jnp.where(oscillating & moving, CycleStatus.SUCCESS, CycleStatus.NO_OSCILLATION)
     # Every periodic orbit of an autonomous flow has the multiplier 1 (its own direction): a
     # closed orbit without it is not one (a closed piece of a transient of a t-dependent
@@ -1086,6 +1112,15 @@ def find_limit_cycle(
     points, and its Floquet multipliers (eigenvalues of the monodromy matrix) and its
     infinitesimal PRC (adjoint equation) are computed.
 
+    A SUCCESS is a stable periodic orbit at its minimal period: it closes to 1e-6 of each
+    component's range, its trivial Floquet multiplier is within 1e-4 (`TRIVIAL_TOL`) of 1, the
+    others are below 1 by more than their accuracy, and it does not close at ``T / k`` for any
+    ``k >= 2`` (docs/conventions.md). A vector field that reads ``t`` is refused
+    (``ValueError``): it is not autonomous (see `find_periodic_orbit` for forced models). With
+    both ``y0`` and ``period_guess`` given, a cycle through ``y0`` is looked for as well by
+    Newton straight from there: an unstable one is returned with status UNSTABLE and its
+    multipliers (with ``throw=False``; ``throw=True`` raises naming its period).
+
     The period, ``y0`` and the samples are differentiable with respect to the model's parameters
     (implicit function theorem through the Newton solve): ``jax.grad(lambda mu:
     find_limit_cycle(VanDerPol(mu)).period)(1.0)`` works.
@@ -1106,7 +1141,8 @@ def find_limit_cycle(
         newton_tol: Newton's rtol/atol on ``(y, T)``.
         throw: raise on failure (an error naming the cause). With ``throw=False`` inspect
             ``cycle.status`` (a `CycleStatus`: NEWTON_FAILED, NO_OSCILLATION, UNSTABLE,
-            MAX_STEPS, SOLVER_FAILED); the other fields are then not a cycle.
+            MAX_STEPS, SOLVER_FAILED, NOT_PERIODIC); the numbers are then NaN, except for
+            UNSTABLE (the unstable orbit's).
 
     Returns:
         A `LimitCycle`.

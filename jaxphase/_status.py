@@ -79,7 +79,9 @@ CYCLE_MESSAGES = {
     CycleStatus.MAX_STEPS: (
         "find_limit_cycle: the integrator hit max_steps (a stiff cycle for an explicit solver, or "
         "a very long transient). Use solver=None (automatic stiff fallback), a stiff solver such "
-        "as diffrax.Kvaerno5(), or raise max_steps."
+        "as diffrax.Kvaerno5(), or raise max_steps. A stiff model can have an error floor above "
+        "the default rtol = atol = 1e-12 (the stiff solver then rejects most steps): try "
+        "rtol=atol=1e-10."
     ),
     CycleStatus.SOLVER_FAILED: (
         "find_limit_cycle: the integrator failed (non-finite state or step size underflow): the "
