@@ -52,7 +52,7 @@ def _model(a, s):
     return jp.ODEOscillator(field, _P, y0=_Y0 * s, names=("V", "m", "h", "n"))
 
 
-def _verbs(a, s, n_phase):
+def _verbs(a, s, n_phase, with_map=False):
     """Cycle, phases of on-cycle and perturbed states, PRC: in dimensionless form."""
     s = np.asarray(s, dtype=float)
     model = _model(a, s)
@@ -72,6 +72,19 @@ def _verbs(a, s, n_phase):
     out["Z"] = np.asarray(prc.Z) * s
     out["prc_status"] = np.asarray(prc.status)
     out["on"] = on / s
+    if with_map:
+        # A 4 x 4 map in the (V, n) plane through phase zero, in the model's units.
+        mp = jp.isochron_map(
+            model,
+            cycle,
+            (-75.0 * s[0], 20.0 * s[0]),
+            (0.35 * s[3], 0.7 * s[3]),
+            4,
+            axes=(0, 3),
+            base_state=np.asarray(cycle.y0),
+            progress=False,
+        )
+        out["map"] = (np.asarray(mp.phase), np.asarray(mp.status))
     return out
 
 
@@ -88,6 +101,11 @@ def _compare(ref, other):
     # mV/ms state); the same cycle sampled in other units.
     zs = np.max(np.abs(ref["Z"]), axis=0)
     assert np.max(np.abs(other["Z"] - ref["Z"]) / zs) <= 1e-6
+    if "map" in ref and "map" in other:
+        np.testing.assert_array_equal(other["map"][1], ref["map"][1])
+        ok = ref["map"][1] == jp.PhaseStatus.CONVERGED
+        d = np.angle(np.exp(1j * (other["map"][0] - ref["map"][0])))[ok]
+        assert np.max(np.abs(d), initial=0.0) <= 1e-7
 
 
 @pytest.fixture(scope="module")
@@ -103,6 +121,11 @@ def test_si_units_same_as_mv_ms(reference):
     assert abs(reference["period"] - 14.6362) < 1e-3
 
 
+@pytest.fixture(scope="module")
+def reference_with_map():
+    return _verbs(1.0, np.ones(4), 8, with_map=True)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize(
     "a, s",
@@ -112,5 +135,7 @@ def test_si_units_same_as_mv_ms(reference):
         (1e3, [1e-3, 1e3, 1e-3, 1e3]),
     ],
 )
-def test_time_and_state_scalings(reference, a, s):
-    _compare(reference, _verbs(a, s, 8))
+def test_time_and_state_scalings(reference_with_map, a, s):
+    """Cycle, phases, PRC and an isochron map with time scaled by 1e-3 and 1e3 and each state
+    by its own factor in 1e-3..1e3."""
+    _compare(reference_with_map, _verbs(a, s, 8, with_map=True))
