@@ -69,10 +69,15 @@ class Section(AbstractPhaseCondition):
 
 #: Largest ``normalisation_error`` of a cycle whose adjoint samples are served as its PRC.
 PRC_NORM_TOL = 1e-6
+#: Largest ``|m_1 - 1|`` of the trivial Floquet multiplier of a SUCCESS or UNSTABLE cycle (every
+#: periodic orbit of an autonomous flow has ``m_1 = 1`` exactly; the computed one misses by the
+#: monodromy's error, measured below 1e-7 on the test models and XPPAUT's corpus).
+TRIVIAL_TOL = 1e-4
 
 
 class LimitCycle(AbstractCycle):
-    """A stable limit cycle, sampled on a uniform phase grid.
+    """A stable limit cycle (or, with status UNSTABLE, an unstable one), sampled on a uniform
+    phase grid.
 
     Phase ``theta`` is in radians in [0, 2 pi): ``theta = omega t`` along the cycle, with
     ``theta = 0`` at ``y0`` (the point chosen by the phase condition, by default the maximum of
@@ -102,8 +107,11 @@ class LimitCycle(AbstractCycle):
         divergence_integral: ``int_0^T div F dt`` along the cycle, integrated with the samples
             (``= log det monodromy``).
         monodromy: the monodromy matrix ``d phi_T / d y0``.
-        status: a `CycleStatus` code (0 = success).
-        closure_error: ``|phi_T(y0) - y0|`` after shooting.
+        status: a `CycleStatus` code (0 = success). Only SUCCESS and UNSTABLE (a periodic
+            orbit that repels) carry numbers: for every other status all fields but
+            ``closure_error`` are NaN.
+        closure_error: ``max_i |phi_T(y0) - y0|_i / range_i`` after shooting, in units of each
+            component's range on the orbit (at most 1e-6 for SUCCESS).
         normalisation_error: ``max |Z . F - omega| / omega`` of the adjoint solution before the
             pointwise renormalisation; above ``1e-6`` (`PRC_NORM_TOL`) ``prc()`` is NaN.
     """
@@ -275,64 +283,116 @@ def _variational(model, y0, T, ts, args, solver, rtol, atol, max_steps):
 def _flow_error(model, y, T, args, solver, rtol, atol, max_steps):
     """About the global error of ``phi_T(y)`` at ``rtol``: its distance from the same flow at
     ``10 rtol``, which is ~8 times the error at ``rtol`` for Dopri8 or Kvaerno5 (error ~
-    tol^(p/(p+1))), so an over-estimate by that factor. 0 where either integration fails."""
+    tol^(p/(p+1))), so an over-estimate by that factor. 0 where either integration fails.
+    Returns ``(error, code)``, ``code`` the `CycleStatus` of the flow at ``rtol``."""
     # Not differentiated (it only sets the residual's units): no tangents into the solves.
     model, y, T, args = _nograd((model, y, T, args))
     # Both tolerances in one vmapped solve: one solve to trace and compile, not two (each
     # Dopri8 solve is ~0.5 s of XLA compilation in every cold process).
     scale = jnp.array([1.0, 10.0])
-    ends, res = jax.vmap(
-        lambda k: _flow(model, y, T, args, solver, k * rtol, k * atol, max_steps, None)
-    )(scale)
+
+    def flow(k):
+        end, res = _flow(model, y, T, args, solver, k * rtol, k * atol, max_steps, None)
+        return end, _solve_code(res)
+
+    ends, codes = jax.vmap(flow)(scale)
     err = jnp.linalg.norm(ends[0] - ends[1])
-    ok = jnp.all(res == dfx.RESULTS.successful) & jnp.isfinite(err)
-    return jnp.where(ok, err, 0.0)
+    ok = jnp.all(codes == CycleStatus.SUCCESS) & jnp.isfinite(err)
+    return jnp.where(ok, err, 0.0), codes[0]
 
 
-#: The most turns of the cycle a converged shooting period is checked for (`_turns`).
-_MAX_TURNS = 16
+#: The most turns of the cycle every divisor of a converged shooting period is checked for
+#: (`_turns`); beyond it the first return to the start decides (any number of turns).
+_MAX_TURNS = 64
+#: Samples of the orbit over ``[0, T]`` in which `_turns` looks for its first return.
+_RETURN_SAMPLES = 4096
+#: Scaled distance (in units of each component's range on the orbit) within which a closed orbit
+#: returns to its start: shooting closes to ~rtol, a distinct loop of a period-k orbit misses by
+#: far more.
+_CLOSE_TOL = 1e-6
+
+
+def _orbit_scales(ys):
+    """Per-component range of the samples ``ys`` (m, n); a component constant on them is measured
+    in the largest range of the others (as `cycle_scales`), so distances do not depend on the
+    model's units."""
+    ptp = jnp.ptp(ys, axis=0)
+    big = jnp.max(ptp)
+    big = jnp.where(big > 0, big, 1.0)
+    return jnp.where(ptp > 1e-9 * big, ptp, big)
 
 
 def _turns(model, y, T, args, solver, rtol, atol, max_steps):
-    """``(k, closure)``: how many turns of the cycle the closed orbit ``phi_T(y) = y`` makes,
-    the largest ``k <= _MAX_TURNS`` with ``phi_{T/k}(y) = y`` (to ``1e-6`` of the orbit's size,
-    else 1), and the closure ``|phi_{T/k}(y) - y|`` of that orbit.
+    """``(k, closure)``: how many turns of the cycle the closed orbit ``phi_T(y) = y`` makes
+    (``phi_{T/k}(y) = y`` to `_CLOSE_TOL` in units of each component's range on the orbit, else
+    1), and the closure ``max_i |phi_{T/k}(y) - y|_i / range_i`` of that orbit (scaled, so
+    it means the same in any units).
 
     Newton shooting converges as well to ``k T`` as to the period ``T`` when the crossing scan
     paired crossings ``k`` periods apart: Hodgkin-Huxley with ``period_guess=50`` gave
-    ``3 x 14.636`` and Van der Pol at mu = 200 ``2 x 323.9``, both with status SUCCESS. The
-    converged ``y`` is on the cycle, so the flow closes exactly at every ``T/k`` that is a
-    multiple of the period; one integration over ``[0, T]`` checks them all. Shooting closes to
-    ~``rtol`` x the orbit's size, a true ``k``-th turn to the same; a period-``k`` orbit (period
-    doubling) does not close at ``T/k`` at all, so the bound ``1e-6`` separates them widely.
+    ``3 x 14.636``, Van der Pol at mu = 200 ``2 x 323.9``, XPPAUT's ``transient.ode``
+    ``29 x 0.19233``, all with status SUCCESS. The converged ``y`` is on the cycle, so the flow
+    returns to ``y`` exactly at every multiple of the period. Two tests, one integration over
+    ``[0, T]``: (1) every ``k <= _MAX_TURNS`` (the saved states at ``T / k``, dense output);
+    (2) for any ``k``: the first return of the sampled orbit to within 1e-2 of ``y`` (scaled)
+    after leaving it gives ``k = round(T / t_return)``, checked by one more integration to
+    ``T / k``. A period-``k`` orbit (period doubling) does not close at ``T/k`` at all, so the
+    bound separates them widely.
 
     The closure at ``k = 1`` is the end of the same integration: the same steps as Newton's
     residual (saving at ``T/k`` interpolates, it does not move the steps), so it is the residual
     Newton saw. (A variational solve takes other steps, and two discretisations of a relaxation
     cycle differ by the global error, Van der Pol mu = 1000 at rtol 1e-10: 1.4e-5, which says
-    nothing about whether Newton stalled.) At ``k > 1`` it is the dense output's value at
-    ``T/k``, which the turn test above has already bounded.
+    nothing about whether Newton stalled.)
     """
     ks = jnp.arange(_MAX_TURNS, 1, -1)  # T / ks increasing, as SaveAt needs
     model, y, T, args = _nograd((model, y, T, args))
-    sol = solve(
-        model,
-        y,
+    m = _RETURN_SAMPLES
+    dense = jnp.linspace(0.0, T, m)
+    sol = dfx.diffeqsolve(
+        dfx.ODETerm(model.vector_field),
+        solver,
         0.0,
         T,
+        None,
+        y,
         args=args,
-        solver=solver,
-        rtol=rtol,
-        atol=atol,
-        saveat=dfx.SaveAt(ts=T / ks, t1=True),
+        saveat=dfx.SaveAt(
+            subs=[dfx.SubSaveAt(ts=T / ks), dfx.SubSaveAt(ts=dense), dfx.SubSaveAt(t1=True)]
+        ),
+        stepsize_controller=dfx.PIDController(rtol=rtol, atol=atol),
         max_steps=max_steps,
+        throw=False,
     )
-    size = jnp.max(jnp.ptp(jnp.concatenate([sol.ys, y[None]]), axis=0))
-    dist = jnp.linalg.norm(sol.ys - y, axis=1)
+    at_k, samples, end = sol.ys
+    scale = _orbit_scales(jnp.concatenate([samples, y[None]]))
+    dist = lambda z: jnp.max(jnp.abs(z - y) / scale, axis=-1)
     ok = sol.result == dfx.RESULTS.successful
-    closes = ok & (dist[:-1] <= 1e-6 * (1 + size))
-    k = jnp.max(jnp.where(closes, ks, 1))
-    closure = jnp.where(k > 1, dist[jnp.argmax(ks == k)], dist[-1])
+    closes = ok & (dist(at_k) <= _CLOSE_TOL)
+    k_small = jnp.max(jnp.where(closes, ks, 1))
+    # The first return: the first local minimum of the sampled distance below 1e-2 after the
+    # orbit has been farther than 0.1 from y.
+    d = dist(samples)
+    j = jnp.arange(m)
+    left = jnp.cumsum(d > 0.1) > 0
+    minimum = (j > 0) & (j < m - 1) & (d <= jnp.roll(d, 1)) & (d <= jnp.roll(d, -1))
+    cand = left & minimum & (d < 1e-2)
+    first = jnp.argmax(cand)
+    t_ret = dense[first]
+    k_ret = jnp.where(jnp.any(cand) & ok, jnp.round(T / t_ret), 1.0)
+    k_ret = jnp.maximum(k_ret, 1.0)
+    big_k = k_ret > _MAX_TURNS
+    # Only then integrated far (a short step otherwise: the result is not used).
+    t_ret = jnp.where(big_k, T / k_ret, 1e-6 * T)
+    y_ret, res_ret = _flow(model, y, t_ret, args, solver, rtol, atol, max_steps, None)
+    ret_ok = big_k & (res_ret == dfx.RESULTS.successful)
+    ret_ok = ret_ok & (dist(y_ret) <= _CLOSE_TOL)
+    k = jnp.where(ret_ok, k_ret, k_small.astype(T.dtype))
+    closure = jnp.where(
+        ret_ok,
+        dist(y_ret),
+        jnp.where(k_small > 1, dist(at_k)[jnp.argmax(ks == k_small)], dist(end[-1])),
+    )
     return k.astype(T.dtype), jnp.where(ok, closure, jnp.nan)
 
 
@@ -652,18 +712,19 @@ def _integration_failed(code):
 
 
 def _failed_cycle(shapes, z0, code):
-    """A `LimitCycle` of the structure ``shapes`` that is only a status: NaN samples, the
-    guess ``z0 = (y, T)`` as ``y0`` and ``period``."""
-    n = z0.shape[0] - 1
+    """A `LimitCycle` of the structure ``shapes`` that is only a status: every number NaN (a
+    failed result carries nothing that looks like a period or a state of a cycle)."""
+    del z0
     nan = lambda s: jnp.full(
         s.shape, jnp.nan if jnp.issubdtype(s.dtype, jnp.inexact) else 0, s.dtype
     )
     cycle = jax.tree_util.tree_map(nan, shapes)
-    return eqx.tree_at(
-        lambda c: (c.period, c.y0, c.status),
-        cycle,
-        (z0[n], z0[:n], jnp.asarray(code, dtype=shapes.status.dtype)),
-    )
+    return eqx.tree_at(lambda c: c.status, cycle, jnp.asarray(code, dtype=shapes.status.dtype))
+
+
+def _nan_unless(valid, x):
+    """``x`` where ``valid``, NaN (of its dtype) elsewhere."""
+    return jnp.where(valid, x, jnp.asarray(jnp.nan, dtype=x.dtype))
 
 
 def _newton(model, z0, phase_condition, args, solver, rtol, atol, max_steps, newton_tol):
@@ -705,38 +766,51 @@ def _newton(model, z0, phase_condition, args, solver, rtol, atol, max_steps, new
     # residual is measured in units of that error where it is larger: Newton's iterates are
     # unchanged by the scaling, only its residual test stops asking for the impossible; the
     # test on the steps, which sets the accuracy of (y, T), is untouched.
-    floor = jax.lax.stop_gradient(
-        jnp.maximum(
-            1.0, _flow_error(model, y_g, T_g, args, solver, rtol, atol, max_steps) / newton_tol
-        )
-    )
+    flow_err, guess_flow = _flow_error(model, y_g, T_g, args, solver, rtol, atol, max_steps)
+    floor = jax.lax.stop_gradient(jnp.maximum(1.0, flow_err / newton_tol))
+    # The guess's own period cannot be integrated at rtol (max_steps or a failure): Newton would
+    # repeat that integration in every iteration, and the sampling after it. XPPAUT's
+    # fieldnoy.ode (stiff, period 302.86): Kvaerno5 at rtol = atol = 1e-12 is below its error
+    # floor (1e6 steps, 58 % rejected, for a period that 1e-10 does in 3507), and shooting took
+    # 117 s to say MAX_STEPS. Now one integration says it.
+    doomed = guess_flow != CycleStatus.SUCCESS
 
     model_nd = _nograd(model)
-    sol = optx.root_find(
-        residual,
-        optx.Newton(rtol=newton_tol, atol=newton_tol, linear_solver=lx.LU()),
-        jax.lax.stop_gradient(z0),
-        args=model_nd,
-        has_aux=True,
-        max_steps=40,
-        throw=False,
-    )
-    newton_ok = sol.result == optx.RESULTS.successful
-    newton_code = _solve_code(sol.aux)
+
+    def newton(_):
+        sol = optx.root_find(
+            residual,
+            optx.Newton(rtol=newton_tol, atol=newton_tol, linear_solver=lx.LU()),
+            jax.lax.stop_gradient(z0),
+            args=model_nd,
+            has_aux=True,
+            max_steps=40,
+            throw=False,
+        )
+        return sol.value, sol.result == optx.RESULTS.successful, _solve_code(sol.aux)
+
+    def skip(_):
+        return jax.lax.stop_gradient(z0), jnp.asarray(False), guess_flow
+
+    value, newton_ok, newton_code = jax.lax.cond(doomed, skip, newton, None)
     # Not differentiated: the derivative rule (`_shoot_newton_jvp`) moves (y, T) by the
     # implicit function theorem (`_cycle_from`).
-    z_n = jax.lax.stop_gradient(sol.value)
+    z_n = jax.lax.stop_gradient(value)
     y_n, T_n = z_n[:n], z_n[n]
-    finite = jnp.all(jnp.isfinite(sol.value)) & (T_n > 0)
+    finite = jnp.all(jnp.isfinite(value)) & (T_n > 0)
     # Every later solve starts from finite values (the guess where Newton failed), so that a
-    # failure is a status, never a NaN inside a solver.
+    # failure is a status, never a NaN inside a solver; where the guess's period could not be
+    # integrated, the later solves only run a token interval (their results are not used).
     y_star = jnp.where(finite, y_n, y_g)
     T = jnp.where(finite, T_n, T_g)
+    T = jnp.where(doomed, 1e-6 * T_g, T)
     turns, closure = _turns(model, y_star, T, args, solver, rtol, atol, max_steps)
     T = T / turns
 
     f0 = model.vector_field(0.0, y_star, args)
-    moving = jnp.linalg.norm(f0) > 1e-8 * (1 + jnp.linalg.norm(y_star))
+    # Whether the field moves at y: relative to the orbit's size in `_cycle_from` (the same in
+    # any units); here only that it is not zero.
+    moving = jnp.any(f0 != 0)
 
     return y_star, T, closure, newton_ok & finite, newton_code, moving
 
@@ -756,20 +830,43 @@ def _cycle_from(inputs, found):
     mults, logs, resolved = _floquet(
         jnp.where(jnp.isfinite(mon), mon, 0.0), jax.lax.stop_gradient(div_integral), rtol
     )
-    stable = jnp.max(jnp.where(jnp.arange(n) == 0, 0.0, jnp.abs(mults))) < 1.0 - 1e-10
+    # Stable: every non-trivial multiplier below 1 by more than the multipliers' accuracy (ten
+    # times the trivial one's distance from 1, at least 1e-5); a semistable cycle (a double
+    # multiplier 1: r' = -r (r - 1)^2) was SUCCESS with 1 - 1e-10 as the bound: Newton stops
+    # short of the double root there, at r = 1 + 1.7e-7, where the multiplier is 1 - 2.2e-6.
+    margin = jnp.maximum(1e-5, 10 * jnp.abs(mults[0] - 1.0))
+    stable = jnp.max(jnp.where(jnp.arange(n) == 0, 0.0, jnp.abs(mults))) < 1.0 - margin
 
     # A converged Newton iterate must also close the orbit: a tiny step can stall far from a
-    # periodic orbit. The bound is loose (shooting closes to ~rtol x the orbit's size).
-    size = jnp.max(jnp.ptp(states, axis=0))
-    closed = jnp.isfinite(closure) & (closure <= 1e-6 * (1 + size))
+    # periodic orbit. The closure is scaled per component (`_turns`), so the bound means the
+    # same in any units (shooting closes to ~rtol of the orbit's range).
+    closed = jnp.isfinite(closure) & (closure <= _CLOSE_TOL)
     newton_fail = jnp.where(
         converged & closed & jnp.all(jnp.isfinite(monodromy)),
         CycleStatus.SUCCESS,
         jnp.where(newton_code != CycleStatus.SUCCESS, newton_code, CycleStatus.NEWTON_FAILED),
     )
+    # Moving: the orbit's largest speed, in ranges of each component per period (>= 2 on any
+    # cycle), not round-off around an equilibrium (where Newton's g(y) = 0 holds at any T).
+    speed = T * jnp.max(jnp.abs(velocities) / _orbit_scales(states))
+    moving = moving & jnp.isfinite(speed) & (speed > 1e-6)
     no_osc = jnp.where(oscillating & moving, CycleStatus.SUCCESS, CycleStatus.NO_OSCILLATION)
+    # Every periodic orbit of an autonomous flow has the multiplier 1 (its own direction): a
+    # closed orbit without it is not one (a closed piece of a transient of a t-dependent
+    # field: XPPAUT's wcstim.ode closed at 6.92 with multipliers 0.116 and 0.022).
+    periodic = jnp.isfinite(mults[0]) & (jnp.abs(mults[0] - 1.0) <= TRIVIAL_TOL)
+    not_cycle = jnp.where(periodic, CycleStatus.SUCCESS, CycleStatus.NOT_PERIODIC)
     unstable = jnp.where(stable, CycleStatus.SUCCESS, CycleStatus.UNSTABLE)
-    status = _first_failure(jnp.asarray(guess_code), no_osc, newton_fail, sample_code, unstable)
+    status = _first_failure(
+        jnp.asarray(guess_code), no_osc, newton_fail, sample_code, not_cycle, unstable
+    )
+    # A failed result carries no number that looks like a cycle's (NaN); an UNSTABLE one is a
+    # periodic orbit and keeps its values. The closure is a diagnostic and is kept.
+    valid = (status == CycleStatus.SUCCESS) | (status == CycleStatus.UNSTABLE)
+    T, y_star, states, velocities, Z, mults, monodromy, norm_err, logs, div_integral = (
+        _nan_unless(valid, x)
+        for x in (T, y_star, states, velocities, Z, mults, monodromy, norm_err, logs, div_integral)
+    )
     return LimitCycle(
         period=T,
         y0=y_star,
@@ -813,6 +910,45 @@ def _shoot_newton_impl(
 
 def _is_none(x):
     return x is None
+
+
+def _depends_on_time(model, y, args) -> bool:
+    """Whether ``model.vector_field(t, y, args)`` uses ``t``: its jaxpr in ``t`` (abstract
+    inputs: nothing is evaluated, under an outer trace too) after dead-code elimination still
+    reads ``t``, or tracing fails on an abstract ``t`` (Python control flow on ``t``). A model
+    written with ``t`` but not depending on it (``0 * t``) counts as depending on it."""
+    from jax._src.interpreters import partial_eval as pe
+
+    dyn, static = eqx.partition((model, args), eqx.is_array)
+    spec = lambda x: jax.ShapeDtypeStruct(jnp.shape(x), jnp.result_type(x))
+
+    def field(t, yy, dyn):
+        m, a = eqx.combine(dyn, static)
+        return m.vector_field(t, yy, a)
+
+    try:
+        closed = jax.make_jaxpr(field)(
+            jax.ShapeDtypeStruct((), jnp.result_type(float)),
+            spec(y),
+            jax.tree_util.tree_map(spec, dyn),
+        )
+    except jax.errors.ConcretizationTypeError:
+        return True
+    jaxpr = closed.jaxpr
+    _, used = pe.dce_jaxpr(jaxpr, [True] * len(jaxpr.outvars))
+    return bool(used[0])
+
+
+def _near_orbit(cycle, y, tol) -> bool:
+    """Whether the state ``y`` is within ``tol`` of the orbit ``cycle.states`` (in units of
+    each component's range on it)."""
+    st = np.asarray(cycle.states)
+    if not np.all(np.isfinite(st)):
+        return False
+    ptp = np.ptp(st, axis=0)
+    big = ptp.max() if ptp.max() > 0 else 1.0
+    scale = np.where(ptp > 1e-9 * big, ptp, big)
+    return bool(np.min(np.max(np.abs(st - np.asarray(y)) / scale, axis=1)) <= tol)
 
 
 def _controlled_norm(error):
@@ -978,6 +1114,15 @@ def find_limit_cycle(
     points, and its Floquet multipliers (eigenvalues of the monodromy matrix) and its
     infinitesimal PRC (adjoint equation) are computed.
 
+    A SUCCESS is a stable periodic orbit at its minimal period: it closes to 1e-6 of each
+    component's range, its trivial Floquet multiplier is within 1e-4 (`TRIVIAL_TOL`) of 1, the
+    others are below 1 by more than their accuracy, and it does not close at ``T / k`` for any
+    ``k >= 2`` (docs/conventions.md). A vector field that reads ``t`` is refused
+    (``ValueError``): it is not autonomous (see `find_periodic_orbit` for forced models). With
+    both ``y0`` and ``period_guess`` given, a cycle through ``y0`` is looked for as well by
+    Newton straight from there: an unstable one is returned with status UNSTABLE and its
+    multipliers (with ``throw=False``; ``throw=True`` raises naming its period).
+
     The period, ``y0`` and the samples are differentiable with respect to the model's parameters
     (implicit function theorem through the Newton solve): ``jax.grad(lambda mu:
     find_limit_cycle(VanDerPol(mu)).period)(1.0)`` works.
@@ -998,7 +1143,8 @@ def find_limit_cycle(
         newton_tol: Newton's rtol/atol on ``(y, T)``.
         throw: raise on failure (an error naming the cause). With ``throw=False`` inspect
             ``cycle.status`` (a `CycleStatus`: NEWTON_FAILED, NO_OSCILLATION, UNSTABLE,
-            MAX_STEPS, SOLVER_FAILED); the other fields are then not a cycle.
+            MAX_STEPS, SOLVER_FAILED, NOT_PERIODIC); the numbers are then NaN, except for
+            UNSTABLE (the unstable orbit's).
 
     Returns:
         A `LimitCycle`.
@@ -1030,6 +1176,7 @@ def find_limit_cycle(
     )
     if own is not NotImplemented:
         return own
+    user_y0 = y0
     y0 = model.default_y0 if y0 is None else device_array(y0, float)
     if y0.shape != (model.n,):
         raise ValueError(
@@ -1046,6 +1193,20 @@ def find_limit_cycle(
         raise ValueError(f"transient_periods must be >= 0, got {transient_periods}")
     if solver is not None and not isinstance(solver, dfx.AbstractSolver):
         raise ValueError(f"solver must be a diffrax solver or None (auto), got {solver!r}")
+    if _depends_on_time(model, y0, args):
+        # A closed orbit of a t-dependent field from t = 0 is not a cycle: XPPAUT's wcstim.ode
+        # (a stimulus for t < 1) and forcpend.ode (forced by cos t) were SUCCESS here.
+        raise ValueError(
+            f"find_limit_cycle: the right-hand side of {type(model).__name__} depends on the "
+            "time t explicitly, so it is not autonomous and has no limit cycle of its own. For a "
+            "periodically forced model write it as a jp.AbstractForcedOscillator and use "
+            "jp.find_periodic_orbit (the periodic response to the forcing); find_limit_cycle "
+            "treats autonomous models only."
+        )
+    # The user asks for the cycle near a state (y0 and period_guess both given): Newton straight
+    # from there as well, which converges to unstable cycles as readily as to stable ones (the
+    # transient runs away from an unstable cycle and finds another attractor or none).
+    near = user_y0 is not None and period_guess is not None
     # None: the model's period_hint, evaluated inside the guess kernel (on the host it would be
     # a few separately compiled eager ops).
     T_hint = None if period_guess is None else device_array(period_guess, float)
@@ -1091,12 +1252,28 @@ def find_limit_cycle(
             if not isinstance(s, type(stiff_solver())):
                 s = stiff_solver()
                 cycle = shoot(s, guess(s))
+    if near and not isinstance(cycle.status, jax.core.Tracer):
+        # Unless the cycle found passes by y0 already: then Newton from y0 finds the same one.
+        far = int(cycle.status) != CycleStatus.SUCCESS or not _near_orbit(cycle, y0, 0.05)
+        if far:
+            g0 = (y0, T_hint, jnp.ones_like(g[2]), jnp.zeros_like(g[3]))
+            direct = shoot(s, g0)
+            ok = (CycleStatus.SUCCESS, CycleStatus.UNSTABLE)
+            if int(direct.status) in ok and _near_orbit(direct, y0, 0.1):
+                cycle = direct
     if throw:
         status = cycle.status
         if not isinstance(status, jax.core.Tracer):
             code = int(status)
             if code != CycleStatus.SUCCESS:
-                raise RuntimeError(CYCLE_MESSAGES[CycleStatus(code)] + f" (model: {model})")
+                extra = ""
+                if code == CycleStatus.UNSTABLE:
+                    mult = np.asarray(cycle.floquet_multipliers)[1:]
+                    extra = (
+                        f" Period {float(cycle.period):.10g}, largest non-trivial multiplier "
+                        f"modulus {np.max(np.abs(mult)):.6g}."
+                    )
+                raise RuntimeError(CYCLE_MESSAGES[CycleStatus(code)] + extra + f" (model: {model})")
         else:
             msgs = [""] + [CYCLE_MESSAGES[CycleStatus(i)] for i in range(1, len(CycleStatus))]
             cycle = eqx.tree_at(
