@@ -145,7 +145,7 @@ def _scipy_transient_period():
     from scipy.integrate import solve_ivp
 
     f = lambda t, y: np.asarray(_transient(t, jnp.asarray(y), None))
-    y = solve_ivp(f, (0, 20), [8.0, 2.0, 1.0], method="DOP853", rtol=1e-11, atol=1e-11).y[:, -1]
+    y = solve_ivp(f, (0, 200), [8.0, 2.0, 1.0], method="DOP853", rtol=1e-11, atol=1e-11).y[:, -1]
     ev = lambda t, y: f(t, y)[0]
     ev.direction = -1  # maxima of x
     s = solve_ivp(f, (0, 3), y, method="DOP853", rtol=1e-12, atol=1e-12, events=ev)
