@@ -131,9 +131,25 @@ def test_time_dependent_field_is_refused():
     for field in (forced, stim):
         with pytest.raises(ValueError, match="depends on the time t.*find_periodic_orbit"):
             jp.find_limit_cycle(jp.ODEOscillator(field, None, y0=[0.5, 0.0]))
-    # 0 * t still reads t: refused as well (documented); no t at all is autonomous.
+    # No t at all is autonomous.
     autonomous = lambda t, y, p: jnp.stack([y[1], -y[0] + y[1] * (1 - y[0] ** 2)])
-    assert jp.find_limit_cycle(jp.ODEOscillator(autonomous, None, y0=[2.0, 0.0])).status == 0
+    ref = jp.find_limit_cycle(jp.ODEOscillator(autonomous, None, y0=[2.0, 0.0]))
+    assert ref.status == 0
+
+    # A stimulus switched off by its parameters (XPPAUT's hhred.ode: a pulse of amplitude IP on
+    # [PON, POFF], IP = 0) reads t but does not depend on it at these values: autonomous, the
+    # same cycle; switched on (IP = 1 on [0, 5]), refused.
+    def pulsed(t, y, p):
+        pulse = p["ip"] * jnp.heaviside(p["poff"] - t, 0.0) * jnp.heaviside(t - p["pon"], 0.0)
+        return jnp.stack([y[1], -y[0] + y[1] * (1 - y[0] ** 2) + pulse])
+
+    off = {"ip": 0.0, "pon": 0.0, "poff": 0.0}
+    cyc = jp.find_limit_cycle(jp.ODEOscillator(pulsed, off, y0=[2.0, 0.0]))
+    assert cyc.status == 0
+    assert abs(float(cyc.period) - float(ref.period)) <= 1e-9 * float(ref.period)
+    on = {"ip": 1.0, "pon": 0.0, "poff": 5.0}
+    with pytest.raises(ValueError, match="depends on the time t"):
+        jp.find_limit_cycle(jp.ODEOscillator(pulsed, on, y0=[2.0, 0.0]))
 
 
 def _transient(t, y, p):  # XPPAUT's transient.ode
