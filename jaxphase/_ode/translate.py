@@ -21,7 +21,20 @@ import jax.scipy.special as jss
 import numpy as np
 from jax import lax
 
-from .expr import Binary, Call, If, Name, Num, Unary, calls_in, names_in, postorder, to_text, walk
+from .expr import (
+    Binary,
+    Call,
+    If,
+    Name,
+    Num,
+    Unary,
+    calls_in,
+    children,
+    names_in,
+    postorder,
+    to_text,
+    walk,
+)
 
 
 def _mod(a, b):
@@ -343,7 +356,7 @@ def _check_constants(spec, tree, line, what, local):
             elif isinstance(node, Call) and node.name not in BUILTINS:
                 v = None
             else:
-                ops = [value[id(c)] for c in _kids(node)]
+                ops = [value[id(c)] for c in children(node)]
                 if any(o is None for o in ops):
                     v = None
                 else:
@@ -357,18 +370,6 @@ def _check_constants(spec, tree, line, what, local):
                     "number in place of a division by zero)",
                     "constant",
                 )
-
-
-def _kids(node):
-    if isinstance(node, Binary):
-        return (node.left, node.right)
-    if isinstance(node, Unary):
-        return (node.operand,)
-    if isinstance(node, Call):
-        return node.args
-    if isinstance(node, If):
-        return (node.cond, node.then, node.other)
-    return ()
 
 
 def _topological(spec):
