@@ -142,9 +142,12 @@ def _field_time_scale(fn, y0, params) -> float:
     0.0146) ran a transient of 8600 periods and ended MAX_STEPS."""
     try:
         jac = np.asarray(jax.jacfwd(lambda y: jnp.asarray(fn(0.0, y, params)))(y0), dtype=float)
-        lam = np.abs(np.linalg.eigvals(jac))
     except (jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError):
         return 2 * np.pi
+    n = int(np.size(y0))
+    if jac.shape != (n, n):  # a field of the wrong shape: ODEOscillator's check names it
+        return 2 * np.pi
+    lam = np.abs(np.linalg.eigvals(jac))
     lam = lam[np.isfinite(lam)]
     if lam.size == 0 or lam.max() <= 0:
         return 2 * np.pi

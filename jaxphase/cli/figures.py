@@ -37,9 +37,16 @@ def add_parser(sub):
 
 
 def _only(args) -> list[str] | None:
+    import sys
+
     from . import CLIError
     from ._spec import FIGURES, closest
 
+    # Before JAX (the pre-check) the names come from the CLI's table; in a process that has the
+    # gallery loaded already, from the gallery itself (the table's source: tests/test_cli_args).
+    gallery = sys.modules.get("jaxphase._gallery")
+    if gallery is not None:
+        FIGURES = tuple(gallery.FIGURES)
     if args.only is None:
         return None
     only = [s.strip() for s in args.only.split(",") if s.strip()]
