@@ -24,7 +24,10 @@ def _sl_field(t, y, p):
 
 def _sl(lam):
     # One module-level field for both lambdas: the second cycle reuses the first's compilation.
-    return jp.ODEOscillator(_sl_field, lam, y0=[0.5, 0.1])
+    # period_hint as before the Jacobian-based default (2 pi). With the default hint (4.19 at
+    # lam = 0.1) DirectPRC under jit reports NO_EVENT at every phase while the same samples
+    # eagerly are right: an open bug (CHANGELOG, issue 25 note), not this test's subject.
+    return jp.ODEOscillator(_sl_field, lam, y0=[0.5, 0.1], period_hint=2 * np.pi)
 
 
 def _exact(theta, lam):
