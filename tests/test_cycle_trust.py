@@ -78,6 +78,7 @@ def test_repelling_cycle_of_the_two_cycle_model(four):
     assert abs(log_m + 2 * float(stable.period)) <= 1e-6 * 2 * float(stable.period)
 
 
+@pytest.mark.slow  # (default-suite time: run with -m slow)
 def test_unstable_cycle_of_a_subcritical_hopf():
     """Inside the unstable cycle trajectories decay to the origin: the transient finds no
     oscillation, Newton from the user's point finds the unstable cycle (f'(r_u) = 2 a (1 - 2 a)
@@ -106,6 +107,7 @@ def test_semistable_cycle_ends_with_a_status():
     assert int(cycle.status) != jp.CycleStatus.SUCCESS
 
 
+@pytest.mark.slow  # (default-suite time: run with -m slow)
 def test_failed_results_carry_no_numbers():
     """A linear centre (XPPAUT's linc.ode: every orbit periodic, none isolated) and a damped
     oscillator: non-success statuses, and period, states and multipliers NaN."""
@@ -119,6 +121,7 @@ def test_failed_results_carry_no_numbers():
             assert np.all(np.isnan(np.asarray(x)))
 
 
+@pytest.mark.slow  # (default-suite time: run with -m slow)
 def test_time_dependent_field_is_refused():
     """A right-hand side that reads t is not autonomous: ValueError naming t and the forced
     path, for a traced use (cos t) and for Python control flow on t (a stimulus for t < 1)."""

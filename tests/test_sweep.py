@@ -111,6 +111,7 @@ def test_ode_file_sweep_matches_closed_form():
     np.testing.assert_allclose(np.asarray(sw.period), 2 * np.pi / (omegas - 0.5), rtol=1e-9)
 
 
+@pytest.mark.slow  # (default-suite time: run with -m slow)
 def test_sweep_point_where_the_cycle_is_lost_carries_its_failure():
     """Through a Hopf bifurcation (a user Hopf normal form, x' = a x - y - x r^2, ...): for
     a > 0 the cycle r = sqrt(a) of period 2 pi (closed form), for a < 0 none. The lost points

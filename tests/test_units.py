@@ -113,6 +113,7 @@ def reference():
     return _verbs(1.0, np.ones(4), 8)
 
 
+@pytest.mark.slow  # (default-suite time: run with -m slow)
 def test_si_units_same_as_mv_ms(reference):
     """t in s, V in V (period 0.0146 s): before, the user model had the absolute default hint
     2 pi s (8600 periods of transient) and ended MAX_STEPS."""
