@@ -186,6 +186,8 @@ def _example(name):
     xpplab = pytest.importorskip("xpplab")
     path = os.path.join(os.path.dirname(xpplab.__file__), "examples", name)
     if not os.path.exists(path):
+        # Reason: XPPAUT's example files come from the optional GPL xpplab; an older release
+        # may lack one, and jaxphase itself must not ship them.
         pytest.skip(f"{name} not shipped with this xpplab")
     return path
 

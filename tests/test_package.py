@@ -18,6 +18,7 @@ except ModuleNotFoundError:  # Python 3.10
 
 def _project() -> dict:
     if tomllib is None:
+        # Reason: reading pyproject needs tomllib (stdlib from 3.11); CI runs 3.11, so it runs.
         pytest.skip("tomllib needs Python >= 3.11")
     with open(ROOT / "pyproject.toml", "rb") as f:
         return tomllib.load(f)["project"]
@@ -47,7 +48,10 @@ def test_license_file_matches_pyproject():
 def test_typing_marker_shipped():
     assert (ROOT / "jaxphase" / "py.typed").is_file()
     with open(ROOT / "pyproject.toml", "rb") as f:
-        cfg = tomllib.load(f) if tomllib else pytest.skip("tomllib needs Python >= 3.11")
+        if tomllib is None:
+            # Reason: as in _project (tomllib is stdlib from 3.11; CI runs 3.11).
+            pytest.skip("tomllib needs Python >= 3.11")
+        cfg = tomllib.load(f)
     assert "py.typed" in cfg["tool"]["setuptools"]["package-data"]["jaxphase"]
 
 
