@@ -32,6 +32,11 @@ def _rss_mib() -> float:
 
 _RSS: list[tuple[str, float, float]] = []
 
+# A worker's resident memory above which the compiled programs are released after a module
+# (MiB; ``JAXPHASE_TEST_RELEASE_MIB`` overrides, 0 releases after every module). The issue's
+# budget is 2 GB per worker, and one module adds at most about 0.6 GB.
+_RELEASE_ABOVE_MIB = float(os.environ.get("JAXPHASE_TEST_RELEASE_MIB", "1100"))
+
 
 def _trim_heap() -> None:
     """Hand freed heap pages back to the OS (glibc keeps them otherwise, so a worker's resident
@@ -46,7 +51,7 @@ def _trim_heap() -> None:
 
 @pytest.fixture(autouse=True, scope="module")
 def _release_compiled_programs(request):
-    """After each test module, drop the compiled programs it left in this worker.
+    """After a test module, drop the compiled programs left in this worker, once it has grown.
 
     A worker kept every XLA executable that any earlier module compiled (jit caches are
     per process and never evicted): about 5 GB by the end of the suite. The next module that
@@ -59,6 +64,12 @@ def _release_compiled_programs(request):
     if os.environ.get("JAXPHASE_TEST_KEEP_CACHES") == "1":
         return
     before = _rss_mib()
+    # Only when the worker has grown: most modules reuse the kernels of the ones before (the
+    # cycle of Van der Pol, the phase kernel), which would be traced again after a release.
+    # Under the threshold a worker keeps them.
+    if before < _RELEASE_ABOVE_MIB:
+        _RSS.append((request.node.nodeid, before, before))
+        return
     jax.clear_caches()
     from jaxphase import _aot, _gallery
 
