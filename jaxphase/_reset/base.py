@@ -1,0 +1,189 @@
+"""The reset model kind: a smooth flow, an event surface and a reset map."""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+from jaxtyping import Array, Float
+
+from .._cycle import MaximumOf
+from .._models.base import AbstractOscillator
+from .cycle import ResetCycle, reset_cycle
+from .phase import reset_phase
+from .prc import reset_phase_response
+
+
+class AbstractResetOscillator(AbstractOscillator):
+    """A model with resets (an integrate-and-fire neuron, an XPPAUT ``global`` event).
+
+    Between events the state follows the smooth, autonomous ``vector_field(t, y, args)``. When
+    ``event_direction * event(y)`` crosses zero upwards (``event_direction = +1``: ``g`` goes
+    from negative to positive; ``-1``: from positive to negative), the state jumps to
+    ``reset(y)``. The event time is located by Newton's method on the solver's dense output
+    (diffrax events), to the integration tolerance.
+
+    Subclasses define ``vector_field``, ``event(y) -> scalar``, ``reset(y) -> y`` (same shape),
+    ``state_names``, and optionally ``event_direction`` (a class variable, default +1),
+    ``default_y0`` and ``period_hint``. Any state dimension ``n >= 1`` works (a 1-D flow with a
+    reset oscillates).
+
+    The verbs treat the kind through its kernels (docs/resets.md):
+
+    - `jaxphase.find_limit_cycle` -> `ResetCycle`, **phase zero just after the reset** (the
+      post-reset state ``y+``), one reset per period;
+    - `jaxphase.asymptotic_phase` -> `AsymptoticPhase`, from the times of a trajectory's resets;
+    - `jaxphase.phase_response` -> `PRC`, the adjoint with the reset's saltation matrix
+      (``Z . F = omega``, rad per unit state; ``Z`` jumps at the reset);
+    - `jaxphase.isochron_map` (2-D and higher, on a plane of two states): the grid of phases.
+
+    Example:
+        >>> class LIF(jp.AbstractResetOscillator):
+        ...     I: jnp.ndarray = eqx.field(converter=jp.param, default=1.5)
+        ...     state_names = ("v",)
+        ...     def vector_field(self, t, y, args):
+        ...         return -y + self.I
+        ...     def event(self, y):
+        ...         return y[0] - 1.0           # fires when v crosses 1 upwards
+        ...     def reset(self, y):
+        ...         return jnp.zeros_like(y)    # v -> 0
+        >>> cycle = jp.find_limit_cycle(LIF())  # period ln(I / (I - 1)) = ln 3
+    """
+
+    #: +1: the event fires when ``event(y)`` crosses zero from below; -1: from above.
+    event_direction: ClassVar[int] = 1
+    kind: ClassVar[str] = "reset"
+
+    def event(self, y: Float[Array, " n"]) -> Float[Array, ""]:
+        """The event function ``g(y)``; the reset happens where it crosses zero."""
+        raise NotImplementedError
+
+    def reset(self, y: Float[Array, " n"]) -> Float[Array, " n"]:
+        """The reset map ``R``: the state just after the event, from the state just before."""
+        raise NotImplementedError
+
+    # -- the kind's kernels (called by the verbs; see AbstractOscillator) ----------------------
+
+    def _find_limit_cycle(
+        self,
+        *,
+        y0,
+        period_guess,
+        phase_condition,
+        args,
+        solver,
+        rtol,
+        atol,
+        num_points,
+        max_steps,
+        transient_periods,
+        newton_tol,
+        throw,
+    ):
+        _check_direction(self)
+        if phase_condition != MaximumOf(0):
+            raise ValueError(
+                f"phase_condition does not apply to {type(self).__name__} (a reset model): "
+                "phase zero is the state just after the reset (use cycle.state(theta) and "
+                "shift phases by hand to put it elsewhere)"
+            )
+        _no_args_solver(self, args, solver, "segments are integrated with Dopri8")
+        del transient_periods  # the reset-to-reset map is iterated instead (cycle.py)
+        return reset_cycle(
+            self,
+            y0=y0,
+            period_guess=period_guess,
+            rtol=rtol,
+            atol=atol,
+            num_points=num_points,
+            max_steps=max_steps,
+            newton_tol=newton_tol,
+            throw=throw,
+        )
+
+    def _asymptotic_phase(
+        self,
+        cycle,
+        y0s,
+        *,
+        args,
+        solver,
+        rtol,
+        atol,
+        phase_tol,
+        max_periods,
+        escape_radius,
+        max_steps,
+        devices,
+    ):
+        _check_direction(self)
+        _no_args_solver(self, args, solver, "segments are integrated with Dopri8")
+        if escape_radius is not None:
+            raise ValueError(
+                f"escape_radius does not apply to {type(self).__name__} (a reset model): a "
+                "trajectory that does not reach the event within max_periods is MAX_TIME"
+            )
+        if devices is not None:
+            raise ValueError(f"devices= is not supported for {type(self).__name__} yet")
+        return reset_phase(
+            self,
+            _reset_cycle(self, cycle),
+            y0s,
+            rtol=rtol,
+            atol=atol,
+            phase_tol=phase_tol,
+            max_periods=max_periods,
+            max_steps=max_steps,
+        )
+
+    def _isochron_map(self, cycle, xlim, ylim, shape, *, gradient, **options):
+        if gradient:
+            raise ValueError(
+                f"isochron_map of {type(self).__name__} (a reset model): gradient=True is not "
+                "supported (the phase is not differentiated through resets)"
+            )
+        # The grid of asymptotic_phase calls, which come back to _asymptotic_phase.
+        return NotImplemented
+
+    def _phase_response(self, cycle, *, method, num_points, args, devices):
+        _no_args_solver(self, args, None, "")
+        if devices is not None:
+            raise ValueError(f"devices= is not supported for {type(self).__name__}")
+        if method is not None and type(method).__name__ != "AdjointPRC":
+            raise ValueError(
+                f"phase_response of {type(self).__name__} (a reset model): only the adjoint "
+                f"(method=None or AdjointPRC()) is supported, got {type(method).__name__}: the "
+                "other methods assume a smooth cycle (use jp.finite_phase_response-style kicks "
+                "with jp.asymptotic_phase for a direct check, docs/resets.md)"
+            )
+        return reset_phase_response(self, _reset_cycle(self, cycle), num_points)
+
+
+def _check_direction(model):
+    if model.event_direction not in (1, -1):
+        raise ValueError(
+            f"{type(model).__name__}.event_direction must be +1 or -1, got "
+            f"{model.event_direction!r}"
+        )
+
+
+def _no_args_solver(model, args, solver, why):
+    if args is not None:
+        raise ValueError(
+            f"args does not apply to {type(model).__name__} (the model's fields are its "
+            "parameters)"
+        )
+    if solver is not None:
+        raise ValueError(f"solver does not apply to {type(model).__name__}: {why}")
+
+
+def _reset_cycle(model, cycle):
+    if not isinstance(cycle, ResetCycle):
+        raise ValueError(
+            f"{type(model).__name__} needs its reset cycle (jp.find_limit_cycle(model) with "
+            f"the same model), got {type(cycle).__name__}"
+        )
+    if int(cycle.status) != 0:
+        raise ValueError(
+            f"cycle.status is {cycle.status_name} (not SUCCESS): no stable cycle to phase against"
+        )
+    return cycle

@@ -1,0 +1,394 @@
+"""The limit cycle of a reset model: the fixed point of the reset-to-reset map.
+
+Phase zero is the state just after the reset, ``y0 = y+``. The cycle is the smooth segment
+from ``y+`` to the next event ``g(y-) = 0`` (crossed in the model's ``event_direction``), of
+duration ``T``, closed by the reset ``R(y-) = y+``. One reset per period.
+
+``y+`` is the fixed point of the reset-to-reset (Poincare) map ``P(y) = R(phi_tau(y)(y))``,
+``tau(y)`` the time to the event: a few iterations of ``P`` from the first guess, then Newton's
+method with ``DP = DR (I - f- grad_g^T / (grad_g . f-)) Phi`` (``Phi`` the flow's Jacobian
+from the variational equation integrated beside the segment, the bracket the event time's
+dependence on the start). For a reset to a fixed value (a leaky integrate-and-fire neuron)
+``P`` is constant and the first iteration is exact.
+
+The monodromy is ``M = S Phi`` with ``S`` the reset's saltation matrix (saltation.py): it maps
+``f+`` to itself (the trivial multiplier 1) and shares its other eigenvalues with ``DP``. The
+infinitesimal PRC is the adjoint ``dZ/dt = -J^T Z`` integrated backward along the segment from
+``Z(T-) = S^T Z(0+)``, with ``Z(0+)`` the left eigenvector of ``M`` for the multiplier 1,
+normalised to ``Z . f = omega`` (conserved along the segment: its drift is the
+``normalisation_error``). ``Z`` jumps at the reset: ``Z(0+) != Z(T-)`` in general.
+
+The search runs on the host (a Newton loop around one compiled segment kernel): a reset cycle
+is not differentiable with respect to parameters, and not for ``jax.jit`` of the whole call.
+"""
+
+from __future__ import annotations
+
+import diffrax as dfx
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, ArrayLike, Float, Int
+
+from .._results import AbstractCycle
+from .._status import CYCLE_MESSAGES, CycleStatus
+from .saltation import reset_saltation_matrix
+from .segment import event_value, segment
+
+_TWO_PI = 2 * np.pi
+#: The trivial multiplier must be within this of 1 (as `find_limit_cycle`'s TRIVIAL_TOL).
+TRIVIAL_TOL = 1e-4
+#: Non-trivial multipliers must be below ``1 - STABILITY_MARGIN`` in modulus for SUCCESS.
+STABILITY_MARGIN = 1e-6
+#: ``max |Z . f - omega| / omega`` allowed for SUCCESS (the core's PRC_NORM_TOL).
+NORM_TOL = 1e-6
+#: The closure ``|R(y(T)) - y+|`` allowed for SUCCESS, per component scale.
+CLOSURE_TOL = 1e-6
+#: Steps of the sampling solves (one period; an integrate-and-fire period takes ~10^2).
+_SAMPLE_STEPS = 16_384
+_FIXED_POINT_ITERATIONS = 3
+_NEWTON_ITERATIONS = 30
+
+
+class ResetCycle(AbstractCycle):
+    """The limit cycle of a reset model (`AbstractResetOscillator`), from `find_limit_cycle`.
+
+    Phase ``theta = omega t`` in radians in [0, 2 pi), **zero just after the reset**: ``y0`` is
+    the post-reset state ``y+`` and ``t`` the time since the reset.
+
+    Attributes:
+        period: ``T`` (model time units), the time from a reset to the next event.
+        y0: the post-reset state ``y+`` (phase zero).
+        states, velocities: the cycle and the smooth field at ``theta = 2 pi j / M``.
+        Z: the infinitesimal PRC at ``theta`` (rad per unit state, ``Z . F = omega``): the
+            adjoint with the reset's saltation matrix. ``Z[0]`` is ``Z(0+)``, just after the
+            reset; ``Z_minus`` is ``Z(T-)``, just before it (``Z`` jumps there).
+        floquet_multipliers: the eigenvalues of ``monodromy``, the trivial one (1) first.
+        monodromy: ``S Phi(T)``, the saltation matrix times the segment's flow Jacobian.
+        status: a `CycleStatus` code (0 = SUCCESS). NO_OSCILLATION: no event from the first
+            guess (e.g. a neuron whose input is below threshold); numbers are then NaN.
+        closure_error: ``max_i |R(y(T)) - y+|_i / scale_i`` (``scale_i`` the larger of
+            ``|y+_i|``, ``|y-_i|`` and ``|y+_i - y-_i|``; 1 where all are 0).
+        normalisation_error: ``max |Z . F - omega| / omega`` over the samples.
+        y_minus: the state just before the reset, ``y-`` (``R(y-) = y+``);
+            ``velocity_minus`` the smooth field there.
+        Z_minus: ``Z(T-) = S^T Z(0+)``.
+        saltation: the reset's saltation matrix ``S`` at ``y-``.
+        Z_slopes, Z_minus_slope: ``dZ / dtheta`` at the samples and just before the reset
+            (the adjoint equation ``-J^T Z / omega``), the slopes of `prc`'s interpolant.
+    """
+
+    period: Float[Array, ""]
+    y0: Float[Array, " n"]
+    states: Float[Array, "M n"]
+    velocities: Float[Array, "M n"]
+    Z: Float[Array, "M n"]
+    floquet_multipliers: Array
+    monodromy: Float[Array, "n n"]
+    status: Int[Array, ""]
+    closure_error: Float[Array, ""]
+    normalisation_error: Float[Array, ""]
+    y_minus: Float[Array, " n"]
+    velocity_minus: Float[Array, " n"]
+    Z_minus: Float[Array, " n"]
+    saltation: Float[Array, "n n"]
+    Z_slopes: Float[Array, "M n"]
+    Z_minus_slope: Float[Array, " n"]
+    status_enum = CycleStatus  # (a class variable: prints ``status=SUCCESS``)
+
+    @property
+    def theta(self) -> Float[Array, " M"]:
+        return jnp.arange(self.num_points) * (_TWO_PI / self.num_points)
+
+    def _open(self, values, end, slopes, end_slope, theta):
+        # Hermite on [0, 2 pi] with the value just before the reset as the last node: the
+        # cycle (and Z) jump at 2 pi = 0, so a periodic interpolant would be wrong on the last
+        # interval.
+        v = jnp.concatenate([values, end[None]])
+        s = jnp.concatenate([slopes, end_slope[None]])
+        m = self.num_points
+        h = _TWO_PI / m
+        u = jnp.mod(jnp.asarray(theta, float), _TWO_PI) / h
+        i = jnp.clip(jnp.floor(u).astype(int), 0, m - 1)
+        x = (u - i)[..., None]
+        p0, p1, m0, m1 = v[i], v[i + 1], s[i] * h, s[i + 1] * h
+        x2, x3 = x * x, x * x * x
+        return (
+            (2 * x3 - 3 * x2 + 1) * p0
+            + (x3 - 2 * x2 + x) * m0
+            + (-2 * x3 + 3 * x2) * p1
+            + (x3 - x2) * m1
+        )
+
+    def state(self, theta: Float[ArrayLike, " *batch"]) -> Float[Array, "*batch n"]:
+        """The cycle at ``theta`` (Hermite interpolation with exact slopes, one-sided at the
+        reset: ``state(0) = y+``, ``state(2 pi - 0) -> y-``)."""
+        return self._open(
+            self.states,
+            self.y_minus,
+            self.velocities / self.omega,
+            self.velocity_minus / self.omega,
+            theta,
+        )
+
+    def prc(self, theta: Float[ArrayLike, " *batch"]) -> Float[Array, "*batch n"]:
+        """``Z(theta)`` between the samples: cubic Hermite interpolation with the adjoint
+        equation's slopes, one-sided at the reset (``prc(0) = Z(0+)``, ``prc(2 pi - 0) ->
+        Z(T-)``)."""
+        return self._open(self.Z, self.Z_minus, self.Z_slopes, self.Z_minus_slope, theta)
+
+
+# -- kernels -----------------------------------------------------------------------------------
+
+
+@eqx.filter_jit
+def _step(model, y, t1, rtol, atol, max_steps):
+    """One application of the reset-to-reset map with its Jacobian and the event data."""
+    seg = segment(model, y, t1, rtol=rtol, atol=atol, max_steps=max_steps, variational=True)
+    ym = seg.y_minus
+    f = lambda z: jnp.asarray(model.vector_field(0.0, z, None), dtype=z.dtype)
+    reset = lambda z: jnp.asarray(model.reset(z), dtype=z.dtype)
+    yp = reset(ym)
+    f_minus, f_plus = f(ym), f(yp)
+    grad_g = jax.grad(lambda z: event_value(model, z))(ym)
+    DR = jax.jacfwd(reset)(ym)
+    n = y.shape[0]
+    dg = jnp.dot(grad_g, f_minus)
+    proj = jnp.eye(n) - jnp.outer(f_minus, grad_g) / dg
+    DP = DR @ proj @ seg.phi
+    S = reset_saltation_matrix(f_minus, f_plus, DR, grad_g)
+    return dict(
+        P=yp,
+        DP=DP,
+        S=S,
+        phi=seg.phi,
+        tau=seg.tau,
+        y_minus=ym,
+        f_minus=f_minus,
+        f_plus=f_plus,
+        dg=dg,
+        hit=seg.hit,
+        ok=seg.ok,
+        max_steps=seg.max_steps,
+    )
+
+
+@eqx.filter_jit
+def _sample(model, y_plus, T, Z_minus, num_points, rtol, atol):
+    """States and Z at ``t_j = T j / M``: a forward solve (dense), then the adjoint backward
+    from ``Z(T-)`` on its interpolant (no backward integration of the state, which would
+    amplify errors along the contracting directions)."""
+    f = lambda z: jnp.asarray(model.vector_field(0.0, z, None), dtype=z.dtype)
+    ts = T * jnp.arange(num_points) / num_points
+    # dtmax: the samples are the dense output's, whose error on Dopri8's long steps (8 per
+    # LIF period at rtol 1e-12) was 2e-10 relative; 64 steps per period make it negligible.
+    ctrl = dfx.PIDController(rtol=rtol, atol=atol, dtmax=T / 64)
+    fwd = dfx.diffeqsolve(
+        dfx.ODETerm(lambda t, y, a: f(y)),
+        dfx.Dopri8(),
+        0.0,
+        T,
+        None,
+        y_plus,
+        stepsize_controller=ctrl,
+        saveat=dfx.SaveAt(ts=ts, t1=True, dense=True),
+        max_steps=_SAMPLE_STEPS,
+        throw=False,
+    )
+
+    def adjoint(t, z, a):
+        _, vjp = jax.vjp(f, fwd.evaluate(t))
+        return -vjp(z)[0]
+
+    bwd = dfx.diffeqsolve(
+        dfx.ODETerm(adjoint),
+        dfx.Dopri8(),
+        T,
+        0.0,
+        None,
+        Z_minus,
+        stepsize_controller=ctrl,
+        saveat=dfx.SaveAt(ts=ts[::-1]),
+        max_steps=_SAMPLE_STEPS,
+        throw=False,
+    )
+    states = fwd.ys[:num_points]
+    Z = bwd.ys[::-1]
+    y_end = fwd.ys[num_points]
+    ok = (fwd.result == dfx.RESULTS.successful) & (bwd.result == dfx.RESULTS.successful)
+    omega = 2 * jnp.pi / T
+    slope = lambda y, z: -jax.vjp(f, y)[1](z)[0] / omega  # dZ / dtheta, the adjoint equation
+    return (
+        states,
+        jax.vmap(f)(states),
+        Z,
+        jax.vmap(slope)(states, Z),
+        slope(y_end, Z_minus),
+        y_end,
+        ok,
+    )
+
+
+def _scale(a, b):
+    s = np.maximum(np.maximum(np.abs(a), np.abs(b)), np.abs(a - b))
+    return np.where(s > 0, s, 1.0)
+
+
+def _host(d):
+    return {k: np.asarray(v) for k, v in d.items()}
+
+
+def _failed(n, num_points, code, throw, detail=""):
+    if throw:
+        raise RuntimeError(CYCLE_MESSAGES[CycleStatus(code)] + detail)
+    nan = lambda *s: jnp.full(s, jnp.nan)
+    return ResetCycle(
+        period=nan(),
+        y0=nan(n),
+        states=nan(num_points, n),
+        velocities=nan(num_points, n),
+        Z=nan(num_points, n),
+        floquet_multipliers=nan(n),
+        monodromy=nan(n, n),
+        status=jnp.asarray(int(code)),
+        closure_error=nan(),
+        normalisation_error=nan(),
+        y_minus=nan(n),
+        velocity_minus=nan(n),
+        Z_minus=nan(n),
+        saltation=nan(n, n),
+        Z_slopes=nan(num_points, n),
+        Z_minus_slope=nan(n),
+    )
+
+
+def _segment_failure(step) -> CycleStatus | None:
+    if not bool(step["ok"]):
+        return CycleStatus.MAX_STEPS if bool(step["max_steps"]) else CycleStatus.SOLVER_FAILED
+    if not bool(step["hit"]):
+        return CycleStatus.NO_OSCILLATION
+    return None
+
+
+def reset_cycle(
+    model,
+    *,
+    y0,
+    period_guess,
+    rtol,
+    atol,
+    num_points,
+    max_steps,
+    newton_tol,
+    throw,
+) -> ResetCycle:
+    """The kernel behind `find_limit_cycle` for reset models (see the module docstring).
+
+    ``period_guess`` sets the search window: a segment with no event within ``1000 *
+    period_guess`` is NO_OSCILLATION (the trajectory settles without reaching the event, or its
+    period is far longer than the guess)."""
+    n = model.n
+    y = np.asarray(model.default_y0 if y0 is None else y0, dtype=float)
+    if y.shape != (n,):
+        raise ValueError(f"y0 must have shape ({n},) for {type(model).__name__}, got {y.shape}")
+    if not np.all(np.isfinite(y)):
+        raise ValueError(f"y0 must be finite, got {y.tolist()}")
+    hint = float(model.period_hint if period_guess is None else period_guess)
+    if not (np.isfinite(hint) and hint > 0):
+        raise ValueError(f"period_guess must be a positive finite number, got {hint}")
+    if int(num_points) != num_points or num_points < 16:
+        raise ValueError(f"num_points must be an integer >= 16, got {num_points}")
+    t1 = jnp.asarray(1000.0 * hint)
+    tols = (jnp.asarray(float(rtol)), jnp.asarray(float(atol)))
+    run = lambda y: _host(_step(model, jnp.asarray(y), t1, *tols, int(max_steps)))
+    for _ in range(_FIXED_POINT_ITERATIONS):
+        step = run(y)
+        bad = _segment_failure(step)
+        if bad is not None:
+            return _failed(n, num_points, bad, throw)
+        y = step["P"]
+    converged = False
+    for _ in range(_NEWTON_ITERATIONS):
+        step = run(y)
+        bad = _segment_failure(step)
+        if bad is not None:
+            return _failed(n, num_points, bad, throw)
+        r = step["P"] - y
+        scale = _scale(y, step["y_minus"])
+        if np.max(np.abs(r) / scale) <= newton_tol:
+            converged = True
+            break
+        try:
+            y = y - np.linalg.solve(step["DP"] - np.eye(n), r)
+        except np.linalg.LinAlgError:
+            break
+        if not np.all(np.isfinite(y)):
+            break
+    if not converged:
+        return _failed(n, num_points, CycleStatus.NEWTON_FAILED, throw)
+    # The cycle through the converged post-reset state (the last step's event data are at y).
+    T = float(step["tau"])
+    S, phi = step["S"], step["phi"]
+    M = S @ phi
+    mults = np.linalg.eigvals(M)
+    k = int(np.argmin(np.abs(mults - 1.0)))
+    mults = np.concatenate([mults[k : k + 1], np.delete(mults, k)])
+    rest = mults[1:]
+    mults = np.concatenate([mults[:1], rest[np.argsort(-np.abs(rest))]])
+    omega = _TWO_PI / T
+    f_plus = step["f_plus"]
+    # Z(0+): the left eigenvector of M for 1, normalised to Z . f+ = omega.
+    A = np.vstack([M.T - np.eye(n), f_plus[None, :]])
+    b = np.concatenate([np.zeros(n), [omega]])
+    Z0 = np.linalg.lstsq(A, b, rcond=None)[0]
+    Z_minus = S.T @ Z0
+    states, vel, Z, dZ, dZ_minus, y_end, ok = _sample(
+        model,
+        jnp.asarray(y),
+        jnp.asarray(T),
+        jnp.asarray(Z_minus),
+        int(num_points),
+        *tols,
+    )
+    states, vel, Z = np.asarray(states), np.asarray(vel), np.asarray(Z)
+    scale = _scale(y, step["y_minus"])
+    closure = float(
+        np.max(np.abs(np.asarray(model.reset(jnp.asarray(y_end))) - y) / scale)
+    )
+    norm_err = float(np.max(np.abs(np.sum(Z * vel, axis=1) - omega)) / omega)
+    status = CycleStatus.SUCCESS
+    detail = ""
+    if not bool(ok) or not np.all(np.isfinite(Z)) or not np.isfinite(closure):
+        status, detail = CycleStatus.SOLVER_FAILED, " (sampling the cycle failed)"
+    elif not step["dg"] > 0:
+        status, detail = CycleStatus.SOLVER_FAILED, " (the cycle grazes the event surface)"
+    elif abs(mults[0] - 1.0) > TRIVIAL_TOL or closure > CLOSURE_TOL:
+        status = CycleStatus.NOT_PERIODIC
+    elif np.any(np.abs(mults[1:]) >= 1.0 - STABILITY_MARGIN):
+        status = CycleStatus.UNSTABLE
+    elif norm_err > NORM_TOL:
+        status = CycleStatus.SOLVER_FAILED
+        detail = f" (the adjoint's normalisation drifted by {norm_err:.1e})"
+    if status not in (CycleStatus.SUCCESS, CycleStatus.UNSTABLE):
+        return _failed(n, num_points, status, throw, detail)
+    if status == CycleStatus.UNSTABLE and throw:
+        raise RuntimeError(CYCLE_MESSAGES[status] + f" (period {T:.10g})")
+    return ResetCycle(
+        period=jnp.asarray(T),
+        y0=jnp.asarray(y),
+        states=jnp.asarray(states),
+        velocities=jnp.asarray(vel),
+        Z=jnp.asarray(Z),
+        floquet_multipliers=jnp.asarray(mults),
+        monodromy=jnp.asarray(M),
+        status=jnp.asarray(int(status)),
+        closure_error=jnp.asarray(closure),
+        normalisation_error=jnp.asarray(norm_err),
+        y_minus=jnp.asarray(step["y_minus"]),
+        velocity_minus=jnp.asarray(step["f_minus"]),
+        Z_minus=jnp.asarray(Z_minus),
+        saltation=jnp.asarray(S),
+        Z_slopes=dZ,
+        Z_minus_slope=dZ_minus,
+    )

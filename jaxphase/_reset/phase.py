@@ -1,0 +1,170 @@
+"""Asymptotic phase of a reset model, from the times of a trajectory's resets.
+
+A trajectory from ``y`` reaches its k-th reset at time ``t_k``, at the post-reset state
+``y_k``. Near phase zero the phase is linear in the distance to ``y+`` (the cycle's phase-zero
+state): ``theta(y_k) = Z(0+) . (y_k - y+) + O(|y_k - y+|^2)``, and the phase advances by
+``omega t`` along trajectories, so
+
+    theta(y) = Z(0+) . (y_k - y+) - omega t_k   (mod 2 pi),
+
+an estimate whose error falls like the square of the distance, i.e. like ``|mu|^(2k)`` with
+``mu`` the largest non-trivial multiplier. For a reset to a fixed state (an integrate-and-fire
+neuron) ``y_k = y+`` from the first reset on, and the phase is ``-omega t_1`` exactly: the time
+to threshold gives the phase. A point is CONVERGED after at least two resets, once the post-
+reset state is within 1e-3 of ``y+`` (per component scale, as the cycle's closure) and the
+estimate's change times a geometric tail factor is below ``phase_tol``; ``error`` is that
+bound (the integration error of the event times, ~``rtol * t_k``, is not added: keep ``rtol``
+well below ``phase_tol / (omega * max_periods * T)``).
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .._phase import AsymptoticPhase
+from .._status import PhaseStatus
+from .segment import segment
+
+_TWO_PI = 2 * np.pi
+_RUNNING = -1
+#: A converged point's post-reset state is this close to ``y+`` (per component scale).
+CAPTURE = 1e-3
+
+
+@eqx.filter_jit
+def _phases(model, y0s, bad, y_star, Z0, omega, scale, t_max, tols, max_steps, max_resets):
+    rtol, atol, phase_tol = tols
+
+    def one(y0, bad):
+        def cond(c):
+            return c["status"] == _RUNNING
+
+        def body(c):
+            seg = segment(
+                model,
+                c["y"],
+                t_max - c["t"],
+                rtol=rtol,
+                atol=atol,
+                max_steps=max_steps,
+            )
+            t = c["t"] + seg.tau
+            y = jnp.asarray(model.reset(seg.y_minus), dtype=y0.dtype)
+            k = c["k"] + 1
+            theta = jnp.mod(jnp.dot(Z0, y - y_star) - omega * t, _TWO_PI)
+            dist = jnp.max(jnp.abs(y - y_star) / scale)
+            dth = jnp.abs(jnp.mod(theta - c["theta"] + jnp.pi, _TWO_PI) - jnp.pi)
+            ratio = dth / c["dth"]
+            # The tail of a geometric sequence of changes; assumed ratio <= 1/2 where it is
+            # not known yet (second reset) or not decreasing (then not converged anyway).
+            tail = jnp.where(jnp.isfinite(ratio) & (ratio < 1), ratio / (1 - ratio), 1.0)
+            err = dth * jnp.maximum(tail, 1.0)
+            done = (k >= 2) & (dist <= CAPTURE) & (err <= phase_tol)
+            status = jnp.where(
+                ~seg.ok,
+                PhaseStatus.SOLVER_FAILED,
+                jnp.where(
+                    ~seg.hit,
+                    PhaseStatus.MAX_TIME,
+                    jnp.where(
+                        done,
+                        PhaseStatus.CONVERGED,
+                        jnp.where(k >= max_resets, PhaseStatus.MAX_TIME, _RUNNING),
+                    ),
+                ),
+            )
+            # A converged point keeps its estimate; a failed one keeps the last good values.
+            live = seg.ok & seg.hit
+            return dict(
+                y=jnp.where(live, y, c["y"]),
+                t=jnp.where(live, t, c["t"]),
+                k=k,
+                theta=jnp.where(live, theta, c["theta"]),
+                dth=jnp.where(live, dth, c["dth"]),
+                err=jnp.where(live, err, c["err"]),
+                dist=jnp.where(live, dist, c["dist"]),
+                status=status,
+            )
+
+        c0 = dict(
+            y=jnp.where(bad, y_star, y0),
+            t=jnp.zeros(()),
+            k=jnp.zeros((), int),
+            theta=jnp.full((), jnp.nan),
+            dth=jnp.full((), jnp.nan),
+            err=jnp.full((), jnp.nan),
+            dist=jnp.full((), jnp.nan),
+            status=jnp.where(bad, PhaseStatus.INVALID_INPUT, _RUNNING),
+        )
+        c = jax.lax.while_loop(cond, body, c0)
+        ok = c["status"] == PhaseStatus.CONVERGED
+        return (
+            jnp.where(ok, c["theta"], jnp.nan),
+            c["status"],
+            jnp.where(ok, c["err"], jnp.nan),
+            c["t"],
+            c["dist"],
+        )
+
+    return jax.vmap(one)(y0s, bad)
+
+
+def _bucket(n: int) -> int:
+    return max(8, 1 << (n - 1).bit_length())
+
+
+def reset_phase(model, cycle, y0s, *, rtol, atol, phase_tol, max_periods, max_steps):
+    """The kernel behind `asymptotic_phase` for reset models (see the module docstring).
+
+    Returns an `AsymptoticPhase` (``time``: the time of the last reset used; ``distance``: the
+    post-reset state's distance to ``y+`` there). Statuses: CONVERGED; MAX_TIME (no converged
+    estimate within ``max_periods`` periods, including trajectories that never reach the event
+    again, e.g. that settle on an equilibrium below threshold); SOLVER_FAILED; INVALID_INPUT
+    (NaN or inf)."""
+    y0s = np.asarray(y0s, dtype=float)
+    n = model.n
+    if y0s.ndim == 0 or y0s.shape[-1] != n:
+        raise ValueError(
+            f"y0s must have shape (..., {n}) for {type(model).__name__}, got {y0s.shape}"
+        )
+    for name, v in (("rtol", rtol), ("atol", atol), ("phase_tol", phase_tol)):
+        if not (np.isfinite(v) and v > 0):
+            raise ValueError(f"{name} must be a positive number, got {v}")
+    if not (np.isfinite(max_periods) and max_periods > 0):
+        raise ValueError(f"max_periods must be a positive number, got {max_periods}")
+    batch = y0s.shape[:-1]
+    flat = y0s.reshape(-1, n)
+    m = flat.shape[0]
+    size = _bucket(max(m, 1))
+    bad = ~np.all(np.isfinite(flat), axis=1)
+    pad = np.broadcast_to(np.asarray(cycle.y0), (size - m, n))
+    flat = np.concatenate([np.where(bad[:, None], 0.0, flat), pad])
+    bad = np.concatenate([bad, np.zeros(size - m, bool)])
+    y_star = np.asarray(cycle.y0)
+    scale = np.maximum(np.maximum(np.abs(y_star), np.abs(cycle.y_minus)), np.abs(y_star - cycle.y_minus))
+    scale = np.where(scale > 0, scale, 1.0)
+    T = float(cycle.period)
+    out = _phases(
+        model,
+        jnp.asarray(flat),
+        jnp.asarray(bad),
+        jnp.asarray(y_star),
+        jnp.asarray(cycle.Z[0]),
+        jnp.asarray(_TWO_PI / T),
+        jnp.asarray(scale),
+        jnp.asarray(float(max_periods) * T),
+        tuple(jnp.asarray(float(v)) for v in (rtol, atol, phase_tol)),
+        int(max_steps),
+        jnp.asarray(int(np.ceil(max_periods)) + 2),
+    )
+    phase, status, err, t, dist = (np.asarray(a)[:m].reshape(batch) for a in out)
+    return AsymptoticPhase(
+        phase=jnp.asarray(phase),
+        status=jnp.asarray(status),
+        error=jnp.asarray(err),
+        time=jnp.asarray(t),
+        distance=jnp.asarray(dist),
+    )

@@ -1,0 +1,57 @@
+"""`phase_response` of a reset model: the cycle's adjoint iPRC (with the reset's saltation
+matrix) at the requested phases, as a `PRC`.
+
+The samples come from the cycle's own (``cycle.Z``, `ResetCycle.prc`: cubic Hermite with the
+adjoint equation's slopes, one-sided at the reset, exact at the cycle's own phases), so the
+default ``num_points`` (256) divides the cycle's 8192 and returns its samples unchanged.
+
+Note: `PRC.evaluate` interpolates periodically, across the jump of ``Z`` at the reset, so on
+its last interval (``theta > 2 pi (M - 1) / M``) it is wrong; `ResetCycle.prc` is not.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .._prc.base import PRC, PRCStatus
+
+_TWO_PI = 2 * np.pi
+#: Per-phase ``|Z . F - omega| / omega`` allowed for SUCCESS (the cycle's own bound).
+NORM_TOL = 1e-6
+
+
+def reset_phase_response(model, cycle, num_points) -> PRC:
+    """The kernel behind `phase_response` for reset models."""
+    if int(num_points) != num_points or num_points < 4:
+        raise ValueError(f"num_points must be an integer >= 4, got {num_points}")
+    m = int(num_points)
+    theta = jnp.arange(m) * (_TWO_PI / m)
+    M = cycle.num_points
+    if M % m == 0:
+        Z = cycle.Z[:: M // m]
+        dZ = cycle.Z_slopes[:: M // m]
+        states = cycle.states[:: M // m]
+    else:
+        Z = cycle.prc(theta)
+        states = cycle.state(theta)
+        f = lambda y: jnp.asarray(model.vector_field(0.0, y, None), dtype=y.dtype)
+        dZ = jax.vmap(lambda y, z: -jax.vjp(f, y)[1](z)[0])(states, Z) / cycle.omega
+    f = lambda y: jnp.asarray(model.vector_field(0.0, y, None), dtype=y.dtype)
+    resid = jnp.abs(jnp.sum(Z * jax.vmap(f)(states), axis=1) - cycle.omega) / cycle.omega
+    finite = jnp.all(jnp.isfinite(Z), axis=1)
+    status = jnp.where(
+        ~finite,
+        PRCStatus.SOLVER_FAILED,
+        jnp.where(resid > NORM_TOL, PRCStatus.NOT_NORMALISED, PRCStatus.SUCCESS),
+    )
+    return PRC(
+        theta=theta,
+        Z=Z,
+        dZ=dZ,
+        omega=cycle.omega,
+        status=status,
+        normalisation_error=jnp.max(jnp.where(finite, resid, 0.0)),
+        method="reset-adjoint",
+    )

@@ -1,0 +1,138 @@
+"""One smooth segment of a reset model: from a state to the next event, located exactly.
+
+The smooth field is integrated (Dopri8, PID control) until ``direction * g(y)`` crosses zero
+upwards; the crossing time is found by Newton's method (optimistix) on the solver's dense
+output, i.e. to the root finder's tolerance, not to a step. The segment starts at local time
+0 (the field is autonomous): at large absolute times the float64 spacing of ``t`` would limit
+where Newton can put the event (as in the belt's slip segments). A segment that starts on the
+surface does not fire at once: diffrax fires an upcrossing when the sign goes from ``<= 0`` to
+``> 0`` between steps, and a reset that leaves ``direction * g > 0`` has to come back below zero
+first. With ``variational=True`` the flow's Jacobian ``Phi`` is integrated beside the state
+(``Phi' = J Phi``, one solve; the step control sees both).
+
+Kernels take the model as an argument and read only its interface (``vector_field``,
+``event``, ``reset``, ``event_direction``): they never import the kind's class.
+"""
+
+from __future__ import annotations
+
+import diffrax as dfx
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import optimistix as optx
+
+#: diffrax result codes (``sol.result``) read here.
+_OK = (dfx.RESULTS.successful, dfx.RESULTS.event_occurred)
+
+
+class Segment(eqx.Module):
+    """The end of one smooth segment.
+
+    Attributes:
+        tau: the segment's duration (the event time if ``hit``, else ``t1``).
+        y_minus: the state there (just before the reset if ``hit``).
+        phi: the flow's Jacobian ``d y_minus / d y0`` at fixed time ``tau`` (variational runs
+            only, else ``None``).
+        hit: whether the event fired.
+        ok: whether the solver succeeded (``max_steps``, step-size underflow and non-finite
+            arithmetic are failures).
+        max_steps: whether it stopped at ``max_steps``.
+    """
+
+    tau: jax.Array
+    y_minus: jax.Array
+    phi: jax.Array | None
+    hit: jax.Array
+    ok: jax.Array
+    max_steps: jax.Array
+
+
+def event_value(model, y):
+    """``direction * g(y)``: negative before the event, crossing zero upwards at it."""
+    return model.event_direction * jnp.asarray(model.event(y), dtype=y.dtype)
+
+
+def segment(model, y0, t1, *, rtol, atol, max_steps, variational=False) -> Segment:
+    """Integrate from ``y0`` (local time 0) to the first event or to ``t1``."""
+    n = y0.shape[0]
+
+    def field(y):
+        return jnp.asarray(model.vector_field(0.0, y, None), dtype=y.dtype)
+
+    if variational:
+
+        def vf(t, u, args):
+            y, phi = u
+            return field(y), jax.jacfwd(field)(y) @ phi
+
+        u0 = (y0, jnp.eye(n, dtype=y0.dtype))
+
+        def cond(t, y, args, **kwargs):  # (diffrax's root find passes y= by keyword)
+            return event_value(model, y[0])
+
+    else:
+
+        def vf(t, y, args):
+            return field(y)
+
+        u0 = y0
+
+        def cond(t, y, args, **kwargs):
+            return event_value(model, y)
+
+    event = dfx.Event(cond, root_finder=optx.Newton(rtol=rtol, atol=atol), direction=True)
+    sol = dfx.diffeqsolve(
+        dfx.ODETerm(vf),
+        dfx.Dopri8(),
+        0.0,
+        t1,
+        None,
+        u0,
+        stepsize_controller=dfx.PIDController(rtol=rtol, atol=atol),
+        saveat=dfx.SaveAt(t1=True),
+        event=event,
+        max_steps=max_steps,
+        throw=False,
+    )
+    hit = sol.event_mask if sol.event_mask is not None else jnp.zeros((), bool)
+    ok = (sol.result == _OK[0]) | (sol.result == _OK[1])
+    tau = sol.ts[-1]
+    # The polish: the event state above is the dense output's, whose error on a long step
+    # (Dopri8 takes 8 steps per period of a LIF neuron at rtol 1e-12) put the event time off
+    # by 1.4e-10 relative, while the step-end values are right to 4e-15. So integrate again to
+    # the located time, ending on a step, and take one Newton step of the event function in
+    # time from there: the error becomes the square of the dense output's.
+    again = dfx.diffeqsolve(
+        dfx.ODETerm(vf),
+        dfx.Dopri8(),
+        0.0,
+        jnp.where(tau > 0, tau, t1),
+        None,
+        u0,
+        stepsize_controller=dfx.PIDController(rtol=rtol, atol=atol),
+        saveat=dfx.SaveAt(t1=True),
+        max_steps=max_steps,
+        throw=False,
+    )
+    ok = ok & (again.result == dfx.RESULTS.successful)
+    if variational:
+        y_end, phi = again.ys[0][-1], again.ys[1][-1]
+    else:
+        y_end, phi = again.ys[-1], None
+    f_end = field(y_end)
+    grad_g = jax.grad(lambda z: event_value(model, z))(y_end)
+    dt = -event_value(model, y_end) / jnp.dot(grad_g, f_end)
+    # Only a small correction is a polish (a grazing event has no Newton step worth taking).
+    dt = jnp.where(hit & jnp.isfinite(dt) & (jnp.abs(dt) <= 1e-3 * tau), dt, 0.0)
+    tau = tau + dt
+    y_end = y_end + f_end * dt
+    ok = ok & jnp.all(jnp.isfinite(y_end))
+    return Segment(
+        tau=tau,
+        y_minus=y_end,
+        phi=phi,
+        hit=hit & ok,
+        ok=ok,
+        max_steps=sol.result == dfx.RESULTS.max_steps_reached,
+    )
