@@ -33,7 +33,14 @@ from ._models.base import param as param
 from ._ode import (
     ODEFileError as ODEFileError,
     ODEFileOscillator as ODEFileOscillator,
+    ODEFileResetOscillator as ODEFileResetOscillator,
     load_ode as load_ode,
+)
+from ._reset import (
+    AbstractResetOscillator as AbstractResetOscillator,
+    LeakyIntegrateAndFire as LeakyIntegrateAndFire,
+    ResetCycle as ResetCycle,
+    ResetODEOscillator as ResetODEOscillator,
 )
 from ._status import (
     CycleStatus as CycleStatus,

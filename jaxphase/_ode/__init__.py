@@ -1,6 +1,7 @@
 """XPPAUT .ode files as jaxphase oscillators: a parser (parser.py, expr.py), a translator to
-JAX (translate.py) and the loader (model.py)."""
+JAX (translate.py), ``global`` events (events.py, reset_model.py) and the loader (model.py)."""
 
 from .errors import ODEFileError as ODEFileError
 from .model import ODEFileOscillator as ODEFileOscillator
 from .model import load_ode as load_ode
+from .reset_model import ODEFileResetOscillator as ODEFileResetOscillator

@@ -153,7 +153,7 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides) -> ODE
 
     Refused, with ``file:line: construct`` in a one-line `ODEFileError` (a ``ValueError``):
     maps (``x(t+1)``, ``@ meth=discrete``), delays, ``wiener``, ``table``, ``markov``,
-    ``global`` events, ``special``, arrays ``x[1..n]``, DAEs, Volterra equations, random
+    ``special``, arrays ``x[1..n]``, DAEs, Volterra equations, random
     functions, ``#include``. Unknown names and syntax errors name the file, line and token the
     same way. Values of ``par``/``init``/``number``/``set`` must be number literals (XPPAUT
     reads them with ``atof``: ``par a=2*pi`` is 2 there), and a constant part of an
@@ -172,8 +172,13 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides) -> ODE
             total of 20): it only sets transient and search-window lengths.
         **overrides: parameter values (or a state's initial value) by name, applied last.
 
+    A file with one ``global sign {condition} {x=...; y=...}`` event (sign +1 or -1, resets
+    of state variables) is a reset model: an `ODEFileResetOscillator` (a
+    `ResetODEOscillator`, docs/resets.md), which may have a single state variable.
+
     Returns:
-        An `ODEFileOscillator` (an `ODEOscillator`).
+        An `ODEFileOscillator` (an `ODEOscillator`), or an `ODEFileResetOscillator` for a file
+        with a ``global`` event.
 
     Example:
         >>> model = jp.load_ode("lecar.ode", set="hopf", iapp=0.1)
@@ -245,7 +250,7 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides) -> ODE
             ) from None
         if not (period_hint > 0 and math.isfinite(period_hint)):
             period_hint = XPP_DEFAULT_TOTAL
-    if len(states) < 2:
+    if len(states) < 2 and not spec.globals:  # (a 1-D flow with a reset oscillates)
         raise ODEFileError(
             file,
             spec.states[0][2],
@@ -258,6 +263,27 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides) -> ODE
             f"meth={method} is a stiff method in XPPAUT: find_limit_cycle's default solver "
             "(solver=None) falls back to the stiff Kvaerno5 when Dopri8 fails; pass "
             "a stiff solver (solver=diffrax.Kvaerno5()) to use one from the start"
+        )
+    if spec.globals:
+        from .events import check_globals, event_fn, reset_fn
+        from .reset_model import ODEFileResetOscillator
+
+        check_globals(spec)
+        return ODEFileResetOscillator(
+            vector_field_fn(spec),
+            event_fn(spec),
+            reset_fn(spec),
+            params,
+            y0=y0,
+            direction=spec.globals[0].sign,
+            period_hint=period_hint,
+            names=states,
+            source=file,
+            aux_names=tuple(spec.aux),
+            aux_function=aux_fn(spec) if spec.aux else None,
+            options=tuple(sorted(options.items())),
+            sets=tuple(spec.sets),
+            notes=tuple(spec.notes),
         )
     return ODEFileOscillator(
         vector_field_fn(spec),

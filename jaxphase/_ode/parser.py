@@ -3,8 +3,9 @@
 The statement forms follow XPPAUT 8's documented ODE-file format (``x' = f``, ``dx/dt = f``,
 ``par``/``init``/``number``/``aux``/``set``/``@``, ``name = expr`` fixed quantities, ``f(u, v) =
 expr`` user functions, ``!name = expr`` derived parameters, ``#`` comments, ``"`` notes,
-``done``). Anything whose meaning differs from an autonomous ODE (maps, delays, noise, tables,
-Markov chains, events, arrays, DAEs) is refused, naming the file, line and construct: a model
+``done``), and ``global`` events with resets (events.py: a reset model). Anything whose meaning
+differs from an autonomous ODE with resets (maps, delays, noise, tables, Markov chains, arrays,
+DAEs) is refused, naming the file, line and construct: a model
 that runs with a silently different meaning is worse than one that does not load.
 
 Values in ``par``/``init``/``number``/``x(0)=``/``set`` must be numbers: XPPAUT reads them with
@@ -46,8 +47,6 @@ _REFUSED = {
     "wiener": "wiener (noise) is not supported: use jaxphase's stochastic models (simulate_sde)",
     "table": "table (tabulated functions) is not supported",
     "markov": "markov (Markov-chain variables) is not supported",
-    "global": "global (events with resets) is not supported: use the hybrid tools "
-    "(find_hybrid_cycle)",
     "special": "special (network operators) is not supported",
     "dae": "solv (algebraic variables, DAEs) is not supported",
     "volterra": "Volterra integral equations are not supported",
@@ -101,6 +100,7 @@ class ODESpec:
     option_lines: dict = dataclasses.field(default_factory=dict)  # option -> line
     history: dict = dataclasses.field(default_factory=dict)  # state -> (text, line): x(0)=f(t)
     deferred: list = dataclasses.field(default_factory=list)  # errors raised after the parse
+    globals: list = dataclasses.field(default_factory=list)  # events.GlobalEvent (resets)
 
     def error(self, line, message, construct=None) -> ODEFileError:
         return ODEFileError(self.file, line, message, construct)
@@ -275,6 +275,11 @@ def _statement(spec: ODESpec, line: int, s: str, ignored_options: list) -> None:
         raise where(f"unknown statement {_short(word)!r}", "statement")
     if kind in _REFUSED:
         raise where(_REFUSED[kind], kind)
+    if kind == "global":
+        from .events import parse_global
+
+        parse_global(spec, line, rest, where)
+        return
     if kind == "done":
         spec.options["__done__"] = "1"
         return

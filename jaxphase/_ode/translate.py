@@ -312,6 +312,10 @@ def check(spec) -> None:
         trees.append((tree, line, globals_, name, ()))
     for name, (tree, line) in spec.aux.items():
         trees.append((tree, line, globals_, f"aux {name}", ()))
+    for g in spec.globals:
+        trees.append((g.condition, g.line, globals_, "the global's condition", ()))
+        for name, tree in g.assignments:
+            trees.append((tree, g.line, globals_, f"the global's {name}=", ()))
     for name, (args, tree, line) in spec.functions.items():
         trees.append((tree, line, globals_ | set(args), f"function {name}", args))
     param_like = set(spec.params) | set(spec.numbers) | set(spec.derived) | {"pi"}

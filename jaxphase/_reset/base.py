@@ -116,7 +116,13 @@ class AbstractResetOscillator(AbstractOscillator):
         devices,
     ):
         _check_direction(self)
-        _no_args_solver(self, args, solver, "segments are integrated with Dopri8")
+        # The verb's default solver is Dopri8, which the segments use.
+        _no_args_solver(
+            self,
+            args,
+            None if type(solver).__name__ == "Dopri8" else solver,
+            "segments are integrated with Dopri8",
+        )
         if escape_radius is not None:
             raise ValueError(
                 f"escape_radius does not apply to {type(self).__name__} (a reset model): a "

@@ -308,16 +308,22 @@ def reset_cycle(
         if bad is not None:
             return _failed(n, num_points, bad, throw)
         y = step["P"]
-    converged = False
+    # Newton until the residual stops falling (quadratic convergence ends at round-off), so
+    # that the cycle closes to ~1e-15, not just to newton_tol; SUCCESS needs <= newton_tol.
+    best, best_r = None, np.inf
     for _ in range(_NEWTON_ITERATIONS):
         step = run(y)
         bad = _segment_failure(step)
         if bad is not None:
             return _failed(n, num_points, bad, throw)
         r = step["P"] - y
-        scale = _scale(y, step["y_minus"])
-        if np.max(np.abs(r) / scale) <= newton_tol:
-            converged = True
+        res = float(np.max(np.abs(r) / _scale(y, step["y_minus"])))
+        if not res < best_r / 2:
+            if res < best_r:
+                best, best_r = (y, step), res
+            break
+        best, best_r = (y, step), res
+        if res <= 1e-15:
             break
         try:
             y = y - np.linalg.solve(step["DP"] - np.eye(n), r)
@@ -325,8 +331,9 @@ def reset_cycle(
             break
         if not np.all(np.isfinite(y)):
             break
-    if not converged:
+    if best is None or not best_r <= newton_tol:
         return _failed(n, num_points, CycleStatus.NEWTON_FAILED, throw)
+    y, step = best
     # The cycle through the converged post-reset state (the last step's event data are at y).
     T = float(step["tau"])
     S, phi = step["S"], step["phi"]
