@@ -31,6 +31,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Int
 
+from .._aot import exported_jit
+from .._hostchecks import no_host_checks
 from .._results import AbstractCycle
 from .._status import CYCLE_MESSAGES, CycleStatus
 from .saltation import reset_saltation_matrix
@@ -46,7 +48,7 @@ NORM_TOL = 1e-6
 #: The closure ``|R(y(T)) - y+|`` allowed for SUCCESS, per component scale.
 CLOSURE_TOL = 1e-6
 #: Steps of the sampling solves (one period; an integrate-and-fire period takes ~10^2).
-_SAMPLE_STEPS = 16_384
+_SAMPLE_STEPS = 4096
 _FIXED_POINT_ITERATIONS = 3
 _NEWTON_ITERATIONS = 30
 
@@ -142,7 +144,8 @@ class ResetCycle(AbstractCycle):
 # -- kernels -----------------------------------------------------------------------------------
 
 
-@eqx.filter_jit
+@exported_jit
+@no_host_checks
 def _step(model, y, t1, rtol, atol, max_steps):
     """One application of the reset-to-reset map with its Jacobian and the event data."""
     seg = segment(model, y, t1, rtol=rtol, atol=atol, max_steps=max_steps, variational=True)
@@ -174,13 +177,26 @@ def _step(model, y, t1, rtol, atol, max_steps):
     )
 
 
-@eqx.filter_jit
+def _chunks(num_points: int) -> int:
+    """The number of backward chunks: the largest power of 2 <= 64 dividing ``num_points``."""
+    k = 1
+    while k < 64 and num_points % (2 * k) == 0:
+        k *= 2
+    return k
+
+
+@exported_jit
+@no_host_checks
 def _sample(model, y_plus, T, Z_minus, num_points, rtol, atol):
-    """States and Z at ``t_j = T j / M``: a forward solve (dense), then the adjoint backward
-    from ``Z(T-)`` on its interpolant (no backward integration of the state, which would
-    amplify errors along the contracting directions)."""
+    """States and Z at ``t_j = T j / M``.
+
+    The states come from one forward solve. The adjoint ``Z' = -J^T Z`` is integrated backward
+    from ``Z(T-)`` in chunks (`_chunks`, up to 64): each chunk integrates the state backward
+    beside ``Z``, restarted from the forward solution at the chunk's end, so the backward
+    state never drifts (over a whole period it would amplify errors along the contracting
+    directions by ``1 / |mu|``; over a chunk by its 64th root)."""
     f = lambda z: jnp.asarray(model.vector_field(0.0, z, None), dtype=z.dtype)
-    ts = T * jnp.arange(num_points) / num_points
+    ts = T * jnp.arange(num_points + 1) / num_points
     # dtmax: the samples are the dense output's, whose error on Dopri8's long steps (8 per
     # LIF period at rtol 1e-12) was 2e-10 relative; 64 steps per period make it negligible.
     ctrl = dfx.PIDController(rtol=rtol, atol=atol, dtmax=T / 64)
@@ -192,38 +208,50 @@ def _sample(model, y_plus, T, Z_minus, num_points, rtol, atol):
         None,
         y_plus,
         stepsize_controller=ctrl,
-        saveat=dfx.SaveAt(ts=ts, t1=True, dense=True),
+        saveat=dfx.SaveAt(ts=ts),
         max_steps=_SAMPLE_STEPS,
         throw=False,
     )
+    states = fwd.ys  # (M + 1, n), the last at T (y-)
+    K = _chunks(num_points)
+    L = num_points // K
 
-    def adjoint(t, z, a):
-        _, vjp = jax.vjp(f, fwd.evaluate(t))
-        return -vjp(z)[0]
+    def adjoint(t, u, a):
+        y, z = u
+        fy, vjp = jax.vjp(f, y)
+        return fy, -vjp(z)[0]
 
-    bwd = dfx.diffeqsolve(
-        dfx.ODETerm(adjoint),
-        dfx.Dopri8(),
-        T,
-        0.0,
-        None,
-        Z_minus,
-        stepsize_controller=ctrl,
-        saveat=dfx.SaveAt(ts=ts[::-1]),
-        max_steps=_SAMPLE_STEPS,
-        throw=False,
-    )
-    states = fwd.ys[:num_points]
-    Z = bwd.ys[::-1]
-    y_end = fwd.ys[num_points]
-    ok = (fwd.result == dfx.RESULTS.successful) & (bwd.result == dfx.RESULTS.successful)
+    def chunk(z_end, k):
+        # Backward over [t_{kL}, t_{(k+1)L}], saving at t_{(k+1)L-1}, ..., t_{kL}.
+        hi = (k + 1) * L
+        times = jax.lax.dynamic_slice(ts, (k * L,), (L,))[::-1]
+        sol = dfx.diffeqsolve(
+            dfx.ODETerm(adjoint),
+            dfx.Dopri8(),
+            ts[hi],
+            ts[k * L],
+            None,
+            (states[hi], z_end),
+            stepsize_controller=ctrl,
+            saveat=dfx.SaveAt(ts=times),
+            max_steps=_SAMPLE_STEPS,
+            throw=False,
+        )
+        z = sol.ys[1]
+        return z[-1], (z[::-1], sol.result == dfx.RESULTS.successful)
+
+    _, (Z, oks) = jax.lax.scan(chunk, Z_minus, jnp.arange(K), reverse=True)
+    Z = Z.reshape(num_points, -1)
+    ok = (fwd.result == dfx.RESULTS.successful) & jnp.all(oks)
     omega = 2 * jnp.pi / T
     slope = lambda y, z: -jax.vjp(f, y)[1](z)[0] / omega  # dZ / dtheta, the adjoint equation
+    y_end = states[num_points]
+    samples = states[:num_points]
     return (
-        states,
-        jax.vmap(f)(states),
+        samples,
+        jax.vmap(f)(samples),
         Z,
-        jax.vmap(slope)(states, Z),
+        jax.vmap(slope)(samples, Z),
         slope(y_end, Z_minus),
         y_end,
         ok,

@@ -24,6 +24,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._aot import exported_jit
+from .._hostchecks import no_host_checks
 from .._phase import AsymptoticPhase
 from .._status import PhaseStatus
 from .segment import segment
@@ -34,7 +36,8 @@ _RUNNING = -1
 CAPTURE = 1e-3
 
 
-@eqx.filter_jit
+@exported_jit
+@no_host_checks
 def _phases(model, y0s, bad, y_star, Z0, omega, scale, t_max, tols, max_steps, max_resets):
     rtol, atol, phase_tol = tols
 
