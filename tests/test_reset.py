@@ -25,24 +25,24 @@ import jaxphase as jp
 TWO_PI = 2 * np.pi
 
 
-def lif_period(tau, I, v_r=0.0):
+def lif_period(tau, I, v_r=0.0):  # noqa: E741
     return tau * np.log((I - v_r) / (I - 1.0))
 
 
-def lif_prc(t, tau, I, v_r=0.0):
+def lif_prc(t, tau, I, v_r=0.0):  # noqa: E741
     """``Z(t) = omega / v'(t)``, ``v'(t) = (I - v_r) e^{-t/tau} / tau``."""
     T = lif_period(tau, I, v_r)
     return (TWO_PI / T) * tau * np.exp(t / tau) / (I - v_r)
 
 
-def lif_phase(v0, tau, I, v_r=0.0):
+def lif_phase(v0, tau, I, v_r=0.0):  # noqa: E741
     """The phase of ``v0``: ``-omega t1`` with ``t1`` its time to threshold."""
     T = lif_period(tau, I, v_r)
     t1 = tau * np.log((I - v0) / (I - 1.0))
     return np.mod(-TWO_PI * t1 / T, TWO_PI)
 
 
-def check_lif(model, cycle, tau, I, v_r=0.0):
+def check_lif(model, cycle, tau, I, v_r=0.0):  # noqa: E741
     """Period (<= 1e-9 relative) and the iPRC at 32 phases (<= 1e-6 relative) against the
     closed forms, through `phase_response` and `ResetCycle.prc` between the samples."""
     T = lif_period(tau, I, v_r)
@@ -116,8 +116,9 @@ def test_refusals(lif):
     with pytest.raises(ValueError, match="v_reset must be below v_th"):
         jp.LeakyIntegrateAndFire(v_reset=1.0)
     with pytest.raises(ValueError, match="direction"):
-        jp.ResetODEOscillator(lambda t, y, p: -y, lambda y, p: y[0], lambda y, p: y, y0=[0.0],
-                              direction=0)
+        jp.ResetODEOscillator(
+            lambda t, y, p: -y, lambda y, p: y[0], lambda y, p: y, y0=[0.0], direction=0
+        )
     with pytest.raises(ValueError, match="event"):
         jp.ResetODEOscillator(lambda t, y, p: -y, lambda y, p: y, lambda y, p: y, y0=[0.0, 1.0])
 
@@ -158,7 +159,7 @@ class _Subclass(jp.AbstractResetOscillator):
     """LIF written as a user's subclass, fired downwards: u = -v, event -u - 1 crossing zero
     from above (event_direction -1)."""
 
-    I: jnp.ndarray = eqx.field(converter=jp.param, default=2.0)
+    I: jnp.ndarray = eqx.field(converter=jp.param, default=2.0)  # noqa: E741
     tau: jnp.ndarray = eqx.field(converter=jp.param, default=1.0)
     state_names = ("u",)
     event_direction = -1
@@ -372,7 +373,7 @@ def test_adaptive_if_against_scipy(source):
         for i in range(2):
             e = np.zeros(2)
             e[i] = eps
-            fd = (_scipy_phase(y + e, omega, Z0, y_star) - _scipy_phase(y - e, omega, Z0, y_star))
+            fd = _scipy_phase(y + e, omega, Z0, y_star) - _scipy_phase(y - e, omega, Z0, y_star)
             fd = np.angle(np.exp(1j * fd)) / (2 * eps)
             assert abs(float(prc.Z[j, i]) - fd) <= 1e-6 * zmax, (j, i, float(prc.Z[j, i]), fd)
 

@@ -52,7 +52,13 @@ class ODEFileResetOscillator(ResetODEOscillator):
         notes=(),
     ):
         super().__init__(
-            fn, event, reset, params, y0=y0, direction=direction, period_hint=period_hint,
+            fn,
+            event,
+            reset,
+            params,
+            y0=y0,
+            direction=direction,
+            period_hint=period_hint,
             names=names,
         )
         self.source = source

@@ -175,8 +175,7 @@ def _check_direction(model):
 def _no_args_solver(model, args, solver, why):
     if args is not None:
         raise ValueError(
-            f"args does not apply to {type(model).__name__} (the model's fields are its "
-            "parameters)"
+            f"args does not apply to {type(model).__name__} (the model's fields are its parameters)"
         )
     if solver is not None:
         raise ValueError(f"solver does not apply to {type(model).__name__}: {why}")

@@ -25,7 +25,6 @@ is not differentiable with respect to parameters, and not for ``jax.jit`` of the
 from __future__ import annotations
 
 import diffrax as dfx
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -388,9 +387,7 @@ def reset_cycle(
     )
     states, vel, Z = np.asarray(states), np.asarray(vel), np.asarray(Z)
     scale = _scale(y, step["y_minus"])
-    closure = float(
-        np.max(np.abs(np.asarray(model.reset(jnp.asarray(y_end))) - y) / scale)
-    )
+    closure = float(np.max(np.abs(np.asarray(model.reset(jnp.asarray(y_end))) - y) / scale))
     norm_err = float(np.max(np.abs(np.sum(Z * vel, axis=1) - omega)) / omega)
     status = CycleStatus.SUCCESS
     detail = ""

@@ -85,7 +85,11 @@ class ResetODEOscillator(AbstractResetOscillator):
             raise ValueError(f"names has {len(names)} entries but y0 has {y0.shape[0]} components")
         self.names = names
         for what, call, want in (
-            ("vector_field(t, y, params)", lambda: vector_field(0.0, self.y0, self.params), y0.shape),
+            (
+                "vector_field(t, y, params)",
+                lambda: vector_field(0.0, self.y0, self.params),
+                y0.shape,
+            ),
             ("reset(y, params)", lambda: reset(self.y0, self.params), y0.shape),
             ("event(y, params)", lambda: event(self.y0, self.params), ()),
         ):

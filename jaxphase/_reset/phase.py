@@ -19,7 +19,6 @@ well below ``phase_tol / (omega * max_periods * T)``).
 
 from __future__ import annotations
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -147,7 +146,9 @@ def reset_phase(model, cycle, y0s, *, rtol, atol, phase_tol, max_periods, max_st
     flat = np.concatenate([np.where(bad[:, None], 0.0, flat), pad])
     bad = np.concatenate([bad, np.zeros(size - m, bool)])
     y_star = np.asarray(cycle.y0)
-    scale = np.maximum(np.maximum(np.abs(y_star), np.abs(cycle.y_minus)), np.abs(y_star - cycle.y_minus))
+    scale = np.maximum(
+        np.maximum(np.abs(y_star), np.abs(cycle.y_minus)), np.abs(y_star - cycle.y_minus)
+    )
     scale = np.where(scale > 0, scale, 1.0)
     T = float(cycle.period)
     out = _phases(
