@@ -12,8 +12,8 @@ an estimate whose error falls like the square of the distance, i.e. like ``|mu|^
 neuron) ``y_k = y+`` from the first reset on, and the phase is ``-omega t_1`` exactly: the time
 to threshold gives the phase. A point is CONVERGED after at least two resets, once the post-
 reset state is within 1e-3 of ``y+`` (per component scale, as the cycle's closure) and the
-estimate's change times a geometric tail factor is below ``phase_tol``; ``error`` is that
-bound (the integration error of the event times, ~``rtol * t_k``, is not added: keep ``rtol``
+estimate's change times a geometric tail factor ``r / (1 - r)`` (``r`` the larger of the
+observed ratio of changes and ``mu^2``) is below ``phase_tol``; ``error`` is that bound (the integration error of the event times, ~``rtol * t_k``, is not added: keep ``rtol``
 well below ``phase_tol / (omega * max_periods * T)``).
 """
 
@@ -37,7 +37,7 @@ CAPTURE = 1e-3
 
 @exported_jit
 @no_host_checks
-def _phases(model, y0s, bad, y_star, Z0, omega, scale, t_max, tols, max_steps, max_resets):
+def _phases(model, y0s, bad, y_star, Z0, omega, mu2, scale, t_max, tols, max_steps, max_resets):
     rtol, atol, phase_tol = tols
 
     def one(y0, bad):
@@ -59,11 +59,14 @@ def _phases(model, y0s, bad, y_star, Z0, omega, scale, t_max, tols, max_steps, m
             theta = jnp.mod(jnp.dot(Z0, y - y_star) - omega * t, _TWO_PI)
             dist = jnp.max(jnp.abs(y - y_star) / scale)
             dth = jnp.abs(jnp.mod(theta - c["theta"] + jnp.pi, _TWO_PI) - jnp.pi)
+            # The tail of the geometric sequence of changes: its ratio is at least the cycle's
+            # mu^2 (the estimate's error is quadratic in the distance, which contracts by the
+            # largest non-trivial multiplier per period) and the observed one; capped at 0.999
+            # so that changes at round-off (a LIF's are ~1e-13 after the first reset) end.
             ratio = dth / c["dth"]
-            # The tail of a geometric sequence of changes; assumed ratio <= 1/2 where it is
-            # not known yet (second reset) or not decreasing (then not converged anyway).
-            tail = jnp.where(jnp.isfinite(ratio) & (ratio < 1), ratio / (1 - ratio), 1.0)
-            err = dth * jnp.maximum(tail, 1.0)
+            r = jnp.where(jnp.isfinite(ratio), jnp.maximum(ratio, mu2), mu2)
+            r = jnp.clip(r, 0.0, 0.999)
+            err = dth * jnp.maximum(r / (1 - r), 1.0)
             done = (k >= 2) & (dist <= CAPTURE) & (err <= phase_tol)
             status = jnp.where(
                 ~seg.ok,
@@ -151,6 +154,7 @@ def reset_phase(model, cycle, y0s, *, rtol, atol, phase_tol, max_periods, max_st
     )
     scale = np.where(scale > 0, scale, 1.0)
     T = float(cycle.period)
+    mults = np.asarray(cycle.floquet_multipliers)
     out = _phases(
         model,
         jnp.asarray(flat),
@@ -158,6 +162,7 @@ def reset_phase(model, cycle, y0s, *, rtol, atol, phase_tol, max_periods, max_st
         jnp.asarray(y_star),
         jnp.asarray(cycle.Z[0]),
         jnp.asarray(_TWO_PI / T),
+        jnp.asarray(float(np.max(np.abs(mults[1:]), initial=0.0)) ** 2),
         jnp.asarray(scale),
         jnp.asarray(float(max_periods) * T),
         tuple(jnp.asarray(float(v)) for v in (rtol, atol, phase_tol)),
