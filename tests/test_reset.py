@@ -426,3 +426,10 @@ def test_xppaut_adjoint_misses_the_reset(iaf_path):
     assert abs(before[0] - 1) > 0.5  # but not normalised: 0.214 measured
     after = ratio[np.argmax(np.diff(vx) < 0) + 2 :]
     assert abs(after[0] / before[0] - 8.5) < 0.1  # the missed jump f(y+) / f(y-) = 1.7 / 0.2
+
+
+def test_reset_cycle_under_jit_is_refused():
+    import jax
+
+    with pytest.raises(ValueError, match="on the host"):
+        jax.jit(lambda I: jp.find_limit_cycle(jp.LeakyIntegrateAndFire(I=I)).period)(1.5)

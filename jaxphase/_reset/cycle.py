@@ -290,6 +290,16 @@ def _failed(n, num_points, code, throw, detail=""):
     )
 
 
+def _refuse_tracers(*trees):
+    leaves = jax.tree_util.tree_leaves(trees)
+    if any(isinstance(x, jax.core.Tracer) for x in leaves):
+        raise ValueError(
+            "find_limit_cycle of a reset model runs its Newton loop on the host: it cannot be "
+            "called under jax.jit, jax.grad or jax.vmap (a reset cycle is not differentiable "
+            "with respect to parameters here; sweep parameters with a Python loop)"
+        )
+
+
 def _segment_failure(step) -> CycleStatus | None:
     if not bool(step["ok"]):
         return CycleStatus.MAX_STEPS if bool(step["max_steps"]) else CycleStatus.SOLVER_FAILED
@@ -316,6 +326,7 @@ def reset_cycle(
     period_guess`` is NO_OSCILLATION (the trajectory settles without reaching the event, or its
     period is far longer than the guess)."""
     n = model.n
+    _refuse_tracers(model, y0, period_guess)
     y = np.asarray(model.default_y0 if y0 is None else y0, dtype=float)
     if y.shape != (n,):
         raise ValueError(f"y0 must have shape ({n},) for {type(model).__name__}, got {y.shape}")
