@@ -432,4 +432,4 @@ def test_reset_cycle_under_jit_is_refused():
     import jax
 
     with pytest.raises(ValueError, match="on the host"):
-        jax.jit(lambda I: jp.find_limit_cycle(jp.LeakyIntegrateAndFire(I=I)).period)(1.5)
+        jax.jit(lambda i: jp.find_limit_cycle(jp.LeakyIntegrateAndFire(I=i)).period)(1.5)
