@@ -71,7 +71,7 @@ def test_phase_map_labels_units_and_slice_title():
     pm = _angle_map(meta=meta, labels=("V", "m"))
     for fig in (plot.phase_map(pm, levels=4), plot.phase_surface(pm)):
         ax = fig.axes[0]
-        assert ax.get_xlabel() == "V [mV]" and ax.get_ylabel() == "m"  # "1": dimensionless
+        assert ax.get_xlabel() == "V [mV]" and ax.get_ylabel() == "m (dimensionless)"
         title = ax.get_title()
         assert "Hodgkin–Huxley (I = 10)" in title and "slice at h = 0.6, n = 0.32" in title
     # A map without recorded units or label (an old file): names only, model from meta.
@@ -81,21 +81,39 @@ def test_phase_map_labels_units_and_slice_title():
     assert "Van der Pol (mu = 5)" in ax.get_title()  # a short name, not the class repr
 
 
-def test_surface_split_along_the_cut():
-    # arg(z) jumps from 2 pi to 0 across the positive x axis: the cells straddling it are
-    # left out (one per grid column right of the origin, 20 here, plus at most the cells at the
-    # origin, where every phase meets); every kept cell is continuous.
+def _area(poly) -> float:
+    """The area of a polygon's projection on the (x, y) plane (shoelace)."""
+    x, y = poly[:, 0], poly[:, 1]
+    return 0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+
+
+def test_surface_drawn_up_to_the_cut_from_both_sides():
+    # arg(z) jumps from 2 pi to 0 across the positive x axis. Each cell across it is split along
+    # the level line 2 pi = 0, which here is y = 0 exactly (the grid is symmetric about it, so
+    # the linear interpolation of the unwrapped phase crosses zero there): both sheets run to
+    # the cut, no gap, no wall, and the cut is returned as segments at z = 2 pi and z = 0.
     pm = _angle_map(n=41)
     x, y, ph = np.asarray(pm.x), np.asarray(pm.y), np.asarray(pm.phase)
-    verts, face, n_cut = _surface_quads(x, y, ph)
-    z = verts[..., 2]
-    assert np.all(z.max(1) - z.min(1) < np.pi)
-    assert np.sum(x[1:] > 0) <= n_cut <= np.sum(x[1:] > 0) + 2
-    assert len(verts) + n_cut == 40 * 40
+    polys, face, segs, n_out = _surface_quads(x, y, ph)
+    cell = (x[1] - x[0]) * (y[1] - y[0])
+    for q in polys:
+        assert np.all((q[:, 2] >= 0) & (q[:, 2] <= TWO_PI)) and np.ptp(q[:, 2]) < np.pi
+    # The cells cover the plane except those left out (at most the 2 at the phaseless origin).
+    assert n_out <= 2
+    assert sum(_area(q) for q in polys) == pytest.approx((40 * 40 - n_out) * cell, rel=1e-12)
+    # One cell per column right of the origin straddles y = 0 (less those left out at the
+    # origin), each giving a segment at the top and one at the bottom.
+    across = np.sum(x[1:] > 0)
+    segs = np.asarray(segs)
+    assert across - n_out <= len(segs) // 2 <= across and len(segs) % 2 == 0
+    assert np.sort(segs[..., 2].ravel())[[0, -1]] == pytest.approx([0.0, TWO_PI])
+    assert np.max(np.abs(segs[..., 1])) < 1e-12  # on y = 0
+    assert np.all(segs[..., 0] > 0)
     # A point without a phase removes the 4 cells around it.
     pm = _angle_map(n=41, bad=[((10, 10), jp.PhaseStatus.MAX_TIME)])
-    verts2, _, _ = _surface_quads(x, y, np.asarray(pm.phase))
-    assert len(verts) - len(verts2) == 4
+    polys2, _, _, n_out2 = _surface_quads(x, y, np.asarray(pm.phase))
+    assert sum(_area(q) for q in polys) - sum(_area(q) for q in polys2) == pytest.approx(4 * cell)
+    assert n_out2 == n_out + 4
 
 
 class _FakePRC:  # only what prc_curve reads

@@ -23,6 +23,9 @@ class FitzHughNagumo(AbstractOscillator):
     eps: Float[Array, ""] = eqx.field(converter=param, default=0.08)
     I: Float[Array, ""] = eqx.field(converter=param, default=0.5)  # noqa: E741
     state_names: ClassVar[tuple[str, ...]] = ("v", "w")
+    #: The model is dimensionless (its states and time are pure numbers).
+    state_units: ClassVar[tuple[str, ...]] = ("1", "1")
+    time_unit: ClassVar[str] = "1"
 
     def __check_init__(self):
         check_param("eps", self.eps, lambda v: v > 0, "> 0")

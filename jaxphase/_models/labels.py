@@ -46,3 +46,13 @@ def state_units(model) -> list[str] | None:
     """The model's ``state_units`` (one per state; ``"1"`` is dimensionless), or None."""
     units = getattr(model, "state_units", None)
     return [str(u) for u in units] if units is not None else None
+
+
+def axis_label(name: str, unit: str | None) -> str:
+    """``V [mV]``: a quantity's name with its unit; ``x (dimensionless)`` for a dimensionless one
+    (unit ``"1"``); just the name where the unit is not known (``None``)."""
+    if unit is None or unit == "":
+        return str(name)
+    if unit == "1":
+        return f"{name} (dimensionless)"
+    return f"{name} [{unit}]"

@@ -27,6 +27,9 @@ class StuartLandau(AbstractOscillator):
     omega: Float[Array, ""] = eqx.field(converter=param, default=1.0)
     c: Float[Array, ""] = eqx.field(converter=param, default=0.0)
     state_names: ClassVar[tuple[str, ...]] = ("Re z", "Im z")
+    #: The model is dimensionless (its states and time are pure numbers).
+    state_units: ClassVar[tuple[str, ...]] = ("1", "1")
+    time_unit: ClassVar[str] = "1"
 
     def __check_init__(self):
         check_param("c", self.c, lambda v: True, "finite")

@@ -26,6 +26,9 @@ class VanDerPol(AbstractOscillator):
 
     mu: Float[Array, ""] = eqx.field(converter=param, default=1.0)
     state_names: ClassVar[tuple[str, ...]] = ("x", "v")
+    #: The model is dimensionless (its states and time are pure numbers).
+    state_units: ClassVar[tuple[str, ...]] = ("1", "1")
+    time_unit: ClassVar[str] = "1"
 
     def __check_init__(self):
         check_param("mu", self.mu, lambda v: v > 0, "> 0 for a Van der Pol limit cycle")

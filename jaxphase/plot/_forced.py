@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._style import new_figure, savefig, state_label
+from ._style import new_figure, savefig, state_label, time_label
 
 
 def forced_response(model, orbit, *, path=None):
@@ -42,7 +42,7 @@ def forced_response(model, orbit, *, path=None):
             label="in contact",
         )
         ax1.legend(fontsize=8, loc="upper right")
-    ax1.set_xlabel(f"t [{model.time_unit}]")
+    ax1.set_xlabel(time_label(model))
     ax1.set_ylabel(state_label(model, 0))
     twin = ax1.twinx()
     twin.plot(t, np.asarray(model.forcing_phase(t)), "g:", lw=1)
@@ -73,8 +73,7 @@ def reset_response(resp, model=None, *, component: int = 0, path=None):
     )
     name = state_label(model, component) if model is not None else f"y{component}"
     ax.set_ylabel(name)
-    unit = model.time_unit if model is not None else "time units"
-    ax.set_xlabel(f"t [{unit}]")
+    ax.set_xlabel(time_label(model) if model is not None else "t [time units]")
     ax.legend(fontsize=8, loc="upper right")
     ax.set_title("(a) time history")
     dev = np.asarray(resp.deviation)

@@ -4,7 +4,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._style import PHASE_CMAP, PHASE_TICKLABELS, PHASE_TICKS, model_name, new_figure, savefig
+from ._style import (
+    PHASE_CMAP,
+    PHASE_TICKLABELS,
+    PHASE_TICKS,
+    model_name,
+    new_figure,
+    savefig,
+    state_label,
+    time_label,
+)
 
 TWO_PI = 2 * np.pi
 
@@ -18,7 +27,8 @@ def _colorbar(fig, mappable, ax, **kwargs):
 
 def _axis_labels(pm, units=None) -> tuple[str, str]:
     """``V [mV]``-style labels of the map's two axes: the state names, and the units where the
-    model declares them (``pm.meta["state_units"]``, or ``units`` given here)."""
+    model declares them (``pm.meta["state_units"]``, or ``units`` given here; ``x
+    (dimensionless)`` for a unit ``"1"``)."""
     if units is None:
         all_units = pm.meta.get("state_units")
         axes = pm.meta.get("axes", [0, 1])
@@ -26,9 +36,9 @@ def _axis_labels(pm, units=None) -> tuple[str, str]:
             units = [all_units[axes[0]], all_units[axes[1]]]
     if units is None:
         units = [None, None]
-    return tuple(
-        f"{name} [{u}]" if u and u != "1" else str(name) for name, u in zip(pm.labels, units)
-    )
+    from .._models.labels import axis_label
+
+    return tuple(axis_label(name, u) for name, u in zip(pm.labels, units, strict=True))
 
 
 def _model_line(pm) -> str:
@@ -334,20 +344,74 @@ def _hatch_colour(colour):
     return mpl.rc_context({"hatch.color": colour, "hatch.linewidth": 0.6})
 
 
+def _clip_polygon(poly, z0, keep_above):
+    """Sutherland–Hodgman: the part of the 3-D polygon ``poly`` (``(k, 3)``) with ``z >= z0``
+    (``keep_above``) or ``z <= z0``, and the new edge that lies in the plane ``z = z0`` (two
+    points, or None)."""
+    out, cut = [], []
+    k = len(poly)
+    for i in range(k):
+        a, b = poly[i], poly[(i + 1) % k]
+        ina = (a[2] >= z0) if keep_above else (a[2] <= z0)
+        inb = (b[2] >= z0) if keep_above else (b[2] <= z0)
+        if ina:
+            out.append(a)
+        if ina != inb:
+            t = (z0 - a[2]) / (b[2] - a[2])
+            p = a + t * (b - a)
+            p[2] = z0
+            out.append(p)
+            cut.append(p)
+    seg = np.array(cut[:2]) if len(cut) >= 2 else None
+    return (np.array(out) if len(out) >= 3 else None), seg
+
+
 def _surface_quads(x, y, ph):
-    """The grid's cells as 3-D quads, leaving out the cells that straddle the 0/2 pi cut (corner
-    phases more than pi apart) or touch a point without a phase: the surface is split cleanly
-    along the cut instead of being joined by a wall of steep cells."""
+    """The grid's cells as 3-D polygons, and the 0/2 pi cut as line segments.
+
+    A cell whose corner phases lie within pi of each other is drawn as it is. A cell across the
+    cut (corners more than pi apart, e.g. 6.2 and 0.1) is unwrapped about its first corner (6.2,
+    6.38) and drawn twice, clipped to [0, 2 pi]: once as it is (the part below 2 pi) and once
+    shifted by 2 pi (the part above 0), so that both sheets run exactly to the cut, which is
+    the straight-edged level line θ = 2 pi ≡ 0 inside the cell (the returned segments, at
+    z = 2 pi and z = 0). A cell that cannot be unwrapped (its phases spread over more than pi
+    even then: a phaseless point inside) or that touches a point without a phase is left out.
+
+    Returns ``(polygons, face_phase, cut_segments, n_left_out)``.
+    """
     X, Y = np.meshgrid(x, y)
     corners = np.stack([ph[:-1, :-1], ph[:-1, 1:], ph[1:, 1:], ph[1:, :-1]], axis=-1)
-    finite = np.all(np.isfinite(corners), axis=-1)
-    filled = np.where(np.isfinite(corners), corners, 0.0)
-    span = np.where(finite, filled.max(-1) - filled.min(-1), np.inf)
-    keep = finite & (span < np.pi)
     cx = np.stack([X[:-1, :-1], X[:-1, 1:], X[1:, 1:], X[1:, :-1]], axis=-1)
     cy = np.stack([Y[:-1, :-1], Y[:-1, 1:], Y[1:, 1:], Y[1:, :-1]], axis=-1)
-    verts = np.stack([cx[keep], cy[keep], corners[keep]], axis=-1)  # (m, 4, 3)
-    return verts, corners[keep].mean(axis=-1), int((finite & ~keep).sum())
+    finite = np.all(np.isfinite(corners), axis=-1)
+    filled = np.where(finite[..., None], corners, 0.0)
+    span = filled.max(-1) - filled.min(-1)
+    plain = finite & (span < np.pi)
+    polys = list(np.stack([cx[plain], cy[plain], corners[plain]], axis=-1))
+    faces = list(corners[plain].mean(axis=-1))
+    # Cells across the cut: unwrap about the first corner.
+    across = finite & ~plain
+    c = corners[across]
+    u = c[:, :1] + (c - c[:, :1] + np.pi) % TWO_PI - np.pi
+    ok = (u.max(-1) - u.min(-1)) < np.pi
+    segments = []
+    for qx, qy, qu in zip(cx[across][ok], cy[across][ok], u[ok], strict=True):
+        base = np.stack([qx, qy, qu], axis=-1)
+        for shift in (-TWO_PI, 0.0, TWO_PI):
+            q = base + [0.0, 0.0, shift]
+            if q[:, 2].max() <= 0 or q[:, 2].min() >= TWO_PI:
+                continue
+            for z0, above in ((0.0, True), (TWO_PI, False)):
+                if q is None:
+                    break
+                q, seg = _clip_polygon(q, z0, above)
+                if seg is not None:
+                    segments.append(seg)
+            if q is not None:
+                polys.append(q)
+                faces.append(float(q[:, 2].mean()))
+    n_out = int((~finite).sum() + (~ok).sum())
+    return polys, np.asarray(faces), segments, n_out
 
 
 def phase_surface(
@@ -355,53 +419,74 @@ def phase_surface(
 ):
     """Fig. 6a: the asymptotic phase as a surface over the initial-condition plane.
 
-    The surface is split along the 0/2 pi cut: cells whose corners lie on both sides of it are
-    left out, so the jump shows as a clean gap between the top (2 pi) and bottom (0) sheets, not
-    as a wall. Points without a phase leave holes. ``cmap`` (default ``"twilight"``,
-    ``"jet"`` for the paper's look), ``units`` and the default ``title`` are as in
-    `phase_map`; at most ``max_cells`` grid points per axis are drawn (every k-th point).
+    The phase is an angle: where it passes 2 pi it continues at 0. The surface is drawn up to
+    that cut from both sides (each cell across it is split along the level line θ = 2 pi ≡ 0)
+    and the cut is drawn as a black line at the top (2 pi) and the bottom (0): a line, not a
+    wall of steep cells, nor a ragged gap. Points without a phase leave holes. ``cmap``
+    (default ``"twilight"``, ``"jet"`` for the paper's look), ``units`` and the default
+    ``title`` are as in `phase_map`; at most ``max_cells`` grid points per axis are drawn
+    (every k-th point).
 
     Example:
         >>> jp.plot.phase_surface(pm, path="surface.png")
     """
     import matplotlib.pyplot as plt
     from matplotlib.colors import LightSource, Normalize
-    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+    from matplotlib.lines import Line2D
+    from matplotlib.ticker import MaxNLocator
+    from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
 
-    fig = plt.figure(figsize=(7, 5.5), layout="constrained")
-    ax = fig.add_subplot(projection="3d")
+    fig = plt.figure(figsize=(7.4, 5.8), layout="constrained")
+    # Our own drawing order: the cut line over the surface (matplotlib's depth sort of whole
+    # collections would hide it under the sheets it bounds).
+    ax = fig.add_subplot(projection="3d", computed_zorder=False)
     ph_full = np.asarray(pm.phase, dtype=float)
     sy = max(1, -(-ph_full.shape[0] // max_cells))
     sx = max(1, -(-ph_full.shape[1] // max_cells))
     x, y = np.asarray(pm.x)[::sx], np.asarray(pm.y)[::sy]
     ph = ph_full[::sy, ::sx]
-    verts, face_phase, n_cut = _surface_quads(x, y, ph)
+    polys, face_phase, segments, _ = _surface_quads(x, y, ph)
     cm = plt.get_cmap(cmap or PHASE_CMAP)
     norm = Normalize(0, TWO_PI)
     coll = Poly3DCollection(
-        verts,
+        polys,
         facecolors=cm(norm(face_phase)),
         shade=True,
         lightsource=LightSource(azdeg=225, altdeg=50),
         linewidths=0,
         antialiased=False,
+        zorder=1,
     )
     ax.add_collection3d(coll)
+    if segments:
+        ax.add_collection3d(Line3DCollection(segments, colors="k", linewidths=1.0, zorder=2))
     ax.set_xlim(x[0], x[-1])
     ax.set_ylim(y[0], y[-1])
     ax.set_zlim(0, TWO_PI)
     xlabel, ylabel = _axis_labels(pm, units)
-    ax.set_xlabel(xlabel)
-    ax.set_ylabel(ylabel)
-    ax.set_zlabel("θ [rad]")
+    ax.set_xlabel(xlabel, labelpad=8)
+    ax.set_ylabel(ylabel, labelpad=8)
+    # Upright (matplotlib turns the z label with the axis, upside down at this view).
+    ax.zaxis.set_rotate_label(False)
+    ax.set_zlabel("θ [rad]", rotation=90, labelpad=6)
     ax.set_zticks(PHASE_TICKS)
     ax.set_zticklabels(PHASE_TICKLABELS)
+    # The lowest x and y ticks meet at the front corner: leave them out there.
+    for axis in (ax.xaxis, ax.yaxis):
+        axis.set_major_locator(MaxNLocator(6, steps=[1, 2, 5, 10], prune="lower"))
     ax.view_init(elev=elev, azim=azim)
     n_bad = int((~np.isfinite(ph_full)).sum())
-    extra = "split along the 0/2π cut" + (
+    extra = "black line: the cut where θ passes 2π and continues at 0" + (
         f"; {n_bad} of {ph_full.size} points without a phase (holes)" if n_bad else ""
     )
     ax.set_title(title or _title(pm, "Asymptotic phase", extra))
+    if segments:
+        ax.legend(
+            handles=[Line2D([], [], color="k", lw=1.0, label="cut θ = 2π ≡ 0")],
+            loc="upper left",
+            fontsize=8,
+            frameon=False,
+        )
     sm = plt.cm.ScalarMappable(norm=norm, cmap=cm)
     cb = fig.colorbar(sm, ax=ax, shrink=0.6, pad=0.1, ticks=PHASE_TICKS)
     cb.ax.set_yticklabels(PHASE_TICKLABELS)
@@ -426,7 +511,6 @@ def time_histories(
     sim = simulate(model, y0s, t1, num_samples=3001)
     ts, ys = np.asarray(sim.ts), np.asarray(sim.ys)
     fig, (a, b) = new_figure(1, 2, figsize=(11, 4.3))
-    names = model.state_names
     st = np.asarray(cycle.states)
     b.plot(
         np.r_[st[:, 0], st[0, 0]],
@@ -446,12 +530,12 @@ def time_histories(
         b.plot(*y0s[k, :2], "o", mfc="none", mec=col, ms=8)
         b.plot(y[j, 0], y[j, 1], "o", color=col, ms=6)
         a.axvline(ts[j], color=col, lw=0.6, ls=":")
-    a.set_xlabel(f"t [{model.time_unit}]")
-    a.set_ylabel(f"{names[0]} [state units]")
+    a.set_xlabel(time_label(model))
+    a.set_ylabel(state_label(model, 0))
     a.set_title("(a) time histories (dotted: entry onto Γ)")
     a.legend(fontsize=8, loc="lower left")
-    b.set_xlabel(f"{names[0]} [state units]")
-    b.set_ylabel(f"{names[1]} [state units]")
+    b.set_xlabel(state_label(model, 0))
+    b.set_ylabel(state_label(model, 1))
     b.set_title("(b) phase portrait (○ start, ● entry onto Γ)")
     b.legend(fontsize=8, loc="upper right")
     return savefig(fig, path)

@@ -33,12 +33,18 @@ def new_figure(*args, **kwargs):
 
 
 def state_label(model, i: int) -> str:
-    """``V [mV]``: the state's name and its unit where the model declares one (none for a
-    dimensionless state, ``"1"``)."""
-    names = model.state_names
-    unit = getattr(model, "state_units", None)
-    u = f" [{unit[i]}]" if unit and unit[i] != "1" else ""
-    return f"{names[i]}{u}"
+    """``V [mV]``: the state's name and its unit where the model declares one, ``x
+    (dimensionless)`` for a dimensionless state (``"1"``), the bare name where none is declared."""
+    from .._models.labels import axis_label
+
+    return axis_label(model.state_names[i], state_unit(model, i))
+
+
+def time_label(model) -> str:
+    """``t [ms]``; ``t (dimensionless)`` for a model whose ``time_unit`` is ``"1"``."""
+    from .._models.labels import axis_label
+
+    return axis_label("t", getattr(model, "time_unit", None) or "time units")
 
 
 #: Short human names of the built-in models, for titles (never a class repr with parameters).
