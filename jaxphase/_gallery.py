@@ -300,8 +300,8 @@ def fig7a(out, *, quick: bool = False) -> dict:
     strobe = np.stack([np.interp(tk, ts, ys[:, i]) for i in range(2)], -1)
     fig = jpp.noisy_trajectory(paths, cycle=cycle, sections=jp.paper_sections(), strobe=strobe)
     ax = fig.axes[0]
-    ax.set_xlabel("x [state units]")
-    ax.set_ylabel("ẋ [state units / time unit]")
+    ax.set_xlabel("x (dimensionless)")
+    ax.set_ylabel("ẋ (dimensionless)")
     ax.set_title(f"Noisy Van der Pol, {n} cycles, strobed at T = {T:.4f} (cf. Fig. 7a)", fontsize=9)
     from .plot import savefig
 
@@ -318,7 +318,8 @@ def fig7b(out, *, quick: bool = False) -> dict:
     rt, paths, cycles = _return_times(quick)
     fig = jpp.return_time_panels(rt)
     fig.suptitle(
-        f"Noisy Van der Pol: return times to the paper's sections, T = {_float(cycle.period):.4f}",
+        f"Noisy Van der Pol: return times to the paper's sections, T = {_float(cycle.period):.4f};"
+        f"\n{paths} paths, each run for {cycles} T (returns are longer than T, so fewer returns)",
         fontsize=9,
     )
     from .plot import savefig
@@ -331,6 +332,10 @@ def fig7b(out, *, quick: bool = False) -> dict:
         "deterministic_period": T,
         "num_paths": paths,
         "num_cycles_per_path": cycles,
+        "returns_of_path_0": {
+            name: int(np.isfinite(np.asarray(rt.times)[0, j]).sum())
+            for j, name in enumerate(rt.section_names)
+        },
         "sections": {
             name: {k: v for k, v in s.items() if isinstance(v, (int, float))}
             for name, s in summ.items()
@@ -345,6 +350,7 @@ def fig9(out, *, quick: bool = False) -> dict:
 
     model, cyc = _belt()
     fig = jpp.stick_slip_trajectories(model, cyc, np.asarray(BELT_ICS), t1=10.0)
+    x_land = [float(v) for v in fig.x_land]
     ax = fig.axes[0]
     ax.set_xlabel("x [length units]")
     ax.set_ylabel("ẋ [length units / time unit]")
@@ -363,6 +369,8 @@ def fig9(out, *, quick: bool = False) -> dict:
         "x_release": _float(cyc.x_release),
         "floquet_multipliers": [float(abs(z)) for z in np.asarray(cyc.floquet_multipliers)],
         "initial_conditions": [list(p) for p in BELT_ICS],
+        "first_landing_x": x_land,
+        "stick_set_x": [1 - _float(model.mu / model.k), _float(model.x_release)],
     }
 
 
@@ -392,7 +400,10 @@ def fig10(out, *, quick: bool = False) -> dict:
         pm,
         cyc.as_limit_cycle(),
         levels=8,
-        title="Stick-slip oscillator (v = 0.1, k = 1000): phase map, isochrons θ = 2πk/8",
+        title=(
+            "Stick-slip oscillator (v = 0.1, k = 1000): asymptotic phase and isochrons "
+            f"θ = 2πk/8\n(cf. Fig. 10; exact event mode, {n} × {n} grid)"
+        ),
     )
     fig.axes[0].set_xlabel("x [length units]")
     fig.axes[0].set_ylabel("ẋ [length units / time unit]")
@@ -418,6 +429,15 @@ def _eta_period(eta, phase, ok):
     if rising.size < 3:
         return None
     return float(TWO_PI / np.median(rising))
+
+
+def _zigzag_end(eta, phase, ok):
+    """The largest eta at which the response still falls (the right end of the last falling
+    branch: a negative finite-difference slope between neighbours, wraps excluded), or None."""
+    e, p = np.asarray(eta)[ok], np.asarray(phase)[ok]
+    d = np.diff(p)
+    falling = (d < 0) & (np.abs(d) < np.pi)
+    return float(e[1:][falling].max()) if falling.any() else None
 
 
 def fig11a(out, *, quick: bool = False) -> dict:
@@ -483,6 +503,21 @@ def fig11b(out, *, quick: bool = False) -> dict:
     ax.set_title("Stick-slip oscillator: response to x → ηx (cf. paper Fig. 11b)")
     ok = np.asarray(resp.status) == 0
     period = _eta_period(resp.eta, resp.phase, ok)
+    zigzag_end = _zigzag_end(resp.eta, resp.phase, ok)
+    # Below eta x = 1 - mu / k the kicked state (eta x, v) is off the stick set (the spring
+    # force exceeds the static limit): the block slips first and the phase falls with eta.
+    x_kick = _float(resp.y_perturbed[0])
+    stick_edge = (1 - _float(model.mu / model.k)) / x_kick
+    ax.axvline(stick_edge, color="0.4", lw=0.8, ls=":")
+    ax.annotate(
+        f"η x = 1 − μ/k\n(η = {stick_edge:.4f})",
+        (stick_edge, 0.97),
+        xycoords=("data", "axes fraction"),
+        xytext=(3, 0),
+        textcoords="offset points",
+        fontsize=7,
+        va="top",
+    )
     if period is not None:
         ax.set_title(
             "Stick-slip oscillator: response to x → ηx (cf. paper Fig. 11b)\n"
@@ -499,7 +534,9 @@ def fig11b(out, *, quick: bool = False) -> dict:
         "fraction_ok": float(np.mean(ok)),
         "eta_period_linear": _float(resp.eta_period_linear),
         "eta_period_from_slope": period,
-        "x_at_kick": _float(resp.y_perturbed[0]),
+        "x_at_kick": x_kick,
+        "zigzag_end_eta": zigzag_end,
+        "stick_set_edge_eta": stick_edge,
     }
 
 

@@ -55,6 +55,9 @@ def test_phase_map_failed_points_counted_and_legend_off_the_data():
     ax = fig.axes[0]
     texts = [t.get_text() for t in ax.get_legend().get_texts()]
     assert "no phase: 3 of 1681 points (MAX_TIME 2, OTHER_ATTRACTOR 1)" in texts
+    # With every point converged the count is still given (0), not silently dropped.
+    texts = [t.get_text() for t in plot.phase_map(_angle_map()).axes[0].get_legend().get_texts()]
+    assert "no phase: 0 of 1681 points" in texts
     fig.canvas.draw()
     r = fig.canvas.get_renderer()
     assert not _inside(ax.get_legend().get_window_extent(r), ax.get_window_extent(r))

@@ -65,7 +65,7 @@ def noisy_trajectory(
         inside = (xs > xlim[0]) & (xs < xlim[1]) & (ys_ > ylim[0]) & (ys_ < ylim[1])
         if inside.any():
             idx = np.nonzero(inside)[0]
-            i = idx[int(0.93 * (idx.size - 1))]  # near the end, clear of the frame
+            i = idx[int(0.85 * (idx.size - 1))]  # near the end, clear of the frame
             ax.annotate(
                 _section_label(getattr(sec, "name", None), k).split(":")[0],
                 (xs[i], ys_[i]),
@@ -83,7 +83,8 @@ def noisy_trajectory(
     ax.set_ylim(ylim)
     ax.set_xlabel("x [state units]")
     ax.set_ylabel("x' [state units / time unit]")
-    ax.legend(fontsize=7, loc="upper left")
+    # Below the axes: inside, it would cover the trajectory or a section's name.
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncols=2, frameon=False)
     return savefig(fig, path)
 
 

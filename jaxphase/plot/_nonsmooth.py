@@ -11,30 +11,56 @@ def stick_slip_trajectories(
     model, cycle, y0s, t1: float = 10.0, *, num_samples: int = 4001, ax=None, path=None
 ):
     """Fig. 9: trajectories from ``y0s`` in the (x, xd) plane converging to the stick-slip
-    cycle, each with its start (open circle) and its first landing on the belt (filled dot),
-    where it joins the cycle's stick segment and its phase is fixed."""
+    cycle Γ, each with its start (open circle) and its first landing on the belt (filled dot,
+    at the event-located landing state ``(x_land, v)``), where the block sticks and its phase is
+    fixed. A landing inside Γ's stick segment ``[cycle.x_land, cycle.x_release]`` is on Γ; one
+    left of it (a larger slip arc) rides with the belt (``xd = v``) onto Γ at ``cycle.x_land``
+    (a square marks Γ's landing point).
+
+    Returns the ``Figure``; ``fig.x_land`` holds the landing positions (NaN: no landing by
+    ``t1``)."""
     import jax.numpy as jnp
 
     from .._nonsmooth.events import hybrid_simulate
+    from ._style import state_label
 
     y0s = jnp.atleast_2d(jnp.asarray(y0s, float))
     ts = jnp.linspace(0.0, t1, num_samples)
     run = hybrid_simulate(model, y0s, t1, ts=ts)
     if ax is None:
-        fig, ax = new_figure(figsize=(6, 4.5))
+        fig, ax = new_figure(figsize=(6.4, 4.8))
     else:
         fig = ax.figure
     cyc = np.asarray(cycle.states)
-    ax.plot(cyc[:, 0], cyc[:, 1], "k-", lw=2.5, label="limit cycle", zorder=3)
+    v = float(model.v)
+    ax.plot(cyc[:, 0], cyc[:, 1], "k-", lw=2.5, label="limit cycle Γ", zorder=3)
+    x_land_cycle = float(cycle.x_land)
+    ax.plot(
+        x_land_cycle,
+        v,
+        "s",
+        color="k",
+        mfc="w",
+        mec="k",
+        ms=6,
+        zorder=5,
+        label=f"Γ's landing point x = {x_land_cycle:.4f}",
+    )
+    x_land = np.asarray(run.x_land, dtype=float)
     for i in range(y0s.shape[0]):
         ys = np.asarray(run.ys[i])
-        (ln,) = ax.plot(ys[:, 0], ys[:, 1], lw=0.8)
-        ax.plot(*np.asarray(y0s[i]), "o", mfc="none", color=ln.get_color())
-        if np.isfinite(float(run.x_land[i])):
-            ax.plot(float(run.x_land[i]), float(model.v), "o", color=ln.get_color(), zorder=4)
-    ax.set_xlabel("x (displacement)")
-    ax.set_ylabel("xd (velocity)")
-    ax.legend(loc="best")
+        y0 = np.asarray(y0s[i])
+        (ln,) = ax.plot(ys[:, 0], ys[:, 1], lw=0.9, label=f"from ({y0[0]:g}, {y0[1]:g})")
+        ax.plot(*y0, "o", mfc="none", color=ln.get_color())
+        if np.isfinite(x_land[i]):
+            ax.plot(x_land[i], v, "o", color=ln.get_color(), mec="k", mew=0.5, zorder=4)
+    # Marker keys (one each, grey): what the open circles and dots mean.
+    ax.plot([], [], "o", mfc="none", mec="0.3", label="start")
+    ax.plot([], [], "o", color="0.3", label="first landing on the belt (sticks)")
+    ax.set_xlabel(state_label(model, 0))
+    ax.set_ylabel(state_label(model, 1))
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+    fig.x_land = x_land
     return savefig(fig, path)
 
 

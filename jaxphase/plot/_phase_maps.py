@@ -253,10 +253,12 @@ def phase_sensitivity(pm, cycle=None, *, ax=None, path=None, title=None, cmap="m
 
 
 def _draw_failed(ax, pm, x, y, bad, handles):
-    """Points without a phase: grey and cross-hatched, counted by status in the legend."""
+    """Points without a phase: grey and cross-hatched, counted by status in the legend (also
+    when there are none: ``no phase: 0 of 57600 points``, so that the count is always read)."""
     import matplotlib.patches as mpatches
 
     if not bad.any():
+        handles.append(mpatches.Patch(**FAILED_STYLE, label=_failed_label(pm, bad)))
         return
     ax.pcolormesh(
         x,
@@ -434,12 +436,10 @@ def phase_surface(
     from matplotlib.colors import LightSource, Normalize
     from matplotlib.lines import Line2D
     from matplotlib.ticker import MaxNLocator
-    from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
     fig = plt.figure(figsize=(7.4, 5.8), layout="constrained")
-    # Our own drawing order: the cut line over the surface (matplotlib's depth sort of whole
-    # collections would hide it under the sheets it bounds).
-    ax = fig.add_subplot(projection="3d", computed_zorder=False)
+    ax = fig.add_subplot(projection="3d")
     ph_full = np.asarray(pm.phase, dtype=float)
     sy = max(1, -(-ph_full.shape[0] // max_cells))
     sx = max(1, -(-ph_full.shape[1] // max_cells))
@@ -448,18 +448,26 @@ def phase_surface(
     polys, face_phase, segments, _ = _surface_quads(x, y, ph)
     cm = plt.get_cmap(cmap or PHASE_CMAP)
     norm = Normalize(0, TWO_PI)
+    colours = cm(norm(face_phase))
+    # The cut as a thin black ribbon standing on each sheet's edge (at 2 pi and at 0), drawn as
+    # polygons of the surface so that the depth sort hides it where the surface is in front (a
+    # separate line collection is sorted as a whole: always in front or always behind).
+    h = 0.012 * TWO_PI
+    ribbons = []
+    for seg in segments:
+        dz = np.array([0.0, 0.0, h])
+        ribbons.append(np.array([seg[0], seg[1], seg[1] + dz, seg[0] + dz]))
+    if ribbons:
+        colours = np.concatenate([colours, np.tile([0.0, 0.0, 0.0, 1.0], (len(ribbons), 1))])
     coll = Poly3DCollection(
-        polys,
-        facecolors=cm(norm(face_phase)),
+        polys + ribbons,
+        facecolors=colours,
         shade=True,
         lightsource=LightSource(azdeg=225, altdeg=50),
         linewidths=0,
         antialiased=False,
-        zorder=1,
     )
     ax.add_collection3d(coll)
-    if segments:
-        ax.add_collection3d(Line3DCollection(segments, colors="k", linewidths=1.0, zorder=2))
     ax.set_xlim(x[0], x[-1])
     ax.set_ylim(y[0], y[-1])
     ax.set_zlim(0, TWO_PI)
