@@ -131,7 +131,6 @@ def fig3(out, *, quick: bool = False) -> dict:
     ax.set_xlim(0.0, 5.0 + 25 * _float(model.forcing_period))
     lo, hi = ax.get_ylim()
     ax.set_ylim(lo, hi + 0.3 * (hi - lo))  # room for the legend above the peaks
-    ax.set_ylabel("x [length units]")
     ax.legend(fontsize=8, loc="upper right", ncols=2)
     fig.suptitle("Soft impact oscillator: recovery from x(5) → 0.9 x(5) (cf. paper Fig. 3)")
     from .plot import savefig
@@ -298,10 +297,10 @@ def fig7a(out, *, quick: bool = False) -> dict:
     ts, ys = np.asarray(paths.ts), np.asarray(paths.ys)[0]
     tk = T * np.arange(1, n)
     strobe = np.stack([np.interp(tk, ts, ys[:, i]) for i in range(2)], -1)
-    fig = jpp.noisy_trajectory(paths, cycle=cycle, sections=jp.paper_sections(), strobe=strobe)
+    fig = jpp.noisy_trajectory(
+        paths, cycle=cycle, sections=jp.paper_sections(), strobe=strobe, model=model.oscillator
+    )
     ax = fig.axes[0]
-    ax.set_xlabel("x (dimensionless)")
-    ax.set_ylabel("ẋ (dimensionless)")
     ax.set_title(f"Noisy Van der Pol, {n} cycles, strobed at T = {T:.4f} (cf. Fig. 7a)", fontsize=9)
     from .plot import savefig
 

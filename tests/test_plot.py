@@ -168,3 +168,19 @@ def test_map_meta_records_effective_settings():
     s = _settings_json({"rtol": 1e-7})
     assert s["rtol"] == 1e-7 and s["atol"] == 1e-9 and s["phase_tol"] == 1e-9
     assert s["max_periods"] == 60 and s["solver"] == "Dopri8()"
+
+
+def test_labels_units_and_event_mode_name():
+    from jaxphase._models.labels import axis_label, model_label
+
+    assert axis_label("V", "mV") == "V [mV]"
+    assert axis_label("x", "1") == "x (dimensionless)"
+    assert axis_label("x", None) == "x"
+    # Built-in dimensionless models say so on their axes.
+    for model in (jp.VanDerPol(), jp.StuartLandau(), jp.FitzHughNagumo()):
+        assert plot._style.state_label(model, 0).endswith("(dimensionless)")
+        assert plot._style.time_label(model) == "t (dimensionless)"
+    assert plot._style.time_label(jp.MorrisLecar()) == "t [ms]"
+    # The smoothing width is no parameter of the event-mode belt: not in its name.
+    assert "eps" not in model_label(jp.BeltFriction())
+    assert "eps=0.001" in model_label(jp.BeltFriction(mode="smooth"))

@@ -55,6 +55,9 @@ class SoftImpactOscillator(AbstractForcedOscillator):
     amplitude: Float[Array, ""] = eqx.field(converter=param, default=1.0)
     forcing_frequency: Float[Array, ""] = eqx.field(converter=param, default=0.8)
     state_names: ClassVar[tuple[str, ...]] = ("x", "v")
+    #: The non-dimensional form: states and time are pure numbers.
+    state_units: ClassVar[tuple[str, ...]] = ("1", "1")
+    time_unit: ClassVar[str] = "1"
 
     def __check_init__(self):
         check_param(

@@ -38,7 +38,10 @@ def model_label(model) -> str:
     fn = getattr(model, "fn", None)
     if fn is not None:
         parts.append(getattr(fn, "__name__", "fn"))
-    parts += [f"{k}={v:g}" for k, v in model_parameters_float(model).items()]
+    params = model_parameters_float(model)
+    if getattr(model, "mode", None) == "event":
+        params.pop("eps", None)  # the smoothing width: unused in event mode, not a parameter
+    parts += [f"{k}={v:g}" for k, v in params.items()]
     return f"{type(model).__name__}(" + ", ".join(parts) + ")"
 
 

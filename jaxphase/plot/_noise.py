@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._style import new_figure, savefig
+from ._style import new_figure, savefig, state_label
 
 
 def _section_line(ax, sec, xlim, ylim, **kw):
@@ -38,7 +38,7 @@ def _section_label(name, k: int) -> str:
 
 
 def noisy_trajectory(
-    paths, *, cycle=None, sections=(), strobe=None, path_index=0, ax=None, path=None
+    paths, *, cycle=None, sections=(), strobe=None, path_index=0, ax=None, path=None, model=None
 ):
     """Fig. 7a: a noisy trajectory in the oscillator plane (blue), the deterministic cycle
     (black), points strobed at the deterministic period (red) and sections (yellow).
@@ -48,6 +48,8 @@ def noisy_trajectory(
         cycle: the deterministic `LimitCycle` (optional).
         sections: sections to draw.
         strobe: ``(K, 2)`` strobe points (e.g. ``ReturnTimes.strobe[0]``).
+        model: the deterministic oscillator (``NoisyVanDerPol().oscillator``), for the axes'
+            names and units (default: ``x`` and ``x'`` in state units).
     """
     fig, ax = (ax.figure, ax) if ax is not None else new_figure(figsize=(5, 4.5))
     ys = np.asarray(paths.ys)[path_index]
@@ -81,8 +83,12 @@ def noisy_trajectory(
         ax.plot(st[:, 0], st[:, 1], ".", color="red", ms=4, label="strobed at T")
     ax.set_xlim(xlim)
     ax.set_ylim(ylim)
-    ax.set_xlabel("x [state units]")
-    ax.set_ylabel("x' [state units / time unit]")
+    if model is not None:
+        ax.set_xlabel(state_label(model, 0))
+        ax.set_ylabel(state_label(model, 1))
+    else:
+        ax.set_xlabel("x [state units]")
+        ax.set_ylabel("x' [state units / time unit]")
     # Below the axes: inside, it would cover the trajectory or a section's name.
     ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncols=2, frameon=False)
     return savefig(fig, path)
@@ -143,9 +149,9 @@ def return_time_panels(rt, *, path_index=0, bins=40, path=None):
     return savefig(fig, path)
 
 
-def isophase_curves(curves, *, cycle=None, labels=None, ax=None, path=None):
+def isophase_curves(curves, *, cycle=None, labels=None, ax=None, path=None, model=None):
     """Isophases (`PolarSection` s, e.g. ``MRTIsophase.section`` or ``AlmostIsophase.section``)
-    over the deterministic cycle."""
+    over the deterministic cycle; ``model`` (the deterministic oscillator) names the axes."""
     fig, ax = (ax.figure, ax) if ax is not None else new_figure(figsize=(4.5, 4.5))
     if cycle is not None:
         s = np.asarray(cycle.states)
@@ -153,8 +159,8 @@ def isophase_curves(curves, *, cycle=None, labels=None, ax=None, path=None):
     for k, c in enumerate(curves):
         _section_line(ax, c, None, None, lw=2, label=None if labels is None else labels[k])
     ax.set_aspect("equal")
-    ax.set_xlabel("state 0")
-    ax.set_ylabel("state 1")
+    ax.set_xlabel(state_label(model, 0) if model is not None else "state 0")
+    ax.set_ylabel(state_label(model, 1) if model is not None else "state 1")
     if labels is not None:
         ax.legend(fontsize=7)
     return savefig(fig, path)
