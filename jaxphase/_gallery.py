@@ -3,9 +3,9 @@
 Each ``figN(out, *, quick=False)`` computes its figure with public jaxphase APIs and
 `jaxphase.plot` helpers only, writes ``out/<name>.png`` and returns the numbers the figure shows
 (JSON-serialisable floats, lists and strings). ``quick=True`` shrinks grids, ensembles and
-sample counts (for CI: measured 351 s with an empty compilation cache and 129 s with a warm one,
-on two shared CPU cores at load ~5, benchmarks/results/latency.md; mostly compilation);
-the full mode took 290 s (docs/reproduction.md). `make_gallery` runs a selection, records each figure's wall
+sample counts (for CI; its time, mostly compilation, is in benchmarks/results/latency.md).
+Each figure's wall time in the full mode is recorded in docs/figures/gallery/figures.json, the one
+source of the timing table in docs/reproduction.md. `make_gallery` runs a selection, records each figure's wall
 time, and reports a failing figure in one line while the others still run.
 
 Conventions are the library's (docs/conventions.md): phase in radians in [0, 2 pi), zero at the

@@ -184,3 +184,8 @@ def test_labels_units_and_event_mode_name():
     # The smoothing width is no parameter of the event-mode belt: not in its name.
     assert "eps" not in model_label(jp.BeltFriction())
     assert "eps=0.001" in model_label(jp.BeltFriction(mode="smooth"))
+    pm = _angle_map(
+        meta={"model": "BeltFriction", "mode": "event", "parameters": {"k": 1e3, "eps": 1e-3}}
+    )
+    title = plot.phase_map(pm).axes[0].get_title()
+    assert "belt friction (k = 1000)" in title and "eps" not in title

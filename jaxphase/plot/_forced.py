@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._models.labels import axis_label
 from ._style import new_figure, savefig, state_label, time_label
 
 
@@ -88,7 +89,10 @@ def reset_response(resp, model=None, *, component: int = 0, path=None):
         label=f"Floquet rate {float(resp.contraction):.4f}^k",
     )
     ax.set_xlabel("forcing cycles after the reset")
-    ax.set_ylabel("deviation [state units]")
+    units = set(getattr(model, "state_units", None) or ()) if model is not None else set()
+    # |y(t_k) - response(t_k)| mixes the states: one unit only where they share it.
+    unit = units.pop() if len(units) == 1 else "state units"
+    ax.set_ylabel(axis_label("deviation |Δy|", unit))
     ax.legend(fontsize=8)
     ax.set_title("(b) decay of the perturbation")
     ax = axes[2]

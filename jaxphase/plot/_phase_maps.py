@@ -57,7 +57,9 @@ def _model_line(pm) -> str:
         name, ps = model_name(cls), [t.replace("=", " = ") for t in parts]
     else:
         name = model_name(pm.meta.get("model", "the oscillator"))
-        params = pm.meta.get("parameters") or {}
+        params = dict(pm.meta.get("parameters") or {})
+        if pm.meta.get("mode") == "event":
+            params.pop("eps", None)  # the smoothing width: unused in event mode
         ps = [f"{k} = {v:g}" for k, v in params.items() if isinstance(v, (int, float))]
     return f"{name} ({', '.join(ps)})" if ps else name
 
