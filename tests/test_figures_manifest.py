@@ -67,3 +67,17 @@ def test_code_hash_sees_a_change(monkeypatch):
     )
     assert figure_code_hash("fig4")[0] != before
     assert figure_code_hash("fig3")[0] == figure_code_hash("fig3")[0]
+
+
+def test_timing_table_is_figures_json():
+    # docs/reproduction.md's gallery timing table is copied from figures.json (one source of
+    # each number): a regenerated gallery with a stale table fails here.
+    import re
+
+    doc = (FIGDIR.parent / "reproduction.md").read_text()
+    section = doc.split("## Timing of the gallery", 1)[1].split("\n## ", 1)[0]
+    rows = dict(re.findall(r"^\| (\w+) \| ([\d.]+) \|", section, flags=re.M))
+    index = json.loads((FIGDIR / "gallery" / "figures.json").read_text())["figures"]
+    assert set(rows) == set(index)
+    for name, entry in index.items():
+        assert rows[name] == f"{entry['seconds']:.1f}", name
