@@ -32,8 +32,11 @@ def stick_slip_trajectories(
     else:
         fig = ax.figure
     cyc = np.asarray(cycle.states)
+    cyc = np.vstack([cyc, cyc[:1]])  # closed: the samples end one step before phase zero
     v = float(model.v)
-    ax.plot(cyc[:, 0], cyc[:, 1], "k-", lw=2.5, label="limit cycle Γ", zorder=3)
+    ax.plot(
+        cyc[:, 0], cyc[:, 1], "k-", lw=2.5, solid_capstyle="round", label="limit cycle Γ", zorder=3
+    )
     x_land_cycle = float(cycle.x_land)
     ax.plot(
         x_land_cycle,
