@@ -38,7 +38,10 @@ def model_label(model) -> str:
     fn = getattr(model, "fn", None)
     if fn is not None:
         parts.append(getattr(fn, "__name__", "fn"))
-    parts += [f"{k}={v:g}" for k, v in model_parameters_float(model).items()]
+    params = model_parameters_float(model)
+    if getattr(model, "mode", None) == "event":
+        params.pop("eps", None)  # the smoothing width: unused in event mode, not a parameter
+    parts += [f"{k}={v:g}" for k, v in params.items()]
     return f"{type(model).__name__}(" + ", ".join(parts) + ")"
 
 
@@ -46,3 +49,13 @@ def state_units(model) -> list[str] | None:
     """The model's ``state_units`` (one per state; ``"1"`` is dimensionless), or None."""
     units = getattr(model, "state_units", None)
     return [str(u) for u in units] if units is not None else None
+
+
+def axis_label(name: str, unit: str | None) -> str:
+    """``V [mV]``: a quantity's name with its unit; ``x (dimensionless)`` for a dimensionless one
+    (unit ``"1"``); just the name where the unit is not known (``None``)."""
+    if unit is None or unit == "":
+        return str(name)
+    if unit == "1":
+        return f"{name} (dimensionless)"
+    return f"{name} [{unit}]"
