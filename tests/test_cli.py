@@ -156,6 +156,7 @@ def test_direct_prc_that_fails_everywhere_exits_1(tmp_path, capsys):
     assert "max_abs_difference_to" not in data  # only with --compare (issue 16)
 
 
+@pytest.mark.slow  # (default-suite time: run with -m slow)
 def test_belt_friction_prc_and_map_by_the_event_model(tmp_path, capsys):
     out = tmp_path / "prc"
     assert main(["prc", "--model", "belt-friction", "--num-points", "32", "--out", str(out)]) == 0
@@ -185,6 +186,7 @@ def test_belt_friction_prc_and_map_by_the_event_model(tmp_path, capsys):
         np.testing.assert_array_equal(d["phase"], ref["phase"])
 
 
+@pytest.mark.slow  # (default-suite time: run with -m slow)
 def test_sweep_writes_figure_and_table(tmp_path, capsys):
     out = tmp_path / "sw"
     argv = ["sweep", "--name", "mu", "--range", "0.5", "2", "--num", "4", "--out", str(out)]

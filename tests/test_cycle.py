@@ -81,6 +81,7 @@ def test_user_function_route():
     assert abs(float(cycle.period) - np.pi) < 1e-10
 
 
+@pytest.mark.slow  # (default-suite time: run with -m slow)
 def test_section_phase_condition_and_shift(vdp):
     model, cycle = vdp
     # Phase zero at the upward crossing of x = 0 (v > 0 there).

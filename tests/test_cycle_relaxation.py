@@ -36,7 +36,7 @@ def _asymptotic(mu):
     return (3 - 2 * np.log(2)) * mu + 7.014 * mu ** (-1 / 3)
 
 
-@pytest.mark.parametrize("mu", [0.01, 30.0, 100.0, 1000.0])
+@pytest.mark.parametrize("mu", [0.01, 30.0, 100.0, pytest.param(1000.0, marks=pytest.mark.slow)])
 def test_van_der_pol_relaxation_periods(mu):
     # mu = 30 used to stop with NO_OSCILLATION (period -125.6 with throw=False): the sampled
     # period guess was off by 0.02, outside Newton's basin ~1/mu; mu = 1000 needs the stiff
@@ -73,6 +73,7 @@ def test_kvaerno5_default_root_finder_returns_a_status():
         assert abs(float(cycle.period) - VDP_REF[100.0]) < 1e-8 * VDP_REF[100.0]
 
 
+@pytest.mark.slow  # (default-suite time: run with -m slow)
 def test_slow_stuart_landau_from_the_issue():
     # z' = (lam + i omega) z - (1 + i c)|z|^2 z: cycle |z| = sqrt(lam), angular speed
     # omega - c lam, multiplier exp(-2 lam T). With the default 2 pi hint the first window held
@@ -93,6 +94,7 @@ def test_slow_stuart_landau_from_the_issue():
     np.testing.assert_allclose(np.linalg.norm(cycle.states, axis=1), np.sqrt(lam), atol=1e-10)
 
 
+@pytest.mark.slow  # (default-suite time: run with -m slow)
 def test_fitzhugh_nagumo_relaxation():
     eps = 0.01
     cycle = jp.find_limit_cycle(jp.FitzHughNagumo(eps=eps))
@@ -138,6 +140,7 @@ def _hopf_with_contracting(rates):
     return jp.ODEOscillator(f, None, y0=[0.7, 0.0] + [0.1] * len(rates))
 
 
+@pytest.mark.slow  # (default-suite time: run with -m slow)
 def test_floquet_one_unresolved_recovered_in_three_dimensions():
     # exp(-50 * 2 pi) = 3e-137 is far below round-off; with every other multiplier resolved it
     # is det(M) / (product of the others) = exp(int tr J dt - log exp(-4 pi)).
@@ -148,6 +151,7 @@ def test_floquet_one_unresolved_recovered_in_three_dimensions():
     assert abs(logs[2].real + 100 * np.pi) < 1e-8 * 100 * np.pi
 
 
+@pytest.mark.slow  # (default-suite time: run with -m slow)
 def test_floquet_two_unresolved_are_flagged_bounds():
     cycle = jp.find_limit_cycle(_hopf_with_contracting([50.0, 60.0]))
     res = np.asarray(cycle.floquet_resolved)

@@ -138,6 +138,7 @@ def test_interrupted_sweep_resumes(vdp, tmp_path, monkeypatch):
         jp.isochron_map(model, cycle, (-2, 2), (-3, 3), 30, **kw)
 
 
+@pytest.mark.slow  # (default-suite time: run with -m slow)
 def test_slice_of_a_three_state_model():
     import jax.numpy as jnp
 

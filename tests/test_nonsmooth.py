@@ -93,6 +93,7 @@ def test_monodromy_vs_finite_differences(belt):
     np.testing.assert_allclose(fd, cyc.monodromy, atol=1e-5 * 760)
 
 
+@pytest.mark.slow  # (default-suite time: run with -m slow)
 def test_period_gradient_vs_finite_differences():
     names = ("k", "mu", "alpha", "v")
     p0 = jnp.array([1000.0, 100.0, -0.3, 0.1])

@@ -202,6 +202,7 @@ def test_bad_arguments(vdp):
         jp.asymptotic_phase(m3, cycle, np.zeros((4, 3)))
 
 
+@pytest.mark.slow  # (default-suite time: run with -m slow)
 def test_isolation_batch_equals_each_point_alone(vdp):
     # One adaptive step per point: a point's result does not depend on what shares its batch.
     # Far (forces tiny explicit steps: SOLVER_FAILED alone), blow-up scale, NaN input beside good

@@ -70,6 +70,7 @@ def test_values_and_statuses_equal_asymptotic_phase(vdp_f):
     assert float(one.error) == pytest.approx(float(ref.error[0]), rel=1e-6)
 
 
+@pytest.mark.slow  # (default-suite time: run with -m slow)
 def test_state_gradient_against_finite_differences(vdp_f):
     model, cycle, f = vdp_f
     grad = jax.jit(jax.vmap(jax.grad(lambda y: f(y)[0])))
@@ -101,6 +102,7 @@ def test_non_converged_points_have_nan_gradient(vdp_f):
 SL_POINTS = jnp.array([[0.3, 0.1], [0.7, -0.4], [1.5, 0.8], [-2.0, 1.9], [0.05, -0.02]])
 
 
+@pytest.mark.slow  # (default-suite time: run with -m slow)
 def test_stuart_landau_gradient_closed_form():
     model = jp.StuartLandau(omega=2.0, c=0.7)
     f = jp.phase_function(model, jp.find_limit_cycle(model))
@@ -162,6 +164,7 @@ def test_bad_input_is_named(vdp_f):
         jp.phase_function(model, cycle, max_periods=1)
 
 
+@pytest.mark.slow  # (default-suite time: run with -m slow)
 def test_isochron_map_gradient_field(vdp, tmp_path):
     model, cycle = vdp
     pm = jp.isochron_map(model, cycle, (-3, 3), (-3, 3), (7, 6), gradient=True, progress=False)

@@ -225,6 +225,7 @@ def test_load_ode_global_closed_form():
     assert rel.max() <= 1e-6, rel.max()
 
 
+@pytest.mark.slow  # (default-suite time: run with -m slow)
 def test_load_ode_global_not_periodic_is_no_success():
     model = jp.load_ode(_COUNTER)
     # the reset applies both assignments in order

@@ -136,6 +136,7 @@ def _run(script):
     assert "all equal" in r.stdout
 
 
+@pytest.mark.slow  # (default-suite time: run with -m slow)
 @pytest.mark.skipif(sys.platform == "win32", reason="host device count flag")
 def test_sharded_phases_equal_single_device():
     _run(FAST)

@@ -40,6 +40,7 @@ def test_phase_diffusion_matches_reduction_stuart_landau():
     _check_reduction(pd, D * (1 + c**2))
 
 
+@pytest.mark.slow  # (default-suite time: run with -m slow)
 def test_phase_diffusion_matches_reduction_van_der_pol(vdp):
     # Z from the adjoint PRC (jp.phase_response), isotropic white noise on (x, v):
     # D_phi = D <|Z|^2> over uniform phases (the periodic trapezoid rule on 256 phases).

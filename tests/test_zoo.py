@@ -118,7 +118,8 @@ ZOO = {
     "repressilator": (repressilator, 5.91, _np_rep),
 }
 # The default suite runs the hardest three; the whole zoo runs with `pytest -m slow`.
-FAST = {"hodgkin-huxley", "morris-lecar-II", "van-der-pol-10"}
+# One zoo case in the default suite (default-suite time); every case runs with -m slow.
+FAST = {"van-der-pol-10"}
 CASES = [pytest.param(k, marks=() if k in FAST else pytest.mark.slow, id=k) for k in ZOO]
 
 _cache = {}
@@ -202,9 +203,7 @@ def test_period_on_cycle_and_off_cycle_phases(name):
 # The invariance checks of Hodgkin-Huxley (40 s) and Morris-Lecar (52 s) run with the slow ones
 # (suite budget); their phases are in the default suite through the test above, and relaxation
 # Van der Pol's invariance stays in it.
-INVARIANCE = [
-    pytest.param(k, marks=() if k == "van-der-pol-10" else pytest.mark.slow, id=k) for k in ZOO
-]
+INVARIANCE = [pytest.param(k, marks=pytest.mark.slow, id=k) for k in ZOO]
 
 
 @pytest.mark.parametrize("name", INVARIANCE)
@@ -237,6 +236,7 @@ def test_unit_invariance(name):
     assert np.all(diff <= np.maximum(1e-8, both)), float(np.max(diff))
 
 
+@pytest.mark.slow  # (default-suite time: run with -m slow)
 def test_other_attractor_bistable_morris_lecar():
     # Type II at I = 90: a stable focus (near V = -27 mV) coexists with the stable cycle.
     model = jp.MorrisLecar.type_II(I=90.0)
@@ -250,6 +250,7 @@ def test_other_attractor_bistable_morris_lecar():
         assert circ(ph, ref) < 1e-7
 
 
+@pytest.mark.slow  # (default-suite time: run with -m slow)
 def test_equilibrium_stable_manifold_in_3d():
     # Hopf in (x, y) with z' = -z: the z axis is the stable manifold of the (unstable)
     # equilibrium at the origin, a phaseless set; nearby states have the phase arg(x + iy).
