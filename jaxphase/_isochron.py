@@ -23,7 +23,7 @@ from ._checkpoint import (
     run_chunks,
     unreadable_reason,
 )
-from ._cycle import LimitCycle
+from ._cycle.result import LimitCycle
 from ._distributed import process_split
 from ._files import save_npz
 from ._host import device_array

@@ -14,7 +14,7 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Int, PyTree
 
 from ._aot import exported_jit
-from ._cycle import LimitCycle
+from ._cycle.result import LimitCycle
 from ._host import device_array
 from ._interp import TWO_PI, hermite, on_host, periodic_slopes
 from ._models.base import AbstractOscillator

@@ -9,7 +9,7 @@ import jax.flatten_util
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float, Int, PyTree
 
-from ._cycle import LimitCycle
+from ._cycle.result import LimitCycle
 from ._hostchecks import no_host_checks
 from ._interp import TWO_PI, hermite
 from ._models.base import AbstractOscillator

@@ -12,15 +12,12 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Int, PyTree
 
 from ._aot import exported_jit
-from ._cycle import (
-    AbstractPhaseCondition,
-    LimitCycle,
-    MaximumOf,
-    _initial_guess,
-    _shoot,
-    find_limit_cycle,
-    stiff_solver,
-)
+from ._cycle.find import find_limit_cycle
+from ._cycle.flow import stiff_solver
+from ._cycle.guess import _initial_guess
+from ._cycle.phase_condition import AbstractPhaseCondition, MaximumOf
+from ._cycle.result import LimitCycle
+from ._cycle.shooting import _shoot
 from ._hostchecks import no_host_checks
 from ._models.base import AbstractOscillator, ODEOscillator
 from ._status import CycleStatus

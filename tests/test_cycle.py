@@ -155,7 +155,7 @@ def test_refine_crossing_on_the_stuart_landau_circle(dt, t_guess, found):
     # from phi0 = -0.3 the crossing is at t = 0.3 exactly, at the state (1, 0).
     import diffrax as dfx
 
-    from jaxphase._cycle import _refine_crossing
+    from jaxphase._cycle.guess import _refine_crossing
 
     phi0 = -0.3
     y_start = jnp.array([np.cos(phi0), np.sin(phi0)])

@@ -145,8 +145,10 @@ def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
 
 def test_graph_sees_the_package():
     top, lazy = import_graph()
-    assert "jaxphase._cycle" in top and "jaxphase._models.base" in top
-    assert "jaxphase._models.base" in top["jaxphase._cycle"]
+    assert "jaxphase._cycle.find" in top and "jaxphase._models.base" in top
+    assert "jaxphase._models.base" in top["jaxphase._cycle.find"]
+    # importing a module of a package first runs the package's __init__
+    assert "jaxphase._cycle" in top["jaxphase._prc.base"]
     # the checker sees function-level imports (the CLI imports the package lazily) and a
     # package's __init__ re-exporting its modules
     assert "jaxphase" in lazy["jaxphase.cli.sweep"]

@@ -287,7 +287,9 @@ def test_read_write_of_the_container_roundtrips():
     back = jax.tree_util.tree_unflatten(td, leaves)
     assert back["c"] == jp.MaximumOf(0) and back["s"] is jp.CycleStatus(0)
     assert back["t"] == (1, 2.5, "a", None) and isinstance(back["a"], _aot._Slot)
-    hostile = text.replace('"jaxphase._cycle", "MaximumOf"', '"os", "system"')
+    where = f'"{jp.MaximumOf.__module__}", "MaximumOf"'
+    assert where in text
+    hostile = text.replace(where, '"os", "system"')
     with pytest.raises(_aot._Damaged, match="not of a known package"):
         _aot._decode_skeleton(json.loads(hostile))
     with pytest.raises(_aot._Unstorable):

@@ -10,7 +10,7 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Int, PyTree
 
 from .._aot import exported_jit
-from .._cycle import LimitCycle
+from .._cycle.result import LimitCycle
 from .._hostchecks import no_host_checks
 from .._status import CYCLE_MESSAGES, CycleStatus
 from .integrate import OK, piecewise_solve

@@ -8,7 +8,7 @@ import diffrax as dfx
 import numpy as np
 import optimistix as optx
 
-from .._cycle import find_limit_cycle
+from .._cycle.find import find_limit_cycle
 from .cycle import hybrid_cycle
 from .smoothing import STATIC_WIDTH
 

@@ -11,7 +11,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float, Int
 
 from .._aot import exported_jit
-from .._cycle import LimitCycle
+from .._cycle.result import LimitCycle
 from .._hostchecks import no_host_checks
 from .._interp import TWO_PI, hermite
 from .._results import AbstractResult

@@ -13,7 +13,7 @@ import numpy as np
 import optimistix as optx
 from jaxtyping import Array, Float
 
-from .._cycle import AbstractPhaseCondition, MaximumOf
+from .._cycle.phase_condition import AbstractPhaseCondition, MaximumOf
 from .._interp import TWO_PI
 from .base import AbstractPRCMethod, PRCStatus, normalisation_residual
 

@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Int, PyTree
 
-from .._cycle import LimitCycle
+from .._cycle.result import LimitCycle
 from .._hostchecks import no_host_checks
 from .._interp import TWO_PI
 from .._models.base import AbstractOscillator

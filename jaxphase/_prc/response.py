@@ -6,7 +6,7 @@ from __future__ import annotations
 import jax
 from jaxtyping import PyTree
 
-from .._cycle import LimitCycle
+from .._cycle.result import LimitCycle
 from .._models.base import AbstractOscillator
 from .._sharding import DevicesLike, resolve_devices
 from .adjoint import AdjointPRC

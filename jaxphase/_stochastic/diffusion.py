@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, PRNGKeyArray
 
-from .._cycle import LimitCycle
+from .._cycle.result import LimitCycle
 from .._phase import asymptotic_phase, phase_estimate
 from .noise import AbstractNoisyOscillator
 from .return_times import simulate_sde

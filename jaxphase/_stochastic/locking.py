@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, PRNGKeyArray
 
-from .._cycle import LimitCycle
+from .._cycle.result import LimitCycle
 from .._models.base import check_param, param
 from .._phase import phase_estimate
 from .noise import AbstractNoisyOscillator

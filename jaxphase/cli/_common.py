@@ -124,7 +124,7 @@ def cycle_settings(args) -> dict:
     else:
         import diffrax as dfx
 
-        from .._cycle import stiff_solver
+        from .._cycle.flow import stiff_solver
 
         solver = {"dopri8": dfx.Dopri8, "tsit5": dfx.Tsit5, "kvaerno5": stiff_solver}[name]()
     return {"period_guess": guess, "solver": solver}

@@ -295,7 +295,7 @@ def _find_cycle(model, belt, ck, rank, args):
     import jaxphase as jp
 
     from .._checkpoint import fingerprint, load_cached, save_cached
-    from .._cycle import LimitCycle
+    from .._cycle.result import LimitCycle
     from .._nonsmooth.cycle import HybridCycle
 
     cls = HybridCycle if belt else LimitCycle

@@ -1,0 +1,218 @@
+"""`find_limit_cycle`: the verb (the model kind's own kernel, else the first guess and Newton
+shooting of an autonomous smooth ODE, with the stiff fallback)."""
+
+from __future__ import annotations
+
+import diffrax as dfx
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import ArrayLike, Float, PyTree
+
+from .._host import device_array
+from .._models.base import AbstractOscillator
+from .._status import CYCLE_MESSAGES, CycleStatus
+from .flow import _nograd, stiff_solver
+from .guess import _guess_jit
+from .phase_condition import AbstractPhaseCondition, MaximumOf
+from .problem import _depends_on_time
+from .result import LimitCycle
+from .shooting import _failed_cycle, _integration_failed, _join, _shoot_jit
+from .verify import _near_orbit
+
+
+def find_limit_cycle(
+    model: AbstractOscillator,
+    y0: Float[ArrayLike, " n"] | None = None,
+    *,
+    period_guess: float | None = None,
+    phase_condition: AbstractPhaseCondition = MaximumOf(0),
+    args: PyTree = None,
+    solver: dfx.AbstractSolver | None = None,
+    rtol: float = 1e-12,
+    atol: float = 1e-12,
+    num_points: int = 8192,
+    max_steps: int = 200_000,
+    transient_periods: float = 20.0,
+    newton_tol: float = 1e-10,
+    throw: bool = True,
+) -> LimitCycle:
+    """Find the stable limit cycle of ``model`` by Newton shooting.
+
+    The trajectory from ``y0`` is run for ``transient_periods`` periods (of ``period_guess`` or
+    ``model.period_hint``); upward crossings of the phase condition over the next four periods
+    give a first period and phase-zero state. Newton's method (optimistix) then solves
+    ``phi_T(y) - y = 0, g(y) = 0`` for ``(y, T)``, with the flow's Jacobian by forward-mode
+    autodiff through diffrax. The cycle is sampled on a uniform phase grid of ``num_points``
+    points, and its Floquet multipliers (eigenvalues of the monodromy matrix) and its
+    infinitesimal PRC (adjoint equation) are computed.
+
+    A SUCCESS is a stable periodic orbit at its minimal period: it closes to 1e-6 of each
+    component's range, its trivial Floquet multiplier is within 1e-4 (`TRIVIAL_TOL`) of 1, the
+    others are below 1 by more than their accuracy, and it does not close at ``T / k`` for any
+    ``k >= 2`` (docs/conventions.md). A vector field that reads ``t`` is refused
+    (``ValueError``): it is not autonomous (see `find_periodic_orbit` for forced models). With
+    both ``y0`` and ``period_guess`` given, a cycle through ``y0`` is looked for as well by
+    Newton straight from there: an unstable one is returned with status UNSTABLE and its
+    multipliers (with ``throw=False``; ``throw=True`` raises naming its period).
+
+    The period, ``y0`` and the samples are differentiable with respect to the model's parameters
+    (implicit function theorem through the Newton solve): ``jax.grad(lambda mu:
+    find_limit_cycle(VanDerPol(mu)).period)(1.0)`` works.
+
+    Arguments:
+        model: the oscillator.
+        y0: a state in the cycle's basin (default ``model.default_y0``).
+        period_guess: a rough period (default ``model.period_hint``).
+        phase_condition: where phase zero is (default `MaximumOf(0)`: the maximum of the first
+            state component). `Section` gives a crossing of a plane.
+        solver: the integrator. ``None`` (default, "auto"): ``diffrax.Dopri8()``, and if it hits
+            ``max_steps``, fails or Newton does not converge with it, again with the stiff
+            `stiff_solver` (Kvaerno5 with a Newton root finder), as relaxation cycles need
+            (Van der Pol mu = 1000: 7.3e5 Dopri8 steps per period against 3.4e3). The fallback needs a concrete status: under ``jit`` or
+            ``grad`` of the whole call only Dopri8 is tried (pass a solver to choose).
+        rtol, atol, max_steps: integration settings (diffrax names) for shooting and sampling.
+        num_points: number of phase samples of the cycle (>= 16; default 8192).
+        newton_tol: Newton's rtol/atol on ``(y, T)``.
+        throw: raise on failure (an error naming the cause). With ``throw=False`` inspect
+            ``cycle.status`` (a `CycleStatus`: NEWTON_FAILED, NO_OSCILLATION, UNSTABLE,
+            MAX_STEPS, SOLVER_FAILED, NOT_PERIODIC); the numbers are then NaN, except for
+            UNSTABLE (the unstable orbit's).
+
+    Returns:
+        A `LimitCycle`.
+
+    Example:
+        >>> cycle = jp.find_limit_cycle(jp.VanDerPol(mu=1.0))
+        >>> float(cycle.period), abs(complex(cycle.floquet_multipliers[1]))
+        (6.663286859323..., 0.000859...)
+    """
+    if not isinstance(model, AbstractOscillator):
+        raise ValueError(
+            f"model must be a jaxphase oscillator (AbstractOscillator), got {type(model).__name__}"
+        )
+    # The model kind's own kernel (forced, hybrid: see AbstractOscillator._find_limit_cycle);
+    # NotImplemented for a smooth autonomous ODE, which the shooting below handles.
+    own = model._find_limit_cycle(
+        y0=y0,
+        period_guess=period_guess,
+        phase_condition=phase_condition,
+        args=args,
+        solver=solver,
+        rtol=rtol,
+        atol=atol,
+        num_points=num_points,
+        max_steps=max_steps,
+        transient_periods=transient_periods,
+        newton_tol=newton_tol,
+        throw=throw,
+    )
+    if own is not NotImplemented:
+        return own
+    user_y0 = y0
+    y0 = model.default_y0 if y0 is None else device_array(y0, float)
+    if y0.shape != (model.n,):
+        raise ValueError(
+            f"y0 must have shape ({model.n},) for {type(model).__name__}, got {y0.shape}"
+        )
+    if not isinstance(y0, jax.core.Tracer) and not np.all(np.isfinite(np.asarray(y0))):
+        raise ValueError(f"y0 must be finite, got {np.asarray(y0).tolist()}")
+    if period_guess is not None and not isinstance(period_guess, jax.core.Tracer):
+        if not (np.isfinite(period_guess) and period_guess > 0):
+            raise ValueError(f"period_guess must be a positive finite number, got {period_guess}")
+    if num_points < 16:
+        raise ValueError(f"num_points must be >= 16, got {num_points}")
+    if transient_periods < 0:
+        raise ValueError(f"transient_periods must be >= 0, got {transient_periods}")
+    if solver is not None and not isinstance(solver, dfx.AbstractSolver):
+        raise ValueError(f"solver must be a diffrax solver or None (auto), got {solver!r}")
+    if _depends_on_time(model, y0, args):
+        # A closed orbit of a t-dependent field from t = 0 is not a cycle: XPPAUT's wcstim.ode
+        # (a stimulus for t < 1) and forcpend.ode (forced by cos t) were SUCCESS here.
+        raise ValueError(
+            f"find_limit_cycle: the right-hand side of {type(model).__name__} depends on the "
+            "time t explicitly, so it is not autonomous and has no limit cycle of its own. For a "
+            "periodically forced model write it as a jp.AbstractForcedOscillator and use "
+            "jp.find_periodic_orbit (the periodic response to the forcing); find_limit_cycle "
+            "treats autonomous models only."
+        )
+    # The user asks for the cycle near a state (y0 and period_guess both given): Newton straight
+    # from there as well, which converges to unstable cycles as readily as to stable ones (the
+    # transient runs away from an unstable cycle and finds another attractor or none).
+    near = user_y0 is not None and period_guess is not None
+    # None: the model's period_hint, evaluated inside the guess kernel (on the host it would be
+    # a few separately compiled eager ops).
+    T_hint = None if period_guess is None else device_array(period_guess, float)
+    # The first guess only starts Newton: the cycle does not depend on it, so it is not
+    # differentiated (under grad/jvp of the whole call it is then traced once, not with tangents,
+    # and the cycle's derivative rule has fewer inputs).
+    guess = lambda s: _guess_jit(
+        *_nograd((model, y0, T_hint, phase_condition, args)), s, max_steps, transient_periods
+    )
+    shoot = lambda s, g: _shoot_jit(
+        model,
+        _join(g[0], g[1]),
+        g[2],
+        phase_condition,
+        args,
+        s,
+        rtol,
+        atol,
+        num_points,
+        max_steps,
+        newton_tol,
+        g[3],
+    )
+    s = dfx.Dopri8() if solver is None else solver
+    g = guess(s)
+    concrete = not isinstance(g[3], jax.core.Tracer)
+    # The stiff fallback as soon as the explicit guess hits max_steps (or fails): the explicit
+    # shooting is then not even compiled (Van der Pol mu = 200: 16 s saved).
+    if solver is None and concrete and bool(_integration_failed(np.asarray(g[3]))):
+        s = stiff_solver()
+        g = guess(s)
+    if concrete and bool(_integration_failed(np.asarray(g[3]))):
+        z0 = _join(g[0], g[1])
+        cycle = _failed_cycle(eqx.filter_eval_shape(shoot, s, g), z0, g[3])
+    else:
+        cycle = shoot(s, g)
+    if solver is None and not isinstance(cycle.status, jax.core.Tracer):
+        # Newton failing with the explicit solver is a sign of stiffness too: on Van der Pol at
+        # mu = 134 (rtol 1e-10) Dopri8's shooting ends NEWTON_FAILED or MAX_STEPS depending on
+        # the guess's last digits, where Kvaerno5 converges from either.
+        retry = (CycleStatus.MAX_STEPS, CycleStatus.SOLVER_FAILED, CycleStatus.NEWTON_FAILED)
+        if int(cycle.status) in retry:
+            if not isinstance(s, type(stiff_solver())):
+                s = stiff_solver()
+                cycle = shoot(s, guess(s))
+    if near and not isinstance(cycle.status, jax.core.Tracer):
+        # Unless the cycle found passes by y0 already: then Newton from y0 finds the same one.
+        far = int(cycle.status) != CycleStatus.SUCCESS or not _near_orbit(cycle, y0, 0.05)
+        if far:
+            g0 = (y0, T_hint, jnp.ones_like(g[2]), jnp.zeros_like(g[3]))
+            direct = shoot(s, g0)
+            ok = (CycleStatus.SUCCESS, CycleStatus.UNSTABLE)
+            if int(direct.status) in ok and _near_orbit(direct, y0, 0.1):
+                cycle = direct
+    if throw:
+        status = cycle.status
+        if not isinstance(status, jax.core.Tracer):
+            code = int(status)
+            if code != CycleStatus.SUCCESS:
+                extra = ""
+                if code == CycleStatus.UNSTABLE:
+                    mult = np.asarray(cycle.floquet_multipliers)[1:]
+                    extra = (
+                        f" Period {float(cycle.period):.10g}, largest non-trivial multiplier "
+                        f"modulus {np.max(np.abs(mult)):.6g}."
+                    )
+                raise RuntimeError(CYCLE_MESSAGES[CycleStatus(code)] + extra + f" (model: {model})")
+        else:
+            msgs = [""] + [CYCLE_MESSAGES[CycleStatus(i)] for i in range(1, len(CycleStatus))]
+            cycle = eqx.tree_at(
+                lambda c: c.period,
+                cycle,
+                eqx.branched_error_if(cycle.period, status != 0, status, msgs),
+            )
+    return cycle

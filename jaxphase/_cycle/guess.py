@@ -1,0 +1,206 @@
+"""The first guess of the shooting: the transient, then the period and the phase-zero state from
+upward crossings of the phase condition, located exactly."""
+
+from __future__ import annotations
+
+import diffrax as dfx
+import jax
+import jax.numpy as jnp
+
+from .._aot import exported_jit
+from .._hostchecks import no_host_checks
+from .._integrate import solve
+from .._status import CycleStatus
+from .flow import _solve_code
+
+
+def _upward_crossings(ts, gs):
+    """Interpolated times of upward zero crossings of the samples ``gs``; NaN elsewhere."""
+    g0, g1 = gs[:-1], gs[1:]
+    hit = (g0 < 0) & (g1 >= 0)
+    frac = jnp.where(hit, -g0 / jnp.where(hit, g1 - g0, 1.0), 0.0)
+    return hit, frac
+
+
+#: Samples per window of the crossing scan, and how often the window may double.
+_SAMPLES = 4096
+_DOUBLINGS = 8
+
+
+def _analyse_window(model, ys, W, phase_condition, args):
+    """Upward crossings of ``g`` on the samples of one window ``[0, W]``: the last one, the
+    latest earlier one closest to it in state (one period before), and whether they are a
+    usable pair (two crossings, comparable states, the trajectory still moving)."""
+    k = ys.shape[0]
+    dt = W / (k - 1)
+    idx = jnp.arange(k - 1)
+    gs = jax.vmap(lambda yy: phase_condition.g(model, yy, args))(ys)
+    hit, frac = _upward_crossings(None, gs)
+    yc = ys[:-1] + frac[:, None] * (ys[1:] - ys[:-1])
+    scale = jnp.max(jnp.ptp(ys, axis=0))
+    moving = jnp.isfinite(scale) & (scale > 1e-6 * (1 + jnp.max(jnp.abs(ys))))
+    last = jnp.max(jnp.where(hit, idx, -1))
+    dist = jnp.where(hit & (idx < last), jnp.linalg.norm(yc - yc[last], axis=1), jnp.inf)
+    dmin = jnp.min(dist)
+    prev = jnp.max(jnp.where(dist <= dmin + 1e-3 * scale, idx, -1))
+    # "Comparable": within 5 % of the orbit's size. A slowly converging transient (a weakly
+    # attracting cycle) fails this at first; the next, longer window runs on from where this one
+    # ended, so the transient goes on too.
+    ok = (last >= 0) & (prev >= 0) & (dmin <= 0.05 * scale) & moving
+    return dict(hit=hit, frac=frac, yc=yc, dt=dt, last=last, prev=prev, ok=ok, moving=moving)
+
+
+#: The most Newton-bisection iterations of `_refine_crossing` (bisection alone: 2^-48 of dt).
+_REFINE_ITERATIONS = 48
+
+
+def _refine_crossing(
+    model, y_start, dt, t_guess, phase_condition, args, solver, max_steps, go=True
+):
+    """``(t, y, found)``: the exact crossing of ``g`` after the sample ``y_start`` (``g < 0``),
+    which the samples put in ``(0, dt]`` near ``t_guess``; not tried where ``go`` is False (the
+    samples' own integration failed). Sampled crossings are only good to the sample spacing,
+    which for relaxation cycles is longer than the fast jumps (Van der Pol mu = 30: period guess
+    off by 0.02, outside Newton shooting's basin of ~1 / mu).
+
+    Safeguarded Newton in time on the flow itself, ``t <- t - g / (dg/dt)``, each iterate a
+    short integration from ``y_start``, inside a bracket where ``g`` changes sign (bisection
+    where Newton leaves it); the bracket's upper end is ``dt`` (or ``2 dt``, where the
+    re-integration at 1e-11 puts the crossing just past the sample). One plain solve in a loop:
+    a diffrax event (the earlier form) was half of the first guess's compilation."""
+
+    def at(t):
+        s = solve(
+            model,
+            y_start,
+            0.0,
+            t,
+            args=args,
+            solver=solver,
+            rtol=1e-11,
+            atol=1e-11,
+            max_steps=max_steps,
+        )
+        y = s.ys[-1]
+        gy, dg = jax.jvp(
+            lambda yy: phase_condition.g(model, yy, args),
+            (y,),
+            (model.vector_field(t, y, args),),
+        )
+        ok = (s.result == dfx.RESULTS.successful) & jnp.isfinite(gy) & jnp.all(jnp.isfinite(y))
+        return y, gy, dg, ok
+
+    def body(c):
+        i, lo, hi, bracketed, t, _, _, _, _ = c
+        y, gy, dg, ok = at(t)
+        up = ok & (gy >= 0)
+        lo = jnp.where(ok & ~up, t, lo)
+        hi = jnp.where(up, t, hi)
+        bracketed = bracketed | up
+        newton = t - gy / dg
+        inside = ok & jnp.isfinite(newton) & (newton > lo) & (newton <= hi)
+        # The first iterate is the sample's end dt (it sets the bracket), the second the
+        # samples' linear interpolation, later ones Newton's.
+        guess_ok = (i == 0) & (t_guess > lo) & (t_guess < hi)
+        nxt = jnp.where(guess_ok, t_guess, jnp.where(inside, newton, 0.5 * (lo + hi)))
+        # Integrations at 1e-11 move the steps with t: g is known to ~1e-11, so is the root.
+        converged = bracketed & ok & (jnp.abs(nxt - t) <= 1e-9 * dt) & ~guess_ok
+        return i + 1, lo, hi, bracketed, nxt, t, y, ok, converged
+
+    def cond(c):
+        # A failed integration (max_steps on a stiff cycle) would fail again at the next
+        # iterate: stop there (not found) rather than pay for up to _REFINE_ITERATIONS of them.
+        i, ok, converged = c[0], c[-2], c[-1]
+        return (i < _REFINE_ITERATIONS) & ok & ~converged
+
+    false = jnp.asarray(False)
+    init = (jnp.asarray(0), jnp.zeros_like(dt), 2 * dt, false, dt, dt, y_start, go, false)
+    _, _, _, _, _, t, y, _, found = jax.lax.while_loop(cond, body, init)
+    return t, y, found
+
+
+def _initial_guess(model, y0, T_hint, phase_condition, args, solver, max_steps, transient_periods):
+    """Run off the transient, then estimate period and phase-zero state from crossings of g.
+
+    The crossings are scanned on a window of ``4 T_hint`` after the transient; while it holds no
+    usable pair of crossings (the period is longer than the hint thought, or the transient is
+    still converging) the integration runs on over a window twice as long, up to ``2^8`` times.
+    The chosen crossings are then located exactly (`_refine_crossing`).
+
+    Returns ``(y_guess, T_guess, oscillating, code)`` with ``code`` a `CycleStatus` of the
+    integrations (SUCCESS, MAX_STEPS or SOLVER_FAILED).
+    """
+    # A guess only: nothing here is differentiated (the period's gradient comes from the
+    # implicit function theorem at the Newton solution), and the window loop cannot be.
+    if T_hint is None:
+        T_hint = jnp.asarray(model.period_hint, dtype=float)
+    model, y0, T_hint = jax.lax.stop_gradient((model, y0, T_hint))
+    k = _SAMPLES
+
+    def window(y, W, tol):
+        s = solve(
+            model,
+            y,
+            0.0,
+            W,
+            args=args,
+            solver=solver,
+            rtol=tol,
+            atol=tol,
+            saveat=dfx.SaveAt(ts=jnp.linspace(0.0, W, k)),
+            max_steps=max_steps,
+        )
+        return s.ys, _solve_code(s.result)
+
+    # Iteration 0 is the transient (at 1e-8; its samples are not analysed), then windows at
+    # 1e-9: one solve in the loop, where a separate transient solve was one more to compile.
+    def body(c):
+        it, y, W, _, _, _, _, _ = c
+        ys, code = window(y, W, jnp.where(it == 0, 1e-8, 1e-9))
+        info = _analyse_window(model, ys, W, phase_condition, args)
+        W_next = jnp.where(it == 0, W0, 2 * W)
+        return it + 1, ys[-1], W_next, ys, W, code, info["ok"] & (it > 0), info["moving"]
+
+    def cond(c):
+        it, _, _, _, _, code, ok, moving = c
+        again = ~ok & moving & (it <= _DOUBLINGS + 1)
+        return (code == CycleStatus.SUCCESS) & ((it <= 1) | again)
+
+    W0 = 4 * T_hint
+    false = jnp.asarray(False)
+    ys0 = jnp.zeros((k, model.n))
+    code0 = jnp.asarray(CycleStatus.SUCCESS)
+    init = (jnp.asarray(0), y0, transient_periods * T_hint, ys0, W0, code0, false, false)
+    _, _, _, ys, W, code, _, _ = jax.lax.while_loop(cond, body, init)
+    info = _analyse_window(model, ys, W, phase_condition, args)
+    hit, frac, yc, dt = info["hit"], info["frac"], info["yc"], info["dt"]
+    last, prev = info["last"], info["prev"]
+    tc = (jnp.arange(k - 1) + frac) * dt
+    hc = jax.vmap(lambda yy: phase_condition.height(model, yy, args))(yc)
+    period_s = tc[last] - tc[prev]
+    # Phase zero: the highest crossing within the last period.
+    in_last = hit & (tc > tc[last] - period_s + 1e-9 * period_s)
+    best = jnp.argmax(jnp.where(in_last, hc, -jnp.inf))
+    # Exact crossings from the samples just before them (last, prev: the period; best: y).
+    js = jnp.stack([jnp.maximum(last, 0), jnp.maximum(prev, 0), best])
+    go = code == CycleStatus.SUCCESS
+    t_ev, y_ev, found = jax.vmap(
+        lambda y, tg: _refine_crossing(
+            model, y, dt, tg, phase_condition, args, solver, max_steps, go
+        )
+    )(ys[js], frac[js] * dt)
+    t_c = js * dt + jnp.where(found, t_ev, frac[js] * dt)
+    period = jnp.where(found[0] & found[1], t_c[0] - t_c[1], period_s)
+    y_best = jnp.where(found[2], y_ev[2], yc[best])
+    oscillating = info["ok"] & (period > 0) & jnp.isfinite(period)
+    safe = oscillating & jnp.all(jnp.isfinite(y_best))
+    return (
+        jnp.where(safe, y_best, jnp.nan_to_num(ys[-1])),
+        jnp.where(safe, period, T_hint),
+        oscillating,
+        code,
+    )
+
+
+# Exported as well as jitted: a later process reuses the traced kernels (jaxphase/_aot.py).
+_guess_jit = exported_jit(no_host_checks(_initial_guess), "cycle.initial_guess")
