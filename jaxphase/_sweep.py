@@ -352,36 +352,20 @@ def _continuation(
             cycles = jax.tree_util.tree_map(
                 lambda a, b: None if a is None else jnp.concatenate([a[:k], b]), cycles, rest
             )
-    return _retry_alone(
-        model,
-        names,
-        values,
-        cycles,
-        phase_condition,
-        args,
-        solver,
-        rtol,
-        atol,
-        num_points,
-        max_steps,
-        newton_tol,
+    options = dict(
+        phase_condition=phase_condition,
+        args=args,
+        solver=solver,
+        rtol=rtol,
+        atol=atol,
+        num_points=num_points,
+        max_steps=max_steps,
+        newton_tol=newton_tol,
     )
+    return _retry_alone(model, names, values, cycles, options)
 
 
-def _retry_alone(
-    model,
-    names,
-    values,
-    cycles,
-    phase_condition,
-    args,
-    solver,
-    rtol,
-    atol,
-    num_points,
-    max_steps,
-    newton_tol,
-):
+def _retry_alone(model, names, values, cycles, options):
     """Values where continuation failed are solved again one by one with `find_limit_cycle`
     (its own transient and initial guess, the automatic stiff fallback), from the nearest good
     neighbour's cycle: continuation's 2-period warm start can leave Newton too far from a
@@ -399,15 +383,8 @@ def _retry_alone(
             _with(model, names, values[i]),
             np.asarray(cycles.y0[j]),
             period_guess=float(cycles.period[j]),
-            phase_condition=phase_condition,
-            args=args,
-            solver=solver,
-            rtol=rtol,
-            atol=atol,
-            num_points=num_points,
-            max_steps=max_steps,
-            newton_tol=newton_tol,
             throw=False,
+            **options,  # `find_limit_cycle`'s keywords, as the sweep's
         )
         if int(one.status) != CycleStatus.SUCCESS:
             continue

@@ -7,9 +7,7 @@ import diffrax as dfx
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import lineax as lx
 import numpy as np
-import optimistix as optx
 
 from .._aot import exported_jit
 from .._host import is_concrete
@@ -17,6 +15,7 @@ from .._hostchecks import no_host_checks
 from .._interp import TWO_PI
 from .._status import CycleStatus
 from .flow import _flow, _flow_error, _nograd, _solve_code, _variational
+from .newton import period_newton
 from .result import LimitCycle
 from .verify import _floquet, _turns, _verified_status
 
@@ -108,28 +107,14 @@ def _newton(model, z0, phase_condition, args, solver, rtol, atol, max_steps, new
     n = model.n
     y_g, T_g = z0[:n], z0[n]
 
-    def residual(z, model):
-        y, T = z[:n], z[n]
-        # Non-finite or non-positive iterates are not integrated (a NaN state inside an
-        # implicit solver's linear solve raises; a negative T integrates a contracting cycle
-        # backward, where it blows up): the residual is NaN and Newton reports failure.
-        bad = ~(jnp.all(jnp.isfinite(z)) & (T > 0))
+    def period_map(y, T, model):
         # Newton's Jacobian is forward mode (optimistix linearizes the residual): ForwardMode,
         # not DirectAdjoint, whose reverse-capable bounded loop made this kernel's compile
         # 0.4 s longer for the same numbers (bit for bit on Van der Pol).
-        yT, res = _flow(
-            model,
-            jnp.where(bad, y_g, y),
-            jnp.where(bad, T_g, T),
-            args,
-            solver,
-            rtol,
-            atol,
-            max_steps,
-            dfx.ForwardMode(),
-        )
-        r = jnp.concatenate([yT - y, phase_condition.g(model, y, args)[None]]) / floor
-        return jnp.where(bad, jnp.nan, r), res
+        return _flow(model, y, T, args, solver, rtol, atol, max_steps, dfx.ForwardMode())
+
+    def phase(y, model):
+        return phase_condition.g(model, y, args)
 
     # Newton stops when both its step (in (y, T)) and |residual| are below newton_tol. The
     # residual cannot go below the integration's global error, which on relaxation cycles is
@@ -150,16 +135,18 @@ def _newton(model, z0, phase_condition, args, solver, rtol, atol, max_steps, new
     model_nd = _nograd(model)
 
     def newton(_):
-        sol = optx.root_find(
-            residual,
-            optx.Newton(rtol=newton_tol, atol=newton_tol, linear_solver=lx.LU()),
-            jax.lax.stop_gradient(z0),
-            args=model_nd,
-            has_aux=True,
+        # The shooting core (`period_newton`), period free: (y, T) with the phase condition.
+        z, ok, _, res = period_newton(
+            period_map,
+            z0,
+            period="free",
+            tol=newton_tol,
             max_steps=40,
-            throw=False,
+            phase=phase,
+            scale=floor,
+            args=model_nd,
         )
-        return sol.value, sol.result == optx.RESULTS.successful, _solve_code(sol.aux)
+        return z, ok, _solve_code(res)
 
     def skip(_):
         return jax.lax.stop_gradient(z0), jnp.asarray(False), guess_flow

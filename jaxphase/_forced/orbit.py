@@ -10,6 +10,7 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Int, PyTree
 
 from .._aot import exported_jit
+from .._cycle.newton import period_newton
 from .._cycle.result import LimitCycle
 from .._hostchecks import no_host_checks
 from .._status import CYCLE_MESSAGES, CycleStatus
@@ -132,28 +133,18 @@ def _transient(model, y0, t0, num_periods, keep, settings):
 @exported_jit
 @no_host_checks
 def _newton(model, y, t0, m, tol, max_iter, settings):
+    """Newton on ``P^m(y) = y`` by the shooting core (`period_newton`, period fixed at
+    ``m T_f``), with the map's Jacobian from the variational equation and the saltation matrices:
+    ``(y, sol, iterations, converged)``, ``sol`` the map's solve at ``y``."""
     T = m * model.forcing_period
-    n = y.shape[0]
 
-    def step(c):
-        y, it, _, _, _, _ = c
+    def period_map(y, _):
         sol = piecewise_solve(model, y, t0, t0 + T, jacobian=True, **settings)
-        dy = jnp.linalg.solve(sol.jac - jnp.eye(n), -(sol.y - y))
-        good = jnp.all(jnp.isfinite(dy)) & (sol.status == OK)
-        y_new = jnp.where(good, y + dy, y)
-        return y_new, it + 1, jnp.where(good, jnp.linalg.norm(dy), jnp.inf), good, y, sol
+        return sol.y, sol.jac, sol.status == OK, sol
 
-    def cond(c):
-        _, it, err, good, _, _ = c
-        return good & (it < max_iter) & (err > tol * (1 + jnp.linalg.norm(c[0])))
-
-    # The result is the last point where the map was evaluated (its Newton step was below tol),
-    # with its Jacobian and closure, so no extra solve (and no extra compile) is needed.
-    sol0 = jax.eval_shape(lambda: piecewise_solve(model, y, t0, t0 + T, jacobian=True, **settings))
-    sol0 = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), sol0)
-    c = jax.lax.while_loop(cond, step, (y, 0, jnp.inf, jnp.asarray(True), y, sol0))
-    _, it, err, good, y_last, sol = c
-    converged = good & (err <= tol * (1 + jnp.linalg.norm(y_last))) & (sol.status == OK)
+    y_last, converged, it, sol = period_newton(
+        period_map, y, period="fixed", tol=tol, max_steps=max_iter
+    )
     return y_last, sol, it, converged
 
 

@@ -13,7 +13,8 @@ import optimistix as optx
 from jaxtyping import Array, Float, Int
 
 from .._aot import exported_jit
-from .._cycle import AbstractPhaseCondition, LimitCycle, MaximumOf
+from .._cycle.phase_condition import AbstractPhaseCondition, MaximumOf
+from .._cycle.result import LimitCycle
 from .._hostchecks import no_host_checks
 from .._interp import TWO_PI, hermite, linear
 from .._results import AbstractCycle
