@@ -16,6 +16,7 @@ from ._cycle.find import find_limit_cycle
 from ._cycle.flow import stiff_solver
 from ._cycle.guess import _initial_guess
 from ._cycle.phase_condition import AbstractPhaseCondition, MaximumOf
+from ._cycle.problem import ShootingOptions
 from ._cycle.result import LimitCycle
 from ._cycle.shooting import _shoot
 from ._hostchecks import no_host_checks
@@ -125,16 +126,9 @@ def _sweep(
     values,
     y0,
     T_hint,
-    phase_condition,
-    args,
-    solver,
-    rtol,
-    atol,
-    num_points,
-    max_steps,
+    opts,
     transient_periods,
     warm_periods,
-    newton_tol,
 ):
     n = model.n
 
@@ -147,22 +141,9 @@ def _sweep(
         # (y0, T) diverges for relaxation cycles, whose shape moves fast with mu.
         periods = jnp.where(first, transient_periods, warm_periods)
         y_g, T_g, osc, code = _initial_guess(
-            m, z[:n], z[n], phase_condition, args, solver, max_steps, periods
+            m, z[:n], z[n], opts.phase_condition, opts.args, opts.solver, opts.max_steps, periods
         )
-        cyc = _shoot(
-            m,
-            jnp.concatenate([y_g, T_g[None]]),
-            osc,
-            phase_condition,
-            args,
-            solver,
-            rtol,
-            atol,
-            num_points,
-            max_steps,
-            newton_tol,
-            code,
-        )
+        cyc = _shoot(m, jnp.concatenate([y_g, T_g[None]]), osc, opts, code)
         good = cyc.status == CycleStatus.SUCCESS
         z_next = jnp.where(good, jnp.concatenate([cyc.y0, cyc.period[None]]), z)
         return (z_next, first & ~good), cyc
@@ -324,16 +305,11 @@ def _continuation(
             jnp.asarray(vals),
             y0,
             T_hint,
-            phase_condition,
-            args,
-            solver,
-            rtol,
-            atol,
-            num_points,
-            max_steps,
+            ShootingOptions(
+                phase_condition, args, solver, rtol, atol, num_points, max_steps, newton_tol
+            ),
             jnp.asarray(transient, dtype=float),
             jnp.asarray(warm_periods, dtype=float),
-            newton_tol,
         )
 
     cycles = run(values, y0, T_hint, transient_periods, dfx.Dopri8() if solver is None else solver)

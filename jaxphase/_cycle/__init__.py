@@ -2,7 +2,8 @@
 
 - `phase_condition`: where phase zero is (`AbstractPhaseCondition`, `MaximumOf`, `Section`);
 - `result`: the result type (`LimitCycle`);
-- `problem`: the problem set-up (whether the model is autonomous);
+- `problem`: the problem set-up (`ShootingOptions`, whether the model is autonomous);
+- `newton`: the shooting core (Newton on the period map, period free or fixed);
 - `flow`: the integrations (one period, the variational equation, the global-error estimate);
 - `guess`: the first guess (transient, crossings of the phase condition);
 - `shooting`: the Newton shooting, the cycle's samples and its derivative rule;

@@ -16,7 +16,7 @@ from .._status import CYCLE_MESSAGES, CycleStatus
 from .flow import _nograd, stiff_solver
 from .guess import _guess_jit
 from .phase_condition import AbstractPhaseCondition, MaximumOf
-from .problem import _depends_on_time
+from .problem import ShootingOptions, _depends_on_time
 from .result import LimitCycle
 from .shooting import _failed_cycle, _integration_failed, _join, _shoot_jit
 from .verify import _near_orbit
@@ -150,20 +150,10 @@ def find_limit_cycle(
     guess = lambda s: _guess_jit(
         *_nograd((model, y0, T_hint, phase_condition, args)), s, max_steps, transient_periods
     )
-    shoot = lambda s, g: _shoot_jit(
-        model,
-        _join(g[0], g[1]),
-        g[2],
-        phase_condition,
-        args,
-        s,
-        rtol,
-        atol,
-        num_points,
-        max_steps,
-        newton_tol,
-        g[3],
+    options = lambda s: ShootingOptions(
+        phase_condition, args, s, rtol, atol, num_points, max_steps, newton_tol
     )
+    shoot = lambda s, g: _shoot_jit(model, _join(g[0], g[1]), g[2], options(s), g[3])
     s = dfx.Dopri8() if solver is None else solver
     g = guess(s)
     concrete = not isinstance(g[3], jax.core.Tracer)

@@ -1,11 +1,34 @@
-"""Problem set-up: whether a model is autonomous (`find_limit_cycle` treats autonomous fields only)."""
+"""Problem set-up: the settings of one shooting problem (`ShootingOptions`), and whether a model
+is autonomous (`find_limit_cycle` treats autonomous fields only)."""
 
 from __future__ import annotations
 
+import diffrax as dfx
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import PyTree
+
+from .phase_condition import AbstractPhaseCondition
+
+
+class ShootingOptions(eqx.Module):
+    """The settings of one shooting problem, passed as one argument through the Newton
+    shooting, the sampling and the derivative rule (`jaxphase._cycle.shooting`) and the sweep's
+    scan: `find_limit_cycle`'s and `cycle_sweep`'s keywords of the same names (``solver`` the
+    one in use, never None). Python numbers stay static under ``eqx.filter_jit``, as they were as
+    separate arguments; arrays in ``phase_condition`` and ``args`` are traced (and
+    differentiated)."""
+
+    phase_condition: AbstractPhaseCondition
+    args: PyTree
+    solver: dfx.AbstractSolver
+    rtol: float
+    atol: float
+    num_points: int
+    max_steps: int
+    newton_tol: float
 
 
 def _depends_on_time(model, y, args) -> bool:

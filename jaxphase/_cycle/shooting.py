@@ -20,38 +20,12 @@ from .result import LimitCycle
 from .verify import _floquet, _turns, _verified_status
 
 
-def _shoot(
-    model,
-    z0,
-    oscillating,
-    phase_condition,
-    args,
-    solver,
-    rtol,
-    atol,
-    num_points,
-    max_steps,
-    newton_tol,
-    guess_code=CycleStatus.SUCCESS,
-):
+def _shoot(model, z0, oscillating, opts, guess_code=CycleStatus.SUCCESS):
     """`_shoot_newton`, or only the status where the guess's integrations already failed
     (MAX_STEPS or SOLVER_FAILED): Newton and the samples would each run into the same step
     limit. Van der Pol mu = 200 with Dopri8: the guess stops at max_steps after 5 s, the rest
     took 15 s more before the stiff fallback could start (and per value in `cycle_sweep`)."""
-    go = lambda: _shoot_newton(
-        model,
-        z0,
-        oscillating,
-        phase_condition,
-        args,
-        solver,
-        rtol,
-        atol,
-        num_points,
-        max_steps,
-        newton_tol,
-        guess_code,
-    )
+    go = lambda: _shoot_newton(model, z0, oscillating, opts, guess_code)
     if isinstance(guess_code, int):
         return go()
     # The failed branch needs go's output shapes. jax.lax.cond traces its branches in order, so
@@ -98,12 +72,14 @@ def _nan_unless(valid, x):
     return jnp.where(valid, x, jnp.asarray(jnp.nan, dtype=x.dtype))
 
 
-def _newton(model, z0, phase_condition, args, solver, rtol, atol, max_steps, newton_tol):
-    """Newton shooting from ``z0 = (y, T)``: ``(y, T, closure, converged, code, moving)``, the
-    cycle's phase-zero state and period (the guess's where Newton's iterate is not finite), the
-    closure ``|phi_T(y) - y|`` (`_turns`), whether Newton converged to a finite iterate, its
-    integrations' `CycleStatus`, and whether the field moves at ``y``. Values only: not
-    differentiated (`_shoot_newton_jvp`)."""
+def _newton(model, z0, opts):
+    """Newton shooting from ``z0 = (y, T)`` with the settings ``opts`` (`ShootingOptions`):
+    ``(y, T, closure, converged, code, moving)``, the cycle's phase-zero state and period (the
+    guess's where Newton's iterate is not finite), the closure ``|phi_T(y) - y|`` (`_turns`),
+    whether Newton converged to a finite iterate, its integrations' `CycleStatus`, and whether
+    the field moves at ``y``. Values only: not differentiated (`_shoot_newton_jvp`)."""
+    phase_condition, args, solver = opts.phase_condition, opts.args, opts.solver
+    rtol, atol, max_steps, newton_tol = opts.rtol, opts.atol, opts.max_steps, opts.newton_tol
     n = model.n
     y_g, T_g = z0[:n], z0[n]
 
@@ -177,9 +153,9 @@ def _newton(model, z0, phase_condition, args, solver, rtol, atol, max_steps, new
 def _cycle_from(inputs, found):
     """The `LimitCycle` through Newton's result ``found`` (`_newton`): samples, monodromy,
     Floquet multipliers, iPRC and status; ``inputs`` are `_shoot_newton_impl`'s arguments."""
-    model, _, oscillating, _, args, solver, rtol, atol, num_points, max_steps, _, guess_code = (
-        inputs
-    )
+    model, _, oscillating, opts, guess_code = inputs
+    args, solver, rtol, atol = opts.args, opts.solver, opts.rtol, opts.atol
+    num_points, max_steps = opts.num_points, opts.max_steps
     y_star, T, closure, converged, newton_code, moving = found
     states, velocities, monodromy, div_integral, sample_code, Z, norm_err = _sample_cycle(
         model, y_star, T, args, solver, rtol, atol, num_points, max_steps
@@ -226,28 +202,14 @@ def _cycle_from(inputs, found):
     )
 
 
-def _shoot_newton_impl(
-    model,
-    z0,
-    oscillating,
-    phase_condition,
-    args,
-    solver,
-    rtol,
-    atol,
-    num_points,
-    max_steps,
-    newton_tol,
-    guess_code=CycleStatus.SUCCESS,
-):
+def _shoot_newton_impl(model, z0, oscillating, opts, guess_code=CycleStatus.SUCCESS):
     """Newton shooting from ``z0 = (y, T)`` (`_newton`), then sampling, Floquet multipliers and
     the iPRC (`_cycle_from`).
 
     Its derivative is `_shoot_newton_jvp`'s (the implicit function theorem at the converged
     ``(y, T)``), not autodiff through Newton's iterations."""
-    found = _newton_jit(model, z0, phase_condition, args, solver, rtol, atol, max_steps, newton_tol)
-    inputs = (model, z0, oscillating, phase_condition, args, solver, rtol, atol, num_points)
-    return _cycle_from((*inputs, max_steps, newton_tol, guess_code), found)
+    found = _newton_jit(model, z0, opts)
+    return _cycle_from((model, z0, oscillating, opts, guess_code), found)
 
 
 def _is_none(x):
@@ -312,8 +274,8 @@ def _shoot_newton_jvp(primals, tangents):
     idx = tuple(i for i, t in enumerate(flat_t) if t is not None)
     if not idx:
         return _shoot_newton_jit(*primals), None
-    model, z0, _, phase_condition, args, solver, rtol, atol, _, max_steps, newton_tol = primals[:11]
-    found = _newton_jit(model, z0, phase_condition, args, solver, rtol, atol, max_steps, newton_tol)
+    model, z0, _, opts = primals[:4]
+    found = _newton_jit(model, z0, opts)
     t_vec = jnp.concatenate([jnp.ravel(flat_t[i]).astype(float) for i in idx])
     jac, cycle = _jacobian_jit(primals, idx, found)
     t_real = iter([j @ t_vec for j in jac])
@@ -349,7 +311,8 @@ def _cycle_jacobian(primals, idx, found):
             off += k
         return jax.tree_util.tree_unflatten(treedef, leaves)
 
-    model, z0, _, _, _, solver, rtol, atol, _, max_steps = primals[:10]
+    model, z0, _, opts = primals[:4]
+    solver, rtol, atol, max_steps = opts.solver, opts.rtol, opts.atol, opts.max_steps
     n = model.n
     y_star, T, *rest = found
     z_c = jax.lax.stop_gradient(jnp.concatenate([y_star, T[None]]))
@@ -358,7 +321,8 @@ def _cycle_jacobian(primals, idx, found):
     z_lin = jax.lax.stop_gradient(jnp.where(safe, z_c, z0))
 
     def residual(zp):
-        z, (model, _, _, phase_condition, args) = zp[: n + 1], rebuild(zp[n + 1 :])[:5]
+        z, (model, _, _, o) = zp[: n + 1], rebuild(zp[n + 1 :])[:4]
+        phase_condition, args = o.phase_condition, o.args
         yT, _ = _flow(model, z[:n], z[n], args, solver, rtol, atol, max_steps, dfx.ForwardMode())
         return jnp.concatenate([yT - z[:n], phase_condition.g(model, z[:n], args)[None]])
 
