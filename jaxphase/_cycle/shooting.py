@@ -156,7 +156,7 @@ def _cycle_from(inputs, found):
     model, _, oscillating, opts, guess_code = inputs
     args, solver, rtol, atol = opts.args, opts.solver, opts.rtol, opts.atol
     num_points, max_steps = opts.num_points, opts.max_steps
-    y_star, T, closure, converged, newton_code, moving = found
+    y_star, T, closure = found[:3]
     states, velocities, monodromy, div_integral, sample_code, Z, norm_err = _sample_cycle(
         model, y_star, T, args, solver, rtol, atol, num_points, max_steps
     )
@@ -165,18 +165,7 @@ def _cycle_from(inputs, found):
         jnp.where(jnp.isfinite(mon), mon, 0.0), jax.lax.stop_gradient(div_integral), rtol
     )
     status = _verified_status(
-        mults,
-        monodromy,
-        closure,
-        converged,
-        newton_code,
-        T,
-        states,
-        velocities,
-        oscillating,
-        moving,
-        guess_code,
-        sample_code,
+        mults, monodromy, found, states, velocities, oscillating, guess_code, sample_code
     )
     # A failed result carries no number that looks like a cycle's (NaN); an UNSTABLE one is a
     # periodic orbit and keeps its values. The closure is a diagnostic and is kept.

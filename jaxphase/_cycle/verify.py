@@ -176,25 +176,15 @@ def _near_orbit(cycle, y, tol) -> bool:
 
 
 def _verified_status(
-    mults,
-    monodromy,
-    closure,
-    converged,
-    newton_code,
-    T,
-    states,
-    velocities,
-    oscillating,
-    moving,
-    guess_code,
-    sample_code,
+    mults, monodromy, found, states, velocities, oscillating, guess_code, sample_code
 ):
     """The `CycleStatus` of a shot cycle: SUCCESS only for a stable periodic orbit that Newton
     converged to, that closes (`_turns`' scaled closure within `_CLOSE_TOL`), that moves, and
     whose trivial multiplier is 1 (`TRIVIAL_TOL`); else the first failure, in the order guess,
     oscillation, Newton, sampling, periodicity, stability (`_first_failure`). ``mults``: the
-    Floquet multipliers of `_floquet` (trivial first); ``closure``, ``converged``,
-    ``newton_code`` and ``moving``: `_newton`'s; ``states`` and ``velocities``: the samples."""
+    Floquet multipliers of `_floquet` (trivial first); ``found``: `_newton`'s result ``(y, T,
+    closure, converged, code, moving)``; ``states`` and ``velocities``: the samples."""
+    _, T, closure, converged, newton_code, moving = found
     n = mults.shape[0]
     # Stable: every non-trivial multiplier below 1 by more than the multipliers' accuracy (ten
     # times the trivial one's distance from 1, at least 1e-5); a semistable cycle (a double
