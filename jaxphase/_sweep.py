@@ -12,15 +12,13 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Int, PyTree
 
 from ._aot import exported_jit
-from ._cycle import (
-    AbstractPhaseCondition,
-    LimitCycle,
-    MaximumOf,
-    _initial_guess,
-    _shoot,
-    find_limit_cycle,
-    stiff_solver,
-)
+from ._cycle.find import find_limit_cycle
+from ._cycle.flow import stiff_solver
+from ._cycle.guess import _initial_guess
+from ._cycle.phase_condition import AbstractPhaseCondition, MaximumOf
+from ._cycle.problem import ShootingOptions
+from ._cycle.result import LimitCycle
+from ._cycle.shooting import _shoot
 from ._hostchecks import no_host_checks
 from ._models.base import AbstractOscillator, ODEOscillator
 from ._status import CycleStatus
@@ -128,16 +126,9 @@ def _sweep(
     values,
     y0,
     T_hint,
-    phase_condition,
-    args,
-    solver,
-    rtol,
-    atol,
-    num_points,
-    max_steps,
+    opts,
     transient_periods,
     warm_periods,
-    newton_tol,
 ):
     n = model.n
 
@@ -150,22 +141,9 @@ def _sweep(
         # (y0, T) diverges for relaxation cycles, whose shape moves fast with mu.
         periods = jnp.where(first, transient_periods, warm_periods)
         y_g, T_g, osc, code = _initial_guess(
-            m, z[:n], z[n], phase_condition, args, solver, max_steps, periods
+            m, z[:n], z[n], opts.phase_condition, opts.args, opts.solver, opts.max_steps, periods
         )
-        cyc = _shoot(
-            m,
-            jnp.concatenate([y_g, T_g[None]]),
-            osc,
-            phase_condition,
-            args,
-            solver,
-            rtol,
-            atol,
-            num_points,
-            max_steps,
-            newton_tol,
-            code,
-        )
+        cyc = _shoot(m, jnp.concatenate([y_g, T_g[None]]), osc, opts, code)
         good = cyc.status == CycleStatus.SUCCESS
         z_next = jnp.where(good, jnp.concatenate([cyc.y0, cyc.period[None]]), z)
         return (z_next, first & ~good), cyc
@@ -327,16 +305,11 @@ def _continuation(
             jnp.asarray(vals),
             y0,
             T_hint,
-            phase_condition,
-            args,
-            solver,
-            rtol,
-            atol,
-            num_points,
-            max_steps,
+            ShootingOptions(
+                phase_condition, args, solver, rtol, atol, num_points, max_steps, newton_tol
+            ),
             jnp.asarray(transient, dtype=float),
             jnp.asarray(warm_periods, dtype=float),
-            newton_tol,
         )
 
     cycles = run(values, y0, T_hint, transient_periods, dfx.Dopri8() if solver is None else solver)
@@ -355,36 +328,20 @@ def _continuation(
             cycles = jax.tree_util.tree_map(
                 lambda a, b: None if a is None else jnp.concatenate([a[:k], b]), cycles, rest
             )
-    return _retry_alone(
-        model,
-        names,
-        values,
-        cycles,
-        phase_condition,
-        args,
-        solver,
-        rtol,
-        atol,
-        num_points,
-        max_steps,
-        newton_tol,
+    options = dict(
+        phase_condition=phase_condition,
+        args=args,
+        solver=solver,
+        rtol=rtol,
+        atol=atol,
+        num_points=num_points,
+        max_steps=max_steps,
+        newton_tol=newton_tol,
     )
+    return _retry_alone(model, names, values, cycles, options)
 
 
-def _retry_alone(
-    model,
-    names,
-    values,
-    cycles,
-    phase_condition,
-    args,
-    solver,
-    rtol,
-    atol,
-    num_points,
-    max_steps,
-    newton_tol,
-):
+def _retry_alone(model, names, values, cycles, options):
     """Values where continuation failed are solved again one by one with `find_limit_cycle`
     (its own transient and initial guess, the automatic stiff fallback), from the nearest good
     neighbour's cycle: continuation's 2-period warm start can leave Newton too far from a
@@ -402,15 +359,8 @@ def _retry_alone(
             _with(model, names, values[i]),
             np.asarray(cycles.y0[j]),
             period_guess=float(cycles.period[j]),
-            phase_condition=phase_condition,
-            args=args,
-            solver=solver,
-            rtol=rtol,
-            atol=atol,
-            num_points=num_points,
-            max_steps=max_steps,
-            newton_tol=newton_tol,
             throw=False,
+            **options,  # `find_limit_cycle`'s keywords, as the sweep's
         )
         if int(one.status) != CycleStatus.SUCCESS:
             continue
