@@ -136,6 +136,64 @@ class If(Node):
         self.other = other
 
 
+class Index(Node):
+    """``x[j+1]`` in an array line's template: the name ``x`` followed by the index (XPPAUT's
+    textual expansion: ``x21`` at j = 20). ``index(k)`` is ``scale * k + offset``."""
+
+    __slots__ = ("base", "scale", "offset")
+
+    def __init__(self, base: str, scale: int, offset: int):
+        self.base = base
+        self.scale = scale
+        self.offset = offset
+
+    def index(self, k):
+        return self.scale * k + self.offset
+
+
+class JNum(Node):
+    """``[j+1]`` standing alone in an array line's template: the number ``index(k)``."""
+
+    __slots__ = ("scale", "offset")
+
+    def __init__(self, scale: int, offset: int):
+        self.scale = scale
+        self.offset = offset
+
+    def index(self, k):
+        return self.scale * k + self.offset
+
+
+class IPrime(Node):
+    """``i'``, the index of the enclosing ``sum(i1,i2)of(...)``."""
+
+    __slots__ = ()
+
+
+class Sum(Node):
+    """``sum(lo, hi)of(body)``: ``body`` summed over integer ``i'`` from ``lo`` to ``hi``."""
+
+    __slots__ = ("lo", "hi", "body")
+
+    def __init__(self, lo, hi, body):
+        self.lo = lo
+        self.hi = hi
+        self.body = body
+
+
+class Shift(Node):
+    """``shift(x, k)``: the variable ``k`` places after ``x`` in XPPAUT's variable table
+    (states in file order, then fixed quantities in file order). ``targets`` (the names it
+    can reach) is filled in by translate.check."""
+
+    __slots__ = ("base", "offset", "targets")
+
+    def __init__(self, base: str, offset):
+        self.base = base
+        self.offset = offset
+        self.targets = frozenset()
+
+
 def children(node) -> tuple:
     """A node's operands, in evaluation order."""
     if isinstance(node, Binary):
@@ -146,6 +204,10 @@ def children(node) -> tuple:
         return node.args
     if isinstance(node, If):
         return (node.cond, node.then, node.other)
+    if isinstance(node, Sum):
+        return (node.lo, node.hi, node.body)
+    if isinstance(node, Shift):
+        return (node.offset,)
     return ()
 
 
@@ -223,6 +285,19 @@ def to_text(node, limit: int = 80) -> str:
         elif isinstance(n, If):
             s = "if("
             stack.extend([")", n.other, ")else(", n.then, ")then(", n.cond])
+        elif isinstance(n, Sum):
+            s = "sum("
+            stack.extend([")", n.body, ")of(", n.hi, ",", n.lo])
+        elif isinstance(n, Shift):
+            s = f"shift({n.base},"
+            stack.extend([")", n.offset])
+        elif isinstance(n, IPrime):
+            s = "i'"
+        elif isinstance(n, (Index, JNum)):
+            base = n.base if isinstance(n, Index) else ""
+            op = "*" if n.scale != 1 else ("+" if n.offset >= 0 else "-")
+            num = n.scale if n.scale != 1 else abs(n.offset)
+            s = f"{base}[j{op}{num}]" if num else f"{base}[j]"
         else:  # pragma: no cover
             s = "?"
         parts.append(s)
@@ -251,16 +326,74 @@ class _Group:
     __slots__ = ("kind", "name", "nargs", "out_base", "stage")
 
     def __init__(self, kind, name=None, out_base=0):
-        self.kind = kind  # "paren", "call" or "if"
+        self.kind = kind  # "paren", "call", "if" or "sumof"
         self.name = name
         self.nargs = 0
         self.out_base = out_base  # len(out) when the group opened
         self.stage = 0  # if: 0 condition, 1 then, 2 else
 
 
-def parse_expression(text: str, where: Callable[[str], ODEFileError]):
-    """The syntax tree of the whole of ``text``; trailing tokens are a syntax error."""
+_RE_J = re.compile(r"\s*(?:([-+*])\s*(\d+))?\s*")
+_RE_LIT = re.compile(r"\s*(\d+)\s*")
+
+
+def parse_index(inner: str, where: Callable[[str], ODEFileError]):
+    """The text between ``[`` and ``]``, as XPPAUT's textual array expansion reads it:
+    ``("j", scale, offset)`` for ``j``, ``j+n``, ``j-n``, ``j*n`` (XPPAUT's ``subsk``: the index
+    is ``k + n``, ``k - n`` or ``n k`` at element k), ``("lit", n)`` for a number. Anything
+    else is refused: XPPAUT reads it by ``atoi`` (``x[n]`` is ``x0``, ``[j*2+1]`` is 21 k)."""
+    if inner[:1] == "j":
+        m = _RE_J.fullmatch(inner[1:])
+        if m is None:
+            raise where(
+                f"array index [{_short(inner)}] is not j, j+n, j-n or j*n (XPPAUT reads the "
+                "digits after the last sign and ignores the rest)",
+                "array",
+            )
+        op, n = m.group(1), int(m.group(2) or 0)
+        if op == "*":
+            return ("j", n, 0)
+        return ("j", 1, -n if op == "-" else n)
+    m = _RE_LIT.fullmatch(inner)
+    if m is None:
+        raise where(
+            f"array index [{_short(inner)}] must be a non-negative integer or j+n (XPPAUT "
+            "would read it with atoi, as 0 for a name)",
+            "array",
+        )
+    return ("lit", int(m.group(1)))
+
+
+def parse_expression(text: str, where: Callable[[str], ODEFileError], template: bool = False):
+    """The syntax tree of the whole of ``text``; trailing tokens are a syntax error.
+
+    ``template``: the text is an array line's template (``x[1..n]' = ...`` with the range
+    replaced by ``[j]``): ``x[j+1]`` is an `Index` and ``[j]`` a `JNum`. Elsewhere a ``[j]`` is
+    an error, and a literal index is XPPAUT's name concatenation (``x[3]`` is ``x3``)."""
     toks = tokenize(text, where)
+    sum_depth = 0
+
+    def bracket(lb):
+        """(index spec, position after ']') for the '[' token at ``lb``."""
+        rb = lb + 1
+        while toks[rb].kind != "end" and toks[rb].text != "]":
+            if toks[rb].text == "[":
+                raise where("nested '[' in an array index", "array")
+            rb += 1
+        if toks[rb].kind == "end":
+            raise where("array index without ']'", "array")
+        spec = parse_index(text[toks[lb].col + 1 : toks[rb].col], where)
+        if spec[0] == "j" and not template:
+            raise where("[j] outside an array line (x[1..n]...)", "array")
+        nxt = toks[rb + 1]
+        if nxt.kind in ("name", "num") and nxt.col == toks[rb].col + 1:
+            raise where(
+                f"a name or number right after ']' ({_short(text[toks[lb].col : nxt.col + 8])}"
+                "): XPPAUT would glue them into one name; put an operator between",
+                "array",
+            )
+        return spec, rb + 1
+
     out: list = []  # operands
     ops: list = []  # ("bin", op, prec) | ("pre", op, prec) | _Group
     pos = 0
@@ -300,6 +433,16 @@ def parse_expression(text: str, where: Callable[[str], ODEFileError]):
                 expect_operand = False
             elif tok.kind == "op" and tok.text == "(":
                 ops.append(_Group("paren", out_base=len(out)))
+            elif tok.kind == "op" and tok.text == "[":
+                spec, pos = bracket(pos - 1)
+                out.append(JNum(spec[1], spec[2]) if spec[0] == "j" else Num(float(spec[1])))
+                expect_operand = False
+            elif tok.kind == "name" and tok.text == "i" and toks[pos].text == "'":
+                if sum_depth == 0:
+                    raise where("i' outside sum(i1,i2)of(...)", "sum")
+                pos += 1
+                out.append(IPrime())
+                expect_operand = False
             elif tok.kind == "name":
                 nxt = toks[pos]
                 if tok.text == "int" and nxt.text in ("{", "["):
@@ -317,7 +460,12 @@ def parse_expression(text: str, where: Callable[[str], ODEFileError]):
                             out.append(Call(tok.text, ()))
                             expect_operand = False
                 elif nxt.kind == "op" and nxt.text == "[":
-                    raise where(f"arrays ({tok.text}[...]) are not supported", "array")
+                    spec, pos = bracket(pos)
+                    if spec[0] == "j":
+                        out.append(Index(tok.text, spec[1], spec[2]))
+                    else:
+                        out.append(Name(f"{tok.text}{spec[1]}"))
+                    expect_operand = False
                 else:
                     out.append(Name(tok.text))
                     expect_operand = False
@@ -354,7 +502,27 @@ def parse_expression(text: str, where: Callable[[str], ODEFileError]):
                 k = g.nargs + 1
                 args = tuple(out[-k:])
                 del out[-k:]
-                out.append(Call(g.name, args))
+                if g.name == "sum":
+                    if k != 2 or toks[pos].text != "of" or toks[pos + 1].text != "(":
+                        raise where("expected sum(i1,i2)of(expression)", "sum")
+                    if sum_depth:
+                        raise where("nested sum(...)of(...) is not supported", "sum")
+                    pos += 2
+                    sg = _Group("sumof", out_base=len(out))
+                    sg.name = args
+                    ops.append(sg)
+                    sum_depth += 1
+                    expect_operand = True
+                    continue
+                if g.name == "shift":
+                    if k != 2 or not isinstance(args[0], Name):
+                        raise where("expected shift(variable, offset)", "shift")
+                    out.append(Shift(args[0].name, args[1]))
+                else:
+                    out.append(Call(g.name, args))
+            elif g.kind == "sumof":
+                sum_depth -= 1
+                out.append(Sum(g.name[0], g.name[1], out.pop()))
             else:  # if(...)then(...)else(...)
                 if g.stage < 2:
                     word = "then" if g.stage == 0 else "else"

@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import re
 
+from .arrays import MAX_TOTAL_ELEMENTS, expand
 from .errors import ODEFileError
 from .expr import names_in, parse_expression, tokenize
 
@@ -101,6 +102,8 @@ class ODESpec:
     history: dict = dataclasses.field(default_factory=dict)  # state -> (text, line): x(0)=f(t)
     deferred: list = dataclasses.field(default_factory=list)  # errors raised after the parse
     globals: list = dataclasses.field(default_factory=list)  # events.GlobalEvent (resets)
+    blocks: list = dataclasses.field(default_factory=list)  # arrays.ArrayBlock
+    n_elements: int = 0  # array elements expanded so far
 
     def error(self, line, message, construct=None) -> ODEFileError:
         return ODEFileError(self.file, line, message, construct)
@@ -110,7 +113,6 @@ _ID = r"[A-Za-z_][A-Za-z0-9_]*"
 _RE_DERIVED = re.compile(rf"^!\s*({_ID})\s*=(?!=)(.*)$")
 _RE_PRIME = re.compile(rf"^({_ID})\s*'\s*=(?!=)(.*)$")
 _RE_DDT = re.compile(rf"^d({_ID})\s*/\s*dt\s*=(?!=)(.*)$", re.IGNORECASE)
-_RE_ARRAY = re.compile(rf"^!?\s*{_ID}\s*\[")
 _RE_MAP = re.compile(rf"^({_ID})\s*\(\s*t\s*\+\s*1\s*\)\s*=", re.IGNORECASE)
 _RE_VOLT = re.compile(rf"^({_ID})\s*\(\s*t\s*\)\s*=", re.IGNORECASE)
 _RE_INIT = re.compile(rf"^({_ID})\s*\(\s*0\s*\)\s*=(?!=)(.*)$")
@@ -154,7 +156,25 @@ def parse_ode(text: str, file: str = "<string>") -> ODESpec:
         s = s.split("#", 1)[0].strip()
         if not s:
             continue
-        _statement(spec, line, s, ignored_options)
+        if s.startswith("%"):
+            raise spec.error(line, "%[a..b] ... % for-loop blocks are not supported", "array")
+        where = _where(spec, line)
+        expanded, block = expand(s, where)
+        if len(expanded) > 1:
+            spec.n_elements += len(expanded)
+            if spec.n_elements > MAX_TOTAL_ELEMENTS:
+                raise where(
+                    f"the file's arrays expand to more than {MAX_TOTAL_ELEMENTS} elements",
+                    "array",
+                )
+        for s_k in expanded:
+            _statement(spec, line, s_k, ignored_options)
+            if spec.options.get("__done__"):
+                break
+        if block is not None:
+            block.line = line
+            block.tree = parse_expression(block.text, where, template=True)
+            spec.blocks.append(block)
         if spec.options.pop("__done__", None):
             ended = True
             break
@@ -167,6 +187,13 @@ def parse_ode(text: str, file: str = "<string>") -> ODESpec:
     if not spec.states:
         raise spec.error(None, "no differential equations (x' = ... or dx/dt = ...) found")
     return spec
+
+
+def _where(spec, line):
+    def where(msg, construct=None):
+        return spec.error(line, msg, construct)
+
+    return where
 
 
 def _declare(spec, line, name, kind):
@@ -200,8 +227,6 @@ def _statement(spec: ODESpec, line: int, s: str, ignored_options: list) -> None:
             else:
                 ignored_options.append(k)
         return
-    if _RE_ARRAY.match(s):
-        raise where("arrays (x[1..n]) are not supported: write the equations out", "array")
     if _RE_DAE.match(s):
         raise where("algebraic constraints (0 = ...) are not supported", "dae")
     m = _RE_DERIVED.match(s)

@@ -21,12 +21,18 @@ import jax.scipy.special as jss
 import numpy as np
 from jax import lax
 
+from .arrays import ArrayBlock
 from .expr import (
     Binary,
     Call,
     If,
+    Index,
+    IPrime,
+    JNum,
     Name,
     Num,
+    Shift,
+    Sum,
     Unary,
     calls_in,
     children,
@@ -94,8 +100,8 @@ REFUSED_FUNCTIONS = {
     "besseli": "besseli is not supported",
     "besselk": "besselk is not supported",
     "hom_bcs": "hom_bcs (boundary conditions) is not supported",
-    "sum": "sum(...)of(...) (array sums) is not supported",
-    "shift": "shift (array indexing) is not supported",
+    "sum": "sum takes the form sum(i1,i2)of(expression)",
+    "shift": "shift takes the form shift(variable, offset)",
     "del_shft": "del_shft (delayed array indexing) is not supported",
     "ishift": "ishift (array indexing) is not supported",
     "lgamma": "lgamma is not supported",
@@ -200,13 +206,59 @@ def _apply(node, vals):
     return BUILTINS[node.name][1](*vals)
 
 
-_EVAL, _APPLY, _STORE = 0, 1, 2
+_EVAL, _APPLY, _STORE, _SUMEND = 0, 1, 2, 3
 
 
-def evaluate(root, scope, env=None):
+class _NotStatic(Exception):
+    pass
+
+
+def static_value(tree, spec, jks=None, ip=None):
+    """The value of an index expression known at load time (numbers, ``number`` constants,
+    ``pi``, built-ins, ``[j]`` over ``jks`` and ``i'`` over ``ip``), as a numpy array; raises
+    `_NotStatic` for anything else (a parameter, a state, a user function)."""
+    known = {"pi": math.pi, **spec.numbers}
+    vals: dict = {}
+    with np.errstate(all="ignore"):
+        for node in postorder(tree):
+            if isinstance(node, Num):
+                v = np.float64(node.value)
+            elif isinstance(node, Name):
+                if node.name not in known:
+                    raise _NotStatic(node.name)
+                v = np.float64(known[node.name])
+            elif isinstance(node, JNum):
+                if jks is None:
+                    raise _NotStatic("[j]")
+                v = np.asarray(node.index(jks), dtype=float)
+            elif isinstance(node, IPrime):
+                if ip is None:
+                    raise _NotStatic("i'")
+                v = np.asarray(ip, dtype=float)
+            elif isinstance(node, (Unary, Binary, If)) or (
+                isinstance(node, Call) and node.name in BUILTINS
+            ):
+                v = np.asarray(_apply(node, [vals[id(c)] for c in children(node)]))
+            else:
+                raise _NotStatic(type(node).__name__)
+            vals[id(node)] = v
+    return vals[id(tree)]
+
+
+def _static_int(tree, spec, jks=None, ip=None):
+    # XPPAUT casts sum bounds and shift offsets to int (truncation: sum(-0.5,1.5) runs over
+    # 0 and 1, shift(x,1.7) is shift(x,1); measured on XPPAUT 8).
+    v = static_value(tree, spec, jks, ip)
+    if not np.all(np.isfinite(v)):
+        raise _NotStatic("not finite")
+    return np.trunc(v).astype(np.int64)
+
+
+def evaluate(root, scope, env=None, jks=None):
     """The value of a tree, without recursion: names resolve in ``env`` (a user function's
     arguments), then in ``scope`` (`_Scope`: states, parameters, fixed quantities computed on
-    first use); user functions are inlined at each call."""
+    first use); user functions are inlined at each call. ``jks``: the values of ``j`` when
+    ``root`` is an array template (its `Index`/`JNum` nodes are then vectors over ``j``)."""
     todo = [(_EVAL, root, env)]
     vals: list = []
     functions = scope.spec.functions
@@ -221,9 +273,39 @@ def evaluate(root, scope, env=None):
                     vals.append(env[name])
                 elif name in scope.values:
                     vals.append(scope.values[name])
-                else:  # a fixed quantity or derived parameter: computed once, then kept
-                    todo.append((_STORE, name, None))
-                    todo.append((_EVAL, scope.tree(name), None))
+                else:
+                    v = scope.resolve(name)
+                    if v is not None:
+                        scope.values[name] = v
+                        vals.append(v)
+                    else:  # a fixed quantity or derived parameter: computed once, then kept
+                        todo.append((_STORE, name, None))
+                        todo.append((_EVAL, scope.tree(name), None))
+            elif isinstance(node, IPrime):
+                vals.append(jnp.asarray(env["i'"], dtype=float))
+            elif isinstance(node, JNum):
+                vals.append(jnp.asarray(node.index(jks), dtype=float))
+            elif isinstance(node, Index):
+                vals.append(scope.gather(np.array([f"{node.base}{i}" for i in node.index(jks)])))
+            elif isinstance(node, Shift):
+                ip = None if env is None else env.get("i'")
+                pos = scope.spec.table_pos[node.base] + _static_int(
+                    node.offset, scope.spec, jks, ip
+                )
+                pos = np.clip(pos, 0, len(scope.spec.table) - 1)  # masked-out sum terms
+                vals.append(scope.gather(np.asarray(scope.spec.table, dtype=object)[pos]))
+            elif isinstance(node, Sum):
+                lo = _static_int(node.lo, scope.spec, jks)
+                hi = _static_int(node.hi, scope.spec, jks)
+                a, b = int(np.min(lo)), int(np.max(hi))
+                if b < a:
+                    vals.append(0.0)
+                    continue
+                nb = 1 if jks is not None else scope.nbatch
+                ip = np.arange(a, b + 1).reshape((b - a + 1,) + (1,) * nb)
+                mask = None if (np.ndim(lo) == 0 and np.ndim(hi) == 0) else (ip >= lo) & (ip <= hi)
+                todo.append((_SUMEND, (ip, mask), env))
+                todo.append((_EVAL, node.body, {**(env or {}), "i'": ip}))
             elif isinstance(node, (Unary, Binary, If, Call)):
                 todo.append((_APPLY, node, env))
                 kids = (
@@ -248,6 +330,14 @@ def evaluate(root, scope, env=None):
                 todo.append((_EVAL, tree, dict(zip(fargs, args))))
             else:
                 vals.append(_apply(node, args))
+        elif what == _SUMEND:
+            ip, mask = node
+            v = jnp.asarray(vals.pop(), dtype=float)
+            shape = jnp.broadcast_shapes(v.shape, ip.shape, () if mask is None else mask.shape)
+            v = jnp.broadcast_to(v, shape)
+            if mask is not None:
+                v = jnp.where(mask, v, 0.0)
+            vals.append(jnp.sum(v, axis=0))
         else:  # _STORE
             scope.values[node] = vals[-1]
     assert len(vals) == 1
@@ -265,6 +355,12 @@ def check(spec) -> None:
     parameters alone, constants are finite and the expanded size is bounded: each failure
     names the file, line and construct."""
     states = {n for n, _, _ in spec.states}
+    spec.state_index = {n: i for i, (n, _, _) in enumerate(spec.states)}
+    # XPPAUT's variable table, which shift(x, k) walks: the states, then the fixed quantities,
+    # each in file order.
+    spec.table = [n for n, _, _ in spec.states] + list(spec.fixed)
+    spec.table_pos = {n: i for i, n in enumerate(spec.table)}
+    spec.block_of = {}
     globals_ = (
         states
         | set(spec.params)
@@ -325,6 +421,7 @@ def check(spec) -> None:
         )
     for tree, line, allowed, what, _ in trees:
         check_tree(tree, line, allowed, what)
+        _check_arrays(spec, tree, line, what)
     # The history of a delay equation, x(0) = f(t): after the trees, so that a file with the
     # delay itself is refused for the delay (its real construct), not for its history.
     for name, (text, line) in spec.history.items():
@@ -338,9 +435,98 @@ def check(spec) -> None:
         if name not in states:
             raise spec.error(line, f"init of {name!r}, which is not a state variable")
     _check_cycles(spec)
+    _vectorize_blocks(spec)
     _check_size(spec)
     for tree, line, _, what, args in trees:
         _check_constants(spec, tree, line, what, set(args))
+
+
+def _check_arrays(spec, tree, line, what):
+    """``sum`` bounds and ``shift`` offsets must be known at load time (numbers, ``number``
+    constants, ``i'``), and every variable a ``shift`` reaches must exist; fills in each
+    `Shift`'s ``targets``."""
+    stack = [(tree, None)]
+    while stack:
+        node, ip = stack.pop()
+        if isinstance(node, Sum):
+            try:
+                lo = int(_static_int(node.lo, spec))
+                hi = int(_static_int(node.hi, spec))
+            except _NotStatic:
+                raise spec.error(
+                    line,
+                    f"in {what}: the bounds of {to_text(node, 40)} must be numbers or 'number' "
+                    "constants (a parameter would change the number of terms)",
+                    "sum",
+                ) from None
+            stack.append((node.body, np.arange(lo, hi + 1) if hi >= lo else np.arange(0)))
+            continue
+        if isinstance(node, Shift):
+            if node.base not in spec.table_pos:
+                raise spec.error(
+                    line,
+                    f"in {what}: shift({node.base}, ...) needs a state variable or fixed "
+                    f"quantity, {node.base!r} is not one",
+                    "shift",
+                )
+            try:
+                k = _static_int(node.offset, spec, ip=ip)
+            except _NotStatic:
+                raise spec.error(
+                    line,
+                    f"in {what}: the offset of {to_text(node, 40)} must be a number or an "
+                    "expression of i'",
+                    "shift",
+                ) from None
+            pos = spec.table_pos[node.base] + np.atleast_1d(k)
+            bad = pos[(pos < 0) | (pos >= len(spec.table))]
+            if bad.size:
+                raise spec.error(
+                    line,
+                    f"in {what}: {to_text(node, 40)} reaches position {int(bad[0])} of XPPAUT's "
+                    f"variable table (the states, then the fixed quantities: 0..."
+                    f"{len(spec.table) - 1})",
+                    "shift",
+                )
+            node.targets = frozenset(spec.table[int(p)] for p in np.unique(pos))
+        stack.extend((c, ip) for c in children(node))
+
+
+def deps_in(tree) -> set:
+    """The names a tree reads: its bare names and the variables its shifts reach."""
+    out = names_in(tree)
+    for node in walk(tree):
+        if isinstance(node, Shift):
+            out |= node.targets
+    return out
+
+
+def _vectorize_blocks(spec):
+    """Which fixed arrays are evaluated as one vector: those whose elements do not depend on
+    one another (``an[j] = ... + an[j-1]`` is a recurrence, evaluated element by element)."""
+    fixed_blocks = [b for b in spec.blocks if b.kind == "fixed"]
+    if len(fixed_blocks) > 100:  # nested gathers recurse once per array: keep that bounded
+        for b in fixed_blocks:
+            b.vectorized = False
+        return
+    graph = _graph(spec)
+    for b in fixed_blocks:
+        own = set(b.names)
+        seen, todo = set(), [d for n in b.names for d in graph.get(n, ())]
+        hit = False
+        while todo:
+            n = todo.pop()
+            if n in own:
+                hit = True
+                break
+            if n in seen:
+                continue
+            seen.add(n)
+            todo.extend(graph.get(n, ()))
+        b.vectorized = not hit
+        if b.vectorized:
+            for pos, n in enumerate(b.names):
+                spec.block_of[n] = (b, pos)
 
 
 def _check_constants(spec, tree, line, what, local):
@@ -358,6 +544,8 @@ def _check_constants(spec, tree, line, what, local):
             elif isinstance(node, Name):
                 v = known.get(node.name) if node.name not in local else None
             elif isinstance(node, Call) and node.name not in BUILTINS:
+                v = None
+            elif isinstance(node, (Sum, Shift, IPrime, JNum, Index)):
                 v = None
             else:
                 ops = [value[id(c)] for c in children(node)]
@@ -424,12 +612,23 @@ def _tree_cost(tree, spec, cost) -> float:
 
 
 def _check_size(spec):
+    # An array equation or vectorized fixed array is traced once, as its template.
     cost = _cost(spec)
-    total = sum(cost[n] for n in set(spec.fixed) | set(spec.derived))
+    in_block = set(spec.block_of)
+    for b in spec.blocks:
+        if b.kind == "ode":
+            in_block.update(b.names)
+    total = sum(cost[n] for n in (set(spec.fixed) | set(spec.derived)) - in_block)
+    total += sum(
+        _tree_cost(b.tree, spec, cost)
+        for b in spec.blocks
+        if b.kind == "ode" or (b.vectorized and b.names[0] in spec.block_of)
+    )
     worst = None
     for name, tree, line in spec.states:
         c = _tree_cost(tree, spec, cost)
-        total += c
+        if name not in in_block:
+            total += c
         if worst is None or c > worst[0]:
             worst = (c, f"{name}'", line)
     for name, (_, line) in {**spec.fixed, **spec.derived}.items():
@@ -466,6 +665,8 @@ def _tree_uses_t(tree, local, uses) -> bool:
                 return True
         elif isinstance(node, Call) and uses.get(node.name):
             return True
+        elif isinstance(node, Shift) and any(uses.get(n) for n in node.targets):
+            return True
     return False
 
 
@@ -473,9 +674,9 @@ def _graph(spec) -> dict:
     defs = set(spec.fixed) | set(spec.derived) | set(spec.functions)
     graph = {}
     for name, (tree, _) in {**spec.fixed, **spec.derived}.items():
-        graph[name] = (names_in(tree) | calls_in(tree)) & defs
+        graph[name] = (deps_in(tree) | calls_in(tree)) & defs
     for name, (args, tree, _) in spec.functions.items():
-        graph[name] = ((names_in(tree) - set(args)) | calls_in(tree)) & defs
+        graph[name] = ((deps_in(tree) - set(args)) | calls_in(tree)) & defs
     return graph
 
 
@@ -509,27 +710,127 @@ def _check_cycles(spec):
 
 class _Scope:
     """Values of names during one evaluation: fixed quantities and derived parameters are
-    computed on first use and kept (so each is traced once per call)."""
+    computed on first use and kept (so each is traced once per call).
 
-    def __init__(self, spec, t, state_values, params):
+    With ``y`` (the 1-D state vector) the evaluation is vectorized: states are read from ``y``
+    on first use, array templates gather their indexed names from ``y`` and from the vectors
+    of fixed arrays (each computed once, `block_value`). Without it (aux outputs with batch
+    axes, events) every name is a scalar from ``state_values`` and arrays are per element."""
+
+    def __init__(self, spec, t, state_values, params, y=None):
         self.spec = spec
         self.values = {"t": t, "pi": math.pi, **spec.numbers, **params, **state_values}
+        self.y = y
+        first = next(iter(state_values.values()), 0.0)
+        self.nbatch = 0 if y is not None else jnp.ndim(first)
+        self.blocks: dict = {}
+        self._open: set = set()
 
     def tree(self, name):
         if name in self.spec.derived:
             return self.spec.derived[name][0]
         return self.spec.fixed[name][0]
 
+    def resolve(self, name):
+        """A state (vectorized mode) or an element of a vectorized fixed array; else None."""
+        if self.y is None:
+            return None
+        i = self.spec.state_index.get(name)
+        if i is not None:
+            return self.y[i]
+        hit = self.spec.block_of.get(name)
+        if hit is not None:
+            block, pos = hit
+            return self.block_value(block)[pos]
+        return None
+
+    def value(self, name):
+        return evaluate(Name(name), self)
+
+    def block_value(self, block):
+        """A vectorized fixed array's values over its ``j`` (computed once per evaluation)."""
+        key = id(block)
+        if key not in self.blocks:
+            if key in self._open:  # pragma: no cover (check() keeps recurrences per element)
+                raise RuntimeError(f"array {block.base} depends on itself")
+            self._open.add(key)
+            v = evaluate(block.tree, self, jks=np.asarray(block.ks))
+            self.blocks[key] = jnp.broadcast_to(jnp.asarray(v, dtype=float), (len(block.ks),))
+            self._open.discard(key)
+        return self.blocks[key]
+
+    def gather(self, names):
+        """The values of an array of names (numpy, object or str), same shape (+ batch axes
+        in scalar mode): one gather from the state vector where all are states, else from a
+        pool of the states, the fixed arrays involved and the scalars."""
+        flat = [str(n) for n in np.ravel(names)]
+        shape = np.shape(names)
+        if self.y is None:
+            vals = [self.value(n) for n in flat]
+            stacked = jnp.stack(jnp.broadcast_arrays(*vals))
+            return stacked.reshape(shape + stacked.shape[1:])
+        si = self.spec.state_index
+        if all(n in si for n in flat):
+            idx = np.array([si[n] for n in flat], dtype=np.int64)
+            if len(idx) > 1 and np.all(np.diff(idx) == 1):
+                return self.y[int(idx[0]) : int(idx[0]) + len(idx)].reshape(shape)
+            return self.y[idx].reshape(shape)
+        pieces, offset, at, boff, scalars = [self.y], int(self.y.shape[0]), {}, {}, []
+        for n in dict.fromkeys(flat):
+            if n in si:
+                at[n] = si[n]
+                continue
+            hit = self.spec.block_of.get(n)
+            if hit is not None:
+                block, pos = hit
+                if id(block) not in boff:
+                    boff[id(block)] = offset
+                    pieces.append(self.block_value(block))
+                    offset += len(block.ks)
+                at[n] = boff[id(block)] + pos
+            else:
+                scalars.append(n)
+        if scalars:
+            vals = [jnp.asarray(self.value(n), dtype=float) for n in scalars]
+            pieces.append(jnp.stack(jnp.broadcast_arrays(*vals)))
+            for k, n in enumerate(scalars):
+                at[n] = offset + k
+        pool = jnp.concatenate([jnp.asarray(p, dtype=float) for p in pieces])
+        return pool[np.array([at[n] for n in flat], dtype=np.int64)].reshape(shape)
+
 
 def vector_field_fn(spec):
-    """``fn(t, y, params) -> dy/dt`` (shape ``(n,)``) for the spec's states, in file order."""
+    """``fn(t, y, params) -> dy/dt`` (shape ``(n,)``) for the spec's states, in file order.
+
+    An array equation ``x[a..b]' = ...`` is evaluated once over all its elements (its
+    template, `arrays.ArrayBlock`), the other equations one by one."""
     names = [n for n, _, _ in spec.states]
     trees = [tr for _, tr, _ in spec.states]
+    starts = {b.names[0]: b for b in spec.blocks if b.kind == "ode"}
+    plan, i = [], 0
+    while i < len(names):
+        b = starts.get(names[i])
+        if b is not None and tuple(names[i : i + len(b.names)]) == b.names:
+            plan.append(b)
+            i += len(b.names)
+        else:
+            plan.append(trees[i])
+            i += 1
 
     def fn(t, y, params):
-        scope = _Scope(spec, t, {n: y[i] for i, n in enumerate(names)}, params)
-        out = [jnp.asarray(evaluate(tr, scope), dtype=float) for tr in trees]
-        return jnp.stack(jnp.broadcast_arrays(*out))
+        if jnp.ndim(y) != 1:
+            scope = _Scope(spec, t, {n: y[i] for i, n in enumerate(names)}, params)
+            out = [jnp.asarray(evaluate(tr, scope), dtype=float) for tr in trees]
+            return jnp.stack(jnp.broadcast_arrays(*out))
+        scope = _Scope(spec, t, {}, params, y=y)
+        out = []
+        for item in plan:
+            if isinstance(item, ArrayBlock):
+                v = evaluate(item.tree, scope, jks=np.asarray(item.ks))
+                out.append(jnp.broadcast_to(jnp.asarray(v, dtype=float), (len(item.ks),)))
+            else:
+                out.append(jnp.reshape(jnp.asarray(evaluate(item, scope), dtype=float), (1,)))
+        return jnp.concatenate(out)
 
     return fn
 
