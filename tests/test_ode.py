@@ -370,7 +370,7 @@ BAD = [
     ("table f f.tab\nx'=y\ny'=-x\ndone", 1, "table (tabulated functions) is not supported"),
     ("x'=y\ny'=-x\nmarkov z 2\ndone", 3, "markov (Markov-chain variables) is not supported"),
     ("x'=y\ny'=-x\nglobal 0 x {y=0}\ndone", 3, "global with sign 0 (an event where the"),
-    ("x[1..3]'=-x[j]\ndone", 1, "arrays (x[1..n]) are not supported"),
+    ("x[1..n]'=-x[j]\ndone", 1, "array range [1..n] must be two integers"),
     ("x'=y\ny'=-x\nspecial k=conv(even,2,1,w,x)\ndone", 3, "special (network operators)"),
     ("x'=y\ny'=ran(1)\ndone", 2, "random numbers (ran) are not supported"),
     ("x'=y\n0=x+y\ndone", 2, "algebraic constraints (0 = ...) are not supported"),
