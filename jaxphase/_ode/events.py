@@ -22,7 +22,7 @@ import re
 import jax.numpy as jnp
 
 from .expr import Name, parse_expression
-from .translate import _Scope, _topological, _tree_uses_t, evaluate
+from .translate import _Scope, _tree_uses_t, evaluate, time_uses
 
 _ID = r"[A-Za-z_][A-Za-z0-9_]*"
 _RE_SIGN = re.compile(r"^([-+]?\d+(?:\.\d*)?)\s*(.*)$")
@@ -121,14 +121,7 @@ def check_globals(spec) -> None:
 
 
 def _time_uses(spec) -> dict:
-    uses: dict = {}
-    for name in _topological(spec):
-        if name in spec.functions:
-            args, tree, _ = spec.functions[name]
-        else:
-            args, tree = (), (spec.fixed.get(name) or spec.derived[name])[0]
-        uses[name] = _tree_uses_t(tree, set(args), uses)
-    return uses
+    return time_uses(spec)
 
 
 def event_fn(spec):

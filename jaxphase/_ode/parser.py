@@ -46,7 +46,6 @@ _KEYWORDS = {
 #: Statement kinds refused, with the reason printed.
 _REFUSED = {
     "wiener": "wiener (noise) is not supported: use jaxphase's stochastic models (simulate_sde)",
-    "table": "table (tabulated functions) is not supported",
     "markov": "markov (Markov-chain variables) is not supported",
     "special": "special (network operators) is not supported",
     "dae": "solv (algebraic variables, DAEs) is not supported",
@@ -103,6 +102,7 @@ class ODESpec:
     deferred: list = dataclasses.field(default_factory=list)  # errors raised after the parse
     globals: list = dataclasses.field(default_factory=list)  # events.GlobalEvent (resets)
     blocks: list = dataclasses.field(default_factory=list)  # arrays.ArrayBlock
+    tables: dict = dataclasses.field(default_factory=dict)  # name -> tables.Table
     n_elements: int = 0  # array elements expanded so far
 
     def error(self, line, message, construct=None) -> ODEFileError:
@@ -300,6 +300,13 @@ def _statement(spec: ODESpec, line: int, s: str, ignored_options: list) -> None:
         raise where(f"unknown statement {_short(word)!r}", "statement")
     if kind in _REFUSED:
         raise where(_REFUSED[kind], kind)
+    if kind == "table":
+        from .tables import parse_table
+
+        tab = parse_table(spec, line, rest, where)
+        _declare(spec, line, tab.name, "table")
+        spec.tables[tab.name] = tab
+        return
     if kind == "global":
         from .events import parse_global
 

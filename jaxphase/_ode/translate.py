@@ -41,6 +41,7 @@ from .expr import (
     to_text,
     walk,
 )
+from .tables import grid, lookup
 
 
 def _mod(a, b):
@@ -325,7 +326,9 @@ def evaluate(root, scope, env=None, jks=None):
             k = len(node.args) if isinstance(node, Call) else _ARITY[type(node)]
             args = vals[len(vals) - k :]
             del vals[len(vals) - k :]
-            if isinstance(node, Call) and node.name not in BUILTINS:
+            if isinstance(node, Call) and node.name in scope.spec.tables:
+                vals.append(scope.table_lookup(node.name, args[0]))
+            elif isinstance(node, Call) and node.name not in BUILTINS:
                 fargs, tree, _ = functions[node.name]
                 todo.append((_EVAL, tree, dict(zip(fargs, args))))
             else:
@@ -386,6 +389,8 @@ def check(spec) -> None:
                 raise spec.error(line, REFUSED_FUNCTIONS[name], name)
             if name in BUILTINS:
                 want = BUILTINS[name][0]
+            elif name in spec.tables:
+                want = 1
             elif name in spec.functions:
                 want = len(spec.functions[name][0])
             else:
@@ -397,7 +402,7 @@ def check(spec) -> None:
                     )
         for name in sorted(names_in(tree)):
             if name not in allowed:
-                if name in spec.functions or name in BUILTINS:
+                if name in spec.functions or name in BUILTINS or name in spec.tables:
                     raise spec.error(line, f"function {name!r} used without arguments in {what}")
                 raise spec.error(line, f"unknown name {name!r} in {what}", "unknown name")
 
@@ -415,6 +420,11 @@ def check(spec) -> None:
     for name, (args, tree, line) in spec.functions.items():
         trees.append((tree, line, globals_ | set(args), f"function {name}", args))
     param_like = set(spec.params) | set(spec.numbers) | set(spec.derived) | {"pi"}
+    for name, tab in spec.tables.items():
+        if tab.formula is not None:
+            trees.append(
+                (tab.formula, tab.line, param_like | {"t"}, f"table {name} (t and parameters)", ())
+            )
     for name, (tree, line) in spec.derived.items():
         trees.append(
             (tree, line, param_like, f"!{name} (derived parameters use parameters only)", ())
@@ -592,6 +602,9 @@ def _cost(spec) -> dict:
     paid at every call; a fixed quantity's once per evaluation)."""
     cost: dict = {}
     for name in _topological(spec):
+        if name in spec.tables:
+            cost[name] = 10.0  # a lookup; the formula is evaluated once per call, vectorized
+            continue
         if name in spec.functions:
             tree = spec.functions[name][1]
         elif name in spec.fixed:
@@ -646,14 +659,25 @@ def _check_size(spec):
 def explicit_time(spec) -> bool:
     """Whether the right-hand side uses ``t`` (directly, or through fixed quantities and user
     functions; a function argument named ``t`` shadows it). Syntactic: ``0*t`` counts."""
+    uses = time_uses(spec)
+    return any(_tree_uses_t(tree, set(), uses) for _, tree, _ in spec.states)
+
+
+def time_uses(spec) -> dict:
+    """For each definition (fixed quantity, derived parameter, function, table), whether it
+    reads ``t`` (a table formula's ``t`` is its own variable)."""
     uses: dict = {}
     for name in _topological(spec):
+        if name in spec.tables:
+            tab = spec.tables[name]
+            uses[name] = tab.formula is not None and _tree_uses_t(tab.formula, {"t"}, uses)
+            continue
         if name in spec.functions:
             args, tree, _ = spec.functions[name]
         else:
             args, tree = (), (spec.fixed.get(name) or spec.derived[name])[0]
         uses[name] = _tree_uses_t(tree, set(args), uses)
-    return any(_tree_uses_t(tree, set(), uses) for _, tree, _ in spec.states)
+    return uses
 
 
 def _tree_uses_t(tree, local, uses) -> bool:
@@ -671,8 +695,11 @@ def _tree_uses_t(tree, local, uses) -> bool:
 
 
 def _graph(spec) -> dict:
-    defs = set(spec.fixed) | set(spec.derived) | set(spec.functions)
+    defs = set(spec.fixed) | set(spec.derived) | set(spec.functions) | set(spec.tables)
     graph = {}
+    for name, tab in spec.tables.items():
+        tree = tab.formula
+        graph[name] = set() if tree is None else ((deps_in(tree) - {"t"}) | calls_in(tree)) & defs
     for name, (tree, _) in {**spec.fixed, **spec.derived}.items():
         graph[name] = (deps_in(tree) | calls_in(tree)) & defs
     for name, (args, tree, _) in spec.functions.items():
@@ -683,6 +710,7 @@ def _graph(spec) -> dict:
 def _check_cycles(spec):
     graph = _graph(spec)
     lines = {n: v[-1] for n, v in {**spec.fixed, **spec.derived, **spec.functions}.items()}
+    lines.update({n: tab.line for n, tab in spec.tables.items()})
     state: dict = {}
     for root in graph:
         if root in state:
@@ -746,6 +774,19 @@ class _Scope:
 
     def value(self, name):
         return evaluate(Name(name), self)
+
+    def table_lookup(self, name, x):
+        """``name(x)`` for a table (its values computed once per evaluation)."""
+        tab = self.spec.tables[name]
+        key = ("table", name)
+        if key not in self.blocks:
+            if tab.formula is None:
+                y = jnp.asarray(tab.values)
+            else:
+                v = evaluate(tab.formula, self, env={"t": jnp.asarray(grid(tab))})
+                y = jnp.broadcast_to(jnp.asarray(v, dtype=float), (tab.n,))
+            self.blocks[key] = y
+        return lookup(tab, self.blocks[key], x)
 
     def block_value(self, block):
         """A vectorized fixed array's values over its ``j`` (computed once per evaluation)."""
