@@ -384,7 +384,8 @@ BAD = [
     ("x'=y\ny'=-x\ninit z=1\ndone", 3, "init of 'z', which is not a state variable"),
     ("x'=y\ny'=if(x>0)then(1)\ndone", 2, "expected 'else', got end of line"),
     ("x'=y\ny'=-x\npar a=1 b\ndone\n", None, None),  # fine: b = 0, as XPPAUT
-    ("x'=-x\ndone", 1, "one state variable: a limit cycle needs at least two"),
+    ("x'=-x\ndone", 1, "one state variable: a 1-D flow x' = f(x) cannot oscillate"),
+    ("x'=1+sin(x)/2\n@ fold=x\ndone", 1, "one state variable on a circle (@ fold=x)"),
     ("par a=1\ndone", None, "no differential equations"),
     ("x'=y\ny'=-x $ 2\ndone", 2, "unexpected character '$'"),
 ]

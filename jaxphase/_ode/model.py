@@ -251,12 +251,18 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides) -> ODE
         if not (period_hint > 0 and math.isfinite(period_hint)):
             period_hint = XPP_DEFAULT_TOTAL
     if len(states) < 2 and not spec.globals:  # (a 1-D flow with a reset oscillates)
-        raise ODEFileError(
-            file,
-            spec.states[0][2],
-            "one state variable: a limit cycle needs at least two",
-            "one variable",
-        )
+        if states[0] in spec.folds:
+            why = (
+                f"one state variable on a circle (@ fold={states[0]}): a phase model; circle "
+                "models are not supported: write it in the plane (x = cos theta, y = sin theta)"
+            )
+        else:
+            why = (
+                "one state variable: a 1-D flow x' = f(x) cannot oscillate (every solution is "
+                "monotone), so it has no limit cycle; add a variable, or a global reset "
+                "(integrate-and-fire)"
+            )
+        raise ODEFileError(file, spec.states[0][2], why, "one variable")
     method = options.get("meth")
     if method in STIFF_METHODS:
         spec.notes.append(

@@ -103,6 +103,7 @@ class ODESpec:
     globals: list = dataclasses.field(default_factory=list)  # events.GlobalEvent (resets)
     blocks: list = dataclasses.field(default_factory=list)  # arrays.ArrayBlock
     tables: dict = dataclasses.field(default_factory=dict)  # name -> tables.Table
+    folds: set = dataclasses.field(default_factory=set)  # @ fold=x: variables on a circle
     n_elements: int = 0  # array elements expanded so far
 
     def error(self, line, message, construct=None) -> ODEFileError:
@@ -221,6 +222,8 @@ def _statement(spec: ODESpec, line: int, s: str, ignored_options: list) -> None:
                     # own (export, table...) is named first where there is one.
                     spec.deferred.append(e)
                     continue
+            if k == "fold":
+                spec.folds.add(v)
             if k in READ_OPTIONS:
                 spec.options[k] = v
                 spec.option_lines[k] = line
