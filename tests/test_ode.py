@@ -367,7 +367,7 @@ BAD = [
     ("x'=y\ny'=-x(t-1)\ndone", 2, "delayed value x(...) is not supported"),
     ("x'=y\ny'=delay(x,1)\ndone", 2, "delays (delay(x, tau)) are not supported"),
     ("wiener w\nx'=y+w\ny'=-x\ndone", 1, "wiener (noise) is not supported"),
-    ("table f f.tab\nx'=y\ny'=-x\ndone", 1, "table (tabulated functions) is not supported"),
+    ("table f no-such.tab\nx'=y\ny'=-x\ndone", 1, "table file"),
     ("x'=y\ny'=-x\nmarkov z 2\ndone", 3, "markov (Markov-chain variables) is not supported"),
     ("x'=y\ny'=-x\nglobal 0 x {y=0}\ndone", 3, "global with sign 0 (an event where the"),
     ("x[1..n]'=-x[j]\ndone", 1, "array range [1..n] must be two integers"),
