@@ -38,6 +38,10 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
+# The checkout this script lives in, not whichever jaxphase is installed (a worktree's census
+# must measure its own importer).
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
 import jax.numpy as jnp  # noqa: E402
 
 import jaxphase as jp  # noqa: E402

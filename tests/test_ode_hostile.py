@@ -193,7 +193,8 @@ def test_refusals_name_the_real_construct(tmp_path):
     delay = "p tau=3\ndx/dt = -x + delay(x,tau)\nx(0)=1-t\ny'=-y\n"
     _refused(tmp_path, delay, 2, "delays (delay(x, tau))", construct="delay")
     _refused(tmp_path, "x(0)=1-t\n" + BASE, 1, "history of a delay equation", construct="delay")
-    _refused(tmp_path, "tabular w % 3 0 2 t\n" + BASE, 1, "table (tabulated", construct="table")
+    _refused(tmp_path, "tabular w @ f.tab\n" + BASE, 1, "two-variable tables", construct="table")
+    assert jp.load_ode("tabular w % 3 0 2 t\n" + BASE).state_names  # XPPAUT's spelling
     _refused(tmp_path, "parfoo a=1\n" + BASE, 1, "unknown statement 'parfoo'", "write 'par'")
 
 
@@ -234,6 +235,13 @@ _ALPHABET = list("()+-*/^,=' []{}!#@$.0123456789eExyztpaq\n\\\t<>&|\"%;:~") + [
     "x[1..3]",
     "sum(1,2)of(",
     "int{",
+    "[j]",
+    "[j+1]",
+    "[j-1]",
+    "[0..4]",
+    "shift(x,",
+    "i'",
+    "table w % 3 0 1 t",
 ]
 
 _HOSTILE_LINES = [
@@ -257,6 +265,12 @@ _HOSTILE_LINES = [
     "g(u,u)=u",
     "h(a,b,c,d,e,f,g,h,i,j)=a",
     "x(t+1)=x",
+    "x[1..3]'=x[j+1]-x[j-1]+sum(0,2)of(shift(x1,i'))",
+    "v[0..2]=y+[j]",
+    "u[1..4000]'=-u[j]",
+    "z[3..1]'=shift(z1,[j])",
+    "table w % 100000 0 1 t*x",
+    "table w % 5 0 1 1/0",
     "x(t)=int{exp(-t)#x}",
     "0=x+y",
     "x[1..3]'=-x[j]",

@@ -3,9 +3,10 @@
 The statement forms follow XPPAUT 8's documented ODE-file format (``x' = f``, ``dx/dt = f``,
 ``par``/``init``/``number``/``aux``/``set``/``@``, ``name = expr`` fixed quantities, ``f(u, v) =
 expr`` user functions, ``!name = expr`` derived parameters, ``#`` comments, ``"`` notes,
-``done``), and ``global`` events with resets (events.py: a reset model). Anything whose meaning
-differs from an autonomous ODE with resets (maps, delays, noise, tables, Markov chains, arrays,
-DAEs) is refused, naming the file, line and construct: a model
+``done``), ``global`` events with resets (events.py: a reset model), arrays (arrays.py: XPPAUT's
+textual expansion, evaluated as vectors) and tables (tables.py). Anything whose meaning
+differs from an autonomous ODE with resets (maps, delays, noise, Markov chains, DAEs) is
+refused, naming the file, line and construct: a model
 that runs with a silently different meaning is worse than one that does not load.
 
 Values in ``par``/``init``/``number``/``x(0)=``/``set`` must be numbers: XPPAUT reads them with
