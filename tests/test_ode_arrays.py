@@ -192,3 +192,23 @@ def test_corpus_array_files_match_xppaut():
     ]
     for row in _compare_with_xppaut(files):
         assert row["status"] == "loads" and row["rhs_ok"], row
+
+
+@pytest.mark.slow
+def test_array_model_limit_cycle_closed_form():
+    """A ring of three Stuart-Landau oscillators written as arrays, diffusively coupled (the
+    ring closed by the fixed quantities x0 = x3, x4 = x1): the in-phase cycle has radius 1 and
+    period 2 pi / w exactly. Through load_ode and find_limit_cycle (tolerance 1e-9 relative:
+    the shooting solves to ~1e-12)."""
+    m = jp.load_ode(
+        "par w=1.3,d=0.2\n"
+        "x0=x3\nx4=x1\ny0=y3\ny4=y1\n"
+        "x[1..3]'=x[j]-(x[j]^2+y[j]^2)*x[j]-w*y[j]+d*(x[j+1]-2*x[j]+x[j-1])\n"
+        "y[1..3]'=y[j]-(x[j]^2+y[j]^2)*y[j]+w*x[j]+d*(y[j+1]-2*y[j]+y[j-1])\n"
+        "init x[1..3]=1\n"
+        "done\n"
+    )
+    cycle = jp.find_limit_cycle(m, period_guess=5.0)
+    assert abs(cycle.period - 2 * np.pi / 1.3) <= 1e-9 * (2 * np.pi / 1.3)
+    states = np.asarray(cycle.states)
+    np.testing.assert_allclose(states[:, 0] ** 2 + states[:, 3] ** 2, 1.0, atol=1e-8)
