@@ -95,6 +95,15 @@ def test_sum_shift_and_fixed_arrays():
     np.testing.assert_allclose(m.aux(0.0, jnp.asarray(y))["tot"], y.sum(), rtol=1e-14)
 
 
+def test_scalar_sum_first_met_inside_a_template():
+    # s (a sum) is first evaluated while the x template runs, then gathered through c0 by the
+    # y template: it must keep its scalar shape (a regression: it picked up the j axis).
+    m = jp.load_ode(
+        "s=sum(0,2)of(shift(x0,i'))\nc0=s\nc1=1\nx[0..2]'=s-x[j]\ny[0..1]'=c[j]\ndone\n"
+    )
+    np.testing.assert_allclose(_f(m, [1.0, 2, 3, 4, 5]), [5, 4, 3, 6, 1], rtol=1e-15)
+
+
 def test_vectorized_not_unrolled():
     """A 200-cell chain traces as one template: its jaxpr has a few dozen operations, not
     thousands, and loads, traces and compiles in seconds (measured ~0.4 s)."""

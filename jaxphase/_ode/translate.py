@@ -260,6 +260,10 @@ def evaluate(root, scope, env=None, jks=None):
     arguments), then in ``scope`` (`_Scope`: states, parameters, fixed quantities computed on
     first use); user functions are inlined at each call. ``jks``: the values of ``j`` when
     ``root`` is an array template (its `Index`/`JNum` nodes are then vectors over ``j``)."""
+    # "#j" in env marks the template's own expressions (and the functions it calls), where
+    # values carry the j axis; fixed quantities met on the way are evaluated without it.
+    if jks is not None:
+        env = {**(env or {}), "#j": True}
     todo = [(_EVAL, root, env)]
     vals: list = []
     functions = scope.spec.functions
@@ -302,7 +306,7 @@ def evaluate(root, scope, env=None, jks=None):
                 if b < a:
                     vals.append(0.0)
                     continue
-                nb = 1 if jks is not None else scope.nbatch
+                nb = 1 if (env is not None and env.get("#j")) else scope.nbatch
                 ip = np.arange(a, b + 1).reshape((b - a + 1,) + (1,) * nb)
                 mask = None if (np.ndim(lo) == 0 and np.ndim(hi) == 0) else (ip >= lo) & (ip <= hi)
                 todo.append((_SUMEND, (ip, mask), env))
@@ -330,7 +334,10 @@ def evaluate(root, scope, env=None, jks=None):
                 vals.append(scope.table_lookup(node.name, args[0]))
             elif isinstance(node, Call) and node.name not in BUILTINS:
                 fargs, tree, _ = functions[node.name]
-                todo.append((_EVAL, tree, dict(zip(fargs, args))))
+                fenv = dict(zip(fargs, args))
+                if env is not None and env.get("#j"):
+                    fenv["#j"] = True
+                todo.append((_EVAL, tree, fenv))
             else:
                 vals.append(_apply(node, args))
         elif what == _SUMEND:
