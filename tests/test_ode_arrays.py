@@ -93,6 +93,10 @@ def test_sum_shift_and_fixed_arrays():
     )
     np.testing.assert_allclose(_f(m, y), want, rtol=1e-14, atol=1e-14)
     np.testing.assert_allclose(m.aux(0.0, jnp.asarray(y))["tot"], y.sum(), rtol=1e-14)
+    ys = np.stack([y, 2 * y, -y])  # aux with batch axes: one sum per state
+    np.testing.assert_allclose(m.aux(0.0, jnp.asarray(ys))["tot"], ys.sum(axis=1), rtol=1e-14)
+    ys = ys.reshape(1, 3, 5)
+    np.testing.assert_allclose(m.aux(0.0, jnp.asarray(ys))["tot"], ys.sum(axis=2), rtol=1e-14)
 
 
 def test_scalar_sum_first_met_inside_a_template():

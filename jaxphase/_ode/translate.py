@@ -814,6 +814,9 @@ class _Scope:
         flat = [str(n) for n in np.ravel(names)]
         shape = np.shape(names)
         if self.y is None:
+            # names over i' come shaped (L, 1, ...) against the batch axes: drop those ones
+            if len(shape) > self.nbatch:
+                shape = shape[: len(shape) - self.nbatch]
             vals = [self.value(n) for n in flat]
             stacked = jnp.stack(jnp.broadcast_arrays(*vals))
             return stacked.reshape(shape + stacked.shape[1:])
