@@ -162,6 +162,12 @@ def parse_ode(text: str, file: str = "<string>") -> ODESpec:
             raise spec.error(line, "%[a..b] ... % for-loop blocks are not supported", "array")
         where = _where(spec, line)
         expanded, block = expand(s, where)
+        if len(expanded) > 1 and _KEYWORDS.get(s.split(None, 1)[0].lower()) == "global":
+            raise where(
+                "array assignments in a global (x[0..n]=...) are not supported (XPPAUT makes "
+                "one event per element)",
+                "array",
+            )
         if len(expanded) > 1:
             spec.n_elements += len(expanded)
             if spec.n_elements > MAX_TOTAL_ELEMENTS:
