@@ -105,6 +105,7 @@ class ODESpec:
     blocks: list = dataclasses.field(default_factory=list)  # arrays.ArrayBlock
     tables: dict = dataclasses.field(default_factory=dict)  # name -> tables.Table
     folds: set = dataclasses.field(default_factory=set)  # @ fold=x: variables on a circle
+    late_errors: list = dataclasses.field(default_factory=list)  # raised by translate.check
     n_elements: int = 0  # array elements expanded so far
 
     def error(self, line, message, construct=None) -> ODEFileError:
@@ -265,7 +266,12 @@ def _statement(spec: ODESpec, line: int, s: str, ignored_options: list) -> None:
             # the message names the delay.
             spec.history[name] = (text, line)
             return
-        spec.init[name] = (number(name, text, where), line)
+        try:
+            spec.init[name] = (number(name, text, where), line)
+        except ODEFileError as e:
+            # Raised by check() after the equations are checked, so that a construct of the
+            # file's own (del_shft, delay...) is named first where there is one.
+            spec.late_errors.append(e)
         return
     m = _RE_FUNC.match(s)
     if m:

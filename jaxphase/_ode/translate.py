@@ -448,6 +448,8 @@ def check(spec) -> None:
             "delay equations are not supported",
             "delay",
         )
+    if spec.late_errors:
+        raise spec.late_errors[0]
     for name, (_, line) in spec.init.items():
         if name not in states:
             raise spec.error(line, f"init of {name!r}, which is not a state variable")
