@@ -1,5 +1,6 @@
-"""XPPAUT .ode files as jaxphase oscillators: a parser (parser.py, expr.py), a translator to
-JAX (translate.py), ``global`` events (events.py, reset_model.py) and the loader (model.py)."""
+"""XPPAUT .ode files as jaxphase oscillators: a parser (parser.py, expr.py), arrays
+(arrays.py) and tables (tables.py), a translator to JAX (translate.py), ``global`` events
+(events.py, reset_model.py) and the loader (model.py)."""
 
 from .errors import ODEFileError as ODEFileError
 from .model import ODEFileOscillator as ODEFileOscillator
