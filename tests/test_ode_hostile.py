@@ -437,7 +437,7 @@ def test_corpus_census_against_xppaut():
     assert all(r["one_line"] and r["construct"] != "-" for r in refused)
     wrong = [r["file"] for r in rows if r["status"] == "loads" and not r.get("rhs_ok")]
     assert wrong == ["crazy.ode"], wrong
-    assert sum(r["status"] == "loads" for r in rows) >= 58
+    assert sum(r["status"] == "loads" for r in rows) >= 78  # 58 before resets, arrays, tables
 
 
 @pytest.mark.slow
