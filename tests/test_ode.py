@@ -367,10 +367,10 @@ BAD = [
     ("x'=y\ny'=-x(t-1)\ndone", 2, "delayed value x(...) is not supported"),
     ("x'=y\ny'=delay(x,1)\ndone", 2, "delays (delay(x, tau)) are not supported"),
     ("wiener w\nx'=y+w\ny'=-x\ndone", 1, "wiener (noise) is not supported"),
-    ("table f f.tab\nx'=y\ny'=-x\ndone", 1, "table (tabulated functions) is not supported"),
+    ("table f no-such.tab\nx'=y\ny'=-x\ndone", 1, "table file"),
     ("x'=y\ny'=-x\nmarkov z 2\ndone", 3, "markov (Markov-chain variables) is not supported"),
     ("x'=y\ny'=-x\nglobal 0 x {y=0}\ndone", 3, "global with sign 0 (an event where the"),
-    ("x[1..3]'=-x[j]\ndone", 1, "arrays (x[1..n]) are not supported"),
+    ("x[1..n]'=-x[j]\ndone", 1, "array range [1..n] must be two integers"),
     ("x'=y\ny'=-x\nspecial k=conv(even,2,1,w,x)\ndone", 3, "special (network operators)"),
     ("x'=y\ny'=ran(1)\ndone", 2, "random numbers (ran) are not supported"),
     ("x'=y\n0=x+y\ndone", 2, "algebraic constraints (0 = ...) are not supported"),
@@ -384,7 +384,8 @@ BAD = [
     ("x'=y\ny'=-x\ninit z=1\ndone", 3, "init of 'z', which is not a state variable"),
     ("x'=y\ny'=if(x>0)then(1)\ndone", 2, "expected 'else', got end of line"),
     ("x'=y\ny'=-x\npar a=1 b\ndone\n", None, None),  # fine: b = 0, as XPPAUT
-    ("x'=-x\ndone", 1, "one state variable: a limit cycle needs at least two"),
+    ("x'=-x\ndone", 1, "one state variable: a 1-D flow x' = f(x) cannot oscillate"),
+    ("x'=1+sin(x)/2\n@ fold=x\ndone", 1, "one state variable on a circle (@ fold=x)"),
     ("par a=1\ndone", None, "no differential equations"),
     ("x'=y\ny'=-x $ 2\ndone", 2, "unexpected character '$'"),
 ]

@@ -151,10 +151,14 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides) -> ODE
     not erf erfc``, ``if(c)then(a)else(b)``, ``^``/``**``, ``pi``, ``t``. Operator precedence
     is XPPAUT's, which is not C's: see docs/coming-from-xppaut.md. Names ignore case.
 
+    Arrays (``x[1..n]' = ...`` with ``[j]`` index arithmetic, ``sum(i1,i2)of(...)``,
+    ``shift``) are expanded as XPPAUT expands them (state names ``x1 ... xn``) and evaluated
+    as vectors; tables (``table name % n xlo xhi formula``, ``table name file``) are
+    interpolated as XPPAUT does (docs/coming-from-xppaut.md).
+
     Refused, with ``file:line: construct`` in a one-line `ODEFileError` (a ``ValueError``):
-    maps (``x(t+1)``, ``@ meth=discrete``), delays, ``wiener``, ``table``, ``markov``,
-    ``special``, arrays ``x[1..n]``, DAEs, Volterra equations, random
-    functions, ``#include``. Unknown names and syntax errors name the file, line and token the
+    maps (``x(t+1)``, ``@ meth=discrete``), delays, ``wiener``, ``markov``, ``special``,
+    DAEs, Volterra equations, random functions, ``#include``, one-variable flows. Unknown names and syntax errors name the file, line and token the
     same way. Values of ``par``/``init``/``number``/``set`` must be number literals (XPPAUT
     reads them with ``atof``: ``par a=2*pi`` is 2 there), and a constant part of an
     expression that is not finite (``1/0``) is refused; with parameters or states involved,
@@ -251,12 +255,18 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides) -> ODE
         if not (period_hint > 0 and math.isfinite(period_hint)):
             period_hint = XPP_DEFAULT_TOTAL
     if len(states) < 2 and not spec.globals:  # (a 1-D flow with a reset oscillates)
-        raise ODEFileError(
-            file,
-            spec.states[0][2],
-            "one state variable: a limit cycle needs at least two",
-            "one variable",
-        )
+        if states[0] in spec.folds:
+            why = (
+                f"one state variable on a circle (@ fold={states[0]}): a phase model; circle "
+                "models are not supported: write it in the plane (x = cos theta, y = sin theta)"
+            )
+        else:
+            why = (
+                "one state variable: a 1-D flow x' = f(x) cannot oscillate (every solution is "
+                "monotone), so it has no limit cycle; add a variable, or a global reset "
+                "(integrate-and-fire)"
+            )
+        raise ODEFileError(file, spec.states[0][2], why, "one variable")
     method = options.get("meth")
     if method in STIFF_METHODS:
         spec.notes.append(

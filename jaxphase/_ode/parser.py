@@ -3,9 +3,10 @@
 The statement forms follow XPPAUT 8's documented ODE-file format (``x' = f``, ``dx/dt = f``,
 ``par``/``init``/``number``/``aux``/``set``/``@``, ``name = expr`` fixed quantities, ``f(u, v) =
 expr`` user functions, ``!name = expr`` derived parameters, ``#`` comments, ``"`` notes,
-``done``), and ``global`` events with resets (events.py: a reset model). Anything whose meaning
-differs from an autonomous ODE with resets (maps, delays, noise, tables, Markov chains, arrays,
-DAEs) is refused, naming the file, line and construct: a model
+``done``), ``global`` events with resets (events.py: a reset model), arrays (arrays.py: XPPAUT's
+textual expansion, evaluated as vectors) and tables (tables.py). Anything whose meaning
+differs from an autonomous ODE with resets (maps, delays, noise, Markov chains, DAEs) is
+refused, naming the file, line and construct: a model
 that runs with a silently different meaning is worse than one that does not load.
 
 Values in ``par``/``init``/``number``/``x(0)=``/``set`` must be numbers: XPPAUT reads them with
@@ -18,6 +19,7 @@ from __future__ import annotations
 import dataclasses
 import re
 
+from .arrays import MAX_TOTAL_ELEMENTS, expand
 from .errors import ODEFileError
 from .expr import names_in, parse_expression, tokenize
 
@@ -45,7 +47,6 @@ _KEYWORDS = {
 #: Statement kinds refused, with the reason printed.
 _REFUSED = {
     "wiener": "wiener (noise) is not supported: use jaxphase's stochastic models (simulate_sde)",
-    "table": "table (tabulated functions) is not supported",
     "markov": "markov (Markov-chain variables) is not supported",
     "special": "special (network operators) is not supported",
     "dae": "solv (algebraic variables, DAEs) is not supported",
@@ -101,6 +102,11 @@ class ODESpec:
     history: dict = dataclasses.field(default_factory=dict)  # state -> (text, line): x(0)=f(t)
     deferred: list = dataclasses.field(default_factory=list)  # errors raised after the parse
     globals: list = dataclasses.field(default_factory=list)  # events.GlobalEvent (resets)
+    blocks: list = dataclasses.field(default_factory=list)  # arrays.ArrayBlock
+    tables: dict = dataclasses.field(default_factory=dict)  # name -> tables.Table
+    folds: set = dataclasses.field(default_factory=set)  # @ fold=x: variables on a circle
+    late_errors: list = dataclasses.field(default_factory=list)  # raised by translate.check
+    n_elements: int = 0  # array elements expanded so far
 
     def error(self, line, message, construct=None) -> ODEFileError:
         return ODEFileError(self.file, line, message, construct)
@@ -110,7 +116,6 @@ _ID = r"[A-Za-z_][A-Za-z0-9_]*"
 _RE_DERIVED = re.compile(rf"^!\s*({_ID})\s*=(?!=)(.*)$")
 _RE_PRIME = re.compile(rf"^({_ID})\s*'\s*=(?!=)(.*)$")
 _RE_DDT = re.compile(rf"^d({_ID})\s*/\s*dt\s*=(?!=)(.*)$", re.IGNORECASE)
-_RE_ARRAY = re.compile(rf"^!?\s*{_ID}\s*\[")
 _RE_MAP = re.compile(rf"^({_ID})\s*\(\s*t\s*\+\s*1\s*\)\s*=", re.IGNORECASE)
 _RE_VOLT = re.compile(rf"^({_ID})\s*\(\s*t\s*\)\s*=", re.IGNORECASE)
 _RE_INIT = re.compile(rf"^({_ID})\s*\(\s*0\s*\)\s*=(?!=)(.*)$")
@@ -154,7 +159,31 @@ def parse_ode(text: str, file: str = "<string>") -> ODESpec:
         s = s.split("#", 1)[0].strip()
         if not s:
             continue
-        _statement(spec, line, s, ignored_options)
+        if s.startswith("%"):
+            raise spec.error(line, "%[a..b] ... % for-loop blocks are not supported", "array")
+        where = _where(spec, line)
+        expanded, block = expand(s, where)
+        if len(expanded) > 1 and _KEYWORDS.get(s.split(None, 1)[0].lower()) == "global":
+            raise where(
+                "array assignments in a global (x[0..n]=...) are not supported (XPPAUT makes "
+                "one event per element)",
+                "array",
+            )
+        if len(expanded) > 1:
+            spec.n_elements += len(expanded)
+            if spec.n_elements > MAX_TOTAL_ELEMENTS:
+                raise where(
+                    f"the file's arrays expand to more than {MAX_TOTAL_ELEMENTS} elements",
+                    "array",
+                )
+        for s_k in expanded:
+            _statement(spec, line, s_k, ignored_options)
+            if spec.options.get("__done__"):
+                break
+        if block is not None:
+            block.line = line
+            block.tree = parse_expression(block.text, where, template=True)
+            spec.blocks.append(block)
         if spec.options.pop("__done__", None):
             ended = True
             break
@@ -167,6 +196,13 @@ def parse_ode(text: str, file: str = "<string>") -> ODESpec:
     if not spec.states:
         raise spec.error(None, "no differential equations (x' = ... or dx/dt = ...) found")
     return spec
+
+
+def _where(spec, line):
+    def where(msg, construct=None):
+        return spec.error(line, msg, construct)
+
+    return where
 
 
 def _declare(spec, line, name, kind):
@@ -194,14 +230,14 @@ def _statement(spec: ODESpec, line: int, s: str, ignored_options: list) -> None:
                     # own (export, table...) is named first where there is one.
                     spec.deferred.append(e)
                     continue
+            if k == "fold":
+                spec.folds.add(v)
             if k in READ_OPTIONS:
                 spec.options[k] = v
                 spec.option_lines[k] = line
             else:
                 ignored_options.append(k)
         return
-    if _RE_ARRAY.match(s):
-        raise where("arrays (x[1..n]) are not supported: write the equations out", "array")
     if _RE_DAE.match(s):
         raise where("algebraic constraints (0 = ...) are not supported", "dae")
     m = _RE_DERIVED.match(s)
@@ -230,7 +266,12 @@ def _statement(spec: ODESpec, line: int, s: str, ignored_options: list) -> None:
             # the message names the delay.
             spec.history[name] = (text, line)
             return
-        spec.init[name] = (number(name, text, where), line)
+        try:
+            spec.init[name] = (number(name, text, where), line)
+        except ODEFileError as e:
+            # Raised by check() after the equations are checked, so that a construct of the
+            # file's own (del_shft, delay...) is named first where there is one.
+            spec.late_errors.append(e)
         return
     m = _RE_FUNC.match(s)
     if m:
@@ -275,6 +316,13 @@ def _statement(spec: ODESpec, line: int, s: str, ignored_options: list) -> None:
         raise where(f"unknown statement {_short(word)!r}", "statement")
     if kind in _REFUSED:
         raise where(_REFUSED[kind], kind)
+    if kind == "table":
+        from .tables import parse_table
+
+        tab = parse_table(spec, line, rest, where)
+        _declare(spec, line, tab.name, "table")
+        spec.tables[tab.name] = tab
+        return
     if kind == "global":
         from .events import parse_global
 
