@@ -166,7 +166,9 @@ def main():
         if ml1:
             local = os.path.join(work, "ml1.ode")
             shutil.copy(ml1, local)
-            entries.append(("prc ml1.ode", "cli", ["prc", "--model", local, "--json"], 5, 2))
+            entries.append(
+                ("prc ml1.ode", "cli", ["prc", "--model", local, "--out", "{out}"], 5, 2)
+            )
         entries += [
             ("own ODEOscillator: cycle + PRC", "py", [_HOPF_FN], 5, 2.5),
             ("own subclass: cycle + PRC", "py", [_HOPF_CLASS], 5, 2.5),
@@ -197,10 +199,11 @@ def main():
                 cold_target_x=cold_t,
                 warm_target_x=warm_t,
                 uptime=up,
+                import_s=round(imp, 3),
             )
             if name.startswith("prc ml1"):
                 edited = _edited_copy(args[2], work)
-                e_args = ["prc", "--model", edited, "--json"]
+                e_args = ["prc", "--model", edited, "--out", "{out}"]
                 row["edited"] = run_entry("cli", e_args, cache, work)
                 row["edited_target_x"] = 2
                 row["xppaut"] = _xppaut(args[2], 40.0)
@@ -210,6 +213,17 @@ def main():
                 msg += f"  edited {row['edited']['wall_s']:6.1f} s"
                 msg += f"  XPPAUT {row['xppaut']['wall_s']:6.1f} s"
             print(msg + f"  load {load1():.2f}", flush=True)
+    base = os.path.join(HERE, "results", "user-models")
+    if a.only and os.path.exists(base + ".json"):
+        # A partial rerun keeps the other rows of the last full run (each with its own import).
+        with open(base + ".json") as f:
+            old = json.load(f)["rows"]
+        names = {r["name"] for r in rows}
+        order = [r["name"] for r in old]
+        rows = [r for r in old if r["name"] not in names] + rows
+        rows.sort(key=lambda r: order.index(r["name"]) if r["name"] in order else len(order))
+        for r in rows:
+            r.setdefault("import_s", old[0].get("import_s", imp) if old else imp)
     res = dict(
         machine=f"{platform.machine()}, {os.cpu_count()} cores, {platform.system()}",
         python=platform.python_version(),
@@ -218,7 +232,6 @@ def main():
         rows=rows,
     )
     os.makedirs(os.path.join(HERE, "results"), exist_ok=True)
-    base = os.path.join(HERE, "results", "user-models")
     with open(base + ".json", "w") as f:
         json.dump(res, f, indent=1)
     with open(base + ".md", "w") as f:
@@ -227,8 +240,9 @@ def main():
 
 
 def _cell(s, imp, target):
-    if s.get("returncode"):
-        return f"failed (rc {s['returncode']})"
+    # The probe runs the CLI in-process: its exit code is stats["rc"], the process's is 0.
+    if s.get("returncode") or s.get("rc"):
+        return f"failed (rc {s.get('rc') or s['returncode']})"
     x = s["wall_s"] / imp
     verdict = "met" if x <= target else f"missed, target {target:g}x"
     ex = s.get("exported_kernels", {})
@@ -239,14 +253,14 @@ def _cell(s, imp, target):
 
 
 def markdown(res):
-    imp = res["import_s"]
+    imp = res["import_s"]  # this run's; each row is divided by the import of its own run
     out = [
         "# The user's own model: time to the answer in fresh processes",
         "",
         "Written by `python benchmarks/bench_user_models.py` (issue 27). Each cell is a fresh",
         "process (wall time, interpreter start and `import jaxphase` included), cold = empty",
         "persistent cache, warm = the same cache again (the best of the warm runs), as a ratio to a",
-        f"bare `import jaxphase` in the same run: **{imp:.2f} s** (min of "
+        f"bare `import jaxphase` in the same run (each row's own run; the last: **{imp:.2f} s**, min of "
         + ", ".join(f"{t:.2f}" for t in res["import_all_s"])
         + "). `exported`/`loaded`: stored programs traced and written / read back in that",
         f"process. Machine: {res['machine']}, Python {res['python']}; shared, so the load average",
@@ -257,6 +271,7 @@ def markdown(res):
         "|---|---|---|---|---|---|",
     ]
     for r in res["rows"]:
+        imp = r.get("import_s", res["import_s"])
         ed = _cell(r["edited"], imp, r["edited_target_x"]) if "edited" in r else "—"
         xp = "—"
         if "xppaut" in r:
