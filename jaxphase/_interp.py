@@ -56,6 +56,28 @@ def hermite(values, slopes, theta, *, derivatives: int = 0, rows: bool = False, 
     return val, d1, d2
 
 
+def hermite_open(values, end, slopes, end_slope, theta):
+    """Hermite interpolation on [0, 2 pi] of samples at ``2 pi j / M`` (``values``, ``slopes``
+    of shape (M, n)) whose last interval ends on ``end`` / ``end_slope`` (n,), the value at
+    ``2 pi`` from below, instead of wrapping to the first sample: for curves that jump at
+    ``theta = 0`` (the cycle and the iPRC of a model with a reset). ``theta`` is taken mod 2 pi."""
+    v = jnp.concatenate([values, end[None]])
+    s = jnp.concatenate([slopes, end_slope[None]])
+    m = values.shape[0]
+    h = TWO_PI / m
+    u = jnp.mod(jnp.asarray(theta, float), TWO_PI) / h
+    i = jnp.clip(jnp.floor(u).astype(int), 0, m - 1)
+    x = (u - i)[..., None]
+    p0, p1, m0, m1 = v[i], v[i + 1], s[i] * h, s[i + 1] * h
+    x2, x3 = x * x, x * x * x
+    return (
+        (2 * x3 - 3 * x2 + 1) * p0
+        + (x3 - 2 * x2 + x) * m0
+        + (-2 * x3 + 3 * x2) * p1
+        + (x3 - x2) * m1
+    )
+
+
 def periodic_slopes(values, xp=jnp):
     """d values / d theta at the samples of a periodic function sampled uniformly on [0, 2 pi):
     fourth-order central differences, so `hermite` with these slopes is fourth order too."""

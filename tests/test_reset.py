@@ -84,6 +84,20 @@ def test_lif_cycle_and_prc_closed_form(lif):
     assert "status=SUCCESS" in repr(cycle)
 
 
+def test_lif_prc_evaluate_is_one_sided_at_the_reset(lif):
+    # PRC.evaluate between the samples, on the last interval too (theta -> 2 pi: Z(T-) is 3
+    # times Z(0+)); a periodic interpolant would wrap to Z(0+) there.
+    model, cycle = lif
+    prc = jp.phase_response(model, cycle, num_points=32)
+    T = float(cycle.period)
+    theta = np.concatenate([np.linspace(0.0, TWO_PI, 97)[:-1] + 0.01, [TWO_PI - 1e-9]])
+    want = lif_prc(theta / TWO_PI * T, 2.0, 1.5)
+    got = np.asarray(prc.evaluate(theta))[:, 0]
+    # 32 samples, fourth order: (h = T/32)^4 relative, with the scale of the exponential
+    assert np.max(np.abs(got / want - 1)) < 1e-5, np.max(np.abs(got / want - 1))
+    np.testing.assert_allclose(got[-1], np.asarray(cycle.Z_minus)[0], rtol=1e-8)
+
+
 def test_lif_asymptotic_phase_closed_form(lif):
     model, cycle = lif
     v0 = np.array([0.0, 0.05, 0.3, 0.5, 0.77, 0.99, -0.4])

@@ -13,7 +13,7 @@ from jaxtyping import Array, ArrayLike, Float, Int
 from .._aot import exported_jit
 from .._cycle.result import LimitCycle
 from .._hostchecks import no_host_checks
-from .._interp import TWO_PI, hermite
+from .._interp import TWO_PI, hermite, hermite_open
 from .._results import AbstractResult
 from .._sharding import shard_batch
 from .._status import StatusEnum
@@ -62,6 +62,9 @@ class PRC(AbstractResult):
         method: the name of the method that produced it.
         error_estimate: per phase, the method's own estimate of ``max_i |Z_i - Z_i^true|`` (rad
             per unit state), where it makes one (`DirectPRC`); None otherwise.
+        Z_end, dZ_end: ``Z`` and its slope at ``theta -> 2 pi`` from below, for a PRC that jumps
+            at phase zero (a model with a reset: `ResetCycle.Z_minus`); `evaluate` then ends
+            its last interval there instead of wrapping to ``Z[0]``. None for smooth cycles.
     """
 
     theta: Float[Array, " M"]
@@ -72,6 +75,8 @@ class PRC(AbstractResult):
     normalisation_error: Float[Array, ""]
     method: str = eqx.field(static=True)
     error_estimate: Float[Array, " M"] | None = None
+    Z_end: Float[Array, " n"] | None = None
+    dZ_end: Float[Array, " n"] | None = None
     status_enum = PRCStatus  # (a class variable: prints ``status={SUCCESS: 256}``)
 
     @property
@@ -84,7 +89,10 @@ class PRC(AbstractResult):
 
     def evaluate(self, theta: Float[ArrayLike, " *batch"]) -> Float[Array, "*batch n"]:
         """``Z`` at any phase (radians, taken mod 2 pi): periodic cubic Hermite interpolation
-        with the adjoint-equation slopes, fourth order in the grid spacing."""
+        with the adjoint-equation slopes, fourth order in the grid spacing (one-sided at phase
+        zero where ``Z_end`` is set: a reset's jump)."""
+        if self.Z_end is not None:
+            return hermite_open(self.Z, self.Z_end, self.dZ, self.dZ_end, theta)
         return hermite(self.Z, self.dZ, jnp.asarray(theta, dtype=float))
 
     def summary(self) -> dict[str, int]:

@@ -32,6 +32,7 @@ from jaxtyping import Array, ArrayLike, Float, Int
 
 from .._aot import exported_jit
 from .._hostchecks import no_host_checks
+from .._interp import hermite_open
 from .._results import AbstractCycle
 from .._status import CYCLE_MESSAGES, CycleStatus
 from .saltation import reset_saltation_matrix
@@ -103,24 +104,9 @@ class ResetCycle(AbstractCycle):
         return jnp.arange(self.num_points) * (_TWO_PI / self.num_points)
 
     def _open(self, values, end, slopes, end_slope, theta):
-        # Hermite on [0, 2 pi] with the value just before the reset as the last node: the
-        # cycle (and Z) jump at 2 pi = 0, so a periodic interpolant would be wrong on the last
-        # interval.
-        v = jnp.concatenate([values, end[None]])
-        s = jnp.concatenate([slopes, end_slope[None]])
-        m = self.num_points
-        h = _TWO_PI / m
-        u = jnp.mod(jnp.asarray(theta, float), _TWO_PI) / h
-        i = jnp.clip(jnp.floor(u).astype(int), 0, m - 1)
-        x = (u - i)[..., None]
-        p0, p1, m0, m1 = v[i], v[i + 1], s[i] * h, s[i + 1] * h
-        x2, x3 = x * x, x * x * x
-        return (
-            (2 * x3 - 3 * x2 + 1) * p0
-            + (x3 - 2 * x2 + x) * m0
-            + (-2 * x3 + 3 * x2) * p1
-            + (x3 - x2) * m1
-        )
+        # The cycle (and Z) jump at 2 pi = 0: the value just before the reset is the last node
+        # (a periodic interpolant would be wrong on the last interval).
+        return hermite_open(values, end, slopes, end_slope, theta)
 
     def state(self, theta: Float[ArrayLike, " *batch"]) -> Float[Array, "*batch n"]:
         """The cycle at ``theta`` (Hermite interpolation with exact slopes, one-sided at the

@@ -5,8 +5,8 @@ The samples come from the cycle's own (``cycle.Z``, `ResetCycle.prc`: cubic Herm
 adjoint equation's slopes, one-sided at the reset, exact at the cycle's own phases), so the
 default ``num_points`` (256) divides the cycle's 8192 and returns its samples unchanged.
 
-Note: `PRC.evaluate` interpolates periodically, across the jump of ``Z`` at the reset, so on
-its last interval (``theta > 2 pi (M - 1) / M``) it is wrong; `ResetCycle.prc` is not.
+The `PRC` carries ``Z_end = cycle.Z_minus`` (Z just before the reset), so `PRC.evaluate` is
+one-sided at the jump, as `ResetCycle.prc` is.
 """
 
 from __future__ import annotations
@@ -54,4 +54,6 @@ def reset_phase_response(model, cycle, num_points) -> PRC:
         status=status,
         normalisation_error=jnp.max(jnp.where(finite, resid, 0.0)),
         method="reset-adjoint",
+        Z_end=cycle.Z_minus,
+        dZ_end=cycle.Z_minus_slope,
     )
