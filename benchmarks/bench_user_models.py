@@ -129,27 +129,28 @@ def _xppaut(path, guess):
     return {"wall_s": round(wall, 2), "period": float(per), "in_process_s": round(float(inner), 2)}
 
 
-def _edited_copy(path, workdir):
-    """ml1.ode with one ``par`` value changed (i=.2 -> i=.21 where present, else the first par's
-    value times 1.01): the file a user edits between two runs."""
+def _edit_in_place(path):
+    """Edit one ``par`` value of the file in place, as a user does between two runs: ``i=.2`` ->
+    ``i=.21`` (issue 27's case) where present, else the first parameter's value times 1.01.
+    (The file keeps its name: the model's name is part of its stored program's key.)"""
     with open(path) as f:
         text = f.read()
-    out = []
-    done = False
-    for line in text.splitlines():
-        s = line.strip()
-        if not done and s.lower().startswith(("par ", "p ", "param ")):
-            head, _, rest = s.partition(" ")
-            name, eq, val = rest.split(",")[0].partition("=")
-            if eq:
-                new = repr(float(val) * 1.01 if float(val) else 0.01)
-                line = line.replace(f"{name}={val}", f"{name}={new}", 1)
-                done = True
-        out.append(line)
-    edited = os.path.join(workdir, "ml1_edited.ode")
-    with open(edited, "w") as f:
-        f.write("\n".join(out) + "\n")
-    return edited
+    if "i=.2," in text:
+        text = text.replace("i=.2,", "i=.21,", 1)
+    else:
+        out, done = [], False
+        for line in text.splitlines():
+            s = line.strip()
+            if not done and s.lower().startswith(("par ", "p ", "param ")):
+                name, eq, val = s.partition(" ")[2].split(",")[0].partition("=")
+                if eq:
+                    new = repr(float(val) * 1.01 if float(val) else 0.01)
+                    line = line.replace(f"{name}={val}", f"{name}={new}", 1)
+                    done = True
+            out.append(line)
+        text = "\n".join(out) + "\n"
+    with open(path, "w") as f:
+        f.write(text)
 
 
 def main():
@@ -202,11 +203,10 @@ def main():
                 import_s=round(imp, 3),
             )
             if name.startswith("prc ml1"):
-                edited = _edited_copy(args[2], work)
-                e_args = ["prc", "--model", edited, "--out", "{out}"]
-                row["edited"] = run_entry("cli", e_args, cache, work)
-                row["edited_target_x"] = 2
                 row["xppaut"] = _xppaut(args[2], 40.0)
+                _edit_in_place(args[2])
+                row["edited"] = run_entry("cli", args, cache, work)
+                row["edited_target_x"] = 2
             rows.append(row)
             msg = f"{name:34s} cold {cold['wall_s']:6.1f} s  warm {warm['wall_s']:6.1f} s"
             if "edited" in row:
