@@ -19,8 +19,10 @@ component's range on the orbit) and not at ``T/k`` for k = 2..64 (minimal period
 must not read ``t``. Any SUCCESS failing this is a *wrong SUCCESS*: the script exits 1.
 
 xpplab is GPL and not a jaxphase dependency: ``pip install xpplab``.
-Run: python benchmarks/bench_xppaut_corpus.py [file.ode ...] [--timeout S]
-(writes benchmarks/results/xppaut-corpus.md and .json; named files replace their rows).
+Run: python benchmarks/bench_xppaut_corpus.py [file.ode ...] [--timeout S] [--resume]
+(writes benchmarks/results/xppaut-corpus.md and .json; named files replace their rows;
+``--resume`` skips files that already have a row, except timeouts and crashes). Files that
+jp.load_ode refuses are found in one process first (one JAX import, not one per file).
 """
 
 from __future__ import annotations
@@ -201,12 +203,32 @@ def table(rows):
     return "\n".join(lines) + "\n"
 
 
+def _prefilter(d, files, rows):
+    """Rows for the files that jp.load_ode refuses, in this process; the loadable ones back."""
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    import jaxphase as jp
+
+    keep = []
+    for f in files:
+        try:
+            jp.load_ode(os.path.join(d, f))
+        except Exception as e:  # noqa: BLE001 - a refusal is a row of the table
+            rows[f] = {"file": f, "load": f"{type(e).__name__}: {str(e).splitlines()[0][:100]}"}
+            continue
+        keep.append(f)
+    return keep
+
+
 def main(argv):
     timeout = TIMEOUT_S
     if "--timeout" in argv:
         i = argv.index("--timeout")
         timeout = float(argv[i + 1])
         argv = argv[:i] + argv[i + 2 :]
+    resume = "--resume" in argv
+    argv = [a for a in argv if a != "--resume"]
     if argv and argv[0] == "--one":
         print(json.dumps(run_one(argv[1])))
         return 0
@@ -222,6 +244,10 @@ def main(argv):
     rows = {}
     if os.path.exists(out_json):
         rows = {r["file"]: r for r in json.load(open(out_json))}
+    rows.pop("--help", None)  # an early run read its options as a file name
+    if resume:
+        files = [f for f in files if f not in rows or "error" in rows[f]]
+    files = _prefilter(d, files, rows)
     for f in files:
         t0 = time.perf_counter()
         try:
