@@ -7,11 +7,13 @@ Re z, jaxphase's default), with multiplier ``exp(-2 lam T)``: small ``lam`` rela
 Hodgkin-Huxley (1952 rates) is checked against the adjoint PRC.
 """
 
+import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import jaxphase as jp
+from jaxphase._prc.direct import _event_phase
 
 OMEGA, C = 0.3, -2.5
 
@@ -24,10 +26,9 @@ def _sl_field(t, y, p):
 
 def _sl(lam):
     # One module-level field for both lambdas: the second cycle reuses the first's compilation.
-    # period_hint as before the Jacobian-based default (2 pi). With the default hint (4.19 at
-    # lam = 0.1) DirectPRC under jit reports NO_EVENT at every phase while the same samples
-    # eagerly are right: an open bug (CHANGELOG, issue 25 note), not this test's subject.
-    return jp.ODEOscillator(_sl_field, lam, y0=[0.5, 0.1], period_hint=2 * np.pi)
+    # The default (Jacobian-based) period hint: 4.19 at lam = 0.1, whose cycle lands y0 on the
+    # maximum of x to round-off (see test_jit_agrees_with_eager_on_the_default_hint).
+    return jp.ODEOscillator(_sl_field, lam, y0=[0.5, 0.1])
 
 
 def _exact(theta, lam):
@@ -75,6 +76,26 @@ def test_cycles_auto_meets_the_tolerance(slow_sl):
     zmax = np.max(np.linalg.norm(np.asarray(cycle.Z), axis=1))
     assert prc.summary() == {"SUCCESS": 32}
     assert _errors(prc, lam).max() <= 1e-2 * zmax
+
+
+def test_jit_agrees_with_eager_on_the_default_hint(slow_sl):
+    # The event function is zero to round-off at the cycle's y0 (its phase condition is the same
+    # maximum of x). Under jit XLA evaluated that sample with two roundings (-1e-18 as its own g,
+    # a non-negative value as its neighbour's), the crossing vanished and every phase was
+    # NO_EVENT, while eagerly the same samples succeed. The sign test now has a dead band. The
+    # full jitted PRC on this cycle is test_cycles_3_on_slow_stuart_landau_is_flagged (which
+    # allows SUCCESS and INACCURATE only); here the event scan itself, jit against eager.
+    lam, model, cycle = slow_sl
+    if lam != 0.1:
+        pytest.skip("one lambda is enough: the bug showed at lam = 0.1 (hint 4.19)")
+    g0 = float(-model.vector_field(0.0, cycle.y0)[0])
+    assert abs(g0) < 1e-14  # the case that broke: the event exactly at a cycle sample
+    scan = lambda m, c: _event_phase(m, c, jp.MaximumOf(0), None)  # noqa: E731
+    th_e, _, has_e = scan(model, cycle)
+    th_j, _, has_j = eqx.filter_jit(scan)(model, cycle)
+    assert bool(has_e) and bool(has_j)
+    # The same crossing (2 pi and 0 are the same phase).
+    assert abs(np.angle(np.exp(1j * (float(th_e) - float(th_j))))) < 1e-9
 
 
 def test_prc_rtol_and_cycles_are_checked():

@@ -17,6 +17,25 @@ from .._cycle import AbstractPhaseCondition, MaximumOf
 from .._interp import TWO_PI
 from .base import AbstractPRCMethod, PRCStatus, normalisation_residual
 
+#: Half-width of the dead band around ``g = 0``, relative to ``max |g|`` on the cycle.
+_G_BAND = 1e-12
+
+
+def _at_or_above(g, band):
+    """``g >= -band``: the sign test of the crossing scans. A sample where the event function
+    is zero to round-off (the cycle's ``y0`` when the event is its phase condition: the
+    default) must read as one sign wherever it is used. With the bare ``g < 0`` / ``g >= 0``,
+    XLA may evaluate such a sample in two fusions with different rounding (``-1e-18`` as one
+    neighbour's ``g1``, ``+1e-18`` as its own ``g``), and the crossing vanished: ``DirectPRC``
+    under ``jit`` reported ``NO_EVENT`` at every phase of a cycle whose shooting happened to
+    land ``y0`` exactly on the maximum, while eagerly it succeeded."""
+    return g >= -band
+
+
+def _event_band(model, cycle, event, args):
+    g = jax.vmap(lambda y: event.g(model, y, args))(cycle.states)
+    return _G_BAND * jnp.max(jnp.abs(g))
+
 
 def _event_phase(model, cycle, event, args):
     """Cycle phase of the event (the upward crossing of ``event.g`` with the largest height),
@@ -24,7 +43,8 @@ def _event_phase(model, cycle, event, args):
     g = jax.vmap(lambda y: event.g(model, y, args))(cycle.states)
     h = jax.vmap(lambda y: event.height(model, y, args))(cycle.states)
     g1 = jnp.roll(g, -1)
-    hit = (g < 0) & (g1 >= 0)
+    up = _at_or_above(g, _event_band(model, cycle, event, args))
+    hit = ~up & jnp.roll(up, -1)
     frac = jnp.where(hit, -g / jnp.where(hit, g1 - g, 1.0), 0.0)
     j = jnp.argmax(jnp.where(hit, h, -jnp.inf))
     theta_e = (j + frac[j]) * (TWO_PI / cycle.num_points)
@@ -195,7 +215,8 @@ class DirectPRC(AbstractPRCMethod):
         elapsed = t_exp  # (m,): time from the kick to the counted event
         t_exp = jnp.tile(t_exp, 2 * na + 1)  # (B,)
         dt = ts[1] - ts[0]
-        hit = (g[:-1] < 0) & (g[1:] >= 0) & (jnp.maximum(h[:-1], h[1:]) >= thr)  # (S-1, B)
+        up = _at_or_above(g, _event_band(model, cycle, self.event, args))
+        hit = ~up[:-1] & up[1:] & (jnp.maximum(h[:-1], h[1:]) >= thr)  # (S-1, B)
         dist = jnp.abs(ts[:-1, None] - t_exp[None, :])
         dist = jnp.where(hit & (dist < 0.5 * T), dist, jnp.inf)
         j = jnp.argmin(dist, axis=0)  # (B,)
