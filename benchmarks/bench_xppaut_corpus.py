@@ -19,9 +19,9 @@ component's range on the orbit) and not at ``T/k`` for k = 2..64 (minimal period
 must not read ``t``. Any SUCCESS failing this is a *wrong SUCCESS*: the script exits 1.
 
 xpplab is GPL and not a jaxphase dependency: ``pip install xpplab``.
-Run: python benchmarks/bench_xppaut_corpus.py [file.ode ...] [--timeout S] [--resume]
+Run: python benchmarks/bench_xppaut_corpus.py [file.ode ...] [--timeout S] [--resume | --retry]
 (writes benchmarks/results/xppaut-corpus.md and .json; named files replace their rows;
-``--resume`` skips files that already have a row, except timeouts and crashes). Files that
+``--resume`` skips files that already have a row, ``--retry`` also reruns timeouts and crashes). Files that
 jp.load_ode refuses are found in one process first (one JAX import, not one per file).
 """
 
@@ -137,12 +137,17 @@ def run_one(path):
         return row
     row["load"] = "ok"
     total = float(model.period_hint)
+    t0 = time.perf_counter()
     row.update(_xppaut_side(path, total))
+    row["xppaut_s"] = round(time.perf_counter() - t0, 1)
+    t0 = time.perf_counter()
     try:
         ref, fn = _scipy_side(model, total)
     except Exception as e:  # noqa: BLE001
         ref, fn = {"scipy": f"{type(e).__name__}"}, None
     row.update(ref)
+    row["scipy_s"] = round(time.perf_counter() - t0, 1)
+    print(json.dumps(row), file=sys.stderr, flush=True)  # the reference sides, if jaxphase hangs
     t0 = time.perf_counter()
     try:
         cycle = jp.find_limit_cycle(model, throw=False)
@@ -227,8 +232,8 @@ def main(argv):
         i = argv.index("--timeout")
         timeout = float(argv[i + 1])
         argv = argv[:i] + argv[i + 2 :]
-    resume = "--resume" in argv
-    argv = [a for a in argv if a != "--resume"]
+    resume, retry = "--resume" in argv, "--retry" in argv
+    argv = [a for a in argv if a not in ("--resume", "--retry")]
     if argv and argv[0] == "--one":
         print(json.dumps(run_one(argv[1])))
         return 0
@@ -245,8 +250,8 @@ def main(argv):
     if os.path.exists(out_json):
         rows = {r["file"]: r for r in json.load(open(out_json))}
     rows.pop("--help", None)  # an early run read its options as a file name
-    if resume:
-        files = [f for f in files if f not in rows or "error" in rows[f]]
+    if resume or retry:
+        files = [f for f in files if f not in rows or (retry and "error" in rows[f])]
     files = _prefilter(d, files, rows)
     for f in files:
         t0 = time.perf_counter()
@@ -261,8 +266,13 @@ def main(argv):
             row = json.loads(lines[-1]) if lines else {"file": f, "load": "ok", "error": "crash"}
             if not lines:
                 row["error"] = "crash: " + (p.stderr.strip().splitlines() or [""])[-1][:100]
-        except subprocess.TimeoutExpired:
+        except subprocess.TimeoutExpired as e:
             row = {"file": f, "load": "ok", "error": f"timeout ({timeout:.0f} s)"}
+            # The reference sides' row, where the child got past them (jaxphase timed out).
+            err = e.stderr.decode() if isinstance(e.stderr, bytes) else (e.stderr or "")
+            done = [ln for ln in err.splitlines() if ln.startswith("{")]
+            if done:
+                row = {**json.loads(done[-1]), **row}
         rows[f] = row
         print(
             f,
