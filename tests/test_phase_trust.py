@@ -7,6 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
+from scipy.optimize import fsolve
 
 import jaxphase as jp
 
@@ -201,3 +202,116 @@ def test_near_unstable_equilibrium_against_scipy(name):
         a = _scipy_phase(model, cycle, y0, periods, 1e-12)
         b = _scipy_phase(model, cycle, y0, periods, 1e-11)
         assert circ(ph[i], a) <= er[i] + 10 * circ(a, b), (i, st[i], circ(ph[i], a), er[i])
+
+
+# --- next to a saddle's stable manifold and an unstable focus, default suite -------------------
+# Independent truth: the vector field written again in numpy (not jaxphase's), integrated by
+# scipy's DOP853 at rtol 1e-12 / atol 1e-14 (scaled) for whole periods past jaxphase's own time,
+# read on the linear isochron of the end state (after enough extra periods for the cycle's
+# multiplier, 0.035 on the Morris-Lecar cycle and 0.0052 on FitzHugh-Nagumo's, to leave < 1e-12). The truth is itself
+# ill-conditioned there, so its error is estimated from a second run at rtol 1e-11 and allowed
+# ten times over (measured: 2e-12 .. 2e-5 rad, growing as 1/d).
+def _ml_np(m):
+    p = {k: float(getattr(m, k)) for k in ("I", "C", "gL", "gCa", "gK", "VL", "VCa", "VK")}
+    p.update({k: float(getattr(m, k)) for k in ("V1", "V2", "V3", "V4", "phi")})
+
+    def f(t, y):
+        V, w = y
+        minf = 0.5 * (1 + np.tanh((V - p["V1"]) / p["V2"]))
+        winf = 0.5 * (1 + np.tanh((V - p["V3"]) / p["V4"]))
+        cur = p["I"] - p["gL"] * (V - p["VL"]) - p["gCa"] * minf * (V - p["VCa"])
+        cur = cur - p["gK"] * w * (V - p["VK"])
+        return [cur / p["C"], p["phi"] * np.cosh((V - p["V3"]) / (2 * p["V4"])) * (winf - w)]
+
+    return f
+
+
+def _fhn_np(m):
+    a, b, eps, i_ = (float(getattr(m, k)) for k in ("a", "b", "eps", "I"))
+    return lambda t, y: [y[0] - y[0] ** 3 / 3 - y[1] + i_, eps * (y[0] + a - b * y[1])]
+
+
+def _end_state(f, cycle, y0, periods, rtol):
+    _, scale = jp.cycle_scales(cycle)
+    t1 = periods * float(cycle.period)
+    sol = solve_ivp(f, (0, t1), y0, method="DOP853", rtol=rtol, atol=1e-14 * np.asarray(scale))
+    return sol.y[:, -1]
+
+
+def _equilibrium(f, guess):
+    """The equilibrium near ``guess`` and its Jacobian, both from the numpy field (fsolve,
+    central differences): independent of jaxphase, and no per-step JAX dispatch."""
+    eq = fsolve(lambda y: f(0.0, y), guess, xtol=1e-14)
+    h = 1e-6 * (1 + np.abs(eq))
+    cols = [(np.subtract(f(0, eq + e), f(0, eq - e))) / (2 * hi) for e, hi in zip(np.diag(h), h)]
+    return eq, np.array(cols).T
+
+
+def _check_against_truth(f, cycle, pts, res):
+    """Every CONVERGED and ILL_CONDITIONED point's actual error is within its reported error
+    (plus the truth's own); returns the statuses and the truths' end states."""
+    st, ph, er = (np.asarray(v) for v in (res.status, res.phase, res.error))
+    T = float(cycle.period)
+    tmax = np.nanmax(np.where(np.isfinite(np.asarray(res.time)), np.asarray(res.time), 0.0))
+    # Past jaxphase's own time, until the multiplier leaves < 1e-12 off the cycle.
+    m2 = float(np.max(np.abs(np.asarray(cycle.floquet_multipliers)[1:])))
+    periods = int(np.ceil(tmax / T)) + int(np.ceil(np.log(1e-12) / np.log(m2)))
+    phased = [i for i in range(len(pts)) if st[i] in (S.CONVERGED, S.ILL_CONDITIONED)]
+    ends = [_end_state(f, cycle, y0, periods, 1e-12) for y0 in pts]
+    ends += [_end_state(f, cycle, pts[i], periods, 1e-11) for i in phased]
+    th, _ = jp.phase_estimate(cycle, jnp.asarray(np.array(ends)))  # one call: one compilation
+    th = (np.asarray(th) - float(cycle.omega) * periods * T) % (2 * np.pi)
+    for k, i in enumerate(phased):
+        a, b = th[i], th[len(pts) + k]
+        assert circ(ph[i], a) <= er[i] + 10 * circ(a, b), (i, st[i], circ(ph[i], a), er[i])
+    for i in set(range(len(pts))) - set(phased):
+        assert np.isnan(ph[i]) and np.isnan(er[i])
+    return st, np.array(ends[: len(pts)])
+
+
+def test_near_a_saddle_stable_manifold_against_scipy():
+    # Morris-Lecar in its type I parameters with phi = 0.23, I = 36: a stable cycle (period
+    # 40.83, multiplier 0.035), a stable node (V = -36.79) and a saddle (V = -23.03, eigenvalues
+    # 0.0741, -0.3167) whose stable manifold separates their basins; the cycle passes 2.7 mV from
+    # the saddle. Points at scaled distance d from the stable manifold along the saddle's unstable
+    # direction: |grad phase| ~ 1/d on the cycle side; the node side is another attractor.
+    # Measured (actual / reported): d = 1e-2: CONVERGED 2.8e-8 / 5.5e-6; 1e-6: CONVERGED
+    # 1.2e-8 / 7.7e-7; 1e-10: ILL_CONDITIONED 1.3e-5 / 1.7e-3; -1e-4: OTHER_ATTRACTOR.
+    model = jp.MorrisLecar.type_I(I=36.0, phi=0.23)
+    cycle = jp.find_limit_cycle(model)
+    f = _ml_np(model)
+    eq, J = _equilibrium(f, [-23.0, 0.0175])
+    lam, vec = np.linalg.eig(J)
+    assert lam.min() < 0 < lam.max()  # a saddle
+    _, scale = jp.cycle_scales(cycle)
+    u = vec[:, np.argmax(lam)] / np.asarray(scale)
+    u = np.sign(u[0]) * u / np.linalg.norm(u) * np.asarray(scale)  # +V: toward the cycle
+    ds = np.array([1e-2, 1e-6, 1e-10, -1e-4])
+    pts = np.asarray(eq) + ds[:, None] * u
+    res = jp.asymptotic_phase(model, cycle, pts)
+    st, ends = _check_against_truth(f, cycle, pts, res)
+    assert st[0] == S.CONVERGED  # far enough: a success, right to its error
+    assert st[2] != S.CONVERGED  # 1e-10: amplified ~1e10, not a success
+    assert np.isfinite(np.asarray(res.phase)[2]) or st[2] != S.ILL_CONDITIONED
+    # The node side: jaxphase says another attractor, and scipy ends on the stable node.
+    assert st[3] == S.OTHER_ATTRACTOR
+    node, _ = _equilibrium(f, [-36.8, 0.0])
+    assert np.all(np.abs(ends[3] - np.asarray(node)) <= 1e-6 * np.asarray(scale))
+
+
+def test_near_an_unstable_focus_against_scipy():
+    # FitzHugh-Nagumo (defaults, period 39.47): points at scaled distances 1e-2, 1e-5, 1e-9 from
+    # the unstable focus inside the cycle. The slow test_near_unstable_equilibrium_against_scipy
+    # covers 1e-1 .. 1e-6 on this model and Morris-Lecar type I; this one is the default-suite
+    # guard, closer in.
+    model = jp.FitzHughNagumo()
+    cycle = jp.find_limit_cycle(model)
+    f = _fhn_np(model)
+    eq, J = _equilibrium(f, np.asarray(cycle.states).mean(axis=0))
+    assert np.all(np.linalg.eigvals(J).real > 0)  # repelling
+    _, scale = jp.cycle_scales(cycle)
+    ds = np.array([1e-2, 1e-5, 1e-9])
+    pts = np.asarray(eq) + ds[:, None] * np.asarray(scale) * np.array([1.0, 0.5])
+    res = jp.asymptotic_phase(model, cycle, pts)
+    st, _ = _check_against_truth(f, cycle, pts, res)
+    assert st[0] == S.CONVERGED
