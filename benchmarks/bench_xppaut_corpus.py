@@ -19,7 +19,7 @@ component's range on the orbit) and not at ``T/k`` for k = 2..64 (minimal period
 must not read ``t``. Any SUCCESS failing this is a *wrong SUCCESS*: the script exits 1.
 
 xpplab is GPL and not a jaxphase dependency: ``pip install xpplab``.
-Run: python benchmarks/bench_xppaut_corpus.py [file.ode ...] [--timeout S] [--resume | --retry]
+Run: python benchmarks/bench_xppaut_corpus.py [file.ode ...] [--timeout S] [--jobs N] [--resume | --retry]
 (writes benchmarks/results/xppaut-corpus.md and .json; named files replace their rows;
 ``--resume`` skips files that already have a row, ``--retry`` also reruns timeouts and crashes). Files that
 jp.load_ode refuses are found in one process first (one JAX import, not one per file).
@@ -27,10 +27,12 @@ jp.load_ode refuses are found in one process first (one JAX import, not one per 
 
 from __future__ import annotations
 
+import concurrent.futures
 import json
 import os
 import subprocess
 import sys
+import threading
 import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -232,6 +234,11 @@ def main(argv):
         i = argv.index("--timeout")
         timeout = float(argv[i + 1])
         argv = argv[:i] + argv[i + 2 :]
+    jobs = 1
+    if "--jobs" in argv:
+        i = argv.index("--jobs")
+        jobs = int(argv[i + 1])
+        argv = argv[:i] + argv[i + 2 :]
     resume, retry = "--resume" in argv, "--retry" in argv
     argv = [a for a in argv if a not in ("--resume", "--retry")]
     if argv and argv[0] == "--one":
@@ -253,7 +260,9 @@ def main(argv):
     if resume or retry:
         files = [f for f in files if f not in rows or (retry and "error" in rows[f])]
     files = _prefilter(d, files, rows)
-    for f in files:
+    lock = threading.Lock()
+
+    def one(f):
         t0 = time.perf_counter()
         try:
             p = subprocess.run(
@@ -273,15 +282,22 @@ def main(argv):
             done = [ln for ln in err.splitlines() if ln.startswith("{")]
             if done:
                 row = {**json.loads(done[-1]), **row}
-        rows[f] = row
-        print(
-            f,
-            row.get("status", row.get("error", row.get("load"))),
-            f"{time.perf_counter() - t0:.0f}s",
-        )
-        json.dump(sorted(rows.values(), key=lambda r: r["file"]), open(out_json, "w"), indent=1)
-        with open(os.path.join(RESULTS, "xppaut-corpus.md"), "w") as fh:
-            fh.write(table(sorted(rows.values(), key=lambda r: r["file"])))
+        with lock:
+            rows[f] = row
+            print(
+                f,
+                row.get("status", row.get("error", row.get("load"))),
+                f"{time.perf_counter() - t0:.0f}s",
+                flush=True,
+            )
+            out = sorted(rows.values(), key=lambda r: r["file"])
+            json.dump(out, open(out_json, "w"), indent=1)
+            with open(os.path.join(RESULTS, "xppaut-corpus.md"), "w") as fh:
+                fh.write(table(out))
+
+    # Each file in its own process; --jobs N runs N at a time.
+    with concurrent.futures.ThreadPoolExecutor(max_workers=jobs) as pool:
+        list(pool.map(one, files))
     wrong = [r["file"] for r in rows.values() if r.get("verified") is False]
     if wrong:
         print("WRONG SUCCESS:", ", ".join(wrong))
