@@ -19,9 +19,10 @@ component's range on the orbit) and not at ``T/k`` for k = 2..64 (minimal period
 must not read ``t``. Any SUCCESS failing this is a *wrong SUCCESS*: the script exits 1.
 
 xpplab is GPL and not a jaxphase dependency: ``pip install xpplab``.
-Run: python benchmarks/bench_xppaut_corpus.py [file.ode ...] [--timeout S] [--jobs N] [--resume | --retry]
+Run: python benchmarks/bench_xppaut_corpus.py [file.ode ...] [--timeout S] [--jobs N] [--resume | --retry] | --table
 (writes benchmarks/results/xppaut-corpus.md and .json; named files replace their rows;
-``--resume`` skips files that already have a row, ``--retry`` also reruns timeouts and crashes). Files that
+``--resume`` skips files that already have a row, ``--retry`` also reruns timeouts and crashes;
+``--table`` rewrites the .md from the .json). Files that
 jp.load_ode refuses are found in one process first (one JAX import, not one per file).
 """
 
@@ -204,6 +205,22 @@ def table(rows):
             f"| {r['file']} | {xpp} | {sp} | {status} | {_fmt(per)} | {check} | "
             f"{_fmt(r.get('time_s'))} |"
         )
+    loaded = [r for r in rows if r.get("load") == "ok"]
+    counts = {}
+    for r in loaded:
+        key = r.get("status") or ("timeout" if "timeout" in r.get("error", "") else "crash")
+        counts[key] = counts.get(key, 0) + 1
+    wrong = [r["file"] for r in loaded if r.get("verified") is False]
+    lines += [
+        "",
+        f"{len(loaded)} files load: "
+        + ", ".join(f"{k} {v}" for k, v in sorted(counts.items(), key=lambda kv: -kv[1]))
+        + f". Wrong SUCCESS: {len(wrong)}"
+        + (f" ({', '.join(wrong)})" if wrong else "")
+        + ".",
+        "A timeout is this run's per-file limit on a shared, loaded machine (every file in its own "
+        "process, compilation included): no answer within it, which is not a wrong answer.",
+    ]
     skipped = [r for r in rows if r.get("load") != "ok"]
     lines += ["", f"{len(skipped)} files do not load (jp.load_ode refuses them):", ""]
     lines += [f"- {r['file']}: {r.get('load', r.get('error', ''))}" for r in skipped]
@@ -241,6 +258,12 @@ def main(argv):
         argv = argv[:i] + argv[i + 2 :]
     resume, retry = "--resume" in argv, "--retry" in argv
     argv = [a for a in argv if a not in ("--resume", "--retry")]
+    if argv and argv[0] == "--table":  # re-render the .md from the .json, nothing run
+        out_json = os.path.join(RESULTS, "xppaut-corpus.json")
+        rows = sorted(json.load(open(out_json)), key=lambda r: r["file"])
+        with open(os.path.join(RESULTS, "xppaut-corpus.md"), "w") as fh:
+            fh.write(table(rows))
+        return 0
     if argv and argv[0] == "--one":
         print(json.dumps(run_one(argv[1])))
         return 0
