@@ -19,16 +19,21 @@ component's range on the orbit) and not at ``T/k`` for k = 2..64 (minimal period
 must not read ``t``. Any SUCCESS failing this is a *wrong SUCCESS*: the script exits 1.
 
 xpplab is GPL and not a jaxphase dependency: ``pip install xpplab``.
-Run: python benchmarks/bench_xppaut_corpus.py [file.ode ...] [--timeout S]
-(writes benchmarks/results/xppaut-corpus.md and .json; named files replace their rows).
+Run: python benchmarks/bench_xppaut_corpus.py [file.ode ...] [--timeout S] [--jobs N] [--resume | --retry] | --table
+(writes benchmarks/results/xppaut-corpus.md and .json; named files replace their rows;
+``--resume`` skips files that already have a row, ``--retry`` also reruns timeouts and crashes;
+``--table`` rewrites the .md from the .json). Files that
+jp.load_ode refuses are found in one process first (one JAX import, not one per file).
 """
 
 from __future__ import annotations
 
+import concurrent.futures
 import json
 import os
 import subprocess
 import sys
+import threading
 import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -135,12 +140,17 @@ def run_one(path):
         return row
     row["load"] = "ok"
     total = float(model.period_hint)
+    t0 = time.perf_counter()
     row.update(_xppaut_side(path, total))
+    row["xppaut_s"] = round(time.perf_counter() - t0, 1)
+    t0 = time.perf_counter()
     try:
         ref, fn = _scipy_side(model, total)
     except Exception as e:  # noqa: BLE001
         ref, fn = {"scipy": f"{type(e).__name__}"}, None
     row.update(ref)
+    row["scipy_s"] = round(time.perf_counter() - t0, 1)
+    print(json.dumps(row), file=sys.stderr, flush=True)  # the reference sides, if jaxphase hangs
     t0 = time.perf_counter()
     try:
         cycle = jp.find_limit_cycle(model, throw=False)
@@ -195,10 +205,44 @@ def table(rows):
             f"| {r['file']} | {xpp} | {sp} | {status} | {_fmt(per)} | {check} | "
             f"{_fmt(r.get('time_s'))} |"
         )
+    loaded = [r for r in rows if r.get("load") == "ok"]
+    counts = {}
+    for r in loaded:
+        key = r.get("status") or ("timeout" if "timeout" in r.get("error", "") else "crash")
+        counts[key] = counts.get(key, 0) + 1
+    wrong = [r["file"] for r in loaded if r.get("verified") is False]
+    lines += [
+        "",
+        f"{len(loaded)} files load: "
+        + ", ".join(f"{k} {v}" for k, v in sorted(counts.items(), key=lambda kv: -kv[1]))
+        + f". Wrong SUCCESS: {len(wrong)}"
+        + (f" ({', '.join(wrong)})" if wrong else "")
+        + ".",
+        "A timeout is this run's per-file limit on a shared, loaded machine (every file in its own "
+        "process, compilation included): no answer within it, which is not a wrong answer.",
+    ]
     skipped = [r for r in rows if r.get("load") != "ok"]
     lines += ["", f"{len(skipped)} files do not load (jp.load_ode refuses them):", ""]
     lines += [f"- {r['file']}: {r.get('load', r.get('error', ''))}" for r in skipped]
     return "\n".join(lines) + "\n"
+
+
+def _prefilter(d, files, rows):
+    """Rows for the files that jp.load_ode refuses, in this process; the loadable ones back."""
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    import jaxphase as jp
+
+    keep = []
+    for f in files:
+        try:
+            jp.load_ode(os.path.join(d, f))
+        except Exception as e:  # noqa: BLE001 - a refusal is a row of the table
+            rows[f] = {"file": f, "load": f"{type(e).__name__}: {str(e).splitlines()[0][:100]}"}
+            continue
+        keep.append(f)
+    return keep
 
 
 def main(argv):
@@ -207,6 +251,19 @@ def main(argv):
         i = argv.index("--timeout")
         timeout = float(argv[i + 1])
         argv = argv[:i] + argv[i + 2 :]
+    jobs = 1
+    if "--jobs" in argv:
+        i = argv.index("--jobs")
+        jobs = int(argv[i + 1])
+        argv = argv[:i] + argv[i + 2 :]
+    resume, retry = "--resume" in argv, "--retry" in argv
+    argv = [a for a in argv if a not in ("--resume", "--retry")]
+    if argv and argv[0] == "--table":  # re-render the .md from the .json, nothing run
+        out_json = os.path.join(RESULTS, "xppaut-corpus.json")
+        rows = sorted(json.load(open(out_json)), key=lambda r: r["file"])
+        with open(os.path.join(RESULTS, "xppaut-corpus.md"), "w") as fh:
+            fh.write(table(rows))
+        return 0
     if argv and argv[0] == "--one":
         print(json.dumps(run_one(argv[1])))
         return 0
@@ -222,7 +279,13 @@ def main(argv):
     rows = {}
     if os.path.exists(out_json):
         rows = {r["file"]: r for r in json.load(open(out_json))}
-    for f in files:
+    rows.pop("--help", None)  # an early run read its options as a file name
+    if resume or retry:
+        files = [f for f in files if f not in rows or (retry and "error" in rows[f])]
+    files = _prefilter(d, files, rows)
+    lock = threading.Lock()
+
+    def one(f):
         t0 = time.perf_counter()
         try:
             p = subprocess.run(
@@ -235,17 +298,29 @@ def main(argv):
             row = json.loads(lines[-1]) if lines else {"file": f, "load": "ok", "error": "crash"}
             if not lines:
                 row["error"] = "crash: " + (p.stderr.strip().splitlines() or [""])[-1][:100]
-        except subprocess.TimeoutExpired:
+        except subprocess.TimeoutExpired as e:
             row = {"file": f, "load": "ok", "error": f"timeout ({timeout:.0f} s)"}
-        rows[f] = row
-        print(
-            f,
-            row.get("status", row.get("error", row.get("load"))),
-            f"{time.perf_counter() - t0:.0f}s",
-        )
-        json.dump(sorted(rows.values(), key=lambda r: r["file"]), open(out_json, "w"), indent=1)
-        with open(os.path.join(RESULTS, "xppaut-corpus.md"), "w") as fh:
-            fh.write(table(sorted(rows.values(), key=lambda r: r["file"])))
+            # The reference sides' row, where the child got past them (jaxphase timed out).
+            err = e.stderr.decode() if isinstance(e.stderr, bytes) else (e.stderr or "")
+            done = [ln for ln in err.splitlines() if ln.startswith("{")]
+            if done:
+                row = {**json.loads(done[-1]), **row}
+        with lock:
+            rows[f] = row
+            print(
+                f,
+                row.get("status", row.get("error", row.get("load"))),
+                f"{time.perf_counter() - t0:.0f}s",
+                flush=True,
+            )
+            out = sorted(rows.values(), key=lambda r: r["file"])
+            json.dump(out, open(out_json, "w"), indent=1)
+            with open(os.path.join(RESULTS, "xppaut-corpus.md"), "w") as fh:
+                fh.write(table(out))
+
+    # Each file in its own process; --jobs N runs N at a time.
+    with concurrent.futures.ThreadPoolExecutor(max_workers=jobs) as pool:
+        list(pool.map(one, files))
     wrong = [r["file"] for r in rows.values() if r.get("verified") is False]
     if wrong:
         print("WRONG SUCCESS:", ", ".join(wrong))
