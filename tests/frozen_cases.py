@@ -19,7 +19,7 @@ import jaxphase as jp
 DATA = pathlib.Path(__file__).resolve().parent / "data"
 
 #: Cases in the default suite (cheap: a few seconds each once compiled); the rest are slow.
-FAST = ("van_der_pol", "belt_event")  # the others are `slow` (default-suite time)
+FAST = ("van_der_pol",)  # the others are `slow` (default-suite time)
 CASES = FAST + ("hodgkin_huxley", "morris_lecar", "belt_smooth", "soft_impact")
 
 _PRC_THETA = np.linspace(0.0, 2 * np.pi, 6, endpoint=False) + 0.1

@@ -255,6 +255,7 @@ def _mixed(x, z, k, name):
 mixed = _aot.exported_jit(_mixed, "tests.mixed")
 
 
+@pytest.mark.slow  # (default-suite time: run with -m slow)
 def test_first_derivatives_use_stored_programs(store):
     # Reverse mode transposes the stored JVP into the stored VJP (lax.custom_linear_solve), so
     # a later process traces neither: grad, jacrev, jacfwd, jvp, linearize then vmap, vmap of

@@ -49,6 +49,7 @@ def test_stuart_landau_closed_form(omega, c):
     assert float(cycle.normalisation_error) < 1e-8
 
 
+@pytest.mark.slow  # (default-suite time: run with -m slow)
 def test_cycle_gradient_stuart_landau_closed_form():
     """d/dc of the Stuart-Landau cycle (omega = 2, c = 0.7): the period 2 pi / (omega - c) has
     derivative 2 pi / (omega - c)^2; the samples (cos, sin) do not move; Z = (-sin - c cos,
@@ -70,6 +71,7 @@ def test_cycle_gradient_stuart_landau_closed_form():
     np.testing.assert_allclose(np.asarray(jax.jacrev(parts)(0.7)), exact, rtol=1e-7, atol=1e-8)
 
 
+@pytest.mark.slow  # (default-suite time: run with -m slow)
 def test_user_function_route():
     def hopf(t, y, p):
         x, v = y
@@ -95,6 +97,7 @@ def test_section_phase_condition_and_shift(vdp):
     assert float(jnp.linalg.norm(shifted.y0 - c2.y0)) < 2 * np.pi / 8192 * 3
 
 
+@pytest.mark.slow  # (default-suite time: run with -m slow)
 def test_no_oscillation_is_a_clear_error():
     # A damped linear oscillator: every trajectory spirals into the origin.
     damped = jp.ODEOscillator(

@@ -56,6 +56,7 @@ def _check_unstable(cycle, r, period, dfdr):
     assert abs(complex(cycle.floquet_multipliers[0]) - 1) <= 1e-6
 
 
+@pytest.mark.slow  # (default-suite time: run with -m slow)
 def test_repelling_cycle_of_the_two_cycle_model(four):
     """The r = 2 cycle (f'(2) = -2 * 1 * (2 - 3) = 2): asked for near it, it is returned with
     status UNSTABLE and its multipliers; with throw=True the error names it."""

@@ -29,6 +29,7 @@ def quick_run(tmp_path_factory):
     return rc, out, json.loads((out / "figures.json").read_text())
 
 
+@pytest.mark.slow  # (default-suite time: run with -m slow)
 def test_quick_figures_written(quick_run):
     rc, out, index = quick_run
     assert rc == 0

@@ -266,6 +266,7 @@ def test_straggler_compaction_matches_one_batch(belt, monkeypatch):
     np.testing.assert_allclose(np.asarray(a.t_land), np.asarray(b.t_land), rtol=0, atol=1e-9)
 
 
+@pytest.mark.slow  # (default-suite time: run with -m slow)
 def test_output_times_are_saved_in_windows_exactly_as_in_full(monkeypatch):
     # Each slip segment's solve saves only the output times it can hold (`_output_window`);
     # saving all of them (clipped into the segment, the earlier form) must give the very same

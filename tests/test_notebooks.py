@@ -14,7 +14,9 @@ NOTEBOOKS = sorted((pathlib.Path(__file__).parent.parent / "notebooks").glob("*.
 
 
 _RUN = [
-    pytest.param(p, id=p.stem, marks=() if p.stem.startswith("04") else pytest.mark.slow)
+    # Every notebook's run is slow (default-suite time); their committed outputs are checked
+    # against the code in the default suite (test_committed_outputs_match_code).
+    pytest.param(p, id=p.stem, marks=pytest.mark.slow)
     for p in NOTEBOOKS
 ]
 

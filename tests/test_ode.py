@@ -541,6 +541,7 @@ def test_cli_models_describes_file(capsys):
     assert main(["models", "--model", "van-der-pol"]) == 2
 
 
+@pytest.mark.slow  # (default-suite time: run with -m slow)
 def test_cli_cycle_from_ode_file(capsys):
     """The one default-suite limit cycle of a loaded file: the CLI path, against VanDerPol."""
     import json

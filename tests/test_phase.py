@@ -74,6 +74,7 @@ def test_van_der_pol_against_scipy(vdp):
         assert circ(ph, ref) < 1e-7, (p, ph, ref)
 
 
+@pytest.mark.slow  # (default-suite time: run with -m slow)
 def test_fitzhugh_nagumo_stress_case():
     # Slow-fast relaxation cycle: isochrons crowd near the slow manifolds, and the phase of a
     # point near the fast jump is very sensitive. Checked against the same scipy reference.
@@ -90,6 +91,7 @@ def test_fitzhugh_nagumo_stress_case():
         assert circ(ph, ref) < 1e-6, (p, ph, ref)
 
 
+@pytest.mark.slow  # (default-suite time: run with -m slow)
 def test_no_recompilation_for_new_parameter_values():
     traces = []
 
@@ -145,6 +147,7 @@ def _escape_model():
     return jp.ODEOscillator(fn, None, y0=[0.5, 0.0], period_hint=2 * np.pi)
 
 
+@pytest.mark.slow  # (default-suite time: run with -m slow)
 def test_per_point_status():
     model = _escape_model()
     cycle = jp.find_limit_cycle(model)

@@ -65,6 +65,7 @@ def test_closed_forms_advance_at_the_cycle_frequency():
     assert abs(psi1(1.0, 0.3) - 0.3) < 1e-15 and abs(psi3(3.0, 0.3) - 0.3) < 1e-15
 
 
+@pytest.mark.slow  # (default-suite time: run with -m slow)
 def test_repelling_cycle_error_is_a_bound(two_cycles):
     # Points at r = 2 -/+ d, d = 1e-14 .. 1e-1, on the x axis (issue 25's table). Inside, the
     # phase of the r = 1 cycle has |grad psi| ~ 0.15 / d: integration errors are amplified by
@@ -133,7 +134,7 @@ def _sl(t, y, p):
 @pytest.mark.parametrize(
     "lam",
     [
-        0.005,
+        pytest.param(0.005, marks=pytest.mark.slow),  # (default-suite time)
         pytest.param(0.0024, marks=pytest.mark.slow),
         pytest.param(0.0004, marks=pytest.mark.slow),
     ],
@@ -269,6 +270,7 @@ def _check_against_truth(f, cycle, pts, res):
     return st, np.array(ends[: len(pts)])
 
 
+@pytest.mark.slow  # (default-suite time: run with -m slow)
 def test_near_a_saddle_stable_manifold_against_scipy():
     # Morris-Lecar in its type I parameters with phi = 0.23, I = 36: a stable cycle (period
     # 40.83, multiplier 0.035), a stable node (V = -36.79) and a saddle (V = -23.03, eigenvalues

@@ -47,6 +47,7 @@ def _errors(prc, lam):
     return np.max(np.abs(np.asarray(prc.Z) - _exact(np.asarray(prc.theta), lam)), axis=1)
 
 
+@pytest.mark.slow  # (default-suite time: run with -m slow)
 def test_cycles_3_on_slow_stuart_landau_is_flagged(slow_sl):
     # The input: DirectPRC(cycles=3) with SUCCESS everywhere, far off at lam = 0.02.
     lam, model, cycle = slow_sl

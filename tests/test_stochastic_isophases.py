@@ -43,6 +43,7 @@ def test_mean_period_of_noisy_stuart_landau(c):
         assert abs(2 * np.pi / (2.0 - c) - truth) > 8 * s["stderr"]
 
 
+@pytest.mark.slow  # (default-suite time: run with -m slow)
 def test_mrt_isophase_matches_closed_form():
     # Schwabedal–Pikovsky iteration, c = 1, D = 0.05, 3 nodes, 768 paths per node: node angles
     # relative to the inner node against c (h(r) - h(r0)) within 4 combined standard errors.

@@ -44,6 +44,7 @@ def test_sweep_bad_input():
         jp.cycle_sweep(jp.VanDerPol(), "mu", [])
 
 
+@pytest.mark.slow  # (default-suite time: run with -m slow)
 def test_stuart_landau_grid_matches_closed_form():
     """A 2-D (omega, c) grid walked as a boustrophedon: period 2 pi / (omega - c), Floquet
     multiplier exp(-2 T) and Z = (-c, 1) at phase zero, every point, back on the grid."""

@@ -118,8 +118,8 @@ ZOO = {
     "repressilator": (repressilator, 5.91, _np_rep),
 }
 # The default suite runs the hardest three; the whole zoo runs with `pytest -m slow`.
-# One zoo case in the default suite (default-suite time); every case runs with -m slow.
-FAST = {"van-der-pol-10"}
+# The zoo runs with -m slow (default-suite time); the default suite checks its models one by one.
+FAST: set[str] = set()
 CASES = [pytest.param(k, marks=() if k in FAST else pytest.mark.slow, id=k) for k in ZOO]
 
 _cache = {}

@@ -319,7 +319,7 @@ def _statement(spec: ODESpec, line: int, s: str, ignored_options: list) -> None:
     if kind == "table":
         from .tables import parse_table
 
-        tab = parse_table(spec, line, rest, where)
+        tab = parse_table(spec, line, rest, where, number)
         _declare(spec, line, tab.name, "table")
         spec.tables[tab.name] = tab
         return

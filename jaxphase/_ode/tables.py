@@ -49,10 +49,10 @@ class Table:
     interp: int = 0  # 0 linear, 1 step ("i" files), 2 cubic ("s" files)
 
 
-def parse_table(spec, line, rest, where) -> Table:
-    """``name % n xlo xhi formula`` or ``name file``."""
+def parse_table(spec, line, rest, where, number) -> Table:
+    """``name % n xlo xhi formula`` or ``name file``. ``number`` reads a declaration's value
+    (the parser's, passed in: the parser imports this module, not the reverse)."""
     from .expr import parse_expression
-    from .parser import number
 
     text = rest.strip()
     m = _RE_FORM.match(text)
