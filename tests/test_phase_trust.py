@@ -301,6 +301,7 @@ def test_near_a_saddle_stable_manifold_against_scipy():
     assert np.all(np.abs(ends[3] - np.asarray(node)) <= 1e-6 * np.asarray(scale))
 
 
+@pytest.mark.slow  # (default-suite time: run with -m slow)
 def test_near_an_unstable_focus_against_scipy():
     # FitzHugh-Nagumo (defaults, period 39.47): points at scaled distances 1e-2, 1e-5, 1e-9 from
     # the unstable focus inside the cycle. The slow test_near_unstable_equilibrium_against_scipy

@@ -70,6 +70,7 @@ def test_adjoint_matches_autodiff_and_core_on_van_der_pol(vdp, vdp_prc):
     assert np.min(vdp_prc.Z[:, 1]) < -0.5 and np.max(vdp_prc.Z[:, 1]) > 0.5
 
 
+@pytest.mark.slow  # (default-suite time: run with -m slow)
 def test_direct_error_is_first_order_in_amplitude(vdp, vdp_prc):
     model, cycle = vdp
     ref = vdp_prc.Z[::4, 1]  # the 64-point grid is every 4th phase of the 256-point one
