@@ -83,6 +83,23 @@ def _release_compiled_programs(request):
     _RSS.append((request.node.nodeid, before, _rss_mib()))
 
 
+def pytest_sessionfinish(session):
+    # Under xdist the workers' terminal summaries are not shown: with
+    # ``JAXPHASE_TEST_MEMORY_FILE=PATH`` each worker appends its per-module record there (one
+    # JSON line per module: node, MiB before and after the release).
+    path = os.environ.get("JAXPHASE_TEST_MEMORY_FILE")
+    if path and _RSS:
+        import json
+
+        worker = os.environ.get("PYTEST_XDIST_WORKER", "main")
+        with open(path, "a") as f:
+            for node, before, after in _RSS:
+                f.write(
+                    json.dumps({"worker": worker, "module": node, "before": before, "after": after})
+                    + "\n"
+                )
+
+
 def pytest_terminal_summary(terminalreporter):
     if os.environ.get("JAXPHASE_TEST_MEMORY") == "1" and _RSS:
         terminalreporter.write_line(
