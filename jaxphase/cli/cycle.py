@@ -9,7 +9,8 @@ def add_parser(sub):
         help="find the limit cycle: period, omega, Floquet multipliers",
         description="Find the model's stable limit cycle (transient, then Newton shooting) and "
         "print: period (model time units), omega = 2 pi / period (rad per time unit), y0 (the "
-        "phase-zero state: the maximum of the first state), the Floquet multipliers (the trivial "
+        "phase-zero state: the maximum of the first state; for a model with resets, such as an "
+        ".ode file with a global event, the state just after the reset), the Floquet multipliers (the trivial "
         "one is 1; the cycle is stable when the others have modulus < 1) and closure_error "
         "(|phi_T(y0) - y0|, the shooting residual). belt-friction also prints the stick fraction "
         "and the landing/release points; soft-impact (forced) the response's period multiple.",

@@ -14,7 +14,8 @@ def add_parser(sub):
         "prc",
         help="phase response curve (adjoint, autodiff or direct method): PNG + JSON/CSV",
         description="Compute the infinitesimal phase response curve Z(theta) (rad per unit "
-        "state; phase zero at the maximum of the first state) and write prc.png (Fig. 6b style), "
+        "state; phase zero at the maximum of the first state, or just after the reset for a model "
+        "with resets) and write prc.png (Fig. 6b style), "
         "prc.csv (theta, Z components, status) and prc.json (the same plus the cycle's period, "
         "omega, the normalisation residual and the settings) to --out.",
     )
