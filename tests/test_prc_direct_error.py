@@ -88,6 +88,8 @@ def test_jit_agrees_with_eager_on_the_default_hint(slow_sl):
     # allows SUCCESS and INACCURATE only); here the event scan itself, jit against eager.
     lam, model, cycle = slow_sl
     if lam != 0.1:
+        # Reason: the module fixture is parametrized for the other tests; the round-off event
+        # of this regression test occurs at lam = 0.1 only (the default hint 4.19 there).
         pytest.skip("one lambda is enough: the bug showed at lam = 0.1 (hint 4.19)")
     g0 = float(-model.vector_field(0.0, cycle.y0)[0])
     assert abs(g0) < 1e-14  # the case that broke: the event exactly at a cycle sample

@@ -263,6 +263,8 @@ def iaf_path():
     xpplab = pytest.importorskip("xpplab", reason="XPPAUT's iaf.ode ships with xpplab")
     path = os.path.join(os.path.dirname(xpplab.__file__), "examples", "iaf.ode")
     if not os.path.isfile(path):
+        # Reason: iaf.ode comes from the optional GPL xpplab (jaxphase must not ship it); an
+        # older release may lack it.
         pytest.skip("xpplab has no examples/iaf.ode")
     return path
 
