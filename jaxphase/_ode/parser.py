@@ -48,7 +48,6 @@ _KEYWORDS = {
 _REFUSED = {
     "wiener": "wiener (noise) is not supported: use jaxphase's stochastic models (simulate_sde)",
     "markov": "markov (Markov-chain variables) is not supported",
-    "special": "special (network operators) is not supported",
     "dae": "solv (algebraic variables, DAEs) is not supported",
     "volterra": "Volterra integral equations are not supported",
     "export": "export (C-coded right-hand sides) is not supported",
@@ -104,6 +103,7 @@ class ODESpec:
     globals: list = dataclasses.field(default_factory=list)  # events.GlobalEvent (resets)
     blocks: list = dataclasses.field(default_factory=list)  # arrays.ArrayBlock
     tables: dict = dataclasses.field(default_factory=dict)  # name -> tables.Table
+    specials: dict = dataclasses.field(default_factory=dict)  # name -> special.Special
     folds: set = dataclasses.field(default_factory=set)  # @ fold=x: variables on a circle
     late_errors: list = dataclasses.field(default_factory=list)  # raised by translate.check
     n_elements: int = 0  # array elements expanded so far
@@ -322,6 +322,11 @@ def _statement(spec: ODESpec, line: int, s: str, ignored_options: list) -> None:
         tab = parse_table(spec, line, rest, where, number)
         _declare(spec, line, tab.name, "table")
         spec.tables[tab.name] = tab
+        return
+    if kind == "special":
+        from .special import parse_special
+
+        parse_special(spec, line, rest, where)
         return
     if kind == "global":
         from .events import parse_global

@@ -41,6 +41,7 @@ from .expr import (
     to_text,
     walk,
 )
+from .special import check_specials, special_call, time_use
 from .tables import grid, lookup
 
 
@@ -108,6 +109,8 @@ REFUSED_FUNCTIONS = {
     "lgamma": "lgamma is not supported",
     "gamma": "gamma is not supported",
     "poisson": "random numbers (poisson) are not supported",
+    "set": "set(x, k, value) (XPPAUT's write to the k-th variable after x, a side effect at an "
+    "event) is not supported",
 }
 
 _CMP = {
@@ -332,6 +335,8 @@ def evaluate(root, scope, env=None, jks=None):
             del vals[len(vals) - k :]
             if isinstance(node, Call) and node.name in scope.spec.tables:
                 vals.append(scope.table_lookup(node.name, args[0]))
+            elif isinstance(node, Call) and node.name in scope.spec.specials:
+                vals.append(special_call(scope, node.name, args[0]))
             elif isinstance(node, Call) and node.name not in BUILTINS:
                 fargs, tree, _ = functions[node.name]
                 fenv = dict(zip(fargs, args))
@@ -396,7 +401,7 @@ def check(spec) -> None:
                 raise spec.error(line, REFUSED_FUNCTIONS[name], name)
             if name in BUILTINS:
                 want = BUILTINS[name][0]
-            elif name in spec.tables:
+            elif name in spec.tables or name in spec.specials:
                 want = 1
             elif name in spec.functions:
                 want = len(spec.functions[name][0])
@@ -409,7 +414,11 @@ def check(spec) -> None:
                     )
         for name in sorted(names_in(tree)):
             if name not in allowed:
-                if name in spec.functions or name in BUILTINS or name in spec.tables:
+                if (
+                    name in spec.functions
+                    or name in BUILTINS
+                    or name in {**spec.tables, **spec.specials}
+                ):
                     raise spec.error(line, f"function {name!r} used without arguments in {what}")
                 raise spec.error(line, f"unknown name {name!r} in {what}", "unknown name")
 
@@ -439,6 +448,7 @@ def check(spec) -> None:
     for tree, line, allowed, what, _ in trees:
         check_tree(tree, line, allowed, what)
         _check_arrays(spec, tree, line, what)
+    check_specials(spec)
     # The history of a delay equation, x(0) = f(t): after the trees, so that a file with the
     # delay itself is refused for the delay (its real construct), not for its history.
     for name, (text, line) in spec.history.items():
@@ -686,6 +696,8 @@ def time_uses(spec) -> dict:
         else:
             args, tree = (), (spec.fixed.get(name) or spec.derived[name])[0]
         uses[name] = _tree_uses_t(tree, set(args), uses)
+    for name, sp in spec.specials.items():  # after the fixed quantities, as XPPAUT
+        uses[name] = time_use(spec, sp, uses)
     return uses
 
 
@@ -786,6 +798,10 @@ class _Scope:
 
     def table_lookup(self, name, x):
         """``name(x)`` for a table (its values computed once per evaluation)."""
+        return lookup(self.spec.tables[name], self.table_values(name), x)
+
+    def table_values(self, name):
+        """A table's values at its nodes (computed once per evaluation)."""
         tab = self.spec.tables[name]
         key = ("table", name)
         if key not in self.blocks:
@@ -795,7 +811,7 @@ class _Scope:
                 v = evaluate(tab.formula, self, env={"t": jnp.asarray(grid(tab))})
                 y = jnp.broadcast_to(jnp.asarray(v, dtype=float), (tab.n,))
             self.blocks[key] = y
-        return lookup(tab, self.blocks[key], x)
+        return self.blocks[key]
 
     def block_value(self, block):
         """A vectorized fixed array's values over its ``j`` (computed once per evaluation)."""
