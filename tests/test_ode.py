@@ -371,7 +371,7 @@ BAD = [
     ("x'=y\ny'=-x\nmarkov z 2\ndone", 3, "markov (Markov-chain variables) is not supported"),
     ("x'=y\ny'=-x\nglobal 0 x {y=0}\ndone", 3, "global with sign 0 (an event where the"),
     ("x[1..n]'=-x[j]\ndone", 1, "array range [1..n] must be two integers"),
-    ("x'=y\ny'=-x\nspecial k=conv(even,2,1,w,x)\ndone", 3, "special (network operators)"),
+    ("x'=y\ny'=-x\nspecial k=gill(0,x)\ndone", 3, "special gill (Gillespie's stochastic"),
     ("x'=y\ny'=ran(1)\ndone", 2, "random numbers (ran) are not supported"),
     ("x'=y\n0=x+y\ndone", 2, "algebraic constraints (0 = ...) are not supported"),
     ("#include other.ode\nx'=y\ny'=-x\ndone", 1, "#include is not supported"),

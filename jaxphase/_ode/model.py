@@ -154,11 +154,13 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides) -> ODE
     Arrays (``x[1..n]' = ...`` with ``[j]`` index arithmetic, ``sum(i1,i2)of(...)``,
     ``shift``) are expanded as XPPAUT expands them (state names ``x1 ... xn``) and evaluated
     as vectors; tables (``table name % n xlo xhi formula``, ``table name file``) are
-    interpolated as XPPAUT does (docs/coming-from-xppaut.md).
+    interpolated as XPPAUT does; ``special`` network operators (``conv``, ``fconv``,
+    ``sparse``, ``fsparse``, ``mmult``, ``fmmult``, ``findext``) are gathers and contractions
+    (docs/coming-from-xppaut.md).
 
     Refused, with ``file:line: construct`` in a one-line `ODEFileError` (a ``ValueError``):
-    maps (``x(t+1)``, ``@ meth=discrete``), delays, ``wiener``, ``markov``, ``special``,
-    DAEs, Volterra equations, random functions, ``#include``, one-variable flows. Unknown names and syntax errors name the file, line and token the
+    maps (``x(t+1)``, ``@ meth=discrete``), delays, ``wiener``, ``markov``, the ``special``
+    operators other than conv/fconv/sparse/fsparse/mmult/fmmult/findext, DAEs, Volterra equations, random functions, ``#include``, one-variable flows. Unknown names and syntax errors name the file, line and token the
     same way. Values of ``par``/``init``/``number``/``set`` must be number literals (XPPAUT
     reads them with ``atof``: ``par a=2*pi`` is 2 there), and a constant part of an
     expression that is not finite (``1/0``) is refused; with parameters or states involved,
