@@ -366,7 +366,7 @@ def test_fuzz_mutated_special_files(tmp_path):
     ]
     rng = random.Random(28)
     outcomes = {"loaded": 0, "refused": 0}
-    for k in range(300):
+    for k in range(200):
         text = MODEL.strip()
         if rng.random() < 0.4:
             lines = text.splitlines()

@@ -458,8 +458,7 @@ def special_values(scope, name):
     if op in ("conv", "fconv", "sparse", "fsparse"):
         k, keep = plan["k"], plan["keep"]
         if op in ("conv", "fconv"):
-            w = scope.table_values(a["w"])[: 2 * a["ncon"] + 1]
-            wmat = jnp.broadcast_to(w[None, :], k.shape)
+            wmat = scope.table_values(a["w"])[: 2 * a["ncon"] + 1]
         else:
             wmat = scope.table_values(a["w"])[: k.size].reshape(k.shape)
         if op == "conv":
@@ -474,7 +473,10 @@ def special_values(scope, name):
             terms = _apply_function(scope, a["f"], x2[k], x1[:, None])
             terms = jnp.broadcast_to(terms, k.shape + x2.shape[1:])
         terms = jnp.where(expand(keep, terms), terms, 0.0)
-        out = jnp.einsum("ij,ij...->i...", wmat, terms)
+        if wmat.ndim == 1:  # conv, fconv: the same weights on every row, a matrix product
+            out = jnp.einsum("ij...,j->i...", terms, wmat)
+        else:
+            out = jnp.einsum("ij,ij...->i...", wmat, terms)
     elif op == "mmult":
         n, m = a["n"], a["m"]
         wmat = scope.table_values(a["w"])[: n * m].reshape(m, n)
