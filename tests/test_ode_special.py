@@ -201,40 +201,43 @@ def test_specials_are_vectorized_not_unrolled():
     assert len(jaxpr.jaxpr.eqns) < 200, len(jaxpr.jaxpr.eqns)
 
 
-_PRE = "table w % 5 -2 2 1+t\ntable ix % 10 0 9 flr(t/2)\ntable q % 10 0 9 pp*t\nf(x,y)=x-y\ng(x)=x\npar pp=1\n"
+_PRE = "table w % 5 -2 2 1+t\ntable ix % 10 0 9 flr(t/2)\ntable q % 10 0 9 pp*t\n"
+_PRE += "table big % 100000 0 1 t\nf(x,y)=x-y\ng(x)=x\npar pp=1\n"
 _POST = "x[0..4]'=-x[j]\ny'=-y\n"
 
 
 @pytest.mark.parametrize(
     "special, line, message",
     [
-        ("special z=conv(odd,5,2,w,x0)", 7, "is not a convolution type"),
-        ("special z=conv(even,5,n,w,x0)", 7, "positive integer literal"),
-        ("special z=conv(even,5,2.5,w,x0)", 7, "positive integer literal"),
-        ("special z=conv(even,5,-2,w,x0)", 7, "positive integer literal"),
-        ("special z=conv(even,5,2,nosuch,x0)", 7, "'nosuch' is not a table"),
-        ("special z=conv(even,5,3,w,x0)", 7, "table w has 5 values, conv with ncon=3 reads 7"),
-        ("special z=conv(even,50,2,w,x0)", 7, "past the end of XPPAUT's variable table"),
-        ("special z=conv(even,5,2,w,nosuch)", 7, "is not a state variable or fixed"),
-        ("special z=conv(even,1,1,w,y)", 7, "reads outside the 1 variables"),
-        ("special z=conv(even,5,2,w)", 7, "takes 5 arguments"),
-        ("special z conv(even,5,2,w,x0)", 7, "syntax error"),
-        ("special z=foo(1,2)", 7, "unknown special operator 'foo'"),
-        ("special z=sparse(5,2,w,ix,x0)", 7, "table w has 5 values, sparse of 5 x 2 reads"),
-        ("special z=sparse(2,2,w,w,x0)", 7, ""),  # w as indices: static, reaches x3: loads
-        ("special z=sparse(2,2,w,q,x0)", 7, "must not depend on"),
-        ("special z=fconv(even,5,2,w,x0,x0,nof)", 7, "not a function of two arguments"),
-        ("special z=fmmult(2,2,w,x0,x0,g)", 7, "not a function of two arguments"),
-        ("special z=fmmult(2,2,w,x0,x0,exp)", 7, "exp takes one argument"),
-        ("special z=findext(2,5,1,x0)", 7, "findext's type must be -1, 0 or 1"),
-        ("special z=mmult(3,2,w,x0)", 7, "table w has 5 values, mmult of 3 x 2 reads 6"),
-        ("special z=delmmult(2,2,w,w,x0)", 7, "special delmmult (network coupling"),
-        ("special z=delspar(2,2,w,ix,w,x0)", 7, "special delspar (sparse coupling"),
-        ("special z=gill(0,y)", 7, "special gill (Gillespie's stochastic"),
-        ("special z=fftcon(0,5,w,x0)", 7, "special fftcon"),
-        ("special z=interp(0,5,x0)", 7, "special interp"),
-        ("special z=import(a.so,f,1,x0)", 7, "special import (C-coded"),
-        ("special y=conv(even,5,2,w,x0)", 9, "'y' is already defined"),
+        ("special z=conv(odd,5,2,w,x0)", 8, "is not a convolution type"),
+        ("special z=conv(even,5,n,w,x0)", 8, "positive integer literal"),
+        ("special z=conv(even,5,2.5,w,x0)", 8, "positive integer literal"),
+        ("special z=conv(even,5,-2,w,x0)", 8, "positive integer literal"),
+        ("special z=conv(even,5,2,nosuch,x0)", 8, "'nosuch' is not a table"),
+        ("special z=conv(even,5,3,w,x0)", 8, "table w has 5 values, conv with ncon=3 reads 7"),
+        ("special z=conv(even,50,2,w,x0)", 8, "past the end of XPPAUT's variable table"),
+        ("special z=conv(even,5,2,w,nosuch)", 8, "is not a state variable or fixed"),
+        ("special z=conv(even,1,1,w,y)", 8, "reads outside the 1 variables"),
+        ("special z=conv(even,5,2,w)", 8, "takes 5 arguments"),
+        ("special z=conv(even,5,300000,w,x0)", 8, "table w has 5 values, conv with ncon"),
+        ("special z=conv(even,3000,49000,big,x0)", 8, "3000 x 98001 terms (limit"),
+        ("special z conv(even,5,2,w,x0)", 8, "syntax error"),
+        ("special z=foo(1,2)", 8, "unknown special operator 'foo'"),
+        ("special z=sparse(5,2,w,ix,x0)", 8, "table w has 5 values, sparse of 5 x 2 reads"),
+        ("special z=sparse(2,2,w,w,x0)", 8, ""),  # w as indices: static, reaches x3: loads
+        ("special z=sparse(2,2,w,q,x0)", 8, "must not depend on"),
+        ("special z=fconv(even,5,2,w,x0,x0,nof)", 8, "not a function of two arguments"),
+        ("special z=fmmult(2,2,w,x0,x0,g)", 8, "not a function of two arguments"),
+        ("special z=fmmult(2,2,w,x0,x0,exp)", 8, "exp takes one argument"),
+        ("special z=findext(2,5,1,x0)", 8, "findext's type must be -1, 0 or 1"),
+        ("special z=mmult(3,2,w,x0)", 8, "table w has 5 values, mmult of 3 x 2 reads 6"),
+        ("special z=delmmult(2,2,w,w,x0)", 8, "special delmmult (network coupling"),
+        ("special z=delspar(2,2,w,ix,w,x0)", 8, "special delspar (sparse coupling"),
+        ("special z=gill(0,y)", 8, "special gill (Gillespie's stochastic"),
+        ("special z=fftcon(0,5,w,x0)", 8, "special fftcon"),
+        ("special z=interp(0,5,x0)", 8, "special interp"),
+        ("special z=import(a.so,f,1,x0)", 8, "special import (C-coded"),
+        ("special y=conv(even,5,2,w,x0)", 10, "'y' is already defined"),
     ],
 )
 def test_special_refusals_name_line(special, line, message):
@@ -389,3 +392,25 @@ def test_fuzz_mutated_special_files(tmp_path):
         jax.eval_shape(lambda y, m=m: m.aux(0.0, y), y)
         outcomes["loaded"] += 1
     assert outcomes["loaded"] > 10 and outcomes["refused"] > 100, outcomes
+
+
+@pytest.mark.slow
+def test_amari_bump_matches_xppaut_run():
+    """amari.ode (200 cells, a Mexican-hat convolution of a Heaviside): jp.simulate to t = 100
+    reaches the same stationary bump as XPPAUT's own run (its Euler steps, dt = 0.05), to
+    1e-6 (both are at the bump to ~1e-8 by then: measured 1.5e-8)."""
+    xpplab = pytest.importorskip("xpplab")
+    path = os.path.join(os.path.dirname(xpplab.__file__), "examples", "amari.ode")
+    m = jp.load_ode(path)
+    sim = jp.simulate(m, m.default_y0, t1=100.0, num_samples=3)
+    assert bool(sim.ok)
+    u = np.asarray(sim.ys[-1])
+    x = xpplab.load(path)
+    try:
+        run = x.run(total=100)
+        want = np.array([np.asarray(run[f"U{i}"])[-1] for i in range(200)])
+    finally:
+        x.close()
+    np.testing.assert_allclose(u, want, atol=1e-6)
+    active = np.flatnonzero(u > 0)
+    assert 10 < active.size < 60 and 80 < active.mean() < 120  # one bump around the start

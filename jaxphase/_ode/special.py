@@ -33,7 +33,8 @@ and one contraction over static index arrays (never unrolled per element).
 
 Refused, with the file and line (XPPAUT would read memory past a table or the variable list,
 or the value would depend on more than the current state): sizes that are not positive
-integer literals (XPPAUT reads them with ``atoi``), tables shorter than the operator reads,
+integer literals (XPPAUT reads them with ``atoi``), a conv of more than `MAX_TERMS` terms,
+tables shorter than the operator reads,
 a root window running past XPPAUT's variable table, an ``index`` table that depends on
 parameters (its entries pick variables), a fixed quantity, derived parameter or table that
 reads a special (XPPAUT evaluates specials after them, so it would see the previous call's
@@ -52,6 +53,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from .expr import Call, Shift, Sum, calls_in, walk
+
+#: The most terms one operator may sum (its gather is that large; the corpus's largest has
+#: 2 10^4). sparse and mmult are bounded by their tables (tables.MAX_TABLE_POINTS).
+MAX_TERMS = 2_000_000
 
 _ID = r"[A-Za-z_][A-Za-z0-9_]*"
 _RE_SPECIAL = re.compile(rf"^({_ID})\s*=\s*({_ID})\s*\((.*)\)\s*$")
@@ -304,6 +309,12 @@ def check_specials(spec) -> None:
         if op in ("conv", "fconv"):
             n, ncon = a["n"], a["ncon"]
             _table_len(spec, sp, "w", 2 * ncon + 1, f"conv with ncon={ncon}")
+            if n * (2 * ncon + 1) > MAX_TERMS:
+                raise spec.error(
+                    sp.line,
+                    f"special {sp.name}: {n} x {2 * ncon + 1} terms (limit {MAX_TERMS})",
+                    "special",
+                )
             k, keep = _conv_plan(a["type"], n, ncon)
             kk = k[keep]
             if kk.size and (kk.min() < 0 or kk.max() >= n):
