@@ -182,6 +182,9 @@ class ODEOscillator(AbstractOscillator):
     y0: Float[Array, " n"]
     hint: Float[Array, ""]
     names: tuple[str, ...] = eqx.field(static=True)
+    #: The fewest state components accepted (a subclass whose cycle verbs refuse a 1-D flow
+    #: themselves, `ODEFileOscillator`, accepts one).
+    _min_states: ClassVar[int] = 2
 
     def __init__(self, fn, params=None, *, y0, period_hint=None, names=None):
         if not callable(fn):
@@ -189,9 +192,10 @@ class ODEOscillator(AbstractOscillator):
         self.fn = fn
         self.params = jax.tree_util.tree_map(param, params)
         y0 = param(y0)
-        if y0.ndim != 1 or y0.shape[0] < 2:
+        if y0.ndim != 1 or y0.shape[0] < self._min_states:
             raise ValueError(
-                f"y0 must be a 1-D state with at least 2 components, got shape {y0.shape}"
+                f"y0 must be a 1-D state with at least {self._min_states} components, got "
+                f"shape {y0.shape}"
             )
         check_param("y0", y0, lambda v: True, "finite")
         self.y0 = y0

@@ -12,6 +12,7 @@ import numpy as np
 
 from .._models.base import ODEOscillator
 from .errors import ODEFileError
+from .line import refuse as refuse_line
 from .parser import STIFF_METHODS, assignments, method_name, number, parse_ode
 from .translate import aux_fn, check, explicit_time, vector_field_fn
 
@@ -56,6 +57,20 @@ class ODEFileOscillator(ODEOscillator):
     sets: tuple[str, ...] = eqx.field(static=True)
     notes: tuple[str, ...] = eqx.field(static=True)
     explicit_time: bool = eqx.field(static=True)
+    # A one-variable file loads (a flow on the line); its cycle verbs refuse it (line.py).
+    _min_states = 1
+
+    def _find_limit_cycle(self, **options):
+        return refuse_line(self, "find_limit_cycle")
+
+    def _asymptotic_phase(self, cycle, y0s, **options):
+        return refuse_line(self, "asymptotic_phase")
+
+    def _isochron_map(self, cycle, xlim, ylim, shape, **options):
+        return refuse_line(self, "isochron_map")
+
+    def _phase_response(self, cycle, **options):
+        return refuse_line(self, "phase_response")
 
     def __init__(
         self,
@@ -254,19 +269,16 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides) -> ODE
             ) from None
         if not (period_hint > 0 and math.isfinite(period_hint)):
             period_hint = XPP_DEFAULT_TOTAL
-    if len(states) < 2 and not spec.globals:  # (a 1-D flow with a reset oscillates)
-        if states[0] in spec.folds:
-            why = (
-                f"one state variable on a circle (@ fold={states[0]}): a phase model; circle "
-                "models are not supported: write it in the plane (x = cos theta, y = sin theta)"
-            )
-        else:
-            why = (
-                "one state variable: a 1-D flow x' = f(x) cannot oscillate (every solution is "
-                "monotone), so it has no limit cycle; add a variable, or a global reset "
-                "(integrate-and-fire)"
-            )
-        raise ODEFileError(file, spec.states[0][2], why, "one variable")
+    if len(states) < 2 and not spec.globals and states[0] in spec.folds:
+        raise ODEFileError(
+            file,
+            spec.states[0][2],
+            f"one state variable on a circle (@ fold={states[0]}): a phase model; circle "
+            "models are not supported: write it in the plane (x = cos theta, y = sin theta)",
+            "one variable",
+        )
+    # (Otherwise one variable loads: a flow on the line, whose cycle verbs refuse it, line.py;
+    # with a global reset it oscillates.)
     method = options.get("meth")
     if method in STIFF_METHODS:
         spec.notes.append(
@@ -274,13 +286,21 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides) -> ODE
             "(solver=None) falls back to the stiff Kvaerno5 when Dopri8 fails; pass "
             "a stiff solver (solver=diffrax.Kvaerno5()) to use one from the start"
         )
+    field, time = vector_field_fn(spec), explicit_time(spec)
+    aux_names, aux_function = tuple(spec.aux), aux_fn(spec) if spec.aux else None
+    if spec.algebraic or spec.constraints:  # a DAE: the algebraic variables solved in the field
+        from . import dae
+
+        dae.check(spec)
+        field, time = dae.vector_field_fn(spec), time or dae.uses_time(spec)
+        aux_names, aux_function = dae.aux_names(spec), dae.aux_function(spec)
     if spec.globals:
         from .events import check_globals, event_fn, reset_fn
         from .reset_model import ODEFileResetOscillator
 
         check_globals(spec)
         return ODEFileResetOscillator(
-            vector_field_fn(spec),
+            field,
             event_fn(spec),
             reset_fn(spec),
             params,
@@ -289,23 +309,23 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides) -> ODE
             period_hint=period_hint,
             names=states,
             source=file,
-            aux_names=tuple(spec.aux),
-            aux_function=aux_fn(spec) if spec.aux else None,
+            aux_names=aux_names,
+            aux_function=aux_function,
             options=tuple(sorted(options.items())),
             sets=tuple(spec.sets),
             notes=tuple(spec.notes),
         )
     return ODEFileOscillator(
-        vector_field_fn(spec),
+        field,
         params,
         y0=y0,
         period_hint=period_hint,
         names=states,
         source=file,
-        aux_names=tuple(spec.aux),
-        aux_function=aux_fn(spec) if spec.aux else None,
+        aux_names=aux_names,
+        aux_function=aux_function,
         options=tuple(sorted(options.items())),
         sets=tuple(spec.sets),
         notes=tuple(spec.notes),
-        explicit_time=explicit_time(spec),
+        explicit_time=time,
     )

@@ -49,10 +49,13 @@ _REFUSED = {
     "wiener": "wiener (noise) is not supported: use jaxphase's stochastic models (simulate_sde)",
     "markov": "markov (Markov-chain variables) is not supported",
     "special": "special (network operators) is not supported",
-    "dae": "solv (algebraic variables, DAEs) is not supported",
     "volterra": "Volterra integral equations are not supported",
     "export": "export (C-coded right-hand sides) is not supported",
 }
+
+#: Statements of pHtools, an add-on module for acid-base chemistry (its example files ship with
+#: XPPAUT 8, whose engine does not load them: "mksol" is not an XPPAUT statement).
+_PHTOOLS = frozenset({"mksol", "addtosol", "phsol"})
 
 #: Options read from ``@`` lines; the rest (plot windows, AUTO settings, ...) are noted.
 READ_OPTIONS = ("total", "dt", "trans", "meth", "t0")
@@ -105,6 +108,8 @@ class ODESpec:
     blocks: list = dataclasses.field(default_factory=list)  # arrays.ArrayBlock
     tables: dict = dataclasses.field(default_factory=dict)  # name -> tables.Table
     folds: set = dataclasses.field(default_factory=set)  # @ fold=x: variables on a circle
+    algebraic: dict = dataclasses.field(default_factory=dict)  # solv name -> (guess, line)
+    constraints: list = dataclasses.field(default_factory=list)  # 0 = expr: (tree, line)
     late_errors: list = dataclasses.field(default_factory=list)  # raised by translate.check
     n_elements: int = 0  # array elements expanded so far
 
@@ -239,7 +244,10 @@ def _statement(spec: ODESpec, line: int, s: str, ignored_options: list) -> None:
                 ignored_options.append(k)
         return
     if _RE_DAE.match(s):
-        raise where("algebraic constraints (0 = ...) are not supported", "dae")
+        from .dae import parse_constraint
+
+        parse_constraint(spec, line, s, where)
+        return
     m = _RE_DERIVED.match(s)
     if m:
         name = m.group(1).lower()
@@ -313,9 +321,21 @@ def _statement(spec: ODESpec, line: int, s: str, ignored_options: list) -> None:
                 f"first letter: write {hint!r})",
                 "statement",
             )
+        if word in _PHTOOLS:
+            raise where(
+                f"{word!r} is a statement of pHtools (an add-on module for acid-base chemistry: "
+                "mksol, addtosol, pHsol), not of XPPAUT's .ode format; XPPAUT does not load "
+                "the file either",
+                "pHtools",
+            )
         raise where(f"unknown statement {_short(word)!r}", "statement")
     if kind in _REFUSED:
         raise where(_REFUSED[kind], kind)
+    if kind == "dae":
+        from .dae import parse_solv
+
+        parse_solv(spec, line, rest, where)
+        return
     if kind == "table":
         from .tables import parse_table
 

@@ -377,6 +377,7 @@ def check(spec) -> None:
         | set(spec.numbers)
         | set(spec.derived)
         | set(spec.fixed)
+        | set(spec.algebraic)  # DAEs (dae.py): solved inside the right-hand side
         | {"t", "pi"}
     )
 
@@ -436,6 +437,10 @@ def check(spec) -> None:
         trees.append(
             (tree, line, param_like, f"!{name} (derived parameters use parameters only)", ())
         )
+    for tree, line in spec.constraints:
+        trees.append((tree, line, globals_, "the algebraic constraint 0 = ...", ()))
+    for name, (tree, line) in spec.algebraic.items():
+        trees.append((tree, line, param_like, f"the guess of solv {name} (parameters only)", ()))
     for tree, line, allowed, what, _ in trees:
         check_tree(tree, line, allowed, what)
         _check_arrays(spec, tree, line, what)
