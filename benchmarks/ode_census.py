@@ -12,6 +12,14 @@ dependency):
 - "RHS": passes when ``max_i |f_jp,i - f_xpp,i| <= 1e-12 max(1, max_i |f_xpp,i|)`` at all
   three states (NaN where both are NaN counts as equal), with the same state names in the same
   order and the same initial state. The worst relative difference is printed.
+- DAEs (files with ``0 = ...`` and ``solv``): both sides' state is the differential variables
+  (XPPAUT's engine lists only those too), the algebraic ones being solved inside the
+  right-hand side. XPPAUT's Newton stops at ``sum |g| < NEWT_TOL``, 1e-3 by default (and in
+  dae_ex3.ode's own ``@``), which leaves its algebraic values ~1e-6 (relative) off the root, so
+  a comparison at 1e-12 would measure that tolerance, not the translation; for these files the
+  census sets XPPAUT's ``NEWT_TOL=1e-13, NEWT_ITER=1000`` before evaluating (jaxphase converges
+  its Newton solve to rounding). XPPAUT starts each solve from its previous solution and
+  jaxphase from the file's guess: the same root wherever it is unique (all six DAE files).
 
 Writes benchmarks/results/ode-census.md. Run: python benchmarks/ode_census.py (about a minute
 on 2 cores: one XPPAUT subprocess per file).
@@ -22,6 +30,7 @@ from __future__ import annotations
 import collections
 import json
 import os
+import re
 import subprocess
 import sys
 import zlib
@@ -50,6 +59,8 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 RESULTS = os.path.join(HERE, "results")
 EXAMPLES = os.path.join(os.path.dirname(xpplab.__file__), "examples")
 TIMES = (0.0, 0.37, 1.3)
+# A line of an algebraic constraint or solv declaration (a DAE file).
+_RE_DAE = re.compile(r"^\s*(0\s*=|solve?\s)", re.MULTILINE | re.IGNORECASE)
 RTOL = 1e-12
 
 _WORKER = r"""
@@ -63,6 +74,8 @@ except Exception as e:
 else:
     try:
         out["loads"] = True
+        if req.get("dae"):
+            m.set(newt_tol=1e-13, newt_iter=1000)
         out["variables"] = [v.lower() for v in m.variables]
         out["y0"] = [float(m.initial_conditions[v]) for v in m.variables]
         out["rhs"] = [list(map(float, m.rhs(np.asarray(y), t))) for y, t in req["states"]
@@ -73,8 +86,8 @@ print("@@CENSUS@@" + json.dumps(out))
 """
 
 
-def xppaut(path, states):
-    req = json.dumps({"path": path, "states": states})
+def xppaut(path, states, dae=False):
+    req = json.dumps({"path": path, "states": states, "dae": dae})
     try:
         p = subprocess.run(
             [sys.executable, "-c", _WORKER],
@@ -135,7 +148,9 @@ def census_one(path):
     row["status"] = "loads"
     row["explicit_time"] = model.explicit_time
     states = states_for(name, model.default_y0)
-    xpp = xppaut(path, states)
+    with open(path, encoding="utf-8", errors="replace") as f:
+        dae = bool(_RE_DAE.search(f.read()))
+    xpp = xppaut(path, states, dae=dae)
     row["xppaut_loads"] = xpp.get("loads", False)
     if not xpp.get("loads"):
         row["rhs"] = "XPPAUT does not load it"

@@ -7,11 +7,10 @@ a bare ``solv z`` guesses 0), and as many constraints ``0 = g(x, z)``. Its engin
 (dae_fun.c: fixed quantities, then the algebraic solve, then the ``x'`` equations).
 
 Here the same system is a model whose state is the differential variables alone: the
-right-hand side solves the constraints for ``z`` with `optimistix.Newton` (from the file's
-guess, at most `MAX_NEWTON_STEPS` steps, converged when the Newton correction is below
-``NEWTON_RTOL |z| + NEWTON_ATOL``), then evaluates the ``x'`` equations with that ``z``. The
-derivative of the root is the implicit-function one (`optimistix.ImplicitAdjoint`), so the
-field is differentiable (forward and reverse), jittable and vmappable, and every verb of an
+right-hand side solves the constraints for ``z`` by Newton's method (from the file's guess, at
+most `MAX_NEWTON_STEPS` steps with the exact Jacobian, converged when the correction is below
+``NEWTON_RTOL max|z| + NEWTON_ATOL``), then evaluates the ``x'`` equations with that ``z``. The
+derivative of the root is the implicit-function one (a ``custom_jvp``), so the field is differentiable (forward and reverse), jittable and vmappable, and every verb of an
 ODE model applies unchanged. Where the solve fails (no convergence, a singular Jacobian, a
 non-finite value) the algebraic values and so the right-hand side are NaN: an integration
 through such a state ends with a failure status, never with a silently wrong number. The
@@ -41,7 +40,6 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
-import optimistix as optx
 
 from .expr import calls_in, names_in, parse_expression
 from .translate import (
@@ -242,24 +240,49 @@ def solver_fn(spec):
         scope = _Scope(spec, t, {}, {**params, **{n: z[i] for i, n in enumerate(names)}}, y=y)
         return jnp.stack([jnp.reshape(jnp.asarray(evaluate(tr, scope), float), ()) for tr in trees])
 
-    newton = optx.Newton(rtol=NEWTON_RTOL, atol=NEWTON_ATOL, cauchy_termination=False)
-
-    def solve(t, y, params):
+    def newton(args):
+        t, y, params = args
         scope = _Scope(spec, t, {}, params, y=y)
         z0 = jnp.stack(
-            [jnp.reshape(jnp.asarray(evaluate(g, scope), dtype=y.dtype), ()) for g in guesses]
+            [jnp.reshape(jnp.asarray(evaluate(g, scope), dtype=float), ()) for g in guesses]
         )
-        sol = optx.root_find(
-            residual,
-            newton,
-            z0,
-            args=(t, y, params),
-            max_steps=MAX_NEWTON_STEPS,
-            throw=False,
-            adjoint=optx.ImplicitAdjoint(),
-        )
-        ok = (sol.result == optx.RESULTS.successful) & jnp.all(jnp.isfinite(sol.value))
-        return jnp.where(ok, sol.value, jnp.nan)
+
+        def cond(carry):
+            _, k, done = carry
+            return (k < MAX_NEWTON_STEPS) & jnp.invert(done)
+
+        def body(carry):
+            z, k, _ = carry
+            f, jac = residual(z, args), jax.jacfwd(residual)(z, args)
+            dz = jnp.linalg.solve(jac, f)
+            z_new = z - dz
+            # Converged when the correction is small against the largest algebraic value
+            # (the error of z_new is then of the order of its square: rounding); a NaN or
+            # infinite step (a singular Jacobian, a field that is not defined there) ends the
+            # loop, and the result is checked below.
+            small = jnp.max(jnp.abs(dz)) <= NEWTON_RTOL * jnp.max(jnp.abs(z_new)) + NEWTON_ATOL
+            bad = jnp.invert(jnp.all(jnp.isfinite(z_new)))
+            return z_new, k + 1, small | bad
+
+        z, _, done = jax.lax.while_loop(cond, body, (z0, jnp.array(0), jnp.array(False)))
+        ok = done & jnp.all(jnp.isfinite(z))
+        return jnp.where(ok, z, jnp.nan)
+
+    # The root's derivative is the implicit-function one, dz = -(dg/dz)^-1 dg/d(t, y, p): the
+    # loop above is not differentiated (its iteration count varies), and the derivative is
+    # exact at the root whatever the number of steps. NaN where the solve failed.
+    root = jax.custom_jvp(newton)
+
+    @root.defjvp
+    def _root_jvp(primals, tangents):
+        (args,), (dargs,) = primals, tangents
+        z = root(args)
+        jac = jax.jacfwd(residual)(z, args)
+        _, dg = jax.jvp(lambda a: residual(z, a), (args,), (dargs,))
+        return z, -jnp.linalg.solve(jac, dg)
+
+    def solve(t, y, params):
+        return root((jnp.asarray(t, dtype=float), y, params))
 
     return solve
 
