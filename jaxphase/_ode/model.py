@@ -124,6 +124,18 @@ class ODEFileOscillator(ODEOscillator):
         }
 
 
+def _number_option(options, key, default, file, spec) -> float:
+    """An ``@`` option's value as a number (``default`` without one)."""
+    if key not in options:
+        return default
+    try:
+        return float(options[key])
+    except ValueError:
+        raise ODEFileError(
+            file, spec.option_lines.get(key), f"@ {key} must be a number, got {options[key]!r}"
+        ) from None
+
+
 def _read(source) -> tuple[str, str]:
     """(text, name for errors): a path to a file, or the text of one.
 
@@ -269,16 +281,9 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides) -> ODE
             ) from None
         if not (period_hint > 0 and math.isfinite(period_hint)):
             period_hint = XPP_DEFAULT_TOTAL
-    if len(states) < 2 and not spec.globals and states[0] in spec.folds:
-        raise ODEFileError(
-            file,
-            spec.states[0][2],
-            f"one state variable on a circle (@ fold={states[0]}): a phase model; circle "
-            "models are not supported: write it in the plane (x = cos theta, y = sin theta)",
-            "one variable",
-        )
-    # (Otherwise one variable loads: a flow on the line, whose cycle verbs refuse it, line.py;
-    # with a global reset it oscillates.)
+    # One variable loads: a flow on the line, whose cycle verbs refuse it; on a circle
+    # (@ fold=x) a phase model, made a reset model below (line.py); with a global reset it
+    # oscillates.
     method = options.get("meth")
     if method in STIFF_METHODS:
         spec.notes.append(
@@ -294,6 +299,34 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides) -> ODE
         dae.check(spec)
         field, time = dae.vector_field_fn(spec), time or dae.uses_time(spec)
         aux_names, aux_function = dae.aux_names(spec), dae.aux_function(spec)
+    if len(states) == 1 and not spec.globals and states[0] in spec.folds:
+        from .line import circle_model
+        from .reset_model import ODEFileResetOscillator
+
+        if time:
+            raise ODEFileError(
+                file,
+                spec.states[0][2],
+                f"a phase model on a circle (@ fold={states[0]}) whose right-hand side reads t "
+                "is not autonomous: not supported",
+                "fold",
+            )
+        return circle_model(
+            spec,
+            field,
+            params,
+            y0=y0,
+            period=_number_option(options, "tor_per", 2 * math.pi, file, spec),
+            make=ODEFileResetOscillator,
+            period_hint=period_hint,
+            names=states,
+            source=file,
+            aux_names=aux_names,
+            aux_function=aux_function,
+            options=tuple(sorted(options.items())),
+            sets=tuple(spec.sets),
+            notes=tuple(spec.notes),
+        )
     if spec.globals:
         from .events import check_globals, event_fn, reset_fn
         from .reset_model import ODEFileResetOscillator
