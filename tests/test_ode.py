@@ -373,7 +373,7 @@ BAD = [
     ("x[1..n]'=-x[j]\ndone", 1, "array range [1..n] must be two integers"),
     ("x'=y\ny'=-x\nspecial k=conv(even,2,1,w,x)\ndone", 3, "special (network operators)"),
     ("x'=y\ny'=ran(1)\ndone", 2, "random numbers (ran) are not supported"),
-    ("x'=y\n0=x+y\ndone", 2, "algebraic constraints (0 = ...) are not supported"),
+    ("x'=y\n0=x+y\ndone", 2, "algebraic constraint (0 = ...) without a solv variable"),
     ("#include other.ode\nx'=y\ny'=-x\ndone", 1, "#include is not supported"),
     ("x'=y\ny'=-x\npar a=1, a=2\ndone", 3, "'a' is already defined (line 3)"),
     ("x'=y\ny'=-x\npar sin=1\ndone", 3, "'sin' is a built-in name"),
@@ -384,8 +384,8 @@ BAD = [
     ("x'=y\ny'=-x\ninit z=1\ndone", 3, "init of 'z', which is not a state variable"),
     ("x'=y\ny'=if(x>0)then(1)\ndone", 2, "expected 'else', got end of line"),
     ("x'=y\ny'=-x\npar a=1 b\ndone\n", None, None),  # fine: b = 0, as XPPAUT
-    ("x'=-x\ndone", 1, "one state variable: a 1-D flow x' = f(x) cannot oscillate"),
-    ("x'=1+sin(x)/2\n@ fold=x\ndone", 1, "one state variable on a circle (@ fold=x)"),
+    ("x'=-x\ndone", None, None),  # loads: a flow on the line (tests/test_ode_dae.py)
+    ("x'=t*sin(x)\n@ fold=x\ndone", 1, "a phase model on a circle (@ fold=x) whose right-hand"),
     ("par a=1\ndone", None, "no differential equations"),
     ("x'=y\ny'=-x $ 2\ndone", 2, "unexpected character '$'"),
 ]
