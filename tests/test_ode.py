@@ -373,7 +373,7 @@ BAD = [
     ("x[1..n]'=-x[j]\ndone", 1, "array range [1..n] must be two integers"),
     ("x'=y\ny'=-x\nspecial k=conv(even,2,1,w,x)\ndone", 3, "special (network operators)"),
     ("x'=y\ny'=ran(1)\ndone", 2, "random numbers (ran) are not supported"),
-    ("x'=y\n0=x+y\ndone", 2, "algebraic constraint (0 = ...) without a solv variable"),
+    ("x'=y\ny'=-x\n0=x+y\ndone", 3, "algebraic constraint (0 = ...) without a solv variable"),
     ("#include other.ode\nx'=y\ny'=-x\ndone", 1, "#include is not supported"),
     ("x'=y\ny'=-x\npar a=1, a=2\ndone", 3, "'a' is already defined (line 3)"),
     ("x'=y\ny'=-x\npar sin=1\ndone", 3, "'sin' is a built-in name"),

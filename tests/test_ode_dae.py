@@ -212,7 +212,7 @@ def test_circle_phase_model_period_and_prc():
     f = lambda x: w + a * math.sin(x)
     xs = [
         brentq(
-            lambda x, s=s: quad(lambda u: 1 / f(u), 0, x, epsabs=1e-14, epsrel=1e-14)[0] - s,
+            lambda x, s=s: quad(lambda u: 1 / f(u), 0, x, epsabs=1e-13, epsrel=1e-13)[0] - s,
             0,
             2 * math.pi,
             xtol=1e-14,
