@@ -15,8 +15,8 @@ dependency):
 - DAEs (files with ``0 = ...`` and ``solv``): both sides' state is the differential variables
   (XPPAUT's engine lists only those too), the algebraic ones being solved inside the
   right-hand side. XPPAUT's Newton stops at ``sum |g| < NEWT_TOL``, 1e-3 by default (and in
-  dae_ex3.ode's own ``@``), which leaves its algebraic values ~1e-6 (relative) off the root, so
-  a comparison at 1e-12 would measure that tolerance, not the translation; for these files the
+  dae_ex3.ode's own ``@``), which leaves its right-hand side up to 1.1e-4 (relative, dae_ex3)
+  off the exact one, so a comparison at 1e-12 would measure that tolerance, not the translation; for these files the
   census sets XPPAUT's ``NEWT_TOL=1e-13, NEWT_ITER=1000`` before evaluating (jaxphase converges
   its Newton solve to rounding). XPPAUT starts each solve from its previous solution and
   jaxphase from the file's guess: the same root wherever it is unique (all six DAE files).

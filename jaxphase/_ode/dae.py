@@ -20,8 +20,9 @@ Two differences from XPPAUT, both documented in docs/coming-from-xppaut.md:
 
 - XPPAUT stops its Newton iteration when ``sum |g| < NEWT_TOL`` (default 1e-3, with a
   finite-difference Jacobian, JAC_EPS); here the root is converged to rounding. XPPAUT's
-  right-hand side is therefore typically 1e-6 (relative) away from the exact one at its
-  default tolerance; with ``NEWT_TOL=1e-13`` they agree to 1e-12 (benchmarks/ode_census.py).
+  right-hand side is therefore up to 1e-4 (relative, measured on its example files) away from
+  the exact one at its default tolerance; with ``NEWT_TOL=1e-13`` they agree to 1e-12
+  (benchmarks/ode_census.py).
 - XPPAUT starts each solve from the previous solution (it keeps state between calls); a
   right-hand side that is a function of the state can only start from the file's guess. On a
   constraint with several roots (``0 = v(1 - v^2) - w``, dae_ex3.ode) XPPAUT may follow a

@@ -185,8 +185,8 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides) -> ODE
 
     Refused, with ``file:line: construct`` in a one-line `ODEFileError` (a ``ValueError``):
     maps (``x(t+1)``, ``@ meth=discrete``), delays, ``wiener``, ``markov``, ``special``,
-    DAEs, Volterra equations, random functions, ``#include``, one-variable flows. Unknown names and syntax errors name the file, line and token the
-    same way. Values of ``par``/``init``/``number``/``set`` must be number literals (XPPAUT
+    Volterra equations, random functions, ``#include``, DAEs beyond semi-explicit index 1.
+    Unknown names and syntax errors name the file, line and token the same way. Values of ``par``/``init``/``number``/``set`` must be number literals (XPPAUT
     reads them with ``atof``: ``par a=2*pi`` is 2 there), and a constant part of an
     expression that is not finite (``1/0``) is refused; with parameters or states involved,
     arithmetic is IEEE at run time. The file is untrusted input: parsing and evaluation never
@@ -202,6 +202,12 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides) -> ODE
         period_hint: a rough period (default the file's ``@ total``, else XPPAUT's default
             total of 20): it only sets transient and search-window lengths.
         **overrides: parameter values (or a state's initial value) by name, applied last.
+
+    DAEs (``0 = g`` constraints with ``solv z=guess``, semi-explicit index 1) are models of the
+    differential variables whose field solves the constraints by Newton's method (NaN where
+    that fails; the ``solv`` variables are aux outputs; dae.py). One state variable loads as a
+    flow on the line, whose cycle verbs raise (it has no periodic orbit), or with ``@ fold=x``
+    as a phase model on a circle of length ``@ tor_per`` (a reset model, line.py).
 
     A file with one ``global sign {condition} {x=...; y=...}`` event (sign +1 or -1, resets
     of state variables) is a reset model: an `ODEFileResetOscillator` (a
