@@ -12,6 +12,7 @@ import numpy as np
 
 from .._models.base import ODEOscillator
 from .errors import ODEFileError
+from .line import refuse as refuse_line
 from .parser import STIFF_METHODS, assignments, method_name, number, parse_ode
 from .translate import aux_fn, check, explicit_time, vector_field_fn
 
@@ -56,6 +57,20 @@ class ODEFileOscillator(ODEOscillator):
     sets: tuple[str, ...] = eqx.field(static=True)
     notes: tuple[str, ...] = eqx.field(static=True)
     explicit_time: bool = eqx.field(static=True)
+    # A one-variable file loads (a flow on the line); its cycle verbs refuse it (line.py).
+    _min_states = 1
+
+    def _find_limit_cycle(self, **options):
+        return refuse_line(self, "find_limit_cycle")
+
+    def _asymptotic_phase(self, cycle, y0s, **options):
+        return refuse_line(self, "asymptotic_phase")
+
+    def _isochron_map(self, cycle, xlim, ylim, shape, **options):
+        return refuse_line(self, "isochron_map")
+
+    def _phase_response(self, cycle, **options):
+        return refuse_line(self, "phase_response")
 
     def __init__(
         self,
@@ -109,6 +124,18 @@ class ODEFileOscillator(ODEOscillator):
         }
 
 
+def _number_option(options, key, default, file, spec) -> float:
+    """An ``@`` option's value as a number (``default`` without one)."""
+    if key not in options:
+        return default
+    try:
+        return float(options[key])
+    except ValueError:
+        raise ODEFileError(
+            file, spec.option_lines.get(key), f"@ {key} must be a number, got {options[key]!r}"
+        ) from None
+
+
 def _read(source) -> tuple[str, str]:
     """(text, name for errors): a path to a file, or the text of one.
 
@@ -160,8 +187,10 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides) -> ODE
 
     Refused, with ``file:line: construct`` in a one-line `ODEFileError` (a ``ValueError``):
     maps (``x(t+1)``, ``@ meth=discrete``), delays, ``wiener``, ``markov``, the ``special``
-    operators other than conv/fconv/sparse/fsparse/mmult/fmmult/findext, DAEs, Volterra equations, random functions, ``#include``, one-variable flows. Unknown names and syntax errors name the file, line and token the
-    same way. Values of ``par``/``init``/``number``/``set`` must be number literals (XPPAUT
+    operators other than conv/fconv/sparse/fsparse/mmult/fmmult/findext, Volterra equations,
+    random functions, ``#include``, DAEs beyond semi-explicit index 1. Unknown names and syntax
+    errors name the file, line and token the same way. Values of
+    ``par``/``init``/``number``/``set`` must be number literals (XPPAUT
     reads them with ``atof``: ``par a=2*pi`` is 2 there), and a constant part of an
     expression that is not finite (``1/0``) is refused; with parameters or states involved,
     arithmetic is IEEE at run time. The file is untrusted input: parsing and evaluation never
@@ -177,6 +206,12 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides) -> ODE
         period_hint: a rough period (default the file's ``@ total``, else XPPAUT's default
             total of 20): it only sets transient and search-window lengths.
         **overrides: parameter values (or a state's initial value) by name, applied last.
+
+    DAEs (``0 = g`` constraints with ``solv z=guess``, semi-explicit index 1) are models of the
+    differential variables whose field solves the constraints by Newton's method (NaN where
+    that fails; the ``solv`` variables are aux outputs; dae.py). One state variable loads as a
+    flow on the line, whose cycle verbs raise (it has no periodic orbit), or with ``@ fold=x``
+    as a phase model on a circle of length ``@ tor_per`` (a reset model, line.py).
 
     A file with one ``global sign {condition} {x=...; y=...}`` event (sign +1 or -1, resets
     of state variables) is a reset model: an `ODEFileResetOscillator` (a
@@ -256,19 +291,9 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides) -> ODE
             ) from None
         if not (period_hint > 0 and math.isfinite(period_hint)):
             period_hint = XPP_DEFAULT_TOTAL
-    if len(states) < 2 and not spec.globals:  # (a 1-D flow with a reset oscillates)
-        if states[0] in spec.folds:
-            why = (
-                f"one state variable on a circle (@ fold={states[0]}): a phase model; circle "
-                "models are not supported: write it in the plane (x = cos theta, y = sin theta)"
-            )
-        else:
-            why = (
-                "one state variable: a 1-D flow x' = f(x) cannot oscillate (every solution is "
-                "monotone), so it has no limit cycle; add a variable, or a global reset "
-                "(integrate-and-fire)"
-            )
-        raise ODEFileError(file, spec.states[0][2], why, "one variable")
+    # One variable loads: a flow on the line, whose cycle verbs refuse it; on a circle
+    # (@ fold=x) a phase model, made a reset model below (line.py); with a global reset it
+    # oscillates.
     method = options.get("meth")
     if method in STIFF_METHODS:
         spec.notes.append(
@@ -276,13 +301,49 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides) -> ODE
             "(solver=None) falls back to the stiff Kvaerno5 when Dopri8 fails; pass "
             "a stiff solver (solver=diffrax.Kvaerno5()) to use one from the start"
         )
+    field, time = vector_field_fn(spec), explicit_time(spec)
+    aux_names, aux_function = tuple(spec.aux), aux_fn(spec) if spec.aux else None
+    if spec.algebraic or spec.constraints:  # a DAE: the algebraic variables solved in the field
+        from . import dae
+
+        dae.check(spec)
+        field, time = dae.vector_field_fn(spec), time or dae.uses_time(spec)
+        aux_names, aux_function = dae.aux_names(spec), dae.aux_function(spec)
+    if len(states) == 1 and not spec.globals and states[0] in spec.folds:
+        from .line import circle_model
+        from .reset_model import ODEFileResetOscillator
+
+        if time:
+            raise ODEFileError(
+                file,
+                spec.states[0][2],
+                f"a phase model on a circle (@ fold={states[0]}) whose right-hand side reads t "
+                "is not autonomous: not supported",
+                "fold",
+            )
+        return circle_model(
+            spec,
+            field,
+            params,
+            y0=y0,
+            period=_number_option(options, "tor_per", 2 * math.pi, file, spec),
+            make=ODEFileResetOscillator,
+            period_hint=period_hint,
+            names=states,
+            source=file,
+            aux_names=aux_names,
+            aux_function=aux_function,
+            options=tuple(sorted(options.items())),
+            sets=tuple(spec.sets),
+            notes=tuple(spec.notes),
+        )
     if spec.globals:
         from .events import check_globals, event_fn, reset_fn
         from .reset_model import ODEFileResetOscillator
 
         check_globals(spec)
         return ODEFileResetOscillator(
-            vector_field_fn(spec),
+            field,
             event_fn(spec),
             reset_fn(spec),
             params,
@@ -291,23 +352,23 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides) -> ODE
             period_hint=period_hint,
             names=states,
             source=file,
-            aux_names=tuple(spec.aux),
-            aux_function=aux_fn(spec) if spec.aux else None,
+            aux_names=aux_names,
+            aux_function=aux_function,
             options=tuple(sorted(options.items())),
             sets=tuple(spec.sets),
             notes=tuple(spec.notes),
         )
     return ODEFileOscillator(
-        vector_field_fn(spec),
+        field,
         params,
         y0=y0,
         period_hint=period_hint,
         names=states,
         source=file,
-        aux_names=tuple(spec.aux),
-        aux_function=aux_fn(spec) if spec.aux else None,
+        aux_names=aux_names,
+        aux_function=aux_function,
         options=tuple(sorted(options.items())),
         sets=tuple(spec.sets),
         notes=tuple(spec.notes),
-        explicit_time=explicit_time(spec),
+        explicit_time=time,
     )
