@@ -13,6 +13,13 @@ dependency):
   three states (NaN where both are NaN counts as equal), with the same state names in the same
   order and the same initial state. The worst relative difference is printed.
 
+What is compared is what XPPAUT's engine evaluates as the right-hand side: the vector field;
+for a map (``@ meth=discrete``, ``x(t+1)=``) the next iterate ``x(n+1)`` (`AbstractMap.next_state`;
+``t`` the iteration count); for a file with ``wiener`` noise the drift (every wiener 0:
+XPPAUT's ``rhs`` outside a run has them at 0, measured on fhn_noise.ode, and xpplab cannot set
+them), so the diffusion is not compared here (tests/test_ode_noise.py checks it against a
+hand-written model).
+
 Writes benchmarks/results/ode-census.md. Run: python benchmarks/ode_census.py (about a minute
 on 2 cores: one XPPAUT subprocess per file).
 """
@@ -113,6 +120,16 @@ def rhs_error(got, want) -> float:
     return float(np.max(d) / scale) if d.size else 0.0
 
 
+def rhs_of(model):
+    """What XPPAUT's ``rhs`` is for ``model``: a map's next iterate, a noisy model's drift,
+    else the vector field."""
+    if isinstance(model, jp.AbstractNoisyOscillator):
+        return model.drift
+    if model.kind == "map":
+        return model.next_state
+    return model.vector_field
+
+
 def census_one(path):
     name = os.path.basename(path)
     row = {"file": name}
@@ -133,7 +150,9 @@ def census_one(path):
         row["xppaut_loads"] = xppaut(path, []).get("loads", False)
         return row
     row["status"] = "loads"
-    row["explicit_time"] = model.explicit_time
+    row["explicit_time"] = getattr(model, "explicit_time", None)
+    if row["explicit_time"] is None:  # a noisy model: its deterministic part's
+        row["explicit_time"] = model.oscillator.explicit_time
     states = states_for(name, model.default_y0)
     xpp = xppaut(path, states)
     row["xppaut_loads"] = xpp.get("loads", False)
@@ -142,7 +161,8 @@ def census_one(path):
         return row
     names_ok = xpp["variables"] == list(model.state_names)
     y0_ok = np.allclose(xpp["y0"], np.asarray(model.default_y0), rtol=1e-12, atol=0)
-    f = jax.jit(lambda t, y: model.vector_field(t, y))
+    rhs = rhs_of(model)
+    f = jax.jit(lambda t, y: rhs(t, y))
     errs = []
     for (y, t), want in zip(states, xpp["rhs"]):
         got = np.asarray(f(jnp.asarray(t), jnp.asarray(y)))

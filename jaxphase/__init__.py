@@ -30,8 +30,11 @@ from ._models import (
     make_model as make_model,
 )
 from ._models.base import param as param
+from ._map import AbstractMap as AbstractMap, MapCycle as MapCycle
 from ._ode import (
     ODEFileError as ODEFileError,
+    ODEFileMap as ODEFileMap,
+    ODEFileNoisyOscillator as ODEFileNoisyOscillator,
     ODEFileOscillator as ODEFileOscillator,
     ODEFileResetOscillator as ODEFileResetOscillator,
     load_ode as load_ode,

@@ -1,8 +1,11 @@
 """XPPAUT .ode files as jaxphase oscillators: a parser (parser.py, expr.py), arrays
 (arrays.py) and tables (tables.py), a translator to JAX (translate.py), ``global`` events
-(events.py, reset_model.py) and the loader (model.py)."""
+(events.py, reset_model.py), maps (map_model.py), ``wiener`` noise (noise_model.py) and the
+loader (model.py)."""
 
 from .errors import ODEFileError as ODEFileError
+from .map_model import ODEFileMap as ODEFileMap
 from .model import ODEFileOscillator as ODEFileOscillator
 from .model import load_ode as load_ode
+from .noise_model import ODEFileNoisyOscillator as ODEFileNoisyOscillator
 from .reset_model import ODEFileResetOscillator as ODEFileResetOscillator

@@ -254,6 +254,10 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides) -> ODE
             ) from None
         if not (period_hint > 0 and math.isfinite(period_hint)):
             period_hint = XPP_DEFAULT_TOTAL
+    if spec.map_lines or options.get("meth") == "discrete":  # XPPAUT iterates it: a map
+        from .map_model import map_model
+
+        return map_model(spec, params, y0=y0, options=options, file=file)
     if len(states) < 2 and not spec.globals:  # (a 1-D flow with a reset oscillates)
         if states[0] in spec.folds:
             why = (
@@ -273,6 +277,18 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides) -> ODE
             f"meth={method} is a stiff method in XPPAUT: find_limit_cycle's default solver "
             "(solver=None) falls back to the stiff Kvaerno5 when Dopri8 fails; pass "
             "a stiff solver (solver=diffrax.Kvaerno5()) to use one from the start"
+        )
+    if spec.wieners:  # an SDE: noise_model.py
+        from .noise_model import noisy_model
+
+        return noisy_model(
+            spec,
+            ODEFileOscillator,
+            params,
+            y0=y0,
+            period_hint=period_hint,
+            options=options,
+            file=file,
         )
     if spec.globals:
         from .events import check_globals, event_fn, reset_fn

@@ -5,8 +5,9 @@ The statement forms follow XPPAUT 8's documented ODE-file format (``x' = f``, ``
 expr`` user functions, ``!name = expr`` derived parameters, ``#`` comments, ``"`` notes,
 ``done``), ``global`` events with resets (events.py: a reset model), arrays (arrays.py: XPPAUT's
 textual expansion, evaluated as vectors) and tables (tables.py). Anything whose meaning
-differs from an autonomous ODE with resets (maps, delays, noise, Markov chains, DAEs) is
-refused, naming the file, line and construct: a model
+differs from an autonomous ODE with resets, a map (``x(t+1)=``, ``@ meth=discrete``:
+map_model.py) or a model with ``wiener`` noise (noise_model.py) is refused (delays, Markov
+chains, DAEs), naming the file, line and construct: a model
 that runs with a silently different meaning is worse than one that does not load.
 
 Values in ``par``/``init``/``number``/``x(0)=``/``set`` must be numbers: XPPAUT reads them with
@@ -46,7 +47,6 @@ _KEYWORDS = {
 
 #: Statement kinds refused, with the reason printed.
 _REFUSED = {
-    "wiener": "wiener (noise) is not supported: use jaxphase's stochastic models (simulate_sde)",
     "markov": "markov (Markov-chain variables) is not supported",
     "special": "special (network operators) is not supported",
     "dae": "solv (algebraic variables, DAEs) is not supported",
@@ -107,6 +107,8 @@ class ODESpec:
     folds: set = dataclasses.field(default_factory=set)  # @ fold=x: variables on a circle
     late_errors: list = dataclasses.field(default_factory=list)  # raised by translate.check
     n_elements: int = 0  # array elements expanded so far
+    wieners: list = dataclasses.field(default_factory=list)  # (name, line): noise.py
+    map_lines: list = dataclasses.field(default_factory=list)  # lines of x(t+1)=: map_model.py
 
     def error(self, line, message, construct=None) -> ODEFileError:
         return ODEFileError(self.file, line, message, construct)
@@ -116,7 +118,7 @@ _ID = r"[A-Za-z_][A-Za-z0-9_]*"
 _RE_DERIVED = re.compile(rf"^!\s*({_ID})\s*=(?!=)(.*)$")
 _RE_PRIME = re.compile(rf"^({_ID})\s*'\s*=(?!=)(.*)$")
 _RE_DDT = re.compile(rf"^d({_ID})\s*/\s*dt\s*=(?!=)(.*)$", re.IGNORECASE)
-_RE_MAP = re.compile(rf"^({_ID})\s*\(\s*t\s*\+\s*1\s*\)\s*=", re.IGNORECASE)
+_RE_MAP = re.compile(rf"^({_ID})\s*\(\s*t\s*\+\s*1\s*\)\s*=(?!=)", re.IGNORECASE)
 _RE_VOLT = re.compile(rf"^({_ID})\s*\(\s*t\s*\)\s*=", re.IGNORECASE)
 _RE_INIT = re.compile(rf"^({_ID})\s*\(\s*0\s*\)\s*=(?!=)(.*)$")
 _RE_FUNC = re.compile(rf"^({_ID})\s*\(([^()]*)\)\s*=(?!=)(.*)$")
@@ -226,8 +228,8 @@ def _statement(spec: ODESpec, line: int, s: str, ignored_options: list) -> None:
                 try:
                     k, v = "meth", method_name(k, v, where)
                 except ODEFileError as e:
-                    # A map: refused after the whole file is read, so that a construct of its
-                    # own (export, table...) is named first where there is one.
+                    # An unknown method: refused after the whole file is read, so that a
+                    # construct of its own (export, table...) is named first where there is one.
                     spec.deferred.append(e)
                     continue
             if k == "fold":
@@ -252,8 +254,13 @@ def _statement(spec: ODESpec, line: int, s: str, ignored_options: list) -> None:
         _declare(spec, line, name, "state variable")
         spec.states.append((name, parse_expression(m.group(2), where), line))
         return
-    if _RE_MAP.match(s):
-        raise where("maps (x(t+1) = ...) are not supported: jaxphase needs an ODE", "map")
+    m = _RE_MAP.match(s)
+    if m:  # x(t+1) = f: a map (XPPAUT iterates the file then, whatever its meth): map_model.py
+        name = m.group(1).lower()
+        _declare(spec, line, name, "state variable")
+        spec.states.append((name, parse_expression(s[m.end() :], where), line))
+        spec.map_lines.append(line)
+        return
     if _RE_VOLT.match(s) and re.search(r"\bint\s*[{\[]", s, re.IGNORECASE):
         # x(t) = ... int{...}: a Volterra equation. Without int{}, f(t) = ... is a function of t.
         raise where("Volterra equations (x(t) = ... int{...}) are not supported", "volterra")
@@ -331,6 +338,16 @@ def _statement(spec: ODESpec, line: int, s: str, ignored_options: list) -> None:
     if kind == "done":
         spec.options["__done__"] = "1"
         return
+    if kind == "wiener":  # noise.py: a noisy model
+        names = [w for w in re.split(r"[,\s]+", rest.strip()) if w]
+        if not names:
+            raise where("syntax error: expected 'wiener name'", "wiener")
+        for name in names:
+            if not re.fullmatch(_ID, name):
+                raise where(f"bad wiener name {_short(name)!r}", "wiener")
+            _declare(spec, line, name.lower(), "wiener")
+            spec.wieners.append((name.lower(), line))
+        return
     if kind in ("par", "number"):
         target = spec.params if kind == "par" else spec.numbers
         for k, v in assignments(rest, where):
@@ -370,20 +387,15 @@ def _short(s: str, n: int = 40) -> str:
 
 
 def method_name(key: str, value: str, where) -> str:
-    """XPPAUT's method for ``meth=value`` (by its first letter, as XPPAUT reads it); a map
-    (``discrete``, or a letter XPPAUT reads as discrete) is refused."""
+    """XPPAUT's method for ``meth=value`` (by its first letter, as XPPAUT reads it;
+    ``"discrete"`` makes the file a map, map_model.py); a letter XPPAUT would read as discrete
+    without meaning it is refused."""
     name = METHODS.get(value[:1].lower())
     if name is None:
         raise where(
             f"@ {key}={_short(value)}: unknown method (XPPAUT would iterate the file as a "
             "discrete map); use one of " + ", ".join(sorted(set(METHODS.values()) - {"discrete"})),
             "meth",
-        )
-    if name == "discrete":
-        raise where(
-            f"@ {key}={_short(value)}: a discrete map (XPPAUT iterates x(n+1) = right-hand "
-            "side), not a flow; jaxphase analyses ODEs and does not support maps",
-            "meth=discrete",
         )
     return name
 

@@ -377,6 +377,7 @@ def check(spec) -> None:
         | set(spec.numbers)
         | set(spec.derived)
         | set(spec.fixed)
+        | {w for w, _ in spec.wieners}  # (noise_model.py: set to 0 in the drift)
         | {"t", "pi"}
     )
 

@@ -19,8 +19,11 @@ _DEFAULT_SOLVER = dfx.SRA1()
 
 def sde_terms(model: AbstractNoisyOscillator, brownian: dfx.AbstractBrownianPath):
     """``MultiTerm(ODETerm(drift), ControlTerm(B, W))``: the model as diffrax terms."""
-    B = model.diffusion_matrix
-    diffusion = dfx.ControlTerm(lambda t, y, args: B, brownian)
+    if model.additive:
+        B = model.diffusion_matrix
+        diffusion = dfx.ControlTerm(lambda t, y, args: B, brownian)
+    else:  # G(t, y): state-dependent noise (read as Ito: sample_paths_diffrax checks the solver)
+        diffusion = dfx.ControlTerm(model.diffusion, brownian)
     return dfx.MultiTerm(dfx.ODETerm(model.drift), diffusion)
 
 
@@ -72,6 +75,12 @@ def sample_paths_diffrax(
         raise ValueError(f"model must be an AbstractNoisyOscillator, got {type(model).__name__}")
     if not (dt > 0 and math.isfinite(dt)):
         raise ValueError(f"dt must be a positive float, got {dt}")
+    if not model.additive and not isinstance(solver, dfx.AbstractItoSolver):
+        raise ValueError(
+            f"the noise of {type(model).__name__} depends on the state and is read as Ito: "
+            f"pass an Ito solver (solver=diffrax.Euler() or diffrax.ItoMilstein()), got "
+            f"{type(solver).__name__}"
+        )
     y0 = jnp.asarray(model.default_y0 if y0 is None else y0, dtype=float)
     ts = jnp.linspace(0.0, t1, num_saves)
     keys = jax.random.split(key, num_paths)

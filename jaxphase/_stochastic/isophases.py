@@ -34,7 +34,7 @@ from .._sharding import DevicesLike, resolve_devices
 from ._engine import chunk_noise, path_keys, run_engine_on, start_states_jit
 from .noise import AbstractNoisyOscillator
 from .return_times import _check_dt, _steps
-from .schemes import AbstractScheme, SRA1Scheme
+from .schemes import AbstractScheme, SRA1Scheme, check_scheme
 from .sections import AbstractSection
 
 _TWO_PI = 2 * math.pi
@@ -134,6 +134,7 @@ def mean_first_return_times(
     (default 3 periods) are left out and counted in ``returned``; a point with none is NaN.
     ``devices="all"`` shards the paths (bit-for-bit the one-device result)."""
     _check_dt(model, dt)
+    check_scheme(model, scheme)
     starts = jnp.asarray(starts, dtype=float)
     J, K = starts.shape[0], int(paths_per_point)
     t_max = 3 * float(model.period_hint) if t_max is None else float(t_max)
@@ -348,6 +349,7 @@ def fit_almost_isophase(
     if not 0 < r_min < r_max:
         raise ValueError(f"need 0 < r_min < r_max, got {r_min}, {r_max}")
     _check_dt(model, dt)
+    check_scheme(model, scheme)
     t_max = 2.5 * float(model.period_hint) if t_max is None else float(t_max)
     N = int(math.ceil(t_max / dt))
     radii = jnp.linspace(r_min, r_max, num_points)

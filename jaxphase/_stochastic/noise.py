@@ -53,7 +53,9 @@ class AbstractNoisyOscillator(eqx.Module):
     (what sections, phases and plots see); any further components are auxiliary noise processes.
 
     Subclasses define ``drift``, ``diffusion_matrix``, ``oscillator`` (the noise-free model, whose
-    limit cycle is the reference), ``aux_names`` and ``initial_state``.
+    limit cycle is the reference), ``aux_names`` and ``initial_state``. A model whose noise
+    depends on the state (``dy = f dt + G(t, y) dW``, read as Itô) also defines ``diffusion``
+    and ``additive = False`` (`jaxphase.load_ode` of a file with ``wiener`` noise does).
     """
 
     aux_names: ClassVar[tuple[str, ...]] = ()
@@ -78,6 +80,21 @@ class AbstractNoisyOscillator(eqx.Module):
         """Extend an oscillator state ``y0`` with auxiliary processes drawn from their stationary
         law."""
         return jnp.asarray(y0, dtype=float)
+
+    @property
+    def additive(self) -> bool:
+        """Whether the noise matrix is constant (additive noise, the default). A model with
+        state-dependent noise ``dy = f dt + G(t, y) dW`` (Itô; an .ode file whose ``wiener``
+        enters as ``g(x) w``) returns False and defines `diffusion`; the additive-noise
+        schemes (`SRA1Scheme`) refuse it, `EulerMaruyamaScheme` integrates it (Itô)."""
+        return True
+
+    def diffusion(
+        self, t, y: Float[Array, " n_ext"], args: PyTree = None
+    ) -> Float[Array, "n_ext m"]:
+        """The noise matrix ``G(t, y)`` (shape ``(n_ext, m)``): ``diffusion_matrix`` for
+        additive noise; state-dependent models override it."""
+        return self.diffusion_matrix
 
     @property
     def dim(self) -> int:

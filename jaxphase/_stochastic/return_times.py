@@ -13,7 +13,7 @@ from .._sharding import DevicesLike, put_batch, resolve_devices
 from .._status import StatusEnum
 from ._engine import run_engine_from_key, run_paths, start_states_jit
 from .noise import AbstractNoisyOscillator
-from .schemes import AbstractScheme, SRA1Scheme
+from .schemes import AbstractScheme, SRA1Scheme, check_scheme
 from .sections import AbstractSection, paper_sections
 
 _DEFAULT_SCHEME = SRA1Scheme()
@@ -277,6 +277,7 @@ def return_times(
     if not isinstance(num_paths, int) or num_paths < 1:
         raise ValueError(f"num_paths must be a positive int, got {num_paths!r}")
     _check_dt(model, dt)
+    check_scheme(model, scheme)
     T = float(model.period_hint)
     transient = 3 * T if transient is None else float(transient)
     if transient < 0:
@@ -356,6 +357,7 @@ def simulate_sde(
     if not isinstance(model, AbstractNoisyOscillator):
         raise ValueError(f"model must be an AbstractNoisyOscillator, got {type(model).__name__}")
     _check_dt(model, dt)
+    check_scheme(model, scheme)
     if not isinstance(save_every, int) or save_every < 1:
         raise ValueError(f"save_every must be a positive int, got {save_every!r}")
     place = resolve_devices(devices)

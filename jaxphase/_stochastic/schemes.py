@@ -16,10 +16,32 @@ from typing import ClassVar
 
 import equinox as eqx
 import jax
+import jax.numpy as jnp
 
 
 def _drift(model, t, y, args):
     return jax.vmap(model.drift, in_axes=(None, 0, None))(t, y, args)
+
+
+def _noise(model, t, y, dW, args):
+    """``G dW`` for the stacked ensemble: one matrix for additive noise, else ``G(t, y)`` per
+    path (Itô: evaluated at the start of the step)."""
+    if model.additive:
+        return dW @ model.diffusion_matrix.T
+    G = jax.vmap(model.diffusion, in_axes=(None, 0, None))(t, y, args)
+    return jnp.einsum("pnm,pm->pn", G, dW)
+
+
+def check_scheme(model, scheme) -> None:
+    """``ValueError`` where ``scheme`` is for additive noise and ``model``'s is not."""
+    if not isinstance(scheme, AbstractScheme):
+        raise ValueError(f"scheme must be an AbstractScheme, got {type(scheme).__name__}")
+    if scheme.additive_only and not model.additive:
+        raise ValueError(
+            f"{type(scheme).__name__} is a scheme for additive noise, and the noise of "
+            f"{type(model).__name__} depends on the state (G(t, y) dW, Ito): pass "
+            "scheme=jp.EulerMaruyamaScheme()"
+        )
 
 
 class AbstractScheme(eqx.Module):
@@ -27,6 +49,8 @@ class AbstractScheme(eqx.Module):
 
     #: Whether ``step`` uses the space-time Lévy area ``H``.
     uses_levy_area: ClassVar[bool]
+    #: Whether the scheme needs a constant noise matrix (additive noise).
+    additive_only: ClassVar[bool] = True
     #: Orders for additive noise (strong: pathwise error ~ dt**strong_order; weak: error of
     #: smooth expectations ~ dt**weak_order).
     strong_order: ClassVar[float]
@@ -41,15 +65,17 @@ class EulerMaruyamaScheme(AbstractScheme):
     """Euler–Maruyama, ``y + f(t, y) dt + B dW``: one drift evaluation per step; for additive
     noise strong order 1.0 and weak order 1.0. It is biased at the paper's resolutions (mean
     return time of the noisy Van der Pol oscillator off by ~0.03 at dt = 0.005, DIFFRAX-NOTES);
-    it is here as the peer of the numpy benchmark and as ``diffrax.Euler``'s twin."""
+    it is here as the peer of the numpy benchmark and as ``diffrax.Euler``'s twin. With
+    state-dependent noise it is the Itô Euler–Maruyama ``y + f dt + G(t, y) dW`` (strong order
+    0.5, weak order 1), what XPPAUT's ``euler`` runs for a ``wiener`` file."""
 
     uses_levy_area: ClassVar[bool] = False
+    additive_only: ClassVar[bool] = False
     strong_order: ClassVar[float] = 1.0
     weak_order: ClassVar[float] = 1.0
 
     def step(self, model, t, y, dt, dW, H, args):
-        B = model.diffusion_matrix
-        return y + dt * _drift(model, t, y, args) + dW @ B.T
+        return y + dt * _drift(model, t, y, args) + _noise(model, t, y, dW, args)
 
 
 class SRA1Scheme(AbstractScheme):
@@ -62,6 +88,7 @@ class SRA1Scheme(AbstractScheme):
     weak_order: ClassVar[float] = 2.0
 
     def step(self, model, t, y, dt, dW, H, args):
+        check_scheme(model, self)
         B = model.diffusion_matrix
         f1 = _drift(model, t, y, args)
         z2 = y + 0.75 * dt * f1 + (0.75 * dW + 1.5 * H) @ B.T
