@@ -164,9 +164,11 @@ def test_path_with_equals_sign_is_a_path(tmp_path, capsys):
     "option, line",
     [("@ meth=discrete", 3), ("@ total=50, meth=disc", 3), ("@ METHOD=Discrete", 3)],
 )
-def test_maps_refused_at_load(tmp_path, option, line):
-    """`@ meth=discrete` files are maps (XPPAUT iterates them): refused, not run as flows."""
-    _refused(tmp_path, BASE + option + "\n", line, "a discrete map", construct="meth=discrete")
+def test_maps_load_as_maps(tmp_path, option, line):
+    """`@ meth=discrete` files are maps (XPPAUT iterates them): loaded as maps (kind "map",
+    tests/test_ode_maps.py), never run as flows."""
+    m = jp.load_ode(BASE + option + "\n")
+    assert isinstance(m, jp.ODEFileMap) and m.kind == "map" and m.xpp_method == "discrete"
 
 
 def test_methods_read_as_xppaut(tmp_path):
@@ -179,12 +181,11 @@ def test_methods_read_as_xppaut(tmp_path):
     assert jp.load_ode(BASE + "@ meth=r\n").xpp_method == "rungekutta"
     assert not jp.load_ode(BASE).stiff and jp.load_ode(BASE).xpp_method == "rungekutta"
     _refused(tmp_path, BASE + "@ meth=h\n", 3, "unknown method", construct="meth")
-    # a set that switches to discrete is refused when applied, at the set's line
+    # a set that switches to discrete makes the file a map when applied (as in XPPAUT)
     f = tmp_path / "s.ode"
     f.write_text(BASE + "set map {meth=discrete}\n")
-    jp.load_ode(str(f))
-    with pytest.raises(jp.ODEFileError, match=rf"^{f}:3: .*a discrete map"):
-        jp.load_ode(str(f), set="map")
+    assert not isinstance(jp.load_ode(str(f)), jp.ODEFileMap)
+    assert isinstance(jp.load_ode(str(f), set="map"), jp.ODEFileMap)
 
 
 def test_refusals_name_the_real_construct(tmp_path):

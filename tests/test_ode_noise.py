@@ -286,6 +286,8 @@ def test_linear_forms_and_other_refusals(tmp_path):
     m = jp.load_ode("wiener w\nx'=y+sin(t)*w\ny'=-x\naux nz=w+x\ndone\n")
     assert not m.additive  # the coefficient reads t
     assert float(m.aux(0.0, jnp.array([2.0, 0.0]))["nz"]) == 2.0  # aux with the noise off
+    # a file's aux outputs are not auxiliary noise processes of the extended state
+    assert m.n_ext == 2 and m.state_names == ("x", "y") and m.oscillator.aux_names == ("nz",)
     # an unused wiener is a zero column
     np.testing.assert_array_equal(
         np.asarray(jp.load_ode("wiener w, v\nx'=y+w\ny'=-x\ndone\n").diffusion_matrix),

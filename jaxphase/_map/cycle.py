@@ -29,8 +29,9 @@ TRANSIENT_PER_PERIOD = 50
 #: The longest period looked for when none is given.
 MAX_PERIOD = 64
 #: Scaled distance within which an iterate is taken as a return to the start when the period
-#: is looked for (Newton then closes the cycle to rounding).
-_DETECT_TOL = 1e-3
+#: is looked for (Newton then closes the cycle to rounding). Small, so that a cycle just born
+#: in a period doubling (points 1e-4 apart) is not taken for the fixed point beside it.
+_DETECT_TOL = 1e-6
 #: Scaled closure ``max_i |F^k(y0) - y0|_i / scale_i`` of a SUCCESS (Newton reaches ~1e-15).
 CLOSURE_TOL = 1e-9
 #: Scaled distance below which an earlier iterate is the start again (a shorter period).
@@ -62,8 +63,9 @@ class MapCycle(AbstractCycle):
             NOT_PERIODIC: no period up to `MAX_PERIOD` found from ``y0`` (chaos, a long
             period, a slow transient: pass ``period_guess``); SOLVER_FAILED: the iterates went
             non-finite.
-        closure_error: ``max_i |F^k(y0) - y0|_i / scale_i`` (``scale_i`` the component's range
-            on the cycle, else ``|y0_i|``, else the largest scale, else 1).
+        closure_error: ``max_i |F^k(y0) - y0|_i / scale_i`` (``scale_i`` the larger of the
+            component's range and its largest modulus on the cycle; where both are 0, the
+            largest of the other scales, else 1).
     """
 
     period: Float[Array, ""]
@@ -95,7 +97,7 @@ MAP_MESSAGES = {
         "period_guess."
     ),
     CycleStatus.NOT_PERIODIC: (
-        "find_limit_cycle (map): the iterates from y0 did not return to within 1e-3 of their "
+        "find_limit_cycle (map): the iterates from y0 did not return to within 1e-6 of their "
         f"start within {MAX_PERIOD} iterates after the transient (a chaotic or quasi-periodic "
         "orbit, a longer period, or a slow transient): pass period_guess (and y0 near the "
         "cycle), or raise transient_periods."
@@ -150,13 +152,11 @@ def _monodromy(model, y, k: int, args):
 
 
 def _scales(points: np.ndarray) -> np.ndarray:
-    """Per-component scale of a set of points: its range, else its size, else the largest
-    scale of the others, else 1 (distances then mean the same in any units)."""
-    ptp = np.ptp(points, axis=0)
-    mag = np.max(np.abs(points), axis=0)
-    s = np.where(ptp > 0, ptp, mag)
+    """Per-component scale of a set of points: the larger of its range and its size (a fixed
+    point's range is rounding noise), else the largest scale of the others, else 1."""
+    s = np.maximum(np.ptp(points, axis=0), np.max(np.abs(points), axis=0))
     big = np.max(s) if np.all(np.isfinite(s)) and s.size else 0.0
-    return np.where(s > 1e-12 * big, s, big) if big > 0 else np.ones_like(s)
+    return np.where(s > 0, s, big) if big > 0 else np.ones_like(s)
 
 
 def _dist(a, b, s) -> float:

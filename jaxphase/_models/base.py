@@ -72,7 +72,8 @@ class AbstractOscillator(eqx.Module):
     time_unit: ClassVar[str] = "time units"
     #: The model's kind: ``"smooth"`` (an autonomous ODE), ``"forced"``
     #: (`AbstractForcedOscillator`), ``"hybrid"`` (events and switching, `BeltFriction` in event
-    #: mode) or ``"reset"`` (a smooth flow with a reset map, `AbstractResetOscillator`). What differs between kinds is in the kernel hooks below; the tag is for kernels
+    #: mode), ``"reset"`` (a smooth flow with a reset map, `AbstractResetOscillator`) or
+    #: ``"map"`` (a discrete-time system, `AbstractMap`). What differs between kinds is in the kernel hooks below; the tag is for kernels
     #: checking their input (they cannot import the kind's class, which imports them).
     kind: ClassVar[str] = "smooth"
 

@@ -139,7 +139,7 @@ def _read(source) -> tuple[str, str]:
     return source, "<string>"
 
 
-def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides) -> ODEFileOscillator:  # noqa: A002
+def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides):  # noqa: A002
     """Load an XPPAUT .ode file (a path, or the file's text) as a jaxphase oscillator.
 
     Reads the ODE subset of XPPAUT's format: ``x' = ...`` and ``dx/dt = ...``; ``par``/``param``/
@@ -157,8 +157,8 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides) -> ODE
     interpolated as XPPAUT does (docs/coming-from-xppaut.md).
 
     Refused, with ``file:line: construct`` in a one-line `ODEFileError` (a ``ValueError``):
-    maps (``x(t+1)``, ``@ meth=discrete``), delays, ``wiener``, ``markov``, ``special``,
-    DAEs, Volterra equations, random functions, ``#include``, one-variable flows. Unknown names and syntax errors name the file, line and token the
+    delays, ``markov``, ``special``, DAEs, Volterra equations, random functions
+    (``ran``), a ``wiener`` that enters nonlinearly, ``#include``, one-variable flows. Unknown names and syntax errors name the file, line and token the
     same way. Values of ``par``/``init``/``number``/``set`` must be number literals (XPPAUT
     reads them with ``atof``: ``par a=2*pi`` is 2 there), and a constant part of an
     expression that is not finite (``1/0``) is refused; with parameters or states involved,
@@ -180,9 +180,16 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides) -> ODE
     of state variables) is a reset model: an `ODEFileResetOscillator` (a
     `ResetODEOscillator`, docs/resets.md), which may have a single state variable.
 
+    A file that XPPAUT iterates (``@ meth=discrete``, or an ``x(t+1)=`` line) is a map: an
+    `ODEFileMap` (kind ``"map"``, `AbstractMap`). A file with ``wiener w1, ...`` lines is the
+    Itô SDE ``dx = f dt + G dW`` (``f`` the right-hand side with the wieners at 0, ``G`` its
+    exact derivative in them): an `ODEFileNoisyOscillator` (`AbstractNoisyOscillator`) whose
+    ``oscillator`` is the deterministic part (docs/noise.md).
+
     Returns:
-        An `ODEFileOscillator` (an `ODEOscillator`), or an `ODEFileResetOscillator` for a file
-        with a ``global`` event.
+        An `ODEFileOscillator` (an `ODEOscillator`), an `ODEFileResetOscillator` for a file
+        with a ``global`` event, an `ODEFileMap` for a map, an `ODEFileNoisyOscillator` for a
+        file with ``wiener`` noise.
 
     Example:
         >>> model = jp.load_ode("lecar.ode", set="hopf", iapp=0.1)

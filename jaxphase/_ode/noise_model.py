@@ -246,6 +246,30 @@ class ODEFileNoisyOscillator(AbstractNoisyOscillator):
     def additive(self) -> bool:
         return self.is_additive
 
+    # The file's attributes, those of the deterministic part (docs/coming-from-xppaut.md).
+    # (not ``aux_names``: for a noisy model those name auxiliary noise processes of the
+    # extended state, which a file has none of; the file's aux outputs are
+    # ``oscillator.aux_names``)
+    @property
+    def options(self) -> tuple[tuple[str, str], ...]:
+        return self.model.options
+
+    @property
+    def sets(self) -> tuple[str, ...]:
+        return self.model.sets
+
+    @property
+    def notes(self) -> tuple[str, ...]:
+        return self.model.notes
+
+    @property
+    def explicit_time(self) -> bool:
+        return self.model.explicit_time
+
+    @property
+    def xpp_method(self) -> str:
+        return self.model.xpp_method
+
     def drift(self, t, y, args=None) -> Float[Array, " n"]:
         return self.model.vector_field(t, y, args)
 
