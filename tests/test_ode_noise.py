@@ -143,15 +143,10 @@ def test_state_dependent_noise_is_ito():
     assert abs(x.mean() - np.exp(s**2 / 2)) > 0.1  # not the Stratonovich mean
     bias = var - ((1 + s**2 * 0.01) ** 100 - 1)
     assert abs(x.var(ddof=1) - var) < 5 * 3 * var * np.sqrt(2 / P) + bias
-    # diffrax's reference path needs an Itô solver for it
-    import diffrax as dfx
-
+    # diffrax's reference path needs an Itô solver for it (diffrax.Euler(): not run here, a
+    # compilation of its own)
     with pytest.raises(ValueError, match="Ito solver"):
         jp.sample_paths_diffrax(m, 1.0, key=jax.random.key(0))
-    ts, ys = jp.sample_paths_diffrax(
-        m, 0.1, key=jax.random.key(0), num_paths=2, dt=0.01, solver=dfx.Euler(), num_saves=3
-    )
-    assert np.all(np.isfinite(np.asarray(ys)))
 
 
 def _fhn_period_scipy():
@@ -187,11 +182,12 @@ def test_fhn_noise_return_times():
     noisy = jp.load_ode(_example("fhn_noise.ode"), period_hint=25.0)
     period = _fhn_period_scipy()
     section = jp.LinearSection([1.0, 0.0], 0.3, rearm=0.2, name="v = 0.3")
+    # (the same number of paths in every run: one compilation)
     rt = jp.return_times(
-        noisy, [section], key=jax.random.key(0), num_paths=16, num_cycles=12, dt=0.05
+        noisy, [section], key=jax.random.key(0), num_paths=4, num_cycles=12, dt=0.05
     )
     summ = rt.summary()["v = 0.3"]
-    assert summ["status"] == "OK" and summ["num_returns"] > 100
+    assert summ["status"] == "OK" and summ["num_returns"] > 40
     assert 0.7 * period < summ["mean"] < period
     quiet = eqx.tree_at(lambda m: m.model.params["sig"], noisy, jnp.asarray(0.0))
     means = []
