@@ -139,6 +139,14 @@ def run_one(path):
         row["load"] = f"{type(e).__name__}: {str(e).splitlines()[0][:100]}"
         return row
     row["load"] = "ok"
+    # Not flows with a cycle to compare: a map (its MapCycle: tests/test_ode_maps.py), a file
+    # with wiener noise (XPPAUT's runs are noisy; its deterministic part: test_ode_noise.py).
+    if isinstance(model, jp.AbstractNoisyOscillator):
+        row["status"] = "SKIPPED (wiener noise)"
+        return row
+    if model.kind == "map":
+        row["status"] = "SKIPPED (map)"
+        return row
     total = float(model.period_hint)
     t0 = time.perf_counter()
     row.update(_xppaut_side(path, total))

@@ -150,9 +150,7 @@ def census_one(path):
         row["xppaut_loads"] = xppaut(path, []).get("loads", False)
         return row
     row["status"] = "loads"
-    row["explicit_time"] = getattr(model, "explicit_time", None)
-    if row["explicit_time"] is None:  # a noisy model: its deterministic part's
-        row["explicit_time"] = model.oscillator.explicit_time
+    row["explicit_time"] = model.explicit_time
     states = states_for(name, model.default_y0)
     xpp = xppaut(path, states)
     row["xppaut_loads"] = xpp.get("loads", False)

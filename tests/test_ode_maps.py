@@ -192,7 +192,8 @@ def test_xppaut_discrete_time():
 def test_del_log_fixed_point_against_closed_form_and_xppaut():
     """XPPAUT's del_log.ode (the delayed logistic map y' = x, x' = r x (1 - y)): its fixed point
     x = y = 1 - 1/r is unstable at r = 2.177, with multipliers 1/2 +- i sqrt(r - 5/4) (roots of
-    l^2 - l + r - 1); XPPAUT's own equilibrium of the map agrees (xpplab, where installed)."""
+    l^2 - l + r - 1); XPPAUT's own equilibrium of the map agrees (xpplab, where installed), and
+    the file's stable 7-cycle contains the points XPPAUT's own iteration settles on."""
     xpplab = pytest.importorskip("xpplab")
     import os
 
@@ -215,5 +216,16 @@ def test_del_log_fixed_point_against_closed_form_and_xppaut():
         ev = np.asarray(e.eigenvalues)
         np.testing.assert_allclose(ev[np.argsort(-ev.imag)], want, rtol=1e-6)
         assert not e.stable
+        # The file's own point: a stable 7-cycle (XPPAUT stores every 7th iterate, njmp=7,
+        # so its last stored points are all one point of the cycle).
+        tr = x.run(total=3000)
+        last = np.stack([np.asarray(tr["y"])[-5:], np.asarray(tr["x"])[-5:]], axis=1)
     finally:
         x.close()
+    c7 = jp.find_limit_cycle(m)
+    assert c7.status == 0 and float(c7.period) == 7.0
+    pts = np.asarray(c7.states)
+    assert np.max(np.abs(np.asarray(m.iterate(pts[0], 7))[-1] - pts[0])) < 1e-12
+    d = np.min(np.max(np.abs(pts[None, :, :] - last[:, None, :]), axis=2), axis=1)
+    assert np.all(d < 1e-7), d  # XPPAUT's points are stored as floats (~1e-8)
+    assert np.all(np.abs(np.asarray(c7.multipliers)) < 1)
