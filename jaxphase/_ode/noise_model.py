@@ -213,8 +213,8 @@ class ODEFileNoisyOscillator(AbstractNoisyOscillator):
         params: the file's parameters (those of ``oscillator``).
 
     Example:
-        >>> noisy = jp.load_ode("fhn_noise.ode")   # wiener n; dv/dt = f(v)-w+I_0+sig*n
-        >>> noisy.diffusion_matrix                 # [[0.1], [0.0]]
+        >>> noisy = jp.load_ode("fhn_noise.ode", period_hint=25.0)  # @ total=1000 otherwise
+        >>> noisy.diffusion_matrix                 # [[0.1], [0.0]]: dv/dt = f(v)-w+I_0+sig*n
         >>> cycle = jp.find_limit_cycle(noisy.oscillator)
         >>> rt = jp.return_times(noisy, [jp.LinearSection(...)], key=jax.random.key(0), ...)
     """

@@ -107,7 +107,7 @@ class ODESpec:
     folds: set = dataclasses.field(default_factory=set)  # @ fold=x: variables on a circle
     late_errors: list = dataclasses.field(default_factory=list)  # raised by translate.check
     n_elements: int = 0  # array elements expanded so far
-    wieners: list = dataclasses.field(default_factory=list)  # (name, line): noise.py
+    wieners: list = dataclasses.field(default_factory=list)  # (name, line): noise_model.py
     map_lines: list = dataclasses.field(default_factory=list)  # lines of x(t+1)=: map_model.py
 
     def error(self, line, message, construct=None) -> ODEFileError:
@@ -338,7 +338,7 @@ def _statement(spec: ODESpec, line: int, s: str, ignored_options: list) -> None:
     if kind == "done":
         spec.options["__done__"] = "1"
         return
-    if kind == "wiener":  # noise.py: a noisy model
+    if kind == "wiener":  # noise_model.py: an SDE
         names = [w for w in re.split(r"[,\s]+", rest.strip()) if w]
         if not names:
             raise where("syntax error: expected 'wiener name'", "wiener")
