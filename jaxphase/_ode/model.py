@@ -166,7 +166,7 @@ def _read(source) -> tuple[str, str]:
     return source, "<string>"
 
 
-def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides) -> ODEFileOscillator:  # noqa: A002
+def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides):  # noqa: A002
     """Load an XPPAUT .ode file (a path, or the file's text) as a jaxphase oscillator.
 
     Reads the ODE subset of XPPAUT's format: ``x' = ...`` and ``dx/dt = ...``; ``par``/``param``/
@@ -186,11 +186,11 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides) -> ODE
     (docs/coming-from-xppaut.md).
 
     Refused, with ``file:line: construct`` in a one-line `ODEFileError` (a ``ValueError``):
-    maps (``x(t+1)``, ``@ meth=discrete``), delays, ``wiener``, ``markov``, the ``special``
-    operators other than conv/fconv/sparse/fsparse/mmult/fmmult/findext, Volterra equations,
-    random functions, ``#include``, DAEs beyond semi-explicit index 1. Unknown names and syntax
-    errors name the file, line and token the same way. Values of
-    ``par``/``init``/``number``/``set`` must be number literals (XPPAUT
+    delays, ``markov``, the ``special`` operators other than
+    conv/fconv/sparse/fsparse/mmult/fmmult/findext, Volterra equations, random functions
+    (``ran``), a ``wiener`` that enters nonlinearly, ``#include``, DAEs beyond semi-explicit
+    index 1. Unknown names and syntax errors name the file, line and token the same way. Values
+    of ``par``/``init``/``number``/``set`` must be number literals (XPPAUT
     reads them with ``atof``: ``par a=2*pi`` is 2 there), and a constant part of an
     expression that is not finite (``1/0``) is refused; with parameters or states involved,
     arithmetic is IEEE at run time. The file is untrusted input: parsing and evaluation never
@@ -217,9 +217,16 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides) -> ODE
     of state variables) is a reset model: an `ODEFileResetOscillator` (a
     `ResetODEOscillator`, docs/resets.md), which may have a single state variable.
 
+    A file that XPPAUT iterates (``@ meth=discrete``, or an ``x(t+1)=`` line) is a map: an
+    `ODEFileMap` (kind ``"map"``, `AbstractMap`). A file with ``wiener w1, ...`` lines is the
+    Itô SDE ``dx = f dt + G dW`` (``f`` the right-hand side with the wieners at 0, ``G`` its
+    exact derivative in them): an `ODEFileNoisyOscillator` (`AbstractNoisyOscillator`) whose
+    ``oscillator`` is the deterministic part (docs/noise.md).
+
     Returns:
-        An `ODEFileOscillator` (an `ODEOscillator`), or an `ODEFileResetOscillator` for a file
-        with a ``global`` event.
+        An `ODEFileOscillator` (an `ODEOscillator`), an `ODEFileResetOscillator` for a file
+        with a ``global`` event, an `ODEFileMap` for a map, an `ODEFileNoisyOscillator` for a
+        file with ``wiener`` noise.
 
     Example:
         >>> model = jp.load_ode("lecar.ode", set="hopf", iapp=0.1)
@@ -291,6 +298,10 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides) -> ODE
             ) from None
         if not (period_hint > 0 and math.isfinite(period_hint)):
             period_hint = XPP_DEFAULT_TOTAL
+    if spec.map_lines or options.get("meth") == "discrete":  # XPPAUT iterates it: a map
+        from .map_model import map_model
+
+        return map_model(spec, params, y0=y0, options=options, file=file)
     # One variable loads: a flow on the line, whose cycle verbs refuse it; on a circle
     # (@ fold=x) a phase model, made a reset model below (line.py); with a global reset it
     # oscillates.
@@ -336,6 +347,25 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides) -> ODE
             options=tuple(sorted(options.items())),
             sets=tuple(spec.sets),
             notes=tuple(spec.notes),
+        )
+    if spec.wieners:  # an SDE: noise_model.py
+        if spec.algebraic or spec.constraints:
+            raise ODEFileError(
+                file,
+                spec.wieners[0][1],
+                "wiener noise in a DAE (0 = ..., solv) is not supported",
+                "wiener",
+            )
+        from .noise_model import noisy_model
+
+        return noisy_model(
+            spec,
+            ODEFileOscillator,
+            params,
+            y0=y0,
+            period_hint=period_hint,
+            options=options,
+            file=file,
         )
     if spec.globals:
         from .events import check_globals, event_fn, reset_fn

@@ -383,6 +383,7 @@ def check(spec) -> None:
         | set(spec.derived)
         | set(spec.fixed)
         | set(spec.algebraic)  # DAEs (dae.py): solved inside the right-hand side
+        | {w for w, _ in spec.wieners}  # (noise_model.py: set to 0 in the drift)
         | {"t", "pi"}
     )
 
