@@ -388,7 +388,9 @@ def test_fuzz_mutated_special_files(tmp_path):
         except Exception as e:  # pragma: no cover (the failure this test exists to catch)
             raise AssertionError(f"case {k}: {type(e).__name__}: {e}\n--- file ---\n{text}") from e
         y = m.default_y0
-        jax.eval_shape(lambda y, m=m: m.vector_field(0.0, y), y)
+        # A mutation may make the file a map (a `meth=discrete` or `x(t+1)=` line): its step.
+        step = m.next_state if m.kind == "map" else m.vector_field
+        jax.eval_shape(lambda y, m=m: step(0.0, y), y)
         jax.eval_shape(lambda y, m=m: m.aux(0.0, y), y)
         outcomes["loaded"] += 1
     assert outcomes["loaded"] > 10 and outcomes["refused"] > 100, outcomes

@@ -77,7 +77,7 @@ def parse_constraint(spec, line, s, where) -> None:
 
 def parse_solv(spec, line, rest, where) -> None:
     """``solv z=guess`` (several per line allowed; a bare name guesses 0, as XPPAUT)."""
-    from .parser import _declare, assignments
+    from .names import _declare, assignments
 
     pairs = assignments(rest, where)
     if not pairs:

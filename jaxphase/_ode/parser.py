@@ -22,7 +22,8 @@ import re
 
 from .arrays import MAX_TOTAL_ELEMENTS, expand
 from .errors import ODEFileError
-from .expr import names_in, parse_expression, tokenize
+from .expr import names_in, parse_expression
+from .names import _declare, assignments  # noqa: F401  (re-exported: model.py reads them here)
 
 #: Keyword -> statement kind. XPPAUT reads the first word; these are the spellings it accepts.
 _KEYWORDS = {
@@ -210,17 +211,6 @@ def _where(spec, line):
         return spec.error(line, msg, construct)
 
     return where
-
-
-def _declare(spec, line, name, kind):
-    """Every name is declared once (case-insensitively), and not as a built-in."""
-    from .translate import BUILTINS, RESERVED
-
-    if name in spec.lines:
-        raise spec.error(line, f"{name!r} is already defined (line {spec.lines[name]})")
-    if name in BUILTINS or name in RESERVED:
-        raise spec.error(line, f"{name!r} is a built-in name and cannot be a {kind}")
-    spec.lines[name] = line
 
 
 def _statement(spec: ODESpec, line: int, s: str, ignored_options: list) -> None:
@@ -448,39 +438,6 @@ def _options(text, where):
 
 _RE_OPTION = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)=([^=\s]+)")
 _NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
-
-
-def assignments(text, where) -> list[tuple[str, str]]:
-    """``a=1, b=2`` or ``a=1 b=2``: (name, value text) pairs; a name without ``=value`` gets
-    ``"0"``, as in XPPAUT. A value is the run of characters after ``=`` up to a comma or a
-    blank (XPPAUT's values have no blanks)."""
-    toks = tokenize(text, where)
-    out = []
-    i = 0
-    while toks[i].kind != "end":
-        tok = toks[i]
-        i += 1
-        if tok.kind == "op" and tok.text == ",":
-            continue
-        if tok.kind != "name":
-            raise where(f"syntax error: expected a name, got {_short(tok.text)!r}")
-        if not (toks[i].kind == "op" and toks[i].text == "="):
-            out.append((tok.text, "0"))
-            continue
-        i += 1
-        if toks[i].kind == "end" or toks[i].text == ",":
-            raise where(f"syntax error: no value after {tok.text!r}=")
-        j = i + 1
-        # the value: tokens that touch each other (no blank between), up to a comma
-        while (
-            toks[j].kind != "end"
-            and toks[j].text != ","
-            and toks[j].col == toks[j - 1].col + len(toks[j - 1].text)
-        ):
-            j += 1
-        out.append((tok.text, text[toks[i].col : toks[j - 1].col + len(toks[j - 1].text)]))
-        i = j
-    return out
 
 
 def number(name: str, text: str, where, kind: str = "value") -> float:

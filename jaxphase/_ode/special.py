@@ -126,7 +126,7 @@ class Special:
 
 def parse_special(spec, line, rest, where) -> None:
     """Read ``name = op(arg, ...)`` (one line of ``special``) into ``spec.specials``."""
-    from .parser import _declare
+    from .names import _declare
 
     text = re.sub(r"\s+", " ", rest.strip())
     m = _RE_SPECIAL.match(text)
@@ -221,9 +221,10 @@ def _window(spec, sp, key, length):
     return np.array(spec.table[pos : pos + length], dtype=object)
 
 
-def _static_table(spec, sp, key):
+def _static_table(spec, sp, key, static):
     from .tables import grid
-    from .translate import _NotStatic, static_value
+
+    static_value, _NotStatic = static
 
     tab = spec.tables[sp.args[key]]
     if tab.formula is None:
@@ -242,7 +243,7 @@ def _static_table(spec, sp, key):
 
 
 def _check_function(spec, sp):
-    from .translate import BUILTINS
+    from .names import BUILTINS
 
     f = sp.args["f"]
     if f in BUILTINS:
@@ -301,7 +302,7 @@ def _conv_plan(kind, n, ncon):
     return k, keep
 
 
-def check_specials(spec) -> None:
+def check_specials(spec, static) -> None:
     """Validate every special against the tables and XPPAUT's variable table, and build its
     static index arrays; refuse definitions that read a special (see the module docstring)."""
     for sp in spec.specials.values():
@@ -335,7 +336,7 @@ def check_specials(spec) -> None:
             n, ncon = a["n"], a["ncon"]
             _table_len(spec, sp, "w", n * ncon, f"sparse of {n} x {ncon}")
             _table_len(spec, sp, "index", n * ncon, f"sparse of {n} x {ncon}")
-            c = _static_table(spec, sp, "index")[: n * ncon]
+            c = _static_table(spec, sp, "index", static)[: n * ncon]
             if not np.all(np.isfinite(c)):
                 raise spec.error(
                     sp.line, f"special {sp.name}: the index table has values that are not finite"
@@ -396,11 +397,11 @@ def check_specials(spec) -> None:
                 raise spec.error(
                     sp.line, f"special {sp.name}: its function reads special {hit}", "special"
                 )
-    _check_findext_calls(spec)
+    _check_findext_calls(spec, static)
 
 
-def _check_findext_calls(spec):
-    from .translate import _NotStatic, static_value
+def _check_findext_calls(spec, static):
+    static_value, _NotStatic = static
 
     finds = {n for n, sp in spec.specials.items() if sp.op == "findext"}
     if not finds:
@@ -443,12 +444,12 @@ def _windows(sp):
 
 
 def _apply_function(scope, fname, a, b):
-    from .translate import BUILTINS, evaluate
+    from .names import BUILTINS
 
     if fname in BUILTINS:
         return BUILTINS[fname][1](a, b)
     fargs, tree, _ = scope.spec.functions[fname]
-    return jnp.asarray(evaluate(tree, scope, env=dict(zip(fargs, (a, b)))), dtype=float)
+    return jnp.asarray(scope.evaluate(tree, env=dict(zip(fargs, (a, b)))), dtype=float)
 
 
 def special_values(scope, name):

@@ -17,7 +17,6 @@ import math
 
 import jax
 import jax.numpy as jnp
-import jax.scipy.special as jss
 import numpy as np
 from jax import lax
 
@@ -41,56 +40,9 @@ from .expr import (
     to_text,
     walk,
 )
+from .names import BUILTINS, RESERVED, _f, _truth  # noqa: F401  (re-exported)
 from .special import check_specials, special_call, time_use
 from .tables import grid, lookup
-
-
-def _mod(a, b):
-    # XPPAUT's mod: C's fmod, shifted by b when negative (measured: mod(-1,3) = 2,
-    # mod(1,-3) = 1, mod(-1,-3) = -4). Not Python's %, which differs when b < 0.
-    r = jnp.fmod(a, b)
-    return jnp.where(r < 0, r + b, r)
-
-
-def _truth(x):
-    return jnp.asarray(x) != 0
-
-
-def _f(cond):
-    return jnp.where(cond, 1.0, 0.0)
-
-
-#: XPPAUT built-in functions: name -> (number of arguments, JAX function).
-BUILTINS = {
-    "exp": (1, jnp.exp),
-    "ln": (1, jnp.log),
-    "log": (1, jnp.log),  # natural log in XPPAUT
-    "log10": (1, jnp.log10),
-    "sqrt": (1, jnp.sqrt),
-    "sin": (1, jnp.sin),
-    "cos": (1, jnp.cos),
-    "tan": (1, jnp.tan),
-    "asin": (1, jnp.arcsin),
-    "acos": (1, jnp.arccos),
-    "atan": (1, jnp.arctan),
-    "sinh": (1, jnp.sinh),
-    "cosh": (1, jnp.cosh),
-    "tanh": (1, jnp.tanh),
-    "abs": (1, jnp.abs),
-    "sign": (1, jnp.sign),  # sign(0) = 0, as XPPAUT
-    "heav": (1, lambda x: _f(jnp.asarray(x) >= 0)),  # heav(0) = 1, as XPPAUT
-    "flr": (1, jnp.floor),
-    "not": (1, lambda x: _f(jnp.asarray(x) == 0)),
-    "erf": (1, jss.erf),
-    "erfc": (1, jss.erfc),
-    "mod": (2, _mod),
-    "min": (2, jnp.minimum),
-    "max": (2, jnp.maximum),
-    "atan2": (2, jnp.arctan2),  # atan2(y, x)
-}
-
-#: Names with a fixed meaning in every expression.
-RESERVED = {"t", "pi", "if", "then", "else"}
 
 #: XPPAUT functions that are refused, and why.
 REFUSED_FUNCTIONS = {
@@ -454,7 +406,7 @@ def check(spec) -> None:
     for tree, line, allowed, what, _ in trees:
         check_tree(tree, line, allowed, what)
         _check_arrays(spec, tree, line, what)
-    check_specials(spec)
+    check_specials(spec, (static_value, _NotStatic))
     # The history of a delay equation, x(0) = f(t): after the trees, so that a file with the
     # delay itself is refused for the delay (its real construct), not for its history.
     for name, (text, line) in spec.history.items():
@@ -780,6 +732,11 @@ class _Scope:
         self.nbatch = 0 if y is not None else jnp.ndim(first)
         self.blocks: dict = {}
         self._open: set = set()
+
+    def evaluate(self, tree, env=None):
+        # For special.py's functions of two arguments, which cannot import this module (it
+        # imports them).
+        return evaluate(tree, self, env=env)
 
     def tree(self, name):
         if name in self.spec.derived:
