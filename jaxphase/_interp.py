@@ -5,9 +5,11 @@ F(gamma) / omega``, so the interpolant is fourth-order accurate: with M = 8192 s
 is ~h^4/384 |gamma''''| ~ 1e-15 for the built-in models, far below solver tolerance.
 """
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array
 
 from ._host import device_array
 
@@ -106,3 +108,69 @@ def host_hermite(values, slopes, theta, **kwargs):
     args = (np.asarray(values), np.asarray(slopes), np.asarray(theta, dtype=float))
     out = hermite(*args, xp=np, **kwargs)
     return jax.tree_util.tree_map(device_array, out)
+
+
+class PhaseJumps(eqx.Module):
+    """Where a periodic curve sampled at ``2 pi j / M`` jumps (the iPRC of a hybrid cycle at its
+    events), and its one-sided values there: the pieces between jumps are smooth, so an
+    interpolant must stop at each jump instead of smearing it across a grid interval.
+
+    Attributes:
+        theta: the jump phases (radians in [0, 2 pi)), shape ``(K,)``; NaN marks an unused slot
+            (shapes stay static under ``jit`` for a varying number of events).
+        before, after: the values just before and just after each jump, ``(K, n)``.
+        slope_before, slope_after: ``d/dtheta`` just before and just after, ``(K, n)``.
+    """
+
+    theta: Array
+    before: Array
+    after: Array
+    slope_before: Array
+    slope_after: Array
+
+
+@jax.jit
+def hermite_jumps(values, slopes, jumps: PhaseJumps, theta):
+    """The periodic cubic Hermite interpolant of ``values``/``slopes`` (M, n) at phases
+    ``2 pi j / M``, piecewise between the phases of ``jumps``: on the grid interval around
+    ``theta`` the left knot is the later of the grid point and the last jump at or before
+    ``theta`` (a jump's ``after`` value), the right knot the earlier of the next grid point and
+    the first jump after ``theta`` (its ``before`` value), so no interval spans a jump. At a
+    jump phase itself it returns the value just after the jump (right-continuous), as the grid
+    samples of a hybrid cycle at an event do. ``theta`` may have any shape; taken mod 2 pi."""
+    m = values.shape[0]
+    h = TWO_PI / m
+    th = jnp.mod(jnp.asarray(theta, float), TWO_PI)
+    th = jnp.where(th >= TWO_PI, 0.0, th)
+    u = th / h
+    i = jnp.clip(jnp.floor(u).astype(int), 0, m - 1)
+    j = (i + 1) % m
+    a = i * h  # the grid interval [a, a + h] holds th
+    b = a + h
+    # Jumps on [a, b], compared in the interval's own frame (a jump at 0 is 2 pi for the last).
+    jt = jumps.theta
+    jt_b = jnp.where((i == m - 1)[..., None] & (jt < h / 2), jt + TWO_PI, jt)
+    used = jnp.isfinite(jt)
+    thx = th[..., None]
+    left = used & (jt_b <= thx) & (jt_b >= a[..., None])
+    right = used & (jt_b > thx) & (jt_b <= b[..., None])
+    tl = jnp.where(left, jt_b, -jnp.inf)
+    tr = jnp.where(right, jt_b, jnp.inf)
+    kl, kr = jnp.argmax(tl, axis=-1), jnp.argmin(tr, axis=-1)
+    has_l, has_r = jnp.any(left, axis=-1), jnp.any(right, axis=-1)
+    x0 = jnp.where(has_l, jnp.take_along_axis(tl, kl[..., None], -1)[..., 0], a)
+    x1 = jnp.where(has_r, jnp.take_along_axis(tr, kr[..., None], -1)[..., 0], b)
+    p0 = jnp.where(has_l[..., None], jumps.after[kl], values[i])
+    m0 = jnp.where(has_l[..., None], jumps.slope_after[kl], slopes[i])
+    p1 = jnp.where(has_r[..., None], jumps.before[kr], values[j])
+    m1 = jnp.where(has_r[..., None], jumps.slope_before[kr], slopes[j])
+    w = jnp.maximum(x1 - x0, 0.0)
+    s = jnp.where(w > 0, (th - x0) / jnp.where(w > 0, w, 1.0), 0.0)[..., None]
+    w = w[..., None]
+    s2, s3 = s * s, s * s * s
+    return (
+        (2 * s3 - 3 * s2 + 1) * p0
+        + (s3 - 2 * s2 + s) * (m0 * w)
+        + (-2 * s3 + 3 * s2) * p1
+        + (s3 - s2) * (m1 * w)
+    )

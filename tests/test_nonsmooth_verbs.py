@@ -70,8 +70,10 @@ def test_verbs_refuse_what_does_not_apply(belt):
         jp.asymptotic_phase(model, cyc, PTS, escape_radius=5.0)
     with pytest.raises(ValueError, match="hybrid cycle"):
         jp.asymptotic_phase(model, cyc.as_limit_cycle(), PTS)
-    with pytest.raises(ValueError, match="cycle.Z"):
-        jp.phase_response(model, cyc)
+    with pytest.raises(ValueError, match="only the adjoint"):
+        jp.phase_response(model, cyc, method=jp.DirectPRC())
+    with pytest.raises(ValueError, match="devices"):
+        jp.phase_response(model, cyc, devices="all")
     with pytest.raises(ValueError, match="axes"):
         jp.isochron_map(model, cyc, (0, 2), (-3, 3), 4, gradient=True)
 
@@ -106,3 +108,77 @@ def test_one_spelling_of_success():
     assert jp.PhaseStatus.describe(np.array([0, 0, 4])) == "{CONVERGED: 2, EQUILIBRIUM: 1}"
     assert jp.CycleStatus.describe(np.int64(3)) == "UNSTABLE"
     assert jp.CycleStatus.name_of(77) == "UNKNOWN(77)"
+
+
+# -- phase_response: the hybrid iPRC as a PRC that jumps at the events ---------------------------
+
+
+def _wrap(a):
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+def test_phase_response_is_the_cycle_iprc_piecewise(belt):
+    """`phase_response` returns the cycle's adjoint iPRC (its own samples where num_points
+    divides the cycle's), and `PRC.evaluate` is piecewise between the event phases: at the
+    cycle's 5000 phases the 250-point interpolant meets the cycle's adjoint samples to its
+    fourth-order error, while a periodic interpolant across the jumps is off by O(|Z|)."""
+    model, cyc = belt
+    prc = jp.phase_response(model, cyc, num_points=250)
+    assert prc.method == "hybrid-adjoint" and prc.summary() == {"SUCCESS": 250}
+    assert float(prc.normalisation_error) < 1e-8  # Z . F = omega (measured 1.7e-9)
+    np.testing.assert_array_equal(prc.Z, cyc.Z[::20])
+    jt = np.asarray(cyc.jumps.theta)
+    events = jt[np.isfinite(jt)]
+    assert events.size == int(cyc.num_arcs) + 1 == 2  # the release and the landing
+    np.testing.assert_allclose(events[1], float(cyc.theta_land), atol=1e-12)
+    # Interpolation error at h = 2 pi / 250 (measured 1.8e-4 next to the landing, 4.5e-6 of
+    # max |Z| = 39.5; it falls 15x per halving of h: fourth order, nothing smeared).
+    Zc = np.asarray(cyc.Z)
+    err = np.abs(np.asarray(prc.evaluate(cyc.theta)) - Zc)
+    assert err.max() < 1e-5 * np.abs(Zc).max(), err.max()
+    naive = jp._interp.hermite(prc.Z, prc.dZ, cyc.theta)
+    assert np.abs(np.asarray(naive) - Zc).max() > 1.0  # what the jumps would do unsplit
+    # Next to each event: the one-sided values, not a mixture; at the event, the value after.
+    for k, th in enumerate(events):
+        for side, ref in ((-1e-9, cyc.jumps.before[k]), (0.0, cyc.jumps.after[k])):
+            np.testing.assert_allclose(prc.evaluate(th + side), ref, rtol=1e-7, atol=1e-7)
+        np.testing.assert_allclose(prc.evaluate(th + 1e-9), cyc.jumps.after[k], atol=1e-6)
+    # the release jumps by O(|Z|): x kicks before it advance, after it delay the phase
+    assert float(cyc.jumps.before[0, 0]) > 38 and float(cyc.jumps.after[0, 0]) < -39
+    # non-dividing grid: interpolated the same piecewise way, same accuracy
+    p256 = jp.phase_response(model, cyc)
+    assert p256.num_points == 256 and p256.summary() == {"SUCCESS": 256}
+    err = np.abs(np.asarray(p256.evaluate(cyc.theta)) - Zc)
+    assert err.max() < 1e-5 * np.abs(Zc).max(), err.max()
+
+
+def test_phase_response_against_finite_kicks(belt):
+    """Independent truth: central differences of the exact event-mode phase of kicked cycle
+    states, ``(theta(gamma + e) - theta(gamma - e)) / 2 |e|``, |e| = 1e-5, at phases on the slip
+    arc and on the stick segment, some 0.002-0.01 rad from an event on either side.
+
+    Tolerance 3e-4 rad per unit state (7.6e-6 of max |Z|): the 256-point interpolant's error
+    (<= 1.8e-4 next to the landing) plus the difference's (phase error ~1e-11 / 1e-5 and
+    truncation ~|e|^2: < 1e-5, measured 3e-6 away from the landing). On the stick segment
+    only the x direction is differentiable both ways: a velocity kick away from the belt at
+    |k (1 - x)| > -(beta + gamma) slips off and moves the phase by O(1) (the hybrid iPRC there
+    is the response of kicks that re-stick; docs/stick-slip.md)."""
+    model, cyc = belt
+    prc = jp.phase_response(model, cyc)
+    t_rel, t_land = (float(t) for t in np.asarray(cyc.jumps.theta)[:2])
+    slip = np.array([0.05, 0.2, 0.35, t_rel + 0.002, t_land - 0.01])
+    stick = np.array([1.0, 3.0, 5.5, t_rel - 0.01, t_land + 0.01])
+    ths = np.concatenate([slip, stick])
+    y = np.asarray(cyc.state(ths))
+    e = 1e-5
+    pts = np.concatenate([y + e * d for d in np.eye(2)] + [y - e * d for d in np.eye(2)])
+    res = jp.asymptotic_phase(model, cyc, pts, phase_tol=1e-11)
+    assert res.summary() == {"OK": pts.shape[0]}
+    ph = np.asarray(res.phase).reshape(4, -1)
+    fd = np.stack([_wrap(ph[0] - ph[2]), _wrap(ph[1] - ph[3])], 1) / (2 * e)
+    z = np.asarray(prc.evaluate(ths))
+    ns = slip.size
+    np.testing.assert_allclose(fd[:ns], z[:ns], atol=3e-4)
+    np.testing.assert_allclose(fd[ns:, 0], z[ns:, 0], atol=3e-4)
+    # theta = 3 has |k (1 - x)| < 25.3: both velocity kicks re-stick, Z_xd = 0 both ways
+    assert abs(fd[ns + 1, 1]) < 3e-4 and float(z[ns + 1, 1]) == 0.0

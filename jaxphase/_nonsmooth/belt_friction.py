@@ -14,6 +14,7 @@ from .._models.base import AbstractOscillator, check_param, param
 from .cycle import HybridCycle, hybrid_cycle
 from .maps import hybrid_phase_map
 from .phase import hybrid_phase
+from .prc import hybrid_phase_response
 from .report import cycle_report
 from .smoothing import STATIC_WIDTH, smooth_abs, smooth_sign, static_friction
 
@@ -238,15 +239,25 @@ class BeltFriction(AbstractOscillator):
             **_phase_options(cycle, **options),
         )
 
-    def _phase_response(self, cycle, **options):
+    def _phase_response(self, cycle, *, method, num_points, args, devices):
         if self.mode != "event":
             return NotImplemented
-        raise ValueError(
-            "phase_response of BeltFriction in event mode: the PRC methods assume a smooth cycle. "
-            "The hybrid infinitesimal PRC (adjoint with saltation matrices) is the cycle's own: "
-            "cycle.Z at cycle.theta, cycle.prc(theta) between them; jp.eta_response for the "
-            "response to finite kicks (docs/stick-slip.md)"
-        )
+        if args is not None:
+            raise ValueError(f"args {_UNUSED} (the model's fields are its parameters)")
+        if devices is not None:
+            raise ValueError(
+                f"devices {_UNUSED}: the hybrid iPRC is the cycle's own adjoint solve, with "
+                "nothing to shard"
+            )
+        if method is not None and type(method).__name__ != "AdjointPRC":
+            raise ValueError(
+                "phase_response of BeltFriction in event mode: only the adjoint (method=None or "
+                f"AdjointPRC()) applies, got {type(method).__name__}: the other methods assume a "
+                "smooth cycle. The hybrid iPRC is the adjoint with saltation matrices at the "
+                "events; for finite kicks use jp.asymptotic_phase on kicked cycle states or "
+                "jp.eta_response (docs/stick-slip.md)"
+            )
+        return hybrid_phase_response(self, _hybrid_cycle(cycle), num_points)
 
 
 def _hybrid_cycle(cycle):

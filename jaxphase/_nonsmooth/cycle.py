@@ -16,7 +16,7 @@ from .._aot import exported_jit
 from .._cycle.phase_condition import AbstractPhaseCondition, MaximumOf
 from .._cycle.result import LimitCycle
 from .._hostchecks import no_host_checks
-from .._interp import TWO_PI, hermite, linear
+from .._interp import TWO_PI, PhaseJumps, hermite, linear
 from .._results import AbstractCycle
 from .events import HybridStatus, hybrid_simulate, slip_segment
 from .phase import hybrid_phase
@@ -68,6 +68,9 @@ class HybridCycle(AbstractCycle):
         t_land, t_release: cycle times (from phase zero) of the landing on and release from the
             belt; ``x_land``, ``x_release`` the positions.
         status: 0 on success (`HybridStatus`).
+        jumps: where ``Z`` jumps (the events: release, slip reversals, landing; phases in
+            radians, NaN in unused slots) with its one-sided values and slopes there, for
+            `jaxphase.phase_response`'s piecewise interpolant (`PRC.evaluate`).
     """
 
     period: Float[Array, ""]
@@ -86,6 +89,7 @@ class HybridCycle(AbstractCycle):
     num_arcs: Int[Array, ""]
     closure_error: Float[Array, ""]
     status: Int[Array, ""]
+    jumps: PhaseJumps | None = None
     status_enum = HybridStatus  # (a class variable: prints ``status=OK``)
 
     @property
@@ -430,13 +434,15 @@ def _build(model, phase_shift, num_points, rtol, atol, max_steps):
         )
         inside = active & (tc >= start) & (tc <= start + dur)
         Z = jnp.where(inside[:, None], z_q, Z)
-        return (jnp.where(active, z_start, z_plus), Z), None
+        return (jnp.where(active, z_start, z_plus), Z), (z_minus, z_start)
 
     Z0 = jnp.broadcast_to(z_stick, (num_points, 2))
-    (_, Z), _ = jax.lax.scan(
+    (_, Z), (z_ends, z_starts) = jax.lax.scan(
         adj_step, (z_stick, Z0), (sides, durs, starts, y_ends, idx), reverse=True
     )
     Z = jnp.zeros((num_points, 2)).at[order].set(Z)
+    jumps = _event_jumps(model, y_rel, sides, durs, starts, y_ends, n, z_ends, z_starts, omega)
+    jumps = eqx.tree_at(lambda j: j.theta, jumps, jnp.mod(omega * (jumps.theta - s0), TWO_PI))
     closure = jnp.abs(T - (t_slip + t_stick))
     status = jnp.where(landed & jnp.isfinite(T), HybridStatus.OK, HybridStatus.SOLVER_FAILED)
     t_land = jnp.mod(t_slip - s0, T)
@@ -458,6 +464,39 @@ def _build(model, phase_shift, num_points, rtol, atol, max_steps):
         num_arcs=n,
         closure_error=closure,
         status=status,
+        jumps=jumps,
+    )
+
+
+def _event_jumps(model, y_rel, sides, durs, starts, y_ends, n, z_ends, z_starts, omega):
+    """The iPRC's one-sided values and slopes at the cycle's events, as a `PhaseJumps` whose
+    ``theta`` holds, for now, the event times from the release: slot 0 the release (stick ->
+    slip), slot ``i + 1`` the end of slip arc ``i`` (a slip reversal, or the landing for the
+    last arc); unused slots NaN. On the stick segment ``Z = (omega / v, 0)`` is constant (slope
+    0); on a slip arc of side ``s`` the slope is the adjoint equation's, ``dZ/dtheta = -J_s^T Z
+    / omega`` with the side's own field (continued to the surface, where the event is)."""
+    z_stick = jnp.stack([omega / model.v, 0.0])
+    zero = jnp.zeros(2)
+
+    def slope(y, side, z):
+        _, vjp = jax.vjp(lambda yy: model.slip_field(yy, side), y)
+        return -vjp(z)[0] / omega
+
+    k = jnp.arange(_MAX_ARCS)
+    last = k == n - 1
+    # after the end of arc i: the next arc's start, or the stick segment after the landing
+    z_next = jnp.concatenate([z_starts[1:], z_stick[None]])
+    after = jnp.where(last[:, None], z_stick, z_next)
+    s_before = jax.vmap(slope)(y_ends, sides, z_ends)
+    s_after = jnp.where(last[:, None], zero, jax.vmap(slope)(y_ends, -sides, after))
+    t = jnp.concatenate([jnp.zeros(1), starts + durs])
+    used = jnp.concatenate([jnp.ones(1, bool), k < n])
+    return PhaseJumps(
+        theta=jnp.where(used, t, jnp.nan),
+        before=jnp.concatenate([z_stick[None], z_ends]),
+        after=jnp.concatenate([z_starts[:1], after]),
+        slope_before=jnp.concatenate([zero[None], s_before]),
+        slope_after=jnp.concatenate([slope(y_rel, sides[0], z_starts[0])[None], s_after]),
     )
 
 

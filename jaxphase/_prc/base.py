@@ -13,7 +13,7 @@ from jaxtyping import Array, ArrayLike, Float, Int
 from .._aot import exported_jit
 from .._cycle.result import LimitCycle
 from .._hostchecks import no_host_checks
-from .._interp import TWO_PI, hermite, hermite_open
+from .._interp import TWO_PI, PhaseJumps, hermite, hermite_jumps, hermite_open
 from .._results import AbstractResult
 from .._sharding import shard_batch
 from .._status import StatusEnum
@@ -65,6 +65,10 @@ class PRC(AbstractResult):
         Z_end, dZ_end: ``Z`` and its slope at ``theta -> 2 pi`` from below, for a PRC that jumps
             at phase zero (a model with a reset: `ResetCycle.Z_minus`); `evaluate` then ends
             its last interval there instead of wrapping to ``Z[0]``. None for smooth cycles.
+        jumps: for a PRC that jumps at interior phases (a hybrid cycle's events: the belt's
+            release, slip reversals and landing), a `PhaseJumps` with the event phases and the
+            one-sided values and slopes of ``Z`` there; `evaluate` then interpolates within each
+            smooth arc only. None for smooth cycles.
     """
 
     theta: Float[Array, " M"]
@@ -77,6 +81,7 @@ class PRC(AbstractResult):
     error_estimate: Float[Array, " M"] | None = None
     Z_end: Float[Array, " n"] | None = None
     dZ_end: Float[Array, " n"] | None = None
+    jumps: PhaseJumps | None = None
     status_enum = PRCStatus  # (a class variable: prints ``status={SUCCESS: 256}``)
 
     @property
@@ -90,7 +95,13 @@ class PRC(AbstractResult):
     def evaluate(self, theta: Float[ArrayLike, " *batch"]) -> Float[Array, "*batch n"]:
         """``Z`` at any phase (radians, taken mod 2 pi): periodic cubic Hermite interpolation
         with the adjoint-equation slopes, fourth order in the grid spacing (one-sided at phase
-        zero where ``Z_end`` is set: a reset's jump)."""
+        zero where ``Z_end`` is set: a reset's jump). Where ``jumps`` is set (a hybrid cycle's
+        events) the interpolant is piecewise: each grid interval that holds an event is split
+        there and each side uses the one-sided value and slope of its own arc, so a jump is
+        never smeared across an interval; at an event phase itself the value is the one just
+        after the event (right-continuous, as at a reset's phase zero)."""
+        if self.jumps is not None:
+            return hermite_jumps(self.Z, self.dZ, self.jumps, theta)
         if self.Z_end is not None:
             return hermite_open(self.Z, self.Z_end, self.dZ, self.dZ_end, theta)
         return hermite(self.Z, self.dZ, jnp.asarray(theta, dtype=float))
