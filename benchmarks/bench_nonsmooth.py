@@ -1,7 +1,7 @@
 """Benchmark: belt-friction stick-slip phase maps (event mode, smoothed mode) against a scipy
 event-driven loop at the same tolerance, and the cost/accuracy of the smoothed mode against eps.
 
-The event map is timed with the landing kernel (`hybrid_phase`'s default) and the diffrax event
+The event map is timed with the landing kernel (the belt's `asymptotic_phase` default) and the diffrax event
 path (``method="diffrax"``) in the same run, beside the 200 x 200 Van der Pol isochron map at the
 benchmark settings of bench_kernel_ab.py (the issue's yardstick: the belt map within 10x of it).
 
@@ -112,7 +112,12 @@ def main():
             runs.append(time.perf_counter() - t0)
         return res, first, min(runs)
 
-    pm, first, run = timed(lambda: jp.hybrid_phase_map(model, cyc, xs, ys), 3)
+    pm, first, run = timed(
+        lambda: jp.isochron_map(
+            model, cyc, grid=(xs, ys), chunk_size=xs.size * ys.size, progress=False
+        ),
+        3,
+    )
     out["event_map"] = {
         "n": n,
         "method": "kernel",
@@ -123,7 +128,15 @@ def main():
     }
     print(f"event map {n}x{n}, kernel: run {run:.2f} s, first call {first:.1f} s")
     pm_old, first_o, run_o = timed(
-        lambda: jp.hybrid_phase_map(model, cyc, xs, ys, method="diffrax"), 1
+        lambda: jp.isochron_map(
+            model,
+            cyc,
+            grid=(xs, ys),
+            chunk_size=xs.size * ys.size,
+            progress=False,
+            method="diffrax",
+        ),
+        1,
     )
     d_old = np.abs(wrap(np.asarray(pm.phase) - np.asarray(pm_old.phase)))
     s_new, s_old = np.asarray(pm.status), np.asarray(pm_old.status)
@@ -167,7 +180,15 @@ def main():
     sharded = None
     if len(jax.devices()) > 1:  # e.g. XLA_FLAGS=--xla_force_host_platform_device_count=2
         pm_d, first_d, run_d = timed(
-            lambda: jp.hybrid_phase_map(model, cyc, xs, ys, devices="all"), 1
+            lambda: jp.isochron_map(
+                model,
+                cyc,
+                grid=(xs, ys),
+                chunk_size=xs.size * ys.size,
+                progress=False,
+                devices="all",
+            ),
+            1,
         )
         diff = float(np.nanmax(np.abs(wrap(np.asarray(pm_d.phase) - np.asarray(pm.phase)))))
         same_status = bool(np.array_equal(np.asarray(pm_d.status), np.asarray(pm.status)))
@@ -249,7 +270,9 @@ def main():
     # ---- smoothed-mode phase map (core asymptotic_phase) vs the exact event map -----------
     ns = 16 if args.quick else 20
     xs2, ys2 = np.linspace(0.0, 2.0, ns), np.linspace(-3.0, 3.0, ns)
-    ev_map = jp.hybrid_phase_map(model, cyc, xs2, ys2)
+    ev_map = jp.isochron_map(
+        model, cyc, grid=(xs2, ys2), chunk_size=xs2.size * ys2.size, progress=False
+    )
     maps = []
     for eps in [3e-3] if args.quick else [1e-2, 3e-3]:
         sm = jp.BeltFriction(mode="smooth", eps=eps)
@@ -264,7 +287,16 @@ def main():
             throw=False,
         )
         t0 = time.perf_counter()
-        smm = jp.smooth_phase_map(sm, c, xs2, ys2, rtol=1e-8, atol=1e-8, max_periods=30)
+        smm = jp.isochron_map(
+            sm,
+            c,
+            grid=(xs2, ys2),
+            chunk_size=xs2.size * ys2.size,
+            progress=False,
+            rtol=1e-8,
+            atol=1e-8,
+            max_periods=30,
+        )
         wall = time.perf_counter() - t0
         d = np.abs(wrap(np.asarray(smm.phase) - np.asarray(ev_map.phase)))
         good = np.isfinite(d)
@@ -295,9 +327,9 @@ _FRESH = """
 import time, numpy as np, jaxphase as jp
 model = jp.BeltFriction(); cyc = jp.find_limit_cycle(model, num_points=5000)
 xs, ys = np.linspace(0.0, 2.0, {n}), np.linspace(-3.0, 3.0, {n})
-t0 = time.perf_counter(); np.asarray(jp.hybrid_phase_map(model, cyc, xs, ys).phase)
+t0 = time.perf_counter(); np.asarray(jp.isochron_map(model, cyc, grid=(xs, ys), chunk_size=xs.size * ys.size, progress=False).phase)
 first = time.perf_counter() - t0
-t0 = time.perf_counter(); np.asarray(jp.hybrid_phase_map(model, cyc, xs, ys).phase)
+t0 = time.perf_counter(); np.asarray(jp.isochron_map(model, cyc, grid=(xs, ys), chunk_size=xs.size * ys.size, progress=False).phase)
 print(first, time.perf_counter() - t0)
 """
 
@@ -336,7 +368,7 @@ def _write(out, n, K, sharded, rows, maps, ns):
         "",
         f"## Event-mode phase map {n}x{n} (x in [0, 2], xd in [-3, 3], rtol = atol = 1e-11)",
         "",
-        "Landing kernel (`hybrid_phase`'s default, jaxphase/_nonsmooth/landing.py) against the",
+        "Landing kernel (the belt's `asymptotic_phase` default, jaxphase/_nonsmooth/landing.py) against the",
         'diffrax event path (`method="diffrax"`, the default before), in the same run; run = best',
         "of 3 (kernel) / 1 (diffrax), first call in this process (the compilation cache "
         + ("off" if os.environ.get("JAXPHASE_CACHE_DIR") in ("0", "off") else "on")

@@ -10,7 +10,6 @@ differentiable through the solver. Importing jaxphase enables float64 (see ``jax
 # `jaxphase ...` or `python -m jaxphase` (jaxphase/cli/_precheck.py).
 from .cli import _precheck  # noqa: F401
 from . import _config  # noqa: F401  (enables float64 before anything is traced)
-from ._custom_types import *  # noqa: F403
 from ._cycle import (
     AbstractPhaseCondition as AbstractPhaseCondition,
     LimitCycle as LimitCycle,
@@ -130,16 +129,12 @@ from ._nonsmooth import (
     HybridRun as HybridRun,
     HybridStatus as HybridStatus,
     PaperReference as PaperReference,
-    find_hybrid_cycle as find_hybrid_cycle,
     hybrid_period as hybrid_period,
     period_from_crossings as period_from_crossings,
-    hybrid_phase as hybrid_phase,
     hybrid_simulate as hybrid_simulate,
     saltation_matrix as saltation_matrix,
     EtaResponse as EtaResponse,
     eta_response as eta_response,
-    hybrid_phase_map as hybrid_phase_map,
-    smooth_phase_map as smooth_phase_map,
 )
 from ._forced import (
     AbstractForcedOscillator as AbstractForcedOscillator,
@@ -147,12 +142,17 @@ from ._forced import (
     ResetResponse as ResetResponse,
     SoftImpactOscillator as SoftImpactOscillator,
     find_periodic_orbit as find_periodic_orbit,
-    forced_asymptotic_phase as forced_asymptotic_phase,
     reset_response as reset_response,
     response_phase as response_phase,
     stroboscopic_map as stroboscopic_map,
 )
 from ._sweep import CycleSweep as CycleSweep, cycle_grid as cycle_grid, cycle_sweep as cycle_sweep
+
+
+#: The type aliases of jaxphase's signatures, once re-exported here (jaxtyping's own names and
+#: jaxphase's shorthands of them): deprecated, see `__getattr__`.
+_TYPE_ALIASES = ("Array", "ArrayLike", "Float", "Int", "Scalar", "ScalarLike", "State", "States")
+_TYPE_ALIASES += ("Phase",)
 
 
 def __getattr__(name):
@@ -161,4 +161,22 @@ def __getattr__(name):
         import importlib
 
         return importlib.import_module(".plot", __name__)
+    # The deprecated names (one release; docs/api.md): served here, not in dir(jaxphase).
+    from ._deprecated import DEPRECATED
+
+    if name in DEPRECATED:
+        return DEPRECATED[name]
+    if name in _TYPE_ALIASES:
+        import warnings
+
+        from . import _custom_types
+
+        warnings.warn(
+            f"jp.{name} is deprecated and will be removed in the next release: import the "
+            "annotation types from jaxtyping (Array, ArrayLike, Float, Int; jaxphase's "
+            "shorthands are spelled out in jaxphase/_custom_types.py)",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return getattr(_custom_types, name)
     raise AttributeError(f"module 'jaxphase' has no attribute {name!r}")

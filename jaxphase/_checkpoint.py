@@ -10,7 +10,7 @@ phases are in [0, 2 pi) (or NaN) with known `PhaseStatus` codes; any other file 
 one-line `CheckpointWarning` and recomputed. A folder holding another sweep, or this sweep in
 chunks of another size, is refused with a `ValueError` before anything in it is rewritten.
 
-Used by `isochron_map`, `hybrid_phase_map` and `smooth_phase_map`.
+Used by `isochron_map` (and, through it, the belt's event-mode map).
 """
 
 from __future__ import annotations

@@ -383,7 +383,7 @@ def fig10(out, *, quick: bool = False) -> dict:
     x = np.linspace(0.8, 1.2, n)
     y = np.linspace(-3.0, 2.5, n)
     t0 = time.perf_counter()
-    pm = jp.hybrid_phase_map(model, cyc, x, y)
+    pm = jp.isochron_map(model, cyc, grid=(x, y), chunk_size=x.size * y.size, progress=False)
     sec = time.perf_counter() - t0
     from .plot import savefig
 

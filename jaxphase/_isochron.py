@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
-from jaxtyping import Array, Float, Int, PyTree
+from jaxtyping import Array, ArrayLike, Float, Int, PyTree
 
 from ._aot import exported_jit
 from ._checkpoint import (
@@ -272,13 +272,49 @@ def _plot_meta(model) -> dict:
     }
 
 
+
+def _uniform_axes(xlim, ylim, shape):
+    """``xlim``, ``ylim``, ``shape`` -> the uniform grid's points on the two axes."""
+    nx, ny = (shape, shape) if isinstance(shape, int) else tuple(shape)
+    if nx < 2 or ny < 2:
+        raise ValueError(f"shape must be at least 2 x 2, got {(nx, ny)}")
+    for name, lim in (("xlim", xlim), ("ylim", ylim)):
+        arr = np.asarray(lim, dtype=float) if np.ndim(lim) == 1 else None
+        if arr is None or arr.shape != (2,):
+            got = f"shape {np.shape(lim)}" if np.size(lim) > 4 else repr(lim)
+            raise ValueError(
+                f"{name} must be a pair (low, high): the grid's range, not its points (pass "
+                f"grid=(xs, ys) for a grid of given points); got {got}"
+            )
+        if not np.all(np.isfinite(arr)) or not arr[0] < arr[1]:
+            raise ValueError(
+                f"{name} must be (low, high) with low < high, got {tuple(arr.tolist())}"
+            )
+    return np.linspace(*xlim, nx), np.linspace(*ylim, ny)
+
+
+def _grid_axes(grid):
+    """``grid=(xs, ys)`` -> the two axes' points, checked (1-D, finite, increasing, >= 2)."""
+    if not (isinstance(grid, (tuple, list)) and len(grid) == 2):
+        raise ValueError(f"grid must be a pair (xs, ys) of 1-D arrays, got {type(grid).__name__}")
+    out = []
+    for name, g in zip(("xs", "ys"), grid):
+        arr = np.asarray(g, dtype=float)
+        if arr.ndim != 1 or arr.size < 2:
+            raise ValueError(f"grid's {name} must be 1-D with >= 2 points, got shape {arr.shape}")
+        if not np.all(np.isfinite(arr)) or not np.all(np.diff(arr) > 0):
+            raise ValueError(f"grid's {name} must be finite and strictly increasing")
+        out.append(arr)
+    return tuple(out)
+
 def isochron_map(
     model: AbstractOscillator,
     cycle: LimitCycle | Sequence[LimitCycle],
-    xlim: tuple[float, float],
-    ylim: tuple[float, float],
+    xlim: tuple[float, float] | None = None,
+    ylim: tuple[float, float] | None = None,
     shape: int | tuple[int, int] = 200,
     *,
+    grid: tuple[Float[ArrayLike, " nx"], Float[ArrayLike, " ny"]] | None = None,
     axes: tuple[int, int] = (0, 1),
     base_state: Float[Array, " n"] | None = None,
     chunk_size: int = 20_000,
@@ -316,6 +352,9 @@ def isochron_map(
             stable cycles.
         xlim, ylim: ranges of the two axes.
         shape: grid size, ``N`` for ``N x N`` or ``(nx, ny)``.
+        grid: instead of ``xlim``, ``ylim`` and ``shape``, the grid's points on the two axes
+            ``(xs, ys)``: increasing, finite, at least 2 each, spaced as you like (a refined
+            band across a phase jump, say). ``PhaseMap.x``, ``.y`` are these points.
         chunk_size: points per compiled call (bounds memory: tens of bytes per point).
         checkpoint_dir: folder for per-chunk checkpoints (resume after an interruption).
         progress: show a progress bar (on process 0 only, when several processes run).
@@ -353,27 +392,20 @@ def isochron_map(
                 f"them, got {type(cycle).__name__}"
             )
         cycle, others = cycles[0], cycles[1:]
-    nx, ny = (shape, shape) if isinstance(shape, int) else tuple(shape)
-    if nx < 2 or ny < 2:
-        raise ValueError(f"shape must be at least 2 x 2, got {(nx, ny)}")
-    for name, lim in (("xlim", xlim), ("ylim", ylim)):
-        arr = np.asarray(lim, dtype=float) if np.ndim(lim) == 1 else None
-        if arr is None or arr.shape != (2,):
-            got = f"shape {np.shape(lim)}" if np.size(lim) > 4 else repr(lim)
-            raise ValueError(
-                f"{name} must be a pair (low, high): the grid's range, not its points; got {got}"
-            )
-        if not np.all(np.isfinite(arr)) or not arr[0] < arr[1]:
-            raise ValueError(
-                f"{name} must be (low, high) with low < high, got {tuple(arr.tolist())}"
-            )
+    if grid is not None:
+        if xlim is not None or ylim is not None:
+            raise ValueError("pass either grid=(xs, ys) or xlim and ylim, not both")
+        xs, ys = _grid_axes(grid)
+    elif xlim is None or ylim is None:
+        raise ValueError("isochron_map needs xlim and ylim (the grid's ranges) or grid=(xs, ys)")
+    else:
+        xs, ys = _uniform_axes(xlim, ylim, shape)
     # The model kind's own map (hybrid: see AbstractOscillator._isochron_map); NotImplemented
     # for the chunks of `asymptotic_phase` below (which asks the kind for its phase kernel).
     own = model._isochron_map(
         cycle,
-        xlim,
-        ylim,
-        shape,
+        xs,
+        ys,
         axes=axes,
         base_state=base_state,
         gradient=gradient,
@@ -391,6 +423,7 @@ def isochron_map(
                 "smooth models only (this model kind maps one cycle)"
             )
         return own
+    nx, ny = xs.size, ys.size
     if len(axes) != 2 or axes[0] == axes[1] or not all(0 <= a < model.n for a in axes):
         raise ValueError(f"axes must be two distinct state indices in [0, {model.n}), got {axes}")
     if not (isinstance(chunk_size, (int, np.integer)) and chunk_size >= 1):
@@ -401,7 +434,6 @@ def isochron_map(
     base = np.asarray(cycle.y0 if base_state is None else base_state, dtype=float)
     if base.shape != (model.n,):
         raise ValueError(f"base_state must have shape ({model.n},), got {base.shape}")
-    xs, ys = np.linspace(*xlim, nx), np.linspace(*ylim, ny)
     pts = _grid_states(model, xs, ys, axes, base)
     total = pts.shape[0]
     size = min(chunk_size, total)

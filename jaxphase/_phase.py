@@ -669,6 +669,7 @@ def asymptotic_phase(
     escape_radius: float | None = None,
     max_steps: int = 100_000,
     devices: DevicesLike = None,
+    **options,
 ) -> AsymptoticPhase:
     """The asymptotic phase of every initial condition in ``y0s``.
 
@@ -711,6 +712,11 @@ def asymptotic_phase(
             since every point has its own step size, results equal one device's).
             ``None`` (default): one device. Across hosts, see `isochron_map`'s ``processes``
             and ``docs/scaling.md``.
+        options: the model kind's own settings, for the kinds that have them (a smooth model
+            has none: ``TypeError``). `BeltFriction` in event mode: ``method`` (``"kernel"``
+            or ``"diffrax"``), ``t_max`` (overrides ``max_periods``), ``max_segments``,
+            ``escape_amplitude``; a forced model (`SoftImpactOscillator`): ``t0``,
+            ``capture_radius``, ``max_crossings`` (docs/api.md).
 
     Returns:
         An `AsymptoticPhase` with the batch shape of ``y0s``.
@@ -734,9 +740,17 @@ def asymptotic_phase(
         escape_radius=escape_radius,
         max_steps=max_steps,
         devices=devices,
+        **options,
     )
     if own is not NotImplemented:
         return own
+    if options:
+        raise TypeError(
+            f"asymptotic_phase got options {sorted(options)} that {type(model).__name__} (a "
+            f"{model.kind} model) does not take: they are the settings of the hybrid belt "
+            "(method, t_max, max_segments, escape_amplitude) or of forced models (t0, "
+            "capture_radius, max_crossings)"
+        )
     y0s = np.asarray(y0s, dtype=float)
     if y0s.ndim == 0 or y0s.shape[-1] != model.n:
         raise ValueError(

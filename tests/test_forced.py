@@ -210,6 +210,31 @@ def test_asymptotic_phase_relative_to_forcing(soft, period2):
     np.testing.assert_allclose(np.asarray(res2.phase), [0.0, np.pi, np.pi, 0.0], atol=1e-15)
 
 
+def test_asymptotic_phase_forced_options_and_deprecated_alias(soft):
+    """``t0``, ``capture_radius`` and ``max_crossings`` are the verb's options for forced
+    models; the deprecated `forced_asymptotic_phase` warns and gives the verb's result."""
+    model, orbit = soft
+    cycle = orbit.cycle
+    # t0 is the time of the cycle's phase zero: one forcing period later the response is back
+    # at cycle.y0, so these states are on it (and near it) at t0 = T_f ...
+    t0 = float(model.forcing_period)
+    y0s = jnp.stack([cycle.y0, cycle.y0 + 0.05])
+    new = jp.asymptotic_phase(model, cycle, y0s, t0=t0, capture_radius=0.02)
+    assert np.asarray(new.status).tolist() == [0, 0]
+    np.testing.assert_array_equal(np.asarray(new.phase), 0.0)
+    # ... while half a period off, the reference runs half a forcing period out of step with
+    # the response the trajectories lock to: never captured (so the option reached the kernel)
+    off = jp.asymptotic_phase(model, cycle, y0s[:1], t0=0.5 * t0, capture_radius=0.02)
+    assert np.asarray(off.status).tolist() == [int(jp.PhaseStatus.MAX_TIME)]
+    with pytest.warns(DeprecationWarning, match="asymptotic_phase"):
+        old = jp.forced_asymptotic_phase(model, cycle, y0s, t0=t0, capture_radius=0.02)
+    for name in ("phase", "status", "error", "time", "distance"):
+        np.testing.assert_array_equal(getattr(old, name), getattr(new, name), err_msg=name)
+    # the other kinds do not take them
+    with pytest.raises(TypeError, match="t0"):
+        jp.asymptotic_phase(jp.VanDerPol(), None, y0s, t0=t0)
+
+
 def test_reset_response_paper_fig3(soft):
     model, orbit = soft
     resp = jp.reset_response(model, orbit, t_reset=5.0, factor=0.9, num_cycles=80)

@@ -134,7 +134,7 @@ def test_iprc_vs_direct_method(belt):
     d = 1e-6
     y = np.asarray(cyc.states)[idx]
     pts = np.concatenate([y + d * e for e in np.eye(2)] + [y - d * e for e in np.eye(2)])
-    ph = np.asarray(jp.hybrid_phase(model, cyc, pts, rtol=1e-12, atol=1e-12).phase).reshape(4, -1)
+    ph = np.asarray(jp.asymptotic_phase(model, cyc, pts, phase_tol=1e-10).phase).reshape(4, -1)
     fd = np.stack([_wrap(ph[0] - ph[2]), _wrap(ph[1] - ph[3])], 1) / (2 * d)
     z = np.asarray(cyc.Z)[idx]
     st = stuck[idx]
@@ -148,13 +148,13 @@ def test_iprc_vs_direct_method(belt):
 def test_phase_is_exact_along_trajectories(belt):
     """theta(phi_t(y)) = theta(y) + omega t, and the cycle's own samples have phase theta."""
     model, cyc = belt
-    th = jp.hybrid_phase(model, cyc, cyc.states[::250]).phase
+    th = jp.asymptotic_phase(model, cyc, cyc.states[::250]).phase
     np.testing.assert_allclose(_wrap(th - cyc.theta[::250]), 0.0, atol=1e-8)
     y0 = jnp.array([[0.5, 0.0], [1.0, 1.0], [1.3, -2.0], [0.8, 3.0]])
     t = 0.37 * float(cyc.period)
     yt = jp.hybrid_simulate(model, y0, t).y
-    p0 = jp.hybrid_phase(model, cyc, y0)
-    pt = jp.hybrid_phase(model, cyc, yt)
+    p0 = jp.asymptotic_phase(model, cyc, y0)
+    pt = jp.asymptotic_phase(model, cyc, yt)
     assert np.all(np.asarray(p0.status) == 0)
     np.testing.assert_allclose(_wrap(pt.phase - p0.phase - float(cyc.omega) * t), 0.0, atol=1e-8)
 
@@ -164,7 +164,7 @@ def test_paper_reference_convention(belt):
     paper = jp.find_limit_cycle(model, phase_condition=jp.PaperReference(), num_points=5000)
     y_ref = jp.hybrid_simulate(model, jnp.array([[1.0, 1.0]]), 200.0).y
     # 124 cycles at rtol 1e-11 here vs 1e-12 inside find_hybrid_cycle: ~1e-7 rad apart.
-    ph = float(_wrap(jp.hybrid_phase(model, paper, y_ref).phase[0]))
+    ph = float(_wrap(jp.asymptotic_phase(model, paper, y_ref).phase[0]))
     assert ph == pytest.approx(0, abs=1e-6)
     np.testing.assert_allclose(paper.period, cyc.period, rtol=1e-13)
 
@@ -187,7 +187,7 @@ def test_bad_input():
 def test_per_point_status(belt):
     model, cyc = belt
     y0 = jnp.array([[jnp.nan, 0.0], [1.0, 1.0], [1.0, 300.0], [1.0, 1.0]])
-    res = jp.hybrid_phase(model, cyc, y0)
+    res = jp.asymptotic_phase(model, cyc, y0)
     S = jp.HybridStatus
     assert list(np.asarray(res.status)) == [S.INVALID_INPUT, S.OK, S.DIVERGED, S.OK]
     assert np.isnan(res.phase[0]) and np.isnan(res.phase[2]) and np.isfinite(res.phase[1])
@@ -257,9 +257,9 @@ def test_straggler_compaction_matches_one_batch(belt, monkeypatch):
 
     model, cyc = belt
     pts = np.random.default_rng(7).uniform([0.0, -3.0], [2.0, 3.0], (600, 2))
-    a = jp.hybrid_phase(model, cyc, pts, method="diffrax")
+    a = jp.asymptotic_phase(model, cyc, pts, method="diffrax")
     monkeypatch.setattr(events, "_COMPACT_MIN", 10**9)  # one batch, run to the end
-    b = jp.hybrid_phase(model, cyc, pts, method="diffrax")
+    b = jp.asymptotic_phase(model, cyc, pts, method="diffrax")
     np.testing.assert_array_equal(np.asarray(a.status), np.asarray(b.status))
     assert np.mean(np.asarray(a.status) == 0) > 0.99
     np.testing.assert_allclose(_wrap(np.asarray(a.phase) - np.asarray(b.phase)), 0.0, atol=1e-9)

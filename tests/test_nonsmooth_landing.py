@@ -1,4 +1,5 @@
-"""The per-point landing kernel of `hybrid_phase` (jaxphase/_nonsmooth/landing.py).
+"""The per-point landing kernel of `asymptotic_phase` for the belt in event mode
+(jaxphase/_nonsmooth/landing.py).
 
 Independent references: the diffrax event path (``method="diffrax"``: diffrax Dopri8 solves with
 a diffrax ``Event`` root-found by Newton on dense output), a scipy DOP853 event loop at tighter
@@ -98,8 +99,8 @@ def grid_and_hard(belt):
             [[np.nan, 0.0], [1.0, np.inf], [1.0, 0.1], [1.0, 300.0], [5.0, 0.0]],
         ]
     )
-    new = jp.hybrid_phase(model, cyc, pts)
-    old = jp.hybrid_phase(model, cyc, pts, method="diffrax")
+    new = jp.asymptotic_phase(model, cyc, pts)
+    old = jp.asymptotic_phase(model, cyc, pts, method="diffrax")
     return pts, new, old
 
 
@@ -152,11 +153,11 @@ def test_convergence_in_rtol(belt):
     below 1e-9 rad at the default 1e-11 (measured ~1e-10)."""
     model, cyc = belt
     pts = np.random.default_rng(3).uniform([0.0, -3.0], [2.0, 3.0], (48, 2))
-    ref = jp.hybrid_phase(model, cyc, pts, rtol=1e-13, atol=1e-13)
+    ref = jp.asymptotic_phase(model, cyc, pts, phase_tol=1e-11)
     assert np.all(np.asarray(ref.status) == 0)
     errs = []
     for tol in (1e-7, 1e-9, 1e-11):
-        res = jp.hybrid_phase(model, cyc, pts, rtol=tol, atol=tol)
+        res = jp.asymptotic_phase(model, cyc, pts, rtol=tol, atol=tol, phase_tol=100 * tol)
         assert np.all(np.asarray(res.status) == 0)
         errs.append(np.max(np.abs(_wrap(np.asarray(res.phase) - np.asarray(ref.phase)))))
     assert errs[0] > errs[1] > errs[2], errs
@@ -175,15 +176,15 @@ def test_status_cases(belt):
         (dict(max_segments=1), S.MAX_SEGMENTS),
         (dict(escape_amplitude=0.01), S.DIVERGED),
     ):
-        new = jp.hybrid_phase(model, cyc, y, **kw)
-        old = jp.hybrid_phase(model, cyc, y, method="diffrax", **kw)
+        new = jp.asymptotic_phase(model, cyc, y, **kw)
+        old = jp.asymptotic_phase(model, cyc, y, method="diffrax", **kw)
         assert np.all(np.asarray(new.status) == want), (kw, new.status)
         np.testing.assert_array_equal(np.asarray(new.status), np.asarray(old.status))
         assert np.all(np.isnan(np.asarray(new.phase)))
     # max_steps counts trials per slip arc here (per chunk of an arc in the diffrax path).
-    assert np.all(np.asarray(jp.hybrid_phase(model, cyc, y, max_steps=3).status) == S.SOLVER_FAILED)
+    assert np.all(np.asarray(jp.asymptotic_phase(model, cyc, y, max_steps=3).status) == S.SOLVER_FAILED)
     # The spring force overflows: the field is inf, every trial fails, the step underflows.
-    res = jp.hybrid_phase(model, cyc, np.array([[1e306, 0.0], [1.0, 1.0]]))
+    res = jp.asymptotic_phase(model, cyc, np.array([[1e306, 0.0], [1.0, 1.0]]))
     assert list(np.asarray(res.status)) == [S.SOLVER_FAILED, S.OK]
     assert np.isnan(float(res.phase[0]))
 
@@ -200,9 +201,9 @@ def test_bad_settings(belt):
         (dict(method="scipy"), "method"),
     ):
         with pytest.raises(ValueError, match=word):
-            jp.hybrid_phase(model, cyc, y, **kw)
+            jp.asymptotic_phase(model, cyc, y, **kw)
     with pytest.raises(ValueError, match="shape"):
-        jp.hybrid_phase(model, cyc, np.zeros(3))
+        jp.asymptotic_phase(model, cyc, np.zeros(3))
 
 
 def test_queue_refill_equals_plain_batch(belt):
@@ -212,8 +213,8 @@ def test_queue_refill_equals_plain_batch(belt):
     pts = np.random.default_rng(5).uniform([0.0, -3.0], [2.0, 3.0], (3000, 2))
     pts[17] = np.nan
     assert landing._lane_count(4096) == 1024 and landing._lane_count(1024) == 1024
-    big = jp.hybrid_phase(model, cyc, pts)
-    parts = [jp.hybrid_phase(model, cyc, pts[a : a + 1000]) for a in (0, 1000, 2000)]
+    big = jp.asymptotic_phase(model, cyc, pts)
+    parts = [jp.asymptotic_phase(model, cyc, pts[a : a + 1000]) for a in (0, 1000, 2000)]
     for name in ("status", "phase", "t_land", "x_land"):
         b = np.asarray(getattr(big, name))
         p = np.concatenate([np.asarray(getattr(r, name)) for r in parts])
@@ -230,8 +231,8 @@ def test_200x200_map_matches_diffrax_path_and_scipy(belt):
     scipy at 1e-13."""
     model, cyc = belt
     xs, ys = np.linspace(0.0, 2.0, 200), np.linspace(-3.0, 3.0, 200)
-    new = jp.hybrid_phase_map(model, cyc, xs, ys)
-    old = jp.hybrid_phase_map(model, cyc, xs, ys, method="diffrax")
+    new = jp.isochron_map(model, cyc, grid=(xs, ys), progress=False)
+    old = jp.isochron_map(model, cyc, grid=(xs, ys), progress=False, method="diffrax")
     sn, so = np.asarray(new.status), np.asarray(old.status)
     both = (sn == 0) & (so == 0)
     d = np.abs(_wrap(np.asarray(new.phase)[both] - np.asarray(old.phase)[both]))

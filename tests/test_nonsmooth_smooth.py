@@ -74,3 +74,15 @@ def test_smooth_prc_approaches_hybrid_prc(event_cycle):
         z_h = np.asarray(event_cycle.Z)[core]
         diffs.append(np.median(np.abs(z_s[:, 0] - z_h[:, 0])) / abs(z_h[0, 0]))
     assert diffs[1] < diffs[0] and diffs[1] < 0.05
+
+
+@pytest.mark.slow
+def test_deprecated_smooth_phase_map():
+    """`smooth_phase_map` (deprecated) warns and gives `isochron_map`'s phases on its grid."""
+    model, cyc = _smooth(3e-3)
+    xs, ys = np.array([0.95, 1.05]), np.array([0.1, 0.5])
+    with pytest.warns(DeprecationWarning, match="isochron_map"):
+        old = jp.smooth_phase_map(model, cyc, xs, ys, max_periods=20)
+    new = jp.isochron_map(model, cyc, grid=(xs, ys), progress=False, max_periods=20)
+    np.testing.assert_array_equal(np.asarray(old.phase), np.asarray(new.phase))
+    np.testing.assert_array_equal(np.asarray(old.status), np.asarray(new.status))

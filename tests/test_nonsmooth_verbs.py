@@ -29,37 +29,97 @@ def test_find_limit_cycle_is_the_hybrid_cycle(belt):
     # the issue's number; the period itself is checked against scipy in test_nonsmooth.py
     assert abs(float(cyc.period) - 1.6136328) < 1e-7
     assert int(cyc.status) == jp.HybridStatus.SUCCESS
+
+
+def test_asymptotic_phase_is_the_hybrid_phase(belt):
+    model, cyc = belt
+    new = jp.asymptotic_phase(model, cyc, PTS)
+    assert isinstance(new, jp.HybridPhase) and isinstance(new, jp.AbstractPhaseResult)
+    assert new.summary() == {"OK": 4, "INVALID_INPUT": 1}
+    assert list(np.asarray(new.converged)) == [True] * 4 + [False]
+    # a tighter phase_tol tightens the slip arcs' tolerance (min(rtol, phase_tol / 100)) ...
+    tight = jp.asymptotic_phase(model, cyc, PTS[:4], phase_tol=1e-11)
+    ref = jp.asymptotic_phase(model, cyc, PTS[:4], rtol=1e-13, atol=1e-13)
+    np.testing.assert_array_equal(tight.phase, ref.phase)
+    # ... and the phases at 1e-11 and 1e-13 agree to the documented 1e-9 rad
+    d = np.angle(np.exp(1j * (np.asarray(new.phase[:4]) - np.asarray(ref.phase))))
+    assert np.max(np.abs(d)) < 1e-9
+    # the kind's options pass through the verb
+    short = jp.asymptotic_phase(model, cyc, np.array([[1.0, 0.1], [1.0, 1.0]]), t_max=1e-3)
+    assert short.summary() == {"OK": 1, "MAX_TIME": 1}  # (1, v) starts stuck; (1, 1) slips
+    with pytest.raises(TypeError, match="capture_radius"):
+        jp.asymptotic_phase(*_vdp_small(), PTS[:1, :], capture_radius=0.1)
+
+
+def _vdp_small():
+    # the options check runs before any kernel: no cycle computation needed
+    model = jp.VanDerPol()
+    return model, None
+
+
+def test_isochron_map_is_the_hybrid_map(belt):
+    model, cyc = belt
+    new = jp.isochron_map(model, cyc, (0.0, 2.0), (-3.0, 3.0), (5, 4), progress=False)
+    assert new.phase.shape == (4, 5)
+    # a non-uniform grid: the same points give the same phases
+    xs, ys = np.array([0.0, 0.5, 1.0, 1.5, 2.0]), np.array([-3.0, -1.0, 1.0, 3.0])
+    grid = jp.isochron_map(model, cyc, grid=(xs, ys), progress=False)
+    np.testing.assert_array_equal(grid.phase, new.phase)
+    odd = jp.isochron_map(model, cyc, grid=(np.array([0.9, 1.0, 1.08]), ys[:2]), progress=False)
+    direct = jp.asymptotic_phase(model, cyc, np.array([[1.08, -1.0]]))
+    np.testing.assert_array_equal(odd.phase[1, 2], direct.phase[0])
+    with pytest.raises(ValueError, match="not both"):
+        jp.isochron_map(model, cyc, (0, 2), (-3, 3), grid=(xs, ys))
+    with pytest.raises(ValueError, match="increasing"):
+        jp.isochron_map(model, cyc, grid=(xs[::-1], ys))
+
+
+# -- the deprecated aliases: each warns, naming the new call, and gives the new call's result --
+
+
+def test_deprecated_find_hybrid_cycle(belt):
+    model, cyc = belt
     with pytest.warns(DeprecationWarning, match="find_limit_cycle"):
         old = jp.find_hybrid_cycle(model)
     for name in ("period", "states", "Z", "floquet_multipliers", "monodromy", "t_land"):
         np.testing.assert_array_equal(getattr(old, name), getattr(cyc, name), err_msg=name)
 
 
-def test_asymptotic_phase_is_the_hybrid_phase(belt):
+def test_deprecated_hybrid_phase(belt):
     model, cyc = belt
+    with pytest.warns(DeprecationWarning, match=r"asymptotic_phase"):
+        old = jp.hybrid_phase(model, cyc, PTS)
     new = jp.asymptotic_phase(model, cyc, PTS)
-    old = jp.hybrid_phase(model, cyc, PTS)
-    assert isinstance(new, jp.HybridPhase) and isinstance(new, jp.AbstractPhaseResult)
     for name in ("phase", "status", "t_land", "x_land"):
-        np.testing.assert_array_equal(getattr(new, name), getattr(old, name), err_msg=name)
-    assert new.summary() == {"OK": 4, "INVALID_INPUT": 1}
-    assert list(np.asarray(new.converged)) == [True] * 4 + [False]
-    # a tighter phase_tol tightens the slip arcs' tolerance (min(rtol, phase_tol / 100))
-    tight = jp.asymptotic_phase(model, cyc, PTS[:4], phase_tol=1e-11)
-    ref = jp.hybrid_phase(model, cyc, PTS[:4], rtol=1e-13, atol=1e-13)
-    np.testing.assert_array_equal(tight.phase, ref.phase)
-    # and the phases at 1e-11 and 1e-13 agree to the documented 1e-9 rad
-    d = np.angle(np.exp(1j * (np.asarray(new.phase[:4]) - np.asarray(ref.phase))))
-    assert np.max(np.abs(d)) < 1e-9
+        np.testing.assert_array_equal(getattr(old, name), getattr(new, name), err_msg=name)
+    # the old rtol/atol are the slip arcs' own: rtol=1e-13 is phase_tol=1e-11 in the verb
+    with pytest.warns(DeprecationWarning):
+        old = jp.hybrid_phase(model, cyc, PTS[:4], rtol=1e-13, atol=1e-13, max_segments=1)
+    new = jp.asymptotic_phase(model, cyc, PTS[:4], phase_tol=1e-11, max_segments=1)
+    np.testing.assert_array_equal(old.phase, new.phase)
+    np.testing.assert_array_equal(old.status, new.status)
+    # still importable by name, but not in the namespace a newcomer reads
+    from jaxphase import hybrid_phase  # noqa: F401
+
+    assert "hybrid_phase" not in dir(jp) and "asymptotic_phase" in dir(jp)
 
 
-def test_isochron_map_is_the_hybrid_map(belt):
+def test_deprecated_hybrid_phase_map(belt):
     model, cyc = belt
-    new = jp.isochron_map(model, cyc, (0.0, 2.0), (-3.0, 3.0), (5, 4), progress=False)
-    old = jp.hybrid_phase_map(model, cyc, np.linspace(0, 2, 5), np.linspace(-3, 3, 4))
-    assert new.phase.shape == (4, 5)
+    xs, ys = np.linspace(0, 2, 5), np.array([-3.0, -0.5, 0.0, 3.0])
+    with pytest.warns(DeprecationWarning, match=r"isochron_map\(model, cycle, grid="):
+        old = jp.hybrid_phase_map(model, cyc, xs, ys)
+    new = jp.isochron_map(model, cyc, grid=(xs, ys), progress=False)
     np.testing.assert_array_equal(new.phase, old.phase)
     np.testing.assert_array_equal(new.status, old.status)
+
+
+def test_deprecated_type_aliases():
+    with pytest.warns(DeprecationWarning, match="jaxtyping"):
+        f = jp.Float
+    import jaxtyping
+
+    assert f is jaxtyping.Float and "Float" not in dir(jp)
 
 
 def test_verbs_refuse_what_does_not_apply(belt):

@@ -6,7 +6,7 @@ the batch is coupled:
 
 - `jax.shard_map` over independent members (noisy paths drawn from per-path keys, per-phase
   autodiff monodromies): each device runs the same per-member arithmetic, bit for bit;
-- `asymptotic_phase` and `hybrid_phase` (its landing kernel): every point has its own step
+- `asymptotic_phase` (and, for the belt in event mode, its landing kernel): every point has its own step
   size and the batch is split with `jax.shard_map`: bit for bit, bad points included;
 - batches partitioned by layout (GSPMD: vmapped event-driven belt trajectories of
   `hybrid_simulate`, forced trajectories,
@@ -92,12 +92,12 @@ SLOW = _HEAD + textwrap.dedent(
     pts = np.random.default_rng(0).uniform([0.0, -2.0], [2.0, 2.0], (33, 2))
     # The landing kernel (shard_map over points, each with its own step): bit for bit.
     pts[3] = np.nan
-    a = jp.hybrid_phase(bm, cyc, pts); b = jp.hybrid_phase(bm, cyc, pts, devices="all")
+    a = jp.asymptotic_phase(bm, cyc, pts); b = jp.asymptotic_phase(bm, cyc, pts, devices="all")
     same(a.phase, b.phase); same(a.status, b.status)
     # The diffrax event path (by layout): round-off can move an event time by up to the event
     # tolerance (1e-11).
-    a = jp.hybrid_phase(bm, cyc, pts, method="diffrax")
-    b = jp.hybrid_phase(bm, cyc, pts, method="diffrax", devices="all")
+    a = jp.asymptotic_phase(bm, cyc, pts, method="diffrax")
+    b = jp.asymptotic_phase(bm, cyc, pts, method="diffrax", devices="all")
     close(a.phase, b.phase, 1e-9); same(a.status, b.status)
     a = jp.eta_response(bm, cyc, np.linspace(0.8, 1.05, 9))
     b = jp.eta_response(bm, cyc, np.linspace(0.8, 1.05, 9), devices="all")

@@ -7,7 +7,6 @@ from .orbit import ForcedPeriodicOrbit as ForcedPeriodicOrbit
 from .orbit import find_periodic_orbit as find_periodic_orbit
 from .orbit import stroboscopic_map as stroboscopic_map
 from .phase import ResetResponse as ResetResponse
-from .phase import forced_asymptotic_phase as forced_asymptotic_phase
 from .phase import reset_response as reset_response
 from .phase import response_phase as response_phase
 from .soft_impact import SoftImpactOscillator as SoftImpactOscillator

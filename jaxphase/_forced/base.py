@@ -12,7 +12,7 @@ from jaxtyping import Array, ArrayLike, Float, Int, PyTree
 from .._interp import TWO_PI
 from .._models.base import AbstractOscillator
 from .orbit import find_limit_cycle_forced, find_periodic_orbit
-from .phase import forced_asymptotic_phase
+from .phase import forced_phase
 
 
 class AbstractForcedOscillator(AbstractOscillator):
@@ -51,9 +51,10 @@ class AbstractForcedOscillator(AbstractOscillator):
 
     def _asymptotic_phase(self, cycle, y0s, *, phase_tol=None, **options):
         # Phase relative to the forcing; its convergence test is the capture radius (see
-        # `forced_asymptotic_phase`), so ``phase_tol`` does not apply.
+        # `forced_phase`), so ``phase_tol`` does not apply. The kind's own options, passed
+        # through the verb: ``t0``, ``capture_radius``, ``max_crossings``.
         del phase_tol
-        return forced_asymptotic_phase(self, cycle, y0s, **options)
+        return forced_phase(self, cycle, y0s, **options)
 
     @property
     def forcing_period(self) -> Float[Array, ""]:

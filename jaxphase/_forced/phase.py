@@ -95,7 +95,7 @@ def _rounds(model, cycle, y, status, t0, m, max_rounds, capture, escape_radius, 
     return jax.lax.while_loop(cond, body, c0)
 
 
-def forced_asymptotic_phase(
+def forced_phase(
     model,  # an AbstractForcedOscillator
     cycle: LimitCycle | ForcedPeriodicOrbit,
     y0s: Float[ArrayLike, "*batch n"],
@@ -125,7 +125,8 @@ def forced_asymptotic_phase(
     its stroboscopic state compared with the ``m`` copies; it has converged when it stays within
     ``capture_radius`` (default 1 % of the response's size) of the same copy for 3 consecutive
     forcing periods. This is what ``jp.asymptotic_phase`` does for forced models (its
-    ``phase_tol`` does not apply).
+    ``phase_tol`` does not apply; ``t0``, ``capture_radius`` and ``max_crossings`` are its
+    options for this kind; the deprecated ``jp.forced_asymptotic_phase`` forwards to it).
 
     Arguments:
         model: the forced oscillator; cycle: its response (``jp.find_limit_cycle(model)``) or a

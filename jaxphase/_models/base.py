@@ -122,9 +122,10 @@ class AbstractOscillator(eqx.Module):
         """The kind's `asymptotic_phase`, or ``NotImplemented`` for the smooth kernel."""
         return NotImplemented
 
-    def _isochron_map(self, cycle, xlim, ylim, shape, **options):
-        """The kind's `isochron_map`, or ``NotImplemented`` for the grid of `asymptotic_phase`
-        calls (which already goes through ``_asymptotic_phase``)."""
+    def _isochron_map(self, cycle, xs, ys, **options):
+        """The kind's `isochron_map` on the grid ``xs`` x ``ys`` (the two axes' points), or
+        ``NotImplemented`` for the grid of `asymptotic_phase` calls (which already goes through
+        ``_asymptotic_phase``)."""
         return NotImplemented
 
     def _phase_response(self, cycle, **options):

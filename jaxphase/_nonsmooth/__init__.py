@@ -5,7 +5,6 @@ from .._models.registry import register_model
 from .belt_friction import BeltFriction as BeltFriction
 from .cycle import HybridCycle as HybridCycle
 from .cycle import PaperReference as PaperReference
-from .cycle import find_hybrid_cycle as find_hybrid_cycle
 from .cycle import hybrid_period as hybrid_period
 from .cycle import period_from_crossings as period_from_crossings
 from .events import HybridRun as HybridRun
@@ -13,10 +12,7 @@ from .events import HybridStatus as HybridStatus
 from .events import hybrid_simulate as hybrid_simulate
 from .maps import EtaResponse as EtaResponse
 from .maps import eta_response as eta_response
-from .maps import hybrid_phase_map as hybrid_phase_map
-from .maps import smooth_phase_map as smooth_phase_map
 from .phase import HybridPhase as HybridPhase
-from .phase import hybrid_phase as hybrid_phase
 from .saltation import saltation_matrix as saltation_matrix
 
 register_model(

@@ -12,8 +12,8 @@ from jaxtyping import Array, Float
 from .._host import device_array
 from .._models.base import AbstractOscillator, check_param, param
 from .cycle import HybridCycle, hybrid_cycle
-from .maps import hybrid_phase_map
-from .phase import hybrid_phase
+from .maps import event_phase_map
+from .phase import event_phase
 from .prc import hybrid_phase_response
 from .report import cycle_report
 from .smoothing import STATIC_WIDTH, smooth_abs, smooth_sign, static_friction
@@ -134,7 +134,7 @@ class BeltFriction(AbstractOscillator):
         - ``"analytic"``: ``exp(-2 w)`` itself down to ``w = -5`` (held at ``e^10`` beyond, so a
           long trial step cannot overflow). A step that straddles the surface then sees no
           kink, so it passes the error test at the step size of the slip arc; used by the
-          per-point landing kernel (`hybrid_phase`), measured 110 -> 14 rejected steps per
+          per-point landing kernel (`event_phase`), measured 110 -> 14 rejected steps per
           trajectory on the 100 x 100 map. On the side itself (``w >= 0``) both are the same
           field, so the trajectory (and the event) does not depend on the choice.
         """
@@ -214,11 +214,9 @@ class BeltFriction(AbstractOscillator):
     def _asymptotic_phase(self, cycle, y0s, **options):
         if self.mode != "event":
             return NotImplemented
-        return hybrid_phase(self, _hybrid_cycle(cycle), y0s, **_phase_options(cycle, **options))
+        return event_phase(self, _hybrid_cycle(cycle), y0s, **_phase_options(cycle, **options))
 
-    def _isochron_map(
-        self, cycle, xlim, ylim, shape, *, axes, base_state, gradient, chunk_size, **options
-    ):
+    def _isochron_map(self, cycle, xs, ys, *, axes, base_state, gradient, chunk_size, **options):
         if self.mode != "event":
             return NotImplemented
         if tuple(axes) != (0, 1) or base_state is not None or gradient:
@@ -226,14 +224,13 @@ class BeltFriction(AbstractOscillator):
                 "isochron_map of BeltFriction in event mode: axes, base_state and gradient do "
                 "not apply (the grid is (x, xd); the phase is exact, not differentiated)"
             )
-        nx, ny = (shape, shape) if isinstance(shape, int) else tuple(shape)
         keep = ("checkpoint_dir", "progress", "processes", "gather_timeout")
         maps = {k: options.pop(k) for k in keep if k in options}
-        return hybrid_phase_map(
+        return event_phase_map(
             self,
             _hybrid_cycle(cycle),
-            np.linspace(*xlim, nx),
-            np.linspace(*ylim, ny),
+            xs,
+            ys,
             chunk_size=chunk_size,
             **maps,
             **_phase_options(cycle, **options),
@@ -324,15 +321,20 @@ def _phase_options(
     escape_radius=None,
     max_steps=100_000,
     devices=None,
+    method="kernel",
+    t_max=None,
+    max_segments=4096,
+    escape_amplitude=10.0,
 ):
-    """`asymptotic_phase`'s arguments -> `hybrid_phase`'s.
+    """`asymptotic_phase`'s arguments -> `event_phase`'s (the kind's options ``method``,
+    ``t_max``, ``max_segments`` and ``escape_amplitude`` pass through as they are).
 
     The phase is exact once a trajectory lands on the belt (no convergence loop), so its error
     is the slip arcs' integration error: they are integrated at ``min(rtol, phase_tol / 100)``
     (and the same for ``atol``), 1e-11 at the defaults, where phases agree with a scipy DOP853
     event loop to 1e-9 rad (tests/test_nonsmooth_landing.py). ``max_periods`` is the time
-    limit (``t_max = max_periods * period``); ``max_steps`` bounds the steps per slip arc
-    (the verb's default 100 000 stands for `hybrid_phase`'s 16 384).
+    limit (``t_max = max_periods * period``, unless ``t_max`` is given); ``max_steps`` bounds
+    the steps per slip arc (the verb's default 100 000 stands for `event_phase`'s 16 384).
     """
     import diffrax as dfx
 
@@ -343,21 +345,26 @@ def _phase_options(
     if escape_radius is not None:
         raise ValueError(
             f"escape_radius {_UNUSED}: trajectories whose slip amplitude exceeds 10 are DIVERGED "
-            "(jp.hybrid_phase's escape_amplitude)"
+            "(the option escape_amplitude)"
         )
     for name, v in (("rtol", rtol), ("atol", atol), ("phase_tol", phase_tol)):
         if not (np.isfinite(v) and v > 0):
             raise ValueError(f"{name} must be a positive number, got {v}")
+    if not (int(max_steps) == max_steps and max_steps >= 1):
+        raise ValueError(f"max_steps must be an integer >= 1, got {max_steps}")
     # phase_tol / 100 rounded to 15 digits: 1e-9 / 100 is 1.0000000000000001e-11 in binary,
     # and the defaults should ask for hybrid_phase's own 1e-11 (the same compiled settings).
     arcs = float(f"{float(phase_tol) / 100:.15g}")
     return dict(
-        t_max=float(max_periods) * float(cycle.period),
+        t_max=float(max_periods) * float(cycle.period) if t_max is None else t_max,
         rtol=min(float(rtol), arcs),
         atol=min(float(atol), arcs),
         # per slip arc; the verb's default stands for hybrid_phase's (one compiled kernel)
         max_steps=16_384 if max_steps == 100_000 else int(max_steps),
         devices=devices,
+        method=method,
+        max_segments=max_segments,
+        escape_amplitude=escape_amplitude,
     )
 
 

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import warnings
-
 import diffrax as dfx
 import equinox as eqx
 import jax
@@ -19,7 +17,7 @@ from .._hostchecks import no_host_checks
 from .._interp import TWO_PI, PhaseJumps, hermite, linear
 from .._results import AbstractCycle
 from .events import HybridStatus, hybrid_simulate, slip_segment
-from .phase import hybrid_phase
+from .phase import event_phase
 from .saltation import ift_event_correction, saltation_matrix
 
 _MAX_ARCS = 8
@@ -68,9 +66,12 @@ class HybridCycle(AbstractCycle):
         t_land, t_release: cycle times (from phase zero) of the landing on and release from the
             belt; ``x_land``, ``x_release`` the positions.
         status: 0 on success (`HybridStatus`).
-        jumps: where ``Z`` jumps (the events: release, slip reversals, landing; phases in
-            radians, NaN in unused slots) with its one-sided values and slopes there, for
-            `jaxphase.phase_response`'s piecewise interpolant (`PRC.evaluate`).
+        event_theta: the phases (radians) of the events where ``Z`` jumps: slot 0 the release,
+            slot ``i + 1`` the end of slip arc ``i`` (a slip reversal, or the landing for the
+            last arc); NaN in unused slots (``num_arcs + 1`` are used).
+        event_Z_before, event_Z_after, event_dZ_before, event_dZ_after: ``Z`` and
+            ``dZ/dtheta`` just before and just after each event (`jumps` bundles them for
+            `jaxphase.phase_response`'s piecewise interpolant, `PRC.evaluate`).
     """
 
     period: Float[Array, ""]
@@ -89,7 +90,11 @@ class HybridCycle(AbstractCycle):
     num_arcs: Int[Array, ""]
     closure_error: Float[Array, ""]
     status: Int[Array, ""]
-    jumps: PhaseJumps | None = None
+    event_theta: Float[Array, " K"]
+    event_Z_before: Float[Array, "K 2"]
+    event_Z_after: Float[Array, "K 2"]
+    event_dZ_before: Float[Array, "K 2"]
+    event_dZ_after: Float[Array, "K 2"]
     status_enum = HybridStatus  # (a class variable: prints ``status=OK``)
 
     @property
@@ -103,6 +108,17 @@ class HybridCycle(AbstractCycle):
     @property
     def theta(self):
         return jnp.arange(self.num_points) * (TWO_PI / self.num_points)
+
+    @property
+    def jumps(self) -> PhaseJumps:
+        """The events' phases and ``Z``'s one-sided values and slopes there, as a `PhaseJumps`."""
+        return PhaseJumps(
+            theta=self.event_theta,
+            before=self.event_Z_before,
+            after=self.event_Z_after,
+            slope_before=self.event_dZ_before,
+            slope_after=self.event_dZ_after,
+        )
 
     @property
     def theta_land(self):
@@ -464,7 +480,11 @@ def _build(model, phase_shift, num_points, rtol, atol, max_steps):
         num_arcs=n,
         closure_error=closure,
         status=status,
-        jumps=jumps,
+        event_theta=jumps.theta,
+        event_Z_before=jumps.before,
+        event_Z_after=jumps.after,
+        event_dZ_before=jumps.slope_before,
+        event_dZ_after=jumps.slope_after,
     )
 
 
@@ -544,7 +564,7 @@ def hybrid_cycle(
         run = hybrid_simulate(
             model, phase_condition.y0[None], phase_condition.t_ref, rtol=rtol, atol=atol
         )
-        shift = hybrid_phase(model, base, run.y, rtol=rtol, atol=atol).phase[0]
+        shift = event_phase(model, base, run.y, rtol=rtol, atol=atol).phase[0]
     elif isinstance(phase_condition, MaximumOf) and phase_condition.index == 0:
         shift = jnp.zeros(())
     else:
@@ -559,20 +579,6 @@ def hybrid_cycle(
             f"within {_MAX_ARCS} slip arcs (model: {model})"
         )
     return cyc
-
-
-def find_hybrid_cycle(model, **kwargs) -> HybridCycle:
-    """Deprecated: ``jp.find_limit_cycle(model)`` with ``model`` a `BeltFriction` in event mode
-    (the default) returns the same `HybridCycle` (its ``num_points`` defaults to 8192 there,
-    5000 here). The arguments are `hybrid_cycle`'s."""
-    warnings.warn(
-        "jp.find_hybrid_cycle is deprecated: use jp.find_limit_cycle(model) (BeltFriction in "
-        "event mode goes through it, with the same phase_condition, num_points, rtol, atol, "
-        "max_steps and throw; pass num_points=5000 for this function's default)",
-        DeprecationWarning,
-        stacklevel=2,
-    )
-    return hybrid_cycle(model, **kwargs)
 
 
 def period_from_crossings(

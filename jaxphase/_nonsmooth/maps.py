@@ -15,7 +15,7 @@ from .._isochron import PhaseMap
 from .._phase import asymptotic_phase
 from .._status import PhaseStatus
 from .events import HybridStatus, hybrid_simulate
-from .phase import hybrid_phase
+from .phase import event_phase
 
 _TO_PHASE_STATUS = {
     HybridStatus.OK: PhaseStatus.CONVERGED,
@@ -109,7 +109,7 @@ def _cycle_meta(cycle) -> dict:
     return {"period": float(cycle.period), "cycle_y0": np.asarray(cycle.y0, float).tolist()}
 
 
-def hybrid_phase_map(
+def event_phase_map(
     model,
     cycle,
     x: Float[ArrayLike, " nx"],
@@ -146,7 +146,7 @@ def hybrid_phase_map(
     xs, ys = np.asarray(x, float), np.asarray(y, float)
 
     def phase_fn(pts):
-        res = hybrid_phase(model, cycle, pts, **kwargs)
+        res = event_phase(model, cycle, pts, **kwargs)
         return np.asarray(res.phase), np.asarray(res.status)
 
     t0 = time.perf_counter()
@@ -191,7 +191,7 @@ def hybrid_phase_map(
     )
 
 
-def smooth_phase_map(
+def belt_smooth_phase_map(
     model,
     cycle,
     x,
@@ -301,7 +301,7 @@ def eta_response(
     run = hybrid_simulate(model, jnp.asarray(y0, float)[None], t_ref + tau)
     yp = run.y[0]
     kicked = jnp.stack([eta * yp[0], jnp.broadcast_to(yp[1], eta.shape)], -1)
-    res = hybrid_phase(model, cycle, jnp.concatenate([yp[None], kicked]), **kwargs)
+    res = event_phase(model, cycle, jnp.concatenate([yp[None], kicked]), **kwargs)
     ph0 = res.phase[0]
     shift = jnp.mod(res.phase[1:] - ph0 + jnp.pi, TWO_PI) - jnp.pi
     return EtaResponse(

@@ -44,7 +44,7 @@ def phase_of_landing(model, cycle, t_land, x_land):
     return jnp.where(th >= TWO_PI, 0.0, th)
 
 
-def hybrid_phase(
+def event_phase(
     model,
     cycle,
     y0s: Float[ArrayLike, "*batch 2"],
@@ -104,7 +104,7 @@ def hybrid_phase(
 
     Example:
         >>> model = jp.BeltFriction(); cyc = jp.find_hybrid_cycle(model)
-        >>> jp.hybrid_phase(model, cyc, jnp.array([[0.5, 0.0], [1.0, 1.0]])).phase
+        >>> jp.event_phase(model, cyc, jnp.array([[0.5, 0.0], [1.0, 1.0]])).phase
     """
     y0s = jnp.asarray(y0s, dtype=float)
     if t_max is None:

@@ -41,8 +41,6 @@ def hybrid_phase_response(model, cycle, num_points) -> PRC:
     """The kernel behind `phase_response` for `BeltFriction` in event mode."""
     if int(num_points) != num_points or num_points < 4:
         raise ValueError(f"num_points must be an integer >= 4, got {num_points}")
-    if cycle.jumps is None:
-        raise ValueError("this HybridCycle carries no event phases (cycle.jumps): recompute it")
     if int(cycle.status) != 0:
         raise ValueError(
             f"cycle.status is {cycle.status_name} (not SUCCESS): no stable cycle to respond"

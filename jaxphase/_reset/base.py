@@ -141,7 +141,7 @@ class AbstractResetOscillator(AbstractOscillator):
             max_steps=max_steps,
         )
 
-    def _isochron_map(self, cycle, xlim, ylim, shape, *, gradient, **options):
+    def _isochron_map(self, cycle, xs, ys, *, gradient, **options):
         if gradient:
             raise ValueError(
                 f"isochron_map of {type(self).__name__} (a reset model): gradient=True is not "

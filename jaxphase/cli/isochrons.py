@@ -157,10 +157,12 @@ def run(args):
         f"({_progress.COMPILES}; the bar's rate includes the first chunk's compilation)"
     )
     if belt:
-        # Exact phases from the landing on the belt: phase_tol does not apply.
-        settings = {"rtol": args.rtol, "atol": args.rtol}
-        xs, ys = np.linspace(*xlim, args.grid), np.linspace(*ylim, args.grid)
-        pm = jp.hybrid_phase_map(model, hybrid, xs, ys, devices=devices, **common, **settings)
+        # Exact phases from the landing on the belt: no convergence test. The verb runs the slip
+        # arcs at min(rtol, phase_tol / 100), so phase_tol = 100 rtol runs them at --rtol.
+        settings = {"rtol": args.rtol, "atol": args.rtol, "phase_tol": 100 * args.rtol}
+        pm = jp.isochron_map(
+            model, hybrid, xlim, ylim, args.grid, devices=devices, **common, **settings
+        )
         pm.meta["processes"] = process_split(None)[1]
     else:
         pm = jp.isochron_map(
@@ -268,7 +270,7 @@ def check(args) -> None:
 
 _SMOOTH_BELT = (
     "belt-friction: the CLI map uses the exact event model (--param mode=event); the "
-    "smoothed mode is stiff, see jp.smooth_phase_map and docs/stick-slip.md"
+    "smoothed mode is stiff, see jp.isochron_map and docs/stick-slip.md"
 )
 
 

@@ -240,27 +240,11 @@ def _hint(args) -> str:
 
 
 def _hybrid_prc(model, num_points):
-    """The event model's hybrid iPRC (adjoint + saltation) on a uniform phase grid."""
-    import jax.numpy as jnp
-
+    """The event model's hybrid iPRC (adjoint + saltation) on a uniform phase grid: the verb
+    `phase_response`, whose `PRC` is piecewise between the events and checks Z . F = omega at
+    every phase."""
     import jaxphase as jp
-    from jaxphase._interp import TWO_PI
-    from jaxphase._prc.base import PRC
 
     cyc = jp.find_limit_cycle(model, num_points=5000)
-    theta = jnp.arange(num_points) * (TWO_PI / num_points)
-    Z = cyc.prc(theta)
-    # Z . F = omega on the cycle's own samples (F: the cycle's velocity, exact on the stick).
-    dots = jnp.sum(cyc.Z * cyc.velocities, 1)
-    resid = jnp.max(jnp.abs(dots - cyc.omega)) / cyc.omega
-    dZ = (jnp.roll(Z, -1, axis=0) - jnp.roll(Z, 1, axis=0)) / (2 * TWO_PI / num_points)
-    prc = PRC(
-        theta=theta,
-        Z=Z,
-        dZ=dZ,
-        omega=cyc.omega,
-        status=jnp.zeros(num_points, dtype=int),
-        normalisation_error=resid,
-        method="hybrid adjoint + saltation",
-    )
+    prc = jp.phase_response(model, cyc, num_points=num_points)
     return cyc.as_limit_cycle(), prc
