@@ -272,7 +272,6 @@ def _plot_meta(model) -> dict:
     }
 
 
-
 def _uniform_axes(xlim, ylim, shape):
     """``xlim``, ``ylim``, ``shape`` -> the uniform grid's points on the two axes."""
     nx, ny = (shape, shape) if isinstance(shape, int) else tuple(shape)
@@ -306,6 +305,7 @@ def _grid_axes(grid):
             raise ValueError(f"grid's {name} must be finite and strictly increasing")
         out.append(arr)
     return tuple(out)
+
 
 def isochron_map(
     model: AbstractOscillator,

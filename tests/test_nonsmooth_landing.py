@@ -182,7 +182,9 @@ def test_status_cases(belt):
         np.testing.assert_array_equal(np.asarray(new.status), np.asarray(old.status))
         assert np.all(np.isnan(np.asarray(new.phase)))
     # max_steps counts trials per slip arc here (per chunk of an arc in the diffrax path).
-    assert np.all(np.asarray(jp.asymptotic_phase(model, cyc, y, max_steps=3).status) == S.SOLVER_FAILED)
+    assert np.all(
+        np.asarray(jp.asymptotic_phase(model, cyc, y, max_steps=3).status) == S.SOLVER_FAILED
+    )
     # The spring force overflows: the field is inf, every trial fails, the step underflows.
     res = jp.asymptotic_phase(model, cyc, np.array([[1e306, 0.0], [1.0, 1.0]]))
     assert list(np.asarray(res.status)) == [S.SOLVER_FAILED, S.OK]

@@ -120,6 +120,12 @@ def test_deprecated_type_aliases():
     import jaxtyping
 
     assert f is jaxtyping.Float and "Float" not in dir(jp)
+    from jaxphase._deprecated import DEPRECATED
+
+    for name in DEPRECATED:  # importable, not listed
+        assert callable(getattr(jp, name)) and name not in dir(jp), name
+    with pytest.raises(AttributeError):
+        jp.no_such_name  # noqa: B018
 
 
 def test_verbs_refuse_what_does_not_apply(belt):

@@ -284,7 +284,7 @@ def _cycle_options(
     newton_tol,
     throw,
 ):
-    """`find_limit_cycle`'s arguments -> `find_hybrid_cycle`'s. The hybrid cycle is the
+    """`find_limit_cycle`'s arguments -> `hybrid_cycle`'s. The hybrid cycle is the
     event-driven trajectory from the release point (every stick ends there), exact to the
     solver tolerance: no first guess (``y0``, ``period_guess``, ``transient_periods``) and no
     Newton iteration (``newton_tol``) are needed, and they are ignored."""
@@ -303,7 +303,7 @@ def _cycle_options(
         atol=atol,
         # Per slip arc here (~10^2 steps each at rtol 1e-12): the verb's default (per period of
         # the smooth shooting, 200 000) stands for the hybrid kernel's default 16 384, so the
-        # verb and find_hybrid_cycle share one compiled kernel and give identical cycles.
+        # verb and the deprecated find_hybrid_cycle share one compiled kernel and give identical cycles.
         max_steps=16_384 if max_steps == 200_000 else int(max_steps),
         throw=throw,
     )
@@ -353,13 +353,13 @@ def _phase_options(
     if not (int(max_steps) == max_steps and max_steps >= 1):
         raise ValueError(f"max_steps must be an integer >= 1, got {max_steps}")
     # phase_tol / 100 rounded to 15 digits: 1e-9 / 100 is 1.0000000000000001e-11 in binary,
-    # and the defaults should ask for hybrid_phase's own 1e-11 (the same compiled settings).
+    # and the defaults should ask for event_phase's own 1e-11 (the same compiled settings).
     arcs = float(f"{float(phase_tol) / 100:.15g}")
     return dict(
         t_max=float(max_periods) * float(cycle.period) if t_max is None else t_max,
         rtol=min(float(rtol), arcs),
         atol=min(float(atol), arcs),
-        # per slip arc; the verb's default stands for hybrid_phase's (one compiled kernel)
+        # per slip arc; the verb's default stands for event_phase's (one compiled kernel)
         max_steps=16_384 if max_steps == 100_000 else int(max_steps),
         devices=devices,
         method=method,

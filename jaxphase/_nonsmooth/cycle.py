@@ -27,7 +27,7 @@ class PaperReference(AbstractPhaseCondition):
     """The paper's phase convention (Sec. 4.1.1): phase zero is the state reached at time
     ``t_ref`` (200) by the trajectory from ``y0`` = (1, 1).
 
-    Only for hybrid cycles (`find_hybrid_cycle`) and `hybrid_phase`; transients of the
+    Only for hybrid cycles (`find_limit_cycle` of the belt in event mode) and their phases; transients of the
     stick-slip oscillator end at the first landing on the belt, long before ``t_ref``.
     """
 

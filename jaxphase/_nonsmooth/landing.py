@@ -1,4 +1,4 @@
-"""First landing on the stick set, per point: the event kernel behind `hybrid_phase`.
+"""First landing on the stick set, per point: the event kernel behind `event_phase`.
 
 The belt-friction oscillator's exact phase needs only where and when each trajectory first
 lands on the belt (`phase_of_landing`). This kernel integrates a whole batch of slip

@@ -12,7 +12,6 @@ from jaxtyping import Array, ArrayLike, Float, Int
 from .._checkpoint import check_max_steps, fingerprint, run_chunks
 from .._interp import TWO_PI
 from .._isochron import PhaseMap
-from .._phase import asymptotic_phase
 from .._status import PhaseStatus
 from .events import HybridStatus, hybrid_simulate
 from .phase import event_phase
@@ -124,7 +123,7 @@ def event_phase_map(
 ):
     """Exact asymptotic phase of the event-mode oscillator on the grid ``x`` by ``y`` (= xd).
 
-    A compiled, vmapped event-driven call per chunk (`hybrid_phase`): each point is
+    A compiled, vmapped event-driven call per chunk (`event_phase`): each point is
     integrated until it lands on the belt, and its phase follows exactly from the landing. The
     abrupt transitions of the map (paper Fig. 10) are therefore located to solver tolerance
     between grid points, not smeared. Returns a `jaxphase.PhaseMap` (phase in radians in
@@ -140,7 +139,7 @@ def event_phase_map(
     `jax.distributed` processes (see ``docs/scaling.md``).
 
     Example:
-        >>> pm = jp.hybrid_phase_map(model, cyc, np.linspace(0, 2, 200), np.linspace(-3, 3, 200))
+        >>> pm = jp.isochron_map(model, cyc, grid=(np.linspace(0, 2, 200), np.linspace(-3, 3, 200)))
         >>> jp.plot.phase_map(pm, cyc.as_limit_cycle())
     """
     xs, ys = np.asarray(x, float), np.asarray(y, float)
@@ -191,73 +190,6 @@ def event_phase_map(
     )
 
 
-def belt_smooth_phase_map(
-    model,
-    cycle,
-    x,
-    y,
-    *,
-    chunk_size: int | None = None,
-    checkpoint_dir=None,
-    progress: bool = False,
-    processes: bool | None = None,
-    gather_timeout: float | None = None,
-    **kwargs,
-):
-    """The same map for the smoothed mode, by the core's `jaxphase.asymptotic_phase` (the
-    smoothed model is an ordinary ODE). ``kwargs`` go to `asymptotic_phase` (e.g. a stiff
-    ``solver``).
-    Chunking and resume, as `jaxphase.isochron_map`: the grid is computed in chunks of
-    ``chunk_size`` points (default: the whole grid in one compiled call; the last chunk is
-    padded with ``cycle.y0`` so one compilation serves all), and with ``checkpoint_dir`` every
-    finished chunk is written at once, with its fingerprint and checksum, so an interrupted map
-    resumes from the finished chunks (damaged or foreign chunk files are recomputed, another
-    sweep's folder is refused). ``processes`` and ``gather_timeout`` split the chunks between
-    `jax.distributed` processes (see ``docs/scaling.md``)."""
-    xs, ys = np.asarray(x, float), np.asarray(y, float)
-
-    def phase_fn(pts):
-        res = asymptotic_phase(model, cycle, pts, **kwargs)
-        return np.asarray(res.phase), np.asarray(res.status)
-
-    t0 = time.perf_counter()
-    phase, status, info, key, size = _chunked_map(
-        model,
-        cycle,
-        xs,
-        ys,
-        phase_fn,
-        tag="smooth",
-        settings=kwargs,
-        chunk_size=chunk_size,
-        checkpoint_dir=checkpoint_dir,
-        progress=progress,
-        processes=processes,
-        gather_timeout=gather_timeout,
-    )
-    wall = time.perf_counter() - t0
-    meta = {
-        "model": "BeltFriction",
-        "parameters": {k: v for k, v in model.parameters().items() if isinstance(v, float)},
-        "mode": "smooth",
-        "eps": float(model.eps),
-        **_cycle_meta(cycle),
-        "seconds": wall,
-        "chunk_size": size,
-        "chunks": info,
-        "fingerprint": key,
-        "method": "jaxphase.asymptotic_phase",
-    }
-    return PhaseMap(
-        x=jnp.asarray(xs),
-        y=jnp.asarray(ys),
-        phase=jnp.asarray(phase),
-        status=jnp.asarray(status),
-        labels=("x", "xd"),
-        meta=meta,
-    )
-
-
 class EtaResponse(eqx.Module):
     """Phase response to ``x -> eta x`` (paper Fig. 11b).
 
@@ -294,7 +226,7 @@ def eta_response(
     trajectory from ``y0``, and the asymptotic phase it leads to (exact, event mode).
 
     Example:
-        >>> cyc = jp.find_hybrid_cycle(model, phase_condition=jp.PaperReference())
+        >>> cyc = jp.find_limit_cycle(model, phase_condition=jp.PaperReference())
         >>> r = jp.eta_response(model, cyc, np.linspace(0.6, 1.07, 471), tau=5.0)
     """
     eta = jnp.asarray(eta, float)

@@ -15,7 +15,8 @@ from .landing import first_landing
 
 
 class HybridPhase(AbstractPhaseResult):
-    """Asymptotic phases from `hybrid_phase` (batch shape of the input).
+    """Asymptotic phases of the belt in event mode (`jaxphase.asymptotic_phase`; batch shape of
+    the input).
 
     Attributes:
         phase: radians in [0, 2 pi), zero at ``cycle.y0``; NaN unless ``status == 0``.
@@ -103,8 +104,8 @@ def event_phase(
         stuck lands at ``t = 0``.
 
     Example:
-        >>> model = jp.BeltFriction(); cyc = jp.find_hybrid_cycle(model)
-        >>> jp.event_phase(model, cyc, jnp.array([[0.5, 0.0], [1.0, 1.0]])).phase
+        >>> model = jp.BeltFriction(); cyc = jp.find_limit_cycle(model)
+        >>> jp.asymptotic_phase(model, cyc, jnp.array([[0.5, 0.0], [1.0, 1.0]])).phase
     """
     y0s = jnp.asarray(y0s, dtype=float)
     if t_max is None:
