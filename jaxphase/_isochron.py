@@ -282,8 +282,8 @@ def _uniform_axes(xlim, ylim, shape):
         if arr is None or arr.shape != (2,):
             got = f"shape {np.shape(lim)}" if np.size(lim) > 4 else repr(lim)
             raise ValueError(
-                f"{name} must be a pair (low, high): the grid's range, not its points (pass "
-                f"grid=(xs, ys) for a grid of given points); got {got}"
+                f"{name} must be a pair (low, high), not the grid's points (grid=(xs, ys)); "
+                f"got {got}"
             )
         if not np.all(np.isfinite(arr)) or not arr[0] < arr[1]:
             raise ValueError(

@@ -180,6 +180,25 @@ def test_bad_grid_arguments(vdp):
         jp.isochron_map(model, cycle, (-3, 3), (-3, 3), 1)
     with pytest.raises(ValueError, match="axes must be two distinct"):
         jp.isochron_map(model, cycle, (-3, 3), (-3, 3), 10, axes=(0, 0))
+    with pytest.raises(ValueError, match="increasing"):
+        jp.isochron_map(model, cycle, grid=([0.0, 1.0, 0.5], [0.0, 1.0]))
+    with pytest.raises(ValueError, match="needs xlim and ylim"):
+        jp.isochron_map(model, cycle)
+
+
+def test_grid_of_given_points(vdp):
+    """``grid=(xs, ys)``: the same points as a uniform ``xlim``/``ylim`` grid give the same
+    phases (each point is integrated on its own), and a non-uniform grid's points are the
+    pointwise phases."""
+    model, cycle = vdp
+    uni = jp.isochron_map(model, cycle, (-1.0, 1.0), (-1.0, 1.0), (3, 2), progress=False)
+    xs, ys = np.linspace(-1.0, 1.0, 3), np.linspace(-1.0, 1.0, 2)
+    grid = jp.isochron_map(model, cycle, grid=(xs, ys), progress=False)
+    np.testing.assert_array_equal(grid.phase, uni.phase)
+    np.testing.assert_array_equal(grid.x, xs)
+    odd = jp.isochron_map(model, cycle, grid=([-1.0, 0.3, 0.35], ys), progress=False)
+    direct = jp.asymptotic_phase(model, cycle, np.array([[0.35, 1.0]]))
+    np.testing.assert_allclose(odd.phase[1, 2], direct.phase[0], atol=1e-12)
 
 
 @pytest.mark.slow  # 21 s (suite budget); tests/test_sharding.py keeps the fast bitwise check
