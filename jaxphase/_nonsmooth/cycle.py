@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import warnings
-
 import diffrax as dfx
 import equinox as eqx
 import jax
@@ -16,10 +14,10 @@ from .._aot import exported_jit
 from .._cycle.phase_condition import AbstractPhaseCondition, MaximumOf
 from .._cycle.result import LimitCycle
 from .._hostchecks import no_host_checks
-from .._interp import TWO_PI, hermite, linear
+from .._interp import TWO_PI, PhaseJumps, hermite, linear
 from .._results import AbstractCycle
 from .events import HybridStatus, hybrid_simulate, slip_segment
-from .phase import hybrid_phase
+from .phase import event_phase
 from .saltation import ift_event_correction, saltation_matrix
 
 _MAX_ARCS = 8
@@ -29,7 +27,7 @@ class PaperReference(AbstractPhaseCondition):
     """The paper's phase convention (Sec. 4.1.1): phase zero is the state reached at time
     ``t_ref`` (200) by the trajectory from ``y0`` = (1, 1).
 
-    Only for hybrid cycles (`find_hybrid_cycle`) and `hybrid_phase`; transients of the
+    Only for hybrid cycles (`find_limit_cycle` of the belt in event mode) and their phases; transients of the
     stick-slip oscillator end at the first landing on the belt, long before ``t_ref``.
     """
 
@@ -68,6 +66,12 @@ class HybridCycle(AbstractCycle):
         t_land, t_release: cycle times (from phase zero) of the landing on and release from the
             belt; ``x_land``, ``x_release`` the positions.
         status: 0 on success (`HybridStatus`).
+        event_theta: the phases (radians) of the events where ``Z`` jumps: slot 0 the release,
+            slot ``i + 1`` the end of slip arc ``i`` (a slip reversal, or the landing for the
+            last arc); NaN in unused slots (``num_arcs + 1`` are used).
+        event_Z_before, event_Z_after, event_dZ_before, event_dZ_after: ``Z`` and
+            ``dZ/dtheta`` just before and just after each event (`jumps` bundles them for
+            `jaxphase.phase_response`'s piecewise interpolant, `PRC.evaluate`).
     """
 
     period: Float[Array, ""]
@@ -86,6 +90,11 @@ class HybridCycle(AbstractCycle):
     num_arcs: Int[Array, ""]
     closure_error: Float[Array, ""]
     status: Int[Array, ""]
+    event_theta: Float[Array, " K"]
+    event_Z_before: Float[Array, "K 2"]
+    event_Z_after: Float[Array, "K 2"]
+    event_dZ_before: Float[Array, "K 2"]
+    event_dZ_after: Float[Array, "K 2"]
     status_enum = HybridStatus  # (a class variable: prints ``status=OK``)
 
     @property
@@ -99,6 +108,17 @@ class HybridCycle(AbstractCycle):
     @property
     def theta(self):
         return jnp.arange(self.num_points) * (TWO_PI / self.num_points)
+
+    @property
+    def jumps(self) -> PhaseJumps:
+        """The events' phases and ``Z``'s one-sided values and slopes there, as a `PhaseJumps`."""
+        return PhaseJumps(
+            theta=self.event_theta,
+            before=self.event_Z_before,
+            after=self.event_Z_after,
+            slope_before=self.event_dZ_before,
+            slope_after=self.event_dZ_after,
+        )
 
     @property
     def theta_land(self):
@@ -430,13 +450,15 @@ def _build(model, phase_shift, num_points, rtol, atol, max_steps):
         )
         inside = active & (tc >= start) & (tc <= start + dur)
         Z = jnp.where(inside[:, None], z_q, Z)
-        return (jnp.where(active, z_start, z_plus), Z), None
+        return (jnp.where(active, z_start, z_plus), Z), (z_minus, z_start)
 
     Z0 = jnp.broadcast_to(z_stick, (num_points, 2))
-    (_, Z), _ = jax.lax.scan(
+    (_, Z), (z_ends, z_starts) = jax.lax.scan(
         adj_step, (z_stick, Z0), (sides, durs, starts, y_ends, idx), reverse=True
     )
     Z = jnp.zeros((num_points, 2)).at[order].set(Z)
+    jumps = _event_jumps(model, y_rel, sides, durs, starts, y_ends, n, z_ends, z_starts, omega)
+    jumps = eqx.tree_at(lambda j: j.theta, jumps, jnp.mod(omega * (jumps.theta - s0), TWO_PI))
     closure = jnp.abs(T - (t_slip + t_stick))
     status = jnp.where(landed & jnp.isfinite(T), HybridStatus.OK, HybridStatus.SOLVER_FAILED)
     t_land = jnp.mod(t_slip - s0, T)
@@ -458,6 +480,43 @@ def _build(model, phase_shift, num_points, rtol, atol, max_steps):
         num_arcs=n,
         closure_error=closure,
         status=status,
+        event_theta=jumps.theta,
+        event_Z_before=jumps.before,
+        event_Z_after=jumps.after,
+        event_dZ_before=jumps.slope_before,
+        event_dZ_after=jumps.slope_after,
+    )
+
+
+def _event_jumps(model, y_rel, sides, durs, starts, y_ends, n, z_ends, z_starts, omega):
+    """The iPRC's one-sided values and slopes at the cycle's events, as a `PhaseJumps` whose
+    ``theta`` holds, for now, the event times from the release: slot 0 the release (stick ->
+    slip), slot ``i + 1`` the end of slip arc ``i`` (a slip reversal, or the landing for the
+    last arc); unused slots NaN. On the stick segment ``Z = (omega / v, 0)`` is constant (slope
+    0); on a slip arc of side ``s`` the slope is the adjoint equation's, ``dZ/dtheta = -J_s^T Z
+    / omega`` with the side's own field (continued to the surface, where the event is)."""
+    z_stick = jnp.stack([omega / model.v, 0.0])
+    zero = jnp.zeros(2)
+
+    def slope(y, side, z):
+        _, vjp = jax.vjp(lambda yy: model.slip_field(yy, side), y)
+        return -vjp(z)[0] / omega
+
+    k = jnp.arange(_MAX_ARCS)
+    last = k == n - 1
+    # after the end of arc i: the next arc's start, or the stick segment after the landing
+    z_next = jnp.concatenate([z_starts[1:], z_stick[None]])
+    after = jnp.where(last[:, None], z_stick, z_next)
+    s_before = jax.vmap(slope)(y_ends, sides, z_ends)
+    s_after = jnp.where(last[:, None], zero, jax.vmap(slope)(y_ends, -sides, after))
+    t = jnp.concatenate([jnp.zeros(1), starts + durs])
+    used = jnp.concatenate([jnp.ones(1, bool), k < n])
+    return PhaseJumps(
+        theta=jnp.where(used, t, jnp.nan),
+        before=jnp.concatenate([z_stick[None], z_ends]),
+        after=jnp.concatenate([z_starts[:1], after]),
+        slope_before=jnp.concatenate([zero[None], s_before]),
+        slope_after=jnp.concatenate([slope(y_rel, sides[0], z_starts[0])[None], s_after]),
     )
 
 
@@ -505,7 +564,7 @@ def hybrid_cycle(
         run = hybrid_simulate(
             model, phase_condition.y0[None], phase_condition.t_ref, rtol=rtol, atol=atol
         )
-        shift = hybrid_phase(model, base, run.y, rtol=rtol, atol=atol).phase[0]
+        shift = event_phase(model, base, run.y, rtol=rtol, atol=atol).phase[0]
     elif isinstance(phase_condition, MaximumOf) and phase_condition.index == 0:
         shift = jnp.zeros(())
     else:
@@ -520,20 +579,6 @@ def hybrid_cycle(
             f"within {_MAX_ARCS} slip arcs (model: {model})"
         )
     return cyc
-
-
-def find_hybrid_cycle(model, **kwargs) -> HybridCycle:
-    """Deprecated: ``jp.find_limit_cycle(model)`` with ``model`` a `BeltFriction` in event mode
-    (the default) returns the same `HybridCycle` (its ``num_points`` defaults to 8192 there,
-    5000 here). The arguments are `hybrid_cycle`'s."""
-    warnings.warn(
-        "jp.find_hybrid_cycle is deprecated: use jp.find_limit_cycle(model) (BeltFriction in "
-        "event mode goes through it, with the same phase_condition, num_points, rtol, atol, "
-        "max_steps and throw; pass num_points=5000 for this function's default)",
-        DeprecationWarning,
-        stacklevel=2,
-    )
-    return hybrid_cycle(model, **kwargs)
 
 
 def period_from_crossings(
