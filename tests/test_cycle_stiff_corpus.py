@@ -1,29 +1,30 @@
 """XPPAUT's fieldnoy.ode (the Field-Noyes / Oregonator model, "a very hard problem for most
-numerical integrators"; meth=cvode): find_limit_cycle returns the right cycle or an honest
-failure, never a wrong SUCCESS (issue 25, section 4).
+numerical integrators"; meth=cvode): find_limit_cycle returns the right cycle (issue 25, section 4).
 
 Truth: scipy's Radau (rtol 1e-11, atol 1e-12, with the analytic Jacobian) on the field written
 again in numpy: the period from upward mid-level crossings of ln x after a transient (302.858044;
 XPPAUT: 302.86).
 
-Measured on the shared 2-core machine (load ~9): MAX_STEPS after 240 s. Why: Dopri8's transient
-hits max_steps (stiff, 12 s), Kvaerno5's transient gives a first guess of 1515.0 = 5.003 periods
-(the crossings of the maximum of x are compared by states interpolated linearly on samples ~1
-time unit apart, across a spike of x to ~1e5, and the closest match is an aliasing multiple),
-and Kvaerno5 cannot integrate that guess at rtol = atol = 1e-12 within max_steps (its error
-floor: 200 000 steps, 53 s); at 1e-10 it can (2.7 s) but the flows at 1e-10 and 1e-9 differ by
-2.4e-2 of the orbit over the five periods, and Newton fails (NEWTON_FAILED after 234 s; 435 s
-with period_guess=302.86). Open: see docs/coming-from-xppaut.md.
+What it took (stop 26): Dopri8's transient hits max_steps (stiff), so Kvaerno5's guess runs. The
+crossings of the maximum of x, a spike to ~1e5 narrower than the samples (~1 time unit apart),
+with spurious crossings in the stiff slow phase, matched best 5 or 9 periods apart; the guess's
+recurrence test (`_lag_divisor`) now divides such a lag, and the period is then measured between
+two spike tops (302.85804425 against 302.858044). Kvaerno5 cannot integrate one period at
+rtol = atol = 1e-12 (its error estimate has a floor above it: 400 000 steps, 58 % rejected),
+so the stiff fallback relaxes to 1e-11 with a RuntimeWarning (`_stiff_floor`), where Newton
+converges: period 302.8580440294, trivial multiplier 1 + 1.3e-9, closure 1.4e-12. The adjoint's
+normalisation misses by 7e-2 on the spike, so `cycle.prc()` is NaN there (above PRC_NORM_TOL),
+as it should be. 10 minutes on the shared 2-core machine at load 8.
 """
 
 import os
-import time
 
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
 import jaxphase as jp
+from jaxphase._cycle.result import PRC_NORM_TOL
 
 Q, S, F, W = 8.375e-6, 77.27, 1.0, 0.1610
 
@@ -61,21 +62,15 @@ def test_fieldnoy_right_cycle_or_honest_failure():
     path = os.path.join(os.path.dirname(xpplab.__file__), "examples", "fieldnoy.ode")
     model = jp.load_ode(path)
     assert model.stiff  # meth=cvode
-    t0 = time.perf_counter()
-    cycle = jp.find_limit_cycle(model, throw=False)
-    elapsed = time.perf_counter() - t0
+    with pytest.warns(RuntimeWarning, match="computed at rtol=1e-11"):
+        cycle = jp.find_limit_cycle(model, throw=False)
     T_ref = _scipy_period()
     assert abs(T_ref - 302.86) < 0.01  # XPPAUT's period, to its printed digits
-    status = int(cycle.status)
-    if status == jp.CycleStatus.SUCCESS:
-        assert abs(float(cycle.period) - T_ref) <= 1e-6 * T_ref
-        assert abs(complex(cycle.floquet_multipliers[0]) - 1) <= 1e-4
-    else:
-        # An honest failure: one of the integration / Newton statuses, no period-looking number.
-        assert status in (
-            jp.CycleStatus.MAX_STEPS,
-            jp.CycleStatus.NEWTON_FAILED,
-            jp.CycleStatus.SOLVER_FAILED,
-        ), jp.CycleStatus(status).name
-        assert np.isnan(float(cycle.period))
-    print(f"fieldnoy.ode: {jp.CycleStatus(status).name} in {elapsed:.0f} s")
+    assert int(cycle.status) == jp.CycleStatus.SUCCESS, jp.CycleStatus(int(cycle.status)).name
+    # The reference's own period is good to ~1e-9 (crossings of a dense output at 1e-11).
+    assert abs(float(cycle.period) - T_ref) <= 1e-7 * T_ref
+    assert abs(complex(cycle.floquet_multipliers[0]) - 1) <= 1e-6
+    assert float(cycle.closure_error) <= 1e-9
+    # The adjoint along the spike is not normalised to PRC_NORM_TOL: no PRC is served.
+    if float(cycle.normalisation_error) > PRC_NORM_TOL:
+        assert np.all(np.isnan(np.asarray(cycle.prc(np.array([0.0, 1.0])))))

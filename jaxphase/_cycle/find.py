@@ -3,6 +3,8 @@ shooting of an autonomous smooth ODE, with the stiff fallback)."""
 
 from __future__ import annotations
 
+import warnings
+
 import diffrax as dfx
 import equinox as eqx
 import jax
@@ -70,8 +72,13 @@ def find_limit_cycle(
         solver: the integrator. ``None`` (default, "auto"): ``diffrax.Dopri8()``, and if it hits
             ``max_steps``, fails or Newton does not converge with it, again with the stiff
             `stiff_solver` (Kvaerno5 with a Newton root finder), as relaxation cycles need
-            (Van der Pol mu = 1000: 7.3e5 Dopri8 steps per period against 3.4e3). The fallback needs a concrete status: under ``jit`` or
-            ``grad`` of the whole call only Dopri8 is tried (pass a solver to choose).
+            (Van der Pol mu = 1000: 7.3e5 Dopri8 steps per period against 3.4e3). Where
+            Kvaerno5 cannot integrate a period at ``rtol``/``atol`` below 1e-11 within
+            ``max_steps`` (its error estimate's floor: XPPAUT's fieldnoy.ode at 1e-12), the
+            fallback runs again at 1e-11, then 1e-10, and warns (``RuntimeWarning``) naming
+            the tolerance the cycle was computed at. The fallback needs a concrete status:
+            under ``jit`` or ``grad`` of the whole call only Dopri8 is tried (pass a solver to
+            choose).
         rtol, atol, max_steps: integration settings (diffrax names) for shooting and sampling.
         num_points: number of phase samples of the cycle (>= 16; default 8192).
         newton_tol: Newton's rtol/atol on ``(y, T)``.
@@ -150,10 +157,12 @@ def find_limit_cycle(
     guess = lambda s: _guess_jit(
         *_nograd((model, y0, T_hint, phase_condition, args)), s, max_steps, transient_periods
     )
-    options = lambda s: ShootingOptions(
-        phase_condition, args, s, rtol, atol, num_points, max_steps, newton_tol
+    options = lambda s, r=rtol, a=atol: ShootingOptions(
+        phase_condition, args, s, r, a, num_points, max_steps, newton_tol
     )
-    shoot = lambda s, g: _shoot_jit(model, _join(g[0], g[1]), g[2], options(s), g[3])
+    shoot = lambda s, g, r=rtol, a=atol: _shoot_jit(
+        model, _join(g[0], g[1]), g[2], options(s, r, a), g[3]
+    )
     s = dfx.Dopri8() if solver is None else solver
     g = guess(s)
     concrete = not isinstance(g[3], jax.core.Tracer)
@@ -175,7 +184,9 @@ def find_limit_cycle(
         if int(cycle.status) in retry:
             if not isinstance(s, type(stiff_solver())):
                 s = stiff_solver()
-                cycle = shoot(s, guess(s))
+                g = guess(s)
+                cycle = shoot(s, g)
+        cycle = _stiff_floor(cycle, s, g, shoot, rtol, atol, model)
     if near and not isinstance(cycle.status, jax.core.Tracer):
         # Unless the cycle found passes by y0 already: then Newton from y0 finds the same one.
         far = int(cycle.status) != CycleStatus.SUCCESS or not _near_orbit(cycle, y0, 0.05)
@@ -205,4 +216,42 @@ def find_limit_cycle(
                 cycle,
                 eqx.branched_error_if(cycle.period, status != 0, status, msgs),
             )
+    return cycle
+
+
+#: The tolerances the stiff fallback relaxes to, in turn, where Kvaerno5 cannot integrate a
+#: period at the requested ones within ``max_steps``. XPPAUT's fieldnoy.ode (Field-Noyes, x up
+#: to 1e5): one period from a point of the cycle takes 1 327 steps at 1e-9, 3 520 at 1e-10,
+#: 14 322 at 1e-11 (end state within 5e-11 of scipy's Radau at 1e-12), and at 1e-12 is still
+#: rejecting steps after 400 000 (230 940 rejected): the error estimate has a floor above the
+#: tolerance there (round-off in x' = s (y - x y + x - q x^2) with x ~ 1e5).
+_STIFF_FLOORS = (1e-11, 1e-10)
+
+
+def _stiff_floor(cycle, s, g, shoot, rtol, atol, model):
+    """The stiff shooting again at a looser tolerance where it hit ``max_steps`` at the
+    requested one, with a warning naming both; the relaxed result replaces the MAX_STEPS only
+    where it is SUCCESS or UNSTABLE (its own checks passed at the tolerance it ran at)."""
+    if int(cycle.status) != CycleStatus.MAX_STEPS or not isinstance(s, type(stiff_solver())):
+        return cycle
+    if bool(_integration_failed(np.asarray(g[3]))):
+        return cycle  # the first guess failed already: a looser shooting has nothing to start from
+    for floor in _STIFF_FLOORS:
+        if rtol >= floor and atol >= floor:
+            continue
+        r, a = max(rtol, floor), max(atol, floor)
+        relaxed = shoot(s, g, r, a)
+        code = int(relaxed.status)
+        if code in (CycleStatus.SUCCESS, CycleStatus.UNSTABLE):
+            warnings.warn(
+                f"find_limit_cycle: Kvaerno5 (the stiff fallback) could not integrate a period "
+                f"of {type(model).__name__} at rtol={rtol:g}, atol={atol:g} within max_steps "
+                f"(its error estimate has a floor above that tolerance on this model); the "
+                f"cycle was computed at rtol={r:g}, atol={a:g}",
+                RuntimeWarning,
+                stacklevel=3,
+            )
+            return relaxed
+        if code != CycleStatus.MAX_STEPS:
+            break
     return cycle

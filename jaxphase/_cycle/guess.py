@@ -50,6 +50,50 @@ def _analyse_window(model, ys, W, phase_condition, args):
     return dict(hit=hit, frac=frac, yc=yc, dt=dt, last=last, prev=prev, ok=ok, moving=moving)
 
 
+#: The divisors m of the matched lag that `_lag_divisor` tries.
+_DIVISORS = 16
+
+
+def _recurrence(ys, dt, lag):
+    """The upper quartile over the window's samples of the distance between the state and the
+    state ``lag`` later (linearly interpolated between samples), per component in units of the
+    component's range on the window: small where ``lag`` is a period of the samples. A quantile,
+    not the mean: a sample inside a spike the samples do not resolve misses by the spike's size
+    even at the period; the upper quartile, not the median: a cycle that rests near a ghost for
+    most of its period (a SNIC) would recur after half its period on most samples."""
+    k, n = ys.shape
+    span = jnp.ptp(ys, axis=0)
+    unit = jnp.where(span > 0, span, 1.0)
+    shift = lag / dt
+    i0 = jnp.floor(shift).astype(int)
+    f = shift - i0
+    idx = jnp.arange(k)
+    j = jnp.clip(idx + i0, 0, k - 2)
+    later = (1 - f) * ys[j] + f * ys[j + 1]
+    d = jnp.max(jnp.abs(later - ys) / unit, axis=1)
+    return jnp.nanquantile(jnp.where(idx + i0 + 1 < k, d, jnp.nan), 0.75)
+
+
+def _lag_divisor(ys, dt, lag):
+    """``m >= 1`` such that ``lag / m`` is the period, where the best-matching crossings
+    (``lag`` apart) are a multiple of it.
+
+    Where one sample spans a fast spike (XPPAUT's fieldnoy.ode: x up to 1e5 within 0.15 time
+    units, samples 1 time unit apart, and the stiff slow phase adds spurious crossings of the
+    maximum of x) the interpolated crossing states err by the size of the spike, and the
+    closest match was 9 T (which Kvaerno5 could not integrate at 1e-12 within max_steps). The
+    whole window tells: the largest m <= 16 at which the samples recur after ``lag / m`` as
+    well as after ``lag`` (`_recurrence` within twice it, and below 1e-2) divides the lag. A distinct
+    loop of a period-doubled orbit recurs worse after half its period than after the whole,
+    and the lag stands; a wrong divisor would only start Newton at a shorter period, which the
+    SUCCESS checks (closure, the trivial multiplier) then judge."""
+    whole = _recurrence(ys, dt, lag)
+    ms = jnp.arange(1, _DIVISORS + 1)
+    parts = jax.vmap(lambda m: _recurrence(ys, dt, lag / m))(ms)
+    good = (parts <= 2 * whole + 1e-12) & (parts <= 1e-2) & (lag / ms > 2 * dt)
+    return jnp.where(jnp.isfinite(whole) & (lag > 0), jnp.max(jnp.where(good, ms, 1)), 1)
+
+
 #: The most Newton-bisection iterations of `_refine_crossing` (bisection alone: 2^-48 of dt).
 _REFINE_ITERATIONS = 48
 
@@ -175,14 +219,26 @@ def _initial_guess(model, y0, T_hint, phase_condition, args, solver, max_steps, 
     info = _analyse_window(model, ys, W, phase_condition, args)
     hit, frac, yc, dt = info["hit"], info["frac"], info["yc"], info["dt"]
     last, prev = info["last"], info["prev"]
-    tc = (jnp.arange(k - 1) + frac) * dt
+    idx = jnp.arange(k - 1)
+    tc = (idx + frac) * dt
     hc = jax.vmap(lambda yy: phase_condition.height(model, yy, args))(yc)
     period_s = tc[last] - tc[prev]
+    divisor = _lag_divisor(ys, dt, period_s)
+    period_s = period_s / divisor
     # Phase zero: the highest crossing within the last period.
     in_last = hit & (tc > tc[last] - period_s + 1e-9 * period_s)
     best = jnp.argmax(jnp.where(in_last, hc, -jnp.inf))
-    # Exact crossings from the samples just before them (last, prev: the period; best: y).
-    js = jnp.stack([jnp.maximum(last, 0), jnp.maximum(prev, 0), best])
+    # Where the matched crossings were a multiple of the period apart, they are not reliable
+    # (spurious crossings in a stiff slow phase, a spike between two samples): the period is
+    # then measured between phase zero and the highest crossing one period before it, both the
+    # same feature of the orbit. fieldnoy.ode: the matched pair gave 303.0037 (5e-4 off),
+    # from which Newton at 1e-11 fails (a spike of width 0.15 is then missed by 0.15); the
+    # phase-zero pair gives 302.858 and Newton converges.
+    in_prev = hit & (jnp.abs(tc[best] - tc - period_s) <= 0.5 * period_s)
+    before = jnp.argmax(jnp.where(in_prev, hc, -jnp.inf))
+    # Exact crossings from the samples just before them (last, prev: the period; best: y;
+    # before: the period where the lag was divided).
+    js = jnp.stack([jnp.maximum(last, 0), jnp.maximum(prev, 0), best, before])
     go = code == CycleStatus.SUCCESS
     t_ev, y_ev, found = jax.vmap(
         lambda y, tg: _refine_crossing(
@@ -190,7 +246,12 @@ def _initial_guess(model, y0, T_hint, phase_condition, args, solver, max_steps, 
         )
     )(ys[js], frac[js] * dt)
     t_c = js * dt + jnp.where(found, t_ev, frac[js] * dt)
-    period = jnp.where(found[0] & found[1], t_c[0] - t_c[1], period_s)
+    lagged = t_c[2] - t_c[3]
+    divided = (divisor > 1) & found[2] & found[3] & jnp.any(in_prev)
+    divided = divided & (jnp.abs(lagged - period_s) <= 2 * dt)
+    period = jnp.where(
+        divided, lagged, jnp.where(found[0] & found[1] & (divisor == 1), t_c[0] - t_c[1], period_s)
+    )
     y_best = jnp.where(found[2], y_ev[2], yc[best])
     oscillating = info["ok"] & (period > 0) & jnp.isfinite(period)
     safe = oscillating & jnp.all(jnp.isfinite(y_best))

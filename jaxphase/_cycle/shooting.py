@@ -104,8 +104,9 @@ def _newton(model, z0, opts):
     # The guess's own period cannot be integrated at rtol (max_steps or a failure): Newton would
     # repeat that integration in every iteration, and the sampling after it. XPPAUT's
     # fieldnoy.ode (stiff, period 302.86): Kvaerno5 at rtol = atol = 1e-12 is below its error
-    # floor (1e6 steps, 58 % rejected, for a period that 1e-10 does in 3507), and shooting took
-    # 117 s to say MAX_STEPS. Now one integration says it.
+    # floor (4e5 steps, 58 % rejected, for a period that 1e-11 does in 14 322), and shooting
+    # took 117 s to say MAX_STEPS. Now one integration says it, and find_limit_cycle's stiff
+    # fallback tries again at 1e-11 (find.py, `_stiff_floor`).
     doomed = guess_flow != CycleStatus.SUCCESS
 
     model_nd = _nograd(model)
