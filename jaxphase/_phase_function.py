@@ -340,6 +340,14 @@ def phase_function(
         raise ValueError(
             f"model must be a jaxphase oscillator (AbstractOscillator), got {type(model).__name__}"
         )
+    if model.kind != "smooth":
+        # The phase function is the smooth flow's kernel (and its implicit derivative); a model
+        # with resets, events, forcing or a map would get a number from the wrong flow
+        # (LeakyIntegrateAndFire: OTHER_ATTRACTOR on its own cycle).
+        raise ValueError(
+            f"phase_function takes smooth autonomous models; {type(model).__name__} is of kind "
+            f"{model.kind!r}: use jp.asymptotic_phase(model, cycle, y), which every kind has"
+        )
     if cycle.states.shape[1] != model.n:
         raise ValueError(f"cycle has {cycle.states.shape[1]} states but the model has {model.n}")
     if _is_concrete(cycle.status) and int(cycle.status) != 0:

@@ -198,6 +198,7 @@ def cycle_sweep(
         >>> sw.period, sw.floquet_multipliers[:, 1], sw.prc_extrema()["max"][:, 1]
         >>> jp.cycle_sweep(jp.load_ode("lecar.ode"), "iapp", np.linspace(0.08, 0.12, 9))
     """
+    _smooth_kind(model, "cycle_sweep")
     values = np.asarray(values, dtype=float)
     if values.ndim != 1 or values.size == 0 or not np.all(np.isfinite(values)):
         raise ValueError(
@@ -243,6 +244,7 @@ def cycle_grid(
         ...                    (np.linspace(0.5, 0.9, 5), np.geomspace(0.05, 0.2, 6)))
         >>> sw.period.shape, sw.floquet_multipliers.shape     # (5, 6), (5, 6, 2)
     """
+    _smooth_kind(model, "cycle_grid")
     if not (isinstance(names, (tuple, list)) and len(names) == 2 and names[0] != names[1]):
         raise ValueError(f"names must be two distinct parameter names, got {names!r}")
     if not (isinstance(values, (tuple, list)) and len(values) == 2):
@@ -262,6 +264,20 @@ def cycle_grid(
     return CycleSweep(
         name=tuple(names), values=jnp.asarray(grid), cycles=cycles, status=cycles.status
     )
+
+
+def _smooth_kind(model, verb):
+    # The continuation runs the smooth shooting kernels inside one lax.scan; a model with resets,
+    # events, a map or forcing has its own cycle kernel (model._find_limit_cycle), which is not
+    # traceable into the scan. Without this a LeakyIntegrateAndFire sweep said NO_OSCILLATION
+    # (the flow without its reset has none) and the belt raised a TypeError deep inside.
+    kind = getattr(model, "kind", None)
+    if kind != "smooth":
+        raise ValueError(
+            f"{verb} continues smooth autonomous cycles only; {type(model).__name__} is of kind "
+            f"{kind!r}: call jp.find_limit_cycle once per parameter value instead "
+            "(eqx.tree_at(lambda m: m.<name>, model, value))"
+        )
 
 
 def _continuation(

@@ -203,3 +203,13 @@ def test_vmap_over_parameters_matches_asymptotic_phase():
         ref = jp.asymptotic_phase(model, jp.find_limit_cycle(model), y0[None]).phase[0]
         # Cycles found under vmap and alone differ by the shooting's tolerance (~1e-12).
         assert abs(_wrap(p - float(ref))) < 1e-9
+
+
+def test_refuses_kinds_without_a_smooth_flow():
+    # A LeakyIntegrateAndFire point on its own cycle came back OTHER_ATTRACTOR (the flow without
+    # the reset runs to v = I). Its cycle is cheap (the reset kind's own kernel), the refusal
+    # comes before any phase kernel is traced.
+    lif = jp.LeakyIntegrateAndFire(tau=2.0, I=1.5)
+    cycle = jp.find_limit_cycle(lif)
+    with pytest.raises(ValueError, match="kind 'reset'.*asymptotic_phase"):
+        jp.phase_function(lif, cycle)

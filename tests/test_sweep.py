@@ -131,3 +131,16 @@ def test_sweep_point_where_the_cycle_is_lost_carries_its_failure():
     assert np.all(status[2:] != jp.CycleStatus.SUCCESS)
     for x in (sw.period, sw.floquet_multipliers, sw.cycles.states, sw.cycles.y0):
         assert np.all(np.isnan(np.asarray(x)[2:]))
+
+
+@pytest.mark.parametrize(
+    "model",
+    [jp.LeakyIntegrateAndFire(tau=2.0, I=1.5), jp.BeltFriction(), jp.SoftImpactOscillator()],
+)
+def test_sweep_refuses_kinds_with_their_own_cycle_kernel(model):
+    # Before: the LIF sweep said NO_OSCILLATION (its flow without the reset has no cycle) and
+    # the belt raised a TypeError from inside the scan. Refused before anything is traced.
+    with pytest.raises(ValueError, match=f"kind {model.kind!r}.*find_limit_cycle"):
+        jp.cycle_sweep(model, "x", np.array([1.0, 2.0]))
+    with pytest.raises(ValueError, match=f"kind {model.kind!r}"):
+        jp.cycle_grid(model, ("a", "b"), (np.array([1.0]), np.array([2.0])))
