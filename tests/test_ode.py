@@ -379,6 +379,13 @@ BAD = [
     ("x'=y\ny'=-x\npar sin=1\ndone", 3, "'sin' is a built-in name"),
     ("x'=y\ny'=-x\nfrob a=1\ndone", 3, "unknown statement 'frob'"),
     ("x'=y\ny'=f(x)\nf(u)=g(u)\ng(u)=f(u)\ndone", 3, "recursive function (not supported)"),
+    (
+        "x'=y\ny'=-x\nf(u)=g(u)\naux a=f(x)\ng(u)=f(u)\ndone",
+        3,
+        "recursive function (not supported)",
+    ),
+    # A recursive function that nothing calls is ignored, as XPPAUT does (its test.ode):
+    ("x'=y\ny'=-x\nfact(u)=if(u<=0)then(1)else(u*fact(u-1))\ndone", None, None),
     ("x'=y\ny'=q\nq=r\nr=q+x\ndone", 3, "circular definition (not supported): q -> r -> q"),
     ("x'=y\ny'=-x\n!d=2*x\ndone", 3, "unknown name 'x' in !d (derived parameters use"),
     ("x'=y\ny'=-x\ninit z=1\ndone", 3, "init of 'z', which is not a state variable"),

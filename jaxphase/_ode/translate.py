@@ -29,6 +29,7 @@ from .expr import (
     IPrime,
     JNum,
     Name,
+    Node,
     Num,
     Shift,
     Sum,
@@ -686,6 +687,37 @@ def _graph(spec) -> dict:
     return graph
 
 
+def _called_outside(spec, names) -> bool:
+    """Whether anything in the file but the functions ``names`` themselves calls one of them:
+    every expression tree anywhere in ``spec`` (equations, fixed quantities, aux, tables,
+    globals, specials, constraints, array templates) is searched, and a special's function
+    argument counts as a call."""
+    seen = set()
+    stack = [v for k, v in vars(spec).items() if k != "functions"]
+    stack += [v for k, v in spec.functions.items() if k not in names]
+    while stack:
+        v = stack.pop()
+        if isinstance(v, Node):
+            if any(isinstance(n, Call) and n.name in names for n in walk(v)):
+                return True
+        elif isinstance(v, str):
+            if v in names:
+                return True
+        elif isinstance(v, dict):
+            stack.extend(v.values())
+        elif isinstance(v, (list, tuple, set, frozenset)):
+            stack.extend(v)
+        elif hasattr(v, "__dict__") or hasattr(v, "__slots__"):
+            if id(v) in seen:
+                continue
+            seen.add(id(v))
+            if hasattr(v, "__dict__"):
+                stack.extend(vars(v).values())
+            for slot in getattr(type(v), "__slots__", ()):
+                stack.append(getattr(v, slot, None))
+    return False
+
+
 def _check_cycles(spec):
     graph = _graph(spec)
     lines = {n: v[-1] for n, v in {**spec.fixed, **spec.derived, **spec.functions}.items()}
@@ -705,6 +737,16 @@ def _check_cycles(spec):
             elif state.get(m) == "open":
                 cyc = path[path.index(m) :] + [m]
                 what = "recursive function" if m in spec.functions else "circular definition"
+                if what == "recursive function" and not _called_outside(spec, set(cyc)):
+                    # Recursive functions that nothing calls: ignored, as XPPAUT loads them
+                    # (test.ode defines fact(x) and never uses it).
+                    for name in set(cyc):
+                        spec.functions.pop(name, None)
+                    spec.notes.append(
+                        f"line {lines[m]}: recursive function {' -> '.join(cyc)} is never "
+                        "called: ignored"
+                    )
+                    return _check_cycles(spec)
                 raise spec.error(lines[m], f"{what} (not supported): " + " -> ".join(cyc), what)
             elif m not in state:
                 state[m] = "open"
