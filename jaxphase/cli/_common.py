@@ -131,13 +131,73 @@ def cycle_settings(args) -> dict:
 
 
 def find_cycle(model, args):
-    """The model's limit cycle with the command line's ``--period-guess`` / ``--solver``."""
+    """The model's limit cycle (a map's cycle of ``k`` iterates) with the command line's
+    ``--period-guess`` / ``--solver``."""
     import jaxphase as jp
 
     from . import _progress
 
-    _progress.say(f"finding the limit cycle of {model_text(args)} ({_progress.COMPILES})")
+    what = "the cycle of the map" if model.kind == "map" else "the limit cycle of"
+    _progress.say(f"finding {what} {model_text(args)} ({_progress.COMPILES})")
     return jp.find_limit_cycle(model, **cycle_settings(args))
+
+
+def note(args, message: str) -> None:
+    """One line on stderr, ``jaxphase COMMAND: note: message``, shown always (not only on a
+    terminal): it says what a result is of."""
+    import sys
+
+    from . import _progress
+
+    _progress.clear()
+    print(f"jaxphase {args.command}: note: {message}", file=sys.stderr, flush=True)
+
+
+def deterministic_part(model, args, what: str):
+    """The model a deterministic command (cycle, prc, isochrons, sweep) works on: for a noisy
+    model (an .ode file with ``wiener`` lines: an Itô SDE, not an oscillator) its deterministic
+    part ``model.oscillator``, said in one `note` (``fhn_noise.ode has wiener noise: the cycle
+    of its deterministic part (noise off)``); any other model itself. ``what`` names the
+    command's result (``"the cycle"``)."""
+    from .._stochastic.noise import AbstractNoisyOscillator
+
+    # A noisy model is no AbstractOscillator (it has no ``kind``): its deterministic part is.
+    if not isinstance(model, AbstractNoisyOscillator):
+        return model
+    note(args, f"{model_text(args)} has wiener noise: {what} of its deterministic part (noise off)")
+    return model.oscillator
+
+
+def refuse_map(model, args, what: str) -> None:
+    """A one-line refusal (exit status 2) for a map (``model.kind == "map"``, a discrete-time
+    system: `load_ode` of an ``x(t+1)=`` or ``@ meth=discrete`` file) in a command for flows;
+    ``what`` says what the map lacks. Said before any computation."""
+    from . import CLIError
+
+    if model.kind == "map":
+        raise CLIError(
+            f"{model_text(args)} is a map (kind 'map', a discrete-time system): {what}; "
+            f"'jaxphase cycle --model {args.model}' finds its cycle (its k points and multipliers)"
+        )
+
+
+def refuse_one_state(model, args, what: str) -> None:
+    """A one-line refusal (exit status 2) for a command that needs two state variables, on a
+    model with one. A flow on the line (kind ``"smooth"``) gets the verbs' own refusal (it has
+    no periodic orbit; raised by `find_limit_cycle` before anything is traced); a phase model
+    on a circle (``@ fold``, kind ``"reset"``) is told what works on it."""
+    import jaxphase as jp
+
+    from . import CLIError
+
+    if model.n >= 2:
+        return
+    if model.kind == "smooth":
+        jp.find_limit_cycle(model)  # the verb's one-line ValueError (a flow on the line)
+    raise CLIError(
+        f"{model_text(args)} has one state variable ({model.state_names[0]}): {what} needs "
+        "two; 'jaxphase cycle' and 'jaxphase prc' work on it"
+    )
 
 
 def parse_params(pairs: list[str], numeric: list[str] | None = None) -> dict:

@@ -128,16 +128,26 @@ def run(args):
     from .._distributed import process_split
     from .._files import write_text
     from . import CLIError, _progress
-    from ._common import dump_json, model_from_args, model_label
+    from ._common import (
+        deterministic_part,
+        dump_json,
+        model_from_args,
+        model_label,
+        refuse_map,
+        refuse_one_state,
+    )
 
     rank = _start_processes(args, jp)
-    model = model_from_args(args)
+    loaded = model_from_args(args)
+    model = deterministic_part(loaded, args, "the isochrons")
+    refuse_map(model, args, "it has no asymptotic phase, so no isochrons")
+    refuse_one_state(model, args, "an isochron map (a grid of two states)")
     i, j = args.axes
     if not (0 <= i < model.n and 0 <= j < model.n and i != j):
         raise CLIError(f"--axes must be two distinct indices in [0, {model.n}), got {i} {j}")
-    belt = isinstance(model, jp.BeltFriction)
-    if belt and model.mode != "event":
-        raise CLIError(_SMOOTH_BELT)
+    # The hybrid kind (the belt in event mode; check() refused the smoothed belt) maps from
+    # its own HybridCycle with the exact landing phases.
+    belt = model.kind == "hybrid"
     ck = os.path.join(args.out, "chunks") if args.resume else None
     hybrid, cycle = _find_cycle(model, belt, ck, rank, args)
     st = np.asarray(cycle.states)
@@ -207,7 +217,11 @@ def run(args):
         "files": ["isochrons.png", "phase_surface.png", "phase_map.npz"],
     }
     notes = []
-    if isinstance(model, jp.AbstractForcedOscillator):
+    if model is not loaded:
+        summary["noise"] = (
+            "off: the isochrons of the deterministic part of a model with wiener noise"
+        )
+    if model.kind == "forced":
         notes.append(
             "forced model: the phase is relative to the forcing (2 pi j / m for a period-m "
             "response); a period-1 response has phase 0 on its whole basin, and points attracted "

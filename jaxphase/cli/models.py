@@ -45,13 +45,22 @@ def check(args):
 
 
 def describe_ode(model) -> dict:
-    """What `jaxphase models --model FILE.ode` prints: the loaded file's contents."""
+    """What `jaxphase models --model FILE.ode` prints: the loaded file's contents and its kind
+    (``model.kind``: smooth, reset, map; ``noisy`` for a file with ``wiener`` lines, whose
+    deterministic part has a kind of its own)."""
+    from .._stochastic.noise import AbstractNoisyOscillator
+
+    noisy = isinstance(model, AbstractNoisyOscillator)
+    det = model.oscillator if noisy else model
+    kind = f"noisy (deterministic part: {det.kind})" if noisy else det.kind
     return {
         "file": model.source,
+        "kind": kind,
+        **({"wiener": list(model.wiener_names)} if noisy else {}),
         "states": list(model.state_names),
         "initial": {k: float(v) for k, v in zip(model.state_names, model.default_y0)},
         "parameters": model.parameters(),
-        "aux": list(model.aux_names),
+        "aux": list(det.aux_names),
         "sets": list(model.sets),
         "options": dict(model.options),
         "period_hint": float(model.period_hint),

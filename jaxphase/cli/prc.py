@@ -85,6 +85,7 @@ _FORCED = (
     "{model} is a forced oscillator: its response is locked to the forcing, so it "
     "has no autonomous phase response curve; see jp.reset_response (docs/soft-impact.md)"
 )
+_NOISE_OFF = "off: the PRC of the deterministic part of a model with wiener noise"
 _HYBRID = (
     "belt-friction: the PRC is the hybrid adjoint with saltation of the event model; "
     "use --param mode=event --method adjoint (without --compare). The smoothed mode is "
@@ -127,18 +128,24 @@ def run(args):
     from .._files import save_csv, write_text
     from . import CLIError, _progress
     from ._common import (
+        deterministic_part,
         dump_json,
         find_cycle,
         model_from_args,
         model_text,
+        refuse_map,
         to_jsonable,
     )
 
-    model = model_from_args(args)
-    if isinstance(model, jp.AbstractForcedOscillator):
+    loaded = model_from_args(args)
+    model = deterministic_part(loaded, args, "the PRC")
+    refuse_map(model, args, "it has no phase response curve (a map has no asymptotic phase)")
+    # What differs between kinds is in the verbs' hooks; the CLI asks the kind only for what
+    # it cannot do (forced: no autonomous PRC) and for the hybrid model's own settings.
+    if model.kind == "forced":
         raise CLIError(_FORCED.format(model=args.model))
-    if isinstance(model, jp.BeltFriction):
-        if model.mode != "event" or args.method != "adjoint" or args.compare:
+    if model.kind == "hybrid":  # the belt in event mode (check() refused the smoothed one)
+        if args.method != "adjoint" or args.compare:
             raise CLIError(_HYBRID)
         _progress.say(
             f"finding the hybrid cycle and PRC of {model_text(args)} ({_progress.COMPILES})"
@@ -203,6 +210,7 @@ def run(args):
         # Only with --compare: an empty {} would read as "compared, no differences".
         **({"max_abs_difference_to": diffs} if args.compare else {}),
         "files": ["prc.png", "prc.csv", "prc.json"],
+        **({"noise": _NOISE_OFF} if model is not loaded else {}),
     }
     write_text(os.path.join(args.out, "prc.json"), dump_json(out))
     print(

@@ -19,7 +19,9 @@ def add_parser(sub):
     p.add_argument(
         "--model",
         default="noisy-van-der-pol",
-        help=f"noisy model ({', '.join(sorted(NOISY_MODELS))}); default noisy-van-der-pol",
+        help=f"noisy model ({', '.join(sorted(NOISY_MODELS))}; default noisy-van-der-pol), or "
+        "an XPPAUT .ode file with wiener noise: its returns to the section through its "
+        "deterministic cycle's phase-zero point, normal to the flow",
     )
     p.add_argument(
         "--param",
@@ -66,11 +68,15 @@ def add_parser(sub):
 
 
 def check(args):
-    """The model and its parameters, before JAX is imported."""
+    """The model and its parameters, before JAX is imported (an .ode file: that it can be
+    read and its --param values are numbers; whether it has noise is known once it is read)."""
     from . import CLIError
-    from ._common import split_params
+    from ._common import check_model_args, is_ode_file, split_params
     from ._spec import NOISY_MODELS, check_params, closest
 
+    if args.model not in NOISY_MODELS and is_ode_file(args.model):
+        check_model_args(args)
+        return
     if args.model not in NOISY_MODELS:
         raise CLIError(
             f"--model: unknown noisy model {args.model!r}; known: "
@@ -86,10 +92,11 @@ def run(args):
     import jaxphase as jp
 
     from .._stochastic.noise import NOISY_MODELS
-    from .._stochastic.schemes import EulerMaruyamaScheme, SRA1Scheme
     from . import CLIError, _progress
-    from ._common import dump_json, parse_params
+    from ._common import is_ode_file, parse_params
 
+    if args.model not in NOISY_MODELS and is_ode_file(args.model):
+        return _run_file(args)
     factory = NOISY_MODELS[args.model]
     params = parse_params(args.param, _numeric_params(factory))
     valid = inspect.signature(factory).parameters
@@ -114,9 +121,103 @@ def run(args):
     # 2 pi for Van der Pol, whose period is 6.66 at mu = 1).
     _progress.say(f"finding the noise-free limit cycle of {args.model} ({_progress.COMPILES})")
     period = float(jp.find_limit_cycle(model.oscillator).period)
+    return _report(args, model, period, None, _numeric_parameters(model))
+
+
+def _numeric_parameters(model) -> dict:
+    return {k: float(v) for k, v in vars(model).items() if getattr(v, "ndim", None) == 0}
+
+
+def _run_file(args):
+    """``return-times --model FILE.ode``: a file with ``wiener`` lines (an Itô SDE,
+    `ODEFileNoisyOscillator`), its returns to the section through its deterministic cycle's
+    phase-zero point (`phase_zero_section`)."""
+    import jaxphase as jp
+
+    from .._stochastic.noise import AbstractNoisyOscillator
+    from . import CLIError, _progress
+    from ._common import model_from_args, model_text
+
+    model = model_from_args(args)
+    if not isinstance(model, AbstractNoisyOscillator):
+        raise CLIError(
+            f"{model_text(args)} has no wiener noise (kind {model.kind!r}): return-times "
+            "simulates a noisy model, an .ode file with 'wiener' lines or one of "
+            f"{', '.join(sorted(_noisy_names()))}"
+        )
+    _progress.say(
+        f"finding the noise-free limit cycle of {model_text(args)} ({_progress.COMPILES})"
+    )
+    cycle = jp.find_limit_cycle(model.oscillator)
+    section = phase_zero_section(cycle, model_text(args))
+    params = {k: v for k, v in model.parameters().items() if isinstance(v, float)}
+    return _report(args, model, float(cycle.period), (section,), params)
+
+
+def _noisy_names():
+    from ._spec import NOISY_MODELS
+
+    return NOISY_MODELS
+
+
+#: The hysteresis of the phase-zero section, as a fraction of how far the cycle goes to the
+#: section's negative side: far enough that noise jitter at the section is not a return, and
+#: that the return half of the cycle re-arms it.
+_REARM_FRACTION = 0.5
+
+
+def phase_zero_section(cycle, name: str):
+    """The hyperplane through the cycle's phase-zero point ``y0`` normal to the flow there,
+    crossed along the flow: one return per period of the deterministic cycle (its mean return
+    time tends to the period as the noise goes to 0). The hysteresis (``rearm``) is
+    `_REARM_FRACTION` of the cycle's extent on the section's negative side. A cycle that
+    crosses the plane along the flow more than once per turn (with that hysteresis) is refused
+    in one line: its returns would not be periods."""
+    import numpy as np
+
+    from .._stochastic.sections import LinearSection
+    from . import CLIError
+
+    y0 = np.asarray(cycle.y0, dtype=float)
+    f = np.asarray(cycle.velocities, dtype=float)[0]  # the field at phase zero (at y0)
+    normal = f / np.linalg.norm(f)
+    g = (np.asarray(cycle.states, dtype=float) - y0) @ normal
+    rearm = _REARM_FRACTION * float(-g.min())
+    # One turn of the sampled cycle from its most negative point, with the hysteresis rule of
+    # the sections (count an upward zero crossing, then re-arm below -rearm).
+    walk = np.roll(g, -int(np.argmin(g)))
+    walk = np.append(walk, walk[0])
+    count, armed = 0, True
+    for a, b in zip(walk[:-1], walk[1:]):
+        if armed and a < 0 <= b:
+            count, armed = count + 1, False
+        elif b < -rearm:
+            armed = True
+    if not (np.isfinite(rearm) and rearm > 0 and count == 1):
+        raise CLIError(
+            f"{name}: the section through the cycle's phase-zero point, normal to the flow, "
+            f"is crossed {count} times per turn of the deterministic cycle, so its returns are "
+            "not periods; use jp.return_times with sections of your own (docs/noise.md)"
+        )
+    return LinearSection(
+        normal,
+        float(normal @ y0),
+        direction=1,
+        rearm=rearm,
+        name="Sigma0: the cycle's phase zero",
+    )
+
+
+def _report(args, model, period, sections, parameters):
+    """Simulate, then print the return-time statistics of each section (the paper's three
+    for ``sections=None``)."""
+    from .._stochastic.schemes import EulerMaruyamaScheme, SRA1Scheme
+    from . import CLIError
+    from ._common import dump_json
+
     scheme = SRA1Scheme() if args.scheme == "sra1" else EulerMaruyamaScheme()
     try:
-        rt = _simulate(model, args, period, scheme)
+        rt = _simulate(model, args, period, scheme, sections)
     except ValueError as e:
         if str(e).startswith("dt"):
             raise CLIError(f"--dt {args.dt:g}: {e}") from None
@@ -130,9 +231,7 @@ def run(args):
         )
     out = {
         "model": type(model).__name__,
-        "parameters": {
-            k: float(v) for k, v in vars(model).items() if getattr(v, "ndim", None) == 0
-        },
+        "parameters": parameters,
         "seed": args.seed,
         "paths": args.paths,
         "cycles_per_path": args.cycles,
@@ -159,7 +258,7 @@ def run(args):
 _CALIBRATE_ABOVE_CHUNKS = 200
 
 
-def _simulate(model, args, period, scheme):
+def _simulate(model, args, period, scheme, sections=None):
     """`return_times` as the command line asks for it. With progress shown, a long run is
     preceded by a short calibration run of the same compiled program (the run length is one of
     its inputs, so it compiles once): the first call compiles, the second measures the seconds
@@ -173,6 +272,7 @@ def _simulate(model, args, period, scheme):
     def call(t1):
         return return_times(
             model,
+            sections,
             key=seed_key(args.seed),
             num_paths=args.paths,
             t1=t1,

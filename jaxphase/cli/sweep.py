@@ -92,19 +92,24 @@ def run(args):
     from . import CLIError, _progress
     from ._common import (
         cycle_settings,
+        deterministic_part,
         dump_json,
         model_from_args,
         model_label,
         model_text,
         numeric_fields,
+        refuse_map,
+        refuse_one_state,
         to_jsonable,
     )
     from ._spec import closest
 
     lo, hi = args.range
-    model = model_from_args(args)
-    if isinstance(model, (jp.AbstractForcedOscillator, jp.BeltFriction)):
-        raise CLIError(_NOT_SMOOTH.format(model=args.model))
+    model = deterministic_part(model_from_args(args), args, "the cycles")
+    refuse_map(model, args, "a sweep follows the limit cycle of a flow")
+    refuse_one_state(model, args, "a sweep")
+    if model.kind != "smooth":  # forced, hybrid, reset: cycle_sweep is the smooth shooting
+        raise CLIError(_NOT_SMOOTH.format(model=f"{model_text(args)} (kind {model.kind!r})"))
     from .._sweep import _dict_params, _parameter_keys
 
     try:  # a model class's scalar fields; a loaded .ode file's parameters (any case)
