@@ -107,7 +107,8 @@ def run(args):
     lo, hi = args.range
     model = deterministic_part(model_from_args(args), args, "the cycles")
     refuse_map(model, args, "a sweep follows the limit cycle of a flow")
-    refuse_one_state(model, args, "a sweep")
+    if model.kind == "smooth":  # a flow on the line: the verbs' refusal
+        refuse_one_state(model, args, "a sweep")
     if model.kind != "smooth":  # forced, hybrid, reset: cycle_sweep is the smooth shooting
         raise CLIError(_NOT_SMOOTH.format(model=f"{model_text(args)} (kind {model.kind!r})"))
     from .._sweep import _dict_params, _parameter_keys
