@@ -35,6 +35,10 @@ FILES = {
     # A theta neuron above threshold on the circle [0, 2 pi): period 2 pi / sqrt(w^2 - 1).
     "circle.ode": "par w=1.5\nth'=w-cos(th)\ninit th=0\n@ fold=th\ndone\n",
     # Stuart-Landau again, written as a semi-explicit DAE: u = x^2 + z^2 is algebraic.
+    # An adaptive integrate-and-fire neuron (a 2-D reset model): v -> 0, w -> w + b at v = 1.
+    "aif.ode": (
+        "par I=2,a=0.1,b=0.2\nv'=I-v-w\nw'=-a*w\nglobal 1 {v-1} {v=0;w=w+b}\ninit v=0,w=0.5\ndone\n"
+    ),
     "dae.ode": ("x'=x-z-x*u\nz'=x+z-z*u\n0=u-x^2-z^2\nsolv u=1\ninit x=1,z=0\n@ total=6.3\ndone\n"),
 }
 
@@ -190,6 +194,7 @@ def test_models_names_the_kind(files, capsys):
         "hopf_noise.ode": "noisy (deterministic part: smooth)",
         "line.ode": "smooth",
         "circle.ode": "reset",
+        "aif.ode": "reset",
         "dae.ode": "smooth",
     }
     for name, kind in kinds.items():
@@ -304,3 +309,51 @@ def test_dae_file_cycle_and_prc(files, tmp_path, capsys):
     _, a = _prc_csv(tmp_path)
     np.testing.assert_allclose(a[:, 1], -np.sin(a[:, 0]), atol=1e-6)
     np.testing.assert_allclose(a[:, 2], np.cos(a[:, 0]), atol=1e-6)
+
+
+def _aif_phase(v, w, current=2.0, a=0.1, b=0.2, spikes=40):
+    """scipy reference (DOP853 at 1e-12, event-located resets): the phase of ``(v, w)`` is
+    ``-omega t_K mod 2 pi``, ``t_K`` the time of its K-th reset (phase zero just after a
+    reset; the adaptation's multiplier ~0.47 per period leaves 1e-13 after 40), and ``T``
+    the last interval."""
+    from scipy.integrate import solve_ivp
+
+    def spike(t, y):
+        return y[0] - 1.0
+
+    spike.terminal, spike.direction = True, 1
+    t, y, times = 0.0, np.array([v, w]), []
+    for _ in range(spikes):
+        sol = solve_ivp(
+            lambda t, y: [current - y[0] - y[1], -a * y[1]],
+            (t, t + 100.0),
+            y,
+            method="DOP853",
+            rtol=1e-12,
+            atol=1e-12,
+            events=spike,
+        )
+        t = float(sol.t_events[0][0])
+        y = np.array([0.0, sol.y_events[0][0][1] + b])
+        times.append(t)
+    T = times[-1] - times[-2]
+    return float(np.mod(-2 * np.pi / T * times[-1], 2 * np.pi)), T
+
+
+@pytest.mark.slow
+def test_reset_file_isochrons(files, tmp_path, capsys):
+    # A 2-D reset model through isochrons (one device: the reset kind's phase kernel is not
+    # sharded), against the scipy reference at 1e-6 rad (the map runs at 1e-9).
+    argv = ["isochrons", "--model", files["aif.ode"], "--grid", "3", "--xlim", "0", "0.9"]
+    assert main([*argv, "--ylim", "0.8", "1.1", "--out", str(tmp_path)]) == 0
+    capsys.readouterr()
+    d = np.load(tmp_path / "phase_map.npz", allow_pickle=False)
+    assert np.all(d["status"] == 0)
+    T = None
+    for iy, w in enumerate(d["y"]):
+        for ix, v in enumerate(d["x"]):
+            ref, T = _aif_phase(float(v), float(w))
+            err = np.angle(np.exp(1j * (d["phase"][iy, ix] - ref)))
+            assert abs(err) < 1e-6, (v, w, d["phase"][iy, ix], ref)
+    with open(tmp_path / "summary.json") as f:
+        assert abs(json.load(f)["period"] - T) < 1e-8 * T

@@ -159,7 +159,9 @@ def run(args):
 
     xlim = tuple(args.xlim) if args.xlim else default(i)
     ylim = tuple(args.ylim) if args.ylim else default(j)
-    devices = None if args.single_device else "all"
+    # The reset kind's phase kernel runs on one device (its hook refuses devices=): the grid
+    # is then not sharded.
+    devices = None if args.single_device or model.kind == "reset" else "all"
     settings = {"rtol": args.rtol, "atol": args.rtol, "phase_tol": args.phase_tol}
     common = dict(chunk_size=args.chunk_size, checkpoint_dir=ck, progress=_progress.enabled())
     _progress.say(
