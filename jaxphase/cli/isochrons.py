@@ -18,7 +18,9 @@ def add_parser(sub):
         "first state, PhaseStatus codes: 0 CONVERGED, see docs/conventions.md) and summary.json "
         "(model and parameters, settings, status counts, wall seconds of the map including "
         "compilation) to --out. belt-friction (event mode) uses the exact event-driven map; "
-        "for forced models (soft-impact) the phase is relative to the forcing.",
+        "for forced models (soft-impact) the phase is relative to the forcing. An .ode file "
+        "with wiener noise: the map of its deterministic part (noise off); maps and "
+        "one-variable files are refused (docs/cli.md).",
     )
     add_model_args(p)
     add_cycle_args(p)

@@ -17,7 +17,9 @@ def add_parser(sub):
         "state; phase zero at the maximum of the first state, or just after the reset for a model "
         "with resets) and write prc.png (Fig. 6b style), "
         "prc.csv (theta, Z components, status) and prc.json (the same plus the cycle's period, "
-        "omega, the normalisation residual and the settings) to --out.",
+        "omega, the normalisation residual and the settings) to --out. An .ode file with wiener "
+        "noise: the PRC of its deterministic part (noise off); a map or a one-variable flow on "
+        "the line is refused (no asymptotic phase; docs/cli.md).",
     )
     add_model_args(p)
     add_cycle_args(p)

@@ -14,7 +14,9 @@ def add_parser(sub):
         "3-period transient) and print, for each of the paper's three sections (Sigma1: x = 0, "
         "Sigma2: x' = 0, Sigma3: x + x' = 0.1 with x' > 0), the mean, standard deviation and "
         "standard error of the return times in model time units, the number of returns and a "
-        "status. Reproducible from --seed. Models and parameters: `jaxphase models`.",
+        "status. Reproducible from --seed. Models and parameters: `jaxphase models`. An .ode "
+        "file with wiener lines (an Ito SDE): its returns to the section through its "
+        "deterministic cycle's phase-zero point, normal to the flow there (docs/cli.md).",
     )
     p.add_argument(
         "--model",

@@ -15,7 +15,8 @@ def add_parser(sub):
         "Newton shooting warm-started from its neighbour's cycle, in one compiled call. Writes "
         "sweep.png (period in model time units, |slowest non-trivial Floquet multiplier|, max "
         "and min of the iPRC in rad per unit state), sweep.csv (one row per value) and "
-        "sweep.json (the same plus the model and settings) to --out.",
+        "sweep.json (the same plus the model and settings) to --out. Smooth models only (an "
+        ".ode file with wiener noise: its deterministic part); docs/cli.md.",
     )
     add_model_args(p)
     add_cycle_args(p)
