@@ -18,7 +18,9 @@ def add_parser(sub):
         "first state, PhaseStatus codes: 0 CONVERGED, see docs/conventions.md) and summary.json "
         "(model and parameters, settings, status counts, wall seconds of the map including "
         "compilation) to --out. belt-friction (event mode) uses the exact event-driven map; "
-        "for forced models (soft-impact) the phase is relative to the forcing.",
+        "for forced models (soft-impact) the phase is relative to the forcing. An .ode file "
+        "with wiener noise: the map of its deterministic part (noise off); maps and "
+        "one-variable files are refused (docs/cli.md).",
     )
     add_model_args(p)
     add_cycle_args(p)
@@ -128,16 +130,26 @@ def run(args):
     from .._distributed import process_split
     from .._files import write_text
     from . import CLIError, _progress
-    from ._common import dump_json, model_from_args, model_label
+    from ._common import (
+        deterministic_part,
+        dump_json,
+        model_from_args,
+        model_label,
+        refuse_map,
+        refuse_one_state,
+    )
 
     rank = _start_processes(args, jp)
-    model = model_from_args(args)
+    loaded = model_from_args(args)
+    model = deterministic_part(loaded, args, "the isochrons")
+    refuse_map(model, args, "it has no asymptotic phase, so no isochrons")
+    refuse_one_state(model, args, "an isochron map (a grid of two states)")
     i, j = args.axes
     if not (0 <= i < model.n and 0 <= j < model.n and i != j):
         raise CLIError(f"--axes must be two distinct indices in [0, {model.n}), got {i} {j}")
-    belt = isinstance(model, jp.BeltFriction)
-    if belt and model.mode != "event":
-        raise CLIError(_SMOOTH_BELT)
+    # The hybrid kind (the belt in event mode; check() refused the smoothed belt) maps from
+    # its own HybridCycle with the exact landing phases.
+    belt = model.kind == "hybrid"
     ck = os.path.join(args.out, "chunks") if args.resume else None
     hybrid, cycle = _find_cycle(model, belt, ck, rank, args)
     st = np.asarray(cycle.states)
@@ -149,7 +161,9 @@ def run(args):
 
     xlim = tuple(args.xlim) if args.xlim else default(i)
     ylim = tuple(args.ylim) if args.ylim else default(j)
-    devices = None if args.single_device else "all"
+    # The reset kind's phase kernel runs on one device (its hook refuses devices=): the grid
+    # is then not sharded.
+    devices = None if args.single_device or model.kind == "reset" else "all"
     settings = {"rtol": args.rtol, "atol": args.rtol, "phase_tol": args.phase_tol}
     common = dict(chunk_size=args.chunk_size, checkpoint_dir=ck, progress=_progress.enabled())
     _progress.say(
@@ -207,7 +221,11 @@ def run(args):
         "files": ["isochrons.png", "phase_surface.png", "phase_map.npz"],
     }
     notes = []
-    if isinstance(model, jp.AbstractForcedOscillator):
+    if model is not loaded:
+        summary["noise"] = (
+            "off: the isochrons of the deterministic part of a model with wiener noise"
+        )
+    if model.kind == "forced":
         notes.append(
             "forced model: the phase is relative to the forcing (2 pi j / m for a period-m "
             "response); a period-1 response has phase 0 on its whole basin, and points attracted "
