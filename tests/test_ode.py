@@ -582,3 +582,14 @@ def test_cli_sweep_of_ode_file(tmp_path, capsys):
     assert main([*argv, "--num", "3", "--period-guess", "4.2", "--out", str(out)]) == 0
     rows = np.loadtxt(out / "sweep.csv", delimiter=",", skiprows=1)
     np.testing.assert_allclose(rows[:, 1], 2 * np.pi / (rows[:, 0] - 0.5), rtol=1e-8)
+
+
+def test_fold_is_noted_only_where_it_is_ignored(tmp_path):
+    # A one-variable file with @ fold is a phase model on a circle (the fold is read); on a
+    # file with more variables (XPPAUT's torus.ode) it is ignored, and the notes say which.
+    circle = tmp_path / "circle.ode"
+    circle.write_text("th'=2-cos(th)\n@ fold=th\ndone\n")
+    assert not any("fold" in n for n in jp.load_ode(str(circle)).notes)
+    plane = tmp_path / "plane.ode"
+    plane.write_text("x'=y\ny'=-x\n@ fold=x\ndone\n")
+    assert any(n.startswith("ignored @ fold=x") for n in jp.load_ode(str(plane)).notes)

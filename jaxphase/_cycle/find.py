@@ -208,7 +208,10 @@ def find_limit_cycle(
                         f" Period {float(cycle.period):.10g}, largest non-trivial multiplier "
                         f"modulus {np.max(np.abs(mult)):.6g}."
                     )
-                raise RuntimeError(CYCLE_MESSAGES[CycleStatus(code)] + extra + f" (model: {model})")
+                # The model by name (and file): its repr spans lines, and the CLI prints one.
+                source = getattr(model, "source", None)
+                who = type(model).__name__ + (f" from {source}" if source else "")
+                raise RuntimeError(CYCLE_MESSAGES[CycleStatus(code)] + extra + f" (model: {who})")
         else:
             msgs = [""] + [CYCLE_MESSAGES[CycleStatus(i)] for i in range(1, len(CycleStatus))]
             cycle = eqx.tree_at(

@@ -320,6 +320,11 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides):  # no
         dae.check(spec)
         field, time = dae.vector_field_fn(spec), time or dae.uses_time(spec)
         aux_names, aux_function = dae.aux_names(spec), dae.aux_function(spec)
+    if spec.folds and not (len(states) == 1 and not spec.globals and states[0] in spec.folds):
+        spec.notes.append(
+            "ignored @ fold=" + ",".join(sorted(spec.folds)) + " (read for a one-variable file: "
+            "a phase model on a circle)"
+        )
     if len(states) == 1 and not spec.globals and states[0] in spec.folds:
         from .line import circle_model
         from .reset_model import ODEFileResetOscillator

@@ -228,7 +228,10 @@ def _statement(spec: ODESpec, line: int, s: str, ignored_options: list) -> None:
                     spec.deferred.append(e)
                     continue
             if k == "fold":
+                # Read for a one-variable file (a phase on a circle); load_ode notes it as
+                # ignored elsewhere.
                 spec.folds.add(v)
+                continue
             if k in READ_OPTIONS:
                 spec.options[k] = v
                 spec.option_lines[k] = line
