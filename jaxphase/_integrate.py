@@ -97,6 +97,18 @@ def simulate(
     ts = jnp.linspace(t0, t1, num_samples)
     flat = y0.reshape(-1, model.n)
 
+    # The model kind's own integration (a delay model: the method of steps); NotImplemented
+    # for diffrax on the vector field.
+    own = model._simulate(
+        flat, ts, args=args, solver=solver, rtol=rtol, atol=atol, max_steps=max_steps
+    )
+    if own is not NotImplemented:
+        ys, ok = own
+        return SimulationResult(
+            ts=ts,
+            ys=ys.reshape(*y0.shape[:-1], num_samples, model.n),
+            ok=ok.reshape(y0.shape[:-1]),
+        )
     ys, ok = _simulate_batch(model, flat, ts, args, solver, rtol, atol, max_steps)
     return SimulationResult(
         ts=ts, ys=ys.reshape(*y0.shape[:-1], num_samples, model.n), ok=ok.reshape(y0.shape[:-1])

@@ -72,7 +72,8 @@ class AbstractOscillator(eqx.Module):
     time_unit: ClassVar[str] = "time units"
     #: The model's kind: ``"smooth"`` (an autonomous ODE), ``"forced"``
     #: (`AbstractForcedOscillator`), ``"hybrid"`` (events and switching, `BeltFriction` in event
-    #: mode) or ``"reset"`` (a smooth flow with a reset map, `AbstractResetOscillator`). What differs between kinds is in the kernel hooks below; the tag is for kernels
+    #: mode), ``"reset"`` (a smooth flow with a reset map, `AbstractResetOscillator`) or
+    #: ``"delay"`` (a delay equation, `AbstractDelayOscillator`). What differs between kinds is in the kernel hooks below; the tag is for kernels
     #: checking their input (they cannot import the kind's class, which imports them).
     kind: ClassVar[str] = "smooth"
 
@@ -129,6 +130,11 @@ class AbstractOscillator(eqx.Module):
 
     def _phase_response(self, cycle, **options):
         """The kind's `phase_response`, or ``NotImplemented`` for the PRC methods."""
+        return NotImplemented
+
+    def _simulate(self, y0s, ts, **options):
+        """The kind's `simulate` (``(ys, ok)`` for the rows of ``y0s`` at ``ts``), or
+        ``NotImplemented`` for diffrax on ``vector_field``."""
         return NotImplemented
 
 
