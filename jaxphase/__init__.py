@@ -30,7 +30,13 @@ from ._models import (
     make_model as make_model,
 )
 from ._models.base import param as param
+from ._delay import (
+    AbstractDelayOscillator as AbstractDelayOscillator,
+    DelayCycle as DelayCycle,
+    DelayODEOscillator as DelayODEOscillator,
+)
 from ._ode import (
+    ODEFileDelayOscillator as ODEFileDelayOscillator,
     ODEFileError as ODEFileError,
     ODEFileOscillator as ODEFileOscillator,
     ODEFileResetOscillator as ODEFileResetOscillator,

@@ -191,6 +191,7 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides) -> ODE
         >>> cycle = jp.find_limit_cycle(model)
     """
     text, file = _read(source)
+    y0_given = y0 is not None
     spec = parse_ode(text, file)
     check(spec)
     params = dict(spec.params)
@@ -256,7 +257,7 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides) -> ODE
             ) from None
         if not (period_hint > 0 and math.isfinite(period_hint)):
             period_hint = XPP_DEFAULT_TOTAL
-    if len(states) < 2 and not spec.globals:  # (a 1-D flow with a reset oscillates)
+    if len(states) < 2 and not spec.globals and not spec.delays:  # (a reset or a delay oscillates)
         if states[0] in spec.folds:
             why = (
                 f"one state variable on a circle (@ fold={states[0]}): a phase model; circle "
@@ -275,6 +276,23 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides) -> ODE
             f"meth={method} is a stiff method in XPPAUT: find_limit_cycle's default solver "
             "(solver=None) falls back to the stiff Kvaerno5 when Dopri8 fails; pass "
             "a stiff solver (solver=diffrax.Kvaerno5()) to use one from the start"
+        )
+    if spec.delays:  # delay(x, tau): a delay model (delays.py, docs/delays.md)
+        from .delay_model import delay_model
+
+        return delay_model(
+            spec,
+            params,
+            y0,
+            y0_given,
+            period_hint,
+            options,
+            aux_names=tuple(spec.aux),
+            aux_function=aux_fn(spec) if spec.aux else None,
+            options=tuple(sorted(options.items())),
+            sets=tuple(spec.sets),
+            notes=tuple(spec.notes),
+            explicit_time=explicit_time(spec),
         )
     if spec.globals:
         from .events import check_globals, event_fn, reset_fn

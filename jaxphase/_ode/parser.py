@@ -54,7 +54,7 @@ _REFUSED = {
 }
 
 #: Options read from ``@`` lines; the rest (plot windows, AUTO settings, ...) are noted.
-READ_OPTIONS = ("total", "dt", "trans", "meth", "t0")
+READ_OPTIONS = ("total", "dt", "trans", "meth", "t0", "delay")
 
 #: XPPAUT's integration methods by the first letter of ``meth=`` (measured on XPPAUT 8: any
 #: option name starting with ``meth`` sets it, ``meth=y`` is ``ymp``, ``meth=disc`` discrete,

@@ -41,6 +41,7 @@ from .expr import (
     to_text,
     walk,
 )
+from .delays import check_delays
 from .special import check_specials, special_call, time_use
 from .tables import grid, lookup
 
@@ -94,7 +95,6 @@ RESERVED = {"t", "pi", "if", "then", "else"}
 
 #: XPPAUT functions that are refused, and why.
 REFUSED_FUNCTIONS = {
-    "delay": "delays (delay(x, tau)) are not supported: jaxphase needs an ODE",
     "ran": "random numbers (ran) are not supported: use jaxphase's stochastic models",
     "normal": "random numbers (normal) are not supported: use jaxphase's stochastic models",
     "besselj": "besselj is not supported",
@@ -314,6 +314,8 @@ def evaluate(root, scope, env=None, jks=None):
                 mask = None if (np.ndim(lo) == 0 and np.ndim(hi) == 0) else (ip >= lo) & (ip <= hi)
                 todo.append((_SUMEND, (ip, mask), env))
                 todo.append((_EVAL, node.body, {**(env or {}), "i'": ip}))
+            elif isinstance(node, Call) and node.name == "delay":
+                vals.append(scope.delayed(node, jks))
             elif isinstance(node, (Unary, Binary, If, Call)):
                 todo.append((_APPLY, node, env))
                 kids = (
@@ -401,6 +403,8 @@ def check(spec) -> None:
                 raise spec.error(line, REFUSED_FUNCTIONS[name], name)
             if name in BUILTINS:
                 want = BUILTINS[name][0]
+            elif name == "delay":  # delay(x, tau): a delay model (delays.py)
+                want = 2
             elif name in spec.tables or name in spec.specials:
                 want = 1
             elif name in spec.functions:
@@ -449,15 +453,9 @@ def check(spec) -> None:
         check_tree(tree, line, allowed, what)
         _check_arrays(spec, tree, line, what)
     check_specials(spec)
-    # The history of a delay equation, x(0) = f(t): after the trees, so that a file with the
-    # delay itself is refused for the delay (its real construct), not for its history.
-    for name, (text, line) in spec.history.items():
-        raise spec.error(
-            line,
-            f"{name}(0)={text}: an initial function of t is the history of a delay equation; "
-            "delay equations are not supported",
-            "delay",
-        )
+    # Delays and histories (x(0) = f(t)): after the trees, so that a file's other constructs
+    # are named first.
+    check_delays(spec)
     if spec.late_errors:
         raise spec.late_errors[0]
     for name, (_, line) in spec.init.items():
@@ -766,8 +764,9 @@ class _Scope:
     of fixed arrays (each computed once, `block_value`). Without it (aux outputs with batch
     axes, events) every name is a scalar from ``state_values`` and arrays are per element."""
 
-    def __init__(self, spec, t, state_values, params, y=None):
+    def __init__(self, spec, t, state_values, params, y=None, lagged=None):
         self.spec = spec
+        self.params, self.lagged = params, lagged
         self.values = {"t": t, "pi": math.pi, **spec.numbers, **params, **state_values}
         self.y = y
         first = next(iter(state_values.values()), 0.0)
@@ -795,6 +794,20 @@ class _Scope:
 
     def value(self, name):
         return evaluate(Name(name), self)
+
+    def delayed(self, node, jks):
+        """``delay(x, tau)``: ``x`` (a state, or ``v[j]``) evaluated on the state at ``t - tau``
+        (``lagged[i]``, ``i`` the delay's slot, delays.py)."""
+        if self.lagged is None:
+            raise ValueError(
+                f"{self.spec.file}: delay(...) needs the history (evaluate a delay model's field "
+                "through its delay_field)"
+            )
+        from .delays import key
+
+        i = list(self.spec.delays).index(key(node.args[1]))
+        sub = _Scope(self.spec, self.values["t"], {}, self.params, y=self.lagged[i])
+        return evaluate(node.args[0], sub, jks=jks)
 
     def table_lookup(self, name, x):
         """``name(x)`` for a table (its values computed once per evaluation)."""
@@ -886,12 +899,13 @@ def vector_field_fn(spec):
             plan.append(trees[i])
             i += 1
 
-    def fn(t, y, params):
+    def fn(t, y, params, lagged=None):
+        # lagged: (d, n), the state at t - tau_i for a delay model (delays.py)
         if jnp.ndim(y) != 1:
             scope = _Scope(spec, t, {n: y[i] for i, n in enumerate(names)}, params)
             out = [jnp.asarray(evaluate(tr, scope), dtype=float) for tr in trees]
             return jnp.stack(jnp.broadcast_arrays(*out))
-        scope = _Scope(spec, t, {}, params, y=y)
+        scope = _Scope(spec, t, {}, params, y=y, lagged=lagged)
         out = []
         for item in plan:
             if isinstance(item, ArrayBlock):

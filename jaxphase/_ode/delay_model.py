@@ -1,0 +1,161 @@
+"""`ODEFileDelayOscillator`: an XPPAUT .ode file with ``delay(x, tau)``, as a delay model."""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .._delay.models import DelayODEOscillator
+from .delays import check_values, delays_fn, history_fn
+from .errors import ODEFileError
+from .parser import STIFF_METHODS
+
+
+class ODEFileDelayOscillator(DelayODEOscillator):
+    """A delay model read from an XPPAUT .ode file with ``delay(x, tau)`` (final).
+
+    Made by [`jaxphase.load_ode`][]: a `DelayODEOscillator` whose delays are the file's
+    distinct ``tau`` expressions (``delay_names``, in file order), whose history is the file's
+    ``x(0) = f(t)`` where given and the initial value elsewhere, and whose ``max_delay`` is the
+    file's ``@ delay=`` (docs/delays.md). The other attributes are those of
+    `ODEFileOscillator` (``source``, ``aux_names``, ``options``, ``sets``, ``notes``;
+    ``explicit_time``). One state variable is allowed (``dlog.ode``).
+
+    Example:
+        >>> model = jp.load_ode("dlog.ode")        # x' = a x (1 - x(t - tau))
+        >>> jp.find_limit_cycle(model).period      # 4.4027 at a = 2, tau = 1
+    """
+
+    source: str = eqx.field(static=True)
+    delay_names: tuple[str, ...] = eqx.field(static=True)
+    aux_names: tuple[str, ...] = eqx.field(static=True)
+    aux_function: object = eqx.field(static=True)
+    options: tuple[tuple[str, str], ...] = eqx.field(static=True)
+    sets: tuple[str, ...] = eqx.field(static=True)
+    notes: tuple[str, ...] = eqx.field(static=True)
+    explicit_time: bool = eqx.field(static=True)
+
+    def __init__(
+        self,
+        fn,
+        delays,
+        params,
+        *,
+        y0,
+        history,
+        max_delay,
+        period_hint,
+        names,
+        source,
+        delay_names=(),
+        aux_names=(),
+        aux_function=None,
+        options=(),
+        sets=(),
+        notes=(),
+        explicit_time=False,
+    ):
+        super().__init__(
+            fn,
+            delays,
+            params,
+            y0=y0,
+            history=history,
+            max_delay=max_delay,
+            period_hint=period_hint,
+            names=names,
+        )
+        self.source = source
+        self.delay_names = tuple(delay_names)
+        self.aux_names = tuple(aux_names)
+        self.aux_function = aux_function
+        self.options = tuple(options)
+        self.sets = tuple(sets)
+        self.notes = tuple(notes)
+        self.explicit_time = bool(explicit_time)
+
+    @property
+    def xpp_method(self) -> str:
+        """XPPAUT's integration method for the file (informational)."""
+        return dict(self.options).get("meth", "rungekutta")
+
+    @property
+    def stiff(self) -> bool:
+        """Whether the file asks XPPAUT for a stiff method (informational: delay models are
+        integrated by RK4 steps)."""
+        return self.xpp_method in STIFF_METHODS
+
+    def aux(self, t, y) -> dict:
+        """The file's ``aux`` outputs at time ``t`` and state ``y`` (shape ``(..., n)``)."""
+        if self.aux_function is None:
+            return {}
+        return self.aux_function(t, jnp.asarray(y, dtype=float), self.params)
+
+    def parameters(self) -> dict:
+        """The file's parameters by name, as floats where concrete."""
+        return {
+            k: float(v) if not isinstance(v, jax.core.Tracer) else v for k, v in self.params.items()
+        }
+
+
+def delay_model(spec, params, y0, y0_given, period_hint, option_dict, **common):
+    """The `ODEFileDelayOscillator` of a checked spec (load_ode's last step for a file with
+    delays). ``y0_given``: whether ``y0`` came from the caller (else a variable with a history
+    and no ``init`` starts at its history's value at 0, as XPPAUT)."""
+    from .expr import to_text
+    from .translate import vector_field_fn
+
+    file = spec.file
+    text = option_dict.get("delay")
+    notes = list(common.pop("notes"))
+    if text is None:
+        values = np.asarray(delays_fn(spec)({k: np.float64(v) for k, v in params.items()}))
+        max_delay = float(np.max(values))
+        notes.append(
+            f"no @ delay=: the maximal delay (the history kept) is the longest delay at load, "
+            f"{max_delay:g}; a parameter change beyond it gives NaN"
+        )
+    else:
+        try:
+            max_delay = float(text)
+        except ValueError:
+            max_delay = float("nan")
+        if not (np.isfinite(max_delay) and max_delay > 0):
+            raise ODEFileError(
+                file,
+                spec.option_lines.get("delay"),
+                f"@ delay must be a positive number (the maximal delay), got {text!r}",
+                "delay",
+            )
+    check_values(spec, params, max_delay)
+    history = history_fn(spec)
+    names = [n for n, _, _ in spec.states]
+    y0 = np.asarray(y0, dtype=float)
+    if history is not None and not y0_given:
+        at0 = np.asarray(
+            history(0.0, jnp.asarray(y0), {k: jnp.asarray(v) for k, v in params.items()})
+        )
+        for i, n in enumerate(names):
+            if n in spec.history_trees and n not in spec.init:
+                y0[i] = at0[i]
+    field = vector_field_fn(spec)
+
+    def fn(t, y, y_lagged, p):
+        return field(t, y, p, lagged=y_lagged)
+
+    return ODEFileDelayOscillator(
+        fn,
+        delays_fn(spec),
+        params,
+        y0=y0,
+        history=history,
+        max_delay=max_delay,
+        period_hint=period_hint,
+        names=names,
+        source=file,
+        delay_names=tuple(to_text(tree, 60) for tree, _ in spec.delays.values()),
+        notes=tuple(notes),
+        **common,
+    )
