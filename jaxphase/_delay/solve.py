@@ -34,14 +34,14 @@ def _fns(model, y0, args):
 
 
 @eqx.filter_jit
-def _trajectory(model, y0, t0, h, num_steps, args):
+def _trajectory(model, y0, t0, h, max_delay, num_steps, args):
     """The stored grid ``(ys, fs)`` of ``num_steps + 1`` points from ``t0`` (the last point's
     derivative from one more field evaluation), and whether all is finite."""
     field, history = _fns(model, y0, args)
     taus = model.delays()
-    m = steps.ring_size(model.max_delay, h)
-    carry = steps.initial_carry(y0, m)
-    carry, ys, fs = steps.run(field, history, taus, t0, h, model.max_delay, carry, num_steps)
+    m = steps.ring_size(max_delay, h)
+    carry = steps.initial_carry(y0, m, history, taus, t0)
+    carry, ys, fs = steps.run(field, history, taus, t0, h, max_delay, carry, num_steps)
     # One more stage-one evaluation for the last point's slope (the end of the last cell).
     _, (y_end, f_end) = steps.make_stepper(field, history, taus, t0, h, m)(carry, None)
     ys = jnp.concatenate([ys, y_end[None]])
@@ -53,9 +53,10 @@ def simulate_delay(model, y0s, ts, args, h):
     """``(ys, ok)`` at the times ``ts`` (uniform, increasing) from each row of ``y0s``."""
     t0, t1 = float(ts[0]), float(ts[-1])
     num_steps = max(int(math.ceil((t1 - t0) / h * (1 - 1e-12))), 1)
+    max_delay = float(model.max_delay)  # static: the ring's size
 
     def one(y0):
-        ys, fs, ok = _trajectory(model, y0, t0, h, num_steps, args)
+        ys, fs, ok = _trajectory(model, y0, t0, h, max_delay, num_steps, args)
         return steps.sample(t0, h, ys, fs, ts), ok
 
     return jax.vmap(one)(y0s)
@@ -71,9 +72,16 @@ def check_y0(model, y0):
 
 
 @eqx.filter_jit
-def _chunk(model, y0, carry, t0, h, num_steps, args):
+def _start(model, y0, t0, h, max_delay, args):
+    _, history = _fns(model, y0, args)
+    m = steps.ring_size(max_delay, h)
+    return steps.initial_carry(y0, m, history, model.delays(), t0)
+
+
+@eqx.filter_jit
+def _chunk(model, y0, carry, t0, h, max_delay, num_steps, args):
     field, history = _fns(model, y0, args)
-    return steps.run(field, history, model.delays(), t0, h, model.max_delay, carry, num_steps)
+    return steps.run(field, history, model.delays(), t0, h, max_delay, carry, num_steps)
 
 
 class Chunks:
@@ -84,12 +92,14 @@ class Chunks:
     def __init__(self, model, y0, h, num_steps, args=None, t0=0.0):
         self.model, self.y0, self.h, self.num_steps, self.args = model, y0, h, num_steps, args
         self.t0 = float(t0)
-        self.carry = steps.initial_carry(y0, steps.ring_size(model.max_delay, h))
+        self.max_delay = float(model.max_delay)
+        self.carry = _start(model, y0, self.t0, h, self.max_delay, args)
         self.done = 0
 
     def advance(self):
         self.carry, ys, fs = _chunk(
-            self.model, self.y0, self.carry, self.t0, self.h, self.num_steps, self.args
+            self.model, self.y0, self.carry, self.t0, self.h, self.max_delay, self.num_steps,
+            self.args,
         )
         t = self.t0 + self.h * (self.done + np.arange(self.num_steps))
         self.done += self.num_steps

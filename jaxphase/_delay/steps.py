@@ -82,60 +82,91 @@ def delays_ok(taus, h, max_delay):
     return jnp.all(good)
 
 
-class _Ring:
-    """Lookups into the stored solution (a namespace of pure functions on the ring arrays)."""
+def _split(taus, h):
+    """Each delay in grid units, ``tau / h = q + rho`` (``q`` an integer, ``rho`` in [0, 1)),
+    computed once outside the loop."""
+    x = jnp.asarray(taus) / h
+    # a delay that is a multiple of h up to rounding is one exactly (tau = k h by `default_step`)
+    near = jnp.round(x)
+    x = jnp.where(jnp.abs(x - near) <= 1e-9 * jnp.maximum(near, 1.0), near, x)
+    q = jnp.floor(x)
+    return q.astype(jnp.int32), x - q
 
-    @staticmethod
-    def value(ring_y, ring_f, n_stored, s, t0, h, history):
-        """``y(s)`` for ``s <= t0 + (n_stored - 1) h`` (points ``0 .. n_stored - 1`` stored)."""
-        m = ring_y.shape[0]
-        u = (s - t0) / h
-        k = jnp.clip(jnp.ceil(u) - 1, 0, jnp.maximum(n_stored - 2, 0)).astype(jnp.int32)
-        theta = jnp.clip(u - k, 0.0, 1.0)
-        a, b = k % m, (k + 1) % m
-        y = hermite(ring_y[a], ring_y[b], ring_f[a], ring_f[b], h, theta)
-        return jnp.where(u < 0, history(jnp.minimum(s, t0)), y)
+
+def _value(ring_y, ring_f, n_stored, base, frac, t0, h, history):
+    """``y`` at grid position ``base + frac`` (``base`` an integer, ``frac`` in (-1, 1]), for
+    points ``0 .. n_stored - 1`` stored; the history before ``t0``.
+
+    The cell and the position in it come from ``frac``, which does not change from step to
+    step, and an integer: never from a float ``(s - t0) / h`` rounded near a grid point (XLA
+    may compute such a float twice, in two fusions that round differently, and then the cell
+    and the position disagree by one whole cell: measured, jax 0.10 on CPU)."""
+    m = ring_y.shape[0]
+    up = frac > 0
+    k = jnp.where(up, base, base - 1)
+    theta = jnp.where(up, frac, 1.0 + frac)
+    before = (base < 0) | ((base == 0) & (frac < 0))
+    k = jnp.clip(k, 0, jnp.maximum(n_stored - 2, 0))
+    a, b = k % m, (k + 1) % m
+    y = hermite(ring_y[a], ring_y[b], ring_f[a], ring_f[b], h, theta)
+    s = t0 + (base.astype(frac.dtype) + frac) * h
+    return jnp.where(before, history(jnp.minimum(s, t0)), y)
 
 
 def make_stepper(field, history, taus, t0, h, m):
     """``step(carry) -> (carry, (y_n, F_n))`` of RK4 with the delayed terms from the ring.
 
     ``field(t, y, y_lagged)`` with ``y_lagged`` of shape ``(d, n)``; ``history(s) -> (n,)`` for
-    ``s < t0``; carry ``(n, y_n, ring_y, ring_f)`` (the ring holds points ``n - M + 1 .. n - 1``
-    on entry)."""
+    ``s < t0``; carry ``(n, y_n, ring_y, ring_f, lag_n)`` (the ring holds points ``n - M + 1 ..
+    n - 1`` on entry; ``lag_n`` the delayed states at ``t_n - tau``, which the previous step's
+    last stage looked up: reusing them means the ring is written before it is read in a step,
+    which lets XLA update it in place; reading first made it copy the whole ring per step)."""
     taus = jnp.asarray(taus)
+    zero = taus == 0
+    q, rho = _split(taus, h)
 
-    def lagged(t, y, ring_y, ring_f, n_stored):
-        def one(tau):
-            v = _Ring.value(ring_y, ring_f, n_stored, t - tau, t0, h, history)
-            return jnp.where(tau == 0, y, v)
+    def lookup(n, c, ring_y, ring_f, n_stored):
+        # the stage time t_n + c h, delayed: grid position n + c - q - rho
+        def one(qi, ri):
+            return _value(ring_y, ring_f, n_stored, n - qi, c - ri, t0, h, history)
 
-        return jax.vmap(one)(taus)
+        return jax.vmap(one)(q, rho)
+
+    def lagged(raw, y):
+        return jnp.where(zero[:, None], y[None], raw)
 
     def step(carry, _):
-        n, y, ring_y, ring_f = carry
+        n, y, ring_y, ring_f, lag = carry
         t = t0 + n * h
-        f1 = field(t, y, lagged(t, y, ring_y, ring_f, n))  # reads points <= n - 1
+        f1 = field(t, y, lagged(lag, y))
         slot = n % m
         ring_y = ring_y.at[slot].set(y)
         ring_f = ring_f.at[slot].set(f1)
         s = n + 1  # points 0 .. n stored
+        half = lookup(n, 0.5, ring_y, ring_f, s)
         y2 = y + 0.5 * h * f1
-        f2 = field(t + 0.5 * h, y2, lagged(t + 0.5 * h, y2, ring_y, ring_f, s))
+        f2 = field(t + 0.5 * h, y2, lagged(half, y2))
         y3 = y + 0.5 * h * f2
-        f3 = field(t + 0.5 * h, y3, lagged(t + 0.5 * h, y3, ring_y, ring_f, s))
+        f3 = field(t + 0.5 * h, y3, lagged(half, y3))
+        end = lookup(n, 1.0, ring_y, ring_f, s)
         y4 = y + h * f3
-        f4 = field(t + h, y4, lagged(t + h, y4, ring_y, ring_f, s))
+        f4 = field(t + h, y4, lagged(end, y4))
         y_next = y + (h / 6) * (f1 + 2 * f2 + 2 * f3 + f4)
-        return (n + 1, y_next, ring_y, ring_f), (y, f1)
+        return (n + 1, y_next, ring_y, ring_f, end), (y, f1)
 
     return step
 
 
-def initial_carry(y0, m):
+def initial_carry(y0, m, history, taus, t0):
+    """The carry at ``t0``: an empty ring and the history at ``t0 - tau``."""
     n = y0.shape[0]
-    z = jnp.zeros((m, n), dtype=y0.dtype)
-    return (jnp.asarray(0, dtype=jnp.int32), y0, z, z)
+    taus = jnp.asarray(taus)
+    lag = jax.vmap(lambda tau: history(jnp.minimum(t0 - tau, t0)))(taus)
+    lag = jnp.broadcast_to(jnp.asarray(lag, dtype=y0.dtype), (taus.shape[0], n))
+    # two distinct buffers (one array twice in a loop carry is a hazard for in-place updates)
+    ring_y = jnp.zeros((m, n), dtype=y0.dtype)
+    ring_f = jnp.full((m, n), 0.0, dtype=y0.dtype)
+    return (jnp.asarray(0, dtype=jnp.int32), y0, ring_y, ring_f, lag)
 
 
 def run(field, history, taus, t0, h, max_delay, carry, num_steps, *, store=True, unroll=None):
@@ -155,7 +186,7 @@ def run(field, history, taus, t0, h, max_delay, carry, num_steps, *, store=True,
         )
         ys = fs = None
     nan = jnp.where(ok, 1.0, jnp.nan)
-    carry = (carry[0], carry[1] * nan, carry[2] * nan, carry[3] * nan)
+    carry = (carry[0],) + tuple(c * nan for c in carry[1:])
     if store:
         ys, fs = ys * nan, fs * nan
     return carry, ys, fs
@@ -165,6 +196,8 @@ def sample(ts_grid_t0, h, ys, fs, t):
     """The Hermite interpolant of a stored grid (``ys``, ``fs`` at ``t0 + k h``) at times
     ``t`` inside it."""
     u = (t - ts_grid_t0) / h
-    k = jnp.clip(jnp.floor(u), 0, ys.shape[0] - 2).astype(jnp.int32)
-    theta = jnp.clip(u - k, 0.0, 1.0)[..., None]
+    # one cell index, materialised (the barrier), and the position from it: the cell and the
+    # position must come from the same rounding of u (see `_value`)
+    k = lax.optimization_barrier(jnp.clip(jnp.floor(u), 0, ys.shape[0] - 2).astype(jnp.int32))
+    theta = jnp.clip((t - ts_grid_t0 - k * h) / h, 0.0, 1.0)[..., None]
     return hermite(ys[k], ys[k + 1], fs[k], fs[k + 1], h, theta)
