@@ -12,6 +12,12 @@ dependency):
 - "RHS": passes when ``max_i |f_jp,i - f_xpp,i| <= 1e-12 max(1, max_i |f_xpp,i|)`` at all
   three states (NaN where both are NaN counts as equal), with the same state names in the same
   order and the same initial state. The worst relative difference is printed.
+- delay files (``delay(x, tau)``, a `jp.ODEFileDelayOscillator`): XPPAUT's engine evaluates
+  its right-hand side outside a run with its delay buffer empty, so every delayed value reads
+  0 there (measured: dlog.ode's ``a x (1 - delay(x, tau))`` gives ``a x`` at every state); the
+  census compares it with jaxphase's ``delay_field(t, y, y_lagged=0)``, the same formula with
+  the same delayed values. That checks everything but the delay lookup itself, which
+  tests/test_delay.py checks against closed forms, scipy and XPPAUT's own run.
 
 Writes benchmarks/results/ode-census.md. Run: python benchmarks/ode_census.py (about a minute
 on 2 cores: one XPPAUT subprocess per file).
@@ -142,7 +148,11 @@ def census_one(path):
         return row
     names_ok = xpp["variables"] == list(model.state_names)
     y0_ok = np.allclose(xpp["y0"], np.asarray(model.default_y0), rtol=1e-12, atol=0)
-    f = jax.jit(lambda t, y: model.vector_field(t, y))
+    if getattr(model, "kind", "smooth") == "delay":  # delayed values 0, as XPPAUT's engine
+        lagged = jnp.zeros((len(model.delays()), model.n))
+        f = jax.jit(lambda t, y: model.delay_field(t, y, lagged))
+    else:
+        f = jax.jit(lambda t, y: model.vector_field(t, y))
     errs = []
     for (y, t), want in zip(states, xpp["rhs"]):
         got = np.asarray(f(jnp.asarray(t), jnp.asarray(y)))

@@ -55,7 +55,10 @@ class DelayCycle(AbstractCycle):
         closure_error: the fine run's distance to the cycle, estimated from its recurrence
             ``r = max |y(t) - y(t - T)|_i / range_i`` over the last whole period and the
             recurrence's decay ``mu = r / r_prev`` from the period before: ``r / (1 - mu)``
-            (the sum of the recurrences still to come, for a geometric approach).
+            (the sum of the recurrences still to come, for a geometric approach). Where the
+            recurrence has reached its floor (the interpolation and rounding error, below
+            ``tolerance / 1000``) and no longer decays, ``100 r`` (a cycle approached by less
+            than 1 % per period could be further away than that). NaN unless oscillating.
         period_error: ``|T_h - T_{h/2}| / T`` (relative), a conservative bound on the
             period's error.
         state_error: the two runs' states over a period, ``max |y_h - y_{h/2}|_i / range_i``.
@@ -256,7 +259,14 @@ def _search(model, y0, h, args, tol, component, chunk_time, max_time, max_points
                     # (mu ~ the leading Floquet multiplier): d ~ rec / (1 - mu). Below 1e-12
                     # the recurrence is rounding and its ratio means nothing.
                     mu = rec1 / rec0 if (rec1 > 1e-12 and rec0 > 0) else 0.0
-                    err = rec1 / (1 - mu) if mu < 1 else math.inf
+                    if mu < 1:
+                        err = rec1 / (1 - mu)
+                    elif rec1 <= tol / 1000:
+                        # the recurrence's floor (interpolation and rounding): its decay is no
+                        # longer measurable; assume a contraction of at least 1 % per period
+                        err = 100 * rec1
+                    else:
+                        err = math.inf
                     out.recurrence, out.grid, out.crossings, out.level = err, grid, tc, level
                     out.ranges = rng
                     if err <= tol / 10:
@@ -378,7 +388,11 @@ def delay_cycle(
         floquet_multipliers=jnp.full((n,), jnp.nan),
         monodromy=jnp.full((n, n), jnp.nan),
         status=jnp.asarray(int(status)),
-        closure_error=jnp.asarray(fine.recurrence) if np.isfinite(fine.recurrence) else nan,
+        closure_error=(
+            jnp.asarray(fine.recurrence)
+            if np.isfinite(fine.recurrence) and status != CycleStatus.NO_OSCILLATION
+            else nan
+        ),
         period_error=jnp.asarray(period_error),
         state_error=jnp.asarray(state_error),
         tolerance=tol,
