@@ -3,7 +3,8 @@
 The trajectory from the history is run chunk by chunk (`solve.Chunks`) until it repeats: the
 period is the time between the last upward crossings of component ``k``'s mid-level (roots of
 the Hermite interpolant), and the *recurrence* ``max_t |y(t) - y(t - T)|_i / range_i`` over the
-last whole period of the stored solution must be below ``tol / 10``. The whole search is done
+last whole period of the stored solution, and its decay, must put the distance to the
+cycle below ``tol`` (`DelayCycle.closure_error`). The whole search is done
 twice, at steps ``h`` and ``h / 2``; SUCCESS needs the recurrence of the fine run below ``tol``
 and the two runs' periods (relative) and states over a period (in units of each component's
 range, aligned at phase zero) to agree to ``tol``. RK4 is of order 4, so the difference is ~15
@@ -57,7 +58,7 @@ class DelayCycle(AbstractCycle):
             recurrence's decay ``mu = r / r_prev`` from the period before: ``r / (1 - mu)``
             (the sum of the recurrences still to come, for a geometric approach). Where the
             recurrence has reached its floor (the interpolation and rounding error, below
-            ``tolerance / 1000``) and no longer decays, ``100 r`` (a cycle approached by less
+            ``tolerance / 100``) and no longer decays, ``100 r`` (a cycle approached by less
             than 1 % per period could be further away than that). NaN unless oscillating.
         period_error: ``|T_h - T_{h/2}| / T`` (relative), a conservative bound on the
             period's error.
@@ -261,7 +262,7 @@ def _search(model, y0, h, args, tol, component, chunk_time, max_time, max_points
                     mu = rec1 / rec0 if (rec1 > 1e-12 and rec0 > 0) else 0.0
                     if mu < 1:
                         err = rec1 / (1 - mu)
-                    elif rec1 <= tol / 1000:
+                    elif rec1 <= tol / 100:
                         # the recurrence's floor (interpolation and rounding): its decay is no
                         # longer measurable; assume a contraction of at least 1 % per period
                         err = 100 * rec1
@@ -269,7 +270,7 @@ def _search(model, y0, h, args, tol, component, chunk_time, max_time, max_points
                         err = math.inf
                     out.recurrence, out.grid, out.crossings, out.level = err, grid, tc, level
                     out.ranges = rng
-                    if err <= tol / 10:
+                    if err <= tol:
                         out.status = CycleStatus.SUCCESS
                         return out
         if elapsed >= max_time:

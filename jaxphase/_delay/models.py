@@ -79,11 +79,15 @@ class DelayODEOscillator(AbstractDelayOscillator):
         self.y0 = y0
         taus = jnp.asarray(self.delays_fn(self.params), dtype=float)
         if taus.ndim != 1 or taus.shape[0] < 1:
-            raise ValueError(f"delays must give a 1-D array of at least one delay, got {taus.shape}")
+            raise ValueError(
+                f"delays must give a 1-D array of at least one delay, got {taus.shape}"
+            )
         check_param("delays", taus, lambda v: v >= 0, ">= 0")
         if max_delay is None:
             max_delay = float(np.max(np.asarray(taus)))
-        check_param("max_delay", max_delay, lambda v: v >= np.max(np.asarray(taus)), ">= every delay")
+        check_param(
+            "max_delay", max_delay, lambda v: v >= np.max(np.asarray(taus)), ">= every delay"
+        )
         self.bound = float(max_delay)
         if step is not None:
             check_param("step", step, lambda v: v > 0, "> 0")
@@ -101,7 +105,12 @@ class DelayODEOscillator(AbstractDelayOscillator):
             raise ValueError(f"names has {len(names)} entries but y0 has {y0.shape[0]} components")
         self.names = names
         lag = jnp.broadcast_to(self.y0, (taus.shape[0],) + self.y0.shape)
-        checks = [("vector_field(t, y, y_lagged, params)", lambda: vector_field(0.0, self.y0, lag, self.params))]
+        checks = [
+            (
+                "vector_field(t, y, y_lagged, params)",
+                lambda: vector_field(0.0, self.y0, lag, self.params),
+            )
+        ]
         if history is not None:
             checks.append(("history(t, y0, params)", lambda: history(-1.0, self.y0, self.params)))
         for what, call in checks:

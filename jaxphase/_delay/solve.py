@@ -65,7 +65,9 @@ def simulate_delay(model, y0s, ts, args, h):
 def check_y0(model, y0):
     y0 = jnp.asarray(model.default_y0 if y0 is None else y0, dtype=float)
     if y0.shape != (model.n,):
-        raise ValueError(f"y0 must have shape ({model.n},) for {type(model).__name__}, got {y0.shape}")
+        raise ValueError(
+            f"y0 must have shape ({model.n},) for {type(model).__name__}, got {y0.shape}"
+        )
     if not np.all(np.isfinite(np.asarray(y0))):
         raise ValueError(f"y0 must be finite, got {np.asarray(y0).tolist()}")
     return y0
@@ -98,7 +100,13 @@ class Chunks:
 
     def advance(self):
         self.carry, ys, fs = _chunk(
-            self.model, self.y0, self.carry, self.t0, self.h, self.max_delay, self.num_steps,
+            self.model,
+            self.y0,
+            self.carry,
+            self.t0,
+            self.h,
+            self.max_delay,
+            self.num_steps,
             self.args,
         )
         t = self.t0 + self.h * (self.done + np.arange(self.num_steps))

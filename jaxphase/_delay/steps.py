@@ -26,7 +26,6 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-
 #: Steps per iteration of the compiled loop.
 UNROLL = 1
 

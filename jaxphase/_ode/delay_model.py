@@ -8,9 +8,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._delay.models import DelayODEOscillator
-from .delays import check_values, delays_fn, history_fn
 from .errors import ODEFileError
+from .expr import to_text
 from .parser import STIFF_METHODS
+from .translate import _Scope, evaluate, vector_field_fn
 
 
 class ODEFileDelayOscillator(DelayODEOscillator):
@@ -104,9 +105,6 @@ def delay_model(spec, params, y0, y0_given, period_hint, option_dict, **common):
     """The `ODEFileDelayOscillator` of a checked spec (load_ode's last step for a file with
     delays). ``y0_given``: whether ``y0`` came from the caller (else a variable with a history
     and no ``init`` starts at its history's value at 0, as XPPAUT)."""
-    from .expr import to_text
-    from .translate import vector_field_fn
-
     file = spec.file
     text = option_dict.get("delay")
     notes = list(common.pop("notes"))
@@ -159,3 +157,54 @@ def delay_model(spec, params, y0, y0_given, period_hint, option_dict, **common):
         notes=tuple(notes),
         **common,
     )
+
+
+# -- the delays and histories of a checked spec (delays.py) -----------------------------------
+
+
+def delay_values(spec, params):
+    """The delays at the parameter values ``params`` (``(d,)``, the order of ``spec.delays``)."""
+    scope = _Scope(spec, 0.0, {}, params)
+    return jnp.stack(
+        [jnp.asarray(evaluate(tree, scope), dtype=float) for tree, _ in spec.delays.values()]
+    )
+
+
+def check_values(spec, params, max_delay) -> None:
+    """At load: each delay in ``[0, max_delay]`` at the file's (or overridden) parameters."""
+    values = np.asarray(delay_values(spec, {k: np.float64(v) for k, v in params.items()}))
+    for v, (tree, line) in zip(values, spec.delays.values()):
+        text = to_text(tree, 40)
+        if not np.isfinite(v) or v < 0:
+            raise spec.error(line, f"delay {text} = {v} is negative (or not finite)", "delay")
+        if v > max_delay:
+            raise spec.error(
+                line,
+                f"delay {text} = {v} is above the maximal delay {max_delay} (@ delay=)",
+                "delay",
+            )
+
+
+def delays_fn(spec):
+    return lambda params: delay_values(spec, params)
+
+
+def history_fn(spec):
+    """``history(t, y0, params) -> (n,)``: the file's ``x(0) = f(t)`` where given, else the
+    initial value (constant)."""
+    names = [n for n, _, _ in spec.states]
+    trees = dict(spec.history_trees)
+    if not trees:
+        return None
+
+    def fn(t, y0, params):
+        scope = _Scope(spec, t, {}, params)
+        out = []
+        for i, n in enumerate(names):
+            if n in trees:
+                out.append(jnp.asarray(evaluate(trees[n], scope, env={"t": t}), dtype=float))
+            else:
+                out.append(y0[i])
+        return jnp.stack(out)
+
+    return fn

@@ -17,9 +17,6 @@ from __future__ import annotations
 
 import re
 
-import jax.numpy as jnp
-import numpy as np
-
 from .expr import Call, Index, Name, names_in, parse_expression, to_text, walk
 
 
@@ -56,7 +53,9 @@ def check_delays(spec) -> None:
     spec.delays = {}
     for node, line, what in delay_calls(spec):
         if len(node.args) != 2:
-            raise spec.error(line, f"delay takes 2 arguments (x, tau), got {len(node.args)}", "delay")
+            raise spec.error(
+                line, f"delay takes 2 arguments (x, tau), got {len(node.args)}", "delay"
+            )
         x, tau = node.args
         if not (
             (isinstance(x, Name) and x.name in states)
@@ -116,55 +115,3 @@ _PURE = {
     "exp", "ln", "log", "log10", "sqrt", "sin", "cos", "tan", "asin", "acos", "atan", "sinh",
     "cosh", "tanh", "abs", "sign", "heav", "flr", "mod", "min", "max", "atan2", "not",
 }  # fmt: skip
-
-
-def delay_values(spec, params):
-    """The delays at the parameter values ``params`` (``(d,)``, the order of ``spec.delays``)."""
-    from .translate import _Scope, evaluate
-
-    scope = _Scope(spec, 0.0, {}, params)
-    return jnp.stack(
-        [jnp.asarray(evaluate(tree, scope), dtype=float) for tree, _ in spec.delays.values()]
-    )
-
-
-def check_values(spec, params, max_delay) -> None:
-    """At load: each delay in ``[0, max_delay]`` at the file's (or overridden) parameters."""
-    values = np.asarray(delay_values(spec, {k: np.float64(v) for k, v in params.items()}))
-    for v, (tree, line) in zip(values, spec.delays.values()):
-        text = to_text(tree, 40)
-        if not np.isfinite(v) or v < 0:
-            raise spec.error(line, f"delay {text} = {v} is negative (or not finite)", "delay")
-        if v > max_delay:
-            raise spec.error(
-                line,
-                f"delay {text} = {v} is above the maximal delay {max_delay} (@ delay=)",
-                "delay",
-            )
-
-
-def delays_fn(spec):
-    return lambda params: delay_values(spec, params)
-
-
-def history_fn(spec):
-    """``history(t, y0, params) -> (n,)``: the file's ``x(0) = f(t)`` where given, else the
-    initial value (constant)."""
-    from .translate import _Scope, evaluate
-
-    names = [n for n, _, _ in spec.states]
-    trees = dict(spec.history_trees)
-    if not trees:
-        return None
-
-    def fn(t, y0, params):
-        scope = _Scope(spec, t, {}, params)
-        out = []
-        for i, n in enumerate(names):
-            if n in trees:
-                out.append(jnp.asarray(evaluate(trees[n], scope, env={"t": t}), dtype=float))
-            else:
-                out.append(y0[i])
-        return jnp.stack(out)
-
-    return fn

@@ -159,7 +159,7 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides) -> ODE
     (docs/coming-from-xppaut.md).
 
     Refused, with ``file:line: construct`` in a one-line `ODEFileError` (a ``ValueError``):
-    maps (``x(t+1)``, ``@ meth=discrete``), delays, ``wiener``, ``markov``, the ``special``
+    maps (``x(t+1)``, ``@ meth=discrete``), state-dependent delays, ``wiener``, ``markov``, the ``special``
     operators other than conv/fconv/sparse/fsparse/mmult/fmmult/findext, DAEs, Volterra equations, random functions, ``#include``, one-variable flows. Unknown names and syntax errors name the file, line and token the
     same way. Values of ``par``/``init``/``number``/``set`` must be number literals (XPPAUT
     reads them with ``atof``: ``par a=2*pi`` is 2 there), and a constant part of an
@@ -182,9 +182,12 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides) -> ODE
     of state variables) is a reset model: an `ODEFileResetOscillator` (a
     `ResetODEOscillator`, docs/resets.md), which may have a single state variable.
 
+    A file with ``delay(x, tau)`` (``tau`` of parameters; ``@ delay=`` the maximal delay;
+    histories ``x(0) = f(t)``) is a delay model: an `ODEFileDelayOscillator` (docs/delays.md).
+
     Returns:
-        An `ODEFileOscillator` (an `ODEOscillator`), or an `ODEFileResetOscillator` for a file
-        with a ``global`` event.
+        An `ODEFileOscillator` (an `ODEOscillator`), an `ODEFileResetOscillator` for a file
+        with a ``global`` event, or an `ODEFileDelayOscillator` for a file with delays.
 
     Example:
         >>> model = jp.load_ode("lecar.ode", set="hopf", iapp=0.1)

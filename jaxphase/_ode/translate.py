@@ -22,6 +22,7 @@ import numpy as np
 from jax import lax
 
 from .arrays import ArrayBlock
+from .delays import check_delays
 from .expr import (
     Binary,
     Call,
@@ -41,7 +42,6 @@ from .expr import (
     to_text,
     walk,
 )
-from .delays import check_delays
 from .special import check_specials, special_call, time_use
 from .tables import grid, lookup
 
