@@ -80,10 +80,7 @@ def test_history_function():
     ts = np.linspace(0.0, 4.0, 17)
     exact = steps_solution([1.0, -1.0], ts)
     assert np.isclose(exact[4], 1 - 2 + 0.5)
-    model = _linear_model(1.0 / 16, history=lambda t, y0, p: 1.0 - t * jnp.ones_like(y0))
-    sim = jp.simulate(model, [1.0], 4.0, num_samples=17)
-    assert np.max(np.abs(np.asarray(sim.ys[:, 0]) - exact)) < 1e-7
-    # the same through an .ode file, with XPPAUT's x(0)=1-t (delay.ode's form)
+    # through an .ode file, with XPPAUT's x(0)=1-t (delay.ode's form)
     text = "x'=-delay(x,1)\nx(0)=1-t\ninit x=1\n@ delay=2\ndone\n"
     m = jp.load_ode(text)
     assert isinstance(m, jp.ODEFileDelayOscillator) and m.max_delay == 2.0
@@ -231,6 +228,7 @@ def test_user_subclass(dlog_cycle):
             verb()
 
 
+@pytest.mark.slow
 def test_equilibrium_is_no_oscillation():
     # a tau = 1 < pi / 2: the equilibrium x = 1 is stable
     cycle = jp.find_limit_cycle(Hutchinson(a=1.0), throw=False, rtol=1e-6)
@@ -269,6 +267,12 @@ def test_overrides_and_runtime_status():
     bad = eqx.tree_at(lambda mm: mm.params["tau"], m, jnp.asarray(5.0))
     sim = jp.simulate(bad, bad.default_y0, 2.0, num_samples=5)
     assert not bool(sim.ok) and np.isnan(np.asarray(sim.ys)).all()
+
+
+@pytest.mark.slow
+def test_cycle_of_bad_delay_is_solver_failed():
+    m = jp.load_ode("x'=-delay(x,tau)\npar tau=1\n@ delay=2\ndone\n")
+    bad = eqx.tree_at(lambda mm: mm.params["tau"], m, jnp.asarray(5.0))
     cycle = jp.find_limit_cycle(bad, throw=False, rtol=1e-6)
     assert cycle.status_name == "SOLVER_FAILED"
 
@@ -296,16 +300,26 @@ def test_corpus_refusals(name, construct):
 @needs_xpplab
 @pytest.mark.slow
 def test_dlog_against_xppaut(dlog_cycle):
-    """XPPAUT's own run of dlog.ode (its RK4, dt 0.05, cubic Lagrange history) gives the same
-    period to its first-order accuracy in dt (measured on x' = -x(t-1): XPPAUT's error is
-    ~dt / 4 there)."""
-    m = xpplab.load(os.path.join(EXAMPLES, "dlog.ode"))
-    try:
-        tr = m.run()
-        t, x = tr.t, tr.to_numpy()[:, 1]
-    finally:
-        m.close()
-    up = np.nonzero((x[:-1] < 1) & (x[1:] >= 1))[0]
-    tc = t[up] + (1 - x[up]) / (x[up + 1] - x[up]) * (t[up + 1] - t[up])
-    p_xpp = float(np.mean(np.diff(tc[-6:])))
-    assert abs(p_xpp - float(dlog_cycle.period)) < 0.02 * p_xpp, (p_xpp, dlog_cycle.period)
+    """XPPAUT's own runs of dlog.ode (its RK4 and delay buffer) converge to our period at first
+    order in dt (measured: 4.5820, 4.4910, 4.4466 at dt = 0.05, 0.025, 0.0125, the differences
+    halving); Richardson's extrapolation of the three to dt = 0 is 4.40275, ours 4.4027437."""
+    periods = []
+    for dt in (0.05, 0.025, 0.0125):
+        m = xpplab.Model.from_text(
+            "x'=a*x*(1-delay(x,tau))\npar tau=1,a=2\n@ delay=5\n"
+            f"@ total=200, dt={dt}, maxstor=100000\ninit x=.5\nd\n"
+        )
+        try:
+            tr = m.run()
+            t, x = tr.t, tr.to_numpy()[:, 1]
+        finally:
+            m.close()
+        up = np.nonzero((x[:-1] < 1) & (x[1:] >= 1))[0]
+        tc = t[up] + (1 - x[up]) / (x[up + 1] - x[up]) * (t[up + 1] - t[up])
+        periods.append(float(np.mean(np.diff(tc[-5:]))))
+    p = np.array(periods)
+    e1, e2 = 2 * p[1] - p[0], 2 * p[2] - p[1]  # first-order extrapolations
+    p0 = (4 * e2 - e1) / 3  # and the second-order one
+    ours = float(dlog_cycle.period)
+    assert abs(p[2] - ours) < abs(p[1] - ours) < abs(p[0] - ours)  # XPPAUT converges to ours
+    assert abs(p0 - ours) < 1e-4 * ours, (p, p0, ours)

@@ -126,10 +126,14 @@ def make_stepper(field, history, taus, t0, h, m):
 
     def lookup(n, c, ring_y, ring_f, n_stored):
         # the stage time t_n + c h, delayed: grid position n + c - q - rho
-        def one(qi, ri):
-            return _value(ring_y, ring_f, n_stored, n - qi, c - ri, t0, h, history)
-
-        return jax.vmap(one)(q, rho)
+        # one lookup per delay, unrolled (d is small): vmapped, the batched gathers made XLA
+        # copy the ring every step (80 us against 3 us per step with two delays, measured)
+        return jnp.stack(
+            [
+                _value(ring_y, ring_f, n_stored, n - q[i], c - rho[i], t0, h, history)
+                for i in range(q.shape[0])
+            ]
+        )
 
     def lagged(raw, y):
         return jnp.where(zero[:, None], y[None], raw)
