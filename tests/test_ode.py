@@ -365,7 +365,7 @@ BAD = [
     ("x'=y\ny'=sin(x,y)\ndone", 2, "sin takes 1 argument(s), got 2"),
     ("x'=y\ny'=-x\nx(t+1)=x\ndone", 3, "maps (x(t+1) = ...) are not supported"),
     ("x'=y\ny'=-x(t-1)\ndone", 2, "delayed value x(...) is not supported"),
-    ("x'=y\ny'=delay(x,1)\ndone", 2, "delays (delay(x, tau)) are not supported"),
+    ("x'=y\ny'=delay(x,x)\ndone", 2, "state- or time-dependent delays are not supported"),
     ("wiener w\nx'=y+w\ny'=-x\ndone", 1, "wiener (noise) is not supported"),
     ("table f no-such.tab\nx'=y\ny'=-x\ndone", 1, "table file"),
     ("x'=y\ny'=-x\nmarkov z 2\ndone", 3, "markov (Markov-chain variables) is not supported"),

@@ -188,10 +188,11 @@ def test_methods_read_as_xppaut(tmp_path):
 
 
 def test_refusals_name_the_real_construct(tmp_path):
-    """A delay model is refused for its delay (not for the t in its history x(0)=1-t), a
+    """A delay model with an unsupported delay is refused for it (not for the t in its history
+    x(0)=1-t), a
     tabulated function for the table (`tabular` is XPPAUT's spelling too)."""
-    delay = "p tau=3\ndx/dt = -x + delay(x,tau)\nx(0)=1-t\ny'=-y\n"
-    _refused(tmp_path, delay, 2, "delays (delay(x, tau))", construct="delay")
+    delay = "p tau=3\ndx/dt = -x + delay(x,y)\nx(0)=1-t\ny'=-y\n"
+    _refused(tmp_path, delay, 2, "state- or time-dependent delays", construct="delay")
     _refused(tmp_path, "x(0)=1-t\n" + BASE, 1, "history of a delay equation", construct="delay")
     _refused(tmp_path, "tabular w @ f.tab\n" + BASE, 1, "two-variable tables", construct="table")
     assert jp.load_ode("tabular w % 3 0 2 t\n" + BASE).state_names  # XPPAUT's spelling

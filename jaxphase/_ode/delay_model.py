@@ -138,6 +138,21 @@ def delay_model(spec, params, y0, y0_given, period_hint, option_dict, **common):
         for i, n in enumerate(names):
             if n in spec.history_trees and n not in spec.init:
                 y0[i] = at0[i]
+    if history is not None:
+        # the history must be finite where the buffer reaches (sampled on [-max_delay, 0])
+        ts = np.linspace(-max_delay, 0.0, 65)
+        p = {k: jnp.asarray(v) for k, v in params.items()}
+        vals = np.asarray(jax.vmap(lambda t: history(t, jnp.asarray(y0), p))(jnp.asarray(ts)))
+        for i, n in enumerate(names):
+            if n in spec.history_trees and not np.all(np.isfinite(vals[:, i])):
+                bad = ts[~np.isfinite(vals[:, i])][0]
+                raise ODEFileError(
+                    file,
+                    spec.history[n][1],
+                    f"history {n}(0)={spec.history[n][0]} is not finite at t = {bad:g} (in "
+                    f"[-{max_delay:g}, 0], the history the delays read)",
+                    "delay",
+                )
     field = vector_field_fn(spec)
 
     def fn(t, y, y_lagged, p):
