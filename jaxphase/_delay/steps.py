@@ -97,9 +97,10 @@ def _value(ring_y, ring_f, n_stored, base, frac, t0, h, history):
     points ``0 .. n_stored - 1`` stored; the history before ``t0``.
 
     The cell and the position in it come from ``frac``, which does not change from step to
-    step, and an integer: never from a float ``(s - t0) / h`` rounded near a grid point (XLA
-    may compute such a float twice, in two fusions that round differently, and then the cell
-    and the position disagree by one whole cell: measured, jax 0.10 on CPU)."""
+    step, and an integer: never from a float ``(s - t0) / h`` near a grid point. Taking both
+    from that float gave the neighbouring cell's value in the compiled loop (measured, jax
+    0.10 on CPU: an error of 4e-4 on Hutchinson's equation; most likely the quotient was
+    evaluated twice with different rounding, docs/delays.md)."""
     m = ring_y.shape[0]
     up = frac > 0
     k = jnp.where(up, base, base - 1)
