@@ -20,6 +20,12 @@ dependency):
   census sets XPPAUT's ``NEWT_TOL=1e-13, NEWT_ITER=1000`` before evaluating (jaxphase converges
   its Newton solve to rounding). XPPAUT starts each solve from its previous solution and
   jaxphase from the file's guess: the same root wherever it is unique (all six DAE files).
+- delay files (``delay(x, tau)``, a `jp.ODEFileDelayOscillator`): XPPAUT's engine evaluates
+  its right-hand side outside a run with its delay buffer empty, so every delayed value reads
+  0 there (measured: dlog.ode's ``a x (1 - delay(x, tau))`` gives ``a x`` at every state); the
+  census compares it with jaxphase's ``delay_field(t, y, y_lagged=0)``, the same formula with
+  the same delayed values. That checks everything but the delay lookup itself, which
+  tests/test_delay.py checks against closed forms, scipy and XPPAUT's own run.
 
 What is compared is what XPPAUT's engine evaluates as the right-hand side: the vector field;
 for a map (``@ meth=discrete``, ``x(t+1)=``) the next iterate ``x(n+1)`` (`AbstractMap.next_state`;
@@ -140,6 +146,9 @@ def rhs_of(model):
         return model.drift
     if model.kind == "map":
         return model.next_state
+    if model.kind == "delay":  # delayed values 0, as XPPAUT's engine outside a run
+        lagged = jnp.zeros((len(model.delays()), model.n))
+        return lambda t, y: model.delay_field(t, y, lagged)
     return model.vector_field
 
 

@@ -30,7 +30,13 @@ from ._models import (
 )
 from ._models.base import param as param
 from ._map import AbstractMap as AbstractMap, MapCycle as MapCycle
+from ._delay import (
+    AbstractDelayOscillator as AbstractDelayOscillator,
+    DelayCycle as DelayCycle,
+    DelayODEOscillator as DelayODEOscillator,
+)
 from ._ode import (
+    ODEFileDelayOscillator as ODEFileDelayOscillator,
     ODEFileError as ODEFileError,
     ODEFileMap as ODEFileMap,
     ODEFileNoisyOscillator as ODEFileNoisyOscillator,

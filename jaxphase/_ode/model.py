@@ -186,7 +186,7 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides):  # no
     (docs/coming-from-xppaut.md).
 
     Refused, with ``file:line: construct`` in a one-line `ODEFileError` (a ``ValueError``):
-    delays, ``markov``, the ``special`` operators other than
+    state-dependent delays, ``markov``, the ``special`` operators other than
     conv/fconv/sparse/fsparse/mmult/fmmult/findext, Volterra equations, random functions
     (``ran``), a ``wiener`` that enters nonlinearly, ``#include``, DAEs beyond semi-explicit
     index 1. Unknown names and syntax errors name the file, line and token the same way. Values
@@ -221,18 +221,21 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides):  # no
     `ODEFileMap` (kind ``"map"``, `AbstractMap`). A file with ``wiener w1, ...`` lines is the
     Itô SDE ``dx = f dt + G dW`` (``f`` the right-hand side with the wieners at 0, ``G`` its
     exact derivative in them): an `ODEFileNoisyOscillator` (`AbstractNoisyOscillator`) whose
-    ``oscillator`` is the deterministic part (docs/noise.md).
+    ``oscillator`` is the deterministic part (docs/noise.md). A file with ``delay(x, tau)``
+    (``tau`` of parameters; ``@ delay=`` the maximal delay; histories ``x(0) = f(t)``) is a
+    delay model: an `ODEFileDelayOscillator` (docs/delays.md).
 
     Returns:
         An `ODEFileOscillator` (an `ODEOscillator`), an `ODEFileResetOscillator` for a file
         with a ``global`` event, an `ODEFileMap` for a map, an `ODEFileNoisyOscillator` for a
-        file with ``wiener`` noise.
+        file with ``wiener`` noise, an `ODEFileDelayOscillator` for a file with delays.
 
     Example:
         >>> model = jp.load_ode("lecar.ode", set="hopf", iapp=0.1)
         >>> cycle = jp.find_limit_cycle(model)
     """
     text, file = _read(source)
+    y0_given = y0 is not None
     spec = parse_ode(text, file)
     check(spec)
     params = dict(spec.params)
@@ -311,6 +314,36 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides):  # no
             f"meth={method} is a stiff method in XPPAUT: find_limit_cycle's default solver "
             "(solver=None) falls back to the stiff Kvaerno5 when Dopri8 fails; pass "
             "a stiff solver (solver=diffrax.Kvaerno5()) to use one from the start"
+        )
+    if spec.delays:  # delay(x, tau): a delay model (delays.py, docs/delays.md)
+        other = [
+            (what, line)
+            for what, line in (
+                ("wiener noise", spec.wieners[0][1] if spec.wieners else None),
+                ("a DAE (0 = ..., solv)", spec.constraints[0][1] if spec.constraints else None),
+            )
+            if line is not None
+        ]
+        if other:
+            what, line = other[0]
+            raise ODEFileError(
+                file, line, f"delays together with {what} are not supported", "delay"
+            )
+        from .delay_model import delay_model
+
+        return delay_model(
+            spec,
+            params,
+            y0,
+            y0_given,
+            period_hint,
+            options,
+            aux_names=tuple(spec.aux),
+            aux_function=aux_fn(spec) if spec.aux else None,
+            options=tuple(sorted(options.items())),
+            sets=tuple(spec.sets),
+            notes=tuple(spec.notes),
+            explicit_time=explicit_time(spec),
         )
     field, time = vector_field_fn(spec), explicit_time(spec)
     aux_names, aux_function = tuple(spec.aux), aux_fn(spec) if spec.aux else None
