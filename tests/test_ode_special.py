@@ -390,9 +390,12 @@ def test_fuzz_mutated_special_files(tmp_path):
         y = m.default_y0
         # A mutation may make the file a map (a `meth=discrete` or `x(t+1)=` line) or a delay
         # equation: its step, or its field on a constant history.
-        step = {"map": m.next_state, "delay": getattr(m, "constant_history_field", None)}.get(
-            m.kind, m.vector_field
-        )
+        if m.kind == "map":
+            step = m.next_state
+        elif m.kind == "delay":
+            step = m.constant_history_field
+        else:
+            step = m.vector_field
         jax.eval_shape(lambda y, step=step: step(0.0, y), y)
         jax.eval_shape(lambda y, m=m: m.aux(0.0, y), y)
         outcomes["loaded"] += 1

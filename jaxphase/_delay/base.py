@@ -170,7 +170,7 @@ class AbstractDelayOscillator(AbstractOscillator):
     def _asymptotic_phase(self, cycle, y0s, **options):
         raise ValueError(_NO_PHASE.format(type(self).__name__, "asymptotic_phase"))
 
-    def _isochron_map(self, cycle, xlim, ylim, shape, **options):
+    def _isochron_map(self, cycle, xs, ys, **options):
         raise ValueError(_NO_PHASE.format(type(self).__name__, "isochron_map"))
 
     def _phase_response(self, cycle, **options):

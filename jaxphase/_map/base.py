@@ -137,7 +137,7 @@ class AbstractMap(AbstractOscillator):
     def _asymptotic_phase(self, cycle, y0s, **options):
         raise ValueError(_NO_PHASE.format(name=type(self).__name__, verb="asymptotic_phase"))
 
-    def _isochron_map(self, cycle, xlim, ylim, shape, **options):
+    def _isochron_map(self, cycle, xs, ys, **options):
         raise ValueError(_NO_PHASE.format(name=type(self).__name__, verb="isochron_map"))
 
     def _phase_response(self, cycle, **options):

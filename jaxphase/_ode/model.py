@@ -66,7 +66,7 @@ class ODEFileOscillator(ODEOscillator):
     def _asymptotic_phase(self, cycle, y0s, **options):
         return refuse_line(self, "asymptotic_phase")
 
-    def _isochron_map(self, cycle, xlim, ylim, shape, **options):
+    def _isochron_map(self, cycle, xs, ys, **options):
         return refuse_line(self, "isochron_map")
 
     def _phase_response(self, cycle, **options):
