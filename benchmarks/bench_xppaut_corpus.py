@@ -147,6 +147,13 @@ def run_one(path):
     if model.kind == "map":
         row["status"] = "SKIPPED (map)"
         return row
+    # Kinds whose cycle is not a closed orbit of the smooth field, so the scipy referee below
+    # (the loaded vector field, no events) cannot check them: resets (their own reference is a
+    # scipy event loop: tests/test_reset.py) and delay equations (scipy per segment and
+    # XPPAUT's own runs: tests/test_delay.py).
+    if model.kind in ("reset", "delay"):
+        row["status"] = f"SKIPPED ({model.kind} kind)"
+        return row
     total = float(model.period_hint)
     t0 = time.perf_counter()
     row.update(_xppaut_side(path, total))
