@@ -7,11 +7,20 @@ XPPAUT 8 through xpplab: ``{x=0; y=x}`` sets ``y`` to 0, and with ``z = x`` a fi
 ``{x=0; y=z}`` sets ``y`` to the old ``x``). A file with a global becomes a
 `ResetODEOscillator` (jaxphase/_reset).
 
-Supported: one global, sign +1 or -1, any number of assignments to state variables, with the
-condition in braces or bare (``global 1 v-1 {v=0}``). Refused with one line naming the file
-and line: sign 0 (XPPAUT's "when the condition is zero"), a second global, assignments to
-anything but a state (a parameter changed by an event is a different model), array targets,
-and conditions, formulas or right-hand sides that use ``t`` (the reset kernels are autonomous).
+Supported: any number of globals (several make a model with several reset events,
+jaxphase/_reset/event.py: the first crossing of any fires; globals that fire at the same
+instant are applied in file order, each seeing the state the previous one left, and a reset
+that pushes the state across another global's condition fires that one too, as XPPAUT's
+``one_flag_step``; phase zero is just after a reset of the first global), sign +1 or -1, any
+number of assignments to state variables, with the condition in braces or bare (``global 1
+v-1 {v=0}``). Refused with one line naming the file and line: sign 0 (XPPAUT's "when the
+condition is zero"), assignments to anything but a state (a parameter changed by an event is
+a different model; XPPAUT's ``out_put``, ``arret`` and ``no_interp`` are named: they write a
+point, stop the run, or skip the interpolation of XPPAUT's own run, and have no meaning for
+a cycle or a phase), two globals with the same sign and condition that assign the same
+state (they always fire together and only the file order decides the value: a conflict),
+array targets, and conditions, formulas or right-hand sides that use ``t`` (the reset
+kernels are autonomous).
 """
 
 from __future__ import annotations
@@ -27,6 +36,12 @@ from .translate import _Scope, _tree_uses_t, evaluate, time_uses
 _ID = r"[A-Za-z_][A-Za-z0-9_]*"
 _RE_SIGN = re.compile(r"^([-+]?\d+(?:\.\d*)?)\s*(.*)$")
 _RE_ASSIGN = re.compile(rf"^({_ID})\s*=(?!=)(.*)$")
+#: XPPAUT's special targets of a global's assignment (flags.c), with what they do.
+_XPP_SPECIAL = {
+    "out_put": "writes a point to the output",
+    "arret": "halts the integration",
+    "no_interp": "skips the event-time interpolation",
+}
 
 
 @dataclasses.dataclass
@@ -35,6 +50,7 @@ class GlobalEvent:
     condition: object  # expression tree
     assignments: list  # (state name, tree)
     line: int
+    text: str = ""  # the condition, lower case without spaces (to find conflicting globals)
 
 
 def _braced(text, where):
@@ -47,12 +63,6 @@ def _braced(text, where):
 
 def parse_global(spec, line, rest, where) -> None:
     """Read ``global sign {condition} {assignments}`` into ``spec.globals``."""
-    if spec.globals:
-        raise where(
-            f"a second global event (the first is at line {spec.globals[0].line}): models with "
-            "one reset are supported",
-            "global",
-        )
     m = _RE_SIGN.match(rest.strip())
     if not m:
         raise where("syntax error in global: expected a sign (+1 or -1) first", "global")
@@ -92,7 +102,8 @@ def parse_global(spec, line, rest, where) -> None:
         assignments.append((a.group(1).lower(), parse_expression(a.group(2), where)))
     if not assignments:
         raise where("a global without assignments changes nothing", "global")
-    spec.globals.append(GlobalEvent(int(sign), condition, assignments, line))
+    text = re.sub(r"\s+", "", cond_text).lower()
+    spec.globals.append(GlobalEvent(int(sign), condition, assignments, line, text))
 
 
 def check_globals(spec) -> None:
@@ -100,13 +111,30 @@ def check_globals(spec) -> None:
     uses ``t``. (Names and calls in the formulas are checked with the rest of the file by
     `translate.check`.)"""
     states = [n for n, _, _ in spec.states]
-    for g in spec.globals:
+    for i, g in enumerate(spec.globals):
         for name, _ in g.assignments:
+            if name in _XPP_SPECIAL and name not in states:
+                raise spec.error(
+                    g.line,
+                    f"global assigns XPPAUT's {name!r} ({_XPP_SPECIAL[name]} of XPPAUT's own "
+                    "run): not supported (a reset model's events may assign states only)",
+                    "global",
+                )
             if name not in states:
                 what = "a parameter" if name in spec.params else "not a state variable"
                 raise spec.error(
                     g.line,
                     f"global assigns {name!r}, {what}: only state variables can be reset",
+                    "global",
+                )
+        for h in spec.globals[:i]:
+            same = sorted({n for n, _ in g.assignments} & {n for n, _ in h.assignments})
+            if h.sign == g.sign and h.text == g.text and same:
+                raise spec.error(
+                    g.line,
+                    f"global conflicts with the global at line {h.line}: the same sign and "
+                    f"condition, and both assign {same[0]!r} (they always fire together, so "
+                    "only the file order would decide its value): merge them into one",
                     "global",
                 )
         uses = _time_uses(spec)
@@ -124,9 +152,7 @@ def _time_uses(spec) -> dict:
     return time_uses(spec)
 
 
-def event_fn(spec):
-    """``g(y, params) -> condition`` (the model's ``direction`` is the global's sign)."""
-    g = spec.globals[0]
+def _event_fn(spec, g):
     names = [n for n, _, _ in spec.states]
 
     def fn(y, params):
@@ -136,9 +162,7 @@ def event_fn(spec):
     return fn
 
 
-def reset_fn(spec):
-    """``R(y, params)``: the assignments in order (XPPAUT's semantics, module docstring)."""
-    g = spec.globals[0]
+def _reset_fn(spec, g):
     names = [n for n, _, _ in spec.states]
 
     def fn(y, params):
@@ -153,3 +177,24 @@ def reset_fn(spec):
         return jnp.stack(jnp.broadcast_arrays(*out))
 
     return fn
+
+
+def _one_or_tuple(items):
+    return items[0] if len(items) == 1 else tuple(items)
+
+
+def event_fn(spec):
+    """``g(y, params) -> condition`` (the model's ``direction`` is the global's sign); a tuple,
+    one per global in file order, for several."""
+    return _one_or_tuple([_event_fn(spec, g) for g in spec.globals])
+
+
+def reset_fn(spec):
+    """``R(y, params)``: the assignments in order (XPPAUT's semantics, module docstring); a
+    tuple, one per global in file order, for several."""
+    return _one_or_tuple([_reset_fn(spec, g) for g in spec.globals])
+
+
+def directions(spec):
+    """The globals' signs (one int, or a tuple for several)."""
+    return _one_or_tuple([g.sign for g in spec.globals])

@@ -368,7 +368,7 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides):  # no
             file=file,
         )
     if spec.globals:
-        from .events import check_globals, event_fn, reset_fn
+        from .events import check_globals, directions, event_fn, reset_fn
         from .reset_model import ODEFileResetOscillator
 
         check_globals(spec)
@@ -378,7 +378,7 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides):  # no
             reset_fn(spec),
             params,
             y0=y0,
-            direction=spec.globals[0].sign,
+            direction=directions(spec),
             period_hint=period_hint,
             names=states,
             source=file,

@@ -9,6 +9,8 @@ from jaxtyping import Array, Float
 from .._cycle import MaximumOf
 from .._models.base import AbstractOscillator
 from .cycle import ResetCycle, reset_cycle
+from .event import ResetEvent, check_events
+from .multi import multi_cycle
 from .phase import reset_phase
 from .prc import reset_phase_response
 
@@ -61,6 +63,22 @@ class AbstractResetOscillator(AbstractOscillator):
         """The reset map ``R``: the state just after the event, from the state just before."""
         raise NotImplementedError
 
+    def events(self) -> tuple[ResetEvent, ...]:
+        """The model's reset events, in order (`ResetEvent` ``(condition, reset, direction)``).
+
+        The default is the one event ``(self.event, self.reset, self.event_direction)``. A model
+        with several resets overrides this instead of ``event``/``reset``; the order matters
+        where two fire at the same instant (they are applied in this order, as XPPAUT applies
+        its ``global`` lines in file order; jaxphase/_reset/event.py) and phase zero is just
+        after a reset of event 0.
+        """
+        return (ResetEvent(self.event, self.reset, self.event_direction),)
+
+    @property
+    def num_events(self) -> int:
+        """The number of reset events (``len(self.events())``)."""
+        return len(self.events())
+
     # -- the kind's kernels (called by the verbs; see AbstractOscillator) ----------------------
 
     def _find_limit_cycle(
@@ -88,7 +106,7 @@ class AbstractResetOscillator(AbstractOscillator):
             )
         _no_args_solver(self, args, solver, "segments are integrated with Dopri8")
         del transient_periods  # the reset-to-reset map is iterated instead (cycle.py)
-        return reset_cycle(
+        return (multi_cycle if self.num_events > 1 else reset_cycle)(
             self,
             y0=y0,
             period_guess=period_guess,
@@ -130,6 +148,12 @@ class AbstractResetOscillator(AbstractOscillator):
             )
         if devices is not None:
             raise ValueError(f"devices= is not supported for {type(self).__name__} yet")
+        if self.num_events > 1:
+            raise ValueError(
+                f"asymptotic_phase (and isochron_map) of {type(self).__name__}: models with "
+                f"several reset events ({self.num_events}) are not supported yet; "
+                "find_limit_cycle and phase_response are (docs/resets.md)"
+            )
         return reset_phase(
             self,
             _reset_cycle(self, cycle),
@@ -165,6 +189,9 @@ class AbstractResetOscillator(AbstractOscillator):
 
 
 def _check_direction(model):
+    if model.num_events > 1:
+        check_events(model)
+        return
     if model.event_direction not in (1, -1):
         raise ValueError(
             f"{type(model).__name__}.event_direction must be +1 or -1, got "

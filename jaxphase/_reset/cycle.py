@@ -32,7 +32,7 @@ from jaxtyping import Array, ArrayLike, Float, Int
 
 from .._aot import exported_jit
 from .._hostchecks import no_host_checks
-from .._interp import hermite_open
+from .._interp import PhaseJumps, hermite_jumps, hermite_open
 from .._results import AbstractCycle
 from .._status import CYCLE_MESSAGES, CycleStatus
 from .saltation import reset_saltation_matrix
@@ -79,6 +79,15 @@ class ResetCycle(AbstractCycle):
         saltation: the reset's saltation matrix ``S`` at ``y-``.
         Z_slopes, Z_minus_slope: ``dZ / dtheta`` at the samples and just before the reset
             (the adjoint equation ``-J^T Z / omega``), the slopes of `prc`'s interpolant.
+        jumps, state_jumps, event_index, saltations: for a model with several events only
+            (None otherwise; multi.py): the cycle's resets in order, the last being the reset
+            of event 0 at phase 2 pi = 0. ``jumps`` is a `PhaseJumps` of ``Z`` at the reset
+            phases (``theta``, one-sided values and slopes; the reset at phase zero is listed
+            at 0), ``state_jumps`` the same for the state (``y-``, ``y+``, ``F / omega``),
+            ``event_index`` the event that fired at each reset (the first of an instant's
+            cascade), ``saltations`` each reset's saltation matrix. ``y_minus``, ``Z_minus``,
+            ``saltation``, ... are the phase-zero reset's; ``monodromy`` is the product of
+            every segment's flow Jacobian and every saltation matrix over the period.
     """
 
     period: Float[Array, ""]
@@ -97,6 +106,10 @@ class ResetCycle(AbstractCycle):
     saltation: Float[Array, "n n"]
     Z_slopes: Float[Array, "M n"]
     Z_minus_slope: Float[Array, " n"]
+    jumps: PhaseJumps | None = None
+    state_jumps: PhaseJumps | None = None
+    event_index: Int[Array, " m"] | None = None
+    saltations: Float[Array, "m n n"] | None = None
     status_enum = CycleStatus  # (a class variable: prints ``status=SUCCESS``)
 
     @property
@@ -110,7 +123,10 @@ class ResetCycle(AbstractCycle):
 
     def state(self, theta: Float[ArrayLike, " *batch"]) -> Float[Array, "*batch n"]:
         """The cycle at ``theta`` (Hermite interpolation with exact slopes, one-sided at the
-        reset: ``state(0) = y+``, ``state(2 pi - 0) -> y-``)."""
+        reset: ``state(0) = y+``, ``state(2 pi - 0) -> y-``; piecewise between the resets of
+        a model with several events, right-continuous at each)."""
+        if self.state_jumps is not None:
+            return hermite_jumps(self.states, self.velocities / self.omega, self.state_jumps, theta)
         return self._open(
             self.states,
             self.y_minus,
@@ -122,7 +138,9 @@ class ResetCycle(AbstractCycle):
     def prc(self, theta: Float[ArrayLike, " *batch"]) -> Float[Array, "*batch n"]:
         """``Z(theta)`` between the samples: cubic Hermite interpolation with the adjoint
         equation's slopes, one-sided at the reset (``prc(0) = Z(0+)``, ``prc(2 pi - 0) ->
-        Z(T-)``)."""
+        Z(T-)``; piecewise between the resets of a model with several events)."""
+        if self.jumps is not None:
+            return hermite_jumps(self.Z, self.Z_slopes, self.jumps, theta)
         return self._open(self.Z, self.Z_minus, self.Z_slopes, self.Z_minus_slope, theta)
 
 

@@ -13,6 +13,7 @@ from jaxtyping import Array, Float, PyTree
 
 from .._models.base import _field_time_scale, check_param, param
 from .base import AbstractResetOscillator
+from .event import ResetEvent
 
 
 class ResetODEOscillator(AbstractResetOscillator):
@@ -22,11 +23,14 @@ class ResetODEOscillator(AbstractResetOscillator):
         vector_field: ``f(t, y, params) -> dy/dt`` between resets (autonomous: ``t`` is passed
             for diffrax's signature, and a field that reads it has no limit cycle of its own).
         event: ``g(y, params) -> scalar``; the reset happens where ``direction * g`` crosses
-            zero upwards.
-        reset: ``R(y, params) -> y``, the state just after the event.
+            zero upwards. For several resets, a tuple ``(g_0, g_1, ...)`` (event.py: the first
+            crossing of any fires; phase zero is just after a reset of event 0).
+        reset: ``R(y, params) -> y``, the state just after the event (a tuple of the same
+            length as ``event`` for several).
         params: any pytree (converted leaf by leaf to float arrays: sweeps do not recompile).
         y0: a state from which the cycle is reached; its length fixes ``n`` (>= 1).
-        direction: +1 (default; ``g`` from negative to positive) or -1.
+        direction: +1 (default; ``g`` from negative to positive) or -1 (a tuple, one per
+            event, or one value for all, for several events).
         period_hint: a rough period (default: the slowest rate of the linearisation at ``y0``,
             as `ODEOscillator`); it sets the search window (1000 hints) for the first event.
         names: state names (default ``x0, x1, ...``).
@@ -43,13 +47,13 @@ class ResetODEOscillator(AbstractResetOscillator):
     """
 
     fn: Callable = eqx.field(static=True)
-    event_fn: Callable = eqx.field(static=True)
-    reset_fn: Callable = eqx.field(static=True)
+    event_fn: Callable | tuple[Callable, ...] = eqx.field(static=True)
+    reset_fn: Callable | tuple[Callable, ...] = eqx.field(static=True)
     params: PyTree
     y0: Float[Array, " n"]
     hint: Float[Array, ""]
     names: tuple[str, ...] = eqx.field(static=True)
-    direction: int = eqx.field(static=True)
+    direction: int | tuple[int, ...] = eqx.field(static=True)
 
     def __init__(
         self,
@@ -63,13 +67,39 @@ class ResetODEOscillator(AbstractResetOscillator):
         period_hint=None,
         names=None,
     ):
-        for name, fn in (("vector_field", vector_field), ("event", event), ("reset", reset)):
+        several = isinstance(event, (tuple, list))
+        if several:
+            event, reset = tuple(event), reset
+            if not isinstance(reset, (tuple, list)) or len(reset) != len(event):
+                raise ValueError(
+                    f"reset must be a tuple of {len(event)} functions, one per event, got {reset!r}"
+                )
+            if not event:
+                raise ValueError("event is an empty tuple: a reset model needs an event")
+            reset = tuple(reset)
+            if isinstance(direction, (tuple, list)):
+                if len(direction) != len(event):
+                    raise ValueError(
+                        f"direction has {len(direction)} entries for {len(event)} events"
+                    )
+                direction = tuple(direction)
+            else:
+                direction = (direction,) * len(event)
+            fns = [("event", e) for e in event] + [("reset", r) for r in reset]
+            dirs = direction
+        else:
+            if isinstance(reset, (tuple, list)) or isinstance(direction, (tuple, list)):
+                raise ValueError("reset/direction are tuples but event is one function")
+            fns = [("event", event), ("reset", reset)]
+            dirs = (direction,)
+        for name, fn in [("vector_field", vector_field)] + fns:
             if not callable(fn):
                 raise ValueError(f"{name} must be callable, got {fn!r}")
-        if direction not in (1, -1):
-            raise ValueError(f"direction must be +1 or -1, got {direction!r}")
+        for d in dirs:
+            if d not in (1, -1):
+                raise ValueError(f"direction must be +1 or -1, got {d!r}")
         self.fn, self.event_fn, self.reset_fn = vector_field, event, reset
-        self.direction = int(direction)
+        self.direction = tuple(int(d) for d in direction) if several else int(direction)
         self.params = jax.tree_util.tree_map(param, params)
         y0 = param(y0)
         if y0.ndim != 1 or y0.shape[0] < 1:
@@ -85,13 +115,21 @@ class ResetODEOscillator(AbstractResetOscillator):
             raise ValueError(f"names has {len(names)} entries but y0 has {y0.shape[0]} components")
         self.names = names
         for what, call, want in (
-            (
-                "vector_field(t, y, params)",
-                lambda: vector_field(0.0, self.y0, self.params),
-                y0.shape,
-            ),
-            ("reset(y, params)", lambda: reset(self.y0, self.params), y0.shape),
-            ("event(y, params)", lambda: event(self.y0, self.params), ()),
+            [
+                (
+                    "vector_field(t, y, params)",
+                    lambda: vector_field(0.0, self.y0, self.params),
+                    y0.shape,
+                ),
+            ]
+            + [
+                (f"reset(y, params){tag}", lambda r=r: r(self.y0, self.params), y0.shape)
+                for tag, r in _tagged(reset)
+            ]
+            + [
+                (f"event(y, params){tag}", lambda e=e: e(self.y0, self.params), ())
+                for tag, e in _tagged(event)
+            ]
         ):
             out = jax.eval_shape(call)
             if getattr(out, "shape", None) != want:
@@ -106,16 +144,30 @@ class ResetODEOscillator(AbstractResetOscillator):
 
     @property
     def event_direction(self) -> int:  # type: ignore[override]
-        return self.direction
+        return self.direction if isinstance(self.direction, int) else self.direction[0]
 
     def vector_field(self, t, y, args=None):
         return jnp.asarray(self.fn(t, y, self.params), dtype=y.dtype)
 
     def event(self, y):
-        return jnp.asarray(self.event_fn(y, self.params), dtype=y.dtype)
+        fn = self.event_fn if callable(self.event_fn) else self.event_fn[0]
+        return jnp.asarray(fn(y, self.params), dtype=y.dtype)
 
     def reset(self, y):
-        return jnp.asarray(self.reset_fn(y, self.params), dtype=y.dtype)
+        fn = self.reset_fn if callable(self.reset_fn) else self.reset_fn[0]
+        return jnp.asarray(fn(y, self.params), dtype=y.dtype)
+
+    def events(self):
+        if callable(self.event_fn):
+            return super().events()
+
+        def bind(fn):
+            return lambda y: jnp.asarray(fn(y, self.params), dtype=y.dtype)
+
+        return tuple(
+            ResetEvent(bind(g), bind(r), d)
+            for g, r, d in zip(self.event_fn, self.reset_fn, self.direction)
+        )
 
     @property
     def default_y0(self):
@@ -127,6 +179,12 @@ class ResetODEOscillator(AbstractResetOscillator):
 
     def parameters(self):
         return {"params": self.params}
+
+
+def _tagged(fns):
+    if callable(fns):
+        return [("", fns)]
+    return [(f" (event {i})", f) for i, f in enumerate(fns)]
 
 
 class LeakyIntegrateAndFire(AbstractResetOscillator):

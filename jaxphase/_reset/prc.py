@@ -6,7 +6,9 @@ adjoint equation's slopes, one-sided at the reset, exact at the cycle's own phas
 default ``num_points`` (256) divides the cycle's 8192 and returns its samples unchanged.
 
 The `PRC` carries ``Z_end = cycle.Z_minus`` (Z just before the reset), so `PRC.evaluate` is
-one-sided at the jump, as `ResetCycle.prc` is.
+one-sided at the jump, as `ResetCycle.prc` is. For a model with several events it also carries
+the cycle's `PhaseJumps` (``cycle.jumps``: ``Z`` jumps at every reset), and `PRC.evaluate` is
+piecewise between the resets (`jaxphase._interp.hermite_jumps`, as the belt's).
 """
 
 from __future__ import annotations
@@ -56,4 +58,5 @@ def reset_phase_response(model, cycle, num_points) -> PRC:
         method="reset-adjoint",
         Z_end=cycle.Z_minus,
         dZ_end=cycle.Z_minus_slope,
+        jumps=cycle.jumps,
     )

@@ -22,6 +22,8 @@ import jax
 import jax.numpy as jnp
 import optimistix as optx
 
+from .event import SIMULTANEOUS_TOL, event_values
+
 #: diffrax result codes (``sol.result``) read here.
 _OK = (dfx.RESULTS.successful, dfx.RESULTS.event_occurred)
 
@@ -135,4 +137,143 @@ def segment(model, y0, t1, *, rtol, atol, max_steps, variational=False) -> Segme
         hit=hit & ok,
         ok=ok,
         max_steps=sol.result == dfx.RESULTS.max_steps_reached,
+    )
+
+
+class MultiSegment(eqx.Module):
+    """The end of one smooth segment of a model with several events (`segment_multi`).
+
+    Attributes as `Segment`, and ``index``: the event that fired first (-1 if none).
+    """
+
+    tau: jax.Array
+    y_minus: jax.Array
+    phi: jax.Array | None
+    hit: jax.Array
+    ok: jax.Array
+    max_steps: jax.Array
+    index: jax.Array
+
+
+def segment_multi(model, y0, t1, *, rtol, atol, max_steps, variational=False) -> MultiSegment:
+    """`segment` for several events (event.py): integrate from ``y0`` (local time 0) to the
+    first crossing of any event or to ``t1``.
+
+    diffrax's `Event` with several conditions stops at the first step in which any of them
+    changes sign, but root-finds the first *in list order* of those that did, which need not
+    be the earliest (an open upstream issue, /work/shared/DIFFRAX-NOTES.md). So the located
+    time ``tau`` of event ``k`` is checked: the segment is integrated again to ``tau`` with the
+    other events armed (``k``'s disarmed); if one fires before ``tau`` it becomes the candidate
+    and the check repeats (at most ``K`` times). The check's solve ends on a step at ``tau``
+    and is the one polished (as `segment`), so it costs nothing where no event came earlier."""
+    n = y0.shape[0]
+    K = len(model.events())
+
+    def field(y):
+        return jnp.asarray(model.vector_field(0.0, y, None), dtype=y.dtype)
+
+    if variational:
+
+        def vf(t, u, args):
+            y, phi = u
+            return field(y), jax.jacfwd(field)(y) @ phi
+
+        u0 = (y0, jnp.eye(n, dtype=y0.dtype))
+        state_of = lambda u: u[0]
+    else:
+
+        def vf(t, y, args):
+            return field(y)
+
+        u0 = y0
+        state_of = lambda u: u
+
+    def conds(skip):
+        def make(i):
+            def cond(t, y, args, **kwargs):
+                v = event_values(model, state_of(y))[i]
+                return jnp.where(skip == i, -1.0, v)
+
+            return cond
+
+        return tuple(make(i) for i in range(K))
+
+    def solve(t_end, skip):
+        return dfx.diffeqsolve(
+            dfx.ODETerm(vf),
+            dfx.Dopri8(),
+            0.0,
+            t_end,
+            None,
+            u0,
+            stepsize_controller=dfx.PIDController(rtol=rtol, atol=atol),
+            saveat=dfx.SaveAt(t1=True),
+            event=dfx.Event(
+                conds(skip), root_finder=optx.Newton(rtol=rtol, atol=atol), direction=True
+            ),
+            max_steps=max_steps,
+            throw=False,
+        )
+
+    def which(sol):
+        mask = jnp.stack([jnp.asarray(m) for m in sol.event_mask])
+        return jnp.any(mask), jnp.argmax(mask)
+
+    sol = solve(t1, jnp.asarray(-1))
+    hit, k = which(sol)
+    k = jnp.where(hit, k, -1)
+    ok = (sol.result == _OK[0]) | (sol.result == _OK[1])
+    tau = sol.ts[-1]
+
+    def cond_fn(c):
+        return c["again"] & (c["iters"] <= K)
+
+    def body(c):
+        s = solve(jnp.where(c["tau"] > 0, c["tau"], t1), c["k"])
+        earlier, j = which(s)
+        # A crossing within SIMULTANEOUS_TOL of tau is the same instant (event.py), not an
+        # earlier event: it is applied with k's reset, and the candidate stays k.
+        tol = SIMULTANEOUS_TOL * jnp.maximum(c["tau"], 1.0)
+        earlier = earlier & c["hit"] & (s.ts[-1] < c["tau"] - tol)
+        good = (s.result == _OK[0]) | (s.result == _OK[1])
+        return dict(
+            k=jnp.where(earlier, j, c["k"]),
+            tau=jnp.where(earlier, s.ts[-1], c["tau"]),
+            again=earlier & good,
+            iters=c["iters"] + 1,
+            ok=c["ok"] & good,
+            u=jax.tree_util.tree_map(lambda a: a[-1], s.ys),
+            hit=c["hit"],
+        )
+
+    c0 = dict(
+        k=k,
+        tau=tau,
+        again=hit,
+        iters=jnp.asarray(0),
+        ok=ok,
+        u=jax.tree_util.tree_map(lambda a: a[-1], sol.ys),
+        hit=hit,
+    )
+    c = jax.lax.while_loop(cond_fn, body, c0)
+    k, tau, ok = c["k"], c["tau"], c["ok"] & ~c["again"]
+    y_end = state_of(c["u"])
+    phi = c["u"][1] if variational else None
+    f_end = field(y_end)
+    safe_k = jnp.maximum(k, 0)
+    vk = lambda z: event_values(model, z)[safe_k]
+    grad_g = jax.grad(vk)(y_end)
+    dt = -vk(y_end) / jnp.dot(grad_g, f_end)
+    dt = jnp.where(hit & jnp.isfinite(dt) & (jnp.abs(dt) <= 1e-3 * tau), dt, 0.0)
+    tau = tau + dt
+    y_end = y_end + f_end * dt
+    ok = ok & jnp.all(jnp.isfinite(y_end))
+    return MultiSegment(
+        tau=tau,
+        y_minus=y_end,
+        phi=phi,
+        hit=hit & ok,
+        ok=ok,
+        max_steps=sol.result == dfx.RESULTS.max_steps_reached,
+        index=k,
     )
