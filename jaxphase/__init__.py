@@ -42,6 +42,7 @@ from ._reset import (
     AbstractResetOscillator as AbstractResetOscillator,
     LeakyIntegrateAndFire as LeakyIntegrateAndFire,
     ResetCycle as ResetCycle,
+    ResetEvent as ResetEvent,
     ResetODEOscillator as ResetODEOscillator,
 )
 from ._status import (

@@ -285,7 +285,8 @@ def test_iaf_ode_closed_form(iaf_path):
     "text, match",
     [
         ("x'=1\ny'=0\nglobal 0 x-1 {x=0}\n", "sign 0"),
-        ("x'=1\ny'=0\nglobal 1 x-1 {x=0}\nglobal 1 y-1 {y=0}\n", "a second global"),
+        # (several globals load since tests/test_reset_events.py; two that conflict do not)
+        ("x'=1\ny'=0\nglobal 1 x-1 {x=0}\nglobal 1 x-1 {x=1}\n", "conflicts with the global"),
         ("x'=1\ny'=0\npar a=1\nglobal 1 x-1 {a=0}\n", "'a', a parameter"),
         ("x'=1\ny'=0\nglobal 1 x-t {x=0}\n", "use t"),
         ("x'=1\ny'=0\nglobal 1 x-1 {x[0..2]=0}\n", "array"),

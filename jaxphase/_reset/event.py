@@ -20,6 +20,12 @@ At the instant event ``k`` fires (state ``y-``), XPPAUT's order is followed (its
    once per instant) until none is new. In XPPAUT's ``delta.ode`` a pulse that pushes the
    other oscillator past threshold makes it fire at once.
 
+3. **Leaving a surface.** A segment that starts on an event's surface (within
+   ``ON_SURFACE_TOL``) or past it does not fire that event until ``v_j`` has come back below
+   zero: a reset that leaves the state on a surface (an event that changes only other states)
+   does not fire again at once. (XPPAUT's strict ``f0 < 0`` test makes this depend on the
+   rounding of its interpolated event state.)
+
 A cycle through a cascade is smooth in its start (the cascade persists under small
 perturbations when the reset lands strictly past the surface); a cycle through simultaneous
 crossings is not (which event comes first depends on the perturbation), and `find_limit_cycle`
@@ -37,6 +43,10 @@ import jax.numpy as jnp
 #: Two events whose crossings are this close (relative to the segment's duration, at least 1)
 #: fire at the same instant.
 SIMULTANEOUS_TOL = 1e-9
+#: A segment that starts within this (relative to ``1 + max |y|``) of an event's surface, or
+#: past it, does not fire that event until it has come back below: a reset that leaves the
+#: state on a surface (``v -> v`` at ``v = 1/2``) does not re-fire at once.
+ON_SURFACE_TOL = 1e-9
 #: XPPAUT's ``tolmin``: a reset must move ``v_j`` by more than this to trigger a cascade.
 CASCADE_TOL = 1e-10
 

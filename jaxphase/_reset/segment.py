@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 import optimistix as optx
 
-from .event import SIMULTANEOUS_TOL, event_values
+from .event import ON_SURFACE_TOL, SIMULTANEOUS_TOL, event_values
 
 #: diffrax result codes (``sol.result``) read here.
 _OK = (dfx.RESULTS.successful, dfx.RESULTS.event_occurred)
@@ -188,10 +188,16 @@ def segment_multi(model, y0, t1, *, rtol, atol, max_steps, variational=False) ->
         u0 = y0
         state_of = lambda u: u
 
+    # An event whose surface the segment starts on (a reset that leaves the state there, or the
+    # state just after a simultaneous instant) reads as positive at t0: it cannot fire as the
+    # state leaves the surface, only after it has come back below (as `segment`'s one event).
+    on = event_values(model, y0) >= -ON_SURFACE_TOL * (1.0 + jnp.max(jnp.abs(y0)))
+
     def conds(skip):
         def make(i):
-            def cond(t, y, args, **kwargs):
+            def cond(t, y, args, *, t0, **kwargs):
                 v = event_values(model, state_of(y))[i]
+                v = jnp.where(on[i] & (t == t0), 1.0, v)
                 return jnp.where(skip == i, -1.0, v)
 
             return cond
@@ -219,43 +225,44 @@ def segment_multi(model, y0, t1, *, rtol, atol, max_steps, variational=False) ->
         mask = jnp.stack([jnp.asarray(m) for m in sol.event_mask])
         return jnp.any(mask), jnp.argmax(mask)
 
-    sol = solve(t1, jnp.asarray(-1))
-    hit, k = which(sol)
-    k = jnp.where(hit, k, -1)
-    ok = (sol.result == _OK[0]) | (sol.result == _OK[1])
-    tau = sol.ts[-1]
-
+    # One solve in a loop (one compiled solve, not two): the first run from 0 to t1 with every
+    # event armed; each later run to the candidate's time with the candidate disarmed.
     def cond_fn(c):
-        return c["again"] & (c["iters"] <= K)
+        return c["again"] & (c["iters"] <= K + 1)
 
     def body(c):
-        s = solve(jnp.where(c["tau"] > 0, c["tau"], t1), c["k"])
-        earlier, j = which(s)
+        first = c["iters"] == 0
+        s = solve(jnp.where(first, t1, c["tau"]), jnp.where(first, -1, c["k"]))
+        fired, j = which(s)
         # A crossing within SIMULTANEOUS_TOL of tau is the same instant (event.py), not an
         # earlier event: it is applied with k's reset, and the candidate stays k.
         tol = SIMULTANEOUS_TOL * jnp.maximum(c["tau"], 1.0)
-        earlier = earlier & c["hit"] & (s.ts[-1] < c["tau"] - tol)
+        earlier = ~first & fired & (s.ts[-1] < c["tau"] - tol)
+        new = (first & fired) | earlier
         good = (s.result == _OK[0]) | (s.result == _OK[1])
         return dict(
-            k=jnp.where(earlier, j, c["k"]),
-            tau=jnp.where(earlier, s.ts[-1], c["tau"]),
-            again=earlier & good,
+            k=jnp.where(new, j, c["k"]),
+            tau=jnp.where(new, s.ts[-1], c["tau"]),
+            again=new & good,
             iters=c["iters"] + 1,
             ok=c["ok"] & good,
             u=jax.tree_util.tree_map(lambda a: a[-1], s.ys),
-            hit=c["hit"],
+            hit=c["hit"] | (first & fired),
+            max_steps=c["max_steps"] | (s.result == dfx.RESULTS.max_steps_reached),
         )
 
     c0 = dict(
-        k=k,
-        tau=tau,
-        again=hit,
+        k=jnp.asarray(-1),
+        tau=jnp.asarray(t1, dtype=y0.dtype),
+        again=jnp.asarray(True),
         iters=jnp.asarray(0),
-        ok=ok,
-        u=jax.tree_util.tree_map(lambda a: a[-1], sol.ys),
-        hit=hit,
+        ok=jnp.asarray(True),
+        u=u0,
+        hit=jnp.asarray(False),
+        max_steps=jnp.asarray(False),
     )
     c = jax.lax.while_loop(cond_fn, body, c0)
+    hit = c["hit"]
     k, tau, ok = c["k"], c["tau"], c["ok"] & ~c["again"]
     y_end = state_of(c["u"])
     phi = c["u"][1] if variational else None
@@ -274,6 +281,6 @@ def segment_multi(model, y0, t1, *, rtol, atol, max_steps, variational=False) ->
         phi=phi,
         hit=hit & ok,
         ok=ok,
-        max_steps=sol.result == dfx.RESULTS.max_steps_reached,
+        max_steps=c["max_steps"],
         index=k,
     )
