@@ -15,7 +15,9 @@ class ODEFileResetOscillator(ResetODEOscillator):
 
     Made by [`jaxphase.load_ode`][] when the file has a ``global sign {condition} {x=...}``
     line: a `ResetODEOscillator` whose event is the condition (crossed in the direction of
-    ``sign``) and whose reset applies the assignments in XPPAUT's order (docs/resets.md). The
+    ``sign``) and whose reset applies the assignments in XPPAUT's order (docs/resets.md);
+    several globals make several events, in file order (`num_events`, docs/resets.md, "Several
+    resets"). The
     other attributes are those of `ODEFileOscillator` (``source``, ``aux_names``, ``options``,
     ``sets``, ``notes``; ``explicit_time`` is always False: a file whose event or field uses
     ``t`` is refused). One state variable is allowed (``iaf.ode``).

@@ -25,15 +25,19 @@ class AbstractResetOscillator(AbstractOscillator):
     (diffrax events), to the integration tolerance.
 
     Subclasses define ``vector_field``, ``event(y) -> scalar``, ``reset(y) -> y`` (same shape),
-    ``state_names``, and optionally ``event_direction`` (a class variable, default +1),
+    ``state_names`` -- or, for several resets, ``events()`` returning a tuple of `ResetEvent`
+    (jaxphase/_reset/event.py: the first crossing of any fires; XPPAUT's order where several
+    fire at one instant) -- and optionally ``event_direction`` (a class variable, default +1),
     ``default_y0`` and ``period_hint``. Any state dimension ``n >= 1`` works (a 1-D flow with a
     reset oscillates).
 
     The verbs treat the kind through its kernels (docs/resets.md):
 
     - `jaxphase.find_limit_cycle` -> `ResetCycle`, **phase zero just after the reset** (the
-      post-reset state ``y+``), one reset per period;
-    - `jaxphase.asymptotic_phase` -> `AsymptoticPhase`, from the times of a trajectory's resets;
+      post-reset state ``y+``; with several events, just after a reset of event 0, the cycle
+      the segments between resets);
+    - `jaxphase.asymptotic_phase` -> `AsymptoticPhase`, from the times of a trajectory's resets
+      (one event only);
     - `jaxphase.phase_response` -> `PRC`, the adjoint with the reset's saltation matrix
       (``Z . F = omega``, rad per unit state; ``Z`` jumps at the reset);
     - `jaxphase.isochron_map` (2-D and higher, on a plane of two states): the grid of phases.
