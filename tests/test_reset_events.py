@@ -322,14 +322,38 @@ def test_reset_ode_oscillator_with_tuples_matches_subclass(aif2):
     assert abs(float(other.period) - float(cycle.period)) <= 1e-12 * float(cycle.period)
 
 
-def test_several_events_refusals(aif2):
-    model, cycle = aif2
-    with pytest.raises(ValueError, match="several reset events"):
-        jp.asymptotic_phase(model, cycle, jnp.zeros(2))
+@pytest.mark.slow  # (~30-50 s: the phase kernel's compilation for a second kernel set)
+def test_delta_asymptotic_phase_against_exact_run(delta):
+    model, cycle = delta
+    d, T, _ = delta_orbit(**DELTA)
+    omega = TWO_PI / T
+    pts = np.array([[0.0, 2.0], [1.0, 5.0], [3.0, 0.5], [6.0, 6.0]])
+    ph = jp.asymptotic_phase(model, cycle, jnp.asarray(pts))
+    assert list(np.asarray(ph.status)) == [int(jp.PhaseStatus.CONVERGED)] * 4
+    for p, got in zip(pts, np.asarray(ph.phase)):
+        t_last = [e[0] for e in delta_run(p, 160, **DELTA) if e[1] == 0][-1]
+        want = np.mod(-omega * t_last, TWO_PI)
+        assert abs(np.angle(np.exp(1j * (got - want)))) <= 1e-8
+    # isochron_map is the grid of the same phases.
+    pm = jp.isochron_map(model, cycle, (0.5, 5.5), (0.5, 5.5), shape=(3, 2), progress=False)
+    xs, ys = np.linspace(0.5, 5.5, 3), np.linspace(0.5, 5.5, 2)
+    grid = np.stack(np.meshgrid(xs, ys), axis=-1)
+    direct = jp.asymptotic_phase(model, cycle, jnp.asarray(grid))
+    np.testing.assert_allclose(np.asarray(pm.phase), np.asarray(direct.phase), rtol=0, atol=1e-12)
+
+
+def test_several_events_refusals():
     with pytest.raises(ValueError, match="reset must be a tuple"):
         jp.ResetODEOscillator(
             lambda t, y, p: -y, (lambda y, p: y[0], lambda y, p: y[0]), lambda y, p: y, y0=[0.0]
         )
+
+    class Bad(TwoResetAIF):
+        def events(self):
+            return (jp.ResetEvent(lambda y: y[0], lambda y: y, 0),) * 2
+
+    with pytest.raises(ValueError, match="direction must be"):
+        jp.find_limit_cycle(Bad())
 
 
 @pytest.mark.parametrize(

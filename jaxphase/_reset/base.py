@@ -37,7 +37,7 @@ class AbstractResetOscillator(AbstractOscillator):
       post-reset state ``y+``; with several events, just after a reset of event 0, the cycle
       the segments between resets);
     - `jaxphase.asymptotic_phase` -> `AsymptoticPhase`, from the times of a trajectory's resets
-      (one event only);
+      (of event 0's, with several events);
     - `jaxphase.phase_response` -> `PRC`, the adjoint with the reset's saltation matrix
       (``Z . F = omega``, rad per unit state; ``Z`` jumps at the reset);
     - `jaxphase.isochron_map` (2-D and higher, on a plane of two states): the grid of phases.
@@ -152,12 +152,6 @@ class AbstractResetOscillator(AbstractOscillator):
             )
         if devices is not None:
             raise ValueError(f"devices= is not supported for {type(self).__name__} yet")
-        if self.num_events > 1:
-            raise ValueError(
-                f"asymptotic_phase (and isochron_map) of {type(self).__name__}: models with "
-                f"several reset events ({self.num_events}) are not supported yet; "
-                "find_limit_cycle and phase_response are (docs/resets.md)"
-            )
         return reset_phase(
             self,
             _reset_cycle(self, cycle),

@@ -27,7 +27,8 @@ from .._aot import exported_jit
 from .._hostchecks import no_host_checks
 from .._phase import AsymptoticPhase
 from .._status import PhaseStatus
-from .segment import segment
+from .event import instant, simultaneous
+from .segment import segment, segment_multi
 
 _TWO_PI = 2 * np.pi
 _RUNNING = -1
@@ -39,23 +40,37 @@ CAPTURE = 1e-3
 @no_host_checks
 def _phases(model, y0s, bad, y_star, Z0, omega, mu2, scale, t_max, tols, max_steps, max_resets):
     rtol, atol, phase_tol = tols
+    several = model.num_events > 1
 
     def one(y0, bad):
         def cond(c):
             return c["status"] == _RUNNING
 
         def body(c):
-            seg = segment(
-                model,
-                c["y"],
-                t_max - c["t"],
-                rtol=rtol,
-                atol=atol,
-                max_steps=max_steps,
-            )
+            if several:
+                # Several events (event.py): the phase is read at the resets of event 0 only;
+                # the other resets just carry the state on.
+                seg = segment_multi(
+                    model, c["y"], t_max - c["t"], rtol=rtol, atol=atol, max_steps=max_steps
+                )
+                ev = jnp.maximum(seg.index, 0)
+                first = simultaneous(model, seg.y_minus, ev, seg.tau)
+                y, applied, _ = instant(model, seg.y_minus, first)
+                is0 = applied[0]
+            else:
+                seg = segment(
+                    model,
+                    c["y"],
+                    t_max - c["t"],
+                    rtol=rtol,
+                    atol=atol,
+                    max_steps=max_steps,
+                )
+                y = jnp.asarray(model.reset(seg.y_minus), dtype=y0.dtype)
+                is0 = jnp.asarray(True)
             t = c["t"] + seg.tau
-            y = jnp.asarray(model.reset(seg.y_minus), dtype=y0.dtype)
-            k = c["k"] + 1
+            k = c["k"] + is0
+            n_seg = c["n_seg"] + 1
             theta = jnp.mod(jnp.dot(Z0, y - y_star) - omega * t, _TWO_PI)
             dist = jnp.max(jnp.abs(y - y_star) / scale)
             dth = jnp.abs(jnp.mod(theta - c["theta"] + jnp.pi, _TWO_PI) - jnp.pi)
@@ -67,7 +82,7 @@ def _phases(model, y0s, bad, y_star, Z0, omega, mu2, scale, t_max, tols, max_ste
             r = jnp.where(jnp.isfinite(ratio), jnp.maximum(ratio, mu2), mu2)
             r = jnp.clip(r, 0.0, 0.999)
             err = dth * jnp.maximum(r / (1 - r), 1.0)
-            done = (k >= 2) & (dist <= CAPTURE) & (err <= phase_tol)
+            done = is0 & (k >= 2) & (dist <= CAPTURE) & (err <= phase_tol)
             status = jnp.where(
                 ~seg.ok,
                 PhaseStatus.SOLVER_FAILED,
@@ -77,20 +92,22 @@ def _phases(model, y0s, bad, y_star, Z0, omega, mu2, scale, t_max, tols, max_ste
                     jnp.where(
                         done,
                         PhaseStatus.CONVERGED,
-                        jnp.where(k >= max_resets, PhaseStatus.MAX_TIME, _RUNNING),
+                        jnp.where(n_seg >= max_resets, PhaseStatus.MAX_TIME, _RUNNING),
                     ),
                 ),
             )
             # A converged point keeps its estimate; a failed one keeps the last good values.
             live = seg.ok & seg.hit
+            read = live & is0  # a new phase estimate (a reset of event 0)
             return dict(
                 y=jnp.where(live, y, c["y"]),
                 t=jnp.where(live, t, c["t"]),
                 k=k,
-                theta=jnp.where(live, theta, c["theta"]),
-                dth=jnp.where(live, dth, c["dth"]),
-                err=jnp.where(live, err, c["err"]),
-                dist=jnp.where(live, dist, c["dist"]),
+                n_seg=n_seg,
+                theta=jnp.where(read, theta, c["theta"]),
+                dth=jnp.where(read, dth, c["dth"]),
+                err=jnp.where(read, err, c["err"]),
+                dist=jnp.where(read, dist, c["dist"]),
                 status=status,
             )
 
@@ -98,6 +115,7 @@ def _phases(model, y0s, bad, y_star, Z0, omega, mu2, scale, t_max, tols, max_ste
             y=jnp.where(bad, y_star, y0),
             t=jnp.zeros(()),
             k=jnp.zeros((), int),
+            n_seg=jnp.zeros((), int),
             theta=jnp.full((), jnp.nan),
             dth=jnp.full((), jnp.nan),
             err=jnp.full((), jnp.nan),
@@ -167,7 +185,11 @@ def reset_phase(model, cycle, y0s, *, rtol, atol, phase_tol, max_periods, max_st
         jnp.asarray(float(max_periods) * T),
         tuple(jnp.asarray(float(v)) for v in (rtol, atol, phase_tol)),
         int(max_steps),
-        jnp.asarray(int(np.ceil(max_periods)) + 2),
+        # Resets allowed: per period, those of the cycle (several events: its segments).
+        jnp.asarray(
+            (int(np.ceil(max_periods)) + 2)
+            * (1 if cycle.event_index is None else int(cycle.event_index.shape[0]))
+        ),
     )
     phase, status, err, t, dist = (np.asarray(a)[:m].reshape(batch) for a in out)
     return AsymptoticPhase(
