@@ -163,7 +163,10 @@ def test_delta_simultaneous_cycle_is_not_success():
     text = DELTA_ODE.replace("par b=.25,phi=.2,w=1.05", "par b=-.25,phi=0,w=1")
     model = jp.load_ode(text)
     cycle = jp.find_limit_cycle(model, throw=False)
-    assert cycle.status_name != "SUCCESS"
+    assert cycle.status_name != "SUCCESS"  # (NEWTON_FAILED from (0, 2): the map is not smooth)
+    # From the synchronous state itself (XPPAUT's init): the cycle is found and refused.
+    with pytest.raises(RuntimeError, match="two events cross at the same instant"):
+        jp.find_limit_cycle(model, y0=jnp.zeros(2))
 
 
 def test_delta_ode_from_xppaut_loads():
