@@ -179,7 +179,7 @@ def test_delta_ode_from_xppaut_loads():
     # lorknead.ode: XPPAUT's out_put/arret (write a point, halt the run) are refused by name.
     path = os.path.join(os.path.dirname(xpplab.__file__), "examples", "lorknead.ode")
     if os.path.exists(path):
-        with pytest.raises(jp.ODEFileError, match="out_put") as e:
+        with pytest.raises(jp.ODEFileError, match="'out_put' and 'arret'") as e:
             jp.load_ode(path)
         assert "\n" not in str(e.value) and "lorknead.ode:" in str(e.value)
 

@@ -112,14 +112,17 @@ def check_globals(spec) -> None:
     `translate.check`.)"""
     states = [n for n, _, _ in spec.states]
     for i, g in enumerate(spec.globals):
+        special = list(dict.fromkeys(n for n, _ in g.assignments if n in _XPP_SPECIAL))
+        special = [n for n in special if n not in states]
+        if special:
+            what = "; ".join(f"{n!r} {_XPP_SPECIAL[n]}" for n in special)
+            raise spec.error(
+                g.line,
+                f"global assigns XPPAUT's {' and '.join(map(repr, special))} ({what} of "
+                "XPPAUT's own run): not supported (a reset model's events may assign states only)",
+                "global",
+            )
         for name, _ in g.assignments:
-            if name in _XPP_SPECIAL and name not in states:
-                raise spec.error(
-                    g.line,
-                    f"global assigns XPPAUT's {name!r} ({_XPP_SPECIAL[name]} of XPPAUT's own "
-                    "run): not supported (a reset model's events may assign states only)",
-                    "global",
-                )
             if name not in states:
                 what = "a parameter" if name in spec.params else "not a state variable"
                 raise spec.error(
