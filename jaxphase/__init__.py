@@ -48,6 +48,7 @@ from ._reset import (
     AbstractResetOscillator as AbstractResetOscillator,
     LeakyIntegrateAndFire as LeakyIntegrateAndFire,
     ResetCycle as ResetCycle,
+    ResetEvent as ResetEvent,
     ResetODEOscillator as ResetODEOscillator,
 )
 from ._status import (

@@ -9,6 +9,8 @@ from jaxtyping import Array, Float
 from .._cycle import MaximumOf
 from .._models.base import AbstractOscillator
 from .cycle import ResetCycle, reset_cycle
+from .event import ResetEvent, check_events
+from .multi import multi_cycle
 from .phase import reset_phase
 from .prc import reset_phase_response
 
@@ -23,15 +25,19 @@ class AbstractResetOscillator(AbstractOscillator):
     (diffrax events), to the integration tolerance.
 
     Subclasses define ``vector_field``, ``event(y) -> scalar``, ``reset(y) -> y`` (same shape),
-    ``state_names``, and optionally ``event_direction`` (a class variable, default +1),
+    ``state_names`` -- or, for several resets, ``events()`` returning a tuple of `ResetEvent`
+    (jaxphase/_reset/event.py: the first crossing of any fires; XPPAUT's order where several
+    fire at one instant) -- and optionally ``event_direction`` (a class variable, default +1),
     ``default_y0`` and ``period_hint``. Any state dimension ``n >= 1`` works (a 1-D flow with a
     reset oscillates).
 
     The verbs treat the kind through its kernels (docs/resets.md):
 
     - `jaxphase.find_limit_cycle` -> `ResetCycle`, **phase zero just after the reset** (the
-      post-reset state ``y+``), one reset per period;
-    - `jaxphase.asymptotic_phase` -> `AsymptoticPhase`, from the times of a trajectory's resets;
+      post-reset state ``y+``; with several events, just after a reset of event 0, the cycle
+      the segments between resets);
+    - `jaxphase.asymptotic_phase` -> `AsymptoticPhase`, from the times of a trajectory's resets
+      (of event 0's, with several events);
     - `jaxphase.phase_response` -> `PRC`, the adjoint with the reset's saltation matrix
       (``Z . F = omega``, rad per unit state; ``Z`` jumps at the reset);
     - `jaxphase.isochron_map` (2-D and higher, on a plane of two states): the grid of phases.
@@ -61,6 +67,22 @@ class AbstractResetOscillator(AbstractOscillator):
         """The reset map ``R``: the state just after the event, from the state just before."""
         raise NotImplementedError
 
+    def events(self) -> tuple[ResetEvent, ...]:
+        """The model's reset events, in order (`ResetEvent` ``(condition, reset, direction)``).
+
+        The default is the one event ``(self.event, self.reset, self.event_direction)``. A model
+        with several resets overrides this instead of ``event``/``reset``; the order matters
+        where two fire at the same instant (they are applied in this order, as XPPAUT applies
+        its ``global`` lines in file order; jaxphase/_reset/event.py) and phase zero is just
+        after a reset of event 0.
+        """
+        return (ResetEvent(self.event, self.reset, self.event_direction),)
+
+    @property
+    def num_events(self) -> int:
+        """The number of reset events (``len(self.events())``)."""
+        return len(self.events())
+
     # -- the kind's kernels (called by the verbs; see AbstractOscillator) ----------------------
 
     def _find_limit_cycle(
@@ -88,7 +110,7 @@ class AbstractResetOscillator(AbstractOscillator):
             )
         _no_args_solver(self, args, solver, "segments are integrated with Dopri8")
         del transient_periods  # the reset-to-reset map is iterated instead (cycle.py)
-        return reset_cycle(
+        return (multi_cycle if self.num_events > 1 else reset_cycle)(
             self,
             y0=y0,
             period_guess=period_guess,
@@ -165,6 +187,9 @@ class AbstractResetOscillator(AbstractOscillator):
 
 
 def _check_direction(model):
+    if model.num_events > 1:
+        check_events(model)
+        return
     if model.event_direction not in (1, -1):
         raise ValueError(
             f"{type(model).__name__}.event_direction must be +1 or -1, got "

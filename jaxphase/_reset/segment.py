@@ -22,6 +22,8 @@ import jax
 import jax.numpy as jnp
 import optimistix as optx
 
+from .event import ON_SURFACE_TOL, SIMULTANEOUS_TOL, event_values
+
 #: diffrax result codes (``sol.result``) read here.
 _OK = (dfx.RESULTS.successful, dfx.RESULTS.event_occurred)
 
@@ -135,4 +137,150 @@ def segment(model, y0, t1, *, rtol, atol, max_steps, variational=False) -> Segme
         hit=hit & ok,
         ok=ok,
         max_steps=sol.result == dfx.RESULTS.max_steps_reached,
+    )
+
+
+class MultiSegment(eqx.Module):
+    """The end of one smooth segment of a model with several events (`segment_multi`).
+
+    Attributes as `Segment`, and ``index``: the event that fired first (-1 if none).
+    """
+
+    tau: jax.Array
+    y_minus: jax.Array
+    phi: jax.Array | None
+    hit: jax.Array
+    ok: jax.Array
+    max_steps: jax.Array
+    index: jax.Array
+
+
+def segment_multi(model, y0, t1, *, rtol, atol, max_steps, variational=False) -> MultiSegment:
+    """`segment` for several events (event.py): integrate from ``y0`` (local time 0) to the
+    first crossing of any event or to ``t1``.
+
+    diffrax's `Event` with several conditions stops at the first step in which any of them
+    changes sign, but root-finds the first *in list order* of those that did, which need not
+    be the earliest (an open upstream issue, /work/shared/DIFFRAX-NOTES.md). So the located
+    time ``tau`` of event ``k`` is checked: the segment is integrated again to ``tau`` with the
+    other events armed (``k``'s disarmed); if one fires before ``tau`` it becomes the candidate
+    and the check repeats (at most ``K`` times). The check's solve ends on a step at ``tau``
+    and is the one polished (as `segment`), so it costs nothing where no event came earlier."""
+    n = y0.shape[0]
+    K = len(model.events())
+
+    def field(y):
+        return jnp.asarray(model.vector_field(0.0, y, None), dtype=y.dtype)
+
+    if variational:
+
+        def vf(t, u, args):
+            y, phi = u
+            return field(y), jax.jacfwd(field)(y) @ phi
+
+        u0 = (y0, jnp.eye(n, dtype=y0.dtype))
+        state_of = lambda u: u[0]
+    else:
+
+        def vf(t, y, args):
+            return field(y)
+
+        u0 = y0
+        state_of = lambda u: u
+
+    # An event whose surface the segment starts on (a reset that leaves the state there, or the
+    # state just after a simultaneous instant) reads as positive at t0: it cannot fire as the
+    # state leaves the surface, only after it has come back below (as `segment`'s one event).
+    on = event_values(model, y0) >= -ON_SURFACE_TOL * (1.0 + jnp.max(jnp.abs(y0)))
+
+    def conds(skip):
+        def make(i):
+            def cond(t, y, args, *, t0, **kwargs):
+                v = event_values(model, state_of(y))[i]
+                v = jnp.where(on[i] & (t == t0), 1.0, v)
+                return jnp.where(skip == i, -1.0, v)
+
+            return cond
+
+        return tuple(make(i) for i in range(K))
+
+    def solve(t_end, skip):
+        return dfx.diffeqsolve(
+            dfx.ODETerm(vf),
+            dfx.Dopri8(),
+            0.0,
+            t_end,
+            None,
+            u0,
+            stepsize_controller=dfx.PIDController(rtol=rtol, atol=atol),
+            saveat=dfx.SaveAt(t1=True),
+            event=dfx.Event(
+                conds(skip), root_finder=optx.Newton(rtol=rtol, atol=atol), direction=True
+            ),
+            max_steps=max_steps,
+            throw=False,
+        )
+
+    def which(sol):
+        mask = jnp.stack([jnp.asarray(m) for m in sol.event_mask])
+        return jnp.any(mask), jnp.argmax(mask)
+
+    # One solve in a loop (one compiled solve, not two): the first run from 0 to t1 with every
+    # event armed; each later run to the candidate's time with the candidate disarmed.
+    def cond_fn(c):
+        return c["again"] & (c["iters"] <= K + 1)
+
+    def body(c):
+        first = c["iters"] == 0
+        s = solve(jnp.where(first, t1, c["tau"]), jnp.where(first, -1, c["k"]))
+        fired, j = which(s)
+        # A crossing within SIMULTANEOUS_TOL of tau is the same instant (event.py), not an
+        # earlier event: it is applied with k's reset, and the candidate stays k.
+        tol = SIMULTANEOUS_TOL * jnp.maximum(c["tau"], 1.0)
+        earlier = ~first & fired & (s.ts[-1] < c["tau"] - tol)
+        new = (first & fired) | earlier
+        good = (s.result == _OK[0]) | (s.result == _OK[1])
+        return dict(
+            k=jnp.where(new, j, c["k"]),
+            tau=jnp.where(new, s.ts[-1], c["tau"]),
+            again=new & good,
+            iters=c["iters"] + 1,
+            ok=c["ok"] & good,
+            u=jax.tree_util.tree_map(lambda a: a[-1], s.ys),
+            hit=c["hit"] | (first & fired),
+            max_steps=c["max_steps"] | (s.result == dfx.RESULTS.max_steps_reached),
+        )
+
+    c0 = dict(
+        k=jnp.asarray(-1),
+        tau=jnp.asarray(t1, dtype=y0.dtype),
+        again=jnp.asarray(True),
+        iters=jnp.asarray(0),
+        ok=jnp.asarray(True),
+        u=u0,
+        hit=jnp.asarray(False),
+        max_steps=jnp.asarray(False),
+    )
+    c = jax.lax.while_loop(cond_fn, body, c0)
+    hit = c["hit"]
+    k, tau, ok = c["k"], c["tau"], c["ok"] & ~c["again"]
+    y_end = state_of(c["u"])
+    phi = c["u"][1] if variational else None
+    f_end = field(y_end)
+    safe_k = jnp.maximum(k, 0)
+    vk = lambda z: event_values(model, z)[safe_k]
+    grad_g = jax.grad(vk)(y_end)
+    dt = -vk(y_end) / jnp.dot(grad_g, f_end)
+    dt = jnp.where(hit & jnp.isfinite(dt) & (jnp.abs(dt) <= 1e-3 * tau), dt, 0.0)
+    tau = tau + dt
+    y_end = y_end + f_end * dt
+    ok = ok & jnp.all(jnp.isfinite(y_end))
+    return MultiSegment(
+        tau=tau,
+        y_minus=y_end,
+        phi=phi,
+        hit=hit & ok,
+        ok=ok,
+        max_steps=c["max_steps"],
+        index=k,
     )
