@@ -11,7 +11,8 @@ file of xpplab's ``examples/`` that is periodic, decided without jaxphase's cycl
 2. Periodic means both of:
 
    - XPPAUT finds a limit cycle: ``limit_cycle()`` with the file's method and dt after the file's
-     ``total`` as transient (then ``10 x total``), giving ``T0``; then again with 4th-order
+     ``total`` as transient (then ``10 x total`` where XPPAUT says the oscillation has not
+     settled), giving ``T0``; then again with 4th-order
      Runge-Kutta at dt = T0/4000 after 20 T0, giving XPPAUT's period ``T_xpp``;
    - scipy's referee agrees (DOP853, transient ``max(total, 20 T_xpp)`` at rtol 1e-10, then
      12 T_xpp at rtol = atol = 1e-12 on the loaded vector field): over the last four returns to
@@ -124,7 +125,7 @@ def _first_line(e):
     return f"{type(e).__name__}: {(str(e).splitlines() or [''])[0][:90]}"
 
 
-def xppaut_side(path, total, names):
+def xppaut_side(path, total, names, first_stage_only=False):
     """XPPAUT's period (file settings, then RK4 at T/4000) and its adjoint PRC."""
     import xpplab
 
@@ -139,10 +140,15 @@ def xppaut_side(path, total, names):
                 break
             except Exception as e:  # noqa: BLE001 - XPPAUT's failure is a row of the table
                 out["xppaut"] = _first_line(e)
+                # Only an oscillation that has not settled gets the longer transient.
+                if "not periodic yet" not in str(e):
+                    break
         if T0 is None:
             return out
         out.pop("xppaut", None)
         out["xppaut_period_file_settings"] = float(T0)
+        if first_stage_only:
+            return out
         try:
             m.set(meth="rungekutta", dt=T0 / 4000)
             per, _ = m.limit_cycle(transient=20 * T0)
@@ -718,7 +724,7 @@ def _prefilter(d, files, rows):
         if skip:
             rows[f] = {"file": f, "skip": skip}
             continue
-        keep.append(f)
+        keep.append((f, float(model.period_hint), ",".join(v.lower() for v in model.state_names)))
     return keep
 
 
@@ -730,10 +736,16 @@ def main(argv):
     ap.add_argument("--resume", action="store_true", help="skip files that have a row")
     ap.add_argument("--table", action="store_true", help="rewrite the .md from the .json")
     ap.add_argument("--one", help=argparse.SUPPRESS)
+    ap.add_argument("--xpp-only", nargs=3, help=argparse.SUPPRESS)
     ap.add_argument("--out", default=RESULTS, help="results folder")
     a = ap.parse_args(argv)
     if a.one:
         print("ROW " + json.dumps(run_one(a.one)), flush=True)
+        return 0
+    if a.xpp_only:  # XPPAUT's first stage alone, without importing JAX (a quick triage)
+        path, total, names = a.xpp_only[0], float(a.xpp_only[1]), a.xpp_only[2].split(",")
+        out = xppaut_side(path, total, names, first_stage_only=True)
+        print("ROW " + json.dumps({k: v for k, v in out.items() if not k.startswith("_")}))
         return 0
     out_json = os.path.join(a.out, "xppaut-periodic.json")
     out_md = os.path.join(a.out, "xppaut-periodic.md")
@@ -773,11 +785,31 @@ def main(argv):
         with open(out_md, "w") as fh:
             fh.write(table(out, meta))
 
-    def one(f):
+    def one(item):
+        f, total, names = item
         t0 = time.perf_counter()
+        path = os.path.join(d, f)
+        try:  # triage: no XPPAUT period, no periodic file (and no JAX process needed)
+            p = subprocess.run(
+                [sys.executable, __file__, "--xpp-only", path, repr(total), names],
+                capture_output=True,
+                text=True,
+                timeout=a.timeout,
+            )
+            got = [ln[4:] for ln in p.stdout.splitlines() if ln.startswith("ROW ")]
+            first = json.loads(got[-1]) if got else {"xppaut": "crash"}
+        except subprocess.TimeoutExpired:
+            first = {"xppaut": f"timeout ({a.timeout:.0f} s)"}
+        if "xppaut_period_file_settings" not in first:
+            row = {"file": f, **first, "periodic": False, "why": f"XPPAUT: {first['xppaut']}"}
+            with lock:
+                rows[f] = row
+                print(f, row["why"], f"{time.perf_counter() - t0:.0f}s", flush=True)
+                save()
+            return
         try:
             p = subprocess.run(
-                [sys.executable, __file__, "--one", os.path.join(d, f)],
+                [sys.executable, __file__, "--one", path],
                 capture_output=True,
                 text=True,
                 timeout=a.timeout,
