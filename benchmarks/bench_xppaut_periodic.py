@@ -60,8 +60,10 @@ Columns and tolerances (a jaxphase SUCCESS beyond any of them is **WRONG** and t
   256-point grid (XPPAUT vs jaxphase); WRONG above 1e-6 + 10 x the reference's own check. A
   reference whose own check exceeds 1e-4 says "ref unconverged" and decides nothing.
 
-Each file runs in its own process with a timeout (``--timeout``, default 480 s): a timeout is
-no answer within it on a shared machine, not a wrong answer.
+Each file runs in its own processes with a timeout each (``--timeout``, default 480 s): first
+XPPAUT's first stage alone (no JAX import: most files have no XPPAUT period and stop there),
+then, where XPPAUT finds a period, everything else. A timeout is no answer within it on a
+shared machine, not a wrong answer.
 
 xpplab is GPL and not a jaxphase dependency: ``pip install xpplab``.
 Run: python benchmarks/bench_xppaut_periodic.py [--files a.ode b.ode ...] [--jobs N] [--resume]
