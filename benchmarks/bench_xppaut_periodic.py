@@ -14,7 +14,8 @@ file of xpplab's ``examples/`` that is periodic, decided without jaxphase's cycl
      ``total`` as transient (then ``10 x total`` where XPPAUT says the oscillation has not
      settled), giving ``T0``; then again with 4th-order
      Runge-Kutta at dt = T0/4000 after 20 T0, giving XPPAUT's period ``T_xpp``;
-   - scipy's referee agrees (DOP853, transient ``max(total, 20 T_xpp)`` at rtol 1e-10, then
+   - scipy's referee agrees (DOP853, transient ``max(total, 20 T_xpp)`` at rtol 1e-10 (up to
+     100 times longer where the orbit settles slowly: see ``scipy_referee``), then
      12 T_xpp at rtol = atol = 1e-12 on the loaded vector field): over the last four returns to
      an upward mid-range crossing of the first variable, the return time nearest ``T_xpp``
      varies by <= 1e-6 relative, the state closes to <= 1e-6 of each component's range, no
@@ -57,8 +58,10 @@ Columns and tolerances (a jaxphase SUCCESS beyond any of them is **WRONG** and t
 - PRC: ``max |Z_k - Z_ref,k| range_k / max_{k,theta} |Z_jp,k range_k|`` (each component in
   radians per kick of its full range on the orbit, so states in different units compare; a
   component with a tiny Z does not inflate the error), at the 8 phases (vs FD) or on jaxphase's
-  256-point grid (XPPAUT vs jaxphase); WRONG above 1e-6 + 10 x the reference's own check. A
-  reference whose own check exceeds 1e-4 says "ref unconverged" and decides nothing.
+  256-point grid (XPPAUT vs jaxphase); WRONG above 1e-6 + 10 x the reference's error estimate
+  (its K - 1 vs K difference times max(1, mu/(1 - mu)), mu = |mu_2|: the geometric tail of the
+  kick's transient). A reference whose error estimate (or multiplier check) exceeds 1e-4
+  decides nothing.
 
 Each file runs in its own processes with a timeout each (``--timeout``, default 480 s): first
 XPPAUT's first stage alone (no JAX import: most files have no XPPAUT period and stop there),
@@ -230,15 +233,33 @@ def _crossings(sol, t0, t1, mid, npts=20001):
 
 
 def scipy_referee(field, y0, total, T_x):
-    """Is there a regular oscillation with XPPAUT's period? Returns a dict (see the docstring)."""
+    """Is there a regular oscillation with XPPAUT's period? Returns a dict (see the docstring).
+
+    Where the return time already agrees with XPPAUT's and varies by < 1e-4 but the orbit has
+    not settled to 1e-6 (a slowly contracting direction: evelyn.ode's sodium, tau = 200), the
+    transient is extended tenfold, twice (up to 100 x the first)."""
+    from scipy.integrate import solve_ivp
+
+    tr = max(total, 20 * T_x)
+    y, done = np.asarray(y0, float), 0.0
+    for factor in (1, 9, 90):
+        s = solve_ivp(field.one, (0, factor * tr), y, method="DOP853", rtol=1e-10, atol=1e-10)
+        if s.status != 0:
+            return {"scipy": f"failed: {s.message[:60]}"}
+        y, done = s.y[:, -1], done + factor * tr
+        out = _referee_once(field, y, T_x)
+        out["scipy_transient"] = done
+        if out.get("scipy") == "regular" or not (
+            out.get("scipy_agree", 1.0) <= AGREE_XPP and out.get("scipy_spread", 1.0) < 1e-4
+        ):
+            return out
+    return out
+
+
+def _referee_once(field, y, T_x):
     from scipy.integrate import solve_ivp
 
     out = {}
-    tr = max(total, 20 * T_x)
-    s = solve_ivp(field.one, (0, tr), y0, method="DOP853", rtol=1e-10, atol=1e-10)
-    if s.status != 0:
-        return {"scipy": f"failed: {s.message[:60]}"}
-    y = s.y[:, -1]
     span = 12 * T_x
     s = solve_ivp(field.one, (0, span), y, dense_output=True, **TIGHT)
     if s.status != 0:
@@ -251,7 +272,7 @@ def scipy_referee(field, y0, total, T_x):
     scale = np.where(rng > 1e-9 * rng.max(), rng, rng.max())
     mid = lo[0] + 0.5 * rng[0]
     tc = _crossings(s.sol, 0, span, mid)
-    yc = s.sol(tc).T if len(tc) else np.zeros((0, len(y0)))
+    yc = s.sol(tc).T if len(tc) else np.zeros((0, len(y)))
     P, clos, inner = [], [], []
     for i in range(len(tc)):
         j = int(np.argmin(np.abs(tc - (tc[i] + T_x))))
@@ -585,6 +606,14 @@ def run_one(path):
     return row
 
 
+def fd_ref_error(row):
+    """The FD PRC reference's error estimate: its K - 1 vs K difference, times mu/(1 - mu) for
+    a kick transient decaying like mu = |mu_2|^K per period (the geometric tail after K: for
+    slowly contracting cycles the difference alone underestimates it)."""
+    mu = row.get("mu2_ref", 0.0)
+    return row["fd_ref_check"] * max(1.0, mu / max(1.0 - mu, 1e-12))
+
+
 def judge(row):
     """WRONG where a jaxphase SUCCESS disagrees with the reference beyond the stated tolerance."""
     if row.get("status") != "SUCCESS":
@@ -597,8 +626,9 @@ def judge(row):
         if row["mult_ref_check"] <= REF_CONVERGED and row["mult_err"] > tol:
             bad.append(f"multipliers {row['mult_err']:.1e} > {tol:.1e}")
     if "prc_err_jaxphase_vs_fd" in row:
-        tol = TOL_PRC + 10 * row["fd_ref_check"]
-        if row["fd_ref_check"] <= REF_CONVERGED and row["prc_err_jaxphase_vs_fd"] > tol:
+        err = fd_ref_error(row)
+        tol = TOL_PRC + 10 * err
+        if err <= REF_CONVERGED and row["prc_err_jaxphase_vs_fd"] > tol:
             bad.append(f"PRC {row['prc_err_jaxphase_vs_fd']:.1e} > {tol:.1e}")
     if not row.get("prc_status_ok", True):
         bad.append("PRC status not all SUCCESS")
@@ -628,7 +658,7 @@ def table(rows, meta=None):
         "check, kicks 1e-5 vs 1e-4 x range); *PRC* `max |Z_k - Z_ref,k| range_k / max |Z_jp,k "
         "range_k|` in jaxphase's convention (XPPAUT's Z x omega, phase zero at the same "
         "maximum of the first variable): vs FD at 8 phases from direct central kicks of 1e-5 x "
-        "range (WRONG > 1e-6 + 10 x FD K-1 vs K), XPPAUT vs jaxphase on 256 phases. *rhs*: "
+        "range (WRONG > 1e-6 + 10 x the reference's error estimate: FD K-1 vs K times max(1, mu_2/(1 - mu_2)); none where that exceeds 1e-4), XPPAUT vs jaxphase on 256 phases. *rhs*: "
         "max |F_jaxphase - F_XPPAUT| / max |F| at the reference's phase zero. *guess*: "
         "jaxphase's defaults, or XPPAUT's period as `period_guess` where the defaults failed "
         "(their status in brackets). Times in seconds (jaxphase: cycle + PRC, compilation "
@@ -654,6 +684,10 @@ def table(rows, meta=None):
             verdict = "**WRONG**: " + "; ".join(r["wrong"]) if r.get("wrong") else "ok"
             if "reference" in r:
                 verdict += f" (reference: {r['reference']})"
+            if "fd_ref_check" in r and fd_ref_error(r) > REF_CONVERGED:
+                verdict += f" (PRC reference error ~{fd_ref_error(r):.0e}: no PRC verdict)"
+            if r.get("mult_ref_check", 0.0) > REF_CONVERGED:
+                verdict += " (multiplier reference unconverged: no verdict)"
         secs = (r.get("jaxphase_cycle_s") or 0) + (r.get("jaxphase_prc_s") or 0)
         fdk = f"{_e(r.get('fd_ref_check'), '.0e')} ({r.get('fd_K', '')})" if "fd_K" in r else ""
         lines.append(
@@ -753,6 +787,9 @@ def main(argv):
     out_md = os.path.join(a.out, "xppaut-periodic.md")
     if a.table:
         data = json.load(open(out_json))
+        for r in data["rows"]:
+            if r.get("periodic"):
+                judge(r)
         with open(out_md, "w") as fh:
             fh.write(table(data["rows"], data.get("meta")))
         return 0
@@ -782,6 +819,9 @@ def main(argv):
     lock = threading.Lock()
 
     def save():
+        for r in rows.values():  # the verdicts with this script's tolerances
+            if r.get("periodic"):
+                judge(r)
         out = sorted(rows.values(), key=lambda r: r["file"])
         json.dump({"meta": meta, "rows": out}, open(out_json, "w"), indent=1)
         with open(out_md, "w") as fh:
