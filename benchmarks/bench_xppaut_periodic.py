@@ -70,7 +70,7 @@ shared machine, not a wrong answer.
 
 xpplab is GPL and not a jaxphase dependency: ``pip install xpplab``.
 Run: python benchmarks/bench_xppaut_periodic.py [--files a.ode b.ode ...] [--jobs N] [--resume]
-[--timeout S] | --table
+[--timeout S] [--triage-timeout S] | --table
 (writes benchmarks/results/xppaut-periodic.md and .json; named files replace their rows;
 ``--resume`` skips files that already have a row; ``--table`` rewrites the .md from the .json).
 """
@@ -769,6 +769,9 @@ def main(argv):
     ap.add_argument("--files", nargs="+", help="only these example files (rows replaced)")
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--timeout", type=float, default=TIMEOUT_S)
+    ap.add_argument(
+        "--triage-timeout", type=float, default=120, help="for XPPAUT's first stage alone"
+    )
     ap.add_argument("--resume", action="store_true", help="skip files that have a row")
     ap.add_argument("--table", action="store_true", help="rewrite the .md from the .json")
     ap.add_argument("--one", help=argparse.SUPPRESS)
@@ -836,12 +839,12 @@ def main(argv):
                 [sys.executable, __file__, "--xpp-only", path, repr(total), names],
                 capture_output=True,
                 text=True,
-                timeout=a.timeout,
+                timeout=a.triage_timeout,
             )
             got = [ln[4:] for ln in p.stdout.splitlines() if ln.startswith("ROW ")]
             first = json.loads(got[-1]) if got else {"xppaut": "crash"}
         except subprocess.TimeoutExpired:
-            first = {"xppaut": f"timeout ({a.timeout:.0f} s)"}
+            first = {"xppaut": f"timeout ({a.triage_timeout:.0f} s)"}
         if "xppaut_period_file_settings" not in first:
             row = {"file": f, **first, "periodic": False, "why": f"XPPAUT: {first['xppaut']}"}
             with lock:
