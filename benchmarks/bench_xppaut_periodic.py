@@ -684,10 +684,13 @@ def table(rows, meta=None):
             verdict = "**WRONG**: " + "; ".join(r["wrong"]) if r.get("wrong") else "ok"
             if "reference" in r:
                 verdict += f" (reference: {r['reference']})"
+            unchecked = []
             if "fd_ref_check" in r and fd_ref_error(r) > REF_CONVERGED:
-                verdict += f" (PRC reference error ~{fd_ref_error(r):.0e}: no PRC verdict)"
+                unchecked.append(f"PRC (reference error ~{fd_ref_error(r):.0e})")
             if r.get("mult_ref_check", 0.0) > REF_CONVERGED:
-                verdict += " (multiplier reference unconverged: no verdict)"
+                unchecked.append(f"multipliers (reference check {r['mult_ref_check']:.0e})")
+            if unchecked:
+                verdict += "; not decided: " + ", ".join(unchecked)
         secs = (r.get("jaxphase_cycle_s") or 0) + (r.get("jaxphase_prc_s") or 0)
         fdk = f"{_e(r.get('fd_ref_check'), '.0e')} ({r.get('fd_K', '')})" if "fd_K" in r else ""
         lines.append(
@@ -734,7 +737,8 @@ def _prefilter(d, files, rows):
         try:
             model = jp.load_ode(path)
         except Exception as e:  # noqa: BLE001 - a refusal is a row of the table
-            rows[f] = {"file": f, "load": f"load_ode refuses: {_first_line(e)}"}
+            msg = (str(e).splitlines() or [""])[0].replace(d + os.sep, "")[:140]
+            rows[f] = {"file": f, "load": f"load_ode refuses: {type(e).__name__}: {msg}"}
             continue
         skip = None
         if isinstance(model, jp.AbstractNoisyOscillator):
