@@ -93,12 +93,13 @@ _ARGS = {
 
 _REFUSED = {
     "delmmult": (
-        "special delmmult (network coupling through delays) is not supported: jaxphase needs "
-        "an ODE",
+        "special delmmult (network coupling through delays) is not supported (plain "
+        "delay(x, tau) is: docs/delays.md)",
         "delay",
     ),
     "delspar": (
-        "special delspar (sparse coupling through delays) is not supported: jaxphase needs an ODE",
+        "special delspar (sparse coupling through delays) is not supported (plain "
+        "delay(x, tau) is: docs/delays.md)",
         "delay",
     ),
     "gill": (

@@ -351,7 +351,8 @@ def check(spec) -> None:
             if name in states:
                 raise spec.error(
                     line,
-                    f"delayed value {name}(...) is not supported: jaxphase needs an ODE",
+                    f"delayed value {name}(...) is not supported (write delay({name}, tau): "
+                    "docs/delays.md)",
                     "delay",
                 )
             if name in REFUSED_FUNCTIONS:
