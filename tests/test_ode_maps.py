@@ -199,6 +199,8 @@ def test_del_log_fixed_point_against_closed_form_and_xppaut():
 
     path = os.path.join(os.path.dirname(xpplab.__file__), "examples", "del_log.ode")
     if not os.path.isfile(path):  # pragma: no cover
+        # Reason: del_log.ode comes from the optional GPL xpplab (jaxphase must not ship it);
+        # an older release may lack it.
         pytest.skip("del_log.ode is not in this xpplab")
     m = jp.load_ode(path)
     r = 2.177

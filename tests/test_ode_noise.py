@@ -24,6 +24,8 @@ EXAMPLES = os.path.join(os.path.dirname(xpplab.__file__), "examples")
 def _example(name):
     path = os.path.join(EXAMPLES, name)
     if not os.path.isfile(path):  # pragma: no cover
+        # Reason: XPPAUT's example files come from the optional GPL xpplab (jaxphase must not
+        # ship them); an older release may lack one.
         pytest.skip(f"{name} is not in this xpplab")
     return path
 
