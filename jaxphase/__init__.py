@@ -42,7 +42,13 @@ from ._ode import (
     ODEFileNoisyOscillator as ODEFileNoisyOscillator,
     ODEFileOscillator as ODEFileOscillator,
     ODEFileResetOscillator as ODEFileResetOscillator,
+    ODEFileVolterraOscillator as ODEFileVolterraOscillator,
     load_ode as load_ode,
+)
+from ._volterra import (
+    AbstractVolterraOscillator as AbstractVolterraOscillator,
+    VolterraSolution as VolterraSolution,
+    volterra_solve as volterra_solve,
 )
 from ._reset import (
     AbstractResetOscillator as AbstractResetOscillator,

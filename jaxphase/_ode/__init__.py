@@ -4,6 +4,7 @@
 (delays.py, delay_model.py) and the loader (model.py)."""
 
 from .delay_model import ODEFileDelayOscillator as ODEFileDelayOscillator
+from .volterra_model import ODEFileVolterraOscillator as ODEFileVolterraOscillator
 from .errors import ODEFileError as ODEFileError
 from .map_model import ODEFileMap as ODEFileMap
 from .model import ODEFileOscillator as ODEFileOscillator

@@ -446,7 +446,11 @@ def parse_expression(text: str, where: Callable[[str], ODEFileError], template: 
             elif tok.kind == "name":
                 nxt = toks[pos]
                 if tok.text == "int" and nxt.text in ("{", "["):
-                    raise where("Volterra integrals (int{...}) are not supported", "volterra")
+                    raise where(
+                        "int{...} is not supported here (Volterra integrals are read in the "
+                        "equations and fixed quantities of a line)",
+                        "volterra",
+                    )
                 if nxt.kind == "op" and nxt.text == "(":
                     pos += 1
                     if tok.text == "if":

@@ -315,6 +315,22 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides):  # no
             "(solver=None) falls back to the stiff Kvaerno5 when Dopri8 fails; pass "
             "a stiff solver (solver=diffrax.Kvaerno5()) to use one from the start"
         )
+    if spec.kernels:  # int{...}: a Volterra model (volterra.py, docs/volterra.md)
+        from .volterra_model import volterra_model
+
+        return volterra_model(
+            spec,
+            params,
+            y0,
+            period_hint,
+            options,
+            aux_names=tuple(spec.aux),
+            aux_function=aux_fn(spec) if spec.aux else None,
+            options=tuple(sorted(options.items())),
+            sets=tuple(spec.sets),
+            notes=tuple(spec.notes),
+            explicit_time=explicit_time(spec),
+        )
     if spec.delays:  # delay(x, tau): a delay model (delays.py, docs/delays.md)
         other = [
             (what, line)

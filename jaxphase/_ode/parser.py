@@ -23,6 +23,7 @@ import re
 from .arrays import MAX_TOTAL_ELEMENTS, expand
 from .errors import ODEFileError
 from .expr import names_in, parse_expression
+from .volterra import extract, has_integral, strip_comment
 from .names import _declare, assignments  # noqa: F401  (re-exported: model.py reads them here)
 
 #: Keyword -> statement kind. XPPAUT reads the first word; these are the spellings it accepts.
@@ -49,7 +50,6 @@ _KEYWORDS = {
 #: Statement kinds refused, with the reason printed.
 _REFUSED = {
     "markov": "markov (Markov-chain variables) is not supported",
-    "volterra": "Volterra integral equations are not supported",
     "export": "export (C-coded right-hand sides) is not supported",
 }
 
@@ -115,6 +115,8 @@ class ODESpec:
     n_elements: int = 0  # array elements expanded so far
     wieners: list = dataclasses.field(default_factory=list)  # (name, line): noise_model.py
     map_lines: list = dataclasses.field(default_factory=list)  # lines of x(t+1)=: map_model.py
+    kernels: list = dataclasses.field(default_factory=list)  # volterra.Kernel: int{...}
+    integral_eqs: dict = dataclasses.field(default_factory=dict)  # u(t)= / volt u=: name -> line
 
     def error(self, line, message, construct=None) -> ODEFileError:
         return ODEFileError(self.file, line, message, construct)
@@ -163,14 +165,17 @@ def parse_ode(text: str, file: str = "<string>") -> ODESpec:
             continue
         if s.startswith('"'):
             continue  # XPPAUT's interactive tutorial text
-        # An inline '#' starts a comment (no expression contains one).
-        s = s.split("#", 1)[0].strip()
+        # An inline '#' starts a comment (no expression contains one, but int{K#u} does:
+        # volterra.py).
+        s = strip_comment(s).strip()
         if not s:
             continue
         if s.startswith("%"):
             raise spec.error(line, "%[a..b] ... % for-loop blocks are not supported", "array")
         where = _where(spec, line)
         expanded, block = expand(s, where)
+        if len(expanded) > 1 and has_integral(s):
+            raise where("int{...} in an array line is not supported", "volterra")
         if len(expanded) > 1 and _KEYWORDS.get(s.split(None, 1)[0].lower()) == "global":
             raise where(
                 "array assignments in a global (x[0..n]=...) are not supported (XPPAUT makes "
@@ -238,6 +243,9 @@ def _statement(spec: ODESpec, line: int, s: str, ignored_options: list) -> None:
             else:
                 ignored_options.append(k)
         return
+    had_integral = has_integral(s)
+    if had_integral:  # int{...}: a placeholder name per integral (volterra.py)
+        s = extract(spec, line, s, where)
     if _RE_DAE.match(s):
         from .dae import parse_constraint
 
@@ -262,9 +270,12 @@ def _statement(spec: ODESpec, line: int, s: str, ignored_options: list) -> None:
         spec.states.append((name, parse_expression(s[m.end() :], where), line))
         spec.map_lines.append(line)
         return
-    if _RE_VOLT.match(s) and re.search(r"\bint\s*[{\[]", s, re.IGNORECASE):
-        # x(t) = ... int{...}: a Volterra equation. Without int{}, f(t) = ... is a function of t.
-        raise where("Volterra equations (x(t) = ... int{...}) are not supported", "volterra")
+    m = _RE_VOLT.match(s)
+    if m and had_integral:
+        # x(t) = ... int{...}: a Volterra equation (volterra.py). Without int{}, f(t) = ... is
+        # a function of t.
+        _integral_equation(spec, line, m.group(1).lower(), s[m.end() :], where)
+        return
     m = _RE_INIT.match(s)
     if m:
         name, text = m.group(1).lower(), m.group(2).strip()
@@ -331,6 +342,12 @@ def _statement(spec: ODESpec, line: int, s: str, ignored_options: list) -> None:
         raise where(f"unknown statement {_short(word)!r}", "statement")
     if kind in _REFUSED:
         raise where(_REFUSED[kind], kind)
+    if kind == "volterra":  # volt u = f(t) + int{...}: an integral equation (volterra.py)
+        m = re.match(rf"^({_ID})\s*=(?!=)(.*)$", rest.strip())
+        if not m:
+            raise where("syntax error: expected 'volt name = expression'", "volterra")
+        _integral_equation(spec, line, m.group(1).lower(), m.group(2), where)
+        return
     if kind == "dae":
         from .dae import parse_solv
 
@@ -398,6 +415,12 @@ def _statement(spec: ODESpec, line: int, s: str, ignored_options: list) -> None:
         spec.notes.append(f"line {line}: ignored '{word}' (it does not change the equations)")
         return
     raise where(f"unknown statement {word!r}")  # pragma: no cover (every kind is handled)
+
+
+def _integral_equation(spec, line, name, text, where):
+    _declare(spec, line, name, "state variable")
+    spec.states.append((name, parse_expression(text, where), line))
+    spec.integral_eqs[name] = line
 
 
 def _short(s: str, n: int = 40) -> str:

@@ -45,6 +45,7 @@ from .expr import (
 from .names import BUILTINS, RESERVED, _f, _truth  # noqa: F401  (re-exported)
 from .special import check_specials, special_call, time_use
 from .tables import grid, lookup
+from .volterra import T_PRIME, check_volterra
 
 #: XPPAUT functions that are refused, and why.
 REFUSED_FUNCTIONS = {
@@ -340,7 +341,9 @@ def check(spec) -> None:
         | set(spec.algebraic)  # DAEs (dae.py): solved inside the right-hand side
         | {w for w, _ in spec.wieners}  # (noise_model.py: set to 0 in the drift)
         | {"t", "pi"}
+        | {k.name for k in spec.kernels}  # int{...} placeholders (volterra.py)
     )
+    check_volterra(spec)
 
     def check_tree(tree, line, allowed, what):
         calls = {}
@@ -407,6 +410,11 @@ def check(spec) -> None:
         )
     for tree, line in spec.constraints:
         trees.append((tree, line, globals_, "the algebraic constraint 0 = ...", ()))
+    for k in spec.kernels:  # volterra.py: K of the lag t, the integrand of t, t' and the state
+        what = f"the integral {k.text[:40]}"
+        if k.factor is not None:
+            trees.append((k.factor, k.line, globals_, what, ()))
+        trees.append((k.body, k.line, globals_ | {T_PRIME}, what, ()))
     for name, (tree, line) in spec.algebraic.items():
         trees.append((tree, line, param_like, f"the guess of solv {name} (parameters only)", ()))
     for tree, line, allowed, what, _ in trees:
@@ -765,10 +773,12 @@ class _Scope:
     of fixed arrays (each computed once, `block_value`). Without it (aux outputs with batch
     axes, events) every name is a scalar from ``state_values`` and arrays are per element."""
 
-    def __init__(self, spec, t, state_values, params, y=None, lagged=None):
+    def __init__(self, spec, t, state_values, params, y=None, lagged=None, kernels=None):
         self.spec = spec
         self.params, self.lagged = params, lagged
         self.values = {"t": t, "pi": math.pi, **spec.numbers, **params, **state_values}
+        if kernels is not None:  # the integrals' values at t (volterra.py's placeholders)
+            self.values.update({k.name: kernels[i] for i, k in enumerate(spec.kernels)})
         self.y = y
         first = next(iter(state_values.values()), 0.0)
         self.nbatch = 0 if y is not None else jnp.ndim(first)
@@ -905,13 +915,14 @@ def vector_field_fn(spec):
             plan.append(trees[i])
             i += 1
 
-    def fn(t, y, params, lagged=None):
-        # lagged: (d, n), the state at t - tau_i for a delay model (delays.py)
+    def fn(t, y, params, lagged=None, kernels=None):
+        # lagged: (d, n), the state at t - tau_i for a delay model (delays.py); kernels: (m,),
+        # the integrals at t of a Volterra model (volterra.py)
         if jnp.ndim(y) != 1:
-            scope = _Scope(spec, t, {n: y[i] for i, n in enumerate(names)}, params)
+            scope = _Scope(spec, t, {n: y[i] for i, n in enumerate(names)}, params, kernels=kernels)
             out = [jnp.asarray(evaluate(tr, scope), dtype=float) for tr in trees]
             return jnp.stack(jnp.broadcast_arrays(*out))
-        scope = _Scope(spec, t, {}, params, y=y, lagged=lagged)
+        scope = _Scope(spec, t, {}, params, y=y, lagged=lagged, kernels=kernels)
         out = []
         for item in plan:
             if isinstance(item, ArrayBlock):
