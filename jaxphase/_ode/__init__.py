@@ -4,10 +4,10 @@
 (delays.py, delay_model.py) and the loader (model.py)."""
 
 from .delay_model import ODEFileDelayOscillator as ODEFileDelayOscillator
-from .volterra_model import ODEFileVolterraOscillator as ODEFileVolterraOscillator
 from .errors import ODEFileError as ODEFileError
 from .map_model import ODEFileMap as ODEFileMap
 from .model import ODEFileOscillator as ODEFileOscillator
 from .model import load_ode as load_ode
 from .noise_model import ODEFileNoisyOscillator as ODEFileNoisyOscillator
 from .reset_model import ODEFileResetOscillator as ODEFileResetOscillator
+from .volterra_model import ODEFileVolterraOscillator as ODEFileVolterraOscillator

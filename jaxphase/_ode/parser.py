@@ -23,8 +23,8 @@ import re
 from .arrays import MAX_TOTAL_ELEMENTS, expand
 from .errors import ODEFileError
 from .expr import names_in, parse_expression
-from .volterra import extract, has_integral, strip_comment
 from .names import _declare, assignments  # noqa: F401  (re-exported: model.py reads them here)
+from .volterra import extract, has_integral, strip_comment
 
 #: Keyword -> statement kind. XPPAUT reads the first word; these are the spellings it accepts.
 _KEYWORDS = {

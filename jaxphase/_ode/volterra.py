@@ -206,7 +206,7 @@ def check_volterra(spec) -> None:
             )
     placeholders = {k.name for k in spec.kernels}
     # Where an integral may stand: a state's equation, a fixed quantity.
-    for name, (args, tree, line) in spec.functions.items():
+    for name, (_, tree, line) in spec.functions.items():
         if names_in(tree) & placeholders:
             raise spec.error(
                 line, f"int{{...}} in the user function {name}(...) is not supported", "volterra"
