@@ -26,6 +26,16 @@ dependency):
   census compares it with jaxphase's ``delay_field(t, y, y_lagged=0)``, the same formula with
   the same delayed values. That checks everything but the delay lookup itself, which
   tests/test_delay.py checks against closed forms, scipy and XPPAUT's own run.
+- Volterra files (``int{...}``, ``u(t) = ...``, ``volt``; a `jp.ODEFileVolterraOscillator`):
+  outside a run XPPAUT's engine reads every integral as its stored value ``k_n``, which is 0
+  before any run (volterra2.c sets it to 0 when the kernels are allocated; measured: voltex4.ode's
+  ``u(t) = exp(4t) + ... - int{exp(t*t')*u}`` gives ``1 + (1 + e^-4)/4`` at t = 0, angela.ode's
+  ``u' = f(u, int{k(t)#u})`` gives ``f(u, 0)``), and the right-hand side of an integral equation
+  is its value ``F(t, y, I)``, not a derivative. The census compares it with jaxphase's
+  ``volterra_field(t, y, integrals=0)``, the same formula with the same integral values; the
+  initial state compared is the file's ``init`` (what XPPAUT reports; both solve an integral
+  equation's own value at t0 when a run starts). That checks everything but the quadrature,
+  which tests/test_volterra.py checks against closed forms, scipy and XPPAUT's own runs.
 
 What is compared is what XPPAUT's engine evaluates as the right-hand side: the vector field;
 for a map (``@ meth=discrete``, ``x(t+1)=``) the next iterate ``x(n+1)`` (`AbstractMap.next_state`;
@@ -149,6 +159,9 @@ def rhs_of(model):
     if model.kind == "delay":  # delayed values 0, as XPPAUT's engine outside a run
         lagged = jnp.zeros((len(model.delays()), model.n))
         return lambda t, y: model.delay_field(t, y, lagged)
+    if model.kind == "volterra":  # every integral 0, as XPPAUT's engine outside a run
+        zero = jnp.zeros((len(model.singular_exponents),))
+        return lambda t, y: model.volterra_field(t, y, zero)
     return model.vector_field
 
 
