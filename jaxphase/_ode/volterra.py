@@ -227,7 +227,7 @@ def check_volterra(spec) -> None:
     param_like = set(spec.params) | set(spec.numbers) | set(spec.derived) | {"pi", "t"}
     for k in spec.kernels:
         reach = _closure(spec, k.body)
-        bad = sorted(reach & (placeholders | holders))
+        bad = sorted(reach & holders) or sorted(reach & placeholders)
         if bad:
             raise spec.error(
                 k.line,
