@@ -159,6 +159,38 @@ def test_abel_integrals(q):
     assert abs(order - (2 - q)) < 0.06
 
 
+@pytest.mark.parametrize("q", [0.25, 0.5, 0.75])
+def test_product_trapezoid_is_second_order(q):
+    """``quadrature="product-trapezoid"`` (the exact integral of ``(t-s)^-q`` times the linear
+    interpolant): exact for a linear integrand (1e-13), order 2 for ``t'^2`` (``int_0^t
+    (t-s)^-q s^2 ds = 2 t^(3-q)/((1-q)(2-q)(3-q))``; measured 2.00, 1.99, 1.96)."""
+    model = jp.load_ode(f"w(t)=int[{q}]{{1#t'}}\nz(t)=int[{q}]{{1#t'*t'}}\ndone\n")
+    errs = []
+    for dt in (0.02, 0.01):
+        sol = jp.volterra_solve(model, 2.0, dt=dt, quadrature="product-trapezoid")
+        t, y = np.asarray(sol.ts), np.asarray(sol.ys)
+        assert np.max(np.abs(y[:, 0] - t ** (2 - q) / ((1 - q) * (2 - q)))) < 1e-13
+        errs.append(np.max(np.abs(y[:, 1] - 2 * t ** (3 - q) / ((1 - q) * (2 - q) * (3 - q)))))
+    assert 1.9 < math.log2(errs[0] / errs[1]) < 2.1
+
+
+def test_abel_equation_of_the_second_kind():
+    """``u(t) = t + (4/3) t^(3/2) - int_0^t (t-s)^-1/2 u(s) ds`` has the solution ``u = t``: the
+    product trapezoid rule is exact on it (the implicit solve included; 1e-12), XPPAUT's weights
+    converge at order ~1.5 (measured 3.0e-4 at h = 0.01 on [0, 2], order 1.45)."""
+    model = jp.load_ode("u(t)=t+(4/3)*t^1.5-int[.5]{1#u}\ndone\n")
+    sol = jp.volterra_solve(model, 2.0, dt=0.05, quadrature="product-trapezoid")
+    assert bool(sol.ok) and np.max(np.abs(np.asarray(sol.ys[:, 0] - sol.ts))) < 1e-12
+    errs = []
+    for dt in (0.02, 0.01):
+        sol = jp.volterra_solve(model, 2.0, dt=dt)
+        errs.append(float(np.max(np.abs(np.asarray(sol.ys[:, 0] - sol.ts)))))
+    assert errs[1] < 6e-4
+    assert 1.4 < math.log2(errs[0] / errs[1]) < 1.6
+    with pytest.raises(ValueError, match="quadrature must be one of"):
+        jp.volterra_solve(model, 1.0, quadrature="simpson")
+
+
 # -- jp.simulate, the API kind, failures ----------------------------------------------------------
 
 

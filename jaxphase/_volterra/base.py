@@ -11,7 +11,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int, PyTree
 
 from .._models.base import AbstractOscillator
-from .solve import solve
+from .solve import QUADRATURES, solve
 
 #: The most grid points one run may have (the scheme is O(N^2) in time, O(N) in memory).
 MAX_POINTS = 200_000
@@ -66,6 +66,9 @@ class AbstractVolterraOscillator(AbstractOscillator):
     singular_exponents: ClassVar[tuple[float, ...]]
     #: The largest step of `jaxphase.simulate` (model time units); XPPAUT's default ``dt``.
     volterra_step: ClassVar[float] = 0.05
+    #: `jaxphase.simulate`'s quadrature for ``int[q]`` (``"xppaut"``: XPPAUT's weights, order
+    #: ``2 - q``; ``"product-trapezoid"``: order 2). The same for ``q = 0``.
+    volterra_quadrature: ClassVar[str] = "xppaut"
 
     def kernel_factor(self, lag, args: PyTree = None) -> Float[Array, " m"]:
         """``K_k(lag)`` for each integral (a convolution kernel of the lag ``t - s``; default 1)."""
@@ -108,7 +111,9 @@ class AbstractVolterraOscillator(AbstractOscillator):
         h = (t1 - t0) / num_steps
 
         def one(y0):
-            ys, _, ok, _ = solve(self, y0, t0, h, num_steps, args, 1e-11, 20)
+            ys, _, ok, _ = solve(
+                self, y0, t0, h, num_steps, args, 1e-11, 20, _quadrature(self.volterra_quadrature)
+            )
             return ys[::per], ok
 
         return jax.vmap(one)(y0s)
@@ -132,6 +137,12 @@ _NO_CYCLE = (
     "trajectory) and has no periodic orbit, phase or isochrons in the sense of an ODE; use "
     "jp.simulate or jp.volterra_solve"
 )
+
+
+def _quadrature(name):
+    if name not in QUADRATURES:
+        raise ValueError(f"quadrature must be one of {QUADRATURES}, got {name!r}")
+    return name
 
 
 def _check_points(model, num_steps):
@@ -172,6 +183,7 @@ def volterra_solve(
     args: PyTree = None,
     newton_tol: float = 1e-11,
     max_newton: int = 20,
+    quadrature: str | None = None,
 ) -> VolterraSolution:
     """Solve a Volterra model on the uniform grid from ``t0`` to ``t1`` (XPPAUT's scheme).
 
@@ -184,6 +196,10 @@ def volterra_solve(
             steps of ``(t1 - t0) / N``.
         newton_tol: the Newton step's stopping size, relative to ``1 + |y|``.
         max_newton: the most Newton iterations per step.
+        quadrature: for ``int[q]`` with ``q > 0``: ``"xppaut"`` (XPPAUT's weights: each cell's
+            integral of ``(t - s)^-q`` split equally between its ends, order ``2 - q``) or
+            ``"product-trapezoid"`` (the product trapezoid rule, order 2); default the model's
+            ``volterra_quadrature`` (``"xppaut"``). Both are the trapezoid rule for ``q = 0``.
 
     Returns:
         `VolterraSolution`. ``ok`` False (and NaN from the failing point) where a step's Newton
@@ -212,6 +228,9 @@ def volterra_solve(
     y0 = jnp.asarray(model.default_y0 if y0 is None else y0, dtype=float)
     if y0.shape != (model.n,):
         raise ValueError(f"y0 must have shape ({model.n},), got {y0.shape}")
-    ys, ks, ok, its = solve(model, y0, t0, h, num_steps, args, float(newton_tol), int(max_newton))
+    quadrature = _quadrature(model.volterra_quadrature if quadrature is None else quadrature)
+    ys, ks, ok, its = solve(
+        model, y0, t0, h, num_steps, args, float(newton_tol), int(max_newton), quadrature
+    )
     ts = t0 + h * jnp.arange(num_steps + 1, dtype=float)
     return VolterraSolution(ts=ts, ys=ys, integrals=ks, ok=ok, newton_iterations=its)

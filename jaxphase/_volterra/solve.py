@@ -9,7 +9,9 @@ is the weighted sum ``I_n = sum_j w_{n,j} K((n-j) h) g(t_n, t_j, y_j)`` with XPP
 at both ends, ``h`` inside), and for ``0 < q < 1`` each cell's exact integral of ``(t - s)^-q``
 split equally between its two ends (the weights at lag ``l`` are ``((l+1)^(1-q) - (l-1)^(1-q))
 h^(1-q) / (2 (1-q))``). The order is 2 for ``q = 0`` and ``2 - q`` otherwise; the weights sum to
-the exact ``int_t0^t (t-s)^-q ds`` at every step.
+the exact ``int_t0^t (t-s)^-q ds`` at every step. ``quadrature="product-trapezoid"`` uses the
+product trapezoid rule instead (the exact integral of ``(t - s)^-q`` times the linear
+interpolant of the rest on each cell: order 2 for every ``q``, exact for a linear integrand).
 
 The new point ``y_n`` is implicit: an integral equation ``u = F(t_n, y_n, I_n(y_n))``, and an ODE
 by the trapezoid rule ``y_n = y_{n-1} + h/2 (F(t_{n-1}, y_{n-1}, I_{n-1}) + F(t_n, y_n,
@@ -29,18 +31,38 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
+#: The quadratures: XPPAUT's (order 2 - q) and the piecewise-linear product rule (order 2).
+QUADRATURES = ("xppaut", "product-trapezoid")
 
-def weights(mu: float, h: float, num_steps: int):
-    """XPPAUT's weights for ``(t - s)^-mu`` at step ``h``: ``(first, mid, end)``, ``first[n]`` the
+
+def weights(mu: float, h: float, num_steps: int, quadrature: str = "xppaut"):
+    """The weights for ``(t - s)^-mu`` at step ``h``: ``(first, mid, end)``, ``first[n]`` the
     weight of the point ``t0`` at step ``n``, ``mid[l]`` that of an inner point at lag ``l``,
-    ``end`` that of the current point (numpy, ``(N + 1,)``, ``(N + 1,)``, scalar)."""
+    ``end`` that of the current point (numpy, ``(N + 1,)``, ``(N + 1,)``, scalar).
+
+    ``"xppaut"``: each cell's exact integral of ``(t - s)^-mu`` split equally between its ends
+    (volterra2.c). ``"product-trapezoid"``: the exact integral of ``(t - s)^-mu`` times the
+    linear interpolant of the rest on each cell (Linz's product trapezoid rule). Both are the
+    trapezoid rule for ``mu = 0``."""
     lag = np.arange(num_steps + 1, dtype=float)
     if mu == 0.0:
         return np.full(num_steps + 1, 0.5 * h), np.full(num_steps + 1, h), 0.5 * h
-    m1 = 1.0 - mu
-    mid = 0.5 * (((lag + 1) * h) ** m1 - np.abs((lag - 1) * h) ** m1) / m1
-    first = 0.5 * ((lag * h) ** m1 - np.abs((lag - 1) * h) ** m1) / m1
-    return first, mid, 0.5 * h**m1 / m1
+    a, b = 1.0 - mu, 2.0 - mu
+    if quadrature == "xppaut":
+        mid = 0.5 * (((lag + 1) * h) ** a - np.abs((lag - 1) * h) ** a) / a
+        first = 0.5 * ((lag * h) ** a - np.abs((lag - 1) * h) ** a) / a
+        return first, mid, 0.5 * h**a / a
+
+    # the cell at lags [(k-1) h, k h] (k >= 1): w_far to its point at lag k, w_near to lag k-1
+    def cell(k):
+        lo, hi = np.maximum(k - 1, 0) * h, k * h
+        p = (hi**a - lo**a) / a  # int u^-mu du
+        q = (hi**b - lo**b) / b  # int u^(1-mu) du
+        return (q - lo * p) / h, (hi * p - q) / h
+
+    far, _ = cell(np.maximum(lag, 1))
+    _, near_next = cell(lag + 1)
+    return far, far + near_next, cell(np.asarray(1.0))[1]
 
 
 def _newton(resid, y, tol, max_iter):
@@ -63,10 +85,10 @@ def _newton(resid, y, tol, max_iter):
 
 
 @eqx.filter_jit
-def solve(model, y0, t0, h, num_steps, args, tol, max_iter):
+def solve(model, y0, t0, h, num_steps, args, tol, max_iter, quadrature="xppaut"):
     """``(ys (N+1, n), integrals (N+1, m), ok, iterations (N,))`` from ``y0`` at ``t0``.
 
-    ``h``, ``num_steps``, ``tol``, ``max_iter`` are static (Python numbers); the integral-equation
+    ``h``, ``num_steps``, ``tol``, ``max_iter``, ``quadrature`` are static (Python numbers); the integral-equation
     components of ``y0`` are replaced by the solution of ``u = F(t0, y, 0)`` (XPPAUT's start)."""
     h, num_steps = float(h), int(num_steps)
     y0 = jnp.asarray(y0, dtype=float)
@@ -74,7 +96,7 @@ def solve(model, y0, t0, h, num_steps, args, tol, max_iter):
     is_int = jnp.asarray(model.integral_equations, dtype=bool)
     mus = tuple(float(q) for q in model.singular_exponents)
     m = len(mus)
-    w = [weights(q, h, num_steps) for q in mus]
+    w = [weights(q, h, num_steps, quadrature) for q in mus]
     first = jnp.asarray(np.stack([a for a, _, _ in w], axis=1))  # (N+1, m)
     mid = jnp.asarray(np.stack([b for _, b, _ in w], axis=1))  # (N+1, m)
     end = jnp.asarray([c for _, _, c in w])  # (m,)
