@@ -74,7 +74,7 @@ class AbstractOscillator(eqx.Module):
     #: (`AbstractForcedOscillator`), ``"hybrid"`` (events and switching, `BeltFriction` in event
     #: mode), ``"reset"`` (a smooth flow with a reset map, `AbstractResetOscillator`) or
     #: ``"map"`` (a discrete-time system, `AbstractMap`), ``"delay"`` (a delay equation,
-    #: `AbstractDelayOscillator`). What differs between kinds is in the kernel hooks below; the tag is for kernels
+    #: `AbstractDelayOscillator`), ``"volterra"`` (`AbstractVolterraOscillator`). What differs between kinds is in the kernel hooks below; the tag is for kernels
     #: checking their input (they cannot import the kind's class, which imports them).
     kind: ClassVar[str] = "smooth"
 

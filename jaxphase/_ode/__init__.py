@@ -1,7 +1,8 @@
 """XPPAUT .ode files as jaxphase oscillators: a parser (parser.py, expr.py), arrays
 (arrays.py) and tables (tables.py), a translator to JAX (translate.py), ``global`` events
 (events.py, reset_model.py), maps (map_model.py), ``wiener`` noise (noise_model.py), delays
-(delays.py, delay_model.py) and the loader (model.py)."""
+(delays.py, delay_model.py), Volterra integrals (volterra.py, volterra_model.py) and the
+loader (model.py)."""
 
 from .delay_model import ODEFileDelayOscillator as ODEFileDelayOscillator
 from .errors import ODEFileError as ODEFileError

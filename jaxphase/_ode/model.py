@@ -187,7 +187,7 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides):  # no
 
     Refused, with ``file:line: construct`` in a one-line `ODEFileError` (a ``ValueError``):
     state-dependent delays, ``markov``, the ``special`` operators other than
-    conv/fconv/sparse/fsparse/mmult/fmmult/findext, Volterra equations, random functions
+    conv/fconv/sparse/fsparse/mmult/fmmult/findext, Volterra integrals with delays, random functions
     (``ran``), a ``wiener`` that enters nonlinearly, ``#include``, DAEs beyond semi-explicit
     index 1. Unknown names and syntax errors name the file, line and token the same way. Values
     of ``par``/``init``/``number``/``set`` must be number literals (XPPAUT
@@ -223,12 +223,15 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides):  # no
     exact derivative in them): an `ODEFileNoisyOscillator` (`AbstractNoisyOscillator`) whose
     ``oscillator`` is the deterministic part (docs/noise.md). A file with ``delay(x, tau)``
     (``tau`` of parameters; ``@ delay=`` the maximal delay; histories ``x(0) = f(t)``) is a
-    delay model: an `ODEFileDelayOscillator` (docs/delays.md).
+    delay model: an `ODEFileDelayOscillator` (docs/delays.md). A file with Volterra integrals
+    (``int{K#u}``, ``int[q]{...}``, ``int{expr}``; integral equations ``u(t) = ...`` or ``volt
+    u = ...``) is a Volterra model: an `ODEFileVolterraOscillator` (docs/volterra.md).
 
     Returns:
         An `ODEFileOscillator` (an `ODEOscillator`), an `ODEFileResetOscillator` for a file
         with a ``global`` event, an `ODEFileMap` for a map, an `ODEFileNoisyOscillator` for a
-        file with ``wiener`` noise, an `ODEFileDelayOscillator` for a file with delays.
+        file with ``wiener`` noise, an `ODEFileDelayOscillator` for a file with delays, an
+        `ODEFileVolterraOscillator` for a file with ``int{...}``.
 
     Example:
         >>> model = jp.load_ode("lecar.ode", set="hopf", iapp=0.1)

@@ -6,8 +6,9 @@ expr`` user functions, ``!name = expr`` derived parameters, ``#`` comments, ``"`
 ``done``), ``global`` events with resets (events.py: a reset model), arrays (arrays.py: XPPAUT's
 textual expansion, evaluated as vectors) and tables (tables.py). Anything whose meaning
 differs from an autonomous ODE with resets, a map (``x(t+1)=``, ``@ meth=discrete``:
-map_model.py) or a model with ``wiener`` noise (noise_model.py) is refused (delays, Markov
-chains, DAEs), naming the file, line and construct: a model
+map_model.py), a model with ``wiener`` noise (noise_model.py), delays (delays.py), DAEs
+(dae.py) or Volterra integrals (volterra.py) is refused (Markov chains, ``export``), naming the
+file, line and construct: a model
 that runs with a silently different meaning is worse than one that does not load.
 
 Values in ``par``/``init``/``number``/``x(0)=``/``set`` must be numbers: XPPAUT reads them with
