@@ -133,6 +133,11 @@ def test_exponential_kernel_against_scipy(tmp_path):
         errs.append(float(np.max(np.abs(got - ref))))
     assert errs[1] < 3e-5
     assert 1.9 < math.log2(errs[0] / errs[1]) < 2.1
+    # a batch through jp.simulate: each row its own run (the step 0.05 divides the spacing)
+    sim = jp.simulate(model, jnp.array([[1.0], [2.0]]), 3.0, num_samples=61)
+    one = jp.volterra_solve(model, 3.0, y0=jnp.array([2.0]), dt=0.05)
+    assert sim.ys.shape == (2, 61, 1) and bool(jnp.all(sim.ok))
+    np.testing.assert_allclose(np.asarray(sim.ys[1, :, 0]), np.asarray(one.ys[:, 0]), rtol=1e-13)
     # a parameter override reaches the kernel (K is evaluated with the model's parameters)
     sol = jp.volterra_solve(jp.load_ode(str(path), c=1.0), 6.0, dt=0.01)
     ref = _scipy_exp_kernel(np.asarray(sol.ts), c=1.0)

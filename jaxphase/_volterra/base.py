@@ -162,7 +162,9 @@ class VolterraSolution(eqx.Module):
             from the equation; NaN from a point where Newton's method failed).
         integrals: the integrals ``I_k(t)`` on the grid, ``(N + 1, m)`` (0 at ``t0``).
         ok: whether every point converged (Newton step below ``newton_tol (1 + |y|)``) and is
-            finite.
+            finite. It says that each step's implicit equation was solved, not how far the
+            fixed-step scheme is from the exact solution (order 2, ``2 - q`` for XPPAUT's
+            ``int[q]`` weights): halve ``dt`` to see that.
         newton_iterations: Newton iterations of each step, ``(N,)``.
     """
 
