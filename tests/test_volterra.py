@@ -49,7 +49,11 @@ def _utrue_error(model, t1, dt):
 @needs_xpplab
 @pytest.mark.parametrize(
     "name, bound",  # measured relative errors at dt = 0.01: 1.57e-5, 1.57e-5, 4.74e-6
-    [("voltex1.ode", 3e-5), ("voltex2.ode", 3e-5), ("voltex3.ode", 1e-5)],
+    [
+        ("voltex1.ode", 3e-5),
+        ("voltex2.ode", 3e-5),
+        pytest.param("voltex3.ode", 1e-5, marks=pytest.mark.slow),
+    ],
 )
 def test_corpus_closed_forms_second_order(name, bound):
     """voltex1 (the general kernel (t-t') exp(t'-t)), voltex2 (the same as a convolution) and
@@ -147,7 +151,10 @@ def test_exponential_kernel_against_scipy(tmp_path):
 # -- the weakly singular kernel int[q] ------------------------------------------------------------
 
 
-@pytest.mark.parametrize("q", [0.25, 0.5, 0.75])
+_QS = [pytest.param(0.25, marks=pytest.mark.slow), 0.5, pytest.param(0.75, marks=pytest.mark.slow)]
+
+
+@pytest.mark.parametrize("q", _QS)
 def test_abel_integrals(q):
     """``int[q]{1#1} = int_0^t (t-s)^-q ds = t^(1-q)/(1-q)``: XPPAUT's weights integrate a
     constant exactly (to rounding, 1e-13); ``int[q]{1#t'} = t^(2-q)/((1-q)(2-q))`` converges at
@@ -164,7 +171,7 @@ def test_abel_integrals(q):
     assert abs(order - (2 - q)) < 0.06
 
 
-@pytest.mark.parametrize("q", [0.25, 0.5, 0.75])
+@pytest.mark.parametrize("q", _QS)
 def test_product_trapezoid_is_second_order(q):
     """``quadrature="product-trapezoid"`` (the exact integral of ``(t-s)^-q`` times the linear
     interpolant): exact for a linear integrand (1e-13), order 2 for ``t'^2`` (``int_0^t
@@ -315,11 +322,11 @@ def _xppaut_difference(name, total):
 
 _XPP_FILES = [
     ("voltex1.ode", 5.0),
-    ("tstvol3.ode", 5.0),
     ("angela.ode", 5.0),
     ("lamvolt.ode", 5.0),
 ]
 _XPP_MORE = [
+    ("tstvol3.ode", 5.0),
     ("voltex2.ode", 5.0),
     ("voltex3.ode", 5.0),
     ("voltex4.ode", 1.0),
@@ -334,9 +341,8 @@ _XPP_MORE = [
 @pytest.mark.parametrize("name, total", _XPP_FILES)
 def test_xppaut_runs_at_its_step(name, total):
     """The same scheme at XPPAUT's step (dt = 0.05): an integral equation with the general
-    kernel (voltex1), an ODE with an integral equation of a state (tstvol3), an integral inside
-    an ODE's function call (angela), four coupled int[.5] equations (lamvolt). Measured
-    2.3e-8 to 2.9e-8 relative (xpplab's single-precision data)."""
+    kernel (voltex1), an integral inside an ODE's function call (angela), four coupled int[.5]
+    equations (lamvolt). Measured 2.6e-8 to 2.9e-8 relative (xpplab's single-precision data)."""
     assert _xppaut_difference(name, total) < 3e-7
 
 
@@ -344,5 +350,7 @@ def test_xppaut_runs_at_its_step(name, total):
 @pytest.mark.slow
 @pytest.mark.parametrize("name, total", _XPP_MORE)
 def test_xppaut_runs_rest_of_corpus(name, total):
-    """The other loadable Volterra files of the corpus (measured up to 5.5e-8, mlvolt)."""
+    """The other loadable Volterra files of the corpus, among them an ODE with an integral
+    equation of its state (tstvol3) and ODEs coupled to int[.5] equations (mlvolt): measured
+    up to 5.5e-8 (mlvolt)."""
     assert _xppaut_difference(name, total) < 3e-7
