@@ -291,6 +291,7 @@ def test_comment_after_integral_and_volt_statement():
         ("f(a)=int{a}\nx'=f(x)\n", 1, "user function f"),
         ("volt u\n", 1, "expected 'volt name = expression'"),
         ("x'=__int0+int{x}\n", 1, "reserved"),
+        ("x'=-x" + "+int{x}" * 51 + "\n", 1, "more than 50 integrals"),
     ],
 )
 def test_refusals_name_file_line_and_construct(text, line, match):
@@ -298,6 +299,15 @@ def test_refusals_name_file_line_and_construct(text, line, match):
         jp.load_ode(text + "done\n")
     assert e.value.line == line and e.value.construct == "volterra"
     assert "\n" not in str(e.value)
+
+
+def test_huge_integrand_refused_by_size():
+    """An integrand that inlines to 2^40 operations is refused at load, as a right-hand side
+    would be (the .ode file is untrusted input)."""
+    text = "f0(a)=a\n" + "".join(f"f{i}(a)=f{i - 1}(a)+f{i - 1}(a)\n" for i in range(1, 41))
+    with pytest.raises(jp.ODEFileError, match="the largest part is the integral") as e:
+        jp.load_ode(text + "x'=-x+int{f40(x)}\ndone\n")
+    assert e.value.construct == "size" and e.value.line == 42
 
 
 # -- XPPAUT's own runs ------------------------------------------------------------------------------

@@ -632,6 +632,12 @@ def _check_size(spec):
     for name, (_, line) in {**spec.fixed, **spec.derived}.items():
         if cost[name] > worst[0]:
             worst = (cost[name], name, line)
+    for k in spec.kernels:  # volterra.py: each integrand and kernel K, traced once
+        for tree in (k.body, k.factor):
+            c = 0.0 if tree is None else _tree_cost(tree, spec, cost)
+            total += c
+            if c > worst[0]:
+                worst = (c, f"the integral {k.text[:40]}", k.line)
     if total > MAX_OPERATIONS:
         raise spec.error(
             worst[2],

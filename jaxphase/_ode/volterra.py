@@ -39,6 +39,8 @@ _RE_TPRIME = re.compile(r"\bt\s*'", re.IGNORECASE)
 #: The integration variable t' inside an integrand (a name no file can declare: see `extract`).
 T_PRIME = "__tp"
 _RESERVED = re.compile(r"__(int\d|tp\b)", re.IGNORECASE)
+#: XPPAUT's MAXKER: the most int{...} a file may hold.
+MAX_KERNELS = 50
 
 
 @dataclasses.dataclass
@@ -142,6 +144,11 @@ def extract(spec, line: int, s: str, where) -> str:
         if not btext.strip():
             raise where(f"{_short(text)}: empty integrand", "volterra")
         body = parse_expression(_RE_TPRIME.sub(T_PRIME, btext), where)
+        if len(spec.kernels) >= MAX_KERNELS:
+            raise where(
+                f"more than {MAX_KERNELS} integrals int{{...}} (XPPAUT allows {MAX_KERNELS})",
+                "volterra",
+            )
         name = f"__int{len(spec.kernels)}"
         spec.kernels.append(Kernel(name, mu, factor, body, line, text))
         out.append(s[pos:start] + " " + name + " ")
