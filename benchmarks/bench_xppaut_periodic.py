@@ -5,9 +5,9 @@ transcriptions; this script does the period, Floquet multipliers and adjoint PRC
 file of xpplab's ``examples/`` that is periodic, decided without jaxphase's cycle finder:
 
 1. Candidates: every example file that ``jp.load_ode`` loads (found in one process). Files with
-   ``wiener`` noise, maps (``@ meth=discrete``), resets (``global``) and right-hand sides that
-   read ``t`` (the translator's ``explicit_time``, or XPPAUT's own ``rhs`` changing with ``t``)
-   get a row saying so and are not compared.
+   ``wiener`` noise, maps (``@ meth=discrete``), Volterra integrals (``int{...}``), resets
+   (``global``) and right-hand sides that read ``t`` (the translator's ``explicit_time``, or
+   XPPAUT's own ``rhs`` changing with ``t``) get a row saying so and are not compared.
 2. Periodic means both of:
 
    - XPPAUT finds a limit cycle: ``limit_cycle()`` with the file's method and dt after the file's
@@ -745,6 +745,8 @@ def _prefilter(d, files, rows):
             skip = "wiener noise (a noisy model)"
         elif getattr(model, "kind", None) == "map":
             skip = "a map (@ meth=discrete)"
+        elif getattr(model, "kind", None) == "volterra":
+            skip = "Volterra integrals (memory from t0: not an autonomous flow)"
         elif isinstance(model, jp.ResetODEOscillator):
             skip = "resets (global): the scipy referee has no events"
         else:
