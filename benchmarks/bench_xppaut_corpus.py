@@ -150,8 +150,8 @@ def run_one(path):
     # Kinds whose cycle is not a closed orbit of the smooth field, so the scipy referee below
     # (the loaded vector field, no events) cannot check them: resets (their own reference is a
     # scipy event loop: tests/test_reset.py) and delay equations (scipy per segment and
-    # XPPAUT's own runs: tests/test_delay.py).
-    if model.kind in ("reset", "delay"):
+    # XPPAUT's own runs: tests/test_delay.py), Volterra models (no cycle: tests/test_volterra.py).
+    if model.kind in ("reset", "delay", "volterra"):
         row["status"] = f"SKIPPED ({model.kind} kind)"
         return row
     total = float(model.period_hint)
