@@ -73,7 +73,12 @@ from ._phase import (
     cycle_scales as cycle_scales,
     phase_estimate as phase_estimate,
 )
-from ._phase_function import PhaseFunction as PhaseFunction, phase_function as phase_function
+from ._phase_function import (
+    AbstractPhaseFunction as AbstractPhaseFunction,
+    KernelPhaseFunction as KernelPhaseFunction,
+    PhaseFunction as PhaseFunction,
+    phase_function as phase_function,
+)
 from ._distributed import initialize as distributed_initialize
 from ._isochron import (
     PhaseMap as PhaseMap,

@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import abc
+from typing import Any
+
 import diffrax as dfx
 import equinox as eqx
 import jax
 import jax.flatten_util
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Int, PyTree
 
 from ._cycle.result import LimitCycle
@@ -42,7 +46,29 @@ def _is_concrete(x) -> bool:
     return not isinstance(x, jax.core.Tracer)
 
 
-class PhaseFunction(eqx.Module):
+class AbstractPhaseFunction(eqx.Module):
+    """The asymptotic phase of one state as a function (from `phase_function`, any kind).
+
+    ``f(y0)`` returns ``(phase, status)`` (radians in [0, 2 pi), zero at ``cycle.y0``; NaN
+    unless ``status`` is 0); ``f.solve(y0)`` the whole phase record of that state (the kind's
+    `AbstractPhaseResult`, scalar fields). `PhaseFunction` (smooth models: a pure JAX function
+    with implicit derivatives) and `KernelPhaseFunction` (the other kinds: their
+    `asymptotic_phase` kernel behind a host callback) are its two implementations.
+    """
+
+    model: eqx.AbstractVar[AbstractOscillator]
+    cycle: eqx.AbstractVar[Any]
+
+    def __call__(self, y0: Float[ArrayLike, " n"]) -> tuple[Float[Array, ""], Int[Array, ""]]:
+        r = self.solve(y0)
+        return r.phase, r.status
+
+    @abc.abstractmethod
+    def solve(self, y0: Float[ArrayLike, " n"]):
+        """The phase record of one state (scalar fields)."""
+
+
+class PhaseFunction(AbstractPhaseFunction):
     """The asymptotic phase of one state, as a pure JAX function (see `phase_function`).
 
     ``f(y0)`` returns ``(phase, status)``: the phase in radians in [0, 2 pi) (zero at
@@ -66,10 +92,6 @@ class PhaseFunction(eqx.Module):
     bound_cycle: Float[Array, ""]
     cycle_ok: Array
     gradient_max_steps: int = eqx.field(static=True)
-
-    def __call__(self, y0: Float[ArrayLike, " n"]) -> tuple[Float[Array, ""], Int[Array, ""]]:
-        r = self.solve(y0)
-        return r.phase, r.status
 
     def solve(self, y0: Float[ArrayLike, " n"]) -> AsymptoticPhase:
         """The `AsymptoticPhase` record of one state (scalar fields)."""
@@ -295,7 +317,8 @@ def phase_function(
     escape_radius: float | None = None,
     max_steps: int = 100_000,
     gradient_max_steps: int = 65_536,
-) -> PhaseFunction:
+    **options,
+) -> AbstractPhaseFunction:
     """The asymptotic phase of one state as a JAX function ``f(y0) -> (phase, status)``.
 
     ``f`` runs the same per-point kernel and the same status logic as `asymptotic_phase` (its
@@ -340,13 +363,32 @@ def phase_function(
         raise ValueError(
             f"model must be a jaxphase oscillator (AbstractOscillator), got {type(model).__name__}"
         )
-    if model.kind != "smooth":
-        # The phase function is the smooth flow's kernel (and its implicit derivative); a model
-        # with resets, events, forcing or a map would get a number from the wrong flow
-        # (LeakyIntegrateAndFire: OTHER_ATTRACTOR on its own cycle).
-        raise ValueError(
-            f"phase_function takes smooth autonomous models; {type(model).__name__} is of kind "
-            f"{model.kind!r}: use jp.asymptotic_phase(model, cycle, y), which every kind has"
+    settings = dict(
+        args=args,
+        solver=solver,
+        rtol=rtol,
+        atol=atol,
+        phase_tol=phase_tol,
+        max_periods=max_periods,
+        escape_radius=escape_radius,
+        max_steps=max_steps,
+        **options,
+    )
+    # The model kind's own phase function (AbstractOscillator._phase_function), else its own
+    # asymptotic phase behind a host callback (a reset, hybrid or forced model: the smooth
+    # kernel below would integrate the wrong flow), else (NotImplemented twice: a smooth
+    # autonomous ODE) the smooth kernel with its implicit derivative.
+    own = model._phase_function(cycle, **settings)
+    if own is NotImplemented:
+        own = _kernel_phase_function(model, cycle, settings)
+    if own is not NotImplemented:
+        return own
+    if options:
+        raise TypeError(
+            f"phase_function got options {sorted(options)} that {type(model).__name__} (a "
+            f"{model.kind} model) does not take: they are the settings of the hybrid belt "
+            "(method, t_max, max_segments, escape_amplitude) or of forced models (t0, "
+            "capture_radius, max_crossings)"
         )
     if cycle.states.shape[1] != model.n:
         raise ValueError(f"cycle has {cycle.states.shape[1]} states but the model has {model.n}")
@@ -375,4 +417,113 @@ def phase_function(
         bound_cycle=bound,
         cycle_ok=jax.lax.stop_gradient(cycle.status) == 0,
         gradient_max_steps=int(gradient_max_steps),
+    )
+
+
+class _Held:
+    """A value held by identity in a static field (hashable, never traced)."""
+
+    def __init__(self, value):
+        self.value = value
+
+    def __repr__(self) -> str:
+        return repr(self.value)
+
+
+class KernelPhaseFunction(AbstractPhaseFunction):
+    """The asymptotic phase of one state of a model of another kind than smooth (a reset,
+    hybrid or forced model; see `phase_function`): the kind's own `asymptotic_phase` kernel,
+    behind ``jax.pure_callback``.
+
+    ``f(y0) -> (phase, status)`` and ``f.solve(y0)`` (the kind's phase record: `AsymptoticPhase`
+    for reset and forced models, `HybridPhase` for the belt) work eagerly, under ``jax.jit``
+    and under ``jax.vmap`` over states: a vmapped (or jitted and vmapped) call hands the whole
+    batch to one `asymptotic_phase` call on the host, so every value and status equals that
+    function's for the same states. What differs from the smooth `PhaseFunction`: no
+    derivatives (``jax.grad`` / ``jax.jacfwd`` raise ``ValueError``: the kinds' kernels step
+    through events and resets on the host and are not differentiated; `phase_response` gives
+    the iPRC on the cycle), and no ``vmap`` over the model or the cycle (build one ``f`` per
+    parameter value: the kinds' cycles are found on the host).
+    """
+
+    model: AbstractOscillator
+    cycle: Any
+    settings: _Held = eqx.field(static=True)
+    template: tuple = eqx.field(static=True, repr=False)
+
+    def solve(self, y0: Float[ArrayLike, " n"]):
+        y0 = jnp.asarray(y0, dtype=float)
+        if y0.shape != (self.model.n,):
+            raise ValueError(
+                f"a phase function takes one state of shape ({self.model.n},) for "
+                f"{type(self.model).__name__}, got {y0.shape}; use jax.vmap for batches"
+            )
+        treedef, shapes = self.template
+        dynamic, static = eqx.partition((self.model, self.cycle), eqx.is_array)
+        leaves, dyn_def = jax.tree_util.tree_flatten(dynamic)
+        expected = [np.shape(x) for x in leaves]
+        settings = self.settings.value
+        kind = f"{type(self.model).__name__} (kind {self.model.kind!r})"
+
+        def host(y, *xs):
+            y = np.asarray(y)
+            batch = y.shape[:-1]
+            fixed = []
+            for x, want in zip(xs, expected):
+                x = np.asarray(x)
+                extra = x.ndim - len(want)
+                if extra and (x.shape[:extra] != (1,) * extra):
+                    raise ValueError(
+                        f"phase_function of {kind}: jax.vmap over the model or the cycle is "
+                        "not supported (build one phase function per parameter value)"
+                    )
+                fixed.append(x.reshape(want))
+            model, cycle = eqx.combine(jax.tree_util.tree_unflatten(dyn_def, fixed), static)
+            res = model._asymptotic_phase(cycle, y.reshape(-1, y.shape[-1]), **settings)
+            out = jax.tree_util.tree_leaves(res)
+            return [
+                np.asarray(a).reshape(batch + s.shape).astype(s.dtype) for a, s in zip(out, shapes)
+            ]
+
+        @jax.custom_jvp
+        def run(y, xs):
+            return jax.pure_callback(host, list(shapes), y, *xs, vmap_method="expand_dims")
+
+        @run.defjvp
+        def _no_derivative(primals, tangents):
+            raise ValueError(
+                f"phase_function of {kind} has no derivative: its phase comes from the kind's "
+                "asymptotic_phase kernel (events and resets stepped on the host), which is not "
+                "differentiated; jp.phase_response(model, cycle) gives the iPRC on the cycle"
+            )
+
+        return jax.tree_util.tree_unflatten(treedef, run(y0, leaves))
+
+
+def _kernel_phase_function(model, cycle, settings):
+    """`KernelPhaseFunction` over ``model._asymptotic_phase``, or ``NotImplemented`` where the
+    kind has none (a smooth autonomous ODE). A probe at ``cycle.y0`` gives the record's
+    structure, and a kind whose concept has no phase (a map, a delay equation) refuses there."""
+    kind = f"{type(model).__name__} (kind {model.kind!r})"
+    status = getattr(cycle, "status", None)
+    if status is not None and _is_concrete(status) and np.ndim(status) == 0 and int(status) != 0:
+        # The smooth check below, before the kind's kernel is asked (for every kind).
+        raise ValueError(
+            f"cycle.status is {int(status)} (not SUCCESS): no stable cycle to phase against"
+        )
+    try:
+        probe = model._asymptotic_phase(
+            cycle, jnp.asarray(cycle.y0, dtype=float)[None], devices=None, **settings
+        )
+    except ValueError as e:
+        raise ValueError(f"phase_function of {kind} has no phase to give: {e}") from e
+    if probe is NotImplemented:
+        return NotImplemented
+    leaves, treedef = jax.tree_util.tree_flatten(probe)
+    shapes = tuple(jax.ShapeDtypeStruct(np.shape(x)[1:], np.asarray(x).dtype) for x in leaves)
+    return KernelPhaseFunction(
+        model=model,
+        cycle=cycle,
+        settings=_Held(dict(settings, devices=None)),
+        template=(treedef, shapes),
     )

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import diffrax as dfx
 import equinox as eqx
@@ -69,9 +70,18 @@ class CycleSweep(eqx.Module):
 
 
 def _dict_params(model) -> dict | None:
-    """The ``params`` dict of an `ODEOscillator` (and so of a loaded .ode file), else None."""
-    if isinstance(model, ODEOscillator) and isinstance(model.params, dict):
-        return model.params
+    """The ``params`` dict of an `ODEOscillator` (and so of a loaded .ode file), or of a model
+    of another kind built from plain functions the same way (`ResetODEOscillator`,
+    `DelayODEOscillator` and their .ode files), else None. A smooth model that is not an
+    `ODEOscillator` sweeps its dataclass fields, as before."""
+    params = getattr(model, "params", None)
+    if not isinstance(params, dict):
+        return None
+    if isinstance(model, ODEOscillator):
+        return params
+    fields = {f.name for f in dataclasses.fields(model)}
+    if getattr(model, "kind", "smooth") != "smooth" and "params" in fields:
+        return params
     return None
 
 
@@ -97,7 +107,11 @@ def _parameter_keys(model, names):
     params = _dict_params(model)
     if params is not None:
         scal = sorted(k for k, v in params.items() if getattr(v, "ndim", None) == 0)
-        fold = type(model).__name__ == "ODEFileOscillator"  # XPPAUT names ignore case
+        # XPPAUT names ignore case: a loaded file (ODEFileOscillator, ODEFileResetOscillator...)
+        fold = type(model).__name__ == "ODEFileOscillator" or (
+            getattr(model, "kind", "smooth") != "smooth"
+            and type(model).__name__.startswith("ODEFile")
+        )
         keys = []
         for name in names:
             key = name.lower() if fold and isinstance(name, str) else name
@@ -198,7 +212,6 @@ def cycle_sweep(
         >>> sw.period, sw.floquet_multipliers[:, 1], sw.prc_extrema()["max"][:, 1]
         >>> jp.cycle_sweep(jp.load_ode("lecar.ode"), "iapp", np.linspace(0.08, 0.12, 9))
     """
-    _smooth_kind(model, "cycle_sweep")
     values = np.asarray(values, dtype=float)
     if values.ndim != 1 or values.size == 0 or not np.all(np.isfinite(values)):
         raise ValueError(
@@ -244,7 +257,6 @@ def cycle_grid(
         ...                    (np.linspace(0.5, 0.9, 5), np.geomspace(0.05, 0.2, 6)))
         >>> sw.period.shape, sw.floquet_multipliers.shape     # (5, 6), (5, 6, 2)
     """
-    _smooth_kind(model, "cycle_grid")
     if not (isinstance(names, (tuple, list)) and len(names) == 2 and names[0] != names[1]):
         raise ValueError(f"names must be two distinct parameter names, got {names!r}")
     if not (isinstance(values, (tuple, list)) and len(values) == 2):
@@ -264,20 +276,6 @@ def cycle_grid(
     return CycleSweep(
         name=tuple(names), values=jnp.asarray(grid), cycles=cycles, status=cycles.status
     )
-
-
-def _smooth_kind(model, verb):
-    # The continuation runs the smooth shooting kernels inside one lax.scan; a model with resets,
-    # events, a map or forcing has its own cycle kernel (model._find_limit_cycle), which is not
-    # traceable into the scan. Without this a LeakyIntegrateAndFire sweep said NO_OSCILLATION
-    # (the flow without its reset has none) and the belt raised a TypeError deep inside.
-    kind = getattr(model, "kind", None)
-    if kind != "smooth":
-        raise ValueError(
-            f"{verb} continues smooth autonomous cycles only; {type(model).__name__} is of kind "
-            f"{kind!r}: call jp.find_limit_cycle once per parameter value instead "
-            "(eqx.tree_at(lambda m: m.<name>, model, value))"
-        )
 
 
 def _continuation(
@@ -308,6 +306,29 @@ def _continuation(
             type(model)(
                 **{**{f: getattr(model, f) for f in field_names}, **dict(zip(names, map(float, v)))}
             )
+    # The model kind's own sweep (AbstractOscillator._cycle_sweep), else a continuation over
+    # the kind's own cycle kernel (_find_limit_cycle), else (a smooth autonomous ODE: both
+    # NotImplemented) the compiled continuation below. The verb never asks the kind's class.
+    kind_options = dict(
+        y0=y0,
+        period_guess=period_guess,
+        phase_condition=phase_condition,
+        args=args,
+        solver=solver,
+        rtol=rtol,
+        atol=atol,
+        num_points=num_points,
+        max_steps=max_steps,
+        transient_periods=transient_periods,
+        warm_periods=warm_periods,
+        newton_tol=newton_tol,
+    )
+    at = lambda v: _with(model, names, v)
+    own = model._cycle_sweep(at, values, **kind_options)
+    if own is NotImplemented:
+        own = _kind_continuation(at, values, **kind_options)
+    if own is not NotImplemented:
+        return own
     y0 = model.default_y0 if y0 is None else jnp.asarray(y0, dtype=float)
     T_hint = jnp.asarray(
         _with(model, names, values[0]).period_hint if period_guess is None else period_guess,
@@ -389,3 +410,97 @@ def _retry_alone(model, names, values, cycles, options):
     return jax.tree_util.tree_unflatten(
         treedef, [None if x is None else jnp.asarray(x) for x in leaves]
     )
+
+
+def _kind_continuation(at, values, *, y0, period_guess, transient_periods, warm_periods, **options):
+    """Continuation over a model kind's own cycle kernel (``_find_limit_cycle``: a reset,
+    hybrid, forced, map or delay model), on the host, one value after the other.
+
+    The first value is found from ``y0`` / ``period_guess`` (``None``: the kind's defaults)
+    with ``transient_periods``; each next one from the last SUCCESS cycle (its ``y0`` as the
+    guess, its period as ``period_guess``) with ``warm_periods``. A value where that fails is
+    tried once more from the first value's start (as `find_limit_cycle` alone would), and keeps
+    the retry where it succeeds. A point that fails keeps its own status, and every float of it
+    is NaN (an UNSTABLE one keeps the unstable cycle's numbers, as `find_limit_cycle` returns
+    them): never a neighbour's. ``NotImplemented`` where the kind has no cycle kernel of its own
+    (a smooth autonomous ODE: the compiled continuation runs instead).
+    """
+
+    def find(m, y, T, periods):
+        return m._find_limit_cycle(
+            y0=y, period_guess=T, transient_periods=periods, throw=False, **options
+        )
+
+    cycles, last = [], None  # last: (y0, period) of the last SUCCESS
+    for k, v in enumerate(values):
+        m = at(v)
+        if last is None:
+            c = find(m, y0, period_guess, transient_periods)
+        else:
+            c = find(m, *last, warm_periods)
+            if c is not NotImplemented and int(c.status) != 0:
+                cold = find(m, y0, period_guess, transient_periods)
+                if int(cold.status) == 0:
+                    c = cold
+        if c is NotImplemented:
+            if k == 0:
+                return NotImplemented
+            raise TypeError(
+                f"{type(m).__name__}._find_limit_cycle returned NotImplemented at value {k} "
+                "only: a kind's cycle kernel must not depend on the parameter values"
+            )
+        if int(c.status) == 0:
+            last = (np.asarray(c.y0), float(c.period))
+        cycles.append(c)
+    return _stack_cycles(cycles)
+
+
+def _stack_cycles(cycles):
+    """One cycle pytree whose every array has a leading axis over ``cycles`` (the sweep's
+    points). A failed point's floats are NaN (its integers and status its own). Arrays whose
+    shapes differ between points (a map's ``k`` states, where its period changes along the
+    sweep) are padded at the end of each axis with NaN (0 for integers) to the largest."""
+    ref = next((c for c in cycles if int(c.status) == 0), cycles[0])
+    unstable = getattr(type(ref).status_enum, "UNSTABLE", None)
+    treedef = jax.tree_util.tree_structure(ref)
+    dtype = np.asarray(ref.status).dtype
+    rows = []
+    for c in cycles:
+        status = int(c.status)
+        own = status == 0 or (unstable is not None and status == int(unstable))
+        keep_ints = True
+        if jax.tree_util.tree_structure(c) != treedef:
+            if status == 0:
+                raise ValueError(
+                    f"the cycles of {type(c).__name__} along the sweep differ in structure "
+                    "(their static fields): they cannot be stacked"
+                )
+            c, own, keep_ints = ref, False, False  # ref's shapes only: its numbers go below
+        if not own:
+            c = jax.tree_util.tree_map(functools.partial(_blank, keep_ints=keep_ints), c)
+        c = eqx.tree_at(lambda c: c.status, c, np.asarray(status, dtype))
+        rows.append([np.asarray(x) for x in jax.tree_util.tree_leaves(c)])
+    out = []
+    for column in zip(*rows):
+        ndims = {x.ndim for x in column}
+        if len(ndims) != 1:
+            raise ValueError("the cycles along the sweep have arrays of different ranks")
+        shape = tuple(max(s) for s in zip(*(x.shape for x in column)))
+        padded = []
+        for x in column:
+            if x.shape != shape:
+                fill = np.nan if np.issubdtype(x.dtype, np.inexact) else 0
+                pad = np.full(shape, fill, x.dtype)
+                pad[tuple(slice(0, n) for n in x.shape)] = x
+                x = pad
+            padded.append(x)
+        out.append(jnp.asarray(np.stack(padded)))
+    return jax.tree_util.tree_unflatten(treedef, out)
+
+
+def _blank(x, keep_ints):
+    """A failed point's leaf: NaN for floats; integers its own (or 0 where they are not)."""
+    x = np.asarray(x)
+    if np.issubdtype(x.dtype, np.inexact):
+        return np.full(x.shape, np.nan, x.dtype)
+    return x if keep_ints else np.zeros(x.shape, x.dtype)

@@ -109,11 +109,14 @@ class AbstractOscillator(eqx.Module):
 
     # -- the model kind's kernels ---------------------------------------------------------------
     # One verb per concept for every kind of model (issue 29, docs/api.md): `find_limit_cycle`,
-    # `asymptotic_phase`, `isochron_map` and `phase_response` first ask the model for its own
-    # kernel through these hooks, with the verb's arguments as keywords. ``NotImplemented`` (the
-    # default) means "an autonomous smooth ODE": the verb's own shooting / phase kernel runs.
-    # A kind that differs (a forced model, a hybrid model with events and resets) overrides
-    # them, so the verbs never ask ``isinstance`` of a kind and a new kind is one class.
+    # `asymptotic_phase`, `isochron_map`, `phase_response`, `simulate`, `cycle_sweep` /
+    # `cycle_grid` and `phase_function` first ask the model for its own kernel through these
+    # hooks, with the verb's arguments as keywords. ``NotImplemented`` (the default) means "an
+    # autonomous smooth ODE": the verb's own shooting / phase kernel runs. A kind that differs
+    # (a forced model, a hybrid model with events and resets) overrides them, so the verbs
+    # never ask ``isinstance`` of a kind and a new kind is one class. The sweep and the phase
+    # function need no hook of their own: a kind with ``_find_limit_cycle`` is swept by
+    # continuation over it, one with ``_asymptotic_phase`` gets a phase function through it.
 
     def _find_limit_cycle(self, **options):
         """The kind's `find_limit_cycle` (``options``: the verb's arguments), or
@@ -132,6 +135,24 @@ class AbstractOscillator(eqx.Module):
 
     def _phase_response(self, cycle, **options):
         """The kind's `phase_response`, or ``NotImplemented`` for the PRC methods."""
+        return NotImplemented
+
+    def _cycle_sweep(self, at, values, **options):
+        """The kind's `cycle_sweep` / `cycle_grid` along the path ``values`` (``(K, p)``, ``p``
+        swept parameters; ``at(value)`` is the model there): the cycles stacked with a leading
+        axis ``K``, or ``NotImplemented`` (the default). Then the verb continues over the
+        kind's own ``_find_limit_cycle`` where it has one (each value from the last good
+        cycle), else (a smooth autonomous ODE) runs its compiled continuation (one
+        ``lax.scan`` of warm-started Newton shootings)."""
+        return NotImplemented
+
+    def _phase_function(self, cycle, **options):
+        """The kind's `phase_function` (an `AbstractPhaseFunction`), or ``NotImplemented``
+        (the default). Then the verb asks ``_asymptotic_phase``: where the kind has its own,
+        `phase_function` wraps it (`KernelPhaseFunction`: a host callback, traceable under
+        ``jit``/``vmap`` of states, not differentiable); where that is ``NotImplemented`` too
+        (a smooth autonomous ODE), the smooth kernel with its implicit derivative runs
+        (`PhaseFunction`)."""
         return NotImplemented
 
     def _simulate(self, y0s, ts, **options):
