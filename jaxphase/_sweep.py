@@ -49,6 +49,15 @@ class CycleSweep(eqx.Module):
         return self.cycles.period
 
     @property
+    def status_name(self) -> str:
+        """The statuses by name, counted (the cycle type's status enum)."""
+        return type(self.cycles).status_enum.describe(self.status)
+
+    def summary(self) -> dict[str, int]:
+        """Count of points per status name."""
+        return type(self.cycles).status_enum.summary(self.status)
+
+    @property
     def floquet_multipliers(self) -> Array:
         return self.cycles.floquet_multipliers
 

@@ -162,6 +162,9 @@ def test_bad_input_is_named(vdp_f):
         jp.phase_function(model, cycle, rtol=-1.0)
     with pytest.raises(ValueError, match="max_periods"):
         jp.phase_function(model, cycle, max_periods=1)
+    # The kinds' own options (t0 of a forced model...) are not a smooth model's.
+    with pytest.raises(TypeError, match=r"options \['t0'\]"):
+        jp.phase_function(model, cycle, t0=0.0)
 
 
 @pytest.mark.slow  # (default-suite time: run with -m slow)
@@ -205,11 +208,13 @@ def test_vmap_over_parameters_matches_asymptotic_phase():
         assert abs(_wrap(p - float(ref))) < 1e-9
 
 
-def test_refuses_kinds_without_a_smooth_flow():
-    # A LeakyIntegrateAndFire point on its own cycle came back OTHER_ATTRACTOR (the flow without
-    # the reset runs to v = I). Its cycle is cheap (the reset kind's own kernel), the refusal
-    # comes before any phase kernel is traced.
+def test_other_kinds_go_through_their_own_phase_kernel():
+    # A LeakyIntegrateAndFire point on its own cycle came back OTHER_ATTRACTOR from the smooth
+    # kernel (the flow without the reset runs to v = I), so the reset kind was refused; it now
+    # gets a KernelPhaseFunction over its own asymptotic_phase (tests/test_sweep_kinds.py).
     lif = jp.LeakyIntegrateAndFire(tau=2.0, I=1.5)
-    cycle = jp.find_limit_cycle(lif)
-    with pytest.raises(ValueError, match="kind 'reset'.*asymptotic_phase"):
-        jp.phase_function(lif, cycle)
+    cycle = jp.find_limit_cycle(lif, num_points=64)
+    f = jp.phase_function(lif, cycle)
+    assert isinstance(f, jp.KernelPhaseFunction)
+    phase, status = f(jnp.array([0.0]))
+    assert int(status) == jp.PhaseStatus.CONVERGED and abs(_wrap(float(phase))) < 1e-8

@@ -133,14 +133,12 @@ def test_sweep_point_where_the_cycle_is_lost_carries_its_failure():
         assert np.all(np.isnan(np.asarray(x)[2:]))
 
 
-@pytest.mark.parametrize(
-    "model",
-    [jp.LeakyIntegrateAndFire(tau=2.0, I=1.5), jp.BeltFriction(), jp.SoftImpactOscillator()],
-)
-def test_sweep_refuses_kinds_with_their_own_cycle_kernel(model):
-    # Before: the LIF sweep said NO_OSCILLATION (its flow without the reset has no cycle) and
-    # the belt raised a TypeError from inside the scan. Refused before anything is traced.
-    with pytest.raises(ValueError, match=f"kind {model.kind!r}.*find_limit_cycle"):
-        jp.cycle_sweep(model, "x", np.array([1.0, 2.0]))
-    with pytest.raises(ValueError, match=f"kind {model.kind!r}"):
-        jp.cycle_grid(model, ("a", "b"), (np.array([1.0]), np.array([2.0])))
+def test_sweep_of_another_kind_resolves_its_parameters_first():
+    # The kinds with their own cycle kernel are swept too (tests/test_sweep_kinds.py); a name
+    # the model does not have is still refused before anything runs.
+    with pytest.raises(ValueError, match="no scalar parameter 'x'"):
+        jp.cycle_sweep(jp.LeakyIntegrateAndFire(tau=2.0, I=1.5), "x", np.array([1.0, 2.0]))
+    with pytest.raises(ValueError, match="no scalar parameter 'a'"):
+        jp.cycle_grid(jp.BeltFriction(), ("a", "b"), (np.array([1.0]), np.array([2.0])))
+    with pytest.raises(ValueError, match="tau must be > 0"):
+        jp.cycle_sweep(jp.LeakyIntegrateAndFire(), "tau", [1.0, -1.0])
