@@ -342,16 +342,29 @@ def phase_function(
     ``f`` gives every state's derivative from one cycle tangent). Where ``status`` is not CONVERGED the derivative is NaN. On the cycle
     ``grad f = cycle.prc(theta)``.
 
+    Every kind of model goes through this call. For a reset, hybrid or forced model the
+    result is a `KernelPhaseFunction`: the kind's own `asymptotic_phase` kernel behind
+    ``jax.pure_callback``, so ``f`` works eagerly, under ``jax.jit`` and ``jax.vmap`` over
+    states (values and statuses those of `asymptotic_phase` on the same batch), but has no
+    derivative (``jax.grad`` raises ``ValueError``) and cannot be vmapped over the model or
+    cycle. A map or a delay model has no asymptotic phase: ``ValueError`` (docs/api.md).
+
     Arguments:
         model, cycle: the oscillator and its `LimitCycle`. If ``cycle.status`` is not SUCCESS,
             `ValueError` (or, for a traced cycle, every state gets ``INVALID_INPUT``).
         args, solver, rtol, atol, phase_tol, max_periods, escape_radius, max_steps: as for
             `asymptotic_phase`.
         gradient_max_steps: step budget of the derivative's diffrax solve (its reverse pass
-            checkpoints against it); a derivative whose solve runs out is NaN.
+            checkpoints against it); a derivative whose solve runs out is NaN. (Smooth models
+            only.)
+        options: the model kind's own settings of `asymptotic_phase` (a forced model's
+            ``t0``, ``capture_radius``, ``max_crossings``; the belt's ``method``, ``t_max``,
+            ``max_segments``, ``escape_amplitude``); a smooth model has none: ``TypeError``.
 
     Returns:
-        A `PhaseFunction`: ``f(y0) -> (phase, status)``, ``f.solve(y0) -> AsymptoticPhase``.
+        A `PhaseFunction` (smooth) or `KernelPhaseFunction` (the other kinds), both an
+        `AbstractPhaseFunction`: ``f(y0) -> (phase, status)``, ``f.solve(y0)`` the phase
+        record (`AsymptoticPhase`; `HybridPhase` for the belt).
 
     Example:
         >>> m = jp.VanDerPol(mu=1.0); c = jp.find_limit_cycle(m)

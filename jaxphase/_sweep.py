@@ -35,8 +35,11 @@ class CycleSweep(eqx.Module):
             grid point).
         cycles: a `LimitCycle` whose every array has the leading axes ``(K,)`` or ``(A, B)``
             (``cycles.period`` is ``(K,)``, ``cycles.Z`` is ``(K, M, n)``...); index one with
-            ``sweep.cycle(k)`` or ``sweep.cycle((i, j))``.
-        status: `CycleStatus` per value.
+            ``sweep.cycle(k)`` or ``sweep.cycle((i, j))``. For another kind of model, the
+            kind's cycle type the same way (`ResetCycle`, `HybridCycle`, `MapCycle`,
+            `DelayCycle`; a map's ``states`` padded with NaN rows where its period changes).
+        status: the cycle type's status code per value (`CycleStatus`; `HybridStatus` for
+            the belt in event mode); ``sweep.summary()`` counts them by name.
     """
 
     name: str | tuple[str, ...] = eqx.field(static=True)
@@ -208,6 +211,19 @@ def cycle_sweep(
     the file's parameters, in any case (XPPAUT names ignore case). Anything else is a
     ``ValueError`` listing the model's parameters.
 
+    Every kind of model goes through this call. A kind with its own cycle kernel (a reset,
+    hybrid, forced, map or delay model: `find_limit_cycle`'s) is continued on the host instead
+    of in one ``lax.scan``: each value from the last SUCCESS cycle (its ``y0`` and period as
+    the guess, ``warm_periods`` of transient), a failed one tried once more from the first
+    value's start; the result is a `CycleSweep` of the kind's cycles (docs/api.md). ``name``
+    is then a scalar field, or a key of ``params`` for `ResetODEOscillator`,
+    `DelayODEOscillator` and their .ode files. The settings are passed to the kind's kernel as
+    `find_limit_cycle`'s (those that do not apply to it raise there, e.g. ``solver`` for a
+    reset model).
+
+    A point that fails carries its own status and NaN numbers (UNSTABLE: the unstable cycle's
+    own), never its neighbour's.
+
     ``solver=None`` (default) is automatic, as in `find_limit_cycle`: the sweep runs with
     ``diffrax.Dopri8()``; from the first value where it hits ``max_steps`` (or fails), the rest
     is run again with `stiff_solver` (Kvaerno5), continuing from the last good cycle. Van der
@@ -220,6 +236,7 @@ def cycle_sweep(
         >>> sw = jp.cycle_sweep(jp.VanDerPol(), "mu", np.geomspace(0.1, 10, 40))
         >>> sw.period, sw.floquet_multipliers[:, 1], sw.prc_extrema()["max"][:, 1]
         >>> jp.cycle_sweep(jp.load_ode("lecar.ode"), "iapp", np.linspace(0.08, 0.12, 9))
+        >>> jp.cycle_sweep(jp.LeakyIntegrateAndFire(), "I", [1.2, 1.5, 2.0]).period
     """
     values = np.asarray(values, dtype=float)
     if values.ndim != 1 or values.size == 0 or not np.all(np.isfinite(values)):

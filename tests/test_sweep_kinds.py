@@ -241,3 +241,34 @@ def test_belt_phase_function_matches_asymptotic_phase():
     on, st = jax.vmap(f)(jnp.asarray(np.asarray(cycle.states)[::128]))
     gap = (np.asarray(on) - theta + np.pi) % (2 * np.pi) - np.pi
     assert np.all(np.asarray(st) == 0) and np.max(np.abs(gap)) < 1e-8
+
+
+class Hutchinson(jp.AbstractDelayOscillator):
+    """x' = a x (1 - x(t - tau)): with s = t / tau it is dx/ds = (a tau) x (1 - x(s - 1)), so
+    its period is T(a, tau) = tau T(a tau, 1)."""
+
+    a: jnp.ndarray = eqx.field(converter=jp.param, default=2.0)
+    tau: jnp.ndarray = eqx.field(converter=jp.param, default=1.0)
+    state_names = ("x",)
+
+    def delays(self):
+        return jnp.stack([self.tau])
+
+    def delay_field(self, t, y, y_lagged, args):
+        return self.a * y * (1 - y_lagged[0])
+
+    @property
+    def default_y0(self):
+        return jnp.array([0.5])
+
+
+@pytest.mark.slow  # ~30 s: delay cycles by the method of steps
+def test_delay_sweep_matches_the_time_scaling():
+    sw = jp.cycle_sweep(Hutchinson(), "tau", [1.0, 0.9], rtol=1e-8, num_points=128)
+    assert isinstance(sw.cycles, jp.DelayCycle)
+    assert list(np.asarray(sw.status)) == [0, 0]
+    scaled = jp.find_limit_cycle(Hutchinson(a=1.8), rtol=1e-8, num_points=128)
+    # The delay cycles' own verification is to ~1e-8 (rtol); the test allows 1e-7.
+    assert abs(float(sw.period[1]) - 0.9 * float(scaled.period)) < 1e-7 * float(sw.period[1])
+    with pytest.raises(ValueError, match="phase_function of Hutchinson.*delay model"):
+        jp.phase_function(Hutchinson(), scaled)
