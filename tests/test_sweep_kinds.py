@@ -262,7 +262,7 @@ class Hutchinson(jp.AbstractDelayOscillator):
         return jnp.array([0.5])
 
 
-@pytest.mark.slow  # ~30 s: delay cycles by the method of steps
+@pytest.mark.slow  # ~30 s with a cold compile cache: delay cycles by the method of steps
 def test_delay_sweep_matches_the_time_scaling():
     sw = jp.cycle_sweep(Hutchinson(), "tau", [1.0, 0.9], rtol=1e-8, num_points=128)
     assert isinstance(sw.cycles, jp.DelayCycle)
