@@ -140,7 +140,7 @@ def _sweep(
         # re-detects period and phase zero robustly; Newton straight from the neighbour's
         # (y0, T) diverges for relaxation cycles, whose shape moves fast with mu.
         periods = jnp.where(first, transient_periods, warm_periods)
-        y_g, T_g, osc, code = _initial_guess(
+        y_g, T_g, osc, code, _ = _initial_guess(
             m, z[:n], z[n], opts.phase_condition, opts.args, opts.solver, opts.max_steps, periods
         )
         cyc = _shoot(m, jnp.concatenate([y_g, T_g[None]]), osc, opts, code)

@@ -183,9 +183,22 @@ def find_limit_cycle(
         retry = (CycleStatus.MAX_STEPS, CycleStatus.SOLVER_FAILED, CycleStatus.NEWTON_FAILED)
         if int(cycle.status) in retry:
             if not isinstance(s, type(stiff_solver())):
+                s_explicit, g_explicit = s, g
                 s = stiff_solver()
                 g = guess(s)
-                cycle = shoot(s, g)
+                # Only a stiff model is helped by the implicit solver, and stiff means the
+                # implicit solver needs fewer steps than the explicit one over the same
+                # windows (the explicit one is held to its stability limit). Where it needs as
+                # many or more, the explicit failure stands. XPPAUT's elaspen.ode (a
+                # conservative pendulum on a spring, no isolated cycle): Dopri8's guess 38 455
+                # steps, Kvaerno5's 103 720, whose shooting then ran 436 s to MAX_STEPS (and on
+                # in `_stiff_floor`); lorenz.ode: 29 725 and 101 774, then 197 s to
+                # NO_OSCILLATION. Stiff, for scale: Van der Pol mu = 134, Kvaerno5 15 834 where
+                # Dopri8 hits max_steps (200 000).
+                if _not_stiff(g_explicit, g):
+                    s, g = s_explicit, g_explicit
+                else:
+                    cycle = shoot(s, g)
         cycle = _stiff_floor(cycle, s, g, shoot, rtol, atol, model)
     if near and not isinstance(cycle.status, jax.core.Tracer):
         # Unless the cycle found passes by y0 already: then Newton from y0 finds the same one.
@@ -220,6 +233,18 @@ def find_limit_cycle(
                 eqx.branched_error_if(cycle.period, status != 0, status, msgs),
             )
     return cycle
+
+
+def _not_stiff(g_explicit, g_implicit) -> bool:
+    """Whether the implicit solver's first guess took at least as many steps as the explicit
+    one's over the same windows (or failed where the explicit one did not): then the model is
+    not stiff at this start, and the implicit shooting cannot help."""
+    code_e, code_i = int(g_explicit[3]), int(g_implicit[3])
+    if code_e != CycleStatus.SUCCESS:
+        return False
+    if code_i != CycleStatus.SUCCESS:
+        return True
+    return int(g_implicit[4]) >= int(g_explicit[4])
 
 
 #: The tolerances the stiff fallback relaxes to, in turn, where Kvaerno5 cannot integrate a

@@ -171,8 +171,11 @@ def _initial_guess(model, y0, T_hint, phase_condition, args, solver, max_steps, 
     still converging) the integration runs on over a window twice as long, up to ``2^8`` times.
     The chosen crossings are then located exactly (`_refine_crossing`).
 
-    Returns ``(y_guess, T_guess, oscillating, code)`` with ``code`` a `CycleStatus` of the
-    integrations (SUCCESS, MAX_STEPS or SOLVER_FAILED).
+    Returns ``(y_guess, T_guess, oscillating, code, steps)`` with ``code`` a `CycleStatus` of
+    the integrations (SUCCESS, MAX_STEPS or SOLVER_FAILED) and ``steps`` the number of steps the
+    solver took over all windows (transient included): run with an explicit and an implicit
+    solver from the same start, the two counts tell whether the model is stiff
+    (`find_limit_cycle`'s stiff fallback).
     """
     # A guess only: nothing here is differentiated (the period's gradient comes from the
     # implicit function theorem at the Newton solution), and the window loop cannot be.
@@ -194,19 +197,20 @@ def _initial_guess(model, y0, T_hint, phase_condition, args, solver, max_steps, 
             saveat=dfx.SaveAt(ts=jnp.linspace(0.0, W, k)),
             max_steps=max_steps,
         )
-        return s.ys, _solve_code(s.result)
+        return s.ys, _solve_code(s.result), s.stats["num_steps"]
 
     # Iteration 0 is the transient (at 1e-8; its samples are not analysed), then windows at
     # 1e-9: one solve in the loop, where a separate transient solve was one more to compile.
     def body(c):
-        it, y, W, _, _, _, _, _ = c
-        ys, code = window(y, W, jnp.where(it == 0, 1e-8, 1e-9))
+        it, y, W, _, _, _, _, _, steps = c
+        ys, code, n = window(y, W, jnp.where(it == 0, 1e-8, 1e-9))
         info = _analyse_window(model, ys, W, phase_condition, args)
         W_next = jnp.where(it == 0, W0, 2 * W)
-        return it + 1, ys[-1], W_next, ys, W, code, info["ok"] & (it > 0), info["moving"]
+        ok = info["ok"] & (it > 0)
+        return it + 1, ys[-1], W_next, ys, W, code, ok, info["moving"], steps + n
 
     def cond(c):
-        it, _, _, _, _, code, ok, moving = c
+        it, _, _, _, _, code, ok, moving, _ = c
         again = ~ok & moving & (it <= _DOUBLINGS + 1)
         return (code == CycleStatus.SUCCESS) & ((it <= 1) | again)
 
@@ -214,8 +218,9 @@ def _initial_guess(model, y0, T_hint, phase_condition, args, solver, max_steps, 
     false = jnp.asarray(False)
     ys0 = jnp.zeros((k, model.n))
     code0 = jnp.asarray(CycleStatus.SUCCESS)
-    init = (jnp.asarray(0), y0, transient_periods * T_hint, ys0, W0, code0, false, false)
-    _, _, _, ys, W, code, _, _ = jax.lax.while_loop(cond, body, init)
+    steps0 = jnp.asarray(0, dtype=int)
+    init = (jnp.asarray(0), y0, transient_periods * T_hint, ys0, W0, code0, false, false, steps0)
+    _, _, _, ys, W, code, _, _, steps = jax.lax.while_loop(cond, body, init)
     info = _analyse_window(model, ys, W, phase_condition, args)
     hit, frac, yc, dt = info["hit"], info["frac"], info["yc"], info["dt"]
     last, prev = info["last"], info["prev"]
@@ -260,6 +265,7 @@ def _initial_guess(model, y0, T_hint, phase_condition, args, solver, max_steps, 
         jnp.where(safe, period, T_hint),
         oscillating,
         code,
+        steps,
     )
 
 
