@@ -13,6 +13,7 @@ from .event import ResetEvent, check_events
 from .multi import multi_cycle
 from .phase import reset_phase
 from .prc import reset_phase_response
+from .simulate import simulate_hook
 
 
 class AbstractResetOscillator(AbstractOscillator):
@@ -162,6 +163,9 @@ class AbstractResetOscillator(AbstractOscillator):
             max_periods=max_periods,
             max_steps=max_steps,
         )
+
+    def _simulate(self, y0s, ts, **options):
+        return simulate_hook(self, y0s, ts, **options)  # every reset applied (simulate.py)
 
     def _isochron_map(self, cycle, xs, ys, *, gradient, **options):
         if gradient:
