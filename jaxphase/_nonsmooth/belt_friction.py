@@ -16,6 +16,7 @@ from .maps import event_phase_map
 from .phase import event_phase
 from .prc import hybrid_phase_response
 from .report import cycle_report
+from .simulate import simulate_hook
 from .smoothing import STATIC_WIDTH, smooth_abs, smooth_sign, static_friction
 
 MODES = ("event", "smooth")
@@ -215,6 +216,9 @@ class BeltFriction(AbstractOscillator):
         if self.mode != "event":
             return NotImplemented
         return event_phase(self, _hybrid_cycle(cycle), y0s, **_phase_options(cycle, **options))
+
+    def _simulate(self, y0s, ts, **options):
+        return simulate_hook(self, y0s, ts, **options)  # event mode: hybrid_simulate
 
     def _isochron_map(self, cycle, xs, ys, *, axes, base_state, gradient, chunk_size, **options):
         if self.mode != "event":
