@@ -6,7 +6,7 @@ Truths:
 - The leaky integrate-and-fire closed form: from ``v0 < 1``, ``v(t) = I - (I - v0) e^{-t/tau}``
   until ``t_1 = tau ln((I - v0) / (I - 1))``, then ``v(t) = I (1 - e^{-(t - t_k)/tau})`` with
   resets ``t_k = t_1 + (k - 1) T``, ``T = tau ln(I / (I - 1))``. Tolerance 1e-9 absolute
-  (measured ~1e-11 at the default rtol 1e-10: the samples are step-end values, the event times
+  (measured 4.8e-11 at the default rtol 1e-10: the samples are step-end values, the event times
   Newton-polished; an output time within ~1e-9 of a reset would be on either side, and the
   grids here stay > 1e-6 away).
 - A sawtooth ``x' = 1``, ``x -> 0`` at ``x = 1`` (a translation: Dopri8 and the event location
@@ -15,7 +15,7 @@ Truths:
 - A user model with two resets (an adaptive integrate-and-fire neuron whose adaptation is cut
   at mid-ramp, as tests/test_reset_events.py) against a scipy DOP853 event loop at rtol 1e-12
   (events polished as jaxphase's), sampled by solve_ivp from the last reset: 1e-8 (the two
-  solvers' errors over ~6 periods, ~1e-11, with margin).
+  solvers' errors over ~6 periods, measured 8.7e-13, with margin).
 - The belt in event mode: equal (bit for bit) to `hybrid_simulate` with the same settings, and
   a point on its cycle (`find_limit_cycle`, the event-driven kernel) comes back after one
   period to 1e-8 (measured 5e-9 at phase zero, the cycle's own period error times the slip
