@@ -67,6 +67,20 @@ class CycleSweep(eqx.Module):
     def cycle(self, k: int) -> LimitCycle:
         return jax.tree_util.tree_map(lambda x: x[k], self.cycles)
 
+    def slowest_multiplier(self) -> Float[Array, " *grid"]:
+        """Per value: the modulus of the slowest non-trivial multiplier (< 1: stable). A flow's
+        cycle (every kind but a map) lists its trivial multiplier 1 first: the largest modulus
+        of the others. A map's cycle has none: the largest modulus of all. NaN where there is
+        no other (a one-state reset model such as `LeakyIntegrateAndFire`: the trivial 1 only)
+        or where the kind does not compute them (`DelayCycle`: NaN)."""
+        from ._map.cycle import MapCycle
+
+        mult = jnp.abs(jnp.asarray(self.cycles.floquet_multipliers))
+        rest = mult if isinstance(self.cycles, MapCycle) else mult[..., 1:]
+        if rest.shape[-1] == 0:
+            return jnp.full(mult.shape[:-1], jnp.nan)
+        return rest.max(-1)
+
     def prc_extrema(self) -> dict[str, Array]:
         """Per value and state component: max and min of the iPRC (rad per unit state) and the
         phases (rad) where they occur."""

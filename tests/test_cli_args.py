@@ -152,9 +152,9 @@ CASES = [
         "--component must be in [0, 2), got 2",
     ),
     (
-        ["sweep", "--model", "soft-impact", "--name", "zeta", "--range", "1", "2", "--out", "x"],
+        ["sweep", "--model", "soft-impact", "--name", "zet", "--range", "1", "2", "--out", "x"],
         {},
-        "sweeps use the smooth autonomous shooting",
+        "--name 'zet' is not a numeric parameter of soft-impact",
     ),
     # return-times
     (["return-times", "--model", "noisy-vdp"], {}, "unknown noisy model 'noisy-vdp'"),

@@ -39,6 +39,8 @@ FILES = {
     "aif.ode": (
         "par I=2,a=0.1,b=0.2\nv'=I-v-w\nw'=-a*w\nglobal 1 {v-1} {v=0;w=w+b}\ninit v=0,w=0.5\ndone\n"
     ),
+    # A leaky integrate-and-fire neuron (a 1-D reset model): tau v' = -v + I, v -> 0 at v = 1.
+    "lif.ode": "par I=1.5, tau=2\nv'=(-v+I)/tau\nglobal 1 v-1 {v=0}\ninit v=0\ndone\n",
     "dae.ode": ("x'=x-z-x*u\nz'=x+z-z*u\n0=u-x^2-z^2\nsolv u=1\ninit x=1,z=0\n@ total=6.3\ndone\n"),
 }
 
@@ -107,7 +109,6 @@ def test_map_cycle_text_and_status_line(files, capsys, monkeypatch):
     [
         (["prc", "--out", "{tmp}/p"], "it has no phase response curve"),
         (["isochrons", "--out", "{tmp}/i"], "it has no asymptotic phase, so no isochrons"),
-        (["sweep", "--name", "r", "--range", "3.1", "3.3", "--out", "{tmp}/s"], "a sweep follows"),
     ],
 )
 def test_map_is_refused_by_phase_commands(files, tmp_path, capsys, monkeypatch, argv, needle):
@@ -139,13 +140,61 @@ def test_line_file_is_refused_by_the_verbs(files, tmp_path, capsys, monkeypatch,
     _one_line_error(capsys, "line.ode: one state variable (x)", "no periodic orbit")
 
 
-def test_circle_file_isochrons_and_sweep_are_refused(files, tmp_path, capsys, monkeypatch):
+def test_circle_file_isochrons_are_refused(files, tmp_path, capsys, monkeypatch):
     _no_computation(monkeypatch)
     assert main(["isochrons", "--model", files["circle.ode"], "--out", str(tmp_path / "i")]) == 2
     _one_line_error(capsys, "circle.ode has one state variable (th)", "'jaxphase prc' work")
-    argv = ["sweep", "--model", files["circle.ode"], "--name", "w", "--range", "1.2", "1.5"]
-    assert main([*argv, "--out", str(tmp_path / "s")]) == 2
-    _one_line_error(capsys, "circle.ode (kind 'reset')", "smooth autonomous shooting")
+
+
+# -- sweeps of every kind the library sweeps ----------------------------------------------------
+
+
+def _sweep_csv(folder):
+    with open(os.path.join(folder, "sweep.csv")) as f:
+        rows = list(csv.reader(f))
+    return rows[0], np.array(rows[1:], dtype=float)
+
+
+def test_reset_file_sweep_against_the_closed_form(files, tmp_path, capsys):
+    # A LIF neuron (.ode, global): T = tau ln(I / (I - 1)) for I > 1; I = 0.8 never fires
+    # (NO_OSCILLATION: a NaN row, a warning, exit 0). One state: the trivial multiplier only,
+    # so no slowest multiplier (NaN, not the trivial 1 or an IndexError). Z(t) = omega tau
+    # e^{t/tau} / I is smallest just after the reset (sample 0): omega tau / I. 1e-9 relative
+    # (the reset kernel's event location at the sweep's rtol 1e-10), 1e-6 for Z (the adjoint).
+    out = tmp_path / "s"
+    argv = ["sweep", "--model", files["lif.ode"], "--name", "I", "--range", "0.8", "2"]
+    assert main([*argv, "--num", "4", "--out", str(out)]) == 0
+    cap = capsys.readouterr()
+    assert "1 of 4 values failed" in cap.err
+    head, a = _sweep_csv(out)
+    assert head == ["I", "period", "slowest_multiplier_modulus", "Z0_max", "Z0_min", "status"]
+    drive, tau = a[:, 0], 2.0
+    np.testing.assert_allclose(drive, [0.8, 1.2, 1.6, 2.0], rtol=1e-15)
+    assert a[0, 5] != 0 and np.all(np.isnan(a[0, 1:5]))
+    good = a[1:]
+    T = tau * np.log(good[:, 0] / (good[:, 0] - 1))
+    np.testing.assert_allclose(good[:, 1], T, rtol=1e-9)
+    assert np.all(np.isnan(good[:, 2])) and np.all(good[:, 5] == 0)
+    np.testing.assert_allclose(good[:, 4], 2 * np.pi / T * tau / good[:, 0], rtol=1e-6)
+    data = json.loads((out / "sweep.json").read_text())
+    assert data["kind"] == "reset"
+    assert data["status"] == {"SUCCESS": 3, "NO_OSCILLATION": 1}
+    assert (out / "sweep.png").stat().st_size > 1000
+
+
+def test_map_file_sweep_against_the_closed_form(files, tmp_path):
+    # The logistic map's 2-cycle for 3 < r < 1 + sqrt(6): period 2 iterates, multiplier
+    # f'(x1) f'(x2) = 4 + 2 r - r^2 (no trivial multiplier: the largest modulus is the one).
+    out = tmp_path / "s"
+    argv = ["sweep", "--model", files["logistic.ode"], "--name", "r", "--range", "3.1", "3.4"]
+    assert main([*argv, "--num", "4", "--out", str(out)]) == 0
+    _, a = _sweep_csv(out)
+    r = a[:, 0]
+    assert np.all(a[:, 5] == 0) and np.all(a[:, 1] == 2)
+    np.testing.assert_allclose(a[:, 2], np.abs(4 + 2 * r - r**2), rtol=0, atol=1e-12)
+    assert np.all(np.isnan(a[:, 3:5]))  # a map has no iPRC
+    data = json.loads((out / "sweep.json").read_text())
+    assert data["kind"] == "map" and data["units"].startswith("period in iterates")
 
 
 # -- noise --------------------------------------------------------------------------------------
@@ -276,6 +325,35 @@ def test_noisy_file_return_times(files, capsys):
     assert s["status"] == "OK" and s["num_returns"] > 700
     assert abs(s["mean"] - 2 * np.pi) < 4 * s["stderr"], s
     assert abs(out["period"] - 2 * np.pi) < 1e-9
+
+
+@pytest.mark.slow
+def test_circle_file_sweep(files, tmp_path):
+    # th' = w - cos th on [0, 2 pi) (@ fold, a reset model with one state): T = 2 pi /
+    # sqrt(w^2 - 1); no non-trivial multiplier.
+    out = tmp_path / "s"
+    argv = ["sweep", "--model", files["circle.ode"], "--name", "w", "--range", "1.2", "1.5"]
+    assert main([*argv, "--num", "3", "--out", str(out)]) == 0
+    _, a = _sweep_csv(out)
+    assert np.all(a[:, 5] == 0) and np.all(np.isnan(a[:, 2]))
+    np.testing.assert_allclose(a[:, 1], 2 * np.pi / np.sqrt(a[:, 0] ** 2 - 1), rtol=1e-9)
+
+
+@pytest.mark.slow
+def test_belt_sweep(tmp_path):
+    # The belt in event mode (HybridStatus, success printed OK): each value's period is
+    # find_limit_cycle's at the sweep's settings; the non-trivial multiplier is 0 (the stick
+    # set), reported below the round-off floor.
+    import jaxphase as jp
+
+    out = tmp_path / "s"
+    argv = ["sweep", "--model", "belt-friction", "--name", "v", "--range", "0.08", "0.12"]
+    assert main([*argv, "--num", "3", "--out", str(out)]) == 0
+    _, a = _sweep_csv(out)
+    assert np.all(a[:, 5] == 0) and np.all(a[:, 2] < 1e-13)
+    alone = jp.find_limit_cycle(jp.BeltFriction(v=0.1))
+    assert abs(a[1, 1] - float(alone.period)) <= 1e-9 * a[1, 1]
+    assert json.loads((out / "sweep.json").read_text())["kind"] == "hybrid"
 
 
 @pytest.mark.slow

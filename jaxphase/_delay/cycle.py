@@ -80,7 +80,9 @@ class DelayCycle(AbstractCycle):
     period_error: Float[Array, ""]
     state_error: Float[Array, ""]
     tolerance: float = eqx.field(static=True)
-    step: float = eqx.field(static=True)
+    # An array, not a static field: the step follows the field's rate, so a sweep over a
+    # parameter that changes it must still stack its cycles (`cycle_sweep`).
+    step: Float[Array, ""]
     delays: Float[Array, " d"]
     status_enum = CycleStatus  # (a class variable: prints ``status=SUCCESS``)
 
@@ -397,6 +399,6 @@ def delay_cycle(
         period_error=jnp.asarray(period_error),
         state_error=jnp.asarray(state_error),
         tolerance=tol,
-        step=h / 2,
+        step=jnp.asarray(h / 2, dtype=float),
         delays=jnp.asarray(taus),
     )

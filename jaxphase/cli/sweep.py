@@ -12,11 +12,13 @@ def add_parser(sub):
         "sweep",
         help="period, Floquet multipliers and PRC extremes over a parameter range: PNG + CSV/JSON",
         description="Continuation over one model parameter: the limit cycle at every value, each "
-        "Newton shooting warm-started from its neighbour's cycle, in one compiled call. Writes "
-        "sweep.png (period in model time units, |slowest non-trivial Floquet multiplier|, max "
-        "and min of the iPRC in rad per unit state), sweep.csv (one row per value) and "
-        "sweep.json (the same plus the model and settings) to --out. Smooth models only (an "
-        ".ode file with wiener noise: its deterministic part); docs/cli.md.",
+        "warm-started from its neighbour's cycle (a smooth model: Newton shootings in one "
+        "compiled call; a reset, hybrid, forced, map or delay model: its own find_limit_cycle "
+        "kernel, value after value). Writes sweep.png (period in model time units, or iterates "
+        "for a map; |slowest non-trivial multiplier|; max and min of the iPRC in rad per unit "
+        "state), sweep.csv (one row per value) and sweep.json (the same plus the model and "
+        "settings) to --out. An .ode file with wiener noise: its deterministic part; "
+        "docs/cli.md.",
     )
     add_model_args(p)
     add_cycle_args(p)
@@ -53,15 +55,13 @@ def check(args):
     state count are known; an .ode file's are checked once it is read)."""
     from . import CLIError
     from ._common import check_model_args, check_out_folder, check_range, model_states
-    from ._spec import FORCED, HYBRID, MODELS, closest
+    from ._spec import MODELS, closest
 
     check_model_args(args)
     check_range("--range", args.range)
     lo, hi = args.range
     if args.geometric and lo <= 0:
         raise CLIError(f"--geometric needs LO > 0, got {lo:g}")
-    if args.model in FORCED or args.model in HYBRID:
-        raise CLIError(_NOT_SMOOTH.format(model=args.model))
     n = model_states(args)
     if n is not None:
         known = list(MODELS[args.model]["params"])
@@ -73,12 +73,6 @@ def check(args):
         if args.component >= n:
             raise CLIError(f"--component must be in [0, {n}), got {args.component}")
     check_out_folder(args.out, ("sweep.png", "sweep.csv", "sweep.json"))
-
-
-_NOT_SMOOTH = (
-    "{model}: sweeps use the smooth autonomous shooting of find_limit_cycle; "
-    "use van-der-pol, stuart-landau, fitzhugh-nagumo or your own model in Python"
-)
 
 
 def run(args):
@@ -99,7 +93,6 @@ def run(args):
         model_label,
         model_text,
         numeric_fields,
-        refuse_map,
         refuse_one_state,
         to_jsonable,
     )
@@ -107,11 +100,10 @@ def run(args):
 
     lo, hi = args.range
     model = deterministic_part(model_from_args(args), args, "the cycles")
-    refuse_map(model, args, "a sweep follows the limit cycle of a flow")
     if model.kind == "smooth":  # a flow on the line: the verbs' refusal
         refuse_one_state(model, args, "a sweep")
-    if model.kind != "smooth":  # forced, hybrid, reset: cycle_sweep is the smooth shooting
-        raise CLIError(_NOT_SMOOTH.format(model=f"{model_text(args)} (kind {model.kind!r})"))
+    # Every other kind is swept by jp.cycle_sweep too (continuation over its own
+    # find_limit_cycle kernel; a Volterra model's refusal is the verb's one-line ValueError).
     from .._sweep import _dict_params, _parameter_keys
 
     try:  # a model class's scalar fields; a loaded .ode file's parameters (any case)
@@ -126,17 +118,20 @@ def run(args):
     if not 0 <= args.component < model.n:
         raise CLIError(f"--component must be in [0, {model.n}), got {args.component}")
     values = np.geomspace(lo, hi, args.num) if args.geometric else np.linspace(lo, hi, args.num)
+    how = "in one compiled call" if model.kind == "smooth" else "value after value"
+    what = "the cycle of the map" if model.kind == "map" else "the limit cycle of"
     _progress.say(
-        f"following the limit cycle of {model_text(args)} over {args.num} values of "
-        f"{args.name} in one compiled call ({_progress.COMPILES})"
+        f"following {what} {model_text(args)} over {args.num} values of {args.name} {how} "
+        f"({_progress.COMPILES})"
     )
     sw = jp.cycle_sweep(model, args.name, values, **cycle_settings(args))
     plot.cycle_sweep_plot(
         sw, component=args.component, log=args.geometric, path=os.path.join(args.out, "sweep.png")
     )
     status = np.asarray(sw.status)
-    mult = np.asarray(sw.floquet_multipliers)
-    slow = np.sort(np.abs(mult), axis=1)[:, -2]
+    # The kind's own reading: a flow's trivial multiplier left out, a map's kept; NaN where
+    # there is no other (a one-state reset model) or none is computed (a delay cycle).
+    slow = np.asarray(sw.slowest_multiplier())
     ext = sw.prc_extrema()
     ok = status == 0
     period = np.where(ok, np.asarray(sw.period), np.nan)
@@ -162,9 +157,14 @@ def run(args):
         "parameter": args.name,
         "values": values,
         "spacing": "geometric" if args.geometric else "linear",
-        "status": jp.CycleStatus.summary(status),
+        "kind": model.kind,
+        "status": sw.summary(),
         "columns": {k: v for k, v in cols.items() if k != args.name},
-        "units": "period in model time units; Z in rad of phase per unit state",
+        "units": (
+            "period in iterates (a map); no Z"
+            if model.kind == "map"
+            else "period in model time units; Z in rad of phase per unit state"
+        ),
         "files": ["sweep.png", "sweep.csv", "sweep.json"],
     }
     write_text(os.path.join(args.out, "sweep.json"), dump_json(summary))

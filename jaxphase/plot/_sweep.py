@@ -3,14 +3,34 @@
 from __future__ import annotations
 
 import numpy as np
+from matplotlib.ticker import MaxNLocator
 
 from ._style import new_figure, savefig
 
+#: What the panels cannot show, by the cycle type (the model's kind) of a sweep.
+_NO_MULTIPLIER = {
+    "DelayCycle": "not computed for delay equations\n(DelayCycle's multipliers are NaN)",
+}
+_NO_PRC = {
+    "MapCycle": "no iPRC: a map has no asymptotic phase",
+    "DelayCycle": "no iPRC: not computed for delay equations",
+}
+
+
+def _note(ax, text):
+    ax.text(0.5, 0.5, text, transform=ax.transAxes, ha="center", va="center", color="0.3")
+    ax.set_yticks([])
+
 
 def cycle_sweep(sweep, *, component: int = 0, log: bool | None = None, path=None):
-    """Three panels against the swept parameter: the period (model time units), the modulus of
-    the slowest non-trivial Floquet multiplier (log scale; < 1 is stable) and the max and min of
-    the iPRC component ``component`` (rad per unit state). Failed values are left out.
+    """Three panels against the swept parameter: the period (model time units; iterates for a
+    map), the modulus of the slowest non-trivial multiplier (log scale; < 1 is stable; see
+    `CycleSweep.slowest_multiplier`) and the max and min of the iPRC component ``component``
+    (rad per unit state). Failed values are left out. For every kind of model: what a kind does
+    not have is said in its panel (a one-state reset model has no non-trivial multiplier, a map
+    and a delay cycle no iPRC, a forced response's iPRC is identically 0); multipliers below the round-off floor 1e-13, among them those
+    that are exactly 0 (the belt in event mode: the stick set contracts the velocity to one
+    point), are drawn as triangles on that floor.
 
     Example:
         >>> sw = jp.cycle_sweep(jp.VanDerPol(), "mu", np.geomspace(0.1, 10, 30))
@@ -18,29 +38,74 @@ def cycle_sweep(sweep, *, component: int = 0, log: bool | None = None, path=None
     """
     if isinstance(sweep.name, tuple):
         raise ValueError("cycle_sweep draws a 1-D sweep; index a cycle_grid row first")
+    kind = type(sweep.cycles).__name__
     x = np.asarray(sweep.values)
     ok = np.asarray(sweep.status) == 0
-    mult = np.abs(np.asarray(sweep.floquet_multipliers))
-    slow = np.sort(mult, axis=1)[:, -2] if mult.shape[1] > 1 else np.full(x.shape, np.nan)
+    slow = np.asarray(sweep.slowest_multiplier())
     ext = sweep.prc_extrema()
     zmax = np.asarray(ext["max"])[:, component]
     zmin = np.asarray(ext["min"])[:, component]
     log = bool(x.min() > 0 and x.max() / x.min() > 20) if log is None else log
     fig, axes = new_figure(3, 1, figsize=(6, 7), sharex=True)
     axes[0].plot(x[ok], np.asarray(sweep.period)[ok], "o-", ms=3)
-    axes[0].set_ylabel("period [time units]")
-    axes[1].semilogy(x[ok], np.maximum(slow[ok], 1e-300), "o-", ms=3, color="C1")
-    axes[1].set_ylabel("|slowest non-trivial\nFloquet multiplier|")
-    # Below ~1e-13 the monodromy's small eigenvalue is round-off, not the true exp(int div F).
-    axes[1].axhline(1e-13, color="0.5", ls=":", lw=1)
-    axes[1].annotate(
-        "round-off floor", (0.01, 1e-13), xycoords=("axes fraction", "data"), va="bottom",
-        fontsize=8, color="0.4",
-    )  # fmt: skip
-    axes[2].plot(x[ok], zmax[ok], "o-", ms=3, color="C2", label=f"max $Z_{component}$")
-    axes[2].plot(x[ok], zmin[ok], "o-", ms=3, color="C3", label=f"min $Z_{component}$")
-    axes[2].set_ylabel(f"iPRC $Z_{component}$ [rad / state unit]")
-    axes[2].legend(loc="best")
+    if kind == "MapCycle":  # k, a whole number of iterates
+        axes[0].set_ylabel("period [iterates]")
+        axes[0].yaxis.set_major_locator(MaxNLocator(integer=True))
+        if ok.any():
+            k = np.asarray(sweep.period)[ok]
+            axes[0].set_ylim(max(0.0, float(k.min()) - 1), float(k.max()) + 1)
+    else:
+        axes[0].set_ylabel("period [time units]")
+
+    ax = axes[1]
+    ax.set_ylabel(
+        "|slowest multiplier|"
+        if kind == "MapCycle"
+        else "|slowest non-trivial\nFloquet multiplier|"
+    )
+    has = ok & np.isfinite(slow)
+    # Below ~1e-13 the monodromy's small eigenvalue is round-off, not the true exp(int div F);
+    # exactly 0 (the belt in event mode: the stick set contracts the velocity to one point) has
+    # no place on a log axis either. Both are drawn as triangles on that floor.
+    floor = 1e-13
+    pos, tiny = has & (slow >= floor), has & (slow < floor)
+    if pos.any():
+        ax.semilogy(x[pos], slow[pos], "o-", ms=3, color="C1")
+    if tiny.any():
+        ax.semilogy(
+            x[tiny], np.full(tiny.sum(), floor), "v", ms=6, color="C1",
+            label="< 1e-13: round-off, or exactly 0",
+        )  # fmt: skip
+        ax.legend(loc="best", fontsize=8)
+        if not pos.any():
+            ax.set_ylim(1e-15, 2.0)
+    if has.any() and slow[has].min() < 1e-8:  # (elsewhere the floor would squash the values)
+        ax.axhline(floor, color="0.5", ls=":", lw=1)
+        ax.annotate(
+            "round-off floor", (0.01, floor), xycoords=("axes fraction", "data"), va="bottom",
+            fontsize=8, color="0.4",
+        )  # fmt: skip
+    if not has.any():
+        if kind in _NO_MULTIPLIER:
+            _note(ax, _NO_MULTIPLIER[kind])
+        elif np.asarray(sweep.floquet_multipliers).shape[-1] == 1 and kind != "MapCycle":
+            _note(ax, "no non-trivial multiplier: one state\n(the trivial multiplier 1 only)")
+        else:
+            _note(ax, "no value succeeded")
+
+    ax = axes[2]
+    ax.set_ylabel(f"iPRC $Z_{component}$ [rad / state unit]")
+    if kind in _NO_PRC:
+        _note(ax, _NO_PRC[kind])
+    elif ok.any() and not np.any(zmax[ok]) and not np.any(zmin[ok]):
+        # A forced (entrained) response: kicks decay and cannot shift the forcing's phase.
+        _note(ax, f"$Z_{component}$ = 0 at every value (exactly): a forced response's\n"
+              "phase is the forcing's, which no kick shifts")  # fmt: skip
+    else:
+        ax.plot(x[ok], zmax[ok], "o-", ms=3, color="C2", label=f"max $Z_{component}$")
+        ax.plot(x[ok], zmin[ok], "o-", ms=3, color="C3", label=f"min $Z_{component}$")
+        if ok.any():
+            ax.legend(loc="best")
     axes[2].set_xlabel(sweep.name)
     if log:
         axes[2].set_xscale("log")
