@@ -182,6 +182,34 @@ def test_reset_file_sweep_against_the_closed_form(files, tmp_path, capsys):
     assert (out / "sweep.png").stat().st_size > 1000
 
 
+def _texts(ax):
+    return " ".join(t.get_text() for t in ax.texts)
+
+
+def test_sweep_plot_says_what_each_kind_lacks(files):
+    # The plot's panels per kind: a one-state reset model has no non-trivial multiplier (the
+    # panel says so; it used to take [:, -2] of one multiplier), a map's multiplier is its
+    # largest (no trivial one) and it has no iPRC. (The same kernels as the CLI tests above.)
+    import matplotlib.pyplot as plt
+
+    import jaxphase as jp
+    from jaxphase import plot
+
+    sw = jp.cycle_sweep(jp.load_ode(files["lif.ode"]), "I", [1.2, 2.0])
+    fig = plot.cycle_sweep_plot(sw)
+    assert "no non-trivial multiplier: one state" in _texts(fig.axes[1])
+    assert len(fig.axes[2].lines) == 2 and not fig.axes[1].lines
+    plt.close(fig)
+    r = np.array([3.1, 3.3])
+    sw = jp.cycle_sweep(jp.load_ode(files["logistic.ode"]), "r", r)
+    np.testing.assert_allclose(sw.slowest_multiplier(), np.abs(4 + 2 * r - r**2), atol=1e-12)
+    fig = plot.cycle_sweep_plot(sw)
+    np.testing.assert_allclose(fig.axes[1].lines[0].get_ydata(), np.abs(4 + 2 * r - r**2))
+    assert "a map has no asymptotic phase" in _texts(fig.axes[2])
+    assert fig.axes[0].get_ylabel() == "period [iterates]"
+    plt.close(fig)
+
+
 def test_map_file_sweep_against_the_closed_form(files, tmp_path):
     # The logistic map's 2-cycle for 3 < r < 1 + sqrt(6): period 2 iterates, multiplier
     # f'(x1) f'(x2) = 4 + 2 r - r^2 (no trivial multiplier: the largest modulus is the one).
