@@ -28,9 +28,12 @@ def cycle_sweep(sweep, *, component: int = 0, log: bool | None = None, path=None
     `CycleSweep.slowest_multiplier`) and the max and min of the iPRC component ``component``
     (rad per unit state). Failed values are left out. For every kind of model: what a kind does
     not have is said in its panel (a one-state reset model has no non-trivial multiplier, a map
-    and a delay cycle no iPRC, a forced response's iPRC is identically 0); multipliers below the round-off floor 1e-13, among them those
-    that are exactly 0 (the belt in event mode: the stick set contracts the velocity to one
-    point), are drawn as triangles on that floor.
+    and a delay cycle no iPRC, a forced response's iPRC is identically 0). A smooth cycle's
+    multipliers are drawn as they are, down to any size (below the monodromy's round-off they
+    are recovered exactly, `LimitCycle.floquet_resolved`; unresolved upper bounds are
+    triangles); the other kinds' are the monodromy's eigenvalues, and those below the round-off
+    floor 1e-13, among them exact zeros (the belt in event mode: the stick set contracts the
+    velocity to one point), are triangles on that floor.
 
     Example:
         >>> sw = jp.cycle_sweep(jp.VanDerPol(), "mu", np.geomspace(0.1, 10, 30))
@@ -64,22 +67,36 @@ def cycle_sweep(sweep, *, component: int = 0, log: bool | None = None, path=None
         else "|slowest non-trivial\nFloquet multiplier|"
     )
     has = ok & np.isfinite(slow)
-    # Below ~1e-13 the monodromy's small eigenvalue is round-off, not the true exp(int div F);
-    # exactly 0 (the belt in event mode: the stick set contracts the velocity to one point) has
-    # no place on a log axis either. Both are drawn as triangles on that floor.
     floor = 1e-13
-    pos, tiny = has & (slow >= floor), has & (slow < floor)
+    resolved = getattr(sweep.cycles, "floquet_resolved", None)
+    if resolved is not None:
+        # A smooth cycle's multipliers below the monodromy's round-off are recovered exactly
+        # (Liouville: exp of the divergence integral) or flagged as upper bounds: drawn as
+        # they are, the bounds as triangles.
+        mult = np.abs(np.asarray(sweep.floquet_multipliers))[:, 1:]
+        res = np.asarray(resolved)[:, 1:]
+        if mult.shape[1]:
+            col = np.argmax(np.where(np.isfinite(mult), mult, -1.0), axis=1)
+            bound = has & ~res[np.arange(res.shape[0]), col]
+        else:
+            bound = np.zeros_like(has)
+        pos, low = has & ~bound & (slow > 0), bound
+        low_y, low_label = slow, "upper bound (not resolved)"
+    else:
+        # The other kinds' multipliers are the monodromy's eigenvalues as they are: below
+        # ~1e-13 round-off, or exactly 0 (the belt in event mode: the stick set contracts the
+        # velocity to one point), which has no place on a log axis: triangles on that floor.
+        pos, low = has & (slow >= floor), has & (slow < floor)
+        low_y, low_label = np.full(slow.shape, floor), "< 1e-13: round-off, or exactly 0"
     if pos.any():
         ax.semilogy(x[pos], slow[pos], "o-", ms=3, color="C1")
-    if tiny.any():
-        ax.semilogy(
-            x[tiny], np.full(tiny.sum(), floor), "v", ms=6, color="C1",
-            label="< 1e-13: round-off, or exactly 0",
-        )  # fmt: skip
+    if low.any():
+        ax.semilogy(x[low], low_y[low], "v", ms=6, color="C1", label=low_label)
         ax.legend(loc="best", fontsize=8)
-        if not pos.any():
+        if resolved is None and not pos.any():
             ax.set_ylim(1e-15, 2.0)
-    if has.any() and slow[has].min() < 1e-8:  # (elsewhere the floor would squash the values)
+    if resolved is None and has.any() and slow[has].min() < 1e-8:
+        # (only where the values come near it: elsewhere the floor would squash them)
         ax.axhline(floor, color="0.5", ls=":", lw=1)
         ax.annotate(
             "round-off floor", (0.01, floor), xycoords=("axes fraction", "data"), va="bottom",
