@@ -213,6 +213,7 @@ def _scipy_trajectory(y0, ts):
     return np.array(out), len(starts) - 1
 
 
+@pytest.mark.slow  # (~21 s cold: the several-events kernel's compilation)
 def test_two_resets_against_scipy():
     model = TwoResetAIF()
     ts = np.linspace(0.0, 12.0, 61)
