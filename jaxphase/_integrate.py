@@ -81,6 +81,12 @@ def simulate(
         ``SimulationResult`` with ``ts`` of shape ``(num_samples,)`` and ``ys`` of shape
         ``(..., num_samples, n)``; ``ok`` is False where the integrator failed (e.g. max_steps).
 
+    A kind with its own integration runs it (the ``_simulate`` hook, docs/api.md): a reset
+    model applies every reset in ``[t0, t1]`` (the state just after a reset at its time;
+    ``ok`` False and NaN from a failing segment on, docs/resets.md), the belt in event mode
+    goes to `hybrid_simulate`, a delay model to the method of steps, a Volterra model to its
+    product-trapezoid scheme. These integrate forward only.
+
     Example:
         >>> sim = jp.simulate(jp.VanDerPol(), [[0.0, 0.5], [1.0, 0.75]], t1=30.0)
         >>> sim.ys.shape   # (2, 2001, 2)

@@ -384,6 +384,28 @@ def test_belt_sweep(tmp_path):
     assert json.loads((out / "sweep.json").read_text())["kind"] == "hybrid"
 
 
+DLOG = "x'=a*x*(1-delay(x,tau))\npar tau={tau},a={a}\n@ delay=5\ninit x=.5\nd\n"
+
+
+@pytest.mark.slow
+def test_delay_file_sweep_over_a_rate(tmp_path):
+    # The delayed logistic x' = a x (1 - x(t - tau)) swept over a (which changes the method of
+    # steps' step, once a static field that kept the cycles from stacking). Time scaling
+    # s = a t: T(a, tau) = T(1, a tau) / a; the delay cycles are verified to ~1e-8, 1e-7 here.
+    import jaxphase as jp
+
+    path = tmp_path / "dlog.ode"
+    path.write_text(DLOG.format(tau=1, a=2))
+    out = tmp_path / "s"
+    argv = ["sweep", "--model", str(path), "--name", "a", "--range", "1.8", "2", "--num", "2"]
+    assert main([*argv, "--out", str(out)]) == 0
+    _, a = _sweep_csv(out)
+    assert np.all(a[:, 5] == 0) and np.all(np.isnan(a[:, 2:5]))  # no multipliers, no iPRC
+    for a_k, T in a[:, :2]:
+        scaled = jp.find_limit_cycle(jp.load_ode(DLOG.format(tau=a_k, a=1)))
+        assert abs(T - float(scaled.period) / a_k) <= 1e-7 * T, (a_k, T)
+
+
 @pytest.mark.slow
 def test_circle_file_cycle_and_prc(files, tmp_path, capsys):
     # th' = w - cos th on [0, 2 pi): omega = sqrt(w^2 - 1); from th = 0 (phase zero),
