@@ -280,3 +280,20 @@ def test_reset_simulate_solver_failure(lif):
     ts = jnp.linspace(0.0, 40.0, 801)
     ys, ok, _ = reset_simulate(lif, np.zeros((1, 1)), ts, rtol=1e-10, atol=1e-10, max_steps=2)
     assert not bool(ok[0]) and bool(np.all(np.isnan(ys[0])))
+
+
+@pytest.mark.slow  # (a traced compilation of the reset kernel, ~25 s cold)
+def test_lif_simulate_under_vmap_of_a_parameter(lif):
+    """`jax.vmap` over the drive (coming-from-xppaut.md's recipe for a range of runs): each
+    run through its resets, against the closed form (1e-9)."""
+    import equinox as eqx
+    import jax
+
+    drives = jnp.array([1.5, 2.0])
+    run = lambda d: jp.simulate(eqx.tree_at(lambda m: m.I, lif, d), [0.0], 10.0, num_samples=101)
+    sim = jax.vmap(run)(drives)
+    assert bool(jnp.all(sim.ok))
+    ts = np.linspace(0.0, 10.0, 101)
+    for k, I in enumerate(np.asarray(drives)):  # noqa: E741
+        err = np.max(np.abs(np.asarray(sim.ys[k, :, 0]) - lif_closed(ts, 0.0, 2.0, I)))
+        assert err <= 1e-9, (I, err)

@@ -180,17 +180,27 @@ def reset_simulate(model, y0s, ts, *, rtol, atol, max_steps, max_events=MAX_EVEN
     resets applied in ``[t0, t1]``) ``(m,)``.
     """
     ts = jnp.asarray(ts, dtype=float)
-    t_np = np.asarray(ts)
-    if t_np.ndim != 1 or t_np.size < 2 or not np.all(np.diff(t_np) > 0):
-        raise ValueError(
-            f"{type(model).__name__} (a reset model) integrates forward only: the output "
-            "times must increase"
-        )
+    if not isinstance(ts, jax.core.Tracer):
+        t_np = np.asarray(ts)
+        if t_np.ndim != 1 or t_np.size < 2 or not np.all(np.diff(t_np) > 0):
+            raise ValueError(
+                f"{type(model).__name__} (a reset model) integrates forward only: the output "
+                "times must increase"
+            )
     for name, v in (("rtol", rtol), ("atol", atol)):
         if not (np.isfinite(v) and v > 0):
             raise ValueError(f"{name} must be a positive number, got {v}")
     if not (int(max_events) == max_events and max_events >= 0):
         raise ValueError(f"max_events must be an integer >= 0, got {max_events}")
+    args = (jnp.asarray(float(rtol)), jnp.asarray(float(atol)), int(max_steps))
+    cap = jnp.asarray(int(max_events))
+    if any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves((model, y0s))):
+        # Under jit / vmap (of the states or of the model's parameters): the same kernel,
+        # traced, without the host's padding.
+        y0s = jnp.asarray(y0s, dtype=float)
+        bad = ~jnp.all(jnp.isfinite(y0s), axis=1)
+        safe = jnp.where(bad[:, None], jnp.asarray(model.default_y0, dtype=float), y0s)
+        return _run(model, safe, bad, ts, *args, cap)
     y0s = np.asarray(y0s, dtype=float)
     m, n = y0s.shape
     bad = ~np.all(np.isfinite(y0s), axis=1)
@@ -204,10 +214,8 @@ def reset_simulate(model, y0s, ts, *, rtol, atol, max_steps, max_events=MAX_EVEN
         jnp.asarray(np.concatenate([safe, pad])),
         jnp.asarray(np.concatenate([bad, np.ones(size - m, bool)])),
         ts,
-        jnp.asarray(float(rtol)),
-        jnp.asarray(float(atol)),
-        int(max_steps),
-        jnp.asarray(int(max_events)),
+        *args,
+        cap,
     )
     return ys[:m], ok[:m], events[:m]
 
