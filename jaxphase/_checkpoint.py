@@ -5,9 +5,12 @@ function ``compute(start, stop) -> (phase, status)`` and, with a ``checkpoint_di
 finished chunk at once (atomically, `jaxphase._files`). Each chunk file carries its own
 fingerprint: the sweep's key (a hash of the model's and cycle's actual parameter *values*, the
 grid and the settings, `fingerprint`), the chunk index, start, stop, chunk size and total, and a
-SHA-256 of its arrays. On resume a chunk file is loaded only if all of that matches and its
-phases are in [0, 2 pi) (or NaN) with known `PhaseStatus` codes; any other file is named in a
-one-line `CheckpointWarning` and recomputed. A folder holding another sweep, or this sweep in
+SHA-256 of its arrays, and the status enum's table of names and codes it was written with.
+On resume a chunk file is loaded only if all of that matches, every status code in it has the
+same name in that table as in the enum now (so a renumbered code is never read with another
+meaning: the chunk is recomputed), and its phases are in [0, 2 pi) (or NaN) with known
+`PhaseStatus` codes; any other file is named in a one-line `CheckpointWarning` and
+recomputed. A folder holding another sweep, or this sweep in
 chunks of another size, is refused with a `ValueError` before anything in it is rewritten.
 
 Used by `isochron_map` (and, through it, the belt's event-mode map).
@@ -33,7 +36,22 @@ from ._files import save_npz, write_json
 from ._status import PhaseStatus
 
 TWO_PI = 2 * np.pi
-FORMAT = 2  # version of the chunk/manifest layout (1: the unchecked chunks before issue 12)
+#: Version of the chunk/manifest layout (1: the unchecked chunks before issue 12; 2: no status
+#: table, before issue 29; 3: each chunk records its status enum's names and codes).
+FORMAT = 3
+#: The `PhaseStatus` table format-2 chunks of a smooth `isochron_map` were written with (codes
+#: 0-7 keep their names today, so those chunks are still read; the event map's format-2 chunks
+#: held other codes and are recomputed: ``legacy_status_codes=None``).
+LEGACY_PHASE_CODES = {
+    "CONVERGED": 0,
+    "MAX_TIME": 1,
+    "DIVERGED": 2,
+    "INVALID_INPUT": 3,
+    "EQUILIBRIUM": 4,
+    "SOLVER_FAILED": 5,
+    "OTHER_ATTRACTOR": 6,
+    "ILL_CONDITIONED": 7,
+}
 
 
 class CheckpointWarning(UserWarning):
@@ -73,6 +91,27 @@ def check_phase_status(phase, status, enum=PhaseStatus) -> str | None:
     return None
 
 
+def status_table(enum) -> dict[str, int]:
+    """``{name: code}`` of ``enum``'s members (its aliases left out): what a chunk records."""
+    return {m.name: int(m) for m in enum}
+
+
+def check_status_names(status, table, enum) -> str | None:
+    """Why codes written with ``table`` (``{name: code}``) cannot be read as ``enum``'s, or
+    ``None``: every code present must have the same name in both."""
+    if not (isinstance(table, dict) and all(isinstance(v, int) for v in table.values())):
+        return "its status table is missing or damaged"
+    names = {v: k for k, v in table.items()}
+    for c in np.unique(np.asarray(status)).tolist():
+        then, now = names.get(int(c)), enum.name_of(c)
+        if then != now:
+            return (
+                f"stores status code {int(c)} as {then} where {enum.__name__} {int(c)} is {now} "
+                "(written by another jaxphase version)"
+            )
+    return None
+
+
 def unreadable_reason(e: BaseException) -> str:
     """A short, one-line reason for a failed ``np.load``."""
     import zipfile
@@ -99,7 +138,7 @@ class _Bad(Exception):
     pass
 
 
-def _load_chunk(path: str, expect: dict, enum) -> tuple[np.ndarray, np.ndarray]:
+def _load_chunk(path: str, expect: dict, enum, legacy) -> tuple[np.ndarray, np.ndarray]:
     """The chunk at ``path`` if it is exactly the chunk ``expect`` describes, else `_Bad`."""
     if not os.path.isfile(path):  # a FIFO or a device (a link to /dev/zero): never read
         raise _Bad("is not a regular file")
@@ -119,14 +158,21 @@ def _load_chunk(path: str, expect: dict, enum) -> tuple[np.ndarray, np.ndarray]:
         raise _Bad("its metadata is not JSON") from None
     if not isinstance(meta, dict):
         raise _Bad("its metadata is not a JSON object")
+    fmt = meta.get("format")
+    if fmt == 2 and legacy is not None:
+        table = legacy  # before issue 29: no table in the chunk, the caller knows it
+    elif fmt == FORMAT:
+        table = meta.get("status_codes")
+    else:
+        raise _Bad(f"has format {fmt!r}, expected {FORMAT}")
     for k, v in expect.items():
-        if meta.get(k) != v:
+        if k != "format" and meta.get(k) != v:
             what = "another sweep" if k == "key" else f"{k} {meta.get(k)!r}, expected {v!r}"
             raise _Bad(f"belongs to {what}" if k == "key" else f"has {what}")
     m = expect["stop"] - expect["start"]
     if phase.shape != (m,) or status.shape != (m,):
         raise _Bad(f"has shapes {phase.shape} and {status.shape}, expected ({m},)")
-    why = check_phase_status(phase, status, enum)
+    why = check_status_names(status, table, enum) or check_phase_status(phase, status, enum)
     if why:
         raise _Bad(why)
     if meta.get("sha256") != _checksum(phase, status):
@@ -210,6 +256,7 @@ def run_chunks(
     desc: str = "sweep",
     gather_timeout: float | None = None,
     status_enum=PhaseStatus,
+    legacy_status_codes: dict[str, int] | None = LEGACY_PHASE_CODES,
 ) -> tuple[np.ndarray, np.ndarray, dict]:
     """Compute ``total`` points in chunks, resuming from valid checkpoints.
 
@@ -227,6 +274,8 @@ def run_chunks(
         gather_timeout: seconds a process that finished its chunks waits for the others before
             the final all-gather (default: `jaxphase._distributed.GATHER_TIMEOUT`).
         status_enum: the status codes a loaded chunk may hold (default `PhaseStatus`).
+        legacy_status_codes: the ``{name: code}`` table that format-2 chunks (written before
+            chunks recorded theirs) of this sweep used, or ``None`` to recompute them all.
 
     Returns:
         ``(phase, status, info)``; ``info`` counts chunks ``computed``, ``loaded`` and
@@ -263,7 +312,7 @@ def run_chunks(
                 continue
             try:
                 phase[a:b], status[a:b], secs = _load_chunk(
-                    fn, _expect(key, i, a, b, size, total), status_enum
+                    fn, _expect(key, i, a, b, size, total), status_enum, legacy_status_codes
                 )
             except _Bad as e:
                 warnings.warn(
@@ -312,6 +361,7 @@ def run_chunks(
             if checkpoint_dir is not None:
                 meta = {
                     **_expect(key, i, a, b, size, total),
+                    "status_codes": status_table(status_enum),
                     "sha256": _checksum(ph, st),
                     "seconds": dt,
                 }

@@ -18,7 +18,16 @@ code  name             meaning
                        error 1e3 times beyond a cycle trajectory's and above ``phase_tol`` (also
                        after a second solve at 1e-3 times the tolerances); ``phase`` is the best
                        estimate and ``error`` its honest bound (not a success: test ``status``)
+8     MAX_SEGMENTS     a hybrid model (the belt in event mode): more than ``max_segments``
+                       switching events before the phase was known (chattering); ``phase`` is NaN
 ====  ===============  ==========================================================================
+
+One vocabulary: a member name means the same code and the same thing in every status enum
+(`CycleStatus`, `PhaseStatus`, `PRCStatus`, `HybridStatus`, `ReturnStatus`; tests/test_status.py
+checks it), so ``SOLVER_FAILED`` is 5 and ``MAX_TIME`` 1 wherever they appear. A code means one
+thing within one enum; the same number in two enums need not (``CycleStatus`` 1 is
+``NEWTON_FAILED``). A new meaning takes a new name at the next code no enum uses for another
+name. The table of every enum is docs/conventions.md#status-codes.
 """
 
 import enum
@@ -76,6 +85,7 @@ class PhaseStatus(StatusEnum):
     SOLVER_FAILED = 5
     OTHER_ATTRACTOR = 6
     ILL_CONDITIONED = 7
+    MAX_SEGMENTS = 8
     #: The one spelling of success across status enums (an alias: the printed name stays
     #: ``CONVERGED``, which saved maps and summaries use).
     SUCCESS = 0

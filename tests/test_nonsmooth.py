@@ -188,11 +188,12 @@ def test_per_point_status(belt):
     model, cyc = belt
     y0 = jnp.array([[jnp.nan, 0.0], [1.0, 1.0], [1.0, 300.0], [1.0, 1.0]])
     res = jp.asymptotic_phase(model, cyc, y0)
-    S = jp.HybridStatus
-    assert list(np.asarray(res.status)) == [S.INVALID_INPUT, S.OK, S.DIVERGED, S.OK]
+    S = jp.PhaseStatus  # the belt's phases carry PhaseStatus, its runs HybridStatus
+    assert res.status_enum is S
+    assert list(np.asarray(res.status)) == [S.INVALID_INPUT, S.CONVERGED, S.DIVERGED, S.CONVERGED]
     assert np.isnan(res.phase[0]) and np.isnan(res.phase[2]) and np.isfinite(res.phase[1])
     short = jp.hybrid_simulate(model, y0[1:2], 50.0, max_segments=3)
-    assert int(short.status[0]) == S.MAX_SEGMENTS
+    assert int(short.status[0]) == jp.HybridStatus.MAX_SEGMENTS == 8
 
 
 def test_cli_reports_stick_fraction(capsys):

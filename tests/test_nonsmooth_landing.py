@@ -14,7 +14,7 @@ import jaxphase as jp
 from jaxphase._nonsmooth import landing
 
 TWO_PI = 2 * np.pi
-S = jp.HybridStatus
+S = jp.PhaseStatus  # the belt's phases (the landing kernel's codes) are PhaseStatus codes
 
 
 def _wrap(a):
@@ -120,7 +120,7 @@ def test_kernel_matches_diffrax_path(grid_and_hard):
     assert np.all(np.isnan(np.asarray(new.phase)[~ok]))
     assert (
         list(np.asarray(new.status)[-5:])
-        == [S.INVALID_INPUT, S.INVALID_INPUT, S.OK] + [S.DIVERGED] * 2
+        == [S.INVALID_INPUT, S.INVALID_INPUT, S.CONVERGED] + [S.DIVERGED] * 2
     )
     # A state that starts stuck lands where it is, at t = 0.
     assert float(new.t_land[-3]) == 0.0 and float(new.x_land[-3]) == 1.0
@@ -139,7 +139,7 @@ def test_hard_cases_match_scipy(belt, grid_and_hard):
     n_hard = _hard_cases(model).shape[0]
     i0 = pts.shape[0] - 5 - n_hard
     for i in range(i0, i0 + n_hard):
-        assert int(new.status[i]) == S.OK, (pts[i], int(new.status[i]))
+        assert int(new.status[i]) == S.CONVERGED, (pts[i], int(new.status[i]))
         t_land, x_land = _scipy_landing(pts[i])
         tol = {i0 + 1: 1e-6, i0 + n_hard - 1: 2e-8}.get(i, 1e-9)
         assert abs(float(new.t_land[i]) - t_land) < tol, (pts[i], float(new.t_land[i]), t_land)
@@ -167,8 +167,8 @@ def test_convergence_in_rtol(belt):
 
 
 def test_status_cases(belt):
-    """Each HybridStatus from its own cause, the same as the diffrax path where the settings
-    mean the same; never OK with non-finite arithmetic."""
+    """Each status from its own cause, the same as the diffrax path where the settings
+    mean the same; never CONVERGED with non-finite arithmetic."""
     model, cyc = belt
     y = np.array([[0.0, 3.0], [2.0, -3.0], [1.3, -2.0]])  # each crosses before it lands
     for kw, want in (
@@ -187,7 +187,7 @@ def test_status_cases(belt):
     )
     # The spring force overflows: the field is inf, every trial fails, the step underflows.
     res = jp.asymptotic_phase(model, cyc, np.array([[1e306, 0.0], [1.0, 1.0]]))
-    assert list(np.asarray(res.status)) == [S.SOLVER_FAILED, S.OK]
+    assert list(np.asarray(res.status)) == [S.SOLVER_FAILED, S.CONVERGED]
     assert np.isnan(float(res.phase[0]))
 
 

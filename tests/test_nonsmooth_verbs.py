@@ -28,14 +28,14 @@ def test_find_limit_cycle_is_the_hybrid_cycle(belt):
     assert isinstance(cyc, jp.HybridCycle) and isinstance(cyc, jp.AbstractCycle)
     # the issue's number; the period itself is checked against scipy in test_nonsmooth.py
     assert abs(float(cyc.period) - 1.6136328) < 1e-7
-    assert int(cyc.status) == jp.HybridStatus.SUCCESS
+    assert int(cyc.status) == jp.CycleStatus.SUCCESS and cyc.status_enum is jp.CycleStatus
 
 
 def test_asymptotic_phase_is_the_hybrid_phase(belt):
     model, cyc = belt
     new = jp.asymptotic_phase(model, cyc, PTS)
     assert isinstance(new, jp.HybridPhase) and isinstance(new, jp.AbstractPhaseResult)
-    assert new.summary() == {"OK": 4, "INVALID_INPUT": 1}
+    assert new.summary() == {"CONVERGED": 4, "INVALID_INPUT": 1}
     assert list(np.asarray(new.converged)) == [True] * 4 + [False]
     # a tighter phase_tol tightens the slip arcs' tolerance (min(rtol, phase_tol / 100)) ...
     tight = jp.asymptotic_phase(model, cyc, PTS[:4], phase_tol=1e-11)
@@ -46,7 +46,7 @@ def test_asymptotic_phase_is_the_hybrid_phase(belt):
     assert np.max(np.abs(d)) < 1e-9
     # the kind's options pass through the verb
     short = jp.asymptotic_phase(model, cyc, np.array([[1.0, 0.1], [1.0, 1.0]]), t_max=1e-3)
-    assert short.summary() == {"OK": 1, "MAX_TIME": 1}  # (1, v) starts stuck; (1, 1) slips
+    assert short.summary() == {"CONVERGED": 1, "MAX_TIME": 1}  # (1, v) starts stuck; (1, 1) slips
     with pytest.raises(TypeError, match="capture_radius"):
         jp.asymptotic_phase(*_vdp_small(), PTS[:1, :], capture_radius=0.1)
 
@@ -72,6 +72,43 @@ def test_isochron_map_is_the_hybrid_map(belt):
         jp.isochron_map(model, cyc, (0, 2), (-3, 3), grid=(xs, ys))
     with pytest.raises(ValueError, match="increasing"):
         jp.isochron_map(model, cyc, grid=(xs[::-1], ys))
+
+
+def test_belt_phases_carry_phase_status(belt, tmp_path):
+    """The belt's phases and maps carry `PhaseStatus` (chattering is MAX_SEGMENTS = 8, not
+    SOLVER_FAILED), its cycle `CycleStatus`; an event-map checkpoint from before issue 29
+    (format 2, HybridStatus codes with MAX_SEGMENTS = 6 = PhaseStatus's OTHER_ATTRACTOR) is
+    recomputed, not read."""
+    import json
+
+    from jaxphase import _checkpoint as ck
+    from jaxphase._files import save_npz
+
+    model, cyc = belt
+    assert cyc.status_enum is jp.CycleStatus and jp.HybridCycle.status_enum is jp.CycleStatus
+    y = np.array([[0.0, 3.0], [2.0, -3.0], [1.0, 1.0]])  # the first two cross before landing
+    ph = jp.asymptotic_phase(model, cyc, y, max_segments=1)
+    assert ph.status_enum is jp.PhaseStatus
+    assert ph.summary() == {"MAX_SEGMENTS": 2, "CONVERGED": 1}
+    xs, ys = np.array([0.0, 1.0, 2.0]), np.array([-3.0, 1.0, 3.0])
+    folder = str(tmp_path / "map")
+    kw = dict(grid=(xs, ys), progress=False, max_segments=1, checkpoint_dir=folder)
+    pm = jp.isochron_map(model, cyc, **kw)
+    st = np.asarray(pm.status)
+    assert set(np.unique(st).tolist()) == {0, 8}, st  # some land at once, some chatter
+    # an old chunk of this sweep: format 2, MAX_SEGMENTS written as 6
+    fn = ck.chunk_path(folder, 0)
+    with np.load(fn) as d:
+        meta, phase = json.loads(str(d["meta"])), d["phase"]
+    old = np.where(st.ravel() == 8, 6, st.ravel()).astype(np.int64)
+    meta.pop("status_codes")
+    meta.update(format=2, sha256=ck._checksum(phase, old))
+    save_npz(fn, phase=phase, status=old, meta=np.asarray(json.dumps(meta)))
+    with pytest.warns(ck.CheckpointWarning, match="format 2"):
+        again = jp.isochron_map(model, cyc, **kw)
+    assert again.meta["chunks"]["rejected"] == 1 and again.meta["chunks"]["computed"] == 1
+    np.testing.assert_array_equal(np.asarray(again.status), st)
+    np.testing.assert_array_equal(np.asarray(again.phase), np.asarray(pm.phase))
 
 
 # -- the deprecated aliases: each warns, naming the new call, and gives the new call's result --
@@ -153,7 +190,7 @@ def test_smooth_mode_stays_a_smooth_model():
 
 def test_statuses_print_their_names(belt, vdp):
     model, cyc = belt
-    assert "status=OK" in repr(cyc) and cyc.status_name == "OK"
+    assert "status=SUCCESS" in repr(cyc) and cyc.status_name == "SUCCESS"
     _, vcyc = vdp
     r = repr(vcyc)
     assert r.startswith("LimitCycle(period=6.66328685") and "status=SUCCESS" in r, r
@@ -161,7 +198,7 @@ def test_statuses_print_their_names(belt, vdp):
     res = jp.asymptotic_phase(*vdp, np.array([[1.0, 0.5], [np.nan, 0.0]]))
     assert "status={CONVERGED: 1, INVALID_INPUT: 1}" in repr(res)
     ph = jp.asymptotic_phase(model, cyc, PTS)
-    assert "status={OK: 4, INVALID_INPUT: 1}" in repr(ph)
+    assert "status={CONVERGED: 4, INVALID_INPUT: 1}" in repr(ph)
 
 
 def test_one_spelling_of_success():
@@ -239,7 +276,7 @@ def test_phase_response_against_finite_kicks(belt):
     e = 1e-5
     pts = np.concatenate([y + e * d for d in np.eye(2)] + [y - e * d for d in np.eye(2)])
     res = jp.asymptotic_phase(model, cyc, pts, phase_tol=1e-11)
-    assert res.summary() == {"OK": pts.shape[0]}
+    assert res.summary() == {"CONVERGED": pts.shape[0]}
     ph = np.asarray(res.phase).reshape(4, -1)
     fd = np.stack([_wrap(ph[0] - ph[2]), _wrap(ph[1] - ph[3])], 1) / (2 * e)
     z = np.asarray(prc.evaluate(ths))

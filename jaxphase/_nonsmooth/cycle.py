@@ -16,7 +16,8 @@ from .._cycle.result import LimitCycle
 from .._hostchecks import no_host_checks
 from .._interp import TWO_PI, PhaseJumps, hermite, linear
 from .._results import AbstractCycle
-from .events import HybridStatus, hybrid_simulate, slip_segment
+from .._status import CycleStatus
+from .events import hybrid_simulate, slip_segment
 from .phase import event_phase
 from .saltation import ift_event_correction, saltation_matrix
 
@@ -65,7 +66,8 @@ class HybridCycle(AbstractCycle):
         stick_fraction: the fraction of the period spent stuck on the belt (exact).
         t_land, t_release: cycle times (from phase zero) of the landing on and release from the
             belt; ``x_land``, ``x_release`` the positions.
-        status: 0 on success (`HybridStatus`).
+        status: a `CycleStatus` code: ``SUCCESS`` (0), or ``SOLVER_FAILED`` (5) where the
+            trajectory from the release point did not land (as every cycle's status).
         event_theta: the phases (radians) of the events where ``Z`` jumps: slot 0 the release,
             slot ``i + 1`` the end of slip arc ``i`` (a slip reversal, or the landing for the
             last arc); NaN in unused slots (``num_arcs + 1`` are used).
@@ -95,7 +97,7 @@ class HybridCycle(AbstractCycle):
     event_Z_after: Float[Array, "K 2"]
     event_dZ_before: Float[Array, "K 2"]
     event_dZ_after: Float[Array, "K 2"]
-    status_enum = HybridStatus  # (a class variable: prints ``status=OK``)
+    status_enum = CycleStatus  # (a class variable: prints ``status=SUCCESS``)
 
     @property
     def omega(self):
@@ -460,7 +462,7 @@ def _build(model, phase_shift, num_points, rtol, atol, max_steps):
     jumps = _event_jumps(model, y_rel, sides, durs, starts, y_ends, n, z_ends, z_starts, omega)
     jumps = eqx.tree_at(lambda j: j.theta, jumps, jnp.mod(omega * (jumps.theta - s0), TWO_PI))
     closure = jnp.abs(T - (t_slip + t_stick))
-    status = jnp.where(landed & jnp.isfinite(T), HybridStatus.OK, HybridStatus.SOLVER_FAILED)
+    status = jnp.where(landed & jnp.isfinite(T), CycleStatus.SUCCESS, CycleStatus.SOLVER_FAILED)
     t_land = jnp.mod(t_slip - s0, T)
     t_release = jnp.mod(T - s0, T)
     return HybridCycle(

@@ -32,18 +32,25 @@ from .._status import StatusEnum
 
 
 class HybridStatus(StatusEnum):
-    """Per-trajectory status of an event-driven run (codes 0-5 agree with `PhaseStatus`).
+    """Per-trajectory status of an event-driven *run* (`hybrid_simulate`, `HybridRun`).
+
+    A run's status, not a phase's: ``OK`` says the run reached ``t1`` (or, with
+    ``stop_at_land``, landed on the stick set), not that a phase converged. Every code is
+    `PhaseStatus`'s for the same name (``OK`` is code 0, as ``CONVERGED``), so the phase
+    kernels hand a run's codes on as `PhaseStatus` unchanged (`HybridPhase`, the event-mode
+    `isochron_map`). ``MAX_SEGMENTS`` is 8 (6 before issue 29, where `PhaseStatus` 6 is
+    ``OTHER_ATTRACTOR``).
 
     ====  ================  ======================================================================
     code  name              meaning
     ====  ================  ======================================================================
-    0     OK                reached ``t1`` (or, for phases, landed on the stick set)
+    0     OK                reached ``t1`` (or, with ``stop_at_land``, landed on the stick set)
     1     MAX_TIME          ``t1`` reached before the required landing on the stick set
     2     DIVERGED          the slip amplitude exceeded ``escape_amplitude``
     3     INVALID_INPUT     the initial state was NaN or inf
     5     SOLVER_FAILED     a slip segment failed (``max_steps``, step-size underflow, non-finite
                             arithmetic, an event not located)
-    6     MAX_SEGMENTS      more than ``max_segments`` switching events (chattering)
+    8     MAX_SEGMENTS      more than ``max_segments`` switching events (chattering)
     ====  ================  ======================================================================
     """
 
@@ -52,7 +59,7 @@ class HybridStatus(StatusEnum):
     DIVERGED = 2
     INVALID_INPUT = 3
     SOLVER_FAILED = 5
-    MAX_SEGMENTS = 6
+    MAX_SEGMENTS = 8
     #: The one spelling of success across status enums (an alias; the printed name stays ``OK``).
     SUCCESS = 0
 

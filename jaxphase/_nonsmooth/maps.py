@@ -12,27 +12,8 @@ from jaxtyping import Array, ArrayLike, Float, Int
 from .._checkpoint import check_max_steps, fingerprint, run_chunks
 from .._interp import TWO_PI
 from .._isochron import PhaseMap
-from .._status import PhaseStatus
-from .events import HybridStatus, hybrid_simulate
+from .events import hybrid_simulate
 from .phase import event_phase
-
-_TO_PHASE_STATUS = {
-    HybridStatus.OK: PhaseStatus.CONVERGED,
-    HybridStatus.MAX_TIME: PhaseStatus.MAX_TIME,
-    HybridStatus.DIVERGED: PhaseStatus.DIVERGED,
-    HybridStatus.INVALID_INPUT: PhaseStatus.INVALID_INPUT,
-    HybridStatus.SOLVER_FAILED: PhaseStatus.SOLVER_FAILED,
-    HybridStatus.MAX_SEGMENTS: PhaseStatus.SOLVER_FAILED,
-}
-
-
-def to_phase_status(status) -> np.ndarray:
-    """`HybridStatus` codes -> `PhaseStatus` codes (``MAX_SEGMENTS`` becomes ``SOLVER_FAILED``)."""
-    s = np.asarray(status)
-    out = np.full(s.shape, int(PhaseStatus.SOLVER_FAILED))
-    for h, p in _TO_PHASE_STATUS.items():
-        out[s == h] = int(p)
-    return out
 
 
 def _chunked_map(
@@ -49,7 +30,6 @@ def _chunked_map(
     progress,
     processes,
     gather_timeout,
-    status_enum=PhaseStatus,
 ):
     """(phase, status, info) on the grid ``xs`` by ``ys`` from ``phase_fn(points) ->
     (phase, status)``, through the shared chunk/checkpoint loop."""
@@ -98,7 +78,9 @@ def _chunked_map(
         progress=progress,
         desc=f"{tag} phase map {ys.size}x{xs.size}",
         gather_timeout=gather_timeout,
-        status_enum=status_enum,
+        # The event map's chunks were HybridStatus codes (MAX_SEGMENTS = 6) before issue 29:
+        # such a chunk (format 2) is recomputed, never read as PhaseStatus (6 = OTHER_ATTRACTOR).
+        legacy_status_codes=None,
     )
     shape = (ys.size, xs.size)
     return phase.reshape(shape), status.reshape(shape), info, key, size
@@ -127,8 +109,7 @@ def event_phase_map(
     integrated until it lands on the belt, and its phase follows exactly from the landing. The
     abrupt transitions of the map (paper Fig. 10) are therefore located to solver tolerance
     between grid points, not smeared. Returns a `jaxphase.PhaseMap` (phase in radians in
-    [0, 2 pi), zero at ``cycle.y0``; ``PhaseStatus`` codes, with chattering (``MAX_SEGMENTS``)
-    reported as ``SOLVER_FAILED``; ``meta["hybrid_status"]`` counts the original codes).
+    [0, 2 pi), zero at ``cycle.y0``; ``PhaseStatus`` codes, chattering as ``MAX_SEGMENTS``).
     Each trajectory is integrated on its own, so the chunking does not change the phases.
     Chunking and resume, as `jaxphase.isochron_map`: the grid is computed in chunks of
     ``chunk_size`` points (default: the whole grid in one compiled call; the last chunk is
@@ -149,9 +130,7 @@ def event_phase_map(
         return np.asarray(res.phase), np.asarray(res.status)
 
     t0 = time.perf_counter()
-    # The chunks keep the original HybridStatus codes, so MAX_SEGMENTS is still counted after
-    # a resume; they are checked against HybridStatus.
-    phase, hs, info, key, size = _chunked_map(
+    phase, status, info, key, size = _chunked_map(
         model,
         cycle,
         xs,
@@ -159,7 +138,6 @@ def event_phase_map(
         phase_fn,
         tag="event",
         settings=kwargs,
-        status_enum=HybridStatus,
         chunk_size=chunk_size,
         checkpoint_dir=checkpoint_dir,
         progress=progress,
@@ -177,14 +155,13 @@ def event_phase_map(
         "chunk_size": size,
         "chunks": info,
         "fingerprint": key,
-        "hybrid_status": {s.name: int(np.sum(hs == s)) for s in HybridStatus if np.any(hs == s)},
         **{k: float(v) for k, v in kwargs.items() if isinstance(v, (int, float))},
     }
     return PhaseMap(
         x=jnp.asarray(xs),
         y=jnp.asarray(ys),
         phase=jnp.asarray(phase),
-        status=jnp.asarray(to_phase_status(hs)),
+        status=jnp.asarray(status),
         labels=("x", "xd"),
         meta=meta,
     )
@@ -198,7 +175,7 @@ class EtaResponse(eqx.Module):
         phase: asymptotic phase after the perturbation (radians in [0, 2 pi), in the cycle's
             convention; with `PaperReference` this is the paper's phase).
         shift: ``phase - phase_unperturbed`` wrapped to (-pi, pi].
-        status: `HybridStatus` codes.
+        status: `PhaseStatus` codes (as `jaxphase.asymptotic_phase`'s).
         y_perturbed: the state just before the kick.
         eta_period_linear: ``v T / x`` (the eta-period of the response while ``eta x`` stays on
             the stick segment, where the phase is ``omega (eta - 1) x / v`` + const).

@@ -10,7 +10,8 @@ from jaxtyping import Array, ArrayLike, Float, Int
 from .._interp import TWO_PI
 from .._results import AbstractPhaseResult
 from .._sharding import resolve_devices
-from .events import HybridStatus, hybrid_simulate
+from .._status import PhaseStatus
+from .events import hybrid_simulate
 from .landing import first_landing
 
 
@@ -20,7 +21,9 @@ class HybridPhase(AbstractPhaseResult):
 
     Attributes:
         phase: radians in [0, 2 pi), zero at ``cycle.y0``; NaN unless ``status == 0``.
-        status: a `HybridStatus` code (0: landed on the belt, phase exact).
+        status: a `PhaseStatus` code (``CONVERGED``: landed on the belt, phase exact; or
+            ``MAX_TIME``, ``DIVERGED``, ``INVALID_INPUT``, ``SOLVER_FAILED``,
+            ``MAX_SEGMENTS``).
         t_land, x_land: time and position of the first landing on the belt (NaN unless
             ``status == 0``; ``t_land = 0`` for a state that starts stuck).
     """
@@ -29,7 +32,7 @@ class HybridPhase(AbstractPhaseResult):
     status: Int[Array, "*batch"]
     t_land: Float[Array, "*batch"]
     x_land: Float[Array, "*batch"]
-    status_enum = HybridStatus  # (a class variable: prints ``status={OK: ...}``)
+    status_enum = PhaseStatus  # (a class variable: prints ``status={CONVERGED: ...}``)
 
 
 def phase_of_landing(model, cycle, t_land, x_land):
@@ -96,12 +99,12 @@ def event_phase(
         method: ``"kernel"`` or ``"diffrax"`` (above).
 
     Returns:
-        A `HybridPhase`; ``status`` per point: ``OK`` (landed; phase exact to solver tolerance),
-        ``MAX_TIME`` (no landing by ``t_max``), ``DIVERGED`` (beyond ``escape_amplitude``),
-        ``INVALID_INPUT`` (NaN/inf row), ``SOLVER_FAILED`` (``max_steps``, step-size underflow,
-        non-finite arithmetic, an event not located), ``MAX_SEGMENTS`` (``max_segments``
-        crossings). Phase, ``t_land`` and ``x_land`` are NaN unless ``OK``; a state that starts
-        stuck lands at ``t = 0``.
+        A `HybridPhase`; ``status`` per point, a `PhaseStatus` code: ``CONVERGED`` (landed;
+        phase exact to solver tolerance), ``MAX_TIME`` (no landing by ``t_max``), ``DIVERGED``
+        (beyond ``escape_amplitude``), ``INVALID_INPUT`` (NaN/inf row), ``SOLVER_FAILED``
+        (``max_steps``, step-size underflow, non-finite arithmetic, an event not located),
+        ``MAX_SEGMENTS`` (``max_segments`` crossings). Phase, ``t_land`` and ``x_land`` are NaN
+        unless ``CONVERGED``; a state that starts stuck lands at ``t = 0``.
 
     Example:
         >>> model = jp.BeltFriction(); cyc = jp.find_limit_cycle(model)
@@ -146,7 +149,9 @@ def event_phase(
         status, t_land, x_land = (a.reshape(batch) for a in (status, t_land, x_land))
     else:
         raise ValueError(f"method must be 'kernel' or 'diffrax', got {method!r}")
-    ok = status == HybridStatus.OK
+    # The run's HybridStatus codes are PhaseStatus's for the same names (OK = CONVERGED = 0:
+    # landed), so they are the phase's status as they are (tests/test_status.py).
+    ok = status == PhaseStatus.CONVERGED
     th = phase_of_landing(model, cycle, t_land, x_land)
     return HybridPhase(
         phase=jnp.where(ok, th, jnp.nan),

@@ -26,19 +26,21 @@ class PRCStatus(StatusEnum):
     code  name                meaning
     ====  ==================  ==================================================================
     0     SUCCESS             ``Z`` at this phase is valid
-    1     SOLVER_FAILED       the integrator failed (e.g. ``max_steps``); ``Z`` is NaN
     2     NOT_NORMALISED      ``|Z . F - omega| / omega`` exceeded the method's ``norm_tol``
     3     NO_EVENT            direct method: no peak/section crossing where one was expected
     4     INACCURATE          direct method: the estimated error (``PRC.error_estimate``)
                               exceeds ``prc_rtol`` x max |Z|; ``Z`` is kept (the measured value)
+    5     SOLVER_FAILED       the integrator failed (e.g. ``max_steps``); ``Z`` is NaN
     ====  ==================  ==================================================================
+
+    ``SOLVER_FAILED`` is 5, as in every status enum (it was 1 before issue 29; code 1 is unused).
     """
 
     SUCCESS = 0
-    SOLVER_FAILED = 1
     NOT_NORMALISED = 2
     NO_EVENT = 3
     INACCURATE = 4
+    SOLVER_FAILED = 5
 
 
 class PRC(AbstractResult):
