@@ -9,6 +9,7 @@ import os
 import warnings
 
 import numpy as np
+import pytest
 
 import jaxphase as jp
 from jaxphase import _checkpoint as ck
@@ -150,3 +151,25 @@ def test_chunk_with_renamed_code_is_recomputed(tmp_path):
     _plant(str(tmp_path), "k", phase, status, fmt=ck.FORMAT, table=["x"])
     _, _, info, calls, msgs = _run(str(tmp_path))
     assert calls == [(0, 4)] and any("status table" in m for m in msgs), msgs
+
+
+def test_prc_from_adjoint_samples_statuses():
+    # The shared status of the belt's and the reset models' PRC samples: a non-finite Z is
+    # SOLVER_FAILED (5), a residual |Z . F - omega| / omega above norm_tol NOT_NORMALISED.
+    import types
+
+    import jax.numpy as jnp
+
+    from jaxphase._prc.from_samples import check_num_points, prc_from_adjoint_samples
+
+    cyc = types.SimpleNamespace(omega=jnp.asarray(2.0))
+    F = jnp.array([[1.0, 0.0], [1.0, 0.0], [1.0, 0.0]])
+    Z = jnp.array([[2.0, 5.0], [2.0 * (1 + 1e-5), 0.0], [jnp.nan, 0.0]])
+    th = jnp.array([0.0, 1.0, 2.0])
+    prc = prc_from_adjoint_samples(cyc, th, Z, Z, F, norm_tol=1e-6, method="test")
+    assert prc.status.tolist() == [0, 2, 5] and prc.status_enum is jp.PRCStatus
+    np.testing.assert_allclose(float(prc.normalisation_error), 1e-5, rtol=1e-9)
+    assert check_num_points(8.0) == 8
+    for bad in (3, 4.5):
+        with pytest.raises(ValueError, match="num_points must be an integer >= 4"):
+            check_num_points(bad)

@@ -17,7 +17,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._interp import hermite_jumps
-from .._prc.base import PRC, PRCStatus
+from .._prc.base import PRC
+from .._prc.from_samples import check_num_points, prc_from_adjoint_samples
 
 _TWO_PI = 2 * np.pi
 #: Per-phase ``|Z . F - omega| / omega`` allowed for SUCCESS. The adjoint preserves ``Z . F``
@@ -39,13 +40,12 @@ def _slopes(model, states, Z, omega):
 
 def hybrid_phase_response(model, cycle, num_points) -> PRC:
     """The kernel behind `phase_response` for `BeltFriction` in event mode."""
-    if int(num_points) != num_points or num_points < 4:
-        raise ValueError(f"num_points must be an integer >= 4, got {num_points}")
+    m = check_num_points(num_points)
     if int(cycle.status) != 0:
         raise ValueError(
             f"cycle.status is {cycle.status_name} (not SUCCESS): no stable cycle to respond"
         )
-    return _samples(model, cycle, int(num_points))
+    return _samples(model, cycle, m)
 
 
 @eqx.filter_jit
@@ -60,20 +60,6 @@ def _samples(model, cycle, m):
         states = cycle.state(theta)
     dZ = _slopes(model, states, Z, cycle.omega)
     F = jax.vmap(model.filippov_field)(states)
-    resid = jnp.abs(jnp.sum(Z * F, axis=1) - cycle.omega) / cycle.omega
-    finite = jnp.all(jnp.isfinite(Z), axis=1)
-    status = jnp.where(
-        ~finite,
-        PRCStatus.SOLVER_FAILED,
-        jnp.where(resid > NORM_TOL, PRCStatus.NOT_NORMALISED, PRCStatus.SUCCESS),
-    )
-    return PRC(
-        theta=theta,
-        Z=Z,
-        dZ=dZ,
-        omega=cycle.omega,
-        status=status,
-        normalisation_error=jnp.max(jnp.where(finite, resid, 0.0)),
-        method="hybrid-adjoint",
-        jumps=cycle.jumps,
+    return prc_from_adjoint_samples(
+        cycle, theta, Z, dZ, F, norm_tol=NORM_TOL, method="hybrid-adjoint", jumps=cycle.jumps
     )

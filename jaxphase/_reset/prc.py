@@ -17,7 +17,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._prc.base import PRC, PRCStatus
+from .._prc.base import PRC
+from .._prc.from_samples import check_num_points, prc_from_adjoint_samples
 
 _TWO_PI = 2 * np.pi
 #: Per-phase ``|Z . F - omega| / omega`` allowed for SUCCESS (the cycle's own bound).
@@ -26,11 +27,10 @@ NORM_TOL = 1e-6
 
 def reset_phase_response(model, cycle, num_points) -> PRC:
     """The kernel behind `phase_response` for reset models."""
-    if int(num_points) != num_points or num_points < 4:
-        raise ValueError(f"num_points must be an integer >= 4, got {num_points}")
-    m = int(num_points)
+    m = check_num_points(num_points)
     theta = jnp.arange(m) * (_TWO_PI / m)
     M = cycle.num_points
+    f = lambda y: jnp.asarray(model.vector_field(0.0, y, None), dtype=y.dtype)
     if M % m == 0:
         Z = cycle.Z[:: M // m]
         dZ = cycle.Z_slopes[:: M // m]
@@ -38,23 +38,14 @@ def reset_phase_response(model, cycle, num_points) -> PRC:
     else:
         Z = cycle.prc(theta)
         states = cycle.state(theta)
-        f = lambda y: jnp.asarray(model.vector_field(0.0, y, None), dtype=y.dtype)
         dZ = jax.vmap(lambda y, z: -jax.vjp(f, y)[1](z)[0])(states, Z) / cycle.omega
-    f = lambda y: jnp.asarray(model.vector_field(0.0, y, None), dtype=y.dtype)
-    resid = jnp.abs(jnp.sum(Z * jax.vmap(f)(states), axis=1) - cycle.omega) / cycle.omega
-    finite = jnp.all(jnp.isfinite(Z), axis=1)
-    status = jnp.where(
-        ~finite,
-        PRCStatus.SOLVER_FAILED,
-        jnp.where(resid > NORM_TOL, PRCStatus.NOT_NORMALISED, PRCStatus.SUCCESS),
-    )
-    return PRC(
-        theta=theta,
-        Z=Z,
-        dZ=dZ,
-        omega=cycle.omega,
-        status=status,
-        normalisation_error=jnp.max(jnp.where(finite, resid, 0.0)),
+    return prc_from_adjoint_samples(
+        cycle,
+        theta,
+        Z,
+        dZ,
+        jax.vmap(f)(states),
+        norm_tol=NORM_TOL,
         method="reset-adjoint",
         Z_end=cycle.Z_minus,
         dZ_end=cycle.Z_minus_slope,
