@@ -177,8 +177,13 @@ def test_verbs_refuse_what_does_not_apply(belt):
         jp.phase_response(model, cyc, method=jp.DirectPRC())
     with pytest.raises(ValueError, match="devices"):
         jp.phase_response(model, cyc, devices="all")
-    with pytest.raises(ValueError, match="axes"):
+    with pytest.raises(ValueError, match="gradient does not apply to BeltFriction in event mode"):
         jp.isochron_map(model, cyc, (0, 2), (-3, 3), 4, gradient=True)
+    with pytest.raises(ValueError, match="axes does not apply"):
+        jp.isochron_map(model, cyc, (0, 2), (-3, 3), 4, axes=(1, 0))
+    # an option that is neither the verb's nor the kind's: one line naming it and the kind
+    with pytest.raises(ValueError, match="option 'capture_radius' is not supported by Belt"):
+        jp.asymptotic_phase(model, cyc, PTS, capture_radius=0.1)
 
 
 def test_smooth_mode_stays_a_smooth_model():

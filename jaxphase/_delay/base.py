@@ -11,6 +11,7 @@ from jaxtyping import Array, Float, PyTree
 
 from .._cycle import MaximumOf
 from .._models.base import AbstractOscillator
+from .._models.options import kind_options
 from .cycle import delay_cycle
 from .solve import model_step, simulate_delay
 
@@ -116,56 +117,57 @@ class AbstractDelayOscillator(AbstractOscillator):
 
     # -- the kind's kernels (called by the verbs; see AbstractOscillator) ----------------------
 
-    def _simulate(self, y0s, ts, *, args, solver, rtol, atol, max_steps):
-        if solver is not None:
-            raise ValueError(
-                f"solver does not apply to {type(self).__name__} (a delay model): it is "
-                "integrated by the method of steps (RK4 with a Hermite history)"
-            )
-        del atol, max_steps
+    def _simulate(self, y0s, ts, **options):
+        o = kind_options(
+            self,
+            "simulate",
+            options,
+            uses=("args", "rtol"),
+            who=self._who,
+            why={
+                "solver": _STEPS,
+                "atol": f"{_STEPS}; rtol sets its step",
+                "max_steps": f"{_STEPS}, in fixed steps",
+            },
+        )
         if float(ts[-1]) <= float(ts[0]):
             raise ValueError(f"{type(self).__name__} (a delay model) integrates forward only")
-        return simulate_delay(self, y0s, ts, args, model_step(self, rtol))
+        return simulate_delay(self, y0s, ts, o["args"], model_step(self, o["rtol"]))
 
-    def _find_limit_cycle(
-        self,
-        *,
-        y0,
-        period_guess,
-        phase_condition,
-        args,
-        solver,
-        rtol,
-        atol,
-        num_points,
-        max_steps,
-        transient_periods,
-        newton_tol,
-        throw,
-    ):
+    def _find_limit_cycle(self, **options):
+        o = kind_options(
+            self,
+            "find_limit_cycle",
+            options,
+            uses=(
+                "y0",
+                "period_guess",
+                "phase_condition",
+                "args",
+                "rtol",
+                "num_points",
+                "max_steps",
+                "transient_periods",
+                "throw",
+            ),
+            who=self._who,
+            why={
+                "solver": _STEPS,
+                "atol": f"{_STEPS}; rtol sets its step",
+                "newton_tol": "the cycle is closed to rtol",
+            },
+        )
+        phase_condition = o.pop("phase_condition")
         if not isinstance(phase_condition, MaximumOf):
             raise ValueError(
                 f"phase_condition for {type(self).__name__} (a delay model) must be "
                 f"MaximumOf(k), got {phase_condition!r}"
             )
-        if solver is not None:
-            raise ValueError(
-                f"solver does not apply to {type(self).__name__} (a delay model): it is "
-                "integrated by the method of steps"
-            )
-        del atol, newton_tol
-        return delay_cycle(
-            self,
-            y0=y0,
-            period_guess=period_guess,
-            component=int(phase_condition.index),
-            args=args,
-            tol=rtol,
-            num_points=num_points,
-            max_steps=max_steps,
-            transient_periods=transient_periods,
-            throw=throw,
-        )
+        return delay_cycle(self, component=int(phase_condition.index), tol=o.pop("rtol"), **o)
+
+    @property
+    def _who(self) -> str:
+        return f"{type(self).__name__} (a delay model)"
 
     def _asymptotic_phase(self, cycle, y0s, **options):
         raise ValueError(_NO_PHASE.format(type(self).__name__, "asymptotic_phase"))
@@ -180,6 +182,8 @@ class AbstractDelayOscillator(AbstractOscillator):
             "segment (a method-of-lines discretisation), which jaxphase does not have yet"
         )
 
+
+_STEPS = "it is integrated by the method of steps (RK4 with a Hermite history)"
 
 _NO_PHASE = (
     "{1} of {0} (a delay model) is not supported: the phase of a delay equation is a function "

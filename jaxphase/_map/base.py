@@ -9,8 +9,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float, PyTree
 
-from .._cycle import MaximumOf
 from .._models.base import AbstractOscillator
+from .._models.options import kind_options
 from .cycle import MapCycle, _iterate, map_cycle
 
 _NO_PHASE = (
@@ -92,30 +92,21 @@ class AbstractMap(AbstractOscillator):
 
     # -- the kind's kernels (called by the verbs; see AbstractOscillator) ----------------------
 
-    def _find_limit_cycle(
-        self,
-        *,
-        y0,
-        period_guess,
-        phase_condition,
-        args,
-        solver,
-        rtol,
-        atol,
-        num_points,
-        max_steps,
-        transient_periods,
-        newton_tol,
-        throw,
-    ) -> MapCycle:
-        del rtol, atol, num_points, max_steps  # no integration
-        if solver is not None:
-            raise ValueError(f"solver does not apply to {type(self).__name__} (a map)")
-        if phase_condition != MaximumOf(0):
-            raise ValueError(
-                f"phase_condition does not apply to {type(self).__name__} (a map): its cycle "
-                "starts where Newton converged"
-            )
+    def _find_limit_cycle(self, **options) -> MapCycle:
+        who = f"{type(self).__name__} (a map)"
+        # No integration: rtol, atol, num_points and max_steps must stay at the verb's defaults.
+        o = kind_options(
+            self,
+            "find_limit_cycle",
+            options,
+            uses=("y0", "period_guess", "args", "transient_periods", "newton_tol", "throw"),
+            who=who,
+            why={
+                "phase_condition": "its cycle starts where Newton converged",
+                **dict.fromkeys(("rtol", "atol", "max_steps"), "a map is iterated, not integrated"),
+                "num_points": "its cycle is its k iterates",
+            },
+        )
         # A subclass whose F reads t (the iteration count) says so with an explicit_time
         # attribute (ODEFileMap does): it is not autonomous.
         if getattr(self, "explicit_time", False):
@@ -124,15 +115,7 @@ class AbstractMap(AbstractOscillator):
                 "iteration count), so it is not autonomous and its cycles are not fixed "
                 "points of F^k; iterate it with model.iterate(y0, n)"
             )
-        return map_cycle(
-            self,
-            y0=y0,
-            period_guess=period_guess,
-            args=args,
-            transient_periods=transient_periods,
-            newton_tol=newton_tol,
-            throw=throw,
-        )
+        return map_cycle(self, **o)
 
     def _asymptotic_phase(self, cycle, y0s, **options):
         raise ValueError(_NO_PHASE.format(name=type(self).__name__, verb="asymptotic_phase"))

@@ -11,6 +11,7 @@ from jaxtyping import Array, Float
 
 from .._host import device_array
 from .._models.base import AbstractOscillator, check_param, param
+from .._models.options import kind_options
 from .cycle import HybridCycle, hybrid_cycle
 from .maps import event_phase_map
 from .phase import event_phase
@@ -209,43 +210,40 @@ class BeltFriction(AbstractOscillator):
     def _find_limit_cycle(self, **options):
         if self.mode != "event":
             return NotImplemented
-        return hybrid_cycle(self, **_cycle_options(**options))
+        return hybrid_cycle(self, **_cycle_options(self, options))
 
     def _asymptotic_phase(self, cycle, y0s, **options):
         if self.mode != "event":
             return NotImplemented
-        return event_phase(self, _hybrid_cycle(cycle), y0s, **_phase_options(cycle, **options))
+        o = _phase_options(self, "asymptotic_phase", options)
+        return event_phase(self, _hybrid_cycle(cycle), y0s, **_arc_settings(cycle, **o))
 
-    def _isochron_map(self, cycle, xs, ys, *, axes, base_state, gradient, chunk_size, **options):
+    def _isochron_map(self, cycle, xs, ys, **options):
         if self.mode != "event":
             return NotImplemented
-        if tuple(axes) != (0, 1) or base_state is not None or gradient:
-            raise ValueError(
-                "isochron_map of BeltFriction in event mode: axes, base_state and gradient do "
-                "not apply (the grid is (x, xd); the phase is exact, not differentiated)"
-            )
-        keep = ("checkpoint_dir", "progress", "processes", "gather_timeout")
-        maps = {k: options.pop(k) for k in keep if k in options}
+        keep = ("chunk_size", "checkpoint_dir", "progress", "processes", "gather_timeout")
+        o = _phase_options(self, "isochron_map", options, keep)
+        maps = {k: o.pop(k) for k in keep}
         return event_phase_map(
-            self,
-            _hybrid_cycle(cycle),
-            xs,
-            ys,
-            chunk_size=chunk_size,
-            **maps,
-            **_phase_options(cycle, **options),
+            self, _hybrid_cycle(cycle), xs, ys, **maps, **_arc_settings(cycle, **o)
         )
 
-    def _phase_response(self, cycle, *, method, num_points, args, devices):
+    def _phase_response(self, cycle, **options):
         if self.mode != "event":
             return NotImplemented
-        if args is not None:
-            raise ValueError(f"args {_UNUSED} (the model's fields are its parameters)")
-        if devices is not None:
-            raise ValueError(
-                f"devices {_UNUSED}: the hybrid iPRC is the cycle's own adjoint solve, with "
-                "nothing to shard"
-            )
+        o = kind_options(
+            self,
+            "phase_response",
+            options,
+            uses=("method", "num_points"),
+            who=_WHO,
+            why={
+                "args": _FIELDS,
+                "devices": "the hybrid iPRC is the cycle's own adjoint solve, with nothing to "
+                "shard",
+            },
+        )
+        method = o["method"]
         if method is not None and type(method).__name__ != "AdjointPRC":
             raise ValueError(
                 "phase_response of BeltFriction in event mode: only the adjoint (method=None or "
@@ -254,7 +252,7 @@ class BeltFriction(AbstractOscillator):
                 "events; for finite kicks use jp.asymptotic_phase on kicked cycle states or "
                 "jp.eta_response (docs/stick-slip.md)"
             )
-        return hybrid_phase_response(self, _hybrid_cycle(cycle), num_points)
+        return hybrid_phase_response(self, _hybrid_cycle(cycle), o["num_points"])
 
 
 def _hybrid_cycle(cycle):
@@ -266,68 +264,65 @@ def _hybrid_cycle(cycle):
     return cycle
 
 
-_UNUSED = "does not apply to BeltFriction in event mode"
+_WHO = "BeltFriction in event mode"
+_FIELDS = "the model's fields are its parameters"
 
 
-def _cycle_options(
-    *,
-    y0,
-    period_guess,
-    phase_condition,
-    args,
-    solver,
-    rtol,
-    atol,
-    num_points,
-    max_steps,
-    transient_periods,
-    newton_tol,
-    throw,
-):
-    """`find_limit_cycle`'s arguments -> `hybrid_cycle`'s. The hybrid cycle is the
-    event-driven trajectory from the release point (every stick ends there), exact to the
-    solver tolerance: no first guess (``y0``, ``period_guess``, ``transient_periods``) and no
-    Newton iteration (``newton_tol``) are needed, and they are ignored."""
-    del y0, period_guess, transient_periods, newton_tol
-    if solver is not None:
-        raise ValueError(
-            f"solver {_UNUSED}: slip arcs are integrated with Dopri8 and their events located by "
-            "Newton's method (pass rtol/atol)"
-        )
-    if args is not None:
-        raise ValueError(f"args {_UNUSED} (the model's fields are its parameters)")
-    return dict(
-        phase_condition=phase_condition,
-        num_points=num_points,
-        rtol=rtol,
-        atol=atol,
-        # Per slip arc here (~10^2 steps each at rtol 1e-12): the verb's default (per period of
-        # the smooth shooting, 200 000) stands for the hybrid kernel's default 16 384, so the
-        # verb and the deprecated find_hybrid_cycle share one compiled kernel and give identical cycles.
-        max_steps=16_384 if max_steps == 200_000 else int(max_steps),
-        throw=throw,
+def _cycle_options(model, options) -> dict:
+    """`find_limit_cycle`'s options -> `hybrid_cycle`'s. The hybrid cycle is the event-driven
+    trajectory from the release point (every stick ends there), exact to the solver tolerance:
+    no first guess (``y0``, ``period_guess``, ``transient_periods``) and no Newton iteration
+    (``newton_tol``) are needed, and they are ignored."""
+    o = kind_options(
+        model,
+        "find_limit_cycle",
+        options,
+        uses=("phase_condition", "num_points", "rtol", "atol", "max_steps", "throw"),
+        ignores=("y0", "period_guess", "transient_periods", "newton_tol"),
+        who=_WHO,
+        why={
+            "solver": "slip arcs are integrated with Dopri8 and their events located by "
+            "Newton's method (pass rtol/atol)",
+            "args": _FIELDS,
+        },
+    )
+    # Per slip arc here (~10^2 steps each at rtol 1e-12): the verb's default (per period of
+    # the smooth shooting, 200 000) stands for the hybrid kernel's default 16 384, so the
+    # verb and the deprecated find_hybrid_cycle share one compiled kernel and give identical
+    # cycles.
+    o["max_steps"] = 16_384 if o["max_steps"] == 200_000 else int(o["max_steps"])
+    return o
+
+
+def _phase_options(model, verb, options, keep=()) -> dict:
+    """The options of `asymptotic_phase` (or `isochron_map`) that the event-mode phase uses:
+    its tolerances and limits, ``devices``, the map's ``keep``, and the kind's own ``method``
+    (``"kernel"`` or ``"diffrax"``), ``t_max``, ``max_segments`` and ``escape_amplitude``."""
+    return kind_options(
+        model,
+        verb,
+        options,
+        uses=("rtol", "atol", "phase_tol", "max_periods", "max_steps", "devices", *keep),
+        extra=("method", "t_max", "max_segments", "escape_amplitude"),
+        who=_WHO,
+        why={
+            "args": _FIELDS,
+            "solver": "the landing kernel steps with Dopri8's tableau",
+            "escape_radius": "trajectories whose slip amplitude exceeds 10 are DIVERGED (the "
+            "option escape_amplitude)",
+            **dict.fromkeys(
+                ("axes", "base_state"), "the grid is (x, xd) (the phase plane of the belt)"
+            ),
+            "gradient": "the phase is exact, not differentiated",
+        },
     )
 
 
-def _phase_options(
-    cycle,
-    *,
-    args=None,
-    solver=None,
-    rtol=1e-9,
-    atol=1e-9,
-    phase_tol=1e-9,
-    max_periods=60,
-    escape_radius=None,
-    max_steps=100_000,
-    devices=None,
-    method="kernel",
-    t_max=None,
-    max_segments=4096,
-    escape_amplitude=10.0,
+def _arc_settings(
+    cycle, *, rtol, atol, phase_tol, max_periods, max_steps, devices, t_max=None, **kind
 ):
-    """`asymptotic_phase`'s arguments -> `event_phase`'s (the kind's options ``method``,
-    ``t_max``, ``max_segments`` and ``escape_amplitude`` pass through as they are).
+    """`asymptotic_phase`'s settings -> `event_phase`'s (the kind's own options ``method``,
+    ``max_segments`` and ``escape_amplitude`` pass through as they are).
 
     The phase is exact once a trajectory lands on the belt (no convergence loop), so its error
     is the slip arcs' integration error: they are integrated at ``min(rtol, phase_tol / 100)``
@@ -336,17 +331,6 @@ def _phase_options(
     limit (``t_max = max_periods * period``, unless ``t_max`` is given); ``max_steps`` bounds
     the steps per slip arc (the verb's default 100 000 stands for `event_phase`'s 16 384).
     """
-    import diffrax as dfx
-
-    if args is not None:
-        raise ValueError(f"args {_UNUSED} (the model's fields are its parameters)")
-    if solver is not None and type(solver) is not dfx.Dopri8:
-        raise ValueError(f"solver {_UNUSED}: the landing kernel steps with Dopri8's tableau")
-    if escape_radius is not None:
-        raise ValueError(
-            f"escape_radius {_UNUSED}: trajectories whose slip amplitude exceeds 10 are DIVERGED "
-            "(the option escape_amplitude)"
-        )
     for name, v in (("rtol", rtol), ("atol", atol), ("phase_tol", phase_tol)):
         if not (np.isfinite(v) and v > 0):
             raise ValueError(f"{name} must be a positive number, got {v}")
@@ -362,9 +346,7 @@ def _phase_options(
         # per slip arc; the verb's default stands for event_phase's (one compiled kernel)
         max_steps=16_384 if max_steps == 100_000 else int(max_steps),
         devices=devices,
-        method=method,
-        max_segments=max_segments,
-        escape_amplitude=escape_amplitude,
+        **kind,
     )
 
 

@@ -6,8 +6,8 @@ from typing import ClassVar
 
 from jaxtyping import Array, Float
 
-from .._cycle import MaximumOf
 from .._models.base import AbstractOscillator
+from .._models.options import kind_options
 from .cycle import ResetCycle, reset_cycle
 from .event import ResetEvent, check_events
 from .multi import multi_cycle
@@ -85,97 +85,71 @@ class AbstractResetOscillator(AbstractOscillator):
 
     # -- the kind's kernels (called by the verbs; see AbstractOscillator) ----------------------
 
-    def _find_limit_cycle(
-        self,
-        *,
-        y0,
-        period_guess,
-        phase_condition,
-        args,
-        solver,
-        rtol,
-        atol,
-        num_points,
-        max_steps,
-        transient_periods,
-        newton_tol,
-        throw,
-    ):
+    def _find_limit_cycle(self, **options):
+        o = kind_options(
+            self,
+            "find_limit_cycle",
+            options,
+            uses=(
+                "y0",
+                "period_guess",
+                "rtol",
+                "atol",
+                "num_points",
+                "max_steps",
+                "newton_tol",
+                "throw",
+            ),
+            ignores=("transient_periods",),  # the reset-to-reset map is iterated (cycle.py)
+            who=self._who,
+            why={
+                "phase_condition": "phase zero is the state just after the reset (use "
+                "cycle.state(theta) and shift phases by hand to put it elsewhere)",
+                **_FIELDS_AND_SOLVER,
+            },
+        )
         _check_direction(self)
-        if phase_condition != MaximumOf(0):
-            raise ValueError(
-                f"phase_condition does not apply to {type(self).__name__} (a reset model): "
-                "phase zero is the state just after the reset (use cycle.state(theta) and "
-                "shift phases by hand to put it elsewhere)"
-            )
-        _no_args_solver(self, args, solver, "segments are integrated with Dopri8")
-        del transient_periods  # the reset-to-reset map is iterated instead (cycle.py)
-        return (multi_cycle if self.num_events > 1 else reset_cycle)(
-            self,
-            y0=y0,
-            period_guess=period_guess,
-            rtol=rtol,
-            atol=atol,
-            num_points=num_points,
-            max_steps=max_steps,
-            newton_tol=newton_tol,
-            throw=throw,
-        )
+        return (multi_cycle if self.num_events > 1 else reset_cycle)(self, **o)
 
-    def _asymptotic_phase(
-        self,
-        cycle,
-        y0s,
-        *,
-        args,
-        solver,
-        rtol,
-        atol,
-        phase_tol,
-        max_periods,
-        escape_radius,
-        max_steps,
-        devices,
-    ):
+    def _asymptotic_phase(self, cycle, y0s, **options):
+        o = kind_options(
+            self,
+            "asymptotic_phase",
+            options,
+            uses=("rtol", "atol", "phase_tol", "max_periods", "max_steps"),
+            who=self._who,
+            why={
+                "escape_radius": "a trajectory that does not reach the event within "
+                "max_periods is MAX_TIME",
+                "devices": "not supported for reset models yet",
+                **_FIELDS_AND_SOLVER,
+            },
+        )
         _check_direction(self)
-        # The verb's default solver is Dopri8, which the segments use.
-        _no_args_solver(
-            self,
-            args,
-            None if type(solver).__name__ == "Dopri8" else solver,
-            "segments are integrated with Dopri8",
-        )
-        if escape_radius is not None:
-            raise ValueError(
-                f"escape_radius does not apply to {type(self).__name__} (a reset model): a "
-                "trajectory that does not reach the event within max_periods is MAX_TIME"
-            )
-        if devices is not None:
-            raise ValueError(f"devices= is not supported for {type(self).__name__} yet")
-        return reset_phase(
-            self,
-            _reset_cycle(self, cycle),
-            y0s,
-            rtol=rtol,
-            atol=atol,
-            phase_tol=phase_tol,
-            max_periods=max_periods,
-            max_steps=max_steps,
-        )
+        return reset_phase(self, _reset_cycle(self, cycle), y0s, **o)
 
-    def _isochron_map(self, cycle, xs, ys, *, gradient, **options):
-        if gradient:
-            raise ValueError(
-                f"isochron_map of {type(self).__name__} (a reset model): gradient=True is not "
-                "supported (the phase is not differentiated through resets)"
-            )
-        # The grid of asymptotic_phase calls, which come back to _asymptotic_phase.
+    def _isochron_map(self, cycle, xs, ys, **options):
+        # The grid of asymptotic_phase calls, which come back to _asymptotic_phase (and check
+        # the phase options there); only gradient is the map's own to refuse.
+        kind_options(
+            self,
+            "isochron_map",
+            {"gradient": options.get("gradient", False)},
+            who=self._who,
+            why={"gradient": "the phase is not differentiated through resets"},
+        )
         return NotImplemented
 
-    def _phase_response(self, cycle, *, method, num_points, args, devices):
-        _no_args_solver(self, args, None, "")
-        if devices is not None:
-            raise ValueError(f"devices= is not supported for {type(self).__name__}")
+    def _phase_response(self, cycle, **options):
+        o = kind_options(
+            self,
+            "phase_response",
+            options,
+            uses=("method", "num_points"),
+            who=self._who,
+            why={"devices": "the PRC is the cycle's own samples", **_FIELDS_AND_SOLVER},
+        )
+        method = o["method"]
         if method is not None and type(method).__name__ != "AdjointPRC":
             raise ValueError(
                 f"phase_response of {type(self).__name__} (a reset model): only the adjoint "
@@ -183,7 +157,17 @@ class AbstractResetOscillator(AbstractOscillator):
                 "other methods assume a smooth cycle (use jp.finite_phase_response-style kicks "
                 "with jp.asymptotic_phase for a direct check, docs/resets.md)"
             )
-        return reset_phase_response(self, _reset_cycle(self, cycle), num_points)
+        return reset_phase_response(self, _reset_cycle(self, cycle), o["num_points"])
+
+    @property
+    def _who(self) -> str:
+        return f"{type(self).__name__} (a reset model)"
+
+
+_FIELDS_AND_SOLVER = {
+    "args": "the model's fields are its parameters",
+    "solver": "segments are integrated with Dopri8",
+}
 
 
 def _check_direction(model):
@@ -195,15 +179,6 @@ def _check_direction(model):
             f"{type(model).__name__}.event_direction must be +1 or -1, got "
             f"{model.event_direction!r}"
         )
-
-
-def _no_args_solver(model, args, solver, why):
-    if args is not None:
-        raise ValueError(
-            f"args does not apply to {type(model).__name__} (the model's fields are its parameters)"
-        )
-    if solver is not None:
-        raise ValueError(f"solver does not apply to {type(model).__name__}: {why}")
 
 
 def _reset_cycle(model, cycle):
