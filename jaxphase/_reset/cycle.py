@@ -188,36 +188,36 @@ def _chunks(num_points: int) -> int:
     return k
 
 
-@exported_jit
-@no_host_checks
-def _sample(model, y_plus, T, Z_minus, num_points, rtol, atol):
-    """States and Z at ``t_j = T j / M``.
+def sample_arc(f, y_start, t1, z_end, ts, ctrl):
+    """States and Z of one smooth arc of ``y' = f(y)`` from ``y_start`` at time 0 to ``t1``,
+    at the times ``ts`` (``(M + 1,)``, non-decreasing in [0, t1], the last ``t1``; ``M`` a
+    multiple of `_chunks`'s count), shared by the one-event cycle (`_sample`) and the segments
+    of several-event cycles (multi.py's ``_sample_piece``).
 
     The states come from one forward solve. The adjoint ``Z' = -J^T Z`` is integrated backward
-    from ``Z(T-)`` in chunks (`_chunks`, up to 64): each chunk integrates the state backward
-    beside ``Z``, restarted from the forward solution at the chunk's end, so the backward
-    state never drifts (over a whole period it would amplify errors along the contracting
-    directions by ``1 / |mu|``; over a chunk by its 64th root)."""
-    f = lambda z: jnp.asarray(model.vector_field(0.0, z, None), dtype=z.dtype)
-    ts = T * jnp.arange(num_points + 1) / num_points
-    # dtmax: the samples are the dense output's, whose error on Dopri8's long steps (8 per
-    # LIF period at rtol 1e-12) was 2e-10 relative; 64 steps per period make it negligible.
-    ctrl = dfx.PIDController(rtol=rtol, atol=atol, dtmax=T / 64)
+    from ``z_end`` (Z just before ``t1``) in chunks (`_chunks`, up to 64): each chunk
+    integrates the state backward beside ``Z``, restarted from the forward solution at the
+    chunk's end, so the backward state never drifts (over a whole period it would amplify
+    errors along the contracting directions by ``1 / |mu|``; over a chunk by its 64th root).
+    ``ctrl`` is the step-size controller of both. Returns ``(states (M + 1, n), Z (M, n), Z at
+    time 0, ok)``.
+    """
     fwd = dfx.diffeqsolve(
         dfx.ODETerm(lambda t, y, a: f(y)),
         dfx.Dopri8(),
         0.0,
-        T,
+        t1,
         None,
-        y_plus,
+        y_start,
         stepsize_controller=ctrl,
         saveat=dfx.SaveAt(ts=ts),
         max_steps=_SAMPLE_STEPS,
         throw=False,
     )
-    states = fwd.ys  # (M + 1, n), the last at T (y-)
-    K = _chunks(num_points)
-    L = num_points // K
+    states = fwd.ys
+    num = ts.shape[0] - 1
+    K = _chunks(num)
+    L = num // K
 
     def adjoint(t, u, a):
         y, z = u
@@ -243,9 +243,23 @@ def _sample(model, y_plus, T, Z_minus, num_points, rtol, atol):
         z = sol.ys[1]
         return z[-1], (z[::-1], sol.result == dfx.RESULTS.successful)
 
-    _, (Z, oks) = jax.lax.scan(chunk, Z_minus, jnp.arange(K), reverse=True)
-    Z = Z.reshape(num_points, -1)
+    z_start, (Z, oks) = jax.lax.scan(chunk, z_end, jnp.arange(K), reverse=True)
+    Z = Z.reshape(num, -1)
     ok = (fwd.result == dfx.RESULTS.successful) & jnp.all(oks)
+    return states, Z, z_start, ok
+
+
+@exported_jit
+@no_host_checks
+def _sample(model, y_plus, T, Z_minus, num_points, rtol, atol):
+    """States, velocities, Z and its slopes at ``t_j = T j / M`` (`sample_arc` from ``y+``
+    back from ``Z(T-)``), and Z's slope and the state at ``T-``."""
+    f = lambda z: jnp.asarray(model.vector_field(0.0, z, None), dtype=z.dtype)
+    ts = T * jnp.arange(num_points + 1) / num_points
+    # dtmax: the samples are the dense output's, whose error on Dopri8's long steps (8 per
+    # LIF period at rtol 1e-12) was 2e-10 relative; 64 steps per period make it negligible.
+    ctrl = dfx.PIDController(rtol=rtol, atol=atol, dtmax=T / 64)
+    states, Z, _, ok = sample_arc(f, y_plus, T, Z_minus, ts, ctrl)  # states: (M + 1, n)
     omega = 2 * jnp.pi / T
     slope = lambda y, z: -jax.vjp(f, y)[1](z)[0] / omega  # dZ / dtheta, the adjoint equation
     y_end = states[num_points]

@@ -37,16 +37,15 @@ from .._status import CYCLE_MESSAGES, CycleStatus
 from .cycle import (
     _FIXED_POINT_ITERATIONS,
     _NEWTON_ITERATIONS,
-    _SAMPLE_STEPS,
     CLOSURE_TOL,
     NORM_TOL,
     STABILITY_MARGIN,
     TRIVIAL_TOL,
     ResetCycle,
-    _chunks,
     _failed,
     _host,
     _scale,
+    sample_arc,
 )
 from .event import event_values, instant, instant_map, simultaneous
 from .saltation import reset_saltation_matrix
@@ -102,49 +101,8 @@ def _sample_piece(model, y_start, tau, Z_end, ts, rtol, atol):
     drift along contracting directions)."""
     f = lambda z: jnp.asarray(model.vector_field(0.0, z, None), dtype=z.dtype)
     ctrl = dfx.PIDController(rtol=rtol, atol=atol, dtmax=jnp.maximum(tau, 1e-300) / 64)
-    fwd = dfx.diffeqsolve(
-        dfx.ODETerm(lambda t, y, a: f(y)),
-        dfx.Dopri8(),
-        0.0,
-        tau,
-        None,
-        y_start,
-        stepsize_controller=ctrl,
-        saveat=dfx.SaveAt(ts=ts),
-        max_steps=_SAMPLE_STEPS,
-        throw=False,
-    )
-    states = fwd.ys
+    states, Z, z_start, ok = sample_arc(f, y_start, tau, Z_end, ts, ctrl)
     num = ts.shape[0] - 1
-    K = _chunks(num)
-    L = num // K
-
-    def adjoint(t, u, a):
-        y, z = u
-        fy, vjp = jax.vjp(f, y)
-        return fy, -vjp(z)[0]
-
-    def chunk(z_end, k):
-        hi = (k + 1) * L
-        times = jax.lax.dynamic_slice(ts, (k * L,), (L,))[::-1]
-        sol = dfx.diffeqsolve(
-            dfx.ODETerm(adjoint),
-            dfx.Dopri8(),
-            ts[hi],
-            ts[k * L],
-            None,
-            (states[hi], z_end),
-            stepsize_controller=ctrl,
-            saveat=dfx.SaveAt(ts=times),
-            max_steps=_SAMPLE_STEPS,
-            throw=False,
-        )
-        z = sol.ys[1]
-        return z[-1], (z[::-1], sol.result == dfx.RESULTS.successful)
-
-    z_start, (Z, oks) = jax.lax.scan(chunk, Z_end, jnp.arange(K), reverse=True)
-    Z = Z.reshape(num, -1)
-    ok = (fwd.result == dfx.RESULTS.successful) & jnp.all(oks)
     return states[:num], Z, states[num], z_start, ok
 
 
