@@ -96,6 +96,8 @@ def test_belt_phases_carry_phase_status(belt, tmp_path):
     pm = jp.isochron_map(model, cyc, **kw)
     st = np.asarray(pm.status)
     assert set(np.unique(st).tolist()) == {0, 8}, st  # some land at once, some chatter
+    n8 = int(np.sum(st == 8))
+    assert pm.meta["hybrid_status"] == {"OK": st.size - n8, "MAX_SEGMENTS": n8}
     # an old chunk of this sweep: format 2, MAX_SEGMENTS written as 6
     fn = ck.chunk_path(folder, 0)
     with np.load(fn) as d:

@@ -12,7 +12,7 @@ from jaxtyping import Array, ArrayLike, Float, Int
 from .._checkpoint import check_max_steps, fingerprint, run_chunks
 from .._interp import TWO_PI
 from .._isochron import PhaseMap
-from .events import hybrid_simulate
+from .events import HybridStatus, hybrid_simulate
 from .phase import event_phase
 
 
@@ -109,7 +109,8 @@ def event_phase_map(
     integrated until it lands on the belt, and its phase follows exactly from the landing. The
     abrupt transitions of the map (paper Fig. 10) are therefore located to solver tolerance
     between grid points, not smeared. Returns a `jaxphase.PhaseMap` (phase in radians in
-    [0, 2 pi), zero at ``cycle.y0``; ``PhaseStatus`` codes, chattering as ``MAX_SEGMENTS``).
+    [0, 2 pi), zero at ``cycle.y0``; ``PhaseStatus`` codes, chattering as ``MAX_SEGMENTS``;
+    ``meta["hybrid_status"]`` counts the same codes under `HybridStatus` names).
     Each trajectory is integrated on its own, so the chunking does not change the phases.
     Chunking and resume, as `jaxphase.isochron_map`: the grid is computed in chunks of
     ``chunk_size`` points (default: the whole grid in one compiled call; the last chunk is
@@ -155,6 +156,11 @@ def event_phase_map(
         "chunk_size": size,
         "chunks": info,
         "fingerprint": key,
+        # Kept for code that reads it (notebooks/03_stick_slip.ipynb): the same counts as
+        # pm.summary(), under the run's names (OK for CONVERGED).
+        "hybrid_status": {
+            s.name: int(np.sum(status == s)) for s in HybridStatus if np.any(status == s)
+        },
         **{k: float(v) for k, v in kwargs.items() if isinstance(v, (int, float))},
     }
     return PhaseMap(
