@@ -66,8 +66,8 @@ def test_table_is_the_verbs_signature(verb):
 @pytest.mark.parametrize(
     "model, call, match",
     [
-        (Logistic(), lambda m: jp.find_limit_cycle(m, rtol=1e-8), "rtol does not apply to Logistic (a map)"),
-        (Hutchinson(), lambda m: jp.find_limit_cycle(m, atol=1e-6), "atol does not apply to Hutchinson (a delay model)"),
+        (Logistic(), lambda m: jp.find_limit_cycle(m, solver=dfx.Tsit5()), "solver does not apply to Logistic (a map)"),
+        (Hutchinson(), lambda m: jp.find_limit_cycle(m, solver=dfx.Tsit5()), "solver does not apply to Hutchinson (a delay model)"),
         (Hutchinson(), lambda m: jp.simulate(m, m.default_y0, 1.0, solver=dfx.Tsit5()), "simulate: solver does not apply to Hutchinson"),
         (jp.LeakyIntegrateAndFire(), lambda m: jp.asymptotic_phase(m, None, jnp.zeros((1, 1)), capture_radius=0.1), "option 'capture_radius' is not supported by LeakyIntegrateAndFire"),
         (jp.LeakyIntegrateAndFire(), lambda m: jp.find_limit_cycle(m, args=1.0), "args does not apply to LeakyIntegrateAndFire (a reset model)"),

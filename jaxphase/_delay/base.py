@@ -123,12 +123,9 @@ class AbstractDelayOscillator(AbstractOscillator):
             "simulate",
             options,
             uses=("args", "rtol"),
+            ignores=("atol", "max_steps"),  # the method of steps: rtol sets its fixed step
             who=self._who,
-            why={
-                "solver": _STEPS,
-                "atol": f"{_STEPS}; rtol sets its step",
-                "max_steps": f"{_STEPS}, in fixed steps",
-            },
+            why={"solver": _STEPS},
         )
         if float(ts[-1]) <= float(ts[0]):
             raise ValueError(f"{type(self).__name__} (a delay model) integrates forward only")
@@ -150,12 +147,11 @@ class AbstractDelayOscillator(AbstractOscillator):
                 "transient_periods",
                 "throw",
             ),
+            # the method of steps: rtol sets its step and the cycle's closure (atol and
+            # newton_tol pass, e.g. a cycle_sweep's)
+            ignores=("atol", "newton_tol"),
             who=self._who,
-            why={
-                "solver": _STEPS,
-                "atol": f"{_STEPS}; rtol sets its step",
-                "newton_tol": "the cycle is closed to rtol",
-            },
+            why={"solver": _STEPS},
         )
         phase_condition = o.pop("phase_condition")
         if not isinstance(phase_condition, MaximumOf):

@@ -94,18 +94,16 @@ class AbstractMap(AbstractOscillator):
 
     def _find_limit_cycle(self, **options) -> MapCycle:
         who = f"{type(self).__name__} (a map)"
-        # No integration: rtol, atol, num_points and max_steps must stay at the verb's defaults.
         o = kind_options(
             self,
             "find_limit_cycle",
             options,
             uses=("y0", "period_guess", "args", "transient_periods", "newton_tol", "throw"),
+            # no integration (the tolerances pass, e.g. a cycle_sweep's), and the cycle is its
+            # k iterates (no num_points)
+            ignores=("rtol", "atol", "num_points", "max_steps"),
             who=who,
-            why={
-                "phase_condition": "its cycle starts where Newton converged",
-                **dict.fromkeys(("rtol", "atol", "max_steps"), "a map is iterated, not integrated"),
-                "num_points": "its cycle is its k iterates",
-            },
+            why={"phase_condition": "its cycle starts where Newton converged"},
         )
         # A subclass whose F reads t (the iteration count) says so with an explicit_time
         # attribute (ODEFileMap does): it is not autonomous.
