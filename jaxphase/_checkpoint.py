@@ -172,7 +172,7 @@ def _load_chunk(path: str, expect: dict, enum, legacy) -> tuple[np.ndarray, np.n
     m = expect["stop"] - expect["start"]
     if phase.shape != (m,) or status.shape != (m,):
         raise _Bad(f"has shapes {phase.shape} and {status.shape}, expected ({m},)")
-    why = check_status_names(status, table, enum) or check_phase_status(phase, status, enum)
+    why = check_phase_status(phase, status, enum) or check_status_names(status, table, enum)
     if why:
         raise _Bad(why)
     if meta.get("sha256") != _checksum(phase, status):
