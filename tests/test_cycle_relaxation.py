@@ -73,6 +73,26 @@ def test_kvaerno5_default_root_finder_returns_a_status():
         assert abs(float(cycle.period) - VDP_REF[100.0]) < 1e-8 * VDP_REF[100.0]
 
 
+@pytest.mark.slow  # Kvaerno5's compile, 30-60 s
+def test_stiff_cycle_whose_monodromy_misses_one_is_shot_again_tighter(monkeypatch):
+    """On an autonomous flow a closed orbit always has the multiplier 1: a NOT_PERIODIC there is
+    the monodromy's inaccuracy, which on a stiff cycle is far above the orbit's. Van der Pol at
+    mu = 100 with Kvaerno5 at rtol = atol = 1e-8 misses 1 by more than TRIVIAL_TOL (the raw
+    status, with the re-check switched off, is NOT_PERIODIC); shot again at 1e-10 it is the
+    cycle, to the tolerance of that solve (1e-7 relative leaves 10x room over the 1e-8
+    measured)."""
+    from jaxphase._cycle import find
+
+    model, solver = jp.VanDerPol(mu=100.0), find.stiff_solver()
+    cycle = jp.find_limit_cycle(model, rtol=1e-8, atol=1e-8, solver=solver, throw=False)
+    assert int(cycle.status) == jp.CycleStatus.SUCCESS
+    assert abs(float(cycle.period) / VDP_REF[100.0] - 1) < 1e-7
+    assert abs(float(np.real(cycle.floquet_multipliers[0])) - 1) <= jp._cycle.TRIVIAL_TOL
+    monkeypatch.setattr(find, "_TIGHTEST", np.inf)  # no re-check: the raw verdict
+    raw = jp.find_limit_cycle(model, rtol=1e-8, atol=1e-8, solver=solver, throw=False)
+    assert int(raw.status) == jp.CycleStatus.NOT_PERIODIC
+
+
 @pytest.mark.slow  # (default-suite time: run with -m slow)
 def test_slow_stuart_landau_from_the_issue():
     # z' = (lam + i omega) z - (1 + i c)|z|^2 z: cycle |z| = sqrt(lam), angular speed

@@ -53,7 +53,11 @@ def find_limit_cycle(
     A SUCCESS is a stable periodic orbit at its minimal period: it closes to 1e-6 of each
     component's range, its trivial Floquet multiplier is within 1e-4 (`TRIVIAL_TOL`) of 1, the
     others are below 1 by more than their accuracy, and it does not close at ``T / k`` for any
-    ``k >= 2`` (docs/conventions.md). A vector field that reads ``t`` is refused
+    ``k >= 2`` (docs/conventions.md). An orbit whose trivial multiplier misses 1 is shot again
+    at 100 times tighter ``rtol``/``atol`` (down to 1e-12) before it is called NOT_PERIODIC:
+    on a stiff cycle the monodromy is far less accurate than the orbit (Van der Pol at mu = 727,
+    rtol 1e-10: 1.00012), and the result at the tighter tolerances is returned where it passes
+    (docs/conventions.md). A vector field that reads ``t`` is refused
     (``ValueError``): it is not autonomous (see `find_periodic_orbit` for forced models). With
     both ``y0`` and ``period_guess`` given, a cycle through ``y0`` is looked for as well by
     Newton straight from there: an unstable one is returned with status UNSTABLE and its
@@ -200,6 +204,8 @@ def find_limit_cycle(
                 else:
                     cycle = shoot(s, g)
         cycle = _stiff_floor(cycle, s, g, shoot, rtol, atol, model)
+    if not isinstance(cycle.status, jax.core.Tracer):
+        cycle = _tighter_check(cycle, s, g, shoot, rtol, atol)
     if near and not isinstance(cycle.status, jax.core.Tracer):
         # Unless the cycle found passes by y0 already: then Newton from y0 finds the same one.
         far = int(cycle.status) != CycleStatus.SUCCESS or not _near_orbit(cycle, y0, 0.05)
@@ -245,6 +251,33 @@ def _not_stiff(g_explicit, g_implicit) -> bool:
     if code_i != CycleStatus.SUCCESS:
         return True
     return int(g_implicit[4]) >= int(g_explicit[4])
+
+
+#: The tightest tolerance `_tighter_check` shoots again at.
+_TIGHTEST = 1e-12
+
+
+def _tighter_check(cycle, s, g, shoot, rtol, atol):
+    """NOT_PERIODIC checked again by shooting at 100 times tighter tolerances (at most down to
+    `_TIGHTEST`): the result at the tighter tolerances replaces the NOT_PERIODIC where it passes
+    every check of SUCCESS (or is UNSTABLE) there.
+
+    The trivial multiplier is the monodromy's eigenvalue nearest 1, and the monodromy's error
+    can be far above ``rtol |M|`` on a stiff cycle. Van der Pol at mu = 727 with Kvaerno5 at
+    rtol = atol = 1e-10: the cycle is right (its period within 4e-9 of the one at 1e-12) but
+    the monodromy ``[[0.0101, 4.6e-6], [2160, 0.990]]`` has the trivial multiplier 1.00012,
+    outside `TRIVIAL_TOL`; at 1e-12 it is 1.0000014. On a true periodic orbit the distance
+    from 1 shrinks with the tolerance; a closed piece of a transient (XPPAUT's wcstim.ode:
+    multipliers 0.116 and 0.022) keeps it, so the check stays a check."""
+    if int(cycle.status) != CycleStatus.NOT_PERIODIC:
+        return cycle
+    r, a = max(rtol * 1e-2, _TIGHTEST), max(atol * 1e-2, _TIGHTEST)
+    if r >= rtol and a >= atol:
+        return cycle
+    tight = shoot(s, g, r, a)
+    if int(tight.status) in (CycleStatus.SUCCESS, CycleStatus.UNSTABLE):
+        return tight
+    return cycle
 
 
 #: The tolerances the stiff fallback relaxes to, in turn, where Kvaerno5 cannot integrate a
