@@ -284,6 +284,32 @@ def _host(d):
     return {k: np.asarray(v) for k, v in d.items()}
 
 
+def _verdict(sampled, transversal, mults, closure, norm_err, simultaneous=False):
+    """``(status, detail)`` of a shot reset cycle: the first failure in the order sampling,
+    simultaneous events, grazing, periodicity (trivial multiplier and closure), stability,
+    the adjoint's normalisation; ``detail`` ends the message of a failure. ``sampled``: the
+    samples and the closure are finite; ``transversal``: every event is crossed with
+    ``dg > 0``; ``simultaneous``: two events cross at one instant of the cycle."""
+    if not sampled:
+        return CycleStatus.SOLVER_FAILED, " (sampling the cycle failed)"
+    if simultaneous:
+        return CycleStatus.SOLVER_FAILED, (
+            " (two events cross at the same instant on the cycle: the return map is not "
+            "differentiable there)"
+        )
+    if not transversal:
+        return CycleStatus.SOLVER_FAILED, " (the cycle grazes an event surface)"
+    if abs(mults[0] - 1.0) > TRIVIAL_TOL or closure > CLOSURE_TOL:
+        return CycleStatus.NOT_PERIODIC, ""
+    if np.any(np.abs(mults[1:]) >= 1.0 - STABILITY_MARGIN):
+        return CycleStatus.UNSTABLE, ""
+    if norm_err > NORM_TOL:
+        return CycleStatus.SOLVER_FAILED, (
+            f" (the adjoint's normalisation drifted by {norm_err:.1e})"
+        )
+    return CycleStatus.SUCCESS, ""
+
+
 def _failed(n, num_points, code, throw, detail=""):
     if throw:
         raise RuntimeError(CYCLE_MESSAGES[CycleStatus(code)] + detail)
@@ -418,19 +444,13 @@ def reset_cycle(
     scale = _scale(y, step["y_minus"])
     closure = float(np.max(np.abs(np.asarray(model.reset(jnp.asarray(y_end))) - y) / scale))
     norm_err = float(np.max(np.abs(np.sum(Z * vel, axis=1) - omega)) / omega)
-    status = CycleStatus.SUCCESS
-    detail = ""
-    if not bool(ok) or not np.all(np.isfinite(Z)) or not np.isfinite(closure):
-        status, detail = CycleStatus.SOLVER_FAILED, " (sampling the cycle failed)"
-    elif not step["dg"] > 0:
-        status, detail = CycleStatus.SOLVER_FAILED, " (the cycle grazes the event surface)"
-    elif abs(mults[0] - 1.0) > TRIVIAL_TOL or closure > CLOSURE_TOL:
-        status = CycleStatus.NOT_PERIODIC
-    elif np.any(np.abs(mults[1:]) >= 1.0 - STABILITY_MARGIN):
-        status = CycleStatus.UNSTABLE
-    elif norm_err > NORM_TOL:
-        status = CycleStatus.SOLVER_FAILED
-        detail = f" (the adjoint's normalisation drifted by {norm_err:.1e})"
+    status, detail = _verdict(
+        bool(ok) and np.all(np.isfinite(Z)) and np.isfinite(closure),
+        step["dg"] > 0,
+        mults,
+        closure,
+        norm_err,
+    )
     if status not in (CycleStatus.SUCCESS, CycleStatus.UNSTABLE):
         return _failed(n, num_points, status, throw, detail)
     if status == CycleStatus.UNSTABLE and throw:

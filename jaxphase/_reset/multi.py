@@ -37,14 +37,11 @@ from .._status import CYCLE_MESSAGES, CycleStatus
 from .cycle import (
     _FIXED_POINT_ITERATIONS,
     _NEWTON_ITERATIONS,
-    CLOSURE_TOL,
-    NORM_TOL,
-    STABILITY_MARGIN,
-    TRIVIAL_TOL,
     ResetCycle,
     _failed,
     _host,
     _scale,
+    _verdict,
     sample_arc,
 )
 from .event import event_values, instant, instant_map, simultaneous
@@ -278,24 +275,14 @@ def multi_cycle(
         slope_before=jnp.asarray(np.stack([f(p) for p in yb]) / omega),
         slope_after=jnp.asarray(np.stack([f(p) for p in ya]) / omega),
     )
-    status, detail = CycleStatus.SUCCESS, ""
-    if not ok or not np.all(np.isfinite(Z)) or not np.isfinite(closure):
-        status, detail = CycleStatus.SOLVER_FAILED, " (sampling the cycle failed)"
-    elif any(bool(s["simultaneous"]) for s in steps):
-        status = CycleStatus.SOLVER_FAILED
-        detail = (
-            " (two events cross at the same instant on the cycle: the return map is not "
-            "differentiable there)"
-        )
-    elif not all(float(s["dg"]) > 0 for s in steps):
-        status, detail = CycleStatus.SOLVER_FAILED, " (the cycle grazes an event surface)"
-    elif abs(mults[0] - 1.0) > TRIVIAL_TOL or closure > CLOSURE_TOL:
-        status = CycleStatus.NOT_PERIODIC
-    elif np.any(np.abs(mults[1:]) >= 1.0 - STABILITY_MARGIN):
-        status = CycleStatus.UNSTABLE
-    elif norm_err > NORM_TOL:
-        status = CycleStatus.SOLVER_FAILED
-        detail = f" (the adjoint's normalisation drifted by {norm_err:.1e})"
+    status, detail = _verdict(
+        bool(ok) and np.all(np.isfinite(Z)) and np.isfinite(closure),
+        all(float(s["dg"]) > 0 for s in steps),
+        mults,
+        closure,
+        norm_err,
+        simultaneous=any(bool(s["simultaneous"]) for s in steps),
+    )
     if status not in (CycleStatus.SUCCESS, CycleStatus.UNSTABLE):
         return _failed(n, num_points, status, throw, detail)
     if status == CycleStatus.UNSTABLE and throw:
