@@ -55,9 +55,10 @@ def event_value(model, y):
     return model.event_direction * jnp.asarray(model.event(y), dtype=y.dtype)
 
 
-def segment(model, y0, t1, *, rtol, atol, max_steps, variational=False) -> Segment:
-    """Integrate from ``y0`` (local time 0) to the first event or to ``t1``."""
-    n = y0.shape[0]
+def _flow_field(model, y0, variational):
+    """``(field(y), vector_field(t, u, args), u0, state_of)`` of a segment's solve: the state
+    alone, or with ``variational`` the state and ``Phi`` (``Phi' = J Phi`` from the identity);
+    ``state_of(u)`` is the state part of ``u``."""
 
     def field(y):
         return jnp.asarray(model.vector_field(0.0, y, None), dtype=y.dtype)
@@ -68,20 +69,16 @@ def segment(model, y0, t1, *, rtol, atol, max_steps, variational=False) -> Segme
             y, phi = u
             return field(y), jax.jacfwd(field)(y) @ phi
 
-        u0 = (y0, jnp.eye(n, dtype=y0.dtype))
+        return field, vf, (y0, jnp.eye(y0.shape[0], dtype=y0.dtype)), lambda u: u[0]
+    return field, (lambda t, y, args: field(y)), y0, (lambda u: u)
 
-        def cond(t, y, args, **kwargs):  # (diffrax's root find passes y= by keyword)
-            return event_value(model, y[0])
 
-    else:
+def segment(model, y0, t1, *, rtol, atol, max_steps, variational=False) -> Segment:
+    """Integrate from ``y0`` (local time 0) to the first event or to ``t1``."""
+    field, vf, u0, state_of = _flow_field(model, y0, variational)
 
-        def vf(t, y, args):
-            return field(y)
-
-        u0 = y0
-
-        def cond(t, y, args, **kwargs):
-            return event_value(model, y)
+    def cond(t, y, args, **kwargs):  # (diffrax's root find passes y= by keyword)
+        return event_value(model, state_of(y))
 
     event = dfx.Event(cond, root_finder=optx.Newton(rtol=rtol, atol=atol), direction=True)
     sol = dfx.diffeqsolve(
@@ -166,27 +163,8 @@ def segment_multi(model, y0, t1, *, rtol, atol, max_steps, variational=False) ->
     other events armed (``k``'s disarmed); if one fires before ``tau`` it becomes the candidate
     and the check repeats (at most ``K`` times). The check's solve ends on a step at ``tau``
     and is the one polished (as `segment`), so it costs nothing where no event came earlier."""
-    n = y0.shape[0]
     K = len(model.events())
-
-    def field(y):
-        return jnp.asarray(model.vector_field(0.0, y, None), dtype=y.dtype)
-
-    if variational:
-
-        def vf(t, u, args):
-            y, phi = u
-            return field(y), jax.jacfwd(field)(y) @ phi
-
-        u0 = (y0, jnp.eye(n, dtype=y0.dtype))
-        state_of = lambda u: u[0]
-    else:
-
-        def vf(t, y, args):
-            return field(y)
-
-        u0 = y0
-        state_of = lambda u: u
+    field, vf, u0, state_of = _flow_field(model, y0, variational)
 
     # An event whose surface the segment starts on (a reset that leaves the state there, or the
     # state just after a simultaneous instant) reads as positive at t0: it cannot fire as the
