@@ -125,7 +125,10 @@ def run(args):
     import numpy as np
 
     import jaxphase as jp
-    from jaxphase import plot
+
+    from ._common import import_plotting_in_background
+
+    import_plotting_in_background()
 
     from .._files import save_csv, write_text
     from . import CLIError, _progress
@@ -173,6 +176,8 @@ def run(args):
                 )
                 others.append(o)
                 diffs[name] = float(np.nanmax(np.abs(np.asarray(o.Z) - np.asarray(prc.Z))))
+    from jaxphase import plot  # (imported in the background meanwhile)
+
     plot.prc_curve(
         prc,
         model,
