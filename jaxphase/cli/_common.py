@@ -13,24 +13,6 @@ from . import _spec
 from ._args import positive_float
 
 
-def import_plotting_in_background() -> None:
-    """Start importing `jaxphase.plot` (matplotlib: ~1 s of a short command) in a daemon thread,
-    so that it overlaps the computation (compiling and running release the GIL); a later
-    ``from jaxphase import plot`` waits for it (the import lock) or does it itself. The
-    modules `jaxphase.plot` needs from jaxphase are loaded already by ``import jaxphase``, so
-    the two threads never import the same module concurrently but matplotlib."""
-    import importlib
-    import threading
-
-    def load():
-        try:
-            importlib.import_module("jaxphase.plot")
-        except Exception:  # the main thread's own import then raises it where it is used
-            pass
-
-    threading.Thread(target=load, name="jaxphase-import-plot", daemon=True).start()
-
-
 def add_model_args(parser, default: str | None = "van-der-pol") -> None:
     parser.add_argument(
         "--model",

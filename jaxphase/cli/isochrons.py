@@ -125,10 +125,7 @@ def run(args):
     import numpy as np
 
     import jaxphase as jp
-
-    from ._common import import_plotting_in_background
-
-    import_plotting_in_background()
+    from jaxphase import plot
 
     from .._distributed import process_split
     from .._files import write_text
@@ -197,8 +194,6 @@ def run(args):
         print(json.dumps({"process": rank, "status": "done"}))
         return 0
     pm.save(os.path.join(args.out, "phase_map.npz"))
-    from jaxphase import plot  # (imported in the background meanwhile)
-
     label = model_label(model)
     plot.phase_map(
         pm,

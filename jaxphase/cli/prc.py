@@ -125,10 +125,7 @@ def run(args):
     import numpy as np
 
     import jaxphase as jp
-
-    from ._common import import_plotting_in_background
-
-    import_plotting_in_background()
+    from jaxphase import plot
 
     from .._files import save_csv, write_text
     from . import CLIError, _progress
@@ -176,8 +173,6 @@ def run(args):
                 )
                 others.append(o)
                 diffs[name] = float(np.nanmax(np.abs(np.asarray(o.Z) - np.asarray(prc.Z))))
-    from jaxphase import plot  # (imported in the background meanwhile)
-
     plot.prc_curve(
         prc,
         model,

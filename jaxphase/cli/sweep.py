@@ -81,10 +81,7 @@ def run(args):
     import numpy as np
 
     import jaxphase as jp
-
-    from ._common import import_plotting_in_background
-
-    import_plotting_in_background()
+    from jaxphase import plot
 
     from .._files import save_csv, write_text
     from . import CLIError, _progress
@@ -128,8 +125,6 @@ def run(args):
         f"({_progress.COMPILES})"
     )
     sw = jp.cycle_sweep(model, args.name, values, **cycle_settings(args))
-    from jaxphase import plot  # (imported in the background meanwhile)
-
     plot.cycle_sweep_plot(
         sw, component=args.component, log=args.geometric, path=os.path.join(args.out, "sweep.png")
     )
