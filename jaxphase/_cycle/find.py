@@ -20,7 +20,7 @@ from .guess import _guess_jit
 from .phase_condition import AbstractPhaseCondition, MaximumOf
 from .problem import ShootingOptions, _depends_on_time
 from .result import LimitCycle
-from .shooting import _failed_cycle, _integration_failed, _join, _shoot_jit
+from .shooting import _cycle_shapes, _failed_cycle, _integration_failed, _join, _shoot_jit
 from .verify import _near_orbit
 
 
@@ -173,7 +173,16 @@ def find_limit_cycle(
         g = guess(s)
     if concrete and bool(_integration_failed(np.asarray(g[3]))):
         z0 = _join(g[0], g[1])
-        cycle = _failed_cycle(eqx.filter_eval_shape(shoot, s, g), z0, g[3])
+        cycle = _failed_cycle(_cycle_shapes(model.n, num_points), z0, g[3])
+    elif concrete and not bool(np.asarray(g[2])):
+        # The first guess saw no oscillation: the shooting's status would be NO_OSCILLATION
+        # whatever Newton did (`_verified_status` ranks it before Newton's), so it is neither
+        # compiled nor run. XPPAUT's lecdiff200.ode (a 400-state cable that goes to rest):
+        # the guess says so in 10 s; the shooting's Jacobians (401 tangents through Dopri8,
+        # a 400 x 400 variational matrix) then ran for minutes to the same answer.
+        z0 = _join(g[0], g[1])
+        code = np.asarray(CycleStatus.NO_OSCILLATION)
+        cycle = _failed_cycle(_cycle_shapes(model.n, num_points), z0, code)
     else:
         cycle = shoot(s, g)
     if solver is None and not isinstance(cycle.status, jax.core.Tracer):

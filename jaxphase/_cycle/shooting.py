@@ -22,8 +22,8 @@ from .verify import _floquet, _turns, _verified_status
 
 def _shoot(model, z0, oscillating, opts, guess_code=CycleStatus.SUCCESS):
     """`_shoot_newton`, or only the status where the guess's integrations already failed
-    (MAX_STEPS or SOLVER_FAILED): Newton and the samples would each run into the same step
-    limit. Van der Pol mu = 200 with Dopri8: the guess stops at max_steps after 5 s, the rest
+    (MAX_STEPS or SOLVER_FAILED) or it saw no oscillation (NO_OSCILLATION): Newton and the
+    samples would each run into the same step limit, or end with the same status. Van der Pol mu = 200 with Dopri8: the guess stops at max_steps after 5 s, the rest
     took 15 s more before the stiff fallback could start (and per value in `cycle_sweep`)."""
     go = lambda: _shoot_newton(model, z0, oscillating, opts, guess_code)
     if isinstance(guess_code, int):
@@ -39,10 +39,17 @@ def _shoot(model, z0, oscillating, opts, guess_code=CycleStatus.SUCCESS):
         shapes.append(jax.tree_util.tree_map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), out))
         return out
 
-    def skip():
-        return _failed_cycle(shapes[0] if shapes else jax.eval_shape(go), z0, guess_code)
+    # Where the guess saw no oscillation the status is NO_OSCILLATION whatever Newton does
+    # (`_verified_status` ranks it before Newton's): Newton, the samples and the variational
+    # matrix are skipped too (a sweep through an equilibrium; find_limit_cycle decides this on
+    # the host before compiling the shooting).
+    failed = _integration_failed(guess_code)
+    code = jnp.where(failed, guess_code, CycleStatus.NO_OSCILLATION)
 
-    return jax.lax.cond(~_integration_failed(guess_code), traced_go, skip)
+    def skip():
+        return _failed_cycle(shapes[0] if shapes else jax.eval_shape(go), z0, code)
+
+    return jax.lax.cond(~failed & oscillating, traced_go, skip)
 
 
 def _join(y, T):
@@ -65,6 +72,31 @@ def _failed_cycle(shapes, z0, code):
     )
     cycle = jax.tree_util.tree_map(nan, shapes)
     return eqx.tree_at(lambda c: c.status, cycle, jnp.asarray(code, dtype=shapes.status.dtype))
+
+
+def _cycle_shapes(n, num_points):
+    """The shapes and dtypes of the shooting's `LimitCycle` for ``n`` states and ``num_points``
+    samples (what ``eqx.filter_eval_shape`` of `_shoot_jit` gives, tests/test_cycle_large.py),
+    without tracing the shooting: for a result that is only a status (`_failed_cycle`) that
+    trace was most of the time (XPPAUT's lecdiff200.ode, n = 400: 11 s of a 30 s answer)."""
+    real, cplx = jnp.result_type(float), jnp.result_type(complex)
+    s = lambda shape, dtype=real: jax.ShapeDtypeStruct(shape, dtype)
+    m = num_points
+    return LimitCycle(
+        period=s(()),
+        y0=s((n,)),
+        states=s((m, n)),
+        velocities=s((m, n)),
+        Z=s((m, n)),
+        floquet_multipliers=s((n,), cplx),
+        monodromy=s((n, n)),
+        status=s((), jnp.result_type(int)),
+        closure_error=s(()),
+        normalisation_error=s(()),
+        floquet_log_multipliers=s((n,), cplx),
+        floquet_resolved=s((n,), jnp.bool_),
+        divergence_integral=s(()),
+    )
 
 
 def _nan_unless(valid, x):
