@@ -154,8 +154,8 @@ def find_limit_cycle(
     # The first guess only starts Newton: the cycle does not depend on it, so it is not
     # differentiated (under grad/jvp of the whole call it is then traced once, not with tangents,
     # and the cycle's derivative rule has fewer inputs).
-    guess = lambda s: _guess_jit(
-        *_nograd((model, y0, T_hint, phase_condition, args)), s, max_steps, transient_periods
+    guess = lambda s, steps=max_steps: _guess_jit(
+        *_nograd((model, y0, T_hint, phase_condition, args)), s, steps, transient_periods
     )
     options = lambda s, r=rtol, a=atol: ShootingOptions(
         phase_condition, args, s, r, a, num_points, max_steps, newton_tol
@@ -194,7 +194,12 @@ def find_limit_cycle(
             if not isinstance(s, type(stiff_solver())):
                 s_explicit, g_explicit = s, g
                 s = stiff_solver()
-                g = guess(s)
+                # At most one step more per solve than the explicit guess took in all: a solve
+                # that needs more decides "not stiff" below as surely as the full run would
+                # (the total is then larger), and a guess that stays within it is the same
+                # guess (max_steps only stops a solve). XPPAUT's itoy.ode (not stiff, a
+                # chaotic orbit): Kvaerno5's guess ran to 200 000 steps, 214 s, to be refused.
+                g = guess(s, min(max_steps, int(g_explicit[4]) + 1))
                 # Only a stiff model is helped by the implicit solver, and stiff means the
                 # implicit solver needs fewer steps than the explicit one over the same
                 # windows (the explicit one is held to its stability limit). Where it needs as

@@ -47,7 +47,19 @@ def _analyse_window(model, ys, W, phase_condition, args):
     # attracting cycle) fails this at first; the next, longer window runs on from where this one
     # ended, so the transient goes on too.
     ok = (last >= 0) & (prev >= 0) & (dmin <= 0.05 * scale) & moving
-    return dict(hit=hit, frac=frac, yc=yc, dt=dt, last=last, prev=prev, ok=ok, moving=moving)
+    # A uniform drift: no crossing and the same velocity (to 1e-6) across the whole window, so
+    # the motion is a straight line that no longer window will close (XPPAUT's kuramot100.ode:
+    # 100 phases locked into one rotation, unbounded; the windows doubled to 2^9 times the hint,
+    # an hour at 10^4 sines per evaluation). The guess then stops: no oscillation.
+    vs = jax.vmap(lambda yy: model.vector_field(0.0, yy, args))(
+        ys[jnp.linspace(0, k - 1, 16).astype(int)]
+    )
+    speed = jnp.max(jnp.abs(vs[0]))
+    drift = ~jnp.any(hit) & jnp.all(jnp.isfinite(vs)) & (speed > 0)
+    drift = drift & (jnp.max(jnp.abs(vs - vs[0])) <= 1e-6 * speed)
+    return dict(
+        hit=hit, frac=frac, yc=yc, dt=dt, last=last, prev=prev, ok=ok, moving=moving, drift=drift
+    )
 
 
 #: The divisors m of the matched lag that `_lag_divisor` tries.
@@ -207,7 +219,8 @@ def _initial_guess(model, y0, T_hint, phase_condition, args, solver, max_steps, 
         info = _analyse_window(model, ys, W, phase_condition, args)
         W_next = jnp.where(it == 0, W0, 2 * W)
         ok = info["ok"] & (it > 0)
-        return it + 1, ys[-1], W_next, ys, W, code, ok, info["moving"], steps + n
+        moving = info["moving"] & ~(info["drift"] & (it > 0))
+        return it + 1, ys[-1], W_next, ys, W, code, ok, moving, steps + n
 
     def cond(c):
         it, _, _, _, _, code, ok, moving, _ = c

@@ -876,9 +876,22 @@ class _Scope:
         si = self.spec.state_index
         if all(n in si for n in flat):
             idx = np.array([si[n] for n in flat], dtype=np.int64)
-            if len(idx) > 1 and np.all(np.diff(idx) == 1):
-                return self.y[int(idx[0]) : int(idx[0]) + len(idx)].reshape(shape)
-            return self.y[idx].reshape(shape)
+            return _take(self.y, idx).reshape(shape)
+        # Two common cases without the pool (whose concatenate and gather were most of the
+        # operations of a field built of small arrays: XPPAUT's itoy.ode, 4 states, 1054
+        # operations, 90 s of XLA compilation in the shooting): all names elements of one
+        # vectorized fixed array (``x2n[j]``), or none a state or an array element (``q[j]``
+        # over ``num q1=0, q2=...``: numbers are a constant).
+        hits = [self.spec.block_of.get(n) for n in flat]
+        if hits and all(h is not None for h in hits) and len({id(h[0]) for h in hits}) == 1:
+            pos = np.array([h[1] for h in hits], dtype=np.int64)
+            return _take(self.block_value(hits[0][0]), pos).reshape(shape)
+        if all(h is None for h in hits) and not any(n in si for n in flat):
+            vals = [self.value(n) for n in flat]
+            if all(_is_float(v) or type(v) is int for v in vals):
+                return np.asarray(vals, dtype=float).reshape(shape)
+            vals = [jnp.asarray(v, dtype=float) for v in vals]
+            return jnp.stack(jnp.broadcast_arrays(*vals)).reshape(shape)
         pieces, offset, at, boff, scalars = [self.y], int(self.y.shape[0]), {}, {}, []
         for n in dict.fromkeys(flat):
             if n in si:
@@ -900,7 +913,19 @@ class _Scope:
             for k, n in enumerate(scalars):
                 at[n] = offset + k
         pool = jnp.concatenate([jnp.asarray(p, dtype=float) for p in pieces])
-        return pool[np.array([at[n] for n in flat], dtype=np.int64)].reshape(shape)
+        return _take(pool, np.array([at[n] for n in flat], dtype=np.int64)).reshape(shape)
+
+
+def _take(v, idx):
+    """``v[idx]`` for a numpy index array: a static slice where ``idx`` is a contiguous
+    increasing range (or a single index), else one gather with the indices known in range
+    (no wrap-around arithmetic on them)."""
+    idx = np.asarray(idx, dtype=np.int64)
+    if idx.size >= 1 and (idx.size == 1 or np.all(np.diff(idx) == 1)):
+        return v[int(idx[0]) : int(idx[0]) + idx.size]
+    return v.at[idx].get(
+        mode="promise_in_bounds", indices_are_sorted=bool(np.all(np.diff(idx) >= 0))
+    )
 
 
 def vector_field_fn(spec):
