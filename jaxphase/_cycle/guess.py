@@ -47,16 +47,19 @@ def _analyse_window(model, ys, W, phase_condition, args):
     # attracting cycle) fails this at first; the next, longer window runs on from where this one
     # ended, so the transient goes on too.
     ok = (last >= 0) & (prev >= 0) & (dmin <= 0.05 * scale) & moving
-    # A uniform drift: no crossing and the same velocity (to 1e-6) across the whole window, so
-    # the motion is a straight line that no longer window will close (XPPAUT's kuramot100.ode:
-    # 100 phases locked into one rotation, unbounded; the windows doubled to 2^9 times the hint,
-    # an hour at 10^4 sines per evaluation). The guess then stops: no oscillation.
+    # A uniform drift: no crossing and the same velocity (to 1e-4 relative) across the whole
+    # window, so the motion is a straight line that no longer window will close (XPPAUT's
+    # kuramot100.ode: 100 phases locked into one rotation, unbounded, the velocities within
+    # 7e-6 of each other after the transient; the windows doubled to 2^9 times the hint, an
+    # hour at 10^4 sines per evaluation). The guess then stops: no oscillation. (A smooth
+    # field is constant along a window's path only on such a drift; a piecewise-constant
+    # field's straight segments are the non-smooth kinds'.)
     vs = jax.vmap(lambda yy: model.vector_field(0.0, yy, args))(
         ys[jnp.linspace(0, k - 1, 16).astype(int)]
     )
     speed = jnp.max(jnp.abs(vs[0]))
     drift = ~jnp.any(hit) & jnp.all(jnp.isfinite(vs)) & (speed > 0)
-    drift = drift & (jnp.max(jnp.abs(vs - vs[0])) <= 1e-6 * speed)
+    drift = drift & (jnp.max(jnp.abs(vs - vs[0])) <= 1e-4 * speed)
     return dict(
         hit=hit, frac=frac, yc=yc, dt=dt, last=last, prev=prev, ok=ok, moving=moving, drift=drift
     )
