@@ -19,10 +19,12 @@ component's range on the orbit) and not at ``T/k`` for k = 2..64 (minimal period
 must not read ``t``. Any SUCCESS failing this is a *wrong SUCCESS*: the script exits 1.
 
 xpplab is GPL and not a jaxphase dependency: ``pip install xpplab``.
-Run: python benchmarks/bench_xppaut_corpus.py [file.ode ...] [--timeout S] [--jobs N] [--resume | --retry] | --table
+Run: python benchmarks/bench_xppaut_corpus.py [file.ode ...] [--timeout S] [--jobs N] [--resume | --retry] [--jaxphase-only] | --table
 (writes benchmarks/results/xppaut-corpus.md and .json; named files replace their rows;
 ``--resume`` skips files that already have a row, ``--retry`` also reruns timeouts and crashes;
-``--table`` rewrites the .md from the .json). Files that
+``--table`` rewrites the .md from the .json; ``--jaxphase-only`` skips the XPPAUT and scipy
+reference runs, for files whose references alone exceed the limit, a SUCCESS still verified
+by scipy from its y0). Files that
 jp.load_ode refuses are found in one process first (one JAX import, not one per file).
 """
 
@@ -61,13 +63,19 @@ def _crossing_periods(ts, x):
     return tc
 
 
-def _scipy_side(model, total):
+def _scipy_field(model):
     import jax
+    import numpy as np
+
+    f = jax.jit(lambda y: model.vector_field(0.0, y, None))
+    return lambda t, y: np.asarray(f(y))
+
+
+def _scipy_side(model, total):
     import numpy as np
     from scipy.integrate import solve_ivp
 
-    f = jax.jit(lambda y: model.vector_field(0.0, y, None))
-    fn = lambda t, y: np.asarray(f(y))
+    fn = _scipy_field(model)
     y0 = np.asarray(model.default_y0)
     # LSODA: stiff files (fieldnoy.ode) switch to BDF; DOP853 took minutes on them.
     tight = dict(method="LSODA", rtol=1e-10, atol=1e-10)
@@ -126,7 +134,7 @@ def _xppaut_side(path, total):
         m.close()
 
 
-def run_one(path):
+def run_one(path, references=True):
     import jax
 
     jax.config.update("jax_enable_x64", True)
@@ -155,16 +163,22 @@ def run_one(path):
         row["status"] = f"SKIPPED ({model.kind} kind)"
         return row
     total = float(model.period_hint)
-    t0 = time.perf_counter()
-    row.update(_xppaut_side(path, total))
-    row["xppaut_s"] = round(time.perf_counter() - t0, 1)
-    t0 = time.perf_counter()
-    try:
-        ref, fn = _scipy_side(model, total)
-    except Exception as e:  # noqa: BLE001
-        ref, fn = {"scipy": f"{type(e).__name__}"}, None
-    row.update(ref)
-    row["scipy_s"] = round(time.perf_counter() - t0, 1)
+    if references:
+        t0 = time.perf_counter()
+        row.update(_xppaut_side(path, total))
+        row["xppaut_s"] = round(time.perf_counter() - t0, 1)
+        t0 = time.perf_counter()
+        try:
+            ref, fn = _scipy_side(model, total)
+        except Exception as e:  # noqa: BLE001
+            ref, fn = {"scipy": f"{type(e).__name__}"}, None
+        row.update(ref)
+        row["scipy_s"] = round(time.perf_counter() - t0, 1)
+    else:
+        # --jaxphase-only: files whose reference sides alone take longer than the per-file
+        # limit (kuramot100*.ode); a SUCCESS is still checked with scipy from its y0 below.
+        row["xppaut"] = row["scipy"] = "not run (--jaxphase-only)"
+        fn = _scipy_field(model)
     print(json.dumps(row), file=sys.stderr, flush=True)  # the reference sides, if jaxphase hangs
     t0 = time.perf_counter()
     try:
@@ -279,8 +293,10 @@ def main(argv):
         with open(os.path.join(RESULTS, "xppaut-corpus.md"), "w") as fh:
             fh.write(table(rows))
         return 0
+    only = "--jaxphase-only" in argv
+    argv = [a for a in argv if a != "--jaxphase-only"]
     if argv and argv[0] == "--one":
-        print(json.dumps(run_one(argv[1])))
+        print(json.dumps(run_one(argv[1], references=not only)))
         return 0
     try:
         d, files = _examples()
@@ -304,7 +320,8 @@ def main(argv):
         t0 = time.perf_counter()
         try:
             p = subprocess.run(
-                [sys.executable, __file__, "--one", os.path.join(d, f)],
+                [sys.executable, __file__, "--one", os.path.join(d, f)]
+                + (["--jaxphase-only"] if only else []),
                 capture_output=True,
                 text=True,
                 timeout=timeout,

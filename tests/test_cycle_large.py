@@ -88,7 +88,7 @@ _FIXED_ARRAYS = (
 def test_vectorized_field_matches_scalar_translation(source):
     """The vectorized field (array templates, fast gathers) against the element-by-element
     evaluation of the same file (the scalar path: every name its own scalar, XPPAUT's text
-    expansion), at random states, to 1e-14 relative."""
+    expansion), at random states, to 1e-14 relative (absolute 1e-14 where terms ~1 cancel)."""
     if source.startswith("text:"):
         m = jp.load_ode(_FIXED_ARRAYS)
     else:
@@ -100,7 +100,9 @@ def test_vectorized_field_matches_scalar_translation(source):
         y = np.asarray(m.default_y0) + rng.standard_normal(m.n) * (0.3 if k else 1e-3)
         a, b = np.asarray(f_vec(jnp.asarray(y))), np.asarray(f_sca(jnp.asarray(y)))
         assert np.all(np.isfinite(a))
-        np.testing.assert_allclose(a, b, rtol=1e-14, atol=1e-14 * np.max(np.abs(b)))
+        # Round-off: the components are sums of O(1) terms that cancel (itoy's forces: 4e-5
+        # from terms ~1), so the absolute error is ~1e-16 of the terms, not of the sum.
+        np.testing.assert_allclose(a, b, rtol=1e-14, atol=1e-14 * max(1.0, np.max(np.abs(b))))
 
 
 def test_fixed_array_field_is_small():
@@ -189,7 +191,7 @@ def test_locked_rotation_is_no_oscillation_without_shooting(monkeypatch):
     y, T, osc, code, steps = _guess_jit(
         model,
         model.default_y0,
-        jnp.asarray(5.0),
+        None,
         jp.MaximumOf(0),
         None,
         dfx.Dopri8(),
@@ -201,3 +203,74 @@ def test_locked_rotation_is_no_oscillation_without_shooting(monkeypatch):
     # is near t = 120 (the doublings would have run to 120 + 20 * (2^10 - 2) ~ 2e4).
     assert float(y[0]) < 1.1 * 200
     np.testing.assert_allclose(float(y[1] - y[0]), np.arcsin(0.2), atol=1e-8)
+
+
+# -- the corpus files ------------------------------------------------------------------------
+
+
+def _scipy(model, t_span, y0, t_eval, method="DOP853"):
+    from scipy.integrate import solve_ivp
+
+    f = jax.jit(lambda y: model.vector_field(0.0, y))
+    s = solve_ivp(
+        lambda t, y: np.asarray(f(y)),
+        t_span,
+        np.asarray(y0),
+        method=method,
+        rtol=1e-10,
+        atol=1e-10,
+        t_eval=t_eval,
+    )
+    assert s.status == 0, s.message
+    return s.y.T
+
+
+@pytest.mark.slow  # ~20-30 s cold (the 400-state guess compiled; scipy's reference ~10 s)
+def test_lecdiff200_no_oscillation_without_shooting(monkeypatch):
+    """XPPAUT's 200-cell Morris-Lecar cable goes to rest (XPPAUT: no oscillation found; scipy
+    below: the state at t = 400 and t = 500 agree to 1e-8). NO_OSCILLATION from the guess, no
+    shooting run."""
+    model = jp.load_ode(_xpplab_file("lecdiff200.ode"))
+    assert model.n == 400
+    calls = _counted_shooting(monkeypatch)
+    cycle = jp.find_limit_cycle(model, throw=False)
+    assert int(cycle.status) == jp.CycleStatus.NO_OSCILLATION and calls == []
+    assert np.isnan(float(cycle.period))
+    ys = _scipy(model, (0.0, 500.0), model.default_y0, [400.0, 500.0], method="LSODA")
+    assert np.max(np.abs(ys[1] - ys[0])) <= 1e-8
+
+
+@pytest.mark.slow  # ~30 s cold
+def test_kuramot100_locked_rotation_is_no_oscillation(monkeypatch):
+    """XPPAUT's 100 Kuramoto phases (linear frequency gradient, coupling 1) lock into one
+    rotation: unbounded in R^100, no periodic orbit there. NO_OSCILLATION from the guess, no
+    shooting. Truth (scipy DOP853, rtol 1e-10): after the transient every phase advances at one
+    rate (to 1e-6) and the phase differences stay put (to 1e-6)."""
+    model = jp.load_ode(_xpplab_file("kuramot100.ode"))
+    calls = _counted_shooting(monkeypatch)
+    cycle = jp.find_limit_cycle(model, throw=False)
+    assert int(cycle.status) == jp.CycleStatus.NO_OSCILLATION and calls == []
+    ts = np.array([2000.0, 2200.0, 2400.0])
+    ys = _scipy(model, (0.0, 2400.0), model.default_y0, ts)
+    rates = np.diff(ys, axis=0) / 200.0
+    assert np.ptp(rates) <= 1e-6 * np.mean(rates) and np.mean(rates) > 0.1
+    np.testing.assert_allclose(ys[2] - ys[2, 0], ys[0] - ys[0, 0], atol=1e-6)
+
+
+@pytest.mark.slow  # ~2-3 min cold (Dopri8 guess and shooting, Kvaerno5's guess, scipy)
+def test_itoy_irregular_is_not_success(monkeypatch):
+    """XPPAUT's itoy.ode (two rotors with 36 pairwise forces; XPPAUT: "not periodic yet"):
+    scipy (LSODA, rtol 1e-10) sees crossing intervals of t1 that do not repeat, so there is no
+    cycle near the guess; find_limit_cycle says NEWTON_FAILED, and the stiff shooting is not
+    run (Kvaerno5's guess needs more steps than Dopri8's)."""
+    model = jp.load_ode(_xpplab_file("itoy.ode"))
+    calls = _counted_shooting(monkeypatch)
+    cycle = jp.find_limit_cycle(model, throw=False)
+    assert int(cycle.status) == jp.CycleStatus.NEWTON_FAILED, jp.CycleStatus(int(cycle.status))
+    assert calls == ["Dopri8"], calls
+    ts = np.linspace(100.0, 600.0, 200_001)
+    x = _scipy(model, (0.0, 600.0), model.default_y0, ts, method="LSODA")[:, 0]
+    mid = 0.5 * (x.min() + x.max())
+    up = np.flatnonzero((x[:-1] < mid) & (x[1:] >= mid))
+    d = np.diff(ts[up])
+    assert len(d) >= 10 and np.ptp(d[-10:]) > 1e-3 * np.mean(d[-10:])
