@@ -15,7 +15,7 @@ from jaxtyping import ArrayLike, Float, PyTree
 from .._host import device_array
 from .._models.base import AbstractOscillator
 from .._status import CYCLE_MESSAGES, CycleStatus
-from .flow import _nograd, stiff_solver
+from .flow import _flow, _nograd, _solve_code, stiff_solver
 from .guess import _guess_jit
 from .phase_condition import AbstractPhaseCondition, MaximumOf
 from .problem import ShootingOptions, _depends_on_time
@@ -163,6 +163,19 @@ def find_limit_cycle(
     shoot = lambda s, g, r=rtol, a=atol: _shoot_jit(
         model, _join(g[0], g[1]), g[2], options(s, r, a), g[3]
     )
+
+    def shoot_stiff(s, g):
+        # The stiff solver's shooting, unless one period of the guess cannot be integrated at
+        # rtol/atol within max_steps: then MAX_STEPS, as the kernel would say after one such
+        # integration, without tracing and compiling it (XPPAUT's fieldnoy.ode at 1e-12: 57 s
+        # of the kernel's 70 s), and `_stiff_floor` relaxes the tolerance.
+        if solver is None and isinstance(s, type(stiff_solver())):
+            code = _period_code(model, g, args, s, rtol, atol, max_steps)
+            if code == CycleStatus.MAX_STEPS:
+                z0 = _join(g[0], g[1])
+                return _failed_cycle(_cycle_shapes(model.n, num_points), z0, np.asarray(code))
+        return shoot(s, g)
+
     s = dfx.Dopri8() if solver is None else solver
     g = guess(s)
     concrete = not isinstance(g[3], jax.core.Tracer)
@@ -183,6 +196,8 @@ def find_limit_cycle(
         z0 = _join(g[0], g[1])
         code = np.asarray(CycleStatus.NO_OSCILLATION)
         cycle = _failed_cycle(_cycle_shapes(model.n, num_points), z0, code)
+    elif concrete:
+        cycle = shoot_stiff(s, g)
     else:
         cycle = shoot(s, g)
     if solver is None and not isinstance(cycle.status, jax.core.Tracer):
@@ -212,7 +227,7 @@ def find_limit_cycle(
                 if _not_stiff(g_explicit, g):
                     s, g = s_explicit, g_explicit
                 else:
-                    cycle = shoot(s, g)
+                    cycle = shoot_stiff(s, g)
         cycle = _stiff_floor(cycle, s, g, shoot, rtol, atol, model)
     if near and not isinstance(cycle.status, jax.core.Tracer):
         # Unless the cycle found passes by y0 already: then Newton from y0 finds the same one.
@@ -247,6 +262,18 @@ def find_limit_cycle(
                 eqx.branched_error_if(cycle.period, status != 0, status, msgs),
             )
     return cycle
+
+
+@eqx.filter_jit
+def _period_flow(model, y, T, args, solver, rtol, atol, max_steps):
+    return _solve_code(_flow(model, y, T, args, solver, rtol, atol, max_steps, None)[1])
+
+
+def _period_code(model, g, args, solver, rtol, atol, max_steps) -> int:
+    """The `CycleStatus` of one flow over the guess's period ``g[1]`` from ``g[0]`` at
+    ``rtol``/``atol`` (the integration that the shooting's Newton starts with)."""
+    y, T = _nograd((jnp.asarray(g[0]), jnp.asarray(g[1])))
+    return int(_period_flow(_nograd(model), y, T, _nograd(args), solver, rtol, atol, max_steps))
 
 
 def _not_stiff(g_explicit, g_implicit) -> bool:
