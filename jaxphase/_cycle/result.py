@@ -49,7 +49,8 @@ class LimitCycle(AbstractCycle):
         monodromy: the monodromy matrix ``d phi_T / d y0``.
         status: a `CycleStatus` code (0 = success). Only SUCCESS and UNSTABLE (a periodic
             orbit that repels) carry numbers: for every other status all fields but
-            ``closure_error`` are NaN.
+            ``closure_error`` are NaN (and it too where no shooting ran: a first guess whose
+            integration failed or that saw no oscillation).
         closure_error: ``max_i |phi_T(y0) - y0|_i / range_i`` after shooting, in units of each
             component's range on the orbit (at most 1e-6 for SUCCESS).
         normalisation_error: ``max |Z . F - omega| / omega`` of the adjoint solution before the
