@@ -245,16 +245,19 @@ def test_kuramot100_locked_rotation_is_no_oscillation(monkeypatch):
     """XPPAUT's 100 Kuramoto phases (linear frequency gradient, coupling 1) lock into one
     rotation: unbounded in R^100, no periodic orbit there. NO_OSCILLATION from the guess, no
     shooting. Truth (scipy DOP853, rtol 1e-10): after the transient every phase advances at one
-    rate (to 1e-6) and the phase differences stay put (to 1e-6)."""
+    rate (to 1e-6 over 200 time units), x0 grows monotonically by ~90 rad per 200 time units
+    (no return: no cycle), and the phase differences stay put (to 1e-5 over 400 time units;
+    the locking still converges slowly there, at ~7e-6 relative in the velocities)."""
     model = jp.load_ode(_xpplab_file("kuramot100.ode"))
     calls = _counted_shooting(monkeypatch)
     cycle = jp.find_limit_cycle(model, throw=False)
     assert int(cycle.status) == jp.CycleStatus.NO_OSCILLATION and calls == []
-    ts = np.array([2000.0, 2200.0, 2400.0])
+    ts = np.linspace(2000.0, 2400.0, 401)
     ys = _scipy(model, (0.0, 2400.0), model.default_y0, ts)
-    rates = np.diff(ys, axis=0) / 200.0
+    assert np.all(np.diff(ys[:, 0]) > 0.4)  # monotone, ~0.466 per time unit
+    rates = (ys[[200, 400]] - ys[[0, 200]]) / 200.0
     assert np.ptp(rates) <= 1e-6 * np.mean(rates) and np.mean(rates) > 0.1
-    np.testing.assert_allclose(ys[2] - ys[2, 0], ys[0] - ys[0, 0], atol=1e-6)
+    np.testing.assert_allclose(ys[-1] - ys[-1, 0], ys[0] - ys[0, 0], atol=1e-5)
 
 
 @pytest.mark.slow  # ~2-3 min cold (Dopri8 guess and shooting, Kvaerno5's guess, scipy)
