@@ -277,3 +277,22 @@ def test_itoy_irregular_is_not_success(monkeypatch):
     up = np.flatnonzero((x[:-1] < mid) & (x[1:] >= mid))
     d = np.diff(ts[up])
     assert len(d) >= 10 and np.ptp(d[-10:]) > 1e-3 * np.mean(d[-10:])
+
+
+@pytest.mark.slow  # two Kvaerno5 guess kernels compiled (~30 s)
+def test_capped_stiff_guess_is_the_same_guess():
+    """The stiff fallback's guess runs with max_steps one past the explicit guess's count: a
+    guess that stays within it is bit for bit the full one (max_steps only stops a solve), and
+    one that needs more per solve says MAX_STEPS (then "not stiff", as its total would)."""
+    from jaxphase._cycle.guess import _guess_jit
+
+    model = jp.VanDerPol(mu=30.0)
+    run = lambda steps: _guess_jit(
+        model, model.default_y0, None, jp.MaximumOf(0), None, find.stiff_solver(), steps, 20.0
+    )
+    full = run(200_000)
+    assert int(full[3]) == jp.CycleStatus.SUCCESS and bool(full[2])
+    capped = run(int(full[4]) + 1)
+    for a, b in zip(full, capped):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert int(run(50)[3]) == jp.CycleStatus.MAX_STEPS
