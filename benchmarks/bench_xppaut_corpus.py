@@ -23,8 +23,8 @@ Run: python benchmarks/bench_xppaut_corpus.py [file.ode ...] [--timeout S] [--jo
 (writes benchmarks/results/xppaut-corpus.md and .json; named files replace their rows;
 ``--resume`` skips files that already have a row, ``--retry`` also reruns timeouts and crashes;
 ``--table`` rewrites the .md from the .json; ``--jaxphase-only`` skips the XPPAUT and scipy
-reference runs, for files whose references alone exceed the limit, a SUCCESS still verified
-by scipy from its y0). Files that
+reference runs, for files whose references alone exceed the limit, keeping those an earlier
+run of the file finished; a SUCCESS is still verified by scipy from its y0). Files that
 jp.load_ode refuses are found in one process first (one JAX import, not one per file).
 """
 
@@ -338,6 +338,15 @@ def main(argv):
             if done:
                 row = {**json.loads(done[-1]), **row}
         with lock:
+            if only:
+                # The reference sides an earlier full run of this file did finish (its row,
+                # even a timed-out one, keeps them) stand in for those not run now.
+                ref = ("xppaut", "xppaut_period", "xppaut_s", "scipy", "scipy_period", "scipy_s")
+                old = {k: v for k, v in rows.get(f, {}).items() if k in ref}
+                ran = lambda v: not (isinstance(v, str) and v.startswith("not run"))
+                if old and all(ran(v) for v in old.values()):
+                    row = {**{k: v for k, v in row.items() if k not in ref}, **old}
+                    row["references"] = "from an earlier full run"
             rows[f] = row
             print(
                 f,
