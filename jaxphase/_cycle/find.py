@@ -15,12 +15,12 @@ from jaxtyping import ArrayLike, Float, PyTree
 from .._host import device_array
 from .._models.base import AbstractOscillator
 from .._status import CYCLE_MESSAGES, CycleStatus
-from .flow import _nograd, stiff_solver
+from .flow import _flow, _nograd, _solve_code, stiff_solver
 from .guess import _guess_jit
 from .phase_condition import AbstractPhaseCondition, MaximumOf
 from .problem import ShootingOptions, _depends_on_time
 from .result import LimitCycle
-from .shooting import _failed_cycle, _integration_failed, _join, _shoot_jit
+from .shooting import _cycle_shapes, _failed_cycle, _integration_failed, _join, _shoot_jit
 from .verify import _near_orbit
 
 
@@ -158,8 +158,8 @@ def find_limit_cycle(
     # The first guess only starts Newton: the cycle does not depend on it, so it is not
     # differentiated (under grad/jvp of the whole call it is then traced once, not with tangents,
     # and the cycle's derivative rule has fewer inputs).
-    guess = lambda s: _guess_jit(
-        *_nograd((model, y0, T_hint, phase_condition, args)), s, max_steps, transient_periods
+    guess = lambda s, steps=max_steps: _guess_jit(
+        *_nograd((model, y0, T_hint, phase_condition, args)), s, steps, transient_periods
     )
     options = lambda s, r=rtol, a=atol: ShootingOptions(
         phase_condition, args, s, r, a, num_points, max_steps, newton_tol
@@ -167,6 +167,19 @@ def find_limit_cycle(
     shoot = lambda s, g, r=rtol, a=atol: _shoot_jit(
         model, _join(g[0], g[1]), g[2], options(s, r, a), g[3]
     )
+
+    def shoot_stiff(s, g):
+        # The stiff solver's shooting, unless one period of the guess cannot be integrated at
+        # rtol/atol within max_steps: then MAX_STEPS, as the kernel would say after one such
+        # integration, without tracing and compiling it (XPPAUT's fieldnoy.ode at 1e-12: 57 s
+        # of the kernel's 70 s), and `_stiff_floor` relaxes the tolerance.
+        if solver is None and isinstance(s, type(stiff_solver())):
+            code = _period_code(model, g, args, s, rtol, atol, max_steps)
+            if code == CycleStatus.MAX_STEPS:
+                z0 = _join(g[0], g[1])
+                return _failed_cycle(_cycle_shapes(model.n, num_points), z0, np.asarray(code))
+        return shoot(s, g)
+
     s = dfx.Dopri8() if solver is None else solver
     g = guess(s)
     concrete = not isinstance(g[3], jax.core.Tracer)
@@ -177,7 +190,18 @@ def find_limit_cycle(
         g = guess(s)
     if concrete and bool(_integration_failed(np.asarray(g[3]))):
         z0 = _join(g[0], g[1])
-        cycle = _failed_cycle(eqx.filter_eval_shape(shoot, s, g), z0, g[3])
+        cycle = _failed_cycle(_cycle_shapes(model.n, num_points), z0, g[3])
+    elif concrete and not bool(np.asarray(g[2])):
+        # The first guess saw no oscillation: the shooting's status would be NO_OSCILLATION
+        # whatever Newton did (`_verified_status` ranks it before Newton's), so it is neither
+        # compiled nor run. XPPAUT's lecdiff200.ode (a 400-state cable that goes to rest):
+        # the guess says so in 10 s; the shooting's Jacobians (401 tangents through Dopri8,
+        # a 400 x 400 variational matrix) then ran for minutes to the same answer.
+        z0 = _join(g[0], g[1])
+        code = np.asarray(CycleStatus.NO_OSCILLATION)
+        cycle = _failed_cycle(_cycle_shapes(model.n, num_points), z0, code)
+    elif concrete:
+        cycle = shoot_stiff(s, g)
     else:
         cycle = shoot(s, g)
     if solver is None and not isinstance(cycle.status, jax.core.Tracer):
@@ -189,7 +213,12 @@ def find_limit_cycle(
             if not isinstance(s, type(stiff_solver())):
                 s_explicit, g_explicit = s, g
                 s = stiff_solver()
-                g = guess(s)
+                # At most one step more per solve than the explicit guess took in all: a solve
+                # that needs more decides "not stiff" below as surely as the full run would
+                # (the total is then larger), and a guess that stays within it is the same
+                # guess (max_steps only stops a solve). XPPAUT's itoy.ode (not stiff, a
+                # chaotic orbit): Kvaerno5's guess ran to 200 000 steps, 214 s, to be refused.
+                g = guess(s, min(max_steps, int(g_explicit[4]) + 1))
                 # Only a stiff model is helped by the implicit solver, and stiff means the
                 # implicit solver needs fewer steps than the explicit one over the same
                 # windows (the explicit one is held to its stability limit). Where it needs as
@@ -202,7 +231,7 @@ def find_limit_cycle(
                 if _not_stiff(g_explicit, g):
                     s, g = s_explicit, g_explicit
                 else:
-                    cycle = shoot(s, g)
+                    cycle = shoot_stiff(s, g)
         cycle = _stiff_floor(cycle, s, g, shoot, rtol, atol, model)
     if not isinstance(cycle.status, jax.core.Tracer):
         cycle = _tighter_check(cycle, s, g, shoot, rtol, atol)
@@ -239,6 +268,18 @@ def find_limit_cycle(
                 eqx.branched_error_if(cycle.period, status != 0, status, msgs),
             )
     return cycle
+
+
+@eqx.filter_jit
+def _period_flow(model, y, T, args, solver, rtol, atol, max_steps):
+    return _solve_code(_flow(model, y, T, args, solver, rtol, atol, max_steps, None)[1])
+
+
+def _period_code(model, g, args, solver, rtol, atol, max_steps) -> int:
+    """The `CycleStatus` of one flow over the guess's period ``g[1]`` from ``g[0]`` at
+    ``rtol``/``atol`` (the integration that the shooting's Newton starts with)."""
+    y, T = _nograd((jnp.asarray(g[0]), jnp.asarray(g[1])))
+    return int(_period_flow(_nograd(model), y, T, _nograd(args), solver, rtol, atol, max_steps))
 
 
 def _not_stiff(g_explicit, g_implicit) -> bool:
