@@ -11,6 +11,7 @@ import optimistix as optx
 from jaxtyping import Array, Int
 
 from .._integrate import solve
+from .._rk import SUCCESSFUL, is_lean, rk_solve
 from .._status import CycleStatus
 
 
@@ -28,7 +29,30 @@ def _nograd(tree):
     return eqx.combine(jax.lax.stop_gradient(dynamic), static)
 
 
+def _lean(solver, adjoint=None) -> bool:
+    """Whether the integrations here run `jaxphase._rk.rk_solve` (an explicit solver it
+    reproduces, and no reverse-mode adjoint asked for: its loop has forward-mode derivatives
+    only; ``adjoint=None`` is used here only on inputs whose gradient is stopped)."""
+    return is_lean(solver) and (adjoint is None or isinstance(adjoint, dfx.ForwardMode))
+
+
+def _as_result(code):
+    """`jaxphase._rk`'s result code as a diffrax ``RESULTS`` value."""
+    return dfx.RESULTS.where(
+        code == SUCCESSFUL, dfx.RESULTS.successful, dfx.RESULTS.max_steps_reached
+    )
+
+
 def _flow(model, y0, T, args, solver, rtol, atol, max_steps, adjoint):
+    """``(phi_T(y0), result)``, ``result`` a diffrax ``RESULTS``. An explicit solver runs the
+    lean loop (`jaxphase._rk`: diffrax's steps, a third of the compilation), any other
+    ``diffeqsolve``."""
+    if _lean(solver, adjoint):
+        field = lambda t, y: model.vector_field(t, y, args)
+        end, _, code, _ = rk_solve(
+            field, y0, 0.0, T, solver=solver, rtol=rtol, atol=atol, max_steps=max_steps
+        )
+        return end, _as_result(code)
     sol = solve(
         model,
         y0,
@@ -68,6 +92,31 @@ def _variational(model, y0, T, ts, args, solver, rtol, atol, max_steps):
     200 000 steps for a period the state alone takes in 251).
     """
     n = model.n
+    if _lean(solver, dfx.ForwardMode()):
+        # One flat state (y, Phi, div); the norm over its first n + n^2 components, the saves
+        # of its first n: the same steps as the diffeqsolve below.
+        def flat_field(t, u):
+            y, phi = u[:n], u[n : n + n * n].reshape(n, n)
+            f = lambda yy: model.vector_field(t, yy, args)
+            jac = jax.jacfwd(f)(y)
+            return jnp.concatenate([f(y), (jac @ phi).reshape(-1), jnp.trace(jac)[None]])
+
+        u0 = jnp.concatenate([y0, jnp.eye(n, dtype=y0.dtype).reshape(-1), jnp.zeros(1, y0.dtype)])
+        end, states, code, _ = rk_solve(
+            flat_field,
+            u0,
+            0.0,
+            T,
+            solver=solver,
+            rtol=rtol,
+            atol=atol,
+            max_steps=max_steps,
+            ts=ts,
+            num_saved=n,
+            num_controlled=n + n * n,
+        )
+        phi = end[n : n + n * n].reshape(n, n)
+        return states, phi, end[-1], _solve_code(_as_result(code))
 
     def variational(t, u, args_):
         y, phi, _ = u

@@ -10,8 +10,9 @@ import jax.numpy as jnp
 from .._aot import exported_jit
 from .._hostchecks import no_host_checks
 from .._integrate import solve
+from .._rk import SUCCESSFUL, rk_solve
 from .._status import CycleStatus
-from .flow import _solve_code
+from .flow import _as_result, _lean, _solve_code
 
 
 def _upward_crossings(ts, gs):
@@ -113,7 +114,12 @@ def _refine_crossing(
     re-integration at 1e-11 puts the crossing just past the sample). One plain solve in a loop:
     a diffrax event (the earlier form) was half of the first guess's compilation."""
 
-    def at(t):
+    def flow(t):
+        if _lean(solver):
+            field = lambda tt, yy: model.vector_field(tt, yy, args)
+            kw = dict(solver=solver, rtol=1e-11, atol=1e-11, max_steps=max_steps)
+            y, _, code, _ = rk_solve(field, y_start, 0.0, t, **kw)
+            return y, code == SUCCESSFUL
         s = solve(
             model,
             y_start,
@@ -125,13 +131,16 @@ def _refine_crossing(
             atol=1e-11,
             max_steps=max_steps,
         )
-        y = s.ys[-1]
+        return s.ys[-1], s.result == dfx.RESULTS.successful
+
+    def at(t):
+        y, solved = flow(t)
         gy, dg = jax.jvp(
             lambda yy: phase_condition.g(model, yy, args),
             (y,),
             (model.vector_field(t, y, args),),
         )
-        ok = (s.result == dfx.RESULTS.successful) & jnp.isfinite(gy) & jnp.all(jnp.isfinite(y))
+        ok = solved & jnp.isfinite(gy) & jnp.all(jnp.isfinite(y))
         return y, gy, dg, ok
 
     def body(c):
@@ -185,6 +194,13 @@ def _initial_guess(model, y0, T_hint, phase_condition, args, solver, max_steps, 
     k = _SAMPLES
 
     def window(y, W, tol):
+        if _lean(solver):
+            # The lean loop (jaxphase/_rk.py): the same steps and samples as diffeqsolve.
+            field = lambda t, yy: model.vector_field(t, yy, args)
+            ts = jnp.linspace(0.0, W, k)
+            kw = dict(solver=solver, rtol=tol, atol=tol, max_steps=max_steps, ts=ts)
+            _, ys, code, steps = rk_solve(field, y, 0.0, W, **kw)
+            return ys, _solve_code(_as_result(code)), steps
         s = solve(
             model,
             y,
