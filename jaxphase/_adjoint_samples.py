@@ -9,6 +9,7 @@ import jax
 import jax.numpy as jnp
 
 from ._interp import TWO_PI, hermite
+from ._rk import is_lean, rk_solve
 
 
 def left_floquet_vector(monodromy, f0, omega):
@@ -53,6 +54,25 @@ def adjoint_prc_samples(
 
     w = left_floquet_vector(monodromy, velocities[0], omega)
     ts = jnp.concatenate([jnp.array([period]), (theta / omega)[:0:-1]])
+    if is_lean(solver) and isinstance(adjoint, dfx.ForwardMode):
+        # The lean loop (jaxphase/_rk.py) on diffrax's own form of a backward solve: forward in
+        # tau = -t with the field negated, which gives diffrax's steps.
+        field = lambda tau, z: -vf(-tau, z, None)
+        _, ys, _, _ = rk_solve(
+            field,
+            w,
+            -period,
+            jnp.zeros_like(period),
+            solver=solver,
+            rtol=rtol,
+            atol=atol,
+            max_steps=max_steps,
+            ts=-ts,
+        )
+        Z = jnp.concatenate([ys[:1], ys[1:][::-1]])
+        dots = jnp.sum(Z * velocities, axis=1)
+        err = jnp.max(jnp.abs(dots - omega)) / omega
+        return Z * (omega / dots)[:, None], err
     sol = dfx.diffeqsolve(
         dfx.ODETerm(vf),
         solver,

@@ -68,6 +68,47 @@ def _flow(model, y0, T, args, solver, rtol, atol, max_steps, adjoint):
     return sol.ys[-1], sol.result
 
 
+def _saving_flow(model, y0, T, groups, args, solver, rtol, atol, max_steps):
+    """``(saved, end, ok)``: the flow from ``y0`` over ``[0, T]`` saved at each increasing
+    array of times in ``groups`` (``saved``: one array of states per group), its end state and
+    whether it succeeded; one integration (``diffeqsolve`` with one ``SubSaveAt`` per group, or
+    the lean loop at the groups' merged times). Not differentiated (`_turns`)."""
+    if _lean(solver):
+        field = lambda t, y: model.vector_field(t, y, args)
+        ts = jnp.concatenate(groups)
+        order = jnp.argsort(ts)
+        end, ys, code, _ = rk_solve(
+            field,
+            y0,
+            0.0,
+            T,
+            solver=solver,
+            rtol=rtol,
+            atol=atol,
+            max_steps=max_steps,
+            ts=ts[order],
+        )
+        ys = jnp.empty_like(ys).at[order].set(ys)
+        sizes = [g.shape[0] for g in groups]
+        cuts = [sum(sizes[: i + 1]) for i in range(len(sizes) - 1)]
+        return jnp.split(ys, cuts), end, code == SUCCESSFUL
+    sol = dfx.diffeqsolve(
+        dfx.ODETerm(model.vector_field),
+        solver,
+        0.0,
+        T,
+        None,
+        y0,
+        args=args,
+        saveat=dfx.SaveAt(subs=[dfx.SubSaveAt(ts=g) for g in groups] + [dfx.SubSaveAt(t1=True)]),
+        stepsize_controller=dfx.PIDController(rtol=rtol, atol=atol),
+        max_steps=max_steps,
+        throw=False,
+    )
+    *saved, end = sol.ys
+    return saved, end[-1], sol.result == dfx.RESULTS.successful
+
+
 def _controlled_norm(error):
     """The error norm of a (state, variational matrix, quadrature) triple: the quadrature's
     error is not controlled (`_variational`)."""

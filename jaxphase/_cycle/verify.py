@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._status import CycleStatus
-from .flow import _flow, _nograd
+from .flow import _flow, _nograd, _saving_flow
 
 #: Largest ``|m_1 - 1|`` of the trivial Floquet multiplier of a SUCCESS or UNSTABLE cycle (every
 #: periodic orbit of an autonomous flow has ``m_1 = 1`` exactly; the computed one misses by the
@@ -64,25 +64,11 @@ def _turns(model, y, T, args, solver, rtol, atol, max_steps):
     model, y, T, args = _nograd((model, y, T, args))
     m = _RETURN_SAMPLES
     dense = jnp.linspace(0.0, T, m)
-    sol = dfx.diffeqsolve(
-        dfx.ODETerm(model.vector_field),
-        solver,
-        0.0,
-        T,
-        None,
-        y,
-        args=args,
-        saveat=dfx.SaveAt(
-            subs=[dfx.SubSaveAt(ts=T / ks), dfx.SubSaveAt(ts=dense), dfx.SubSaveAt(t1=True)]
-        ),
-        stepsize_controller=dfx.PIDController(rtol=rtol, atol=atol),
-        max_steps=max_steps,
-        throw=False,
+    (at_k, samples), end, ok = _saving_flow(
+        model, y, T, (T / ks, dense), args, solver, rtol, atol, max_steps
     )
-    at_k, samples, end = sol.ys
     scale = _orbit_scales(jnp.concatenate([samples, y[None]]))
     dist = lambda z: jnp.max(jnp.abs(z - y) / scale, axis=-1)
-    ok = sol.result == dfx.RESULTS.successful
     closes = ok & (dist(at_k) <= _CLOSE_TOL)
     k_small = jnp.max(jnp.where(closes, ks, 1))
     # The first return: the first local minimum of the sampled distance below 1e-2 after the
@@ -106,7 +92,7 @@ def _turns(model, y, T, args, solver, rtol, atol, max_steps):
     closure = jnp.where(
         ret_ok,
         dist(y_ret),
-        jnp.where(k_small > 1, dist(at_k)[jnp.argmax(ks == k_small)], dist(end[-1])),
+        jnp.where(k_small > 1, dist(at_k)[jnp.argmax(ks == k_small)], dist(end)),
     )
     return k.astype(T.dtype), jnp.where(ok, closure, jnp.nan)
 
