@@ -192,15 +192,17 @@ def _flow_error(model, y, T, args, solver, rtol, atol, max_steps):
     Returns ``(error, code)``, ``code`` the `CycleStatus` of the flow at ``rtol``."""
     # Not differentiated (it only sets the residual's units): no tangents into the solves.
     model, y, T, args = _nograd((model, y, T, args))
-    # Both tolerances in one vmapped solve: one solve to trace and compile, not two (each
-    # Dopri8 solve is ~0.5 s of XLA compilation in every cold process).
+    # Both tolerances through one solve in a loop: one solve to trace and compile, not two
+    # (each Dopri8 solve is ~0.5 s of XLA compilation in every cold process).
     scale = jnp.array([1.0, 10.0])
 
     def flow(k):
         end, res = _flow(model, y, T, args, solver, k * rtol, k * atol, max_steps, None)
         return end, _solve_code(res)
 
-    ends, codes = jax.vmap(flow)(scale)
+    # One after the other (lax.map), not vmapped: a batched while loop runs both sides of every
+    # branch of the lean integration loop (ml1.ode: 1.1 s of XLA compilation against 0.7 s).
+    ends, codes = jax.lax.map(flow, scale)
     err = jnp.linalg.norm(ends[0] - ends[1])
     ok = jnp.all(codes == CycleStatus.SUCCESS) & jnp.isfinite(err)
     return jnp.where(ok, err, 0.0), codes[0]

@@ -261,11 +261,15 @@ def _initial_guess(model, y0, T_hint, phase_condition, args, solver, max_steps, 
     # before: the period where the lag was divided).
     js = jnp.stack([jnp.maximum(last, 0), jnp.maximum(prev, 0), best, before])
     go = code == CycleStatus.SUCCESS
-    t_ev, y_ev, found = jax.vmap(
-        lambda y, tg: _refine_crossing(
-            model, y, dt, tg, phase_condition, args, solver, max_steps, go
-        )
-    )(ys[js], frac[js] * dt)
+    # One after the other (lax.map), not vmapped: a batched while loop runs both sides of every
+    # branch of the integration loop, whose program was 1.8 s of XLA compilation on ml1.ode
+    # against 1.1 s for one crossing; the four short integrations take milliseconds.
+    t_ev, y_ev, found = jax.lax.map(
+        lambda a: _refine_crossing(
+            model, a[0], dt, a[1], phase_condition, args, solver, max_steps, go
+        ),
+        (ys[js], frac[js] * dt),
+    )
     t_c = js * dt + jnp.where(found, t_ev, frac[js] * dt)
     lagged = t_c[2] - t_c[3]
     divided = (divisor > 1) & found[2] & found[3] & jnp.any(in_prev)
