@@ -165,8 +165,10 @@ def rk_solve(
         )
         t_hi = jnp.where(tnext == t1_p, t1, tnext)
         h = t_hi - tprev
-        y1 = y + h * (b_sol @ K)
-        err = sg(h * (b_err @ K))
+        # On the increments h f, as diffrax sums them (the same rounding, so the same steps).
+        Kh = h * K
+        y1 = y + b_sol @ Kh
+        err = sg(b_err @ Kh)
         e = scaled(err, sg(y), sg(y1))
         keep = e < 1.0
         factor = jnp.clip(
@@ -209,7 +211,7 @@ def rk_solve(
         h = jnp.where(c["tnext"] == t1_p, t1, c["tnext"]) - c["tprev"]
         first = c["phase"] == 0
         t = jnp.where(first, t0, c["tprev"] + C[j] * h)
-        y = jnp.where(first, y0, c["y"] + h * (A[j] @ c["K"]))
+        y = jnp.where(first, y0, c["y"] + A[j] @ (h * c["K"]))
         return t, y
 
     def body(c):
