@@ -55,19 +55,17 @@ def adjoint_prc_samples(
     w = left_floquet_vector(monodromy, velocities[0], omega)
     ts = jnp.concatenate([jnp.array([period]), (theta / omega)[:0:-1]])
     if is_lean(solver) and isinstance(adjoint, dfx.ForwardMode):
-        # The lean loop (jaxphase/_rk.py) on diffrax's own form of a backward solve: forward in
-        # tau = -t with the field negated, which gives diffrax's steps.
-        field = lambda tau, z: -vf(-tau, z, None)
+        # The lean loop (jaxphase/_rk.py): diffrax's steps, a smaller program.
         _, ys, _, _ = rk_solve(
-            field,
+            lambda t, z: vf(t, z, None),
             w,
-            -period,
+            period,
             jnp.zeros_like(period),
             solver=solver,
             rtol=rtol,
             atol=atol,
             max_steps=max_steps,
-            ts=-ts,
+            ts=ts,
         )
         Z = jnp.concatenate([ys[:1], ys[1:][::-1]])
         dots = jnp.sum(Z * velocities, axis=1)

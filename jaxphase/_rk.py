@@ -77,7 +77,8 @@ def rk_solve(
     num_saved: int | None = None,
     num_controlled: int | None = None,
 ):
-    """Integrate ``y' = field(t, y)`` (``y`` a 1-D float64 array) from ``t0`` to ``t1 > t0``.
+    """Integrate ``y' = field(t, y)`` (``y`` a 1-D float64 array) from ``t0`` to ``t1`` (either
+    direction: backward, as diffrax, forward in ``-t`` with the field negated).
 
     The steps are diffrax's for ``diffeqsolve(ODETerm(field), solver, t0, t1, None, y0,
     stepsize_controller=PIDController(rtol, atol))``: a first step of 0.01, a step kept where
@@ -92,7 +93,7 @@ def rk_solve(
     step holds 13 of them.
 
     Arguments:
-        ts: increasing times in ``[t0, t1]`` at which the first ``num_saved`` components (all by
+        ts: times from ``t0`` toward ``t1`` (increasing forward, decreasing backward) at which the first ``num_saved`` components (all by
             default) are saved, by the solver's own dense output.
         num_controlled: only the first components enter the error norm (and the initial
             step); the rest ride along uncontrolled (a quadrature, see
@@ -119,6 +120,13 @@ def rk_solve(
     dtype = y0.dtype
     t0 = jnp.asarray(t0, dtype)
     t1 = jnp.asarray(t1, dtype)
+    # Backward (t1 < t0) as diffrax does it: forward in tau = -t, the field negated.
+    d = sg(jnp.where(t0 < t1, 1.0, -1.0).astype(dtype))
+    t0, t1 = d * t0, d * t1
+    user_field = field
+    field = lambda tau, y: d * user_field(d * tau, y)
+    if ts is not None:
+        ts = d * ts
     t0_p, t1_p = sg(t0), sg(t1)
     floor = _before(t1_p, 100)  # diffrax's _clip_to_end: within 100 ULP of t1 is t1
     inv_order = 1.0 / order

@@ -57,13 +57,13 @@ def ml1(tmp_path_factory):
     return jp.load_ode(str(path))
 
 
-def _both(model, y0, T, ts, solver, tol, max_steps=100_000):
+def _both(model, y0, T, ts, solver, tol, max_steps=100_000, t0=0.0):
     @jax.jit
     def run(y0, T, ts):
         sol = dfx.diffeqsolve(
             dfx.ODETerm(model.vector_field),
             solver,
-            0.0,
+            t0,
             T,
             None,
             y0,
@@ -75,7 +75,7 @@ def _both(model, y0, T, ts, solver, tol, max_steps=100_000):
         )
         field = lambda t, y: model.vector_field(t, y, None)
         lean = rk_solve(
-            field, y0, 0.0, T, solver=solver, rtol=tol, atol=tol, max_steps=max_steps, ts=ts
+            field, y0, t0, T, solver=solver, rtol=tol, atol=tol, max_steps=max_steps, ts=ts
         )
         ref = (sol.ys[1][-1], sol.ys[0], sol.result, sol.stats["num_steps"])
         return ref, lean
@@ -102,6 +102,13 @@ def test_same_steps_and_max_steps_on_an_odeoscillator():
     ts = jnp.linspace(0.0, 3.0, 16)
     (end, ys, _, steps), (l_end, l_ys, _, l_steps) = _both(
         m, jnp.array([0.5, 0.0]), 3.0, ts, dfx.Dopri8(), 1e-12
+    )
+    assert int(l_steps) == int(steps)
+    np.testing.assert_allclose(l_end, end, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(l_ys, ys, rtol=0, atol=1e-12)
+    # Backward (the adjoint PRC's direction), saving at decreasing times.
+    (end, ys, _, steps), (l_end, l_ys, _, l_steps) = _both(
+        m, jnp.array([0.5, 0.0]), 0.0, ts[::-1], dfx.Dopri8(), 1e-12, t0=3.0
     )
     assert int(l_steps) == int(steps)
     np.testing.assert_allclose(l_end, end, rtol=0, atol=1e-12)
