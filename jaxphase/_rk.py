@@ -104,10 +104,12 @@ def rk_solve(
     `SUCCESSFUL` or `MAX_STEPS`, and the number of steps tried (kept and rejected), as
     diffrax's ``stats["num_steps"]``.
 
-    Derivatives (forward mode, through the loop): the step sizes are not differentiated, except
-    the last one's end ``t1`` (and the save times ``ts``), so the tangent is the exact
-    derivative of the Runge-Kutta map over the chosen steps (a consistent discretisation of the
-    variational equation) and ``d y1 / d t1`` is the last step's derivative in its length.
+    Derivatives (forward mode, through the loop): the step sizes are not differentiated, the
+    times move with ``t0``, the last step ends at ``t1`` (and the save times ``ts`` carry their
+    own tangents), so the tangent is the exact derivative of the Runge-Kutta map over the chosen
+    steps (a consistent discretisation of the variational equation), ``d y1 / d t1`` is the last
+    step's derivative in its length, and a shift of ``t0`` moves every evaluation of a
+    time-dependent field with it (the adjoint equation on the cycle's interpolant).
     """
     sg = jax.lax.stop_gradient
     a_rows, cs, b_sol, b_err, fsal, order = _parts(solver)
@@ -128,6 +130,9 @@ def rk_solve(
     if ts is not None:
         ts = d * ts
     t0_p, t1_p = sg(t0), sg(t1)
+    # Zero, with t0's tangent: every time of the solve moves with t0 (the steps are not
+    # differentiated), as in diffrax, where the times are t0 plus the steps.
+    shift = t0 - t0_p
     floor = _before(t1_p, 100)  # diffrax's _clip_to_end: within 100 ULP of t1 is t1
     inv_order = 1.0 / order
     S = len(a_rows) + 1
@@ -171,8 +176,9 @@ def rk_solve(
             c["idx"],
             c["steps"],
         )
-        t_hi = jnp.where(tnext == t1_p, t1, tnext)
-        h = t_hi - tprev
+        t_lo = tprev + shift
+        t_hi = jnp.where(tnext == t1_p, t1, tnext + shift)
+        h = t_hi - t_lo
         # On the increments h f, as diffrax sums them (the same rounding, so the same steps).
         Kh = h * K
         y1 = y + b_sol @ Kh
@@ -195,7 +201,7 @@ def rk_solve(
         if ys is not None:
             idx, ys = jax.lax.cond(
                 keep,
-                lambda: save(ys, idx, tprev, t_hi, y, y1, K, h),
+                lambda: save(ys, idx, t_lo, t_hi, y, y1, K, h),
                 lambda: (idx, ys),
             )
         # FSAL: the last stage (at t + h, y1) is the next step's first.
@@ -216,9 +222,10 @@ def rk_solve(
         """Where this iteration evaluates the field: ``(t0, y0)`` first, then stage j of the
         current step."""
         j = c["j"]
-        h = jnp.where(c["tnext"] == t1_p, t1, c["tnext"]) - c["tprev"]
+        t_lo = c["tprev"] + shift
+        h = jnp.where(c["tnext"] == t1_p, t1, c["tnext"] + shift) - t_lo
         first = c["phase"] == 0
-        t = jnp.where(first, t0, c["tprev"] + C[j] * h)
+        t = jnp.where(first, t0, t_lo + C[j] * h)
         y = jnp.where(first, y0, c["y"] + A[j] @ (h * c["K"]))
         return t, y
 

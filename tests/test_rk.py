@@ -153,3 +153,28 @@ def test_only_the_reproduced_solvers_are_lean():
         pass
 
     assert not is_lean(MyDopri8())
+
+
+def test_derivative_in_the_start_time_of_a_time_dependent_field():
+    """y' = cos t: y(t1) = y0 + sin t1 - sin t0, so d y / d t0 = -cos t0 and d y / d t1 = cos t1,
+    forward and backward (the adjoint PRC integrates a field of t from T back to 0, and T moves
+    with the parameters)."""
+
+    def end(t0, t1):
+        field = lambda t, y: jnp.cos(t) * jnp.ones_like(y)
+        y, _, _, _ = rk_solve(
+            field,
+            jnp.zeros(1),
+            t0,
+            t1,
+            solver=dfx.Dopri8(),
+            rtol=1e-12,
+            atol=1e-12,
+            max_steps=10_000,
+        )
+        return y[0]
+
+    for t0, t1 in ((0.3, 2.0), (2.0, 0.3)):
+        np.testing.assert_allclose(end(t0, t1), np.sin(t1) - np.sin(t0), rtol=0, atol=1e-11)
+        g0, g1 = jax.jacfwd(end, argnums=(0, 1))(t0, t1)
+        np.testing.assert_allclose([g0, g1], [-np.cos(t0), np.cos(t1)], rtol=0, atol=1e-10)
