@@ -1,17 +1,24 @@
-"""A lean explicit Runge-Kutta integrator: the tableau of a diffrax solver with its stages written
-out, and diffrax's ``PIDController`` step-size control (I-controller, RMS norm), in one
-``lax.while_loop``.
+"""A lean explicit Runge-Kutta integrator: the tableau of a diffrax solver and diffrax's
+``PIDController`` step-size control (I-controller, RMS norm), in one ``lax.while_loop`` that
+evaluates the vector field once per iteration (a stage or the first evaluation).
 
 Why: a ``diffrax.diffeqsolve`` is a general program (solver state, saving machinery, events,
-progress meter, error checks) that XLA compiles in 1-3 s per solve on a 2-core CPU, and the
-cycle's shooting, variational equation, flow-error estimate and first guess are four such solves
-compiled in every cold process (issue 27). This loop computes the same steps (same tableau, same
-initial step, same acceptance test, same step factor, same clipping to ``t1``, same dense output
-through the solver's own interpolation class) with a fraction of the program: the numbers agree
-with ``diffeqsolve`` to rounding (tests/test_rk.py).
+progress meter, error checks) that XLA compiled in 1-3 s per solve on a 2-core CPU, and the
+cycle's shooting, variational equation, flow-error estimate, turn check, adjoint samples and
+first guess are such solves, compiled in every cold process (issue 27). This loop takes the same
+steps (same tableau, same first step, same acceptance test, same step factor, same clipping to
+``t1``, the stage sums on the increments as diffrax adds them, dense output through the solver's
+own interpolation class) with a fraction of the program: the numbers agree with ``diffeqsolve``
+to rounding (tests/test_rk.py). The stages are not unrolled: on XLA-CPU every copy of a model's
+right-hand side is compiled on its own (an .ode file's ``tanh`` and ``cosh``: 0.2-0.3 s per copy),
+and an unrolled Dopri8 step holds 13 copies (measured on ml1.ode, one flow to ``t1``: unrolled
+stages 2.0 s of XLA compilation, 0.4 s of it a chain of ``nextafter`` since replaced by
+`_before`; this loop 0.7-0.9 s; diffrax 0.8-1.0 s; with 4096 dense outputs 1.0-1.5 s against
+2.2-3.3 s for diffrax).
 
-Only for the explicit solvers whose tableau and interpolation are known (`is_lean`); implicit and
-stiff solvers (Kvaerno5), events and SDEs keep diffrax.
+Only for the explicit solvers whose tableau and interpolation are reproduced (`is_lean`);
+implicit and stiff solvers (Kvaerno5), events and SDEs keep diffrax. Forward-mode derivatives
+only (a ``while_loop``): reverse mode goes through diffrax (`jaxphase._prc.adjoint.AdjointPRC`).
 """
 
 from __future__ import annotations
