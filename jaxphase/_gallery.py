@@ -681,6 +681,8 @@ OTHER_FIGURE_CODE = {
         "jaxphase/cli/isochrons.py",
         "jaxphase/_isochron.py",
         "jaxphase/_phase.py",
+        "jaxphase/_rk.py",
+        "jaxphase/_adjoint_samples.py",
         "jaxphase/_cycle/__init__.py",
         "jaxphase/_cycle/find.py",
         "jaxphase/_cycle/flow.py",
