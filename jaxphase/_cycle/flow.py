@@ -11,6 +11,7 @@ import optimistix as optx
 from jaxtyping import Array, Int
 
 from .._integrate import solve
+from .._rk import SUCCESSFUL, is_lean, rk_solve
 from .._status import CycleStatus
 
 
@@ -28,7 +29,30 @@ def _nograd(tree):
     return eqx.combine(jax.lax.stop_gradient(dynamic), static)
 
 
+def _lean(solver, adjoint=None) -> bool:
+    """Whether the integrations here run `jaxphase._rk.rk_solve` (an explicit solver it
+    reproduces, and no reverse-mode adjoint asked for: its loop has forward-mode derivatives
+    only; ``adjoint=None`` is used here only on inputs whose gradient is stopped)."""
+    return is_lean(solver) and (adjoint is None or isinstance(adjoint, dfx.ForwardMode))
+
+
+def _as_result(code):
+    """`jaxphase._rk`'s result code as a diffrax ``RESULTS`` value."""
+    return dfx.RESULTS.where(
+        code == SUCCESSFUL, dfx.RESULTS.successful, dfx.RESULTS.max_steps_reached
+    )
+
+
 def _flow(model, y0, T, args, solver, rtol, atol, max_steps, adjoint):
+    """``(phi_T(y0), result)``, ``result`` a diffrax ``RESULTS``. An explicit solver runs the
+    lean loop (`jaxphase._rk`: diffrax's steps, a third of the compilation), any other
+    ``diffeqsolve``."""
+    if _lean(solver, adjoint):
+        field = lambda t, y: model.vector_field(t, y, args)
+        end, _, code, _ = rk_solve(
+            field, y0, 0.0, T, solver=solver, rtol=rtol, atol=atol, max_steps=max_steps
+        )
+        return end, _as_result(code)
     sol = solve(
         model,
         y0,
@@ -42,6 +66,47 @@ def _flow(model, y0, T, args, solver, rtol, atol, max_steps, adjoint):
         max_steps=max_steps,
     )
     return sol.ys[-1], sol.result
+
+
+def _saving_flow(model, y0, T, groups, args, solver, rtol, atol, max_steps):
+    """``(saved, end, ok)``: the flow from ``y0`` over ``[0, T]`` saved at each increasing
+    array of times in ``groups`` (``saved``: one array of states per group), its end state and
+    whether it succeeded; one integration (``diffeqsolve`` with one ``SubSaveAt`` per group, or
+    the lean loop at the groups' merged times). Not differentiated (`_turns`)."""
+    if _lean(solver):
+        field = lambda t, y: model.vector_field(t, y, args)
+        ts = jnp.concatenate(groups)
+        order = jnp.argsort(ts)
+        end, ys, code, _ = rk_solve(
+            field,
+            y0,
+            0.0,
+            T,
+            solver=solver,
+            rtol=rtol,
+            atol=atol,
+            max_steps=max_steps,
+            ts=ts[order],
+        )
+        ys = jnp.empty_like(ys).at[order].set(ys)
+        sizes = [g.shape[0] for g in groups]
+        cuts = [sum(sizes[: i + 1]) for i in range(len(sizes) - 1)]
+        return jnp.split(ys, cuts), end, code == SUCCESSFUL
+    sol = dfx.diffeqsolve(
+        dfx.ODETerm(model.vector_field),
+        solver,
+        0.0,
+        T,
+        None,
+        y0,
+        args=args,
+        saveat=dfx.SaveAt(subs=[dfx.SubSaveAt(ts=g) for g in groups] + [dfx.SubSaveAt(t1=True)]),
+        stepsize_controller=dfx.PIDController(rtol=rtol, atol=atol),
+        max_steps=max_steps,
+        throw=False,
+    )
+    *saved, end = sol.ys
+    return saved, end[-1], sol.result == dfx.RESULTS.successful
 
 
 def _controlled_norm(error):
@@ -68,6 +133,31 @@ def _variational(model, y0, T, ts, args, solver, rtol, atol, max_steps):
     200 000 steps for a period the state alone takes in 251).
     """
     n = model.n
+    if _lean(solver, dfx.ForwardMode()):
+        # One flat state (y, Phi, div); the norm over its first n + n^2 components, the saves
+        # of its first n: the same steps as the diffeqsolve below.
+        def flat_field(t, u):
+            y, phi = u[:n], u[n : n + n * n].reshape(n, n)
+            f = lambda yy: model.vector_field(t, yy, args)
+            jac = jax.jacfwd(f)(y)
+            return jnp.concatenate([f(y), (jac @ phi).reshape(-1), jnp.trace(jac)[None]])
+
+        u0 = jnp.concatenate([y0, jnp.eye(n, dtype=y0.dtype).reshape(-1), jnp.zeros(1, y0.dtype)])
+        end, states, code, _ = rk_solve(
+            flat_field,
+            u0,
+            0.0,
+            T,
+            solver=solver,
+            rtol=rtol,
+            atol=atol,
+            max_steps=max_steps,
+            ts=ts,
+            num_saved=n,
+            num_controlled=n + n * n,
+        )
+        phi = end[n : n + n * n].reshape(n, n)
+        return states, phi, end[-1], _solve_code(_as_result(code))
 
     def variational(t, u, args_):
         y, phi, _ = u
@@ -102,15 +192,17 @@ def _flow_error(model, y, T, args, solver, rtol, atol, max_steps):
     Returns ``(error, code)``, ``code`` the `CycleStatus` of the flow at ``rtol``."""
     # Not differentiated (it only sets the residual's units): no tangents into the solves.
     model, y, T, args = _nograd((model, y, T, args))
-    # Both tolerances in one vmapped solve: one solve to trace and compile, not two (each
-    # Dopri8 solve is ~0.5 s of XLA compilation in every cold process).
+    # Both tolerances through one solve in a loop: one solve to trace and compile, not two
+    # (each Dopri8 solve is ~0.5 s of XLA compilation in every cold process).
     scale = jnp.array([1.0, 10.0])
 
     def flow(k):
         end, res = _flow(model, y, T, args, solver, k * rtol, k * atol, max_steps, None)
         return end, _solve_code(res)
 
-    ends, codes = jax.vmap(flow)(scale)
+    # One after the other (lax.map), not vmapped: a batched while loop runs both sides of every
+    # branch of the lean integration loop (ml1.ode: 1.1 s of XLA compilation against 0.7 s).
+    ends, codes = jax.lax.map(flow, scale)
     err = jnp.linalg.norm(ends[0] - ends[1])
     ok = jnp.all(codes == CycleStatus.SUCCESS) & jnp.isfinite(err)
     return jnp.where(ok, err, 0.0), codes[0]
