@@ -132,7 +132,11 @@ def test_stuart_landau_parameter_derivative_closed_form():
     # Forward mode over the parameter: one cycle tangent for the whole batch.
     dc_fwd = jax.jacfwd(lambda c: jax.vmap(lambda y: phase(c, y))(ys))(c0)
     np.testing.assert_allclose(np.asarray(dc_fwd), exact, rtol=2e-7, atol=1e-9)
-    np.testing.assert_allclose(np.asarray(dc_fwd), np.asarray(dc), rtol=1e-9, atol=1e-12)
+    # Forward and reverse mode run different programs (the primal's steps round differently)
+    # and the tangents are not under error control: they agree to the tangents' accuracy, not
+    # to round-off. Measured 2.6e-9 relative at (0.7, -0.4) on the lean loop (jaxphase/_rk.py),
+    # under 1e-9 on diffrax; each is within 2e-7 of the closed form above.
+    np.testing.assert_allclose(np.asarray(dc_fwd), np.asarray(dc), rtol=1e-8, atol=1e-12)
 
 
 @pytest.mark.slow
