@@ -12,6 +12,26 @@ import pytest  # noqa: E402
 import jaxphase as jp  # noqa: E402
 
 
+@pytest.fixture
+def shooting_solvers(monkeypatch):
+    """A function that starts recording the solver (class name) of every Newton shooting
+    `find_limit_cycle` runs from then on, and returns the list it appends to."""
+    import jaxphase._cycle.find as find
+
+    def start():
+        calls = []
+        original = find._shoot_jit
+
+        def counted(*a, **k):
+            calls.append(type(a[3].solver).__name__)
+            return original(*a, **k)
+
+        monkeypatch.setattr(find, "_shoot_jit", counted)
+        return calls
+
+    return start
+
+
 @pytest.fixture(scope="session")
 def vdp():
     model = jp.VanDerPol(mu=1.0)

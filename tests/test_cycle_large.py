@@ -46,18 +46,6 @@ def _xpplab_file(name):
     return path
 
 
-def _counted_shooting(monkeypatch):
-    calls = []
-    original = find._shoot_jit
-
-    def counted(*a, **k):
-        calls.append(type(a[3].solver).__name__)
-        return original(*a, **k)
-
-    monkeypatch.setattr(find, "_shoot_jit", counted)
-    return calls
-
-
 # -- the translation: fast gathers give the element-by-element values -------------------------
 
 _FIXED_ARRAYS = (
@@ -138,10 +126,10 @@ def _damped(t, y, p):
     return jnp.stack([v, -x - p["c"] * v])
 
 
-def test_rest_is_no_oscillation_without_shooting(monkeypatch):
+def test_rest_is_no_oscillation_without_shooting(shooting_solvers):
     """A user's damped oscillator (every trajectory spirals into the origin): NO_OSCILLATION,
     every number NaN, and the shooting is never run."""
-    calls = _counted_shooting(monkeypatch)
+    calls = shooting_solvers()
     model = jp.ODEOscillator(_damped, {"c": 0.5}, y0=[1.0, 0.0], period_hint=6.0)
     cycle = jp.find_limit_cycle(model, throw=False)
     assert int(cycle.status) == jp.CycleStatus.NO_OSCILLATION
@@ -178,13 +166,13 @@ def _locked_pair(t, y, p):
     return jnp.stack([1.0 + p["k"] * jnp.sin(x2 - x1), 1.2 + p["k"] * jnp.sin(x1 - x2), -z])
 
 
-def test_locked_rotation_is_no_oscillation_without_shooting(monkeypatch):
+def test_locked_rotation_is_no_oscillation_without_shooting(shooting_solvers):
     """Phases locked into a rotation are unbounded in R^n (no cycle there; a cycle on the torus
     is a phase model's, `@ fold`): NO_OSCILLATION, after one window past the transient, not
     after 2^9 window doublings. Truth: the closed form, x1 = x2 - asin(0.2) at rate 1.1."""
     from jaxphase._cycle.guess import _guess_jit
 
-    calls = _counted_shooting(monkeypatch)
+    calls = shooting_solvers()
     model = jp.ODEOscillator(_locked_pair, {"k": 0.5}, y0=[0.0, 0.0, 1.0], period_hint=5.0)
     cycle = jp.find_limit_cycle(model, throw=False)
     assert int(cycle.status) == jp.CycleStatus.NO_OSCILLATION and calls == []
@@ -226,13 +214,13 @@ def _scipy(model, t_span, y0, t_eval, method="DOP853"):
 
 
 @pytest.mark.slow  # ~20-30 s cold (the 400-state guess compiled; scipy's reference ~10 s)
-def test_lecdiff200_no_oscillation_without_shooting(monkeypatch):
+def test_lecdiff200_no_oscillation_without_shooting(shooting_solvers):
     """XPPAUT's 200-cell Morris-Lecar cable goes to rest (XPPAUT: no oscillation found; scipy
     below: the state at t = 400 and t = 500 agree to 1e-8). NO_OSCILLATION from the guess, no
     shooting run."""
     model = jp.load_ode(_xpplab_file("lecdiff200.ode"))
     assert model.n == 400
-    calls = _counted_shooting(monkeypatch)
+    calls = shooting_solvers()
     cycle = jp.find_limit_cycle(model, throw=False)
     assert int(cycle.status) == jp.CycleStatus.NO_OSCILLATION and calls == []
     assert np.isnan(float(cycle.period))
@@ -241,7 +229,7 @@ def test_lecdiff200_no_oscillation_without_shooting(monkeypatch):
 
 
 @pytest.mark.slow  # ~30 s cold
-def test_kuramot100_locked_rotation_is_no_oscillation(monkeypatch):
+def test_kuramot100_locked_rotation_is_no_oscillation(shooting_solvers):
     """XPPAUT's 100 Kuramoto phases (linear frequency gradient, coupling 1) lock into one
     rotation: unbounded in R^100, no periodic orbit there. NO_OSCILLATION from the guess, no
     shooting. Truth (scipy DOP853, rtol 1e-10): after the transient every phase advances at one
@@ -249,7 +237,7 @@ def test_kuramot100_locked_rotation_is_no_oscillation(monkeypatch):
     (no return: no cycle), and the phase differences stay put (to 1e-5 over 400 time units;
     the locking still converges slowly there, at ~7e-6 relative in the velocities)."""
     model = jp.load_ode(_xpplab_file("kuramot100.ode"))
-    calls = _counted_shooting(monkeypatch)
+    calls = shooting_solvers()
     cycle = jp.find_limit_cycle(model, throw=False)
     assert int(cycle.status) == jp.CycleStatus.NO_OSCILLATION and calls == []
     ts = np.linspace(2000.0, 2400.0, 401)
@@ -261,13 +249,13 @@ def test_kuramot100_locked_rotation_is_no_oscillation(monkeypatch):
 
 
 @pytest.mark.slow  # ~2-3 min cold (Dopri8 guess and shooting, Kvaerno5's guess, scipy)
-def test_itoy_irregular_is_not_success(monkeypatch):
+def test_itoy_irregular_is_not_success(shooting_solvers):
     """XPPAUT's itoy.ode (two rotors with 36 pairwise forces; XPPAUT: "not periodic yet"):
     scipy (LSODA, rtol 1e-10) sees crossing intervals of t1 that do not repeat, so there is no
     cycle near the guess; find_limit_cycle says NEWTON_FAILED, and the stiff shooting is not
     run (Kvaerno5's guess needs more steps than Dopri8's)."""
     model = jp.load_ode(_xpplab_file("itoy.ode"))
-    calls = _counted_shooting(monkeypatch)
+    calls = shooting_solvers()
     cycle = jp.find_limit_cycle(model, throw=False)
     assert int(cycle.status) == jp.CycleStatus.NEWTON_FAILED, jp.CycleStatus(int(cycle.status))
     assert calls == ["Dopri8"], calls

@@ -22,7 +22,6 @@ import jax.numpy as jnp
 import pytest
 
 import jaxphase as jp
-import jaxphase._cycle.find as find
 
 
 def _henon_heiles(t, y, args):
@@ -30,21 +29,9 @@ def _henon_heiles(t, y, args):
     return jnp.stack([px, py, -x - 2 * x * yy, -yy - x**2 + yy**2])
 
 
-def _shooting_solvers(monkeypatch):
-    calls = []
-    original = find._shoot_jit
-
-    def counted(*a, **k):
-        calls.append(type(a[3].solver).__name__)
-        return original(*a, **k)
-
-    monkeypatch.setattr(find, "_shoot_jit", counted)
-    return calls
-
-
 @pytest.mark.slow  # ~60 s (two shooting programs compiled) on the 2-core machine
-def test_conservative_chaos_fails_without_the_implicit_shooting(monkeypatch):
-    calls = _shooting_solvers(monkeypatch)
+def test_conservative_chaos_fails_without_the_implicit_shooting(shooting_solvers):
+    calls = shooting_solvers()
     model = jp.ODEOscillator(_henon_heiles, None, y0=[0.0, -0.1, 0.45, 0.0], period_hint=6.0)
     cycle = jp.find_limit_cycle(model, throw=False)
     assert int(cycle.status) == jp.CycleStatus.NEWTON_FAILED
@@ -61,8 +48,8 @@ def _xpplab_file(name):
 
 
 @pytest.mark.slow  # ~50 s; before the step count it ran past 400 s
-def test_xppaut_elastic_pendulum_is_a_prompt_failure(monkeypatch):
-    calls = _shooting_solvers(monkeypatch)
+def test_xppaut_elastic_pendulum_is_a_prompt_failure(shooting_solvers):
+    calls = shooting_solvers()
     model = jp.load_ode(_xpplab_file("elaspen.ode"))
     cycle = jp.find_limit_cycle(model, throw=False)
     assert int(cycle.status) != jp.CycleStatus.SUCCESS

@@ -9,7 +9,9 @@ used ``find_hybrid_cycle``, ``hybrid_phase``, ``hybrid_phase_map``, ``find_perio
 that are ~0, e.g. a Floquet multiplier of 1e-9 or a phase near 0): the redesign moved code but
 did not change its arithmetic, so the values agree to round-off (in practice bit for bit on
 the machine that made the fixture; 1e-12 leaves room for another CPU's libm and XLA's
-instruction selection). Integer outputs (which points converged, map shapes and counts) must
+instruction selection). Since stop 28 the cycle's integrations run on the lean loop, which
+changed the arithmetic by up to 5.4e-10 of an output's magnitude: floats are compared to 1e-12
+relative or 2e-9 of the output's largest magnitude, whichever is larger (see `_compare`). Integer outputs (which points converged, map shapes and counts) must
 be equal.
 """
 
@@ -27,6 +29,7 @@ from frozen_cases import CASES, FAST, compute  # noqa: E402
 
 FROZEN = json.loads((pathlib.Path(__file__).parent / "data" / "frozen.json").read_text())
 RTOL, ATOL = 1e-12, 1e-13
+LEAN = 2e-9  # of an output's largest magnitude (`_compare`)
 
 
 def _array(v):
@@ -47,7 +50,17 @@ def _compare(got, want, path=""):
     if g.dtype == bool or path.endswith((".ok", ".shape", ".num_converged")):
         np.testing.assert_array_equal(g, w, err_msg=path)
     else:
-        np.testing.assert_allclose(g, w, rtol=RTOL, atol=ATOL, equal_nan=True, err_msg=path)
+        # Stop 28 moved the cycle's integrations (the shooting's flow, the variational
+        # equation, the adjoint samples of Z) from diffeqsolve to the lean loop
+        # (jaxphase/_rk.py): a change of arithmetic, not only of code. Measured against the
+        # fixture, as a fraction of each output's largest magnitude: Z 6.6e-12 (HH) to 1.5e-10
+        # (the smoothed belt), the PRC 2.2e-11 to 5.4e-10 (lamomeg.ode), the cycle's states
+        # 1.3e-11, phases near the cycle 1.5e-11 (Morris-Lecar: they are finished with Z),
+        # the smoothed belt's multipliers 2.3e-10. 2e-9 of the largest magnitude leaves 3.7x
+        # room over the worst; integer outputs stay exact.
+        scale = float(np.nanmax(np.abs(w))) if np.any(np.isfinite(w)) else 0.0
+        atol = max(ATOL, LEAN * scale)
+        np.testing.assert_allclose(g, w, rtol=RTOL, atol=atol, equal_nan=True, err_msg=path)
 
 
 @pytest.mark.parametrize(
