@@ -13,6 +13,21 @@ import jaxphase as jp  # noqa: E402
 
 
 @pytest.fixture
+def xpplab_example():
+    """A function from the name of one of XPPAUT's example files (xpplab, an optional test
+    dependency) to its path; the test is skipped where xpplab or the file is missing."""
+
+    def path(name):
+        xpplab = pytest.importorskip("xpplab")
+        p = os.path.join(os.path.dirname(xpplab.__file__), "examples", name)
+        if not os.path.exists(p):
+            pytest.skip(f"{name} is not in this xpplab")
+        return p
+
+    return path
+
+
+@pytest.fixture
 def shooting_solvers(monkeypatch):
     """A function that starts recording the solver (class name) of every Newton shooting
     `find_limit_cycle` runs from then on, and returns the list it appends to."""

@@ -23,8 +23,6 @@ Truths: the element-by-element (scalar) translation of the same file, scipy at r
 
 from __future__ import annotations
 
-import os
-
 import diffrax as dfx
 import equinox as eqx
 import jax
@@ -36,14 +34,6 @@ import jaxphase as jp
 import jaxphase._cycle.find as find
 
 jax.config.update("jax_enable_x64", True)
-
-
-def _xpplab_file(name):
-    xpplab = pytest.importorskip("xpplab")
-    path = os.path.join(os.path.dirname(xpplab.__file__), "examples", name)
-    if not os.path.exists(path):
-        pytest.skip(f"{name} is not in this xpplab")
-    return path
 
 
 # -- the translation: fast gathers give the element-by-element values -------------------------
@@ -73,14 +63,14 @@ _FIXED_ARRAYS = (
         "kuramot100w.ode",
     ],
 )
-def test_vectorized_field_matches_scalar_translation(source):
+def test_vectorized_field_matches_scalar_translation(source, xpplab_example):
     """The vectorized field (array templates, fast gathers) against the element-by-element
     evaluation of the same file (the scalar path: every name its own scalar, XPPAUT's text
     expansion), at random states, to 1e-14 relative (absolute 1e-14 where terms ~1 cancel)."""
     if source.startswith("text:"):
         m = jp.load_ode(_FIXED_ARRAYS)
     else:
-        m = jp.load_ode(_xpplab_file(source))
+        m = jp.load_ode(xpplab_example(source))
     rng = np.random.default_rng(7)
     f_vec = jax.jit(lambda y: m.vector_field(0.0, y))
     f_sca = jax.jit(lambda y: m.vector_field(0.0, y[:, None])[:, 0])
@@ -214,11 +204,11 @@ def _scipy(model, t_span, y0, t_eval, method="DOP853"):
 
 
 @pytest.mark.slow  # ~20-30 s cold (the 400-state guess compiled; scipy's reference ~10 s)
-def test_lecdiff200_no_oscillation_without_shooting(shooting_solvers):
+def test_lecdiff200_no_oscillation_without_shooting(shooting_solvers, xpplab_example):
     """XPPAUT's 200-cell Morris-Lecar cable goes to rest (XPPAUT: no oscillation found; scipy
     below: the state at t = 400 and t = 500 agree to 1e-8). NO_OSCILLATION from the guess, no
     shooting run."""
-    model = jp.load_ode(_xpplab_file("lecdiff200.ode"))
+    model = jp.load_ode(xpplab_example("lecdiff200.ode"))
     assert model.n == 400
     calls = shooting_solvers()
     cycle = jp.find_limit_cycle(model, throw=False)
@@ -229,14 +219,14 @@ def test_lecdiff200_no_oscillation_without_shooting(shooting_solvers):
 
 
 @pytest.mark.slow  # ~30 s cold
-def test_kuramot100_locked_rotation_is_no_oscillation(shooting_solvers):
+def test_kuramot100_locked_rotation_is_no_oscillation(shooting_solvers, xpplab_example):
     """XPPAUT's 100 Kuramoto phases (linear frequency gradient, coupling 1) lock into one
     rotation: unbounded in R^100, no periodic orbit there. NO_OSCILLATION from the guess, no
     shooting. Truth (scipy DOP853, rtol 1e-10): after the transient every phase advances at one
     rate (to 1e-6 over 200 time units), x0 grows monotonically by ~90 rad per 200 time units
     (no return: no cycle), and the phase differences stay put (to 1e-5 over 400 time units;
     the locking still converges slowly there, at ~7e-6 relative in the velocities)."""
-    model = jp.load_ode(_xpplab_file("kuramot100.ode"))
+    model = jp.load_ode(xpplab_example("kuramot100.ode"))
     calls = shooting_solvers()
     cycle = jp.find_limit_cycle(model, throw=False)
     assert int(cycle.status) == jp.CycleStatus.NO_OSCILLATION and calls == []
@@ -249,12 +239,12 @@ def test_kuramot100_locked_rotation_is_no_oscillation(shooting_solvers):
 
 
 @pytest.mark.slow  # ~2-3 min cold (Dopri8 guess and shooting, Kvaerno5's guess, scipy)
-def test_itoy_irregular_is_not_success(shooting_solvers):
+def test_itoy_irregular_is_not_success(shooting_solvers, xpplab_example):
     """XPPAUT's itoy.ode (two rotors with 36 pairwise forces; XPPAUT: "not periodic yet"):
     scipy (LSODA, rtol 1e-10) sees crossing intervals of t1 that do not repeat, so there is no
     cycle near the guess; find_limit_cycle says NEWTON_FAILED, and the stiff shooting is not
     run (Kvaerno5's guess needs more steps than Dopri8's)."""
-    model = jp.load_ode(_xpplab_file("itoy.ode"))
+    model = jp.load_ode(xpplab_example("itoy.ode"))
     calls = shooting_solvers()
     cycle = jp.find_limit_cycle(model, throw=False)
     assert int(cycle.status) == jp.CycleStatus.NEWTON_FAILED, jp.CycleStatus(int(cycle.status))

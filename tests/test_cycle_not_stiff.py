@@ -16,8 +16,6 @@ its start to find (its chaotic sea is the textbook example of a conservative sys
 isolated cycles); NEWTON_FAILED is the right answer and SUCCESS would be wrong.
 """
 
-import os
-
 import jax.numpy as jnp
 import pytest
 
@@ -39,18 +37,10 @@ def test_conservative_chaos_fails_without_the_implicit_shooting(shooting_solvers
     assert calls == ["Dopri8"], calls
 
 
-def _xpplab_file(name):
-    xpplab = pytest.importorskip("xpplab")
-    path = os.path.join(os.path.dirname(xpplab.__file__), "examples", name)
-    if not os.path.exists(path):
-        pytest.skip(f"{name} is not in this xpplab")
-    return path
-
-
 @pytest.mark.slow  # ~50 s; before the step count it ran past 400 s
-def test_xppaut_elastic_pendulum_is_a_prompt_failure(shooting_solvers):
+def test_xppaut_elastic_pendulum_is_a_prompt_failure(shooting_solvers, xpplab_example):
     calls = shooting_solvers()
-    model = jp.load_ode(_xpplab_file("elaspen.ode"))
+    model = jp.load_ode(xpplab_example("elaspen.ode"))
     cycle = jp.find_limit_cycle(model, throw=False)
     assert int(cycle.status) != jp.CycleStatus.SUCCESS
     assert calls == ["Dopri8"], calls
