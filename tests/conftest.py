@@ -21,6 +21,8 @@ def xpplab_example():
         xpplab = pytest.importorskip("xpplab")
         p = os.path.join(os.path.dirname(xpplab.__file__), "examples", name)
         if not os.path.exists(p):
+            # Reason: XPPAUT's example files come from the optional GPL xpplab (jaxphase must
+            # not ship them); an older release may lack one.
             pytest.skip(f"{name} is not in this xpplab")
         return p
 
