@@ -42,11 +42,18 @@ def vdp_prc(vdp):
     "method",
     [
         jp.AdjointPRC(),
+        jp.AdjointPRC(reuse_cycle=False),
         jp.AutodiffPRC(),
         jp.AutodiffPRC(periods=2),
         jp.DirectPRC(amplitude=1e-4, cycles=2, symmetric=True),
     ],
-    ids=["adjoint", "autodiff-floquet", "autodiff-phase-gradient", "direct-symmetric"],
+    ids=[
+        "adjoint-cycle-samples",
+        "adjoint-integrated",
+        "autodiff-floquet",
+        "autodiff-phase-gradient",
+        "direct-symmetric",
+    ],
 )
 def test_stuart_landau_closed_form(sl, method):
     model, cycle = sl
@@ -62,8 +69,13 @@ def test_adjoint_matches_autodiff_and_core_on_van_der_pol(vdp, vdp_prc):
     auto = jp.phase_response(model, cycle, method=jp.AutodiffPRC(), num_points=256)
     assert vdp_prc.summary() == {"SUCCESS": 256} and auto.summary() == {"SUCCESS": 256}
     assert np.max(np.abs(vdp_prc.Z - auto.Z)) < 1e-6
-    # The core's 8192-point adjoint samples (independent grid, same equation).
-    assert np.max(np.abs(vdp_prc.Z - cycle.prc(vdp_prc.theta))) < 1e-8
+    # The default serves the cycle's own 8192-point adjoint samples (reuse_cycle) ...
+    np.testing.assert_array_equal(vdp_prc.Z, np.asarray(cycle.Z)[::32])
+    # ... which a second integration of the same equation along the cycle's interpolant, at
+    # AdjointPRC's own rtol 1e-11, matches (measured 5e-10 of max |Z|).
+    again = jp.phase_response(model, cycle, method=jp.AdjointPRC(reuse_cycle=False), num_points=256)
+    assert again.summary() == {"SUCCESS": 256}
+    assert np.max(np.abs(vdp_prc.Z - again.Z)) < 1e-8
     # Residual of Z . F = omega before renormalisation, reported, and small.
     assert 0 < float(vdp_prc.normalisation_error) < 1e-8
     # The PRC of Van der Pol is not trivial: Z_v has both signs (Fig. 6b shape).

@@ -44,9 +44,9 @@ def find_limit_cycle(
 
     The trajectory from ``y0`` is run for ``transient_periods`` periods (of ``period_guess`` or
     ``model.period_hint``); upward crossings of the phase condition over the next four periods
-    give a first period and phase-zero state. Newton's method (optimistix) then solves
-    ``phi_T(y) - y = 0, g(y) = 0`` for ``(y, T)``, with the flow's Jacobian by forward-mode
-    autodiff through diffrax. The cycle is sampled on a uniform phase grid of ``num_points``
+    give a first period and phase-zero state. Newton's method (optimistix's iterates, with the
+    residual and its Jacobian from one forward-mode pass) then solves ``phi_T(y) - y = 0,
+    g(y) = 0`` for ``(y, T)``. The cycle is sampled on a uniform phase grid of ``num_points``
     points, and its Floquet multipliers (eigenvalues of the monodromy matrix) and its
     infinitesimal PRC (adjoint equation) are computed.
 

@@ -14,8 +14,6 @@ from typing import Any, Literal
 
 import jax
 import jax.numpy as jnp
-import lineax as lx
-import optimistix as optx
 from jaxtyping import Array, Bool, Float, Int
 
 
@@ -36,8 +34,9 @@ def period_newton(
     ``period="free"``: ``z0 = (y, T)``, ``period_map(y, T, args) -> (phi_T(y), aux)``, and
     ``phase(y, args)`` the phase condition's scalar ``g(y)``; the residual is
     ``(phi_T(y) - y, g(y)) / scale`` (``scale``: the units in which it is measured, see
-    `jaxphase._cycle.shooting._newton`). Optimistix's Newton (``rtol = atol = tol``, LU), with
-    the residual's Jacobian by forward-mode autodiff through ``period_map``; an iterate that is
+    `jaxphase._cycle.shooting._newton`). Newton's method as optimistix's (``rtol = atol = tol``,
+    LU, Cauchy termination: the same iterates), with the residual and its Jacobian from one
+    forward-mode pass through ``period_map``; an iterate that is
     not finite or has ``T <= 0`` is not integrated (the map runs at ``z0`` and the residual is
     NaN, so Newton reports failure rather than integrating backward or a NaN state). ``z`` is
     Newton's last iterate.
@@ -73,16 +72,41 @@ def _free(period_map, z0, phase, scale, tol, max_steps, args):
         r = jnp.concatenate([yT - y, phase(y, args)[None]]) / scale
         return jnp.where(bad, jnp.nan, r), aux
 
-    sol = optx.root_find(
-        residual,
-        optx.Newton(rtol=tol, atol=tol, linear_solver=lx.LU()),
-        jax.lax.stop_gradient(z0),
-        args=args,
-        has_aux=True,
-        max_steps=max_steps,
-        throw=False,
-    )
-    return sol.value, sol.result == optx.RESULTS.successful, sol.stats["num_steps"], sol.aux
+    def linearized(z):
+        # The residual, its Jacobian and the map's aux from one forward-mode pass: the flow's
+        # loop appears once in the program. (optimistix's Newton linearizes, then lineax
+        # materializes the Jacobian by a vmapped jvp: two copies of the flow and its tangent,
+        # ~1 s of a cold shooting kernel's XLA compilation on XPPAUT's ml1.ode.)
+        def both(zz):
+            r, aux = residual(zz, args)
+            return r, (r, aux)
+
+        jac, (r, aux) = jax.jacfwd(both, has_aux=True)(z)
+        return r, jac, aux
+
+    # optimistix.Newton(rtol=tol, atol=tol, linear_solver=lineax.LU()) with its Cauchy
+    # termination, step for step (the same iterates): after a step from ``z`` with residual
+    # ``r`` and step ``d``, stop when ``max |d| / (tol + tol |z|) < 1`` and ``max |r| / tol < 1``
+    # (``z`` the iterate the step started from, as optimistix measures it); a non-finite
+    # iterate ends it as a failure.
+    def cond(c):
+        _, steps, terminate, finite, _ = c
+        return ~terminate & finite & (steps < max_steps)
+
+    def body(c):
+        z, steps, _, _, _ = c
+        r, jac, aux = linearized(z)
+        d = jax.scipy.linalg.lu_solve(jax.scipy.linalg.lu_factor(jac), r)
+        small_d = jnp.max(jnp.abs(d) / (tol + tol * jnp.abs(z))) < 1
+        small_r = jnp.max(jnp.abs(r) / tol) < 1
+        return z - d, steps + 1, small_d & small_r, jnp.all(jnp.isfinite(z)), aux
+
+    z_start = jax.lax.stop_gradient(z0)
+    aux0 = jax.eval_shape(lambda: residual(z_start, args)[1])
+    aux0 = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), aux0)
+    start = (z_start, jnp.array(0), jnp.array(False), jnp.all(jnp.isfinite(z_start)), aux0)
+    z, steps, terminate, finite, aux = jax.lax.while_loop(cond, body, start)
+    return z, terminate & finite, steps, aux
 
 
 def _fixed(period_map, y0, tol, max_steps, args):

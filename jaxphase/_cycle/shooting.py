@@ -116,7 +116,7 @@ def _newton(model, z0, opts):
     y_g, T_g = z0[:n], z0[n]
 
     def period_map(y, T, model):
-        # Newton's Jacobian is forward mode (optimistix linearizes the residual): ForwardMode,
+        # Newton's Jacobian is forward mode (`period_newton`'s jacfwd): ForwardMode,
         # not DirectAdjoint, whose reverse-capable bounded loop made this kernel's compile
         # 0.4 s longer for the same numbers (bit for bit on Van der Pol).
         return _flow(model, y, T, args, solver, rtol, atol, max_steps, dfx.ForwardMode())
