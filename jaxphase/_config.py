@@ -20,6 +20,13 @@ if os.environ.get("JAXPHASE_ENABLE_X64", "1") != "0":
     jax.config.update("jax_enable_x64", True)
 
 
+#: Whether `jaxphase.plot` draws figures without pyplot (`matplotlib.figure.Figure`, not
+#: registered with pyplot's figure manager): set by the command line, which only writes files.
+#: pyplot's import is 0.35 s of a warm ``jaxphase prc``; a figure a script or a notebook gets
+#: stays pyplot's (``plt.show()``, inline display).
+headless_figures = False
+
+
 def _cache_dir() -> str | None:
     """Where compiled kernels are kept between processes: ``$JAXPHASE_CACHE_DIR``, else
     ``$XDG_CACHE_HOME/jaxphase``, else ``~/.cache/jaxphase``; ``JAXPHASE_CACHE_DIR=0`` or ``off``

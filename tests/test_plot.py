@@ -1,6 +1,8 @@
 """Figures of jaxphase.plot, on synthetic inputs (no computation): what a reader must be able to
 see in them (issue 16). Each test draws one small figure (well under a second)."""
 
+import os
+
 import matplotlib
 
 matplotlib.use("Agg")
@@ -189,3 +191,36 @@ def test_labels_units_and_event_mode_name():
     )
     title = plot.phase_map(pm).axes[0].get_title()
     assert "belt friction (k = 1000)" in title and "eps" not in title
+
+
+_HEADLESS = r"""
+import sys
+from jaxphase import _config
+_config.headless_figures = sys.argv[1] == "1"
+from jaxphase.plot._style import new_figure, savefig
+fig, (a, b) = new_figure(2, 1, figsize=(3, 2.5), sharex=True)
+a.plot([0, 1, 2], [1, 0, 1]); b.plot([0, 2], [0, 1]); a.set_title("θ [rad]")
+savefig(fig, sys.argv[2])
+print("pyplot" if "matplotlib.pyplot" in sys.modules else "no pyplot")
+"""
+
+
+def test_command_line_figures_are_drawn_without_pyplot_and_the_same(tmp_path):
+    import subprocess
+    import sys
+
+    out = {}
+    for flag in ("1", "0"):
+        path = tmp_path / f"fig{flag}.png"
+        r = subprocess.run(
+            [sys.executable, "-c", _HEADLESS, flag, str(path)],
+            capture_output=True,
+            text=True,
+            env={**os.environ, "MPLBACKEND": "Agg"},
+        )
+        assert r.returncode == 0, r.stderr
+        out[flag] = (r.stdout.strip(), path.read_bytes())
+    assert out["1"][0] == "no pyplot" and out["0"][0] == "pyplot"
+    assert out["1"][1][:8] == b"\x89PNG\r\n\x1a\n"
+    # The same pixels either way (matplotlib's Agg canvas draws both).
+    assert out["1"][1] == out["0"][1]

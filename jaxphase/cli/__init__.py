@@ -186,6 +186,11 @@ def main(argv: list[str] | None = None) -> int:
 
     _progress.configure(args)
     _use_all_cores()
+    from .. import _config
+
+    # The command line only writes figures: drawn without pyplot (its import, 0.35 s, is a
+    # tenth of a warm `jaxphase prc`).
+    _config.headless_figures = True
     try:
         _one_line_checkpoint_warnings()
         if not debug:

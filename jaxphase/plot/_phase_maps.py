@@ -9,6 +9,7 @@ from ._style import (
     PHASE_TICKLABELS,
     PHASE_TICKS,
     model_name,
+    new_empty_figure,
     new_figure,
     savefig,
     state_label,
@@ -434,13 +435,14 @@ def phase_surface(
     Example:
         >>> jp.plot.phase_surface(pm, path="surface.png")
     """
-    import matplotlib.pyplot as plt
+    import matplotlib
+    from matplotlib.cm import ScalarMappable
     from matplotlib.colors import LightSource, Normalize
     from matplotlib.lines import Line2D
     from matplotlib.ticker import MaxNLocator
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-    fig = plt.figure(figsize=(7.4, 5.8), layout="constrained")
+    fig = new_empty_figure(figsize=(7.4, 5.8), layout="constrained")
     ax = fig.add_subplot(projection="3d")
     ph_full = np.asarray(pm.phase, dtype=float)
     sy = max(1, -(-ph_full.shape[0] // max_cells))
@@ -448,7 +450,7 @@ def phase_surface(
     x, y = np.asarray(pm.x)[::sx], np.asarray(pm.y)[::sy]
     ph = ph_full[::sy, ::sx]
     polys, face_phase, segments, _ = _surface_quads(x, y, ph)
-    cm = plt.get_cmap(cmap or PHASE_CMAP)
+    cm = matplotlib.colormaps.get_cmap(cmap or PHASE_CMAP)
     norm = Normalize(0, TWO_PI)
     colours = cm(norm(face_phase))
     # The cut as a thin black ribbon standing on each sheet's edge (at 2 pi and at 0), drawn as
@@ -497,7 +499,7 @@ def phase_surface(
             fontsize=8,
             frameon=False,
         )
-    sm = plt.cm.ScalarMappable(norm=norm, cmap=cm)
+    sm = ScalarMappable(norm=norm, cmap=cm)
     cb = fig.colorbar(sm, ax=ax, shrink=0.6, pad=0.1, ticks=PHASE_TICKS)
     cb.ax.set_yticklabels(PHASE_TICKLABELS)
     cb.set_label("θ [rad]")

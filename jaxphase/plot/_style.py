@@ -1,13 +1,14 @@
 from __future__ import annotations
 
 import os
+import sys
 
 import matplotlib
 
+from .. import _config
+
 if not os.environ.get("DISPLAY") and "MPLBACKEND" not in os.environ:
     matplotlib.use("Agg")
-
-import matplotlib.pyplot as plt  # noqa: E402
 
 #: Default phase colour map: cyclic (0 and 2 pi share a colour), because the asymptotic phase is
 #: an angle and the 0/2 pi cut is a convention, not an edge of the field. The paper's figures use
@@ -27,9 +28,29 @@ def savefig(fig, path=None, dpi: int = 150):
     return fig
 
 
+#: `new_figure`'s keywords that belong to the figure (the rest go to ``Figure.subplots``).
+_FIGURE_KEYS = ("figsize", "dpi", "facecolor", "edgecolor", "frameon", "layout")
+
+
 def new_figure(*args, **kwargs):
+    """``plt.subplots(*args, **kwargs)`` with a constrained layout; on the command line
+    (`jaxphase._config.headless_figures`, pyplot not imported) the same figure and axes
+    without pyplot."""
     kwargs.setdefault("layout", "constrained")
-    return plt.subplots(*args, **kwargs)
+    fig = new_empty_figure(**{k: kwargs.pop(k) for k in _FIGURE_KEYS if k in kwargs})
+    return fig, fig.subplots(*args, **kwargs)
+
+
+def new_empty_figure(**kwargs):
+    """``plt.figure(**kwargs)``; on the command line (`jaxphase._config.headless_figures`,
+    pyplot not imported) a ``matplotlib.figure.Figure`` without pyplot."""
+    if _config.headless_figures and "matplotlib.pyplot" not in sys.modules:
+        from matplotlib.figure import Figure
+
+        return Figure(**kwargs)
+    import matplotlib.pyplot as plt
+
+    return plt.figure(**kwargs)
 
 
 def state_label(model, i: int) -> str:
