@@ -58,6 +58,7 @@ cache is off (``JAXPHASE_CACHE_DIR=off``).
 
 from __future__ import annotations
 
+import atexit
 import dataclasses
 import enum
 import functools
@@ -886,6 +887,9 @@ def _runner(exported, skeleton, flat, path=None):
             sk_def, [next(out) if isinstance(x, _Slot) else x for x in sk_leaves]
         )
 
+    # XLA's compilation of the program for arrays like these, ahead of its first call (written
+    # to the compilation cache, where the call finds it).
+    run.precompile = lambda arrays: eager.lower(*arrays).compile()
     return run
 
 
@@ -1202,20 +1206,93 @@ def exported_jit(fn, name: str | None = None):
             stats["bypassed"] += 1
             return jitted(*args, **kwargs)
         arrays = [x for x in leaves if eqx.is_array(x)]
-        with _LOCK:
-            run = _LOADED.get(key, False)
-            if run is False:
-                run = _load_or_export(fn, leaves, treedef, os.path.join(folder, key + ".jxp"))
-                _LOADED[key] = run
-            else:
-                stats["reused"] += run is not None
+        run = _obtain(fn, leaves, treedef, os.path.join(folder, key + ".jxp"), key)
         if run is None:
             return jitted(*args, **kwargs)
         return run(arrays)
 
+    def prefetch(*args, **kwargs):
+        """Read or trace and store this program for arguments of the shapes and dtypes of
+        ``args`` (their values are not used and nothing is run), and compile it, in a
+        background thread: a later call with such arguments finds it ready. Returns the
+        thread, or None where there is nothing to do (no store, already in this process)."""
+        folder = _enabled_dir()
+        if folder is None:
+            return None
+        leaves, treedef = jax.tree_util.tree_flatten((args, kwargs))
+        try:
+            key = _key(name, leaves, treedef)
+        except Exception:
+            return None
+        if key is None or key in _LOADED:
+            return None
+        path = os.path.join(folder, key + ".jxp")
+
+        def work():
+            try:
+                _obtain(fn, leaves, treedef, path, key, [x for x in leaves if eqx.is_array(x)])
+            except Exception:  # only a head start: the call itself does it again and says why
+                pass
+
+        thread = threading.Thread(target=work, name=f"jaxphase-prefetch-{name}", daemon=True)
+        thread.start()
+        _PREFETCHES.append(thread)
+        return thread
+
     call.jitted = jitted
+    call.prefetch = prefetch
     call.lower = jitted.lower  # as an eqx.filter_jit function (the traced, not the stored, kernel)
     return call
+
+
+#: Prefetch threads, joined at exit: a process that ends while one is inside XLA's compiler
+#: (its guess said NO_OSCILLATION, say) waits for it rather than tear the runtime down under it.
+_PREFETCHES: list[threading.Thread] = []
+
+
+@atexit.register
+def _join_prefetches() -> None:
+    for thread in _PREFETCHES:
+        thread.join()
+
+
+class _Pending:
+    """A program being read or traced by another thread (`_obtain`)."""
+
+    def __init__(self):
+        self.done = threading.Event()
+
+
+def _obtain(fn, leaves, treedef, path, key, compile_for=None):
+    """The runner of the stored program ``key`` (or None: not storable): from this process's
+    memo, else read or traced and stored (`_load_or_export`) and, given ``compile_for``
+    (arrays like the call's), compiled. One thread does that per key; another that asks for
+    the same key meanwhile waits for it (rather than compile the same program beside it), and
+    other keys go on (a `prefetch` traces the next program while this thread compiles or runs
+    its own)."""
+    with _LOCK:
+        run = _LOADED.get(key, False)
+        if run is False:
+            mine = _Pending()
+            _LOADED[key] = mine
+        elif isinstance(run, _Pending):
+            mine = None
+        else:
+            stats["reused"] += run is not None
+            return run
+    if mine is None:  # another thread is on it
+        run.done.wait()
+        return _obtain(fn, leaves, treedef, path, key, compile_for)
+    run = None
+    try:
+        run = _load_or_export(fn, leaves, treedef, path)
+        if run is not None and compile_for is not None:
+            run.precompile(compile_for)
+    finally:
+        with _LOCK:
+            _LOADED[key] = run
+        mine.done.set()
+    return run
 
 
 def _load_or_export(fn, leaves, treedef, path):

@@ -358,3 +358,83 @@ def test_a_kernel_without_forward_mode(store):
     assert any(p.name.endswith(".jvp.jxp.none") for p in store.iterdir())
     with pytest.raises(Exception, match="forward-mode|jvp"):
         jax.block_until_ready(jax.jvp(lambda x: with_custom_vjp(x)["y"], (x,), (x,)))
+
+
+def test_prefetch_traces_once_and_the_call_finds_it(store):
+    # A prefetch with arrays of the call's shapes and dtypes (values unused, nothing run)
+    # stores and compiles the program; the call then reuses it, and its result is the plain
+    # jit's bit for bit.
+    y = jnp.linspace(0.0, 3.0, 17)
+    c = _counts()
+    thread = kernel.prefetch(jnp.zeros(17), 3, "p")
+    assert thread is not None
+    thread.join(60)
+    assert _delta(c)["exported"] == 1
+    out = kernel(y, 3, "p")
+    assert _delta(c) == {
+        "exported": 1,
+        "loaded": 0,
+        "reused": 1,
+        "bypassed": 0,
+        "failed": 0,
+        "damaged": 0,
+    }
+    plain = eqx.filter_jit(_kernel)(y, 3, "p")
+    np.testing.assert_array_equal(out["z"], plain["z"])
+    # Already in this process: nothing to do.
+    assert kernel.prefetch(jnp.zeros(17), 3, "p") is None
+
+
+def test_a_call_during_a_prefetch_of_its_key_waits_and_traces_nothing_again(store, monkeypatch):
+    import threading
+
+    started, release = threading.Event(), threading.Event()
+    real = _aot._load_or_export
+
+    def slow(*a):
+        started.set()
+        release.wait(30)
+        return real(*a)
+
+    monkeypatch.setattr(_aot, "_load_or_export", slow)
+    c = _counts()
+    thread = kernel.prefetch(jnp.zeros(5), 2, "w")
+    assert started.wait(30)
+    got = {}
+    caller = threading.Thread(target=lambda: got.setdefault("out", kernel(jnp.ones(5), 2, "w")))
+    caller.start()
+    caller.join(0.5)
+    assert caller.is_alive()  # waiting for the prefetch's trace, not tracing its own
+    release.set()
+    thread.join(60)
+    caller.join(60)
+    assert _delta(c)["exported"] == 1 and _delta(c)["reused"] == 1
+    np.testing.assert_array_equal(
+        got["out"]["z"], eqx.filter_jit(_kernel)(jnp.ones(5), 2, "w")["z"]
+    )
+
+
+def test_find_limit_cycle_prefetches_the_shooting_with_its_own_key(store):
+    # The shooting is traced and compiled while the guess runs: with the dummy arguments'
+    # key equal to the real call's, it is exported once and reused (a wrong dtype or weak type
+    # would export a second shooting program).
+    from jaxphase._cycle import find
+
+    c = _counts()
+    model = jp.ODEOscillator(
+        lambda t, y, p: jnp.stack(
+            [
+                y[0] - p * y[1] - (y[0] ** 2 + y[1] ** 2) * y[0],
+                p * y[0] + y[1] - (y[0] ** 2 + y[1] ** 2) * y[1],
+            ]
+        ),
+        1.5,
+        y0=[0.5, 0.0],
+    )
+    cycle = jp.find_limit_cycle(model, num_points=64)
+    d = _delta(c)
+    assert int(cycle.status) == 0 and abs(float(cycle.period) - 2 * np.pi / 1.5) < 1e-9
+    # The guess, the shooting and the two programs inside it (Newton's, and Newton's with the
+    # samples): four, as without the prefetch; the shooting found by the call (reused).
+    assert d["exported"] == 4 and d["reused"] >= 1, d
+    assert find._PREFETCH_MAX_N >= model.n

@@ -14,6 +14,7 @@ from jaxtyping import ArrayLike, Float, PyTree
 
 from .._host import device_array
 from .._models.base import AbstractOscillator
+from .._rk import is_lean
 from .._status import CYCLE_MESSAGES, CycleStatus
 from .flow import _flow, _nograd, _solve_code, stiff_solver
 from .guess import _guess_jit
@@ -181,6 +182,7 @@ def find_limit_cycle(
         return shoot(s, g)
 
     s = dfx.Dopri8() if solver is None else solver
+    _prefetch_shooting(model, s, options(s))
     g = guess(s)
     concrete = not isinstance(g[3], jax.core.Tracer)
     # The stiff fallback as soon as the explicit guess hits max_steps (or fails): the explicit
@@ -273,6 +275,34 @@ def find_limit_cycle(
 @eqx.filter_jit
 def _period_flow(model, y, T, args, solver, rtol, atol, max_steps):
     return _solve_code(_flow(model, y, T, args, solver, rtol, atol, max_steps, None)[1])
+
+
+#: The largest state count whose shooting program `_prefetch_shooting` compiles ahead (its
+#: variational matrix is n x n: a large network's compilation is long and its guess may well
+#: say NO_OSCILLATION, as XPPAUT's 400-state lecdiff200.ode does).
+_PREFETCH_MAX_N = 32
+
+
+def _prefetch_shooting(model, solver, opts):
+    """Trace and compile the shooting program in a background thread while the first guess is
+    traced, compiled and run (`jaxphase._aot` prefetch): the shooting needs only the guess's
+    shapes, known now. On a 2-core machine the two compilations overlap. Only for a concrete
+    call (not under ``jit``/``grad``) of a small model with an explicit solver (the stiff
+    fallback's programs are compiled when it is needed)."""
+    if model.n > _PREFETCH_MAX_N or not is_lean(solver):
+        return
+    leaves = jax.tree_util.tree_leaves((model, opts))
+    if any(isinstance(x, jax.core.Tracer) for x in leaves):
+        return
+    prefetch = getattr(_shoot_jit, "prefetch", None)
+    if prefetch is None:
+        return
+    # The guess's outputs as the shooting gets them: (y, T) joined on the host (numpy), the
+    # kernel's bool and int outputs (not weak-typed), so the key is the real call's.
+    z0 = np.zeros(model.n + 1, dtype=np.float64)
+    oscillating = jax.device_put(np.asarray(True))
+    code = jax.device_put(np.asarray(0, dtype=jnp.result_type(int)))
+    prefetch(model, z0, oscillating, opts, code)
 
 
 def _period_code(model, g, args, solver, rtol, atol, max_steps) -> int:
