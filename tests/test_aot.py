@@ -438,3 +438,22 @@ def test_find_limit_cycle_prefetches_the_shooting_with_its_own_key(store):
     # samples): four, as without the prefetch; the shooting found by the call (reused).
     assert d["exported"] == 4 and d["reused"] >= 1, d
     assert find._PREFETCH_MAX_N >= model.n
+
+
+def test_the_prc_commands_prefetch_has_the_real_calls_key(store):
+    # `jaxphase prc` compiles the PRC program while the cycle is found, from the cycle's shapes
+    # alone: the call on the real cycle must find it (exported once, reused), not trace another.
+    from jaxphase.cli.prc import prefetch_prc
+
+    model = jp.StuartLandau(omega=1.0, c=0.5)
+    c = _counts()
+    prefetch_prc(model, 64)
+    for t in list(_aot._PREFETCHES):
+        t.join(60)
+    assert _delta(c)["exported"] == 1
+    cycle = jp.find_limit_cycle(model)
+    c = _counts()
+    prc = jp.phase_response(model, cycle, num_points=64)
+    assert prc.summary() == {"SUCCESS": 64}
+    d = _delta(c)
+    assert d["exported"] == 0 and d["reused"] == 1, d

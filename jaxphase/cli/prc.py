@@ -109,6 +109,33 @@ def _check_direct_memory(args, n: int) -> None:
         )
 
 
+def prefetch_prc(model, num_points: int) -> None:
+    """Trace and compile the default PRC program (`AdjointPRC` on a cycle of
+    `find_limit_cycle`'s default sampling) in a background thread while the cycle is found: it
+    needs only the cycle's shapes (`jaxphase._aot` prefetch; a cold ``jaxphase prc`` then does
+    not wait for it after the cycle)."""
+    import inspect
+
+    import jax
+    import numpy as np
+
+    import jaxphase as jp
+
+    from .._cycle.find import _PREFETCH_MAX_N
+    from .._cycle.shooting import _cycle_shapes
+    from .._prc.base import _phase_response
+
+    if model.n > _PREFETCH_MAX_N or not hasattr(_phase_response, "prefetch"):
+        return
+    samples = inspect.signature(jp.find_limit_cycle).parameters["num_points"].default
+    # The cycle as the shooting kernel returns it: jax arrays of these dtypes, not weak-typed
+    # (numpy zeros put on the device: no small eager programs to compile).
+    like = jax.tree_util.tree_map(
+        lambda s: jax.device_put(np.zeros(s.shape, s.dtype)), _cycle_shapes(model.n, samples)
+    )
+    _phase_response.prefetch(model, like, jp.AdjointPRC(), int(num_points), None, None)
+
+
 def _method(name, args):
     import jaxphase as jp
 
@@ -155,6 +182,8 @@ def run(args):
         cycle, prc = _hybrid_prc(model, args.num_points)
     else:
         _check_direct_memory(args, model.n)  # (an .ode file's state count is known now)
+        if args.method == "adjoint":
+            prefetch_prc(model, args.num_points)
         cycle = find_cycle(model, args)
         _progress.say(
             f"computing the PRC ({args.method} method, {args.num_points} phases; "
