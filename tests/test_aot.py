@@ -457,3 +457,19 @@ def test_the_prc_commands_prefetch_has_the_real_calls_key(store):
     assert prc.summary() == {"SUCCESS": 64}
     d = _delta(c)
     assert d["exported"] == 0 and d["reused"] == 1, d
+
+
+def test_another_tolerance_reuses_the_cycles_programs(store):
+    # rtol and atol are inputs of the shooting's programs (ShootingOptions): the stiff
+    # fallback's looser tolerances and the tighter re-check of a NOT_PERIODIC orbit reuse them.
+    model = jp.StuartLandau(omega=1.0, c=0.5)
+    c = _counts()
+    a = jp.find_limit_cycle(model, rtol=1e-10, atol=1e-10, num_points=64)
+    assert _delta(c)["exported"] == 4
+    c = _counts()
+    b = jp.find_limit_cycle(model, rtol=1e-11, atol=1e-11, num_points=64)
+    assert _delta(c)["exported"] == 0
+    for cyc in (a, b):  # the closed form: period 2 pi / (omega - c) = 4 pi
+        assert int(cyc.status) == 0 and abs(float(cyc.period) - 4 * np.pi) < 1e-8
+    # Not the same computation: the tolerance reached the integration.
+    assert float(a.closure_error) != float(b.closure_error)

@@ -13,19 +13,29 @@ from jaxtyping import PyTree
 from .phase_condition import AbstractPhaseCondition
 
 
+def _tolerance(x):
+    """``rtol``/``atol`` as a 0-d float array (traced, not a constant of the program), a
+    tracer or an array as it is."""
+    if isinstance(x, jax.core.Tracer) or eqx.is_array(x):
+        return x
+    return np.asarray(x, dtype=jnp.result_type(float))
+
+
 class ShootingOptions(eqx.Module):
     """The settings of one shooting problem, passed as one argument through the Newton
     shooting, the sampling and the derivative rule (`jaxphase._cycle.shooting`) and the sweep's
     scan: `find_limit_cycle`'s and `cycle_sweep`'s keywords of the same names (``solver`` the
     one in use, never None). Python numbers stay static under ``eqx.filter_jit``, as they were as
     separate arguments; arrays in ``phase_condition`` and ``args`` are traced (and
-    differentiated)."""
+    differentiated). ``rtol`` and ``atol`` are arrays, inputs of the compiled programs: the
+    stiff fallback's looser tolerances and the tighter re-check of a NOT_PERIODIC orbit
+    (`find_limit_cycle`) reuse the programs compiled at the first tolerance."""
 
     phase_condition: AbstractPhaseCondition
     args: PyTree
     solver: dfx.AbstractSolver
-    rtol: float
-    atol: float
+    rtol: float = eqx.field(converter=_tolerance)
+    atol: float = eqx.field(converter=_tolerance)
     num_points: int
     max_steps: int
     newton_tol: float
