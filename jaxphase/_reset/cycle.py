@@ -352,6 +352,100 @@ def _segment_failure(step) -> CycleStatus | None:
     return None
 
 
+def _inputs(model, y0, period_guess, num_points, rtol, atol):
+    """The host checks of a reset-cycle call: ``(y0, t1, (rtol, atol))``, the start as a float
+    array, the search window ``1000 * period_guess`` and the tolerances as arrays."""
+    n = model.n
+    y = np.asarray(model.default_y0 if y0 is None else y0, dtype=float)
+    if y.shape != (n,):
+        raise ValueError(f"y0 must have shape ({n},) for {type(model).__name__}, got {y.shape}")
+    if not np.all(np.isfinite(y)):
+        raise ValueError(f"y0 must be finite, got {y.tolist()}")
+    hint = float(model.period_hint if period_guess is None else period_guess)
+    if not (np.isfinite(hint) and hint > 0):
+        raise ValueError(f"period_guess must be a positive finite number, got {hint}")
+    if int(num_points) != num_points or num_points < 16:
+        raise ValueError(f"num_points must be an integer >= 16, got {num_points}")
+    t1 = jnp.asarray(1000.0 * hint)
+    return y, t1, (jnp.asarray(float(rtol)), jnp.asarray(float(atol)))
+
+
+def _converge(shoot, y, transients, jacobian, newton_tol):
+    """The post-reset state of the cycle: ``transients`` shots of the return map, then Newton.
+
+    ``shoot(y) -> (steps, failure)``: the segments of one period from ``y`` (the last one's
+    ``"P"`` is the return map's value) or a `CycleStatus` failure; ``jacobian(steps)``: the
+    return map's Jacobian from them. Returns ``(y, steps, None)`` at the best Newton iterate,
+    or ``(None, None, status)`` for a failed shot or NEWTON_FAILED."""
+    n = y.shape[0]
+    for _ in range(transients):
+        steps, bad = shoot(y)
+        if bad is not None:
+            return None, None, bad
+        y = steps[-1]["P"]
+    # Newton until the residual stops falling (quadratic convergence ends at round-off), so
+    # that the cycle closes to ~1e-15, not just to newton_tol; SUCCESS needs <= newton_tol.
+    best, best_r = None, np.inf
+    for _ in range(_NEWTON_ITERATIONS):
+        steps, bad = shoot(y)
+        if bad is not None:
+            return None, None, bad
+        r = steps[-1]["P"] - y
+        res = float(np.max(np.abs(r) / _scale(y, steps[-1]["y_minus"])))
+        if not res < best_r / 2:
+            if res < best_r:
+                best, best_r = (y, steps), res
+            break
+        best, best_r = (y, steps), res
+        if res <= 1e-15:
+            break
+        try:
+            y = y - np.linalg.solve(jacobian(steps) - np.eye(n), r)
+        except np.linalg.LinAlgError:
+            break
+        if not np.all(np.isfinite(y)):
+            break
+    if best is None or not best_r <= newton_tol:
+        return None, None, CycleStatus.NEWTON_FAILED
+    return *best, None
+
+
+def _multipliers(M):
+    """The eigenvalues of the monodromy ``M``: the one nearest 1 first, the rest by modulus,
+    largest first."""
+    mults = np.linalg.eigvals(M)
+    k = int(np.argmin(np.abs(mults - 1.0)))
+    mults = np.concatenate([mults[k : k + 1], np.delete(mults, k)])
+    rest = mults[1:]
+    return np.concatenate([mults[:1], rest[np.argsort(-np.abs(rest))]])
+
+
+def _adjoint_start(M, f_plus, omega):
+    """Z(0+): the left eigenvector of ``M`` for 1, normalised to ``Z . f+ = omega``."""
+    n = M.shape[0]
+    A = np.vstack([M.T - np.eye(n), f_plus[None, :]])
+    b = np.concatenate([np.zeros(n), [omega]])
+    return np.linalg.lstsq(A, b, rcond=None)[0]
+
+
+def _normalisation_error(Z, vel, omega):
+    """``max |Z . f - omega| / omega`` over the samples."""
+    return float(np.max(np.abs(np.sum(Z * vel, axis=1) - omega)) / omega)
+
+
+def _conclude(verdict, n, num_points, throw, arrays, **extra):
+    """The result for a `_verdict` ``(status, detail)``: `_failed` for a failure (raised
+    under ``throw``, as an UNSTABLE cycle is); else a `ResetCycle` of ``arrays`` (each through
+    ``jnp.asarray``; ``period`` among them) and ``extra`` as given."""
+    status, detail = verdict
+    if status not in (CycleStatus.SUCCESS, CycleStatus.UNSTABLE):
+        return _failed(n, num_points, status, throw, detail)
+    if status == CycleStatus.UNSTABLE and throw:
+        raise RuntimeError(CYCLE_MESSAGES[status] + f" (period {arrays['period']:.10g})")
+    fields = {k: jnp.asarray(v) for k, v in arrays.items()}
+    return ResetCycle(status=jnp.asarray(int(status)), **fields, **extra)
+
+
 def reset_cycle(
     model,
     *,
@@ -371,66 +465,26 @@ def reset_cycle(
     period is far longer than the guess)."""
     n = model.n
     _refuse_tracers(model, y0, period_guess)
-    y = np.asarray(model.default_y0 if y0 is None else y0, dtype=float)
-    if y.shape != (n,):
-        raise ValueError(f"y0 must have shape ({n},) for {type(model).__name__}, got {y.shape}")
-    if not np.all(np.isfinite(y)):
-        raise ValueError(f"y0 must be finite, got {y.tolist()}")
-    hint = float(model.period_hint if period_guess is None else period_guess)
-    if not (np.isfinite(hint) and hint > 0):
-        raise ValueError(f"period_guess must be a positive finite number, got {hint}")
-    if int(num_points) != num_points or num_points < 16:
-        raise ValueError(f"num_points must be an integer >= 16, got {num_points}")
-    t1 = jnp.asarray(1000.0 * hint)
-    tols = (jnp.asarray(float(rtol)), jnp.asarray(float(atol)))
+    y, t1, tols = _inputs(model, y0, period_guess, num_points, rtol, atol)
     run = lambda y: _host(_step(model, jnp.asarray(y), t1, *tols, int(max_steps)))
-    for _ in range(_FIXED_POINT_ITERATIONS):
+
+    def shoot(y):
         step = run(y)
-        bad = _segment_failure(step)
-        if bad is not None:
-            return _failed(n, num_points, bad, throw)
-        y = step["P"]
-    # Newton until the residual stops falling (quadratic convergence ends at round-off), so
-    # that the cycle closes to ~1e-15, not just to newton_tol; SUCCESS needs <= newton_tol.
-    best, best_r = None, np.inf
-    for _ in range(_NEWTON_ITERATIONS):
-        step = run(y)
-        bad = _segment_failure(step)
-        if bad is not None:
-            return _failed(n, num_points, bad, throw)
-        r = step["P"] - y
-        res = float(np.max(np.abs(r) / _scale(y, step["y_minus"])))
-        if not res < best_r / 2:
-            if res < best_r:
-                best, best_r = (y, step), res
-            break
-        best, best_r = (y, step), res
-        if res <= 1e-15:
-            break
-        try:
-            y = y - np.linalg.solve(step["DP"] - np.eye(n), r)
-        except np.linalg.LinAlgError:
-            break
-        if not np.all(np.isfinite(y)):
-            break
-    if best is None or not best_r <= newton_tol:
-        return _failed(n, num_points, CycleStatus.NEWTON_FAILED, throw)
-    y, step = best
+        return [step], _segment_failure(step)
+
+    y, steps, bad = _converge(
+        shoot, y, _FIXED_POINT_ITERATIONS, lambda steps: steps[0]["DP"], newton_tol
+    )
+    if bad is not None:
+        return _failed(n, num_points, bad, throw)
+    (step,) = steps
     # The cycle through the converged post-reset state (the last step's event data are at y).
     T = float(step["tau"])
     S, phi = step["S"], step["phi"]
     M = S @ phi
-    mults = np.linalg.eigvals(M)
-    k = int(np.argmin(np.abs(mults - 1.0)))
-    mults = np.concatenate([mults[k : k + 1], np.delete(mults, k)])
-    rest = mults[1:]
-    mults = np.concatenate([mults[:1], rest[np.argsort(-np.abs(rest))]])
+    mults = _multipliers(M)
     omega = _TWO_PI / T
-    f_plus = step["f_plus"]
-    # Z(0+): the left eigenvector of M for 1, normalised to Z . f+ = omega.
-    A = np.vstack([M.T - np.eye(n), f_plus[None, :]])
-    b = np.concatenate([np.zeros(n), [omega]])
-    Z0 = np.linalg.lstsq(A, b, rcond=None)[0]
+    Z0 = _adjoint_start(M, step["f_plus"], omega)
     Z_minus = S.T @ Z0
     states, vel, Z, dZ, dZ_minus, y_end, ok = _sample(
         model,
@@ -443,33 +497,34 @@ def reset_cycle(
     states, vel, Z = np.asarray(states), np.asarray(vel), np.asarray(Z)
     scale = _scale(y, step["y_minus"])
     closure = float(np.max(np.abs(np.asarray(model.reset(jnp.asarray(y_end))) - y) / scale))
-    norm_err = float(np.max(np.abs(np.sum(Z * vel, axis=1) - omega)) / omega)
-    status, detail = _verdict(
+    norm_err = _normalisation_error(Z, vel, omega)
+    verdict = _verdict(
         bool(ok) and np.all(np.isfinite(Z)) and np.isfinite(closure),
         step["dg"] > 0,
         mults,
         closure,
         norm_err,
     )
-    if status not in (CycleStatus.SUCCESS, CycleStatus.UNSTABLE):
-        return _failed(n, num_points, status, throw, detail)
-    if status == CycleStatus.UNSTABLE and throw:
-        raise RuntimeError(CYCLE_MESSAGES[status] + f" (period {T:.10g})")
-    return ResetCycle(
-        period=jnp.asarray(T),
-        y0=jnp.asarray(y),
-        states=jnp.asarray(states),
-        velocities=jnp.asarray(vel),
-        Z=jnp.asarray(Z),
-        floquet_multipliers=jnp.asarray(mults),
-        monodromy=jnp.asarray(M),
-        status=jnp.asarray(int(status)),
-        closure_error=jnp.asarray(closure),
-        normalisation_error=jnp.asarray(norm_err),
-        y_minus=jnp.asarray(step["y_minus"]),
-        velocity_minus=jnp.asarray(step["f_minus"]),
-        Z_minus=jnp.asarray(Z_minus),
-        saltation=jnp.asarray(S),
-        Z_slopes=dZ,
-        Z_minus_slope=dZ_minus,
+    return _conclude(
+        verdict,
+        n,
+        num_points,
+        throw,
+        dict(
+            period=T,
+            y0=y,
+            states=states,
+            velocities=vel,
+            Z=Z,
+            floquet_multipliers=mults,
+            monodromy=M,
+            closure_error=closure,
+            normalisation_error=norm_err,
+            y_minus=step["y_minus"],
+            velocity_minus=step["f_minus"],
+            Z_minus=Z_minus,
+            saltation=S,
+            Z_slopes=dZ,
+            Z_minus_slope=dZ_minus,
+        ),
     )

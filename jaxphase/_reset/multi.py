@@ -33,14 +33,20 @@ import numpy as np
 from .._aot import exported_jit
 from .._hostchecks import no_host_checks
 from .._interp import PhaseJumps
-from .._status import CYCLE_MESSAGES, CycleStatus
+from .._status import CycleStatus
 from .cycle import (
     _FIXED_POINT_ITERATIONS,
-    _NEWTON_ITERATIONS,
     ResetCycle,
+    _adjoint_start,
+    _conclude,
+    _converge,
     _failed,
     _host,
+    _inputs,
+    _multipliers,
+    _normalisation_error,
     _scale,
+    _segment_failure,
     _verdict,
     sample_arc,
 )
@@ -108,20 +114,12 @@ def _slope(model, y, z, omega):
     return np.asarray(-jax.vjp(f, jnp.asarray(y))[1](jnp.asarray(z))[0]) / omega
 
 
-def _failure(step):
-    if not bool(step["ok"]):
-        return CycleStatus.MAX_STEPS if bool(step["max_steps"]) else CycleStatus.SOLVER_FAILED
-    if not bool(step["hit"]):
-        return CycleStatus.NO_OSCILLATION
-    return None
-
-
 def _period(run, y):
     """The segments from ``y`` (just after a reset of event 0) to the next reset of event 0."""
     steps = []
     for _ in range(MAX_RESETS_PER_PERIOD):
         step = run(y)
-        bad = _failure(step)
+        bad = _segment_failure(step)
         if bad is not None:
             return None, bad
         steps.append(step)
@@ -148,67 +146,27 @@ def multi_cycle(
     ``period_guess`` sets each segment's search window (``1000 * period_guess``) as for one
     event."""
     n = model.n
-    y = np.asarray(model.default_y0 if y0 is None else y0, dtype=float)
-    if y.shape != (n,):
-        raise ValueError(f"y0 must have shape ({n},) for {type(model).__name__}, got {y.shape}")
-    if not np.all(np.isfinite(y)):
-        raise ValueError(f"y0 must be finite, got {y.tolist()}")
-    hint = float(model.period_hint if period_guess is None else period_guess)
-    if not (np.isfinite(hint) and hint > 0):
-        raise ValueError(f"period_guess must be a positive finite number, got {hint}")
-    if int(num_points) != num_points or num_points < 16:
-        raise ValueError(f"num_points must be an integer >= 16, got {num_points}")
-    t1 = jnp.asarray(1000.0 * hint)
-    tols = (jnp.asarray(float(rtol)), jnp.asarray(float(atol)))
+    y, t1, tols = _inputs(model, y0, period_guess, num_points, rtol, atol)
     run = lambda y: _host(_step_multi(model, jnp.asarray(y), t1, *tols, int(max_steps)))
     # The first reset of event 0 from y0 (other events may fire before it), then transients.
-    steps, bad = _period(run, y)
+    y, steps, bad = _converge(
+        lambda y: _period(run, y),
+        y,
+        1 + _FIXED_POINT_ITERATIONS,
+        lambda steps: _compose(steps)[0],
+        newton_tol,
+    )
     if bad is not None:
         return _failed(n, num_points, bad, throw)
-    y = steps[-1]["P"]
-    for _ in range(_FIXED_POINT_ITERATIONS):
-        steps, bad = _period(run, y)
-        if bad is not None:
-            return _failed(n, num_points, bad, throw)
-        y = steps[-1]["P"]
-    best, best_r = None, np.inf
-    for _ in range(_NEWTON_ITERATIONS):
-        steps, bad = _period(run, y)
-        if bad is not None:
-            return _failed(n, num_points, bad, throw)
-        r = steps[-1]["P"] - y
-        res = float(np.max(np.abs(r) / _scale(y, steps[-1]["y_minus"])))
-        if not res < best_r / 2:
-            if res < best_r:
-                best, best_r = (y, steps), res
-            break
-        best, best_r = (y, steps), res
-        if res <= 1e-15:
-            break
-        DP, _ = _compose(steps)
-        try:
-            y = y - np.linalg.solve(DP - np.eye(n), r)
-        except np.linalg.LinAlgError:
-            break
-        if not np.all(np.isfinite(y)):
-            break
-    if best is None or not best_r <= newton_tol:
-        return _failed(n, num_points, CycleStatus.NEWTON_FAILED, throw)
-    y, steps = best
     m = len(steps)
     taus = np.array([float(s["tau"]) for s in steps])
     T = float(np.sum(taus))
     starts = np.concatenate([[0.0], np.cumsum(taus)[:-1]])
     omega = _TWO_PI / T
     _, M = _compose(steps)
-    mults = np.linalg.eigvals(M)
-    k = int(np.argmin(np.abs(mults - 1.0)))
-    mults = np.concatenate([mults[k : k + 1], np.delete(mults, k)])
-    rest = mults[1:]
-    mults = np.concatenate([mults[:1], rest[np.argsort(-np.abs(rest))]])
+    mults = _multipliers(M)
     last = steps[-1]
-    A = np.vstack([M.T - np.eye(n), last["f_plus"][None, :]])
-    Z0 = np.linalg.lstsq(A, np.concatenate([np.zeros(n), [omega]]), rcond=None)[0]
+    Z0 = _adjoint_start(M, last["f_plus"], omega)
     # Backward through the segments: Z just before each reset, Z just after the previous one.
     Z_end = [None] * m
     z = Z0
@@ -248,7 +206,7 @@ def multi_cycle(
     )
     fwd = jax.vmap(lambda q, w: -jax.vjp(lambda p: model.vector_field(0.0, p, None), q)[1](w)[0])
     dZ = np.asarray(fwd(jnp.asarray(states), jnp.asarray(Z))) / omega
-    norm_err = float(np.max(np.abs(np.sum(Z * vel, axis=1) - omega)) / omega)
+    norm_err = _normalisation_error(Z, vel, omega)
     # The jumps: each reset's phase (the phase-zero reset listed at 0) and one-sided values.
     ends = starts + taus
     theta_j = np.concatenate([[0.0], omega * ends[:-1]])
@@ -275,7 +233,7 @@ def multi_cycle(
         slope_before=jnp.asarray(np.stack([f(p) for p in yb]) / omega),
         slope_after=jnp.asarray(np.stack([f(p) for p in ya]) / omega),
     )
-    status, detail = _verdict(
+    verdict = _verdict(
         bool(ok) and np.all(np.isfinite(Z)) and np.isfinite(closure),
         all(float(s["dg"]) > 0 for s in steps),
         mults,
@@ -283,31 +241,32 @@ def multi_cycle(
         norm_err,
         simultaneous=any(bool(s["simultaneous"]) for s in steps),
     )
-    if status not in (CycleStatus.SUCCESS, CycleStatus.UNSTABLE):
-        return _failed(n, num_points, status, throw, detail)
-    if status == CycleStatus.UNSTABLE and throw:
-        raise RuntimeError(CYCLE_MESSAGES[status] + f" (period {T:.10g})")
-    return ResetCycle(
-        period=jnp.asarray(T),
-        y0=jnp.asarray(y),
-        states=jnp.asarray(states),
-        velocities=jnp.asarray(vel),
-        Z=jnp.asarray(Z),
-        floquet_multipliers=jnp.asarray(mults),
-        monodromy=jnp.asarray(M),
-        status=jnp.asarray(int(status)),
-        closure_error=jnp.asarray(closure),
-        normalisation_error=jnp.asarray(norm_err),
-        y_minus=jnp.asarray(last["y_minus"]),
-        velocity_minus=jnp.asarray(last["f_minus"]),
-        Z_minus=jnp.asarray(Z_end[m - 1]),
-        saltation=jnp.asarray(last["S"]),
-        Z_slopes=jnp.asarray(dZ),
-        Z_minus_slope=jnp.asarray(_slope(model, last["y_minus"], Z_end[m - 1], omega)),
+    return _conclude(
+        verdict,
+        n,
+        num_points,
+        throw,
+        dict(
+            period=T,
+            y0=y,
+            states=states,
+            velocities=vel,
+            Z=Z,
+            floquet_multipliers=mults,
+            monodromy=M,
+            closure_error=closure,
+            normalisation_error=norm_err,
+            y_minus=last["y_minus"],
+            velocity_minus=last["f_minus"],
+            Z_minus=Z_end[m - 1],
+            saltation=last["S"],
+            Z_slopes=dZ,
+            Z_minus_slope=_slope(model, last["y_minus"], Z_end[m - 1], omega),
+            event_index=np.array([int(s["index"]) for s in steps]),
+            saltations=np.stack([s["S"] for s in steps]),
+        ),
         jumps=jumps,
         state_jumps=state_jumps,
-        event_index=jnp.asarray(np.array([int(s["index"]) for s in steps])),
-        saltations=jnp.asarray(np.stack([s["S"] for s in steps])),
     )
 
 
