@@ -136,6 +136,21 @@ def _number_option(options, key, default, file, spec) -> float:
         ) from None
 
 
+def _file_fields(spec, options, aux_names=None, aux_function=None) -> dict:
+    """The keyword arguments that every model class of a file takes: its auxiliaries (the
+    file's own ``aux`` lines unless ``aux_names`` is given; a DAE passes its algebraic ones)
+    and what the file set (``@`` options sorted by name, ``set`` blocks, load notes)."""
+    if aux_names is None:
+        aux_names, aux_function = tuple(spec.aux), aux_fn(spec) if spec.aux else None
+    return dict(
+        aux_names=aux_names,
+        aux_function=aux_function,
+        options=tuple(sorted(options.items())),
+        sets=tuple(spec.sets),
+        notes=tuple(spec.notes),
+    )
+
+
 def _read(source) -> tuple[str, str]:
     """(text, name for errors): a path to a file, or the text of one.
 
@@ -327,11 +342,7 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides):  # no
             y0,
             period_hint,
             options,
-            aux_names=tuple(spec.aux),
-            aux_function=aux_fn(spec) if spec.aux else None,
-            options=tuple(sorted(options.items())),
-            sets=tuple(spec.sets),
-            notes=tuple(spec.notes),
+            **_file_fields(spec, options),
             explicit_time=explicit_time(spec),
         )
     if spec.delays:  # delay(x, tau): a delay model (delays.py, docs/delays.md)
@@ -357,11 +368,7 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides):  # no
             y0_given,
             period_hint,
             options,
-            aux_names=tuple(spec.aux),
-            aux_function=aux_fn(spec) if spec.aux else None,
-            options=tuple(sorted(options.items())),
-            sets=tuple(spec.sets),
-            notes=tuple(spec.notes),
+            **_file_fields(spec, options),
             explicit_time=explicit_time(spec),
         )
     field, time = vector_field_fn(spec), explicit_time(spec)
@@ -399,11 +406,7 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides):  # no
             period_hint=period_hint,
             names=states,
             source=file,
-            aux_names=aux_names,
-            aux_function=aux_function,
-            options=tuple(sorted(options.items())),
-            sets=tuple(spec.sets),
-            notes=tuple(spec.notes),
+            **_file_fields(spec, options, aux_names, aux_function),
         )
     if spec.wieners:  # an SDE: noise_model.py
         if spec.algebraic or spec.constraints:
@@ -439,11 +442,7 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides):  # no
             period_hint=period_hint,
             names=states,
             source=file,
-            aux_names=aux_names,
-            aux_function=aux_function,
-            options=tuple(sorted(options.items())),
-            sets=tuple(spec.sets),
-            notes=tuple(spec.notes),
+            **_file_fields(spec, options, aux_names, aux_function),
         )
     return ODEFileOscillator(
         field,
@@ -452,10 +451,6 @@ def load_ode(source, *, set=None, y0=None, period_hint=None, **overrides):  # no
         period_hint=period_hint,
         names=states,
         source=file,
-        aux_names=aux_names,
-        aux_function=aux_function,
-        options=tuple(sorted(options.items())),
-        sets=tuple(spec.sets),
-        notes=tuple(spec.notes),
+        **_file_fields(spec, options, aux_names, aux_function),
         explicit_time=time,
     )
