@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import inspect
 
 import diffrax as dfx
 import equinox as eqx
@@ -257,10 +258,7 @@ def cycle_sweep(
         raise ValueError(
             f"values must be a non-empty 1-D array of finite numbers, got shape {values.shape}"
         )
-    cycles = _continuation(
-        model,
-        (name,),
-        values[:, None],
+    options = dict(
         y0=y0,
         period_guess=period_guess,
         phase_condition=phase_condition,
@@ -274,7 +272,22 @@ def cycle_sweep(
         warm_periods=warm_periods,
         newton_tol=newton_tol,
     )
+    cycles = _continuation(model, (name,), values[:, None], options)
     return CycleSweep(name=name, values=jnp.asarray(values), cycles=cycles, status=cycles.status)
+
+
+def _sweep_options(caller, kwargs):
+    """`cycle_sweep`'s keyword arguments: its defaults updated with ``kwargs`` (a keyword it
+    does not take is the ``TypeError`` that a call of ``caller`` with it would raise)."""
+    defaults = {
+        p.name: p.default
+        for p in inspect.signature(cycle_sweep).parameters.values()
+        if p.kind is inspect.Parameter.KEYWORD_ONLY
+    }
+    for key in kwargs:
+        if key not in defaults:
+            raise TypeError(f"{caller}() got an unexpected keyword argument {key!r}")
+    return {**defaults, **kwargs}
 
 
 def cycle_grid(
@@ -308,7 +321,7 @@ def cycle_grid(
     A, B = va.size, vb.size
     order = [(i, j if i % 2 == 0 else B - 1 - j) for i in range(A) for j in range(B)]
     path = np.array([[va[i], vb[j]] for i, j in order])
-    cycles = _continuation(model, tuple(names), path, **kwargs)
+    cycles = _continuation(model, tuple(names), path, _sweep_options("cycle_grid", kwargs))
     flat = np.array([i * B + j for i, j in order])  # path position -> grid position
     inverse = np.argsort(flat)
     cycles = jax.tree_util.tree_map(lambda x: x[inverse].reshape(A, B, *x.shape[1:]), cycles)
@@ -318,25 +331,14 @@ def cycle_grid(
     )
 
 
-def _continuation(
-    model,
-    names,
-    values,
-    *,
-    y0=None,
-    period_guess=None,
-    phase_condition=MaximumOf(0),
-    args=None,
-    solver=None,
-    rtol=1e-10,
-    atol=1e-10,
-    num_points=1024,
-    max_steps=200_000,
-    transient_periods=20.0,
-    warm_periods=2.0,
-    newton_tol=1e-9,
-):
-    """Cycles along the path ``values`` (K, len(names)) in parameter space."""
+#: `cycle_sweep`'s keywords for the start and the transients (`_continuation` unpacks them in
+#: this order), which `find_limit_cycle`'s one-by-one retries (`_retry_alone`) set themselves.
+_START_KEYS = ("y0", "period_guess", "transient_periods", "warm_periods")
+
+
+def _continuation(model, names, values, options):
+    """Cycles along the path ``values`` (K, len(names)) in parameter space; ``options``:
+    every keyword argument of `cycle_sweep`."""
     names = _parameter_keys(model, names)
     if _dict_params(model) is None:
         # Validate every value before tracing (each model's __check_init__ names a bad one);
@@ -349,26 +351,17 @@ def _continuation(
     # The model kind's own sweep (AbstractOscillator._cycle_sweep), else a continuation over
     # the kind's own cycle kernel (_find_limit_cycle), else (a smooth autonomous ODE: both
     # NotImplemented) the compiled continuation below. The verb never asks the kind's class.
-    kind_options = dict(
-        y0=y0,
-        period_guess=period_guess,
-        phase_condition=phase_condition,
-        args=args,
-        solver=solver,
-        rtol=rtol,
-        atol=atol,
-        num_points=num_points,
-        max_steps=max_steps,
-        transient_periods=transient_periods,
-        warm_periods=warm_periods,
-        newton_tol=newton_tol,
-    )
     at = lambda v: _with(model, names, v)
-    own = model._cycle_sweep(at, values, **kind_options)
+    own = model._cycle_sweep(at, values, **options)
     if own is NotImplemented:
-        own = _kind_continuation(at, values, **kind_options)
+        own = _kind_continuation(at, values, **options)
     if own is not NotImplemented:
         return own
+    # The compiled continuation. The rest of the keywords are find_limit_cycle's, for the
+    # one-by-one retries, and (with the solver in use) ShootingOptions' fields.
+    y0, period_guess, transient_periods, warm_periods = (options[k] for k in _START_KEYS)
+    shooting = {k: v for k, v in options.items() if k not in _START_KEYS}
+    solver = shooting["solver"]
     y0 = model.default_y0 if y0 is None else jnp.asarray(y0, dtype=float)
     T_hint = jnp.asarray(
         _with(model, names, values[0]).period_hint if period_guess is None else period_guess,
@@ -382,9 +375,7 @@ def _continuation(
             jnp.asarray(vals),
             y0,
             T_hint,
-            ShootingOptions(
-                phase_condition, args, solver, rtol, atol, num_points, max_steps, newton_tol
-            ),
+            ShootingOptions(**{**shooting, "solver": solver}),
             jnp.asarray(transient, dtype=float),
             jnp.asarray(warm_periods, dtype=float),
         )
@@ -405,17 +396,7 @@ def _continuation(
             cycles = jax.tree_util.tree_map(
                 lambda a, b: None if a is None else jnp.concatenate([a[:k], b]), cycles, rest
             )
-    options = dict(
-        phase_condition=phase_condition,
-        args=args,
-        solver=solver,
-        rtol=rtol,
-        atol=atol,
-        num_points=num_points,
-        max_steps=max_steps,
-        newton_tol=newton_tol,
-    )
-    return _retry_alone(model, names, values, cycles, options)
+    return _retry_alone(model, names, values, cycles, shooting)
 
 
 def _retry_alone(model, names, values, cycles, options):
