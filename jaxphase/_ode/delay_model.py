@@ -10,11 +10,12 @@ import numpy as np
 from .._delay.models import DelayODEOscillator
 from .errors import ODEFileError
 from .expr import to_text
+from .model import _ODEFileFields
 from .parser import STIFF_METHODS
 from .translate import _Scope, evaluate, vector_field_fn
 
 
-class ODEFileDelayOscillator(DelayODEOscillator):
+class ODEFileDelayOscillator(_ODEFileFields, DelayODEOscillator):
     """A delay model read from an XPPAUT .ode file with ``delay(x, tau)`` (final).
 
     Made by [`jaxphase.load_ode`][]: a `DelayODEOscillator` whose delays are the file's
@@ -29,14 +30,7 @@ class ODEFileDelayOscillator(DelayODEOscillator):
         >>> jp.find_limit_cycle(model).period      # 4.4027 at a = 2, tau = 1
     """
 
-    source: str = eqx.field(static=True)
     delay_names: tuple[str, ...] = eqx.field(static=True)
-    aux_names: tuple[str, ...] = eqx.field(static=True)
-    aux_function: object = eqx.field(static=True)
-    options: tuple[tuple[str, str], ...] = eqx.field(static=True)
-    sets: tuple[str, ...] = eqx.field(static=True)
-    notes: tuple[str, ...] = eqx.field(static=True)
-    explicit_time: bool = eqx.field(static=True)
 
     def __init__(
         self,
@@ -58,7 +52,8 @@ class ODEFileDelayOscillator(DelayODEOscillator):
         notes=(),
         explicit_time=False,
     ):
-        super().__init__(
+        DelayODEOscillator.__init__(
+            self,
             fn,
             delays,
             params,
@@ -68,37 +63,14 @@ class ODEFileDelayOscillator(DelayODEOscillator):
             period_hint=period_hint,
             names=names,
         )
-        self.source = source
+        self._init_file(source, aux_names, aux_function, options, sets, notes, explicit_time)
         self.delay_names = tuple(delay_names)
-        self.aux_names = tuple(aux_names)
-        self.aux_function = aux_function
-        self.options = tuple(options)
-        self.sets = tuple(sets)
-        self.notes = tuple(notes)
-        self.explicit_time = bool(explicit_time)
-
-    @property
-    def xpp_method(self) -> str:
-        """XPPAUT's integration method for the file (informational)."""
-        return dict(self.options).get("meth", "rungekutta")
 
     @property
     def stiff(self) -> bool:
         """Whether the file asks XPPAUT for a stiff method (informational: delay models are
         integrated by RK4 steps)."""
         return self.xpp_method in STIFF_METHODS
-
-    def aux(self, t, y) -> dict:
-        """The file's ``aux`` outputs at time ``t`` and state ``y`` (shape ``(..., n)``)."""
-        if self.aux_function is None:
-            return {}
-        return self.aux_function(t, jnp.asarray(y, dtype=float), self.params)
-
-    def parameters(self) -> dict:
-        """The file's parameters by name, as floats where concrete."""
-        return {
-            k: float(v) if not isinstance(v, jax.core.Tracer) else v for k, v in self.params.items()
-        }
 
 
 def delay_model(spec, params, y0, y0_given, period_hint, option_dict, **common):

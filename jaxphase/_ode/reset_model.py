@@ -2,15 +2,12 @@
 
 from __future__ import annotations
 
-import equinox as eqx
-import jax
-import jax.numpy as jnp
-
 from .._reset.models import ResetODEOscillator
+from .model import _ODEFileFields
 from .parser import STIFF_METHODS
 
 
-class ODEFileResetOscillator(ResetODEOscillator):
+class ODEFileResetOscillator(_ODEFileFields, ResetODEOscillator):
     """A reset model read from an XPPAUT .ode file with a ``global`` event (final).
 
     Made by [`jaxphase.load_ode`][] when the file has a ``global sign {condition} {x=...}``
@@ -26,14 +23,6 @@ class ODEFileResetOscillator(ResetODEOscillator):
         >>> model = jp.load_ode("iaf.ode")            # v' = -v + i, global 1 v-1 {v=-.5}
         >>> jp.find_limit_cycle(model).period         # ln((i + 0.5) / (i - 1))
     """
-
-    source: str = eqx.field(static=True)
-    aux_names: tuple[str, ...] = eqx.field(static=True)
-    aux_function: object = eqx.field(static=True)
-    options: tuple[tuple[str, str], ...] = eqx.field(static=True)
-    sets: tuple[str, ...] = eqx.field(static=True)
-    notes: tuple[str, ...] = eqx.field(static=True)
-    explicit_time: bool = eqx.field(static=True)
 
     def __init__(
         self,
@@ -53,7 +42,8 @@ class ODEFileResetOscillator(ResetODEOscillator):
         sets=(),
         notes=(),
     ):
-        super().__init__(
+        ResetODEOscillator.__init__(
+            self,
             fn,
             event,
             reset,
@@ -63,33 +53,10 @@ class ODEFileResetOscillator(ResetODEOscillator):
             period_hint=period_hint,
             names=names,
         )
-        self.source = source
-        self.aux_names = tuple(aux_names)
-        self.aux_function = aux_function
-        self.options = tuple(options)
-        self.sets = tuple(sets)
-        self.notes = tuple(notes)
-        self.explicit_time = False
-
-    @property
-    def xpp_method(self) -> str:
-        """XPPAUT's integration method for the file (informational)."""
-        return dict(self.options).get("meth", "rungekutta")
+        self._init_file(source, aux_names, aux_function, options, sets, notes, False)
 
     @property
     def stiff(self) -> bool:
         """Whether the file asks XPPAUT for a stiff method (informational here: reset
         segments are integrated with Dopri8)."""
         return self.xpp_method in STIFF_METHODS
-
-    def aux(self, t, y) -> dict:
-        """The file's ``aux`` outputs at time ``t`` and state ``y`` (shape ``(..., n)``)."""
-        if self.aux_function is None:
-            return {}
-        return self.aux_function(t, jnp.asarray(y, dtype=float), self.params)
-
-    def parameters(self) -> dict:
-        """The file's parameters by name, as floats where concrete."""
-        return {
-            k: float(v) if not isinstance(v, jax.core.Tracer) else v for k, v in self.params.items()
-        }

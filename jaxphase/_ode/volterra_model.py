@@ -11,11 +11,12 @@ import jax.numpy as jnp
 from .._models.base import check_param, param
 from .._volterra.base import AbstractVolterraOscillator
 from .errors import ODEFileError
+from .model import _ODEFileFields
 from .translate import _Scope, evaluate, vector_field_fn
 from .volterra import T_PRIME, kernel_label
 
 
-class ODEFileVolterraOscillator(AbstractVolterraOscillator):
+class ODEFileVolterraOscillator(_ODEFileFields, AbstractVolterraOscillator):
     """A Volterra model read from an XPPAUT .ode file with ``int{...}`` (final).
 
     Made by [`jaxphase.load_ode`][]: the file's states in file order, the integral equations
@@ -42,13 +43,6 @@ class ODEFileVolterraOscillator(AbstractVolterraOscillator):
     field_fn: Callable = eqx.field(static=True)
     integrand_fn: Callable = eqx.field(static=True)
     factor_fn: Callable = eqx.field(static=True)
-    source: str = eqx.field(static=True)
-    aux_names: tuple[str, ...] = eqx.field(static=True)
-    aux_function: object = eqx.field(static=True)
-    options: tuple[tuple[str, str], ...] = eqx.field(static=True)
-    sets: tuple[str, ...] = eqx.field(static=True)
-    notes: tuple[str, ...] = eqx.field(static=True)
-    explicit_time: bool = eqx.field(static=True)
 
     def __init__(
         self,
@@ -77,13 +71,7 @@ class ODEFileVolterraOscillator(AbstractVolterraOscillator):
         self.field_fn = vector_field_fn(spec)
         self.integrand_fn = _Integrand(spec)
         self.factor_fn = _Factor(spec)
-        self.source = spec.file
-        self.aux_names = tuple(aux_names)
-        self.aux_function = aux_function
-        self.options = tuple(options)
-        self.sets = tuple(sets)
-        self.notes = tuple(notes)
-        self.explicit_time = bool(explicit_time)
+        self._init_file(spec.file, aux_names, aux_function, options, sets, notes, explicit_time)
 
     @property
     def state_names(self):  # type: ignore[override]
@@ -123,18 +111,6 @@ class ODEFileVolterraOscillator(AbstractVolterraOscillator):
 
     def kernel_factor(self, lag, args=None):
         return self.factor_fn(lag, self.params)
-
-    def aux(self, t, y) -> dict:
-        """The file's ``aux`` outputs at time ``t`` and state ``y`` (shape ``(..., n)``)."""
-        if self.aux_function is None:
-            return {}
-        return self.aux_function(t, jnp.asarray(y, dtype=float), self.params)
-
-    def parameters(self) -> dict:
-        """The file's parameters by name, as floats where concrete."""
-        return {
-            k: float(v) if not isinstance(v, jax.core.Tracer) else v for k, v in self.params.items()
-        }
 
 
 class _Integrand:
