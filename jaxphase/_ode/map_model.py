@@ -11,15 +11,15 @@ the iteration count ``t0 + n``. `load_ode` returns such a file as an `ODEFileMap
 from __future__ import annotations
 
 import equinox as eqx
-import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from .._map.base import AbstractMap
 from .._models.base import check_param, param
+from .model import _ODEFileFields
 
 
-class ODEFileMap(AbstractMap):
+class ODEFileMap(_ODEFileFields, AbstractMap):
     """A map read from an XPPAUT .ode file (final): ``x_{n+1} = F(t_n, x_n)``, ``F`` the
     file's right-hand sides, ``t_n = t0 + n`` (``@ t0``, default 0).
 
@@ -38,13 +38,6 @@ class ODEFileMap(AbstractMap):
     params: dict
     y0: Float[Array, " n"]
     names: tuple[str, ...] = eqx.field(static=True)
-    source: str = eqx.field(static=True)
-    aux_names: tuple[str, ...] = eqx.field(static=True)
-    aux_function: object = eqx.field(static=True)
-    options: tuple[tuple[str, str], ...] = eqx.field(static=True)
-    sets: tuple[str, ...] = eqx.field(static=True)
-    notes: tuple[str, ...] = eqx.field(static=True)
-    explicit_time: bool = eqx.field(static=True)
     t0: float = eqx.field(static=True)
 
     def __init__(
@@ -69,13 +62,7 @@ class ODEFileMap(AbstractMap):
         check_param("y0", y0, lambda v: True, "finite")
         self.y0 = y0
         self.names = tuple(names)
-        self.source = source
-        self.aux_names = tuple(aux_names)
-        self.aux_function = aux_function
-        self.options = tuple(options)
-        self.sets = tuple(sets)
-        self.notes = tuple(notes)
-        self.explicit_time = bool(explicit_time)
+        self._init_file(source, aux_names, aux_function, options, sets, notes, explicit_time)
         self.t0 = float(t0)
 
     @property
@@ -97,17 +84,6 @@ class ODEFileMap(AbstractMap):
         """The orbit ``y0, F(y0), ..., F^n(y0)`` from the file's ``t0`` (see
         `AbstractMap.iterate`)."""
         return super().iterate(y0, n, t0=self.t0 if t0 is None else t0, args=args)
-
-    def aux(self, t, y) -> dict:
-        """The file's ``aux`` outputs at (iteration) time ``t`` and state ``y``."""
-        if self.aux_function is None:
-            return {}
-        return self.aux_function(t, jnp.asarray(y, dtype=float), self.params)
-
-    def parameters(self) -> dict:
-        return {
-            k: float(v) if not isinstance(v, jax.core.Tracer) else v for k, v in self.params.items()
-        }
 
 
 def map_model(spec, params, *, y0, options, file):

@@ -56,8 +56,8 @@ class _ODEFileFields(eqx.Module):
         return dict(self.options).get("meth", "rungekutta")
 
     def aux(self, t, y) -> dict:
-        """The file's ``aux`` outputs at time ``t`` and state ``y`` (shape ``(..., n)``; batch
-        axes allowed), as ``{name: array}``."""
+        """The file's ``aux`` outputs at time ``t`` (a map's: the iteration count) and state
+        ``y`` (shape ``(..., n)``; batch axes allowed), as ``{name: array}``."""
         if self.aux_function is None:
             return {}
         return self.aux_function(t, jnp.asarray(y, dtype=float), self.params)
