@@ -494,7 +494,7 @@ def _kernel_parts(model, cycle, args, solver, tol, max_steps, stop_fraction, n_l
         y = c.y.T
         f0 = fields(c.t, y)
         f0 = jnp.where(jnp.isfinite(f0), f0, 0.0)
-        # A unit tangent transverse to the flow (in cycle units), unless carried in (stragglers).
+        # A unit tangent transverse to the flow (in cycle units), unless carried in (a continued batch).
         fs = f0 / scale_c
         fn = jnp.sqrt(functools.reduce(operator.add, [fs[i] ** 2 for i in range(n)]))
         fs = fs / jnp.where(fn > 0, fn, 1.0)
@@ -569,14 +569,6 @@ def _start(y, status, dt0, limit, calib):
 
 def _next_bucket(k: int) -> int:
     return max(64, 1 << math.ceil(math.log2(max(k, 1))))
-
-
-def _straggler_bucket(size: int, stop: float, k: int) -> int:
-    """Lanes of the straggler batch after a main pass of ``size`` lanes that stopped with
-    ``k <= stop * size`` of them running: a function of ``size`` alone, so that every chunk of a
-    map shares one straggler compilation (sized by ``k``, a 300 x 300 map compiled it at 64,
-    128 and 256 lanes, 2.1 s each in a cold process); more only if ``k`` is ever larger."""
-    return max(_next_bucket(int(stop * size)), _next_bucket(k))
 
 
 @exported_jit
@@ -798,34 +790,21 @@ def asymptotic_phase(
         place=place,
     )
     carry = _start(flat, status0, dt0, limit, calib)
-    # The main pass stops once all but 1 % of a large batch is done: the rest go on as stragglers.
-    stop = 0.01 if size >= 1024 else 0.0
+    # One pass to the end: every point runs until it has a status. (A second, small batch for
+    # the last 1 % of a large batch, from where they were, lost on every map measured: 200 x 200
+    # maps of Van der Pol, Morris-Lecar I and II and FitzHugh-Nagumo spent 1.1-2.2 times as
+    # long in the map warm and 1.3-2.2 times cold, its program being one more compilation, and
+    # on two devices one more trace in every process. Each point's arithmetic is its own either
+    # way: the phases and statuses were bit for bit the same.)
     carry = _advance(
         model,
         cycle,
         put_batch(carry, place),
-        stop_fraction=device_array(stop),
+        stop_fraction=device_array(0.0),
         **settings,
     )
     keys = ("status", "phase", "error", "tconv", "dist", "est", "eint", "eamp", "ezs", "k", "y")
     out = {k: np.array(getattr(carry, k)) for k in keys}
-    idx = np.nonzero(out["status"] == _RUNNING)[0]
-    if idx.size:
-        # Stragglers: continue each from where it is (its own time, step size and period
-        # count), in a small batch padded with on-cycle lanes that stop after one period.
-        m = _straggler_bucket(size, stop, idx.size)
-        if place is not None:
-            m = place.round_up(m)
-        y_fill = np.broadcast_to(np.asarray(cycle.y0), (m - idx.size, model.n))
-        fill = _start(y_fill, np.full(m - idx.size, _RUNNING), dt0, 1, True)
-        sub = jax.tree_util.tree_map(
-            lambda a, b: np.concatenate([np.asarray(a)[idx], b]), carry, fill
-        )
-        sub = _advance(
-            model, cycle, put_batch(sub, place), stop_fraction=device_array(0.0), **settings
-        )
-        for k in out:
-            out[k][idx] = np.asarray(getattr(sub, k))[: idx.size]
     factor, bound_cycle = _calibration(out["est"][calib], theta_pad, out["eint"][calib], np)
     out = {k: v[:n] for k, v in out.items()}
     rest = np.nonzero(out["status"] == _AT_REST)[0]

@@ -246,11 +246,10 @@ def test_isolation_batch_equals_each_point_alone(vdp):
 
 
 def test_repeated_batches_compile_only_kernels(vdp, caplog):
-    # Each batch leaves a different number of stragglers for the second round. Their small batch
-    # was once gathered by eager jnp ops, whose shapes changed with every batch: each call
-    # compiled ~40 new small XLA programs, kept for the life of the process (a 2000 x 2000 map
-    # in chunks grew to 3.6 GiB resident and spent 0.7 s per chunk compiling). Now a repeated
-    # call compiles nothing but jaxphase's own kernels (a new straggler bucket size is allowed).
+    # A straggler batch of another size each time was once gathered by eager jnp ops, whose
+    # shapes changed with every batch: each call compiled ~40 new small XLA programs, kept for
+    # the life of the process (a 2000 x 2000 map in chunks grew to 3.6 GiB resident and spent
+    # 0.7 s per chunk compiling). A repeated call compiles nothing but jaxphase's own kernels.
     import logging
     import re
 
@@ -269,15 +268,3 @@ def test_repeated_batches_compile_only_kernels(vdp, caplog):
         if m:
             names.append(m.group(1))
     assert set(names) <= {"_advance", "call", "_finish", "_classify_rest"}, names
-
-
-def test_straggler_batch_size_depends_on_the_batch_size_only():
-    # Every chunk of a map continues its stragglers in a batch of one size (one compilation),
-    # whatever their number: a 300 x 300 map gave 64, 128 and 256 before (jaxphase/_phase.py).
-    from jaxphase._phase import _straggler_bucket
-
-    size, stop = 20480, 0.01
-    sizes = {_straggler_bucket(size, stop, k) for k in range(1, int(stop * size) + 1)}
-    assert sizes == {256}
-    assert _straggler_bucket(size, stop, 300) >= 300  # more stragglers than expected still fit
-    assert {_straggler_bucket(512, 0.0, k) for k in range(1, 65)} == {64}
