@@ -10,7 +10,7 @@ import numpy as np
 from .._delay.models import DelayODEOscillator
 from .errors import ODEFileError
 from .expr import to_text
-from .model import _ODEFileFields
+from .file_fields import _ODEFileFields
 from .parser import STIFF_METHODS
 from .translate import _Scope, evaluate, vector_field_fn
 

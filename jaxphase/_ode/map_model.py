@@ -16,7 +16,7 @@ from jaxtyping import Array, Float
 
 from .._map.base import AbstractMap
 from .._models.base import check_param, param
-from .model import _ODEFileFields
+from .file_fields import _ODEFileFields
 
 
 class ODEFileMap(_ODEFileFields, AbstractMap):

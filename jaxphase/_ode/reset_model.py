@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from .._reset.models import ResetODEOscillator
-from .model import _ODEFileFields
+from .file_fields import _ODEFileFields
 from .parser import STIFF_METHODS
 
 

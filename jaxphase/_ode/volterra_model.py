@@ -11,7 +11,7 @@ import jax.numpy as jnp
 from .._models.base import check_param, param
 from .._volterra.base import AbstractVolterraOscillator
 from .errors import ODEFileError
-from .model import _ODEFileFields
+from .file_fields import _ODEFileFields
 from .translate import _Scope, evaluate, vector_field_fn
 from .volterra import T_PRIME, kernel_label
 

@@ -121,13 +121,14 @@ def prefetch_prc(model, num_points: int) -> None:
 
     import jaxphase as jp
 
-    from .._cycle.find import _PREFETCH_MAX_N
+    from .._cycle.find import _PREFETCH_MAX_N, find_limit_cycle
     from .._cycle.shooting import _cycle_shapes
     from .._prc.base import _phase_response
 
     if model.n > _PREFETCH_MAX_N or not hasattr(_phase_response, "prefetch"):
         return
-    samples = inspect.signature(jp.find_limit_cycle).parameters["num_points"].default
+    # find_limit_cycle's own default (the function itself, not the name a caller may replace).
+    samples = inspect.signature(find_limit_cycle).parameters["num_points"].default
     # The cycle as the shooting kernel returns it: jax arrays of these dtypes, not weak-typed
     # (numpy zeros put on the device: no small eager programs to compile).
     like = jax.tree_util.tree_map(
