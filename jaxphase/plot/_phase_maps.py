@@ -471,7 +471,11 @@ def phase_surface(
         linewidths=0,
         antialiased=False,
     )
-    ax.add_collection3d(coll)
+    # Limits are set below; autolim=False because mplot3d scales to `_faces`, whose padding for
+    # polygons of unequal length is uninitialised memory (np.empty) when the cells are ragged
+    # (split at the cut): the likely cause of an intermittent "Axis limits cannot be NaN or Inf"
+    # (fig10, twice in 8 regenerations; not reproduced on demand).
+    ax.add_collection3d(coll, autolim=False)
     ax.set_xlim(x[0], x[-1])
     ax.set_ylim(y[0], y[-1])
     ax.set_zlim(0, TWO_PI)
