@@ -215,12 +215,33 @@ def _key(name: str, leaves, treedef) -> str | None:
         else:
             return None
         for a in arrays:
-            if not isinstance(a, jax.core.Tracer):
-                sharding = getattr(a, "sharding", None)
-                if sharding is not None and len(sharding.device_set) > 1:
-                    return None
-            desc.append(f"A{tuple(a.shape)}{a.dtype}{'w' if _weak(a) else ''}")
+            where = _placement(a)
+            if where is None:
+                return None
+            desc.append(f"A{tuple(a.shape)}{a.dtype}{'w' if _weak(a) else ''}{where}")
     return hashlib.sha256("\n".join(desc).encode()).hexdigest()
+
+
+def _placement(a) -> str | None:
+    """How an array input is laid out, for the key: ``""`` on one device (or traced), the
+    mesh and partition of a `NamedSharding` over several devices (`jaxphase._sharding`'s batch
+    and replicated layouts: a sharded map's program is stored too), None for any other
+    layout."""
+    if isinstance(a, jax.core.Tracer):
+        return ""
+    sharding = getattr(a, "sharding", None)
+    if sharding is None or len(sharding.device_set) <= 1:
+        return ""
+    if not isinstance(sharding, jax.sharding.NamedSharding):
+        return None
+    mesh = sharding.mesh
+    devices = ",".join(f"{d.platform}:{d.id}" for d in mesh.devices.flat)
+    return f"@{dict(mesh.shape)}[{devices}]{sharding.spec}"
+
+
+def _multi_device(a) -> bool:
+    sharding = getattr(a, "sharding", None)
+    return sharding is not None and len(sharding.device_set) > 1
 
 
 # ---------------------------------------------------------------------------------------------
@@ -806,7 +827,7 @@ def _uncommitted(x):
     batch sharded over several devices in one call (``asymptotic_phase(..., devices="all")``
     with the cycle of `find_limit_cycle`). Same buffers, no copy; through a private constructor
     of jax (a host copy if that ever moves; tests/test_aot.py checks it)."""
-    if not getattr(x, "_committed", False):
+    if not getattr(x, "_committed", False) or _multi_device(x):
         return x
     if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key):  # a typed key: unwrap, rewrap
         impl = jax.random.key_impl(x)
@@ -1165,8 +1186,12 @@ def _unflatten(v, like, *, cotangent):
 
 def _export(fn, leaves, treedef, path):
     flat = _flat_fn(fn, leaves, treedef)
+    # An input laid out over several devices keeps its sharding in the program (a sharded
+    # map's kernel); one on a single device stays unspecified, as before.
     avals = [
-        jax.ShapeDtypeStruct(x.shape, x.dtype, weak_type=_weak(x))
+        jax.ShapeDtypeStruct(
+            x.shape, x.dtype, weak_type=_weak(x), sharding=x.sharding if _multi_device(x) else None
+        )
         for x in leaves
         if eqx.is_array(x)
     ]

@@ -46,6 +46,11 @@ class Placement:
         """The smallest multiple of the device count that is >= ``size``."""
         return -(-size // self.num_devices) * self.num_devices
 
+    def __repr__(self):
+        # The devices by platform and id, no memory address: a stored program's key
+        # (jaxphase/_aot.py) names the placement it was compiled for.
+        return "Placement(" + ",".join(f"{d.platform}:{d.id}" for d in self.devices) + ")"
+
     # Hashable, so that a placement can be a static argument of a jitted function.
     def __eq__(self, other):
         return isinstance(other, Placement) and other.devices == self.devices

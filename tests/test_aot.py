@@ -473,3 +473,55 @@ def test_another_tolerance_reuses_the_cycles_programs(store):
         assert int(cyc.status) == 0 and abs(float(cyc.period) - 4 * np.pi) < 1e-8
     # Not the same computation: the tolerance reached the integration.
     assert float(a.closure_error) != float(b.closure_error)
+
+
+_SHARDED = r"""
+import json, os, sys
+import numpy as np
+import jaxphase as jp
+from jaxphase import _aot
+model = jp.VanDerPol(mu=1.0)
+cycle = jp.find_limit_cycle(model, num_points=256)
+pts = np.random.default_rng(3).uniform(-2.5, 2.5, (1000, 2))
+before = dict(_aot.stats)
+res = jp.asymptotic_phase(model, cycle, pts, devices=sys.argv[1] if sys.argv[1] != "none" else None)
+d = {k: _aot.stats[k] - before[k] for k in before}
+print("OUT", json.dumps({"stats": d, "phase": np.asarray(res.phase).tobytes().hex(),
+      "status": np.asarray(res.status).tolist()}))
+"""
+
+
+def test_a_sharded_map_kernel_is_stored_and_read_back(tmp_path):
+    # The map's kernel on two devices (the command line's default) is a stored program like any
+    # other, keyed by its placement: a second process reads it back (it was traced in every
+    # process before, about 0.3-0.5 s of a warm `jaxphase isochrons`), with the same bits as
+    # the one-device run (each point's arithmetic is its own).
+    env = dict(
+        os.environ,
+        JAXPHASE_CACHE_DIR=str(tmp_path / "cache"),
+        PYTHONPATH=ROOT,
+        XLA_FLAGS="--xla_force_host_platform_device_count=2",
+    )
+
+    def run(devices):
+        p = subprocess.run(
+            [sys.executable, "-c", _SHARDED, devices],
+            env=env,
+            capture_output=True,
+            text=True,
+            cwd=ROOT,
+        )
+        assert p.returncode == 0, p.stderr[-2000:]
+        import json
+
+        return json.loads([ln for ln in p.stdout.splitlines() if ln.startswith("OUT")][-1][4:])
+
+    first, second, one = run("all"), run("all"), run("none")
+    assert first["stats"]["exported"] >= 1 and first["stats"]["bypassed"] == 0, first["stats"]
+    assert second["stats"]["exported"] == 0 and second["stats"]["loaded"] >= 1, second["stats"]
+    assert second["stats"]["bypassed"] == 0
+    # One device is another program (another key): traced, not the two-device one read back.
+    assert one["stats"]["exported"] >= 1
+    assert first["phase"] == second["phase"] == one["phase"]
+    assert first["status"] == second["status"] == one["status"]
+    assert sum(s == 0 for s in first["status"]) > 950
