@@ -122,7 +122,9 @@ def main():
     }
 
     methods = {
-        "adjoint": jp.AdjointPRC(),
+        # The adjoint integration itself (the default serves the cycle's own samples,
+        # reuse_cycle=True, which has nothing to time against scipy's integration).
+        "adjoint": jp.AdjointPRC(reuse_cycle=False),
         "autodiff": jp.AutodiffPRC(),
         "direct": jp.DirectPRC(amplitude=1e-4, cycles=3),
     }
