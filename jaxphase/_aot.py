@@ -1320,6 +1320,70 @@ def _obtain(fn, leaves, treedef, path, key, compile_for=None):
     return run
 
 
+#: What a stored program computes, for the line `_announce` writes (by the function's name).
+_WHAT = {
+    "_initial_guess": "the first guess of the cycle",
+    "_shoot": "the cycle's shooting",
+    "_newton": "the cycle's Newton solve",
+    "_shoot_newton_impl": "the cycle's samples and PRC",
+    "_phase_response": "the PRC",
+    "_advance": "the asymptotic-phase kernel",
+    "_classify_rest": "the equilibrium test",
+}
+
+
+def _announce(fn, leaves, treedef) -> None:
+    """One line on a terminal's stderr when a program is traced and compiled for the first
+    time (nothing is stored for it yet): a first call can take 10 s and more, and said nothing.
+    Only on a terminal and only where `jaxphase._config.announce_compiles` (the command line
+    says what it does in its own words and turns this off); never raises."""
+    import sys
+
+    from . import _config
+
+    try:
+        if not (_config.announce_compiles and sys.stderr.isatty()):
+            return
+        name = getattr(fn, "__name__", "")
+        what = _WHAT.get(name)
+        if what is None:
+            return
+        model = next(
+            (
+                x
+                for x in jax.tree_util.tree_leaves(
+                    jax.tree_util.tree_unflatten(treedef, leaves), is_leaf=_is_model
+                )
+                if _is_model(x)
+            ),
+            None,
+        )
+        of = f" of {_model_name(model)}" if model is not None else ""
+        print(
+            f"jaxphase: compiling {what}{of} (first run only; stored for the next)",
+            file=sys.stderr,
+            flush=True,
+        )
+    except Exception:  # a message only
+        pass
+
+
+def _is_model(x) -> bool:
+    from ._models.base import AbstractOscillator
+
+    return isinstance(x, AbstractOscillator)
+
+
+def _model_name(model) -> str:
+    """The .ode file's name, the function's of an `ODEOscillator`, else the class name."""
+    source = getattr(model, "source", None)
+    if isinstance(source, str) and source != "<string>":
+        return os.path.basename(source)
+    fn = getattr(model, "fn", None)
+    name = getattr(fn, "__name__", "<lambda>") if fn is not None else "<lambda>"
+    return name if name != "<lambda>" else type(model).__name__
+
+
 def _load_or_export(fn, leaves, treedef, path):
     found = _read(path, "kernel")
     if found is not None:
@@ -1341,6 +1405,7 @@ def _load_or_export(fn, leaves, treedef, path):
         # Nothing to read and nothing may be written: the plain jit (tracing to export, then
         # not storing, would cost more than it).
         return None
+    _announce(fn, leaves, treedef)
     try:
         run = _export(fn, leaves, treedef, path)
         stats["exported"] += 1

@@ -26,6 +26,11 @@ if os.environ.get("JAXPHASE_ENABLE_X64", "1") != "0":
 #: stays pyplot's (``plt.show()``, inline display).
 headless_figures = False
 
+#: Whether a program traced and compiled for the first time says so in one line on stderr (a
+#: terminal only: `jaxphase._aot._announce`). Off with ``JAXPHASE_QUIET=1``; the command line,
+#: which says what it does in its own words, turns it off.
+announce_compiles = os.environ.get("JAXPHASE_QUIET", "0") in ("", "0")
+
 
 def _cache_dir() -> str | None:
     """Where compiled kernels are kept between processes: ``$JAXPHASE_CACHE_DIR``, else

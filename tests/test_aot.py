@@ -525,3 +525,45 @@ def test_a_sharded_map_kernel_is_stored_and_read_back(tmp_path):
     assert first["phase"] == second["phase"] == one["phase"]
     assert first["status"] == second["status"] == one["status"]
     assert sum(s == 0 for s in first["status"]) > 950
+
+
+def _on_a_terminal(cache, quiet):
+    """_PROBE with its stderr on a pseudo-terminal: what a user at a terminal sees."""
+    import pty
+
+    env = dict(os.environ, JAXPHASE_CACHE_DIR=str(cache), PYTHONPATH=ROOT, JAXPHASE_QUIET=quiet)
+    leader, follower = pty.openpty()
+    p = subprocess.run(
+        [sys.executable, "-c", _PROBE],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=follower,
+        text=True,
+        cwd=ROOT,
+    )
+    os.close(follower)
+    chunks = []
+    while True:
+        try:
+            data = os.read(leader, 4096)
+        except OSError:  # the terminal's other end is closed: all was read
+            break
+        if not data:
+            break
+        chunks.append(data)
+    os.close(leader)
+    assert p.returncode == 0
+    return b"".join(chunks).decode(errors="replace")
+
+
+def test_a_first_compilation_says_so_on_a_terminal_only(tmp_path):
+    line = "jaxphase: compiling the equilibrium test of VanDerPol (first run only"
+    first = _on_a_terminal(tmp_path / "a", "0")
+    assert line in first
+    # Stored now: the second process reads it back and says nothing.
+    assert "compiling" not in _on_a_terminal(tmp_path / "a", "0")
+    # JAXPHASE_QUIET=1, and any stderr that is not a terminal (_probe's pipe), say nothing.
+    assert "compiling" not in _on_a_terminal(tmp_path / "b", "1")
+    env = dict(os.environ, JAXPHASE_CACHE_DIR=str(tmp_path / "c"), PYTHONPATH=ROOT)
+    p = subprocess.run([sys.executable, "-c", _PROBE], env=env, capture_output=True, text=True)
+    assert p.returncode == 0 and "compiling" not in p.stderr

@@ -191,6 +191,7 @@ def main(argv: list[str] | None = None) -> int:
     # The command line only writes figures: drawn without pyplot (its import, 0.35 s, is a
     # tenth of a warm `jaxphase prc`).
     _config.headless_figures = True
+    _config.announce_compiles = False  # the commands say what they compile themselves
     try:
         _one_line_checkpoint_warnings()
         if not debug:
