@@ -376,3 +376,21 @@ def test_load_ode_several_globals_refusals(text, match, line):
     with pytest.raises(jp.ODEFileError, match=match) as e:
         jp.load_ode(text)
     assert str(e.value).startswith(f"<string>:{line}:") and "\n" not in str(e.value)
+
+
+@pytest.mark.parametrize("kind", ["one-event", "two-event"])
+def test_reset_cycles_under_jit_are_refused_by_name(kind):
+    # Both reset-cycle kernels run Newton on the host: under jit a user gets this ValueError,
+    # not numpy's tracer conversion error deep inside (multi_cycle lacked the check).
+    import jax
+
+    def cycle_of(p):
+        if kind == "one-event":
+            model = jp.LeakyIntegrateAndFire(I=p)
+            return jp.find_limit_cycle(model).period
+        model = TwoResetAIF()  # no parameter fields: a traced start instead
+        y0 = jnp.asarray(model.default_y0) + 0.0 * p
+        return jp.find_limit_cycle(model, y0=y0).period
+
+    with pytest.raises(ValueError, match="cannot be called under jax.jit"):
+        jax.jit(cycle_of)(2.0)

@@ -354,7 +354,9 @@ def _segment_failure(step) -> CycleStatus | None:
 
 def _inputs(model, y0, period_guess, num_points, rtol, atol):
     """The host checks of a reset-cycle call: ``(y0, t1, (rtol, atol))``, the start as a float
-    array, the search window ``1000 * period_guess`` and the tolerances as arrays."""
+    array, the search window ``1000 * period_guess`` and the tolerances as arrays. Traced
+    inputs are refused first (`_refuse_tracers`): the one-event and multi-event cycles alike."""
+    _refuse_tracers(model, y0, period_guess)
     n = model.n
     y = np.asarray(model.default_y0 if y0 is None else y0, dtype=float)
     if y.shape != (n,):
@@ -464,7 +466,6 @@ def reset_cycle(
     period_guess`` is NO_OSCILLATION (the trajectory settles without reaching the event, or its
     period is far longer than the guess)."""
     n = model.n
-    _refuse_tracers(model, y0, period_guess)
     y, t1, tols = _inputs(model, y0, period_guess, num_points, rtol, atol)
     run = lambda y: _host(_step(model, jnp.asarray(y), t1, *tols, int(max_steps)))
 
