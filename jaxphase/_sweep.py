@@ -403,23 +403,28 @@ def _retry_alone(model, names, values, cycles, options):
     """Values where continuation failed are solved again one by one with `find_limit_cycle`
     (its own transient and initial guess, the automatic stiff fallback), from the nearest good
     neighbour's cycle: continuation's 2-period warm start can leave Newton too far from a
-    relaxation cycle (Van der Pol at mu = 108 and 149 in a 30-value sweep to 1000)."""
+    relaxation cycle (Van der Pol at mu = 108 and 149 in a 30-value sweep to 1000).
+
+    The values are retried in order and a retry that succeeds is a good neighbour for the next
+    (mu = 1000 then starts from mu = 728's cycle, not from mu = 530's, whose period is half of
+    its own). Where the neighbour's start fails too, `find_limit_cycle`'s own start is tried
+    (the model's ``default_y0`` and ``period_hint``), as a call for that value alone would."""
     status = np.asarray(cycles.status)
-    good = np.flatnonzero(status == CycleStatus.SUCCESS)
+    good = list(np.flatnonzero(status == CycleStatus.SUCCESS))
     bad = np.flatnonzero(status != CycleStatus.SUCCESS)
-    if not bad.size or not good.size:
+    if not bad.size or not good:
         return cycles
     leaves, treedef = jax.tree_util.tree_flatten(cycles, is_leaf=lambda x: x is None)
     leaves = [None if x is None else np.array(x) for x in leaves]
+    y0s, periods = np.array(cycles.y0), np.array(cycles.period)
     for i in bad:
-        j = int(good[np.argmin(np.abs(good - i))])
+        j = min(good, key=lambda g: (abs(g - i), g))
+        m = _with(model, names, values[i])
         one = find_limit_cycle(
-            _with(model, names, values[i]),
-            np.asarray(cycles.y0[j]),
-            period_guess=float(cycles.period[j]),
-            throw=False,
-            **options,  # `find_limit_cycle`'s keywords, as the sweep's
-        )
+            m, y0s[j], period_guess=float(periods[j]), throw=False, **options
+        )  # `find_limit_cycle`'s keywords, as the sweep's
+        if int(one.status) != CycleStatus.SUCCESS:
+            one = find_limit_cycle(m, throw=False, **options)
         if int(one.status) != CycleStatus.SUCCESS:
             continue
         new = jax.tree_util.tree_leaves(one, is_leaf=lambda x: x is None)
@@ -428,6 +433,8 @@ def _retry_alone(model, names, values, cycles, options):
         for a, b in zip(leaves, new):
             if a is not None and b is not None and np.shape(a)[1:] == np.shape(b):
                 a[i] = np.asarray(b)
+        y0s[i], periods[i] = np.asarray(one.y0), float(one.period)
+        good.append(int(i))
     return jax.tree_util.tree_unflatten(
         treedef, [None if x is None else jnp.asarray(x) for x in leaves]
     )

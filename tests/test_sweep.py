@@ -142,3 +142,37 @@ def test_sweep_of_another_kind_resolves_its_parameters_first():
         jp.cycle_grid(jp.BeltFriction(), ("a", "b"), (np.array([1.0]), np.array([2.0])))
     with pytest.raises(ValueError, match="tau must be > 0"):
         jp.cycle_sweep(jp.LeakyIntegrateAndFire(), "tau", [1.0, -1.0])
+
+
+def test_retries_start_from_the_nearest_retried_neighbour_then_from_scratch(monkeypatch):
+    """The one-by-one retries (`_retry_alone`) go in order, each from the nearest SUCCESS
+    including the values retried before it (Van der Pol mu = 1000 failed from mu = 530's cycle,
+    period 856 against 1614, and succeeds from mu = 728's), and where the neighbour's start
+    fails, from `find_limit_cycle`'s own start (y0 and period_guess not given)."""
+    import collections
+
+    from jaxphase import _sweep
+
+    Cyc = collections.namedtuple("Cyc", "status y0 period")
+    calls = []
+
+    def fake(model, y0=None, *, period_guess=None, throw=True, **options):
+        assert throw is False and options == {"rtol": 1e-10}
+        calls.append((float(model.mu), None if y0 is None else float(y0[0]), period_guess))
+        if float(model.mu) == 4.0 and y0 is not None:  # the neighbour's start fails here
+            return Cyc(np.int32(1), np.full(2, np.nan), np.float64(np.nan))
+        return Cyc(np.int32(0), np.array([10 * model.mu, 0.0]), np.float64(model.mu))
+
+    monkeypatch.setattr(_sweep, "find_limit_cycle", fake)
+    values = np.array([[1.0], [2.0], [3.0], [4.0]])
+    cycles = Cyc(
+        np.array([0, 1, 1, 1], np.int32),
+        np.array([[10.0, 0.0]] + [[np.nan, np.nan]] * 3),
+        np.array([1.0, np.nan, np.nan, np.nan]),
+    )
+    out = _sweep._retry_alone(jp.VanDerPol(), ("mu",), values, cycles, {"rtol": 1e-10})
+    # 2 from 1's cycle, 3 from 2's (retried), 4 from 3's (fails), then 4 from scratch.
+    assert calls == [(2.0, 10.0, 1.0), (3.0, 20.0, 2.0), (4.0, 30.0, 3.0), (4.0, None, None)]
+    assert list(np.asarray(out.status)) == [0, 0, 0, 0]
+    np.testing.assert_array_equal(np.asarray(out.period), [1.0, 2.0, 3.0, 4.0])
+    np.testing.assert_array_equal(np.asarray(out.y0)[:, 0], [10.0, 20.0, 30.0, 40.0])
