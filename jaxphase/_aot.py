@@ -865,14 +865,15 @@ def _flat_fn(fn, leaves, treedef):
     return flat
 
 
-def _runner(exported, skeleton, flat, path=None):
+def _runner(exported, skeleton, flat, path=None, compiler_options=None):
     """``run(arrays)``: the stored kernel on concrete arrays (one compiled call), or, on tracers,
     a call that a surrounding ``jit`` lowers to the stored program. Under ``vmap`` it is ``fn``
     itself that is batched (``flat``: the stored program has no batching rule). A derivative
     of first order uses two more stored programs, the kernel's JVP and VJP (`_derivatives`,
     next to ``path``); higher orders differentiate ``fn`` itself."""
     sk_leaves, sk_def = skeleton  # (`_decode_skeleton`)
-    eager = jax.jit(exported.call)
+    # (compiler_options: `exported_jit`'s quick; the XLA cache's key includes them.)
+    eager = jax.jit(exported.call, compiler_options=compiler_options)
     # The derivative programs, loaded or exported at the first derivative, per set of inputs
     # that have a tangent.
     lin = {}
@@ -1203,17 +1204,43 @@ def _export(fn, leaves, treedef, path):
     )
     # Run what a later process will read (a deserialized kernel drops the outputs' weak types,
     # which are part of the next kernel's key): this process then asks for the same keys.
-    return _runner(jax.export.deserialize(bytearray(blob)), _decode_skeleton(skeleton), flat, path)
+    return _runner(
+        jax.export.deserialize(bytearray(blob)),
+        _decode_skeleton(skeleton),
+        flat,
+        path,
+        _COMPILER_OPTIONS.get(fn),
+    )
 
 
 def _weak(x) -> bool:
     return bool(getattr(getattr(x, "aval", None), "weak_type", False))
 
 
-def exported_jit(fn, name: str | None = None):
+#: XLA's options for a program that runs briefly once compiled (`exported_jit`'s ``quick``):
+#: LLVM's optimisation passes off. Measured in fresh processes on the 2-core machine, cold:
+#: Van der Pol's first guess compiled in 1.5 s instead of 3.7 s and its shooting in 2.2 s
+#: instead of 5.2 s, with periods equal to 12 digits and runs 0-15 % longer (a cycle runs for
+#: milliseconds to seconds); the 200 x 200 phase map's kernel ran 2.5 times longer, so the
+#: map kernels keep XLA's default.
+QUICK_COMPILE = {"xla_backend_optimization_level": 0}
+
+#: The XLA options of each stored program that has its own (by its function).
+_COMPILER_OPTIONS: dict = {}
+
+
+def exported_jit(fn=None, name: str | None = None, *, quick: bool = False):
     """``eqx.filter_jit(fn)``, whose traced kernel is also stored on disk and reused by later
     processes (see the module docstring). ``fn`` must be traceable as ``eqx.filter_jit`` traces
-    it: arrays are traced, everything else is static."""
+    it: arrays are traced, everything else is static.
+
+    ``quick=True``: the stored program is compiled with `QUICK_COMPILE` (a cycle's shooting,
+    a PRC: compiled in every cold process, run briefly). A decorator too:
+    ``@exported_jit(quick=True)``."""
+    if fn is None:
+        return lambda f: exported_jit(f, name, quick=quick)
+    if quick:
+        _COMPILER_OPTIONS[fn] = QUICK_COMPILE
     jitted = eqx.filter_jit(fn)
     name = name or f"{fn.__module__}.{fn.__qualname__}"
 
@@ -1394,6 +1421,7 @@ def _load_or_export(fn, leaves, treedef, path):
                 _decode_skeleton(meta["skeleton"]),
                 _flat_fn(fn, leaves, treedef),
                 path,
+                _COMPILER_OPTIONS.get(fn),
             )
             stats["loaded"] += 1
             return run

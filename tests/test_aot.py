@@ -567,3 +567,49 @@ def test_a_first_compilation_says_so_on_a_terminal_only(tmp_path):
     env = dict(os.environ, JAXPHASE_CACHE_DIR=str(tmp_path / "c"), PYTHONPATH=ROOT)
     p = subprocess.run([sys.executable, "-c", _PROBE], env=env, capture_output=True, text=True)
     assert p.returncode == 0 and "compiling" not in p.stderr
+
+
+def _quick_kernel(y):
+    return jnp.cumsum(jnp.sin(y))
+
+
+quick_kernel = _aot.exported_jit(_quick_kernel, "tests.quick_kernel", quick=True)
+
+
+def test_quick_programs_compile_with_llvms_passes_off(store, monkeypatch):
+    """``exported_jit(..., quick=True)`` compiles its stored program (loaded or just
+    exported, called or prefetched) with `QUICK_COMPILE`; another program, and the same
+    function's plain jit, keep XLA's default (the map kernels run long and need LLVM's passes);
+    the cycle's and the PRC's programs are quick. Seen in the options XLA is given."""
+    from jax._src import compiler
+
+    levels = []
+    orig = compiler.backend_compile_and_load
+
+    def spy(backend, module, executable_devices, options, host_callbacks):
+        if str(module.operation.attributes["sym_name"]) == '"jit_call"':  # a stored program
+            overrides = dict(options.env_option_overrides)
+            levels.append(int(overrides.get("xla_backend_optimization_level", -1)))
+        return orig(backend, module, executable_devices, options, host_callbacks)
+
+    monkeypatch.setattr(compiler, "backend_compile_and_load", spy)
+    jax.config.update("jax_enable_compilation_cache", False)
+    try:
+        y = jnp.linspace(0.0, 1.0, 7)
+        np.testing.assert_array_equal(quick_kernel(y), _quick_kernel(y))  # exported, compiled
+        _aot._LOADED.clear()
+        quick_kernel(y)  # read back, compiled again
+        plain = kernel(y, 2, "b")  # not quick
+        _aot._LOADED.clear()
+        quick_kernel.prefetch(jnp.linspace(0.0, 1.0, 9)).join()
+    finally:
+        jax.config.update("jax_enable_compilation_cache", True)
+    assert levels == [0, 0, -1, 0], levels  # -1: not set (XLA's default)
+    assert float(plain["total"]) == pytest.approx(float(jnp.sum(jnp.sin(y) * 2 + jnp.cumsum(y))))
+    from jaxphase._cycle import guess, shooting
+    from jaxphase._prc import base
+
+    quick = set(_aot._COMPILER_OPTIONS)
+    for fn in (guess._guess_jit, shooting._shoot_jit, shooting._newton_jit, base._phase_response):
+        assert fn.__wrapped__ in quick, fn
+    assert _aot.QUICK_COMPILE == {"xla_backend_optimization_level": 0}

@@ -306,4 +306,4 @@ def _initial_guess(model, y0, T_hint, phase_condition, args, solver, max_steps, 
 
 
 # Exported as well as jitted: a later process reuses the traced kernels (jaxphase/_aot.py).
-_guess_jit = exported_jit(no_host_checks(_initial_guess), "cycle.initial_guess")
+_guess_jit = exported_jit(no_host_checks(_initial_guess), "cycle.initial_guess", quick=True)

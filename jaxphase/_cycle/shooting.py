@@ -269,8 +269,10 @@ def _sample_cycle(model, y_star, T, args, solver, rtol, atol, num_points, max_st
 
 # Stored as well (jaxphase/_aot.py): inside a surrounding trace (the caller's jit, the branch
 # of `_shoot`'s cond) the primal shooting is then a call to the stored program, not traced again.
-_newton_jit = exported_jit(no_host_checks(_newton), "cycle.newton")
-_shoot_newton_jit = exported_jit(no_host_checks(_shoot_newton_impl), "cycle.shoot_newton")
+_newton_jit = exported_jit(no_host_checks(_newton), "cycle.newton", quick=True)
+_shoot_newton_jit = exported_jit(
+    no_host_checks(_shoot_newton_impl), "cycle.shoot_newton", quick=True
+)
 _shoot_newton = eqx.filter_custom_jvp(_shoot_newton_jit)
 
 
@@ -363,8 +365,8 @@ def _cycle_jacobian(primals, idx, found):
 
 # Stored (jaxphase/_aot.py): the rule is traced inside the caller's jit/grad, where this Jacobian
 # (a forward-mode pass through the sampling solves) was most of the tracing.
-_jacobian_jit = exported_jit(no_host_checks(_cycle_jacobian), "cycle.shoot_jacobian")
+_jacobian_jit = exported_jit(no_host_checks(_cycle_jacobian), "cycle.shoot_jacobian", quick=True)
 
 
 # Exported as well as jitted: a later process reuses the traced kernel (jaxphase/_aot.py).
-_shoot_jit = exported_jit(no_host_checks(_shoot), "cycle.shoot")
+_shoot_jit = exported_jit(no_host_checks(_shoot), "cycle.shoot", quick=True)

@@ -162,7 +162,7 @@ def normalisation_residual(model, cycle, theta, Z, ok, args):
     return jnp.where(jnp.any(ok), worst, jnp.nan), dots
 
 
-@exported_jit
+@exported_jit(quick=True)  # one PRC along one cycle: brief once compiled
 @no_host_checks
 def _phase_response(model, cycle, method, num_points, args, place=None):
     theta = jnp.arange(num_points) * (TWO_PI / num_points)

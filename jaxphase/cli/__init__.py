@@ -174,6 +174,10 @@ def one_line(e: BaseException) -> str:
     return first
 
 
+#: The commands that write figures: their plotting library is imported in the background.
+_DRAWS = frozenset({"isochrons", "prc", "sweep"})
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit status (0 success, 1 a failed computation, 2 a
     bad argument or input, 130 interrupted)."""
@@ -192,6 +196,10 @@ def main(argv: list[str] | None = None) -> int:
     # tenth of a warm `jaxphase prc`).
     _config.headless_figures = True
     _config.announce_compiles = False  # the commands say what they compile themselves
+    if args.command in _DRAWS:  # matplotlib imported while the command computes (_preload)
+        from . import _preload
+
+        _preload.start()
     try:
         _one_line_checkpoint_warnings()
         if not debug:

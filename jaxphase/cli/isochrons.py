@@ -125,11 +125,10 @@ def run(args):
     import numpy as np
 
     import jaxphase as jp
-    from jaxphase import plot
 
     from .._distributed import process_split
     from .._files import write_text
-    from . import CLIError, _progress
+    from . import CLIError, _preload, _progress
     from ._common import (
         deterministic_part,
         dump_json,
@@ -195,6 +194,7 @@ def run(args):
         return 0
     pm.save(os.path.join(args.out, "phase_map.npz"))
     label = model_label(model)
+    plot = _preload.plot()
     plot.phase_map(
         pm,
         cycle,

@@ -153,10 +153,9 @@ def run(args):
     import numpy as np
 
     import jaxphase as jp
-    from jaxphase import plot
 
     from .._files import save_csv, write_text
-    from . import CLIError, _progress
+    from . import CLIError, _preload, _progress
     from ._common import (
         deterministic_part,
         dump_json,
@@ -203,6 +202,7 @@ def run(args):
                 )
                 others.append(o)
                 diffs[name] = float(np.nanmax(np.abs(np.asarray(o.Z) - np.asarray(prc.Z))))
+    plot = _preload.plot()
     plot.prc_curve(
         prc,
         model,

@@ -81,10 +81,9 @@ def run(args):
     import numpy as np
 
     import jaxphase as jp
-    from jaxphase import plot
 
     from .._files import save_csv, write_text
-    from . import CLIError, _progress
+    from . import CLIError, _preload, _progress
     from ._common import (
         cycle_settings,
         deterministic_part,
@@ -125,6 +124,7 @@ def run(args):
         f"({_progress.COMPILES})"
     )
     sw = jp.cycle_sweep(model, args.name, values, **cycle_settings(args))
+    plot = _preload.plot()
     plot.cycle_sweep_plot(
         sw, component=args.component, log=args.geometric, path=os.path.join(args.out, "sweep.png")
     )
