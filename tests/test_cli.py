@@ -356,3 +356,25 @@ def test_status_lines_only_on_a_terminal(monkeypatch, capsys):
     assert len(err.splitlines()) == 1
     assert main([*argv, "--no-progress"]) == 0
     assert capsys.readouterr().err == ""
+
+
+def test_the_command_ends_without_teardown_but_after_its_exit_handlers():
+    """`jaxphase.cli.entry` (the ``jaxphase`` command and ``python -m jaxphase``) leaves with
+    ``os._exit``: its exit status is main's, what it printed to a pipe arrives whole, and the
+    exit handlers (a background compilation joined, logs flushed) have run first."""
+    code = (
+        "import atexit, sys; atexit.register(lambda: print('handler ran')); "
+        "sys.argv = ['jaxphase'] + sys.argv[1:]; from jaxphase.cli import entry; entry()"
+    )
+    ok = subprocess.run(
+        [sys.executable, "-c", code, "models"], capture_output=True, text=True, timeout=120
+    )
+    assert ok.returncode == 0, ok.stderr
+    assert "van-der-pol" in ok.stdout and ok.stdout.rstrip().endswith("handler ran")
+    bad = subprocess.run(
+        [sys.executable, "-m", "jaxphase", "cycle", "--model", "no-such-model"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert bad.returncode == 2 and "no-such-model" in bad.stderr

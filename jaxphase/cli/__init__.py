@@ -225,6 +225,26 @@ def main(argv: list[str] | None = None) -> int:
         _progress.clear()
 
 
+def entry() -> None:
+    """The ``jaxphase`` command (`main` on ``sys.argv``), ended without the interpreter's
+    teardown: after a figure command that takes 0.5 s on the 2-core machine (freeing XLA's
+    compiled programs, runtime and thread pools, and every module), a tenth of a warm
+    ``jaxphase isochrons``. The exit handlers run first (a program still compiling in the
+    background is waited for, logs are flushed), then stdout and stderr are flushed; every
+    file the command wrote is already closed (written atomically, `jaxphase._files`)."""
+    code = main()
+    import atexit
+    import os
+
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except Exception:  # a closed pipe: nothing more can be said on it
+            pass
+    os._exit(code)
+
+
 def _classify(e: Exception) -> tuple[int, str]:
     """Exit status and one-line message for an exception raised while running a command."""
     from ._spec import SpecError
