@@ -531,6 +531,107 @@ def _advance(model, cycle, carry, args, solver, tol, max_steps, stop_fraction, p
     return shard_batch(kernel, carry, rep, place=place)
 
 
+def _advance_inputs(
+    model,
+    cycle,
+    flat,
+    bad,
+    args,
+    solver,
+    rtol,
+    atol,
+    phase_tol,
+    escape_radius,
+    max_periods,
+    max_steps,
+    devices,
+):
+    """``((cycle-free positional inputs), keywords), calib, theta_pad`` of `_advance` for the
+    ``(n, model.n)`` states ``flat`` (``bad``: the rows reported INVALID_INPUT): the batch
+    padded with calibration lanes and laid out on the devices. Shared by `asymptotic_phase` and
+    `prefetch_phase_kernel`, so that a prefetched program has the call's own key."""
+    n = flat.shape[0]
+    # The batch is padded to a bucket size (so batches of nearby sizes share one compilation:
+    # powers of two up to 4096, then multiples of 1024) with on-cycle lanes at evenly spaced
+    # phases, run for two periods: their phase drift is the integration error of a trajectory on
+    # the cycle at these settings, which calibrates every point's error bound.
+    size = -(-(n + _CALIB) // 1024) * 1024 if n + _CALIB > 4096 else _next_bucket(n + _CALIB)
+    place = resolve_devices(devices)
+    if place is not None:
+        size = place.round_up(size)
+    theta_pad = TWO_PI * (np.arange(size - n) % _CALIB) / _CALIB
+    flat = np.concatenate([flat, np.asarray(cycle.state(theta_pad))])
+    calib = np.arange(size) >= n
+    status0 = np.where(
+        np.concatenate([bad, np.zeros(size - n, bool)]), int(PhaseStatus.INVALID_INPUT), _RUNNING
+    )
+    limit = np.where(calib, 2, int(max_periods))
+    dt0 = float(cycle.period) / 64
+    settings = dict(
+        args=args,
+        solver=solver,
+        # Traced, not static: new tolerances or limits do not recompile.
+        tol=tuple(device_array(v, float) for v in (rtol, atol, phase_tol, escape_radius)),
+        max_steps=device_array(int(max_steps)),
+        place=place,
+        stop_fraction=device_array(0.0),
+    )
+    carry = _start(flat, status0, dt0, limit, calib)
+    return ((put_batch(carry, place),), settings), calib, theta_pad
+
+
+def prefetch_phase_kernel(
+    model,
+    batch: int,
+    *,
+    num_points: int = 8192,
+    args=None,
+    solver: dfx.AbstractSolver = dfx.Dopri8(),
+    rtol: float = 1e-9,
+    atol: float = 1e-9,
+    phase_tol: float = 1e-9,
+    max_periods: int = 60,
+    escape_radius: float | None = None,
+    max_steps: int = 100_000,
+    devices: DevicesLike = None,
+):
+    """Trace, store and compile `asymptotic_phase`'s kernel for ``batch`` states of a smooth
+    ``model`` and a cycle of ``num_points`` samples (`find_limit_cycle`'s default), in a
+    background thread (`jaxphase._aot` prefetch), before the cycle is known: the kernel needs
+    only its shapes. ``jaxphase isochrons`` starts it while it finds the cycle. The settings are
+    `asymptotic_phase`'s (a call with others simply compiles its own). Returns the thread, or
+    None where there is nothing to do (another model kind, no store, under a trace)."""
+    from ._cycle.shooting import _cycle_shapes, _failed_cycle
+
+    if model.kind != "smooth" or not hasattr(_advance, "prefetch"):
+        return None
+    leaves = jax.tree_util.tree_leaves((model, args))
+    if any(isinstance(x, jax.core.Tracer) for x in leaves):
+        return None
+    escape_radius = _check_settings(rtol, atol, phase_tol, max_periods, max_steps, escape_radius)
+    # A cycle of the real one's structure, shapes and dtypes (its values are not used).
+    cycle = _failed_cycle(_cycle_shapes(model.n, num_points), None, 0)
+    cycle = jax.tree_util.tree_map(lambda x: jnp.zeros_like(x), cycle)
+    cycle = eqx.tree_at(lambda c: c.period, cycle, jnp.ones_like(cycle.period))
+    flat = np.zeros((batch, model.n))
+    inputs, _, _ = _advance_inputs(
+        model,
+        cycle,
+        flat,
+        np.zeros(batch, bool),
+        args,
+        solver,
+        rtol,
+        atol,
+        phase_tol,
+        escape_radius,
+        max_periods,
+        max_steps,
+        devices,
+    )
+    return _advance.prefetch(model, cycle, *inputs[0], **inputs[1])
+
+
 def _start(y, status, dt0, limit, calib):
     # Built in numpy where the inputs are concrete: the kernel's first call moves it to the
     # device(s) at once (no dozen small XLA dispatches on the host). Traced by phase_function.
@@ -765,44 +866,28 @@ def asymptotic_phase(
     bad = ~np.all(np.isfinite(flat), axis=1)
     # A NaN row is replaced by a harmless state and reported INVALID_INPUT.
     flat = np.where(bad[:, None], np.asarray(cycle.y0), flat)
-    # The batch is padded to a bucket size (so batches of nearby sizes share one compilation:
-    # powers of two up to 4096, then multiples of 1024) with on-cycle lanes at evenly spaced
-    # phases, run for two periods: their phase drift is the integration error of a trajectory on
-    # the cycle at these settings, which calibrates every point's error bound.
-    size = -(-(n + _CALIB) // 1024) * 1024 if n + _CALIB > 4096 else _next_bucket(n + _CALIB)
-    place = resolve_devices(devices)
-    if place is not None:
-        size = place.round_up(size)
-    theta_pad = TWO_PI * (np.arange(size - n) % _CALIB) / _CALIB
-    flat = np.concatenate([flat, np.asarray(cycle.state(theta_pad))])
-    calib = np.arange(size) >= n
-    status0 = np.where(
-        np.concatenate([bad, np.zeros(size - n, bool)]), int(PhaseStatus.INVALID_INPUT), _RUNNING
+    inputs, calib, theta_pad = _advance_inputs(
+        model,
+        cycle,
+        flat,
+        bad,
+        args,
+        solver,
+        rtol,
+        atol,
+        phase_tol,
+        escape_radius,
+        max_periods,
+        max_steps,
+        devices,
     )
-    limit = np.where(calib, 2, int(max_periods))
-    dt0 = float(cycle.period) / 64
-    settings = dict(
-        args=args,
-        solver=solver,
-        # Traced, not static: new tolerances or limits do not recompile.
-        tol=tuple(device_array(v, float) for v in (rtol, atol, phase_tol, escape_radius)),
-        max_steps=device_array(int(max_steps)),
-        place=place,
-    )
-    carry = _start(flat, status0, dt0, limit, calib)
     # One pass to the end: every point runs until it has a status. (A second, small batch for
     # the last 1 % of a large batch, from where they were, lost on every map measured: 200 x 200
     # maps of Van der Pol, Morris-Lecar I and II and FitzHugh-Nagumo spent 1.1-2.2 times as
     # long in the map warm and 1.3-2.2 times cold, its program being one more compilation, and
     # on two devices one more trace in every process. Each point's arithmetic is its own either
     # way: the phases and statuses were bit for bit the same.)
-    carry = _advance(
-        model,
-        cycle,
-        put_batch(carry, place),
-        stop_fraction=device_array(0.0),
-        **settings,
-    )
+    carry = _advance(model, cycle, *inputs[0], **inputs[1])
     keys = ("status", "phase", "error", "tconv", "dist", "est", "eint", "eamp", "ezs", "k", "y")
     out = {k: np.array(getattr(carry, k)) for k in keys}
     factor, bound_cycle = _calibration(out["est"][calib], theta_pad, out["eint"][calib], np)

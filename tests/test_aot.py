@@ -459,6 +459,42 @@ def test_the_prc_commands_prefetch_has_the_real_calls_key(store):
     assert d["exported"] == 0 and d["reused"] == 1, d
 
 
+@pytest.mark.parametrize("user", [False, True])
+def test_the_map_kernel_prefetched_before_the_cycle_has_the_real_calls_key(store, user):
+    # `jaxphase isochrons` traces and compiles the map's kernel from the cycle's shapes alone,
+    # while the cycle is found: the map's call on the real cycle must find it (exported once,
+    # reused), for a built-in and for a user's ODEOscillator.
+    from jaxphase._phase import prefetch_phase_kernel
+
+    if user:
+        model = jp.ODEOscillator(
+            lambda t, y, p: jnp.stack(
+                [
+                    y[0] - p * y[1] - (y[0] ** 2 + y[1] ** 2) * y[0],
+                    p * y[0] + y[1] - (y[0] ** 2 + y[1] ** 2) * y[1],
+                ]
+            ),
+            1.5,
+            y0=[0.5, 0.0],
+        )
+    else:
+        model = jp.VanDerPol()
+    settings = dict(rtol=1e-6, atol=1e-6, phase_tol=1e-5)
+    c = _counts()
+    thread = prefetch_phase_kernel(model, 40, **settings)
+    thread.join(120)
+    assert _delta(c)["exported"] == 1
+    cycle = jp.find_limit_cycle(model)
+    c = _counts()
+    pts = np.asarray(cycle.state(np.linspace(0, 2 * np.pi, 40, endpoint=False))) * 1.2
+    res = jp.asymptotic_phase(model, cycle, pts, **settings)
+    d = _delta(c)
+    assert d["exported"] == 0 and d["reused"] >= 1, d
+    assert np.all(np.asarray(res.status) == jp.PhaseStatus.CONVERGED)
+    # Another model kind has its own phase kernel: nothing is prefetched.
+    assert prefetch_phase_kernel(jp.LeakyIntegrateAndFire(), 40) is None
+
+
 def test_another_tolerance_reuses_the_cycles_programs(store):
     # rtol and atol are inputs of the shooting's programs (ShootingOptions): the stiff
     # fallback's looser tolerances and the tighter re-check of a NOT_PERIODIC orbit reuse them.

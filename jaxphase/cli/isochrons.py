@@ -122,6 +122,7 @@ def add_parser(sub):
 def run(args):
     import json
 
+    import jax
     import numpy as np
 
     import jaxphase as jp
@@ -150,6 +151,18 @@ def run(args):
     # its own HybridCycle with the exact landing phases.
     belt = model.kind == "hybrid"
     ck = os.path.join(args.out, "chunks") if args.resume else None
+    # The reset kind's phase kernel runs on one device (its hook refuses devices=): the grid
+    # is then not sharded.
+    devices = None if args.single_device or model.kind == "reset" else "all"
+    settings = {"rtol": args.rtol, "atol": args.rtol, "phase_tol": args.phase_tol}
+    if not args.resume and jax.process_count() == 1:
+        # The map's kernel needs only the cycle's shapes: traced and compiled in the background
+        # while the cycle is found (a smooth model; a resume may need no kernel at all).
+        from .._phase import prefetch_phase_kernel
+
+        prefetch_phase_kernel(
+            model, min(args.chunk_size, args.grid * args.grid), devices=devices, **settings
+        )
     hybrid, cycle = _find_cycle(model, belt, ck, rank, args)
     st = np.asarray(cycle.states)
 
@@ -160,10 +173,6 @@ def run(args):
 
     xlim = tuple(args.xlim) if args.xlim else default(i)
     ylim = tuple(args.ylim) if args.ylim else default(j)
-    # The reset kind's phase kernel runs on one device (its hook refuses devices=): the grid
-    # is then not sharded.
-    devices = None if args.single_device or model.kind == "reset" else "all"
-    settings = {"rtol": args.rtol, "atol": args.rtol, "phase_tol": args.phase_tol}
     common = dict(chunk_size=args.chunk_size, checkpoint_dir=ck, progress=_progress.enabled())
     _progress.say(
         f"computing the asymptotic phase on a {args.grid} x {args.grid} grid "
