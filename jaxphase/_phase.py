@@ -545,6 +545,7 @@ def _advance_inputs(
     max_periods,
     max_steps,
     devices,
+    shapes_only=False,
 ):
     """``((cycle-free positional inputs), keywords), calib, theta_pad`` of `_advance` for the
     ``(n, model.n)`` states ``flat`` (``bad``: the rows reported INVALID_INPUT): the batch
@@ -560,13 +561,15 @@ def _advance_inputs(
     if place is not None:
         size = place.round_up(size)
     theta_pad = TWO_PI * (np.arange(size - n) % _CALIB) / _CALIB
-    flat = np.concatenate([flat, np.asarray(cycle.state(theta_pad))])
+    # (The prefetch's cycle has the real one's shapes only: its lanes are zeros, not states.)
+    lanes = np.zeros((size - n, flat.shape[1])) if shapes_only else cycle.state(theta_pad)
+    flat = np.concatenate([flat, np.asarray(lanes)])
     calib = np.arange(size) >= n
     status0 = np.where(
         np.concatenate([bad, np.zeros(size - n, bool)]), int(PhaseStatus.INVALID_INPUT), _RUNNING
     )
     limit = np.where(calib, 2, int(max_periods))
-    dt0 = float(cycle.period) / 64
+    dt0 = 1.0 if shapes_only else float(cycle.period) / 64
     settings = dict(
         args=args,
         solver=solver,
@@ -601,7 +604,7 @@ def prefetch_phase_kernel(
     only its shapes. ``jaxphase isochrons`` starts it while it finds the cycle. The settings are
     `asymptotic_phase`'s (a call with others simply compiles its own). Returns the thread, or
     None where there is nothing to do (another model kind, no store, under a trace)."""
-    from ._cycle.shooting import _cycle_shapes, _failed_cycle
+    from ._cycle.shooting import _cycle_shapes
 
     if model.kind != "smooth" or not hasattr(_advance, "prefetch"):
         return None
@@ -609,10 +612,10 @@ def prefetch_phase_kernel(
     if any(isinstance(x, jax.core.Tracer) for x in leaves):
         return None
     escape_radius = _check_settings(rtol, atol, phase_tol, max_periods, max_steps, escape_radius)
-    # A cycle of the real one's structure, shapes and dtypes (its values are not used).
-    cycle = _failed_cycle(_cycle_shapes(model.n, num_points), None, 0)
-    cycle = jax.tree_util.tree_map(lambda x: jnp.zeros_like(x), cycle)
-    cycle = eqx.tree_at(lambda c: c.period, cycle, jnp.ones_like(cycle.period))
+    # A cycle of the real one's structure, shapes and dtypes (its values are not used), put on
+    # the device from numpy: no small XLA program is compiled for it.
+    shapes = _cycle_shapes(model.n, num_points)
+    cycle = jax.tree_util.tree_map(lambda x: jax.device_put(np.zeros(x.shape, x.dtype)), shapes)
     flat = np.zeros((batch, model.n))
     inputs, _, _ = _advance_inputs(
         model,
@@ -628,6 +631,7 @@ def prefetch_phase_kernel(
         max_periods,
         max_steps,
         devices,
+        shapes_only=True,
     )
     return _advance.prefetch(model, cycle, *inputs[0], **inputs[1])
 
