@@ -84,6 +84,9 @@ stats["exported_kernels"] = dict(_aot.stats)  # traced and stored / read back / 
 stats["in_process_s"] = round(time.perf_counter() - t0, 3)
 sys.stdout.flush()
 print("LATENCY " + json.dumps(stats))
+if kind == "cli":  # as the `jaxphase` command ends (jaxphase.cli.entry): no interpreter teardown
+    from jaxphase.cli import end_now
+    end_now(stats["rc"])
 """
 
 # Notebook 02's gradient query: d/dmu of max_theta Z_x(theta) through find_limit_cycle and the

@@ -232,7 +232,12 @@ def entry() -> None:
     ``jaxphase isochrons``. The exit handlers run first (a program still compiling in the
     background is waited for, logs are flushed), then stdout and stderr are flushed; every
     file the command wrote is already closed (written atomically, `jaxphase._files`)."""
-    code = main()
+    end_now(main())
+
+
+def end_now(code: int) -> None:
+    """End the process with exit status ``code`` now: the exit handlers, a flush of stdout and
+    stderr, then ``os._exit`` (`entry`)."""
     import atexit
     import os
 
