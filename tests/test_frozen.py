@@ -59,6 +59,12 @@ def _compare(got, want, path=""):
         # the smoothed belt's multipliers 2.3e-10. 2e-9 of the largest magnitude leaves 3.7x
         # room over the worst; integer outputs stay exact.
         scale = float(np.nanmax(np.abs(w))) if np.any(np.isfinite(w)) else 0.0
+        if path.endswith((".mean_cos", ".mean_sin")):
+            # A map's mean of cos / sin of its phases: a mean of values in [-1, 1] that can be
+            # ~0 itself (Van der Pol's mean sin: -8.2e-13), so its scale is 1, not its value.
+            # Stop 30's quick compilation of the cycle's programs (LLVM's passes off) moved it
+            # by 1.9e-13.
+            scale = max(scale, 1.0)
         atol = max(ATOL, LEAN * scale)
         np.testing.assert_allclose(g, w, rtol=RTOL, atol=atol, equal_nan=True, err_msg=path)
 
