@@ -60,3 +60,34 @@ def test_make_model_errors():
     ):
         jp.make_model("morris-lecar-type-i", hnt=1.0)
     assert float(jp.make_model("morris-lecar-type-i", hint=90.0).hint) == 90.0
+
+
+def test_default_period_hint_is_one_compiled_jacobian(monkeypatch):
+    """ODEOscillator's default hint is 2 pi / |lambda| of the slowest eigenvalue of the
+    Jacobian at y0 (here by hand), computed by one compiled program: evaluated op by op the
+    user's function cost a dozen small XLA compilations (0.6-0.9 s of every process)."""
+    from jax._src import compiler
+
+    compiled = []
+    orig = compiler.backend_compile_and_load
+
+    def spy(backend, module, *a, **k):
+        compiled.append(str(module.operation.attributes["sym_name"]))
+        return orig(backend, module, *a, **k)
+
+    monkeypatch.setattr(compiler, "backend_compile_and_load", spy)
+
+    def hopf(t, y, p):
+        x, v = y
+        r2 = x * x + v * v
+        return jnp.stack([x - p["w"] * v - r2 * x, p["w"] * x + v - r2 * v])
+
+    m = jp.ODEOscillator(hopf, {"w": 2.0}, y0=[0.5, 0.25])
+    assert len(compiled) <= 1, compiled
+    x, v, w = 0.5, 0.25, 2.0
+    jac = np.array(
+        [[1 - 3 * x * x - v * v, -w - 2 * x * v], [w - 2 * x * v, 1 - x * x - 3 * v * v]]
+    )
+    lam = np.abs(np.linalg.eigvals(jac))
+    slow = max(lam[lam > 0].min(), 1e-3 * lam.max())
+    assert float(m.period_hint) == pytest.approx(2 * np.pi / slow, rel=1e-12)

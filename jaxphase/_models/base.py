@@ -169,8 +169,11 @@ def _field_time_scale(fn, y0, params) -> float:
     guess's window doubling). ``2 pi`` where the Jacobian is zero, not finite or not concrete.
     A fixed default (2 pi time units) was an absolute time: Hodgkin-Huxley in seconds (period
     0.0146) ran a transient of 8600 periods and ended MAX_STEPS."""
+    # One compiled program for the Jacobian: evaluated op by op, a user's function cost a dozen
+    # small XLA compilations (0.6 s of every process for a 2-D Hopf field).
+    jacobian = jax.jit(jax.jacfwd(lambda y, p: jnp.asarray(fn(0.0, y, p))))
     try:
-        jac = np.asarray(jax.jacfwd(lambda y: jnp.asarray(fn(0.0, y, params)))(y0), dtype=float)
+        jac = np.asarray(jacobian(y0, params), dtype=float)
     except (jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError):
         return 2 * np.pi
     n = int(np.size(y0))
