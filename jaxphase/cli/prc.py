@@ -233,7 +233,7 @@ def run(args):
             ),
         },
         "period": float(cycle.period),
-        "omega": float(cycle.omega),
+        "omega": 2 * np.pi / float(cycle.period),  # (on the host: no eager XLA division)
         "units": "Z in rad of phase per unit state; theta in rad, zero at the max of state 0",
         "normalisation_error": float(prc.normalisation_error),
         "status": prc.summary(),
