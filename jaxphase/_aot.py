@@ -1209,7 +1209,7 @@ def _export(fn, leaves, treedef, path):
         _decode_skeleton(skeleton),
         flat,
         path,
-        _COMPILER_OPTIONS.get(fn),
+        _compiler_options(fn, leaves, treedef),
     )
 
 
@@ -1221,26 +1221,54 @@ def _weak(x) -> bool:
 #: LLVM's optimisation passes off. Measured in fresh processes on the 2-core machine, cold:
 #: Van der Pol's first guess compiled in 1.5 s instead of 3.7 s and its shooting in 2.2 s
 #: instead of 5.2 s, with periods equal to 12 digits and runs 0-15 % longer (a cycle runs for
-#: milliseconds to seconds); the 200 x 200 phase map's kernel ran 2.5 times longer, so the
-#: map kernels keep XLA's default.
+#: milliseconds to seconds). Vectorised arithmetic needs LLVM's passes: the 200 x 200 phase
+#: map's kernel ran 2.5 times longer, a 256-phase DirectPRC 3 times (0.14 -> 0.43 s) and an
+#: AutodiffPRC 2.7 times, so those keep XLA's default.
 QUICK_COMPILE = {"xla_backend_optimization_level": 0}
 
-#: The XLA options of each stored program that has its own (by its function).
+#: For each stored program that may compile quickly (by its function): ``True``, or a rule of
+#: the call's arguments saying whether this program does (`_compiler_options`).
 _COMPILER_OPTIONS: dict = {}
 
+#: The most states of a model whose cycle programs compile quickly (`small_model`): measured on
+#: models of 2 to 4 states (Van der Pol, Morris-Lecar, Hodgkin-Huxley, XPPAUT's periodic
+#: files). A larger network's n x n variational matrix is vectorised arithmetic, which needs
+#: LLVM's passes, so it keeps XLA's default.
+QUICK_MAX_STATES = 8
 
-def exported_jit(fn=None, name: str | None = None, *, quick: bool = False):
+
+def small_model(model, *args, **kwargs) -> bool:
+    """An ``exported_jit`` ``quick`` rule: the first argument is a model of at most
+    `QUICK_MAX_STATES` states."""
+    return int(getattr(model, "n", QUICK_MAX_STATES + 1)) <= QUICK_MAX_STATES
+
+
+def _compiler_options(fn, leaves, treedef):
+    """XLA's options for the stored program of ``fn`` at these arguments: `QUICK_COMPILE` where
+    its ``quick`` says so, else None (XLA's default). A rule must read only what the program's
+    key reads (static values, array shapes and dtypes): one key, one set of options."""
+    rule = _COMPILER_OPTIONS.get(fn)
+    if rule is None or rule is False:
+        return None
+    if rule is True:
+        return QUICK_COMPILE
+    args, kwargs = jax.tree_util.tree_unflatten(treedef, leaves)
+    return QUICK_COMPILE if rule(*args, **kwargs) else None
+
+
+def exported_jit(fn=None, name: str | None = None, *, quick=False):
     """``eqx.filter_jit(fn)``, whose traced kernel is also stored on disk and reused by later
     processes (see the module docstring). ``fn`` must be traceable as ``eqx.filter_jit`` traces
     it: arrays are traced, everything else is static.
 
-    ``quick=True``: the stored program is compiled with `QUICK_COMPILE` (a cycle's shooting,
-    a PRC: compiled in every cold process, run briefly). A decorator too:
-    ``@exported_jit(quick=True)``."""
+    ``quick=True``: the stored program is compiled with `QUICK_COMPILE` (a cycle's shooting:
+    compiled in every cold process, run briefly); a function of the call's arguments: where it
+    returns True (a PRC by the adjoint method of a small model, not a vectorised one). A
+    decorator too: ``@exported_jit(quick=True)``."""
     if fn is None:
         return lambda f: exported_jit(f, name, quick=quick)
-    if quick:
-        _COMPILER_OPTIONS[fn] = QUICK_COMPILE
+    if quick is not False:
+        _COMPILER_OPTIONS[fn] = quick
     jitted = eqx.filter_jit(fn)
     name = name or f"{fn.__module__}.{fn.__qualname__}"
 
@@ -1421,7 +1449,7 @@ def _load_or_export(fn, leaves, treedef, path):
                 _decode_skeleton(meta["skeleton"]),
                 _flat_fn(fn, leaves, treedef),
                 path,
-                _COMPILER_OPTIONS.get(fn),
+                _compiler_options(fn, leaves, treedef),
             )
             stats["loaded"] += 1
             return run

@@ -676,7 +676,7 @@ def _next_bucket(k: int) -> int:
     return max(64, 1 << math.ceil(math.log2(max(k, 1))))
 
 
-@exported_jit(quick=True)  # a few Newton solves on F = 0
+@exported_jit
 def _classify_rest(model, y, args):
     """For states where a trajectory came to rest: refine the equilibrium (Newton on F = 0) and
     tell a stable one (another attractor) from an unstable one (a phaseless set)."""

@@ -616,7 +616,7 @@ def test_quick_programs_compile_with_llvms_passes_off(store, monkeypatch):
     """``exported_jit(..., quick=True)`` compiles its stored program (loaded or just
     exported, called or prefetched) with `QUICK_COMPILE`; another program, and the same
     function's plain jit, keep XLA's default (the map kernels run long and need LLVM's passes);
-    the cycle's and the PRC's programs are quick. Seen in the options XLA is given."""
+    which of jaxphase's programs are quick, by their rules. Seen in the options XLA is given."""
     from jax._src import compiler
 
     levels = []
@@ -645,7 +645,20 @@ def test_quick_programs_compile_with_llvms_passes_off(store, monkeypatch):
     from jaxphase._cycle import guess, shooting
     from jaxphase._prc import base
 
-    quick = set(_aot._COMPILER_OPTIONS)
-    for fn in (guess._guess_jit, shooting._shoot_jit, shooting._newton_jit, base._phase_response):
-        assert fn.__wrapped__ in quick, fn
+    def options(fn, *args):
+        leaves, treedef = jax.tree_util.tree_flatten((args, {}))
+        return _aot._compiler_options(fn.__wrapped__, leaves, treedef)
+
+    # The cycle's programs of a small model, and its adjoint PRC, are quick; a network of more
+    # than QUICK_MAX_STATES states, and the vectorised PRC methods, keep XLA's default.
+    quick, small = _aot.QUICK_COMPILE, jp.VanDerPol()
+    n = _aot.QUICK_MAX_STATES + 1
+    big = jp.ODEOscillator(lambda t, y, p: -y, None, y0=np.ones(n), period_hint=1.0)
+    for fn in (guess._guess_jit, shooting._shoot_jit, shooting._newton_jit):
+        assert options(fn, small) == quick and options(fn, big) is None
+    assert options(shooting._jacobian_jit, (small,)) == quick
+    assert options(base._phase_response, small, None, jp.AdjointPRC()) == quick
+    assert options(base._phase_response, big, None, jp.AdjointPRC()) is None
+    for method in (jp.DirectPRC(), jp.AutodiffPRC()):
+        assert options(base._phase_response, small, None, method) is None
     assert _aot.QUICK_COMPILE == {"xla_backend_optimization_level": 0}

@@ -7,7 +7,7 @@ import diffrax as dfx
 import jax
 import jax.numpy as jnp
 
-from .._aot import exported_jit
+from .._aot import exported_jit, small_model
 from .._hostchecks import no_host_checks
 from .._integrate import solve
 from .._rk import SUCCESSFUL, rk_solve
@@ -306,4 +306,4 @@ def _initial_guess(model, y0, T_hint, phase_condition, args, solver, max_steps, 
 
 
 # Exported as well as jitted: a later process reuses the traced kernels (jaxphase/_aot.py).
-_guess_jit = exported_jit(no_host_checks(_initial_guess), "cycle.initial_guess", quick=True)
+_guess_jit = exported_jit(no_host_checks(_initial_guess), "cycle.initial_guess", quick=small_model)

@@ -9,7 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._aot import exported_jit
+from .._aot import exported_jit, small_model
 from .._host import is_concrete
 from .._hostchecks import no_host_checks
 from .._interp import TWO_PI
@@ -269,9 +269,9 @@ def _sample_cycle(model, y_star, T, args, solver, rtol, atol, num_points, max_st
 
 # Stored as well (jaxphase/_aot.py): inside a surrounding trace (the caller's jit, the branch
 # of `_shoot`'s cond) the primal shooting is then a call to the stored program, not traced again.
-_newton_jit = exported_jit(no_host_checks(_newton), "cycle.newton", quick=True)
+_newton_jit = exported_jit(no_host_checks(_newton), "cycle.newton", quick=small_model)
 _shoot_newton_jit = exported_jit(
-    no_host_checks(_shoot_newton_impl), "cycle.shoot_newton", quick=True
+    no_host_checks(_shoot_newton_impl), "cycle.shoot_newton", quick=small_model
 )
 _shoot_newton = eqx.filter_custom_jvp(_shoot_newton_jit)
 
@@ -365,8 +365,12 @@ def _cycle_jacobian(primals, idx, found):
 
 # Stored (jaxphase/_aot.py): the rule is traced inside the caller's jit/grad, where this Jacobian
 # (a forward-mode pass through the sampling solves) was most of the tracing.
-_jacobian_jit = exported_jit(no_host_checks(_cycle_jacobian), "cycle.shoot_jacobian", quick=True)
+_jacobian_jit = exported_jit(
+    no_host_checks(_cycle_jacobian),
+    "cycle.shoot_jacobian",
+    quick=lambda primals, *a: small_model(primals[0]),
+)
 
 
 # Exported as well as jitted: a later process reuses the traced kernel (jaxphase/_aot.py).
-_shoot_jit = exported_jit(no_host_checks(_shoot), "cycle.shoot", quick=True)
+_shoot_jit = exported_jit(no_host_checks(_shoot), "cycle.shoot", quick=small_model)

@@ -10,7 +10,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float, Int
 
-from .._aot import exported_jit
+from .._aot import exported_jit, small_model
 from .._cycle.result import LimitCycle
 from .._hostchecks import no_host_checks
 from .._interp import TWO_PI, PhaseJumps, hermite, hermite_jumps, hermite_open
@@ -162,7 +162,16 @@ def normalisation_residual(model, cycle, theta, Z, ok, args):
     return jnp.where(jnp.any(ok), worst, jnp.nan), dots
 
 
-@exported_jit(quick=True)  # one PRC along one cycle: brief once compiled
+def _adjoint_of_a_small_model(model, cycle, method, *args, **kwargs) -> bool:
+    """`_phase_response`'s ``quick`` rule: the adjoint method (one trajectory, or the cycle's own
+    samples) of a small model; the direct and autodiff methods integrate every phase at once,
+    vectorised arithmetic that ran 3 times longer without LLVM's passes."""
+    from .adjoint import AdjointPRC
+
+    return isinstance(method, AdjointPRC) and small_model(model)
+
+
+@exported_jit(quick=_adjoint_of_a_small_model)
 @no_host_checks
 def _phase_response(model, cycle, method, num_points, args, place=None):
     theta = jnp.arange(num_points) * (TWO_PI / num_points)
