@@ -531,26 +531,14 @@ def _advance(model, cycle, carry, args, solver, tol, max_steps, stop_fraction, p
     return shard_batch(kernel, carry, rep, place=place)
 
 
-def _advance_inputs(
-    model,
-    cycle,
-    flat,
-    bad,
-    args,
-    solver,
-    rtol,
-    atol,
-    phase_tol,
-    escape_radius,
-    max_periods,
-    max_steps,
-    devices,
-    shapes_only=False,
-):
+def _advance_inputs(model, cycle, flat, bad, settings, shapes_only=False):
     """``((cycle-free positional inputs), keywords), calib, theta_pad`` of `_advance` for the
     ``(n, model.n)`` states ``flat`` (``bad``: the rows reported INVALID_INPUT): the batch
-    padded with calibration lanes and laid out on the devices. Shared by `asymptotic_phase` and
+    padded with calibration lanes and laid out on the devices. ``settings``: `asymptotic_phase`'s
+    ``(args, solver, rtol, atol, phase_tol, escape_radius, max_periods, max_steps, devices)``,
+    checked. Shared by `asymptotic_phase` and
     `prefetch_phase_kernel`, so that a prefetched program has the call's own key."""
+    args, solver, rtol, atol, phase_tol, escape_radius, max_periods, max_steps, devices = settings
     n = flat.shape[0]
     # The batch is padded to a bucket size (so batches of nearby sizes share one compilation:
     # powers of two up to 4096, then multiples of 1024) with on-cycle lanes at evenly spaced
@@ -570,7 +558,7 @@ def _advance_inputs(
     )
     limit = np.where(calib, 2, int(max_periods))
     dt0 = 1.0 if shapes_only else float(cycle.period) / 64
-    settings = dict(
+    keywords = dict(
         args=args,
         solver=solver,
         # Traced, not static: new tolerances or limits do not recompile.
@@ -580,7 +568,7 @@ def _advance_inputs(
         stop_fraction=device_array(0.0),
     )
     carry = _start(flat, status0, dt0, limit, calib)
-    return ((put_batch(carry, place),), settings), calib, theta_pad
+    return ((put_batch(carry, place),), keywords), calib, theta_pad
 
 
 def prefetch_phase_kernel(
@@ -588,26 +576,34 @@ def prefetch_phase_kernel(
     batch: int,
     *,
     num_points: int = 8192,
-    args=None,
-    solver: dfx.AbstractSolver = dfx.Dopri8(),
-    rtol: float = 1e-9,
-    atol: float = 1e-9,
-    phase_tol: float = 1e-9,
-    max_periods: int = 60,
-    escape_radius: float | None = None,
-    max_steps: int = 100_000,
-    devices: DevicesLike = None,
+    **settings,
 ):
     """Trace, store and compile `asymptotic_phase`'s kernel for ``batch`` states of a smooth
     ``model`` and a cycle of ``num_points`` samples (`find_limit_cycle`'s default), in a
     background thread (`jaxphase._aot` prefetch), before the cycle is known: the kernel needs
-    only its shapes. ``jaxphase isochrons`` starts it while it finds the cycle. The settings are
-    `asymptotic_phase`'s (a call with others simply compiles its own). Returns the thread, or
-    None where there is nothing to do (another model kind, no store, under a trace)."""
+    only its shapes. ``jaxphase isochrons`` starts it while it finds the cycle. ``settings``:
+    `asymptotic_phase`'s keywords, with its defaults (a call with others simply compiles its
+    own). Returns the thread, or None where there is nothing to do (another model kind, no
+    store, under a trace)."""
+    import inspect
+
     from ._cycle.shooting import _cycle_shapes
 
     if model.kind != "smooth" or not hasattr(_advance, "prefetch"):
         return None
+    defaults = {
+        p.name: p.default
+        for p in inspect.signature(asymptotic_phase).parameters.values()
+        if p.kind is inspect.Parameter.KEYWORD_ONLY
+    }
+    unknown = sorted(set(settings) - set(defaults))
+    if unknown:
+        raise TypeError(f"prefetch_phase_kernel() got unexpected keyword arguments {unknown}")
+    s = {**defaults, **settings}
+    keys = "args solver rtol atol phase_tol max_periods escape_radius max_steps devices"
+    args, solver, rtol, atol, phase_tol, max_periods, escape_radius, max_steps, devices = (
+        s[k] for k in keys.split()
+    )
     leaves = jax.tree_util.tree_leaves((model, args))
     if any(isinstance(x, jax.core.Tracer) for x in leaves):
         return None
@@ -617,21 +613,9 @@ def prefetch_phase_kernel(
     shapes = _cycle_shapes(model.n, num_points)
     cycle = jax.tree_util.tree_map(lambda x: jax.device_put(np.zeros(x.shape, x.dtype)), shapes)
     flat = np.zeros((batch, model.n))
+    settings = (args, solver, rtol, atol, phase_tol, escape_radius, max_periods, max_steps, devices)
     inputs, _, _ = _advance_inputs(
-        model,
-        cycle,
-        flat,
-        np.zeros(batch, bool),
-        args,
-        solver,
-        rtol,
-        atol,
-        phase_tol,
-        escape_radius,
-        max_periods,
-        max_steps,
-        devices,
-        shapes_only=True,
+        model, cycle, flat, np.zeros(batch, bool), settings, shapes_only=True
     )
     return _advance.prefetch(model, cycle, *inputs[0], **inputs[1])
 
@@ -870,21 +854,8 @@ def asymptotic_phase(
     bad = ~np.all(np.isfinite(flat), axis=1)
     # A NaN row is replaced by a harmless state and reported INVALID_INPUT.
     flat = np.where(bad[:, None], np.asarray(cycle.y0), flat)
-    inputs, calib, theta_pad = _advance_inputs(
-        model,
-        cycle,
-        flat,
-        bad,
-        args,
-        solver,
-        rtol,
-        atol,
-        phase_tol,
-        escape_radius,
-        max_periods,
-        max_steps,
-        devices,
-    )
+    settings = (args, solver, rtol, atol, phase_tol, escape_radius, max_periods, max_steps, devices)
+    inputs, calib, theta_pad = _advance_inputs(model, cycle, flat, bad, settings)
     # One pass to the end: every point runs until it has a status. (A second, small batch for
     # the last 1 % of a large batch, from where they were, lost on every map measured: 200 x 200
     # maps of Van der Pol, Morris-Lecar I and II and FitzHugh-Nagumo spent 1.1-2.2 times as

@@ -414,14 +414,9 @@ def test_a_call_during_a_prefetch_of_its_key_waits_and_traces_nothing_again(stor
     )
 
 
-def test_find_limit_cycle_prefetches_the_shooting_with_its_own_key(store):
-    # The shooting is traced and compiled while the guess runs: with the dummy arguments'
-    # key equal to the real call's, it is exported once and reused (a wrong dtype or weak type
-    # would export a second shooting program).
-    from jaxphase._cycle import find
-
-    c = _counts()
-    model = jp.ODEOscillator(
+def _user_hopf():
+    """A user's ODEOscillator: a Hopf normal form of frequency 1.5 (period 2 pi / 1.5)."""
+    return jp.ODEOscillator(
         lambda t, y, p: jnp.stack(
             [
                 y[0] - p * y[1] - (y[0] ** 2 + y[1] ** 2) * y[0],
@@ -431,6 +426,16 @@ def test_find_limit_cycle_prefetches_the_shooting_with_its_own_key(store):
         1.5,
         y0=[0.5, 0.0],
     )
+
+
+def test_find_limit_cycle_prefetches_the_shooting_with_its_own_key(store):
+    # The shooting is traced and compiled while the guess runs: with the dummy arguments'
+    # key equal to the real call's, it is exported once and reused (a wrong dtype or weak type
+    # would export a second shooting program).
+    from jaxphase._cycle import find
+
+    c = _counts()
+    model = _user_hopf()
     cycle = jp.find_limit_cycle(model, num_points=64)
     d = _delta(c)
     assert int(cycle.status) == 0 and abs(float(cycle.period) - 2 * np.pi / 1.5) < 1e-9
@@ -467,16 +472,7 @@ def test_the_map_kernel_prefetched_before_the_cycle_has_the_real_calls_key(store
     from jaxphase._phase import prefetch_phase_kernel
 
     if user:
-        model = jp.ODEOscillator(
-            lambda t, y, p: jnp.stack(
-                [
-                    y[0] - p * y[1] - (y[0] ** 2 + y[1] ** 2) * y[0],
-                    p * y[0] + y[1] - (y[0] ** 2 + y[1] ** 2) * y[1],
-                ]
-            ),
-            1.5,
-            y0=[0.5, 0.0],
-        )
+        model = _user_hopf()
     else:
         model = jp.VanDerPol()
     settings = dict(rtol=1e-6, atol=1e-6, phase_tol=1e-5)
