@@ -55,6 +55,7 @@ class AdjointPRC(AbstractPRCMethod):
     norm_tol: float = eqx.field(static=True, default=1e-6)
     renormalise: bool = eqx.field(static=True, default=True)
     reuse_cycle: bool = eqx.field(static=True, default=True)
+    brief: ClassVar[bool] = True  # one backward trajectory (or the cycle's samples)
     phase_parallel: ClassVar[bool] = False
 
     def samples(self, model, cycle, theta, args):

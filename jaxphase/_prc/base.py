@@ -127,6 +127,10 @@ class AbstractPRCMethod(eqx.Module):
     exact_slopes: ClassVar[bool] = True
     #: Whether each phase is computed independently (so ``devices=`` can shard the phases).
     phase_parallel: ClassVar[bool] = True
+    #: Whether the samples take little arithmetic once compiled (one trajectory, not every
+    #: phase at once): the PRC's program of a small model then compiles with LLVM's passes off
+    #: (`jaxphase._aot.QUICK_COMPILE`).
+    brief: ClassVar[bool] = False
 
     @abc.abstractmethod
     def samples(self, model, cycle: LimitCycle, theta, args):
@@ -163,12 +167,10 @@ def normalisation_residual(model, cycle, theta, Z, ok, args):
 
 
 def _adjoint_of_a_small_model(model, cycle, method, *args, **kwargs) -> bool:
-    """`_phase_response`'s ``quick`` rule: the adjoint method (one trajectory, or the cycle's own
-    samples) of a small model; the direct and autodiff methods integrate every phase at once,
-    vectorised arithmetic that ran 3 times longer without LLVM's passes."""
-    from .adjoint import AdjointPRC
-
-    return isinstance(method, AdjointPRC) and small_model(model)
+    """`_phase_response`'s ``quick`` rule: a ``brief`` method (the adjoint's one trajectory, or
+    the cycle's own samples) of a small model; the direct and autodiff methods integrate every
+    phase at once, vectorised arithmetic that ran 3 times longer without LLVM's passes."""
+    return bool(method.brief) and small_model(model)
 
 
 @exported_jit(quick=_adjoint_of_a_small_model)
