@@ -865,7 +865,27 @@ def _flat_fn(fn, leaves, treedef):
     return flat
 
 
-def _runner(exported, skeleton, flat, path=None, compiler_options=None):
+def _spread(arrays, place, nr_devices):
+    """The call's arrays for a program that spans ``nr_devices`` devices: as they are, unless
+    none is laid out over several devices, then replicated on ``place``'s (the `Placement` among
+    the program's static arguments). A program whose inputs sit on one device but which
+    computes over a mesh inside (`run_engine_from_key`'s ``shard_map``) is otherwise called in a
+    one-device context, which jax.export refuses (`jaxphase return-times` on two devices)."""
+    if nr_devices <= 1 or place is None or any(_multi_device(x) for x in arrays):
+        return arrays
+    if getattr(place, "num_devices", 0) != nr_devices:
+        return arrays
+    return [jax.device_put(x, place.replicated) for x in arrays]
+
+
+def _placement_of(leaves):
+    """The `jaxphase._sharding.Placement` among a call's static leaves, or None."""
+    from ._sharding import Placement
+
+    return next((x for x in leaves if isinstance(x, Placement)), None)
+
+
+def _runner(exported, skeleton, flat, path=None, compiler_options=None, place=None):
     """``run(arrays)``: the stored kernel on concrete arrays (one compiled call), or, on tracers,
     a call that a surrounding ``jit`` lowers to the stored program. Under ``vmap`` it is ``fn``
     itself that is batched (``flat``: the stored program has no batching rule). A derivative
@@ -904,6 +924,7 @@ def _runner(exported, skeleton, flat, path=None, compiler_options=None):
         if any(isinstance(x, jax.core.Tracer) for x in arrays):
             out = iter(traced(*arrays))
         else:
+            arrays = _spread(arrays, place, exported.nr_devices)
             out = iter(_uncommitted(x) for x in eager(*arrays))
         return jax.tree_util.tree_unflatten(
             sk_def, [next(out) if isinstance(x, _Slot) else x for x in sk_leaves]
@@ -911,7 +932,9 @@ def _runner(exported, skeleton, flat, path=None, compiler_options=None):
 
     # XLA's compilation of the program for arrays like these, ahead of its first call (written
     # to the compilation cache, where the call finds it).
-    run.precompile = lambda arrays: eager.lower(*arrays).compile()
+    run.precompile = lambda arrays: eager.lower(
+        *_spread(arrays, place, exported.nr_devices)
+    ).compile()
     return run
 
 
@@ -1210,6 +1233,7 @@ def _export(fn, leaves, treedef, path):
         flat,
         path,
         _compiler_options(fn, leaves, treedef),
+        _placement_of(leaves),
     )
 
 
@@ -1450,6 +1474,7 @@ def _load_or_export(fn, leaves, treedef, path):
                 _flat_fn(fn, leaves, treedef),
                 path,
                 _compiler_options(fn, leaves, treedef),
+                _placement_of(leaves),
             )
             stats["loaded"] += 1
             return run

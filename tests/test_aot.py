@@ -559,6 +559,53 @@ def test_a_sharded_map_kernel_is_stored_and_read_back(tmp_path):
     assert sum(s == 0 for s in first["status"]) > 950
 
 
+_SHARDED_PATHS = r"""
+import json, sys
+import jax, numpy as np, jaxphase as jp
+from jaxphase import _aot
+assert jax.device_count() == 2
+devices = None if sys.argv[1] == "none" else "all"
+rt = jp.return_times(jp.NoisyVanDerPol(), key=jax.random.key(3), num_paths=6, num_cycles=3,
+                     dt=0.01, max_store=2, devices=devices)
+print("OUT " + json.dumps({"stats": dict(_aot.stats), "count": np.asarray(rt.count).tolist(),
+                           "total": np.asarray(rt.total).tolist()}))
+"""
+
+
+def test_a_program_that_shards_inside_is_called_on_its_devices(tmp_path):
+    # return_times(devices="all") stores a program whose inputs sit on one device and which
+    # runs a shard_map over two inside: its stored program must be called in a two-device
+    # context (jax.export refused the one-device call: `jaxphase return-times` failed on the
+    # command line, which gives a process one device per core), cold and warm, with the same
+    # numbers as on one device.
+    env = dict(
+        os.environ,
+        JAXPHASE_CACHE_DIR=str(tmp_path / "cache"),
+        PYTHONPATH=ROOT,
+        XLA_FLAGS="--xla_force_host_platform_device_count=2",
+    )
+
+    def run(devices):
+        p = subprocess.run(
+            [sys.executable, "-c", _SHARDED_PATHS, devices],
+            env=env,
+            capture_output=True,
+            text=True,
+            cwd=ROOT,
+        )
+        assert p.returncode == 0, p.stderr[-2000:]
+        import json
+
+        return json.loads([ln for ln in p.stdout.splitlines() if ln.startswith("OUT")][-1][4:])
+
+    first, second, one = run("all"), run("all"), run("none")
+    assert first["stats"]["exported"] >= 1 and second["stats"]["loaded"] >= 1, second["stats"]
+    assert second["stats"]["exported"] == 0
+    assert first["count"] == second["count"] == one["count"]
+    assert np.sum(first["count"]) > 0
+    assert first["total"] == second["total"] == one["total"]
+
+
 def _on_a_terminal(cache, quiet):
     """_PROBE with its stderr on a pseudo-terminal: what a user at a terminal sees."""
     import pty
