@@ -523,11 +523,11 @@ print("OUT", json.dumps({"stats": d, "phase": np.asarray(res.phase).tobytes().he
 """
 
 
-def test_a_sharded_map_kernel_is_stored_and_read_back(tmp_path):
-    # The map's kernel on two devices (the command line's default) is a stored program like any
-    # other, keyed by its placement: a second process reads it back (it was traced in every
-    # process before, about 0.3-0.5 s of a warm `jaxphase isochrons`), with the same bits as
-    # the one-device run (each point's arithmetic is its own).
+def _two_device_processes(tmp_path, snippet):
+    """``snippet``'s OUT line from three fresh processes with two CPU devices and one cache
+    folder: ``devices="all"`` twice (cold, then warm), then one device."""
+    import json
+
     env = dict(
         os.environ,
         JAXPHASE_CACHE_DIR=str(tmp_path / "cache"),
@@ -537,18 +537,24 @@ def test_a_sharded_map_kernel_is_stored_and_read_back(tmp_path):
 
     def run(devices):
         p = subprocess.run(
-            [sys.executable, "-c", _SHARDED, devices],
+            [sys.executable, "-c", snippet, devices],
             env=env,
             capture_output=True,
             text=True,
             cwd=ROOT,
         )
         assert p.returncode == 0, p.stderr[-2000:]
-        import json
-
         return json.loads([ln for ln in p.stdout.splitlines() if ln.startswith("OUT")][-1][4:])
 
-    first, second, one = run("all"), run("all"), run("none")
+    return run("all"), run("all"), run("none")
+
+
+def test_a_sharded_map_kernel_is_stored_and_read_back(tmp_path):
+    # The map's kernel on two devices (the command line's default) is a stored program like any
+    # other, keyed by its placement: a second process reads it back (it was traced in every
+    # process before, about 0.3-0.5 s of a warm `jaxphase isochrons`), with the same bits as
+    # the one-device run (each point's arithmetic is its own).
+    first, second, one = _two_device_processes(tmp_path, _SHARDED)
     assert first["stats"]["exported"] >= 1 and first["stats"]["bypassed"] == 0, first["stats"]
     assert second["stats"]["exported"] == 0 and second["stats"]["loaded"] >= 1, second["stats"]
     assert second["stats"]["bypassed"] == 0
@@ -578,27 +584,7 @@ def test_a_program_that_shards_inside_is_called_on_its_devices(tmp_path):
     # context (jax.export refused the one-device call: `jaxphase return-times` failed on the
     # command line, which gives a process one device per core), cold and warm, with the same
     # numbers as on one device.
-    env = dict(
-        os.environ,
-        JAXPHASE_CACHE_DIR=str(tmp_path / "cache"),
-        PYTHONPATH=ROOT,
-        XLA_FLAGS="--xla_force_host_platform_device_count=2",
-    )
-
-    def run(devices):
-        p = subprocess.run(
-            [sys.executable, "-c", _SHARDED_PATHS, devices],
-            env=env,
-            capture_output=True,
-            text=True,
-            cwd=ROOT,
-        )
-        assert p.returncode == 0, p.stderr[-2000:]
-        import json
-
-        return json.loads([ln for ln in p.stdout.splitlines() if ln.startswith("OUT")][-1][4:])
-
-    first, second, one = run("all"), run("all"), run("none")
+    first, second, one = _two_device_processes(tmp_path, _SHARDED_PATHS)
     assert first["stats"]["exported"] >= 1 and second["stats"]["loaded"] >= 1, second["stats"]
     assert second["stats"]["exported"] == 0
     assert first["count"] == second["count"] == one["count"]
