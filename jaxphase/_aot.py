@@ -1272,7 +1272,7 @@ def _compiler_options(fn, leaves, treedef):
     its ``quick`` says so, else None (XLA's default). A rule must read only what the program's
     key reads (static values, array shapes and dtypes): one key, one set of options."""
     rule = _COMPILER_OPTIONS.get(fn)
-    if rule is None or rule is False:
+    if rule is None:
         return None
     if rule is True:
         return QUICK_COMPILE

@@ -536,8 +536,8 @@ def _advance_inputs(model, cycle, flat, bad, settings, shapes_only=False):
     ``(n, model.n)`` states ``flat`` (``bad``: the rows reported INVALID_INPUT): the batch
     padded with calibration lanes and laid out on the devices. ``settings``: `asymptotic_phase`'s
     ``(args, solver, rtol, atol, phase_tol, escape_radius, max_periods, max_steps, devices)``,
-    checked. Shared by `asymptotic_phase` and
-    `prefetch_phase_kernel`, so that a prefetched program has the call's own key."""
+    checked. Shared by `asymptotic_phase` and `prefetch_phase_kernel`, so that a prefetched
+    program has the call's own key."""
     args, solver, rtol, atol, phase_tol, escape_radius, max_periods, max_steps, devices = settings
     n = flat.shape[0]
     # The batch is padded to a bucket size (so batches of nearby sizes share one compilation:

@@ -649,26 +649,23 @@ def test_quick_programs_compile_with_llvms_passes_off(store, monkeypatch):
     from jax._src import compiler
 
     levels = []
-    orig = compiler.backend_compile_and_load
+    orig = compiler.compile_or_get_cached
 
-    def spy(backend, module, executable_devices, options, host_callbacks):
+    # Before the persistent cache's lookup (an earlier session may have stored these).
+    def spy(backend, module, devices, options, *rest, **kw):
         if str(module.operation.attributes["sym_name"]) == '"jit_call"':  # a stored program
             overrides = dict(options.env_option_overrides)
             levels.append(int(overrides.get("xla_backend_optimization_level", -1)))
-        return orig(backend, module, executable_devices, options, host_callbacks)
+        return orig(backend, module, devices, options, *rest, **kw)
 
-    monkeypatch.setattr(compiler, "backend_compile_and_load", spy)
-    jax.config.update("jax_enable_compilation_cache", False)
-    try:
-        y = jnp.linspace(0.0, 1.0, 7)
-        np.testing.assert_array_equal(quick_kernel(y), _quick_kernel(y))  # exported, compiled
-        _aot._LOADED.clear()
-        quick_kernel(y)  # read back, compiled again
-        plain = kernel(y, 2, "b")  # not quick
-        _aot._LOADED.clear()
-        quick_kernel.prefetch(jnp.linspace(0.0, 1.0, 9)).join()
-    finally:
-        jax.config.update("jax_enable_compilation_cache", True)
+    monkeypatch.setattr(compiler, "compile_or_get_cached", spy)
+    y = jnp.linspace(0.0, 1.0, 7)
+    np.testing.assert_array_equal(quick_kernel(y), _quick_kernel(y))  # exported, compiled
+    _aot._LOADED.clear()
+    quick_kernel(y)  # read back, compiled again
+    plain = kernel(y, 2, "b")  # not quick
+    _aot._LOADED.clear()
+    quick_kernel.prefetch(jnp.linspace(0.0, 1.0, 9)).join()
     assert levels == [0, 0, -1, 0], levels  # -1: not set (XLA's default)
     assert float(plain["total"]) == pytest.approx(float(jnp.sum(jnp.sin(y) * 2 + jnp.cumsum(y))))
     from jaxphase._cycle import guess, shooting
